@@ -1,0 +1,1 @@
+"""Bundled data of skinviz (installed as ``skinviz.data``): meshes, BRDF tables, preset projects."""

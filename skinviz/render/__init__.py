@@ -1,0 +1,1 @@
+"""VTK rendering: the only package that imports VTK / PyVista."""
