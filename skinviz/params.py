@@ -43,6 +43,9 @@ class _Validated:
 
     def __post_init__(self) -> None:
         owner = type(self).__name__
+        for f in dataclasses.fields(self):  # type: ignore[arg-type]
+            if f.type in ("bool", bool) and not isinstance(getattr(self, f.name), bool):
+                raise ParameterError(f"{owner}.{f.name} = {getattr(self, f.name)!r} must be true or false")
         for name, (lo, hi) in self._ranges.items():
             check_range(owner, name, getattr(self, name), lo, hi, integer=name in self._integers)
         for name, choices in self._choices.items():
@@ -82,11 +85,15 @@ class InterpolationParams(_Validated):
         Exponent of the distance in the inverse-distance weights; the thesis uses 1.
     heat_time
         Heat-method time step as a multiple of the squared mean edge length (libigl's default 1).
+    tangent_projection
+        Project interpolated vectors back onto the tangent plane and interpolate magnitudes
+        separately (beyond the thesis; ``False`` is the thesis's raw weighted average).
     """
 
     method: str = "inverse_distance"
     power: float = 1.0
     heat_time: float = 1.0
+    tangent_projection: bool = True
 
     _ranges = {"power": (0.25, 8.0), "heat_time": (0.01, 100.0)}
     _choices = {"method": INTERPOLATION_METHODS}
@@ -112,6 +119,10 @@ class ProjectionParams(_Validated):
         Texels along the longer side of the grid (64 to 8192).
     margin
         Empty texels kept around the mesh on each side (not across a periodic seam).
+    square
+        Planar and lscm grids are ``resolution`` x ``resolution`` (the thesis's 512 x 512) with the
+        mesh centred; ``False`` crops the shorter side to the mesh. Periodic (cylindrical) grids are
+        always cropped, since their width must be exactly one turn.
     """
 
     kind: str = "planar"
@@ -119,6 +130,7 @@ class ProjectionParams(_Validated):
     center: tuple[float, float, float] = (0.0, 0.0, 0.0)
     resolution: int = 512
     margin: int = 4
+    square: bool = True
 
     _ranges = {"resolution": (64, 8192), "margin": (0, 256)}
     _integers = frozenset({"resolution", "margin"})
@@ -144,21 +156,121 @@ class ProjectionParams(_Validated):
 # Owned by the rasterizer stage (skinviz.furrows); extended there.
 
 
+ANGLE_DISTRIBUTIONS = ("uniform", "uniform_full", "normal", "sign")
+SEED_ORDERS = ("raster", "shuffled")
+PROFILES = ("flat", "v", "round")
+UNITS = ("px", "mm")
+
+
 @dataclass(frozen=True, kw_only=True)
 class FurrowParams(_Validated):
-    """Parameters of the furrow rasterizer (thesis sec. 3.3 and 5.2).
+    """Parameters of the furrow rasterizer (thesis sec. 3.3 and 5.2); defaults are the thesis's.
 
     scale : k_scale, 0.5 to 2 (eq. 5.2-5.4).  noise : k_noise, 0 to 1 (step 9).
     bump : k_bump, 0 to 1 (eq. 4.10).  seed : random seed of the pattern.
+
+    The functions of sec. 5.2, with ``x = |d|`` (0 to 2) and their constants exposed::
+
+        f_angle(x)   = angle0 + angle1 x                  (1 - 0.4x radians, eq. 5.1)
+        f_length(x)  = k_scale (length0 + length1 x)      (k_scale (4 + x) px, eq. 5.2)
+        f_density(x) = k_scale (density0 + density1 x)    (k_scale (1 + 6x) px, eq. 5.3)
+        f_width(x)   = k_scale (width0 + width1 x)        (k_scale x px, eq. 5.4)
+        f_depth(x)   = depth0 + depth1 x + depth2 x^2     (0.25 x^2, eq. 5.5)
+        f_limit(x)   = floor(limit0 + limit1 x)           (floor(30 - 10x), eq. 5.6)
+
+    angle_dist
+        How the per-step rotation of size ``a = f_angle`` is drawn (the thesis does not say):
+        ``uniform`` in [-a/2, a/2] (default: ``a`` is the spread), ``uniform_full`` in [-a, a],
+        ``normal`` with standard deviation a/2, ``sign``: exactly +a or -a.
+    order
+        Order of the seeds of steps 2-3 / 6-7: ``raster`` (faces by index, then pixels row by row
+        from the top, the literal reading) or ``shuffled`` (a seeded permutation of both).
+    profile
+        Furrow cross-section: ``flat`` (the thesis: a line of constant colour f_depth), ``v``
+        (depth falls linearly to 0 at the edges) or ``round`` (parabolic, 1 - u^2).
+    min_width
+        Smallest drawn width in pixels: the thesis drew with OpenGL lines, which are never thinner
+        than one pixel (default 1). 0 draws f_width exactly (anti-aliased, so thin furrows fade).
+    compensate
+        Compensate the mapping's distortion: the functions take the surface magnitude ``m`` instead
+        of ``|d|``, segment lengths are multiplied by the mapping's length factor ``|d| / m`` along
+        the furrow and widths/density by the face's mean scale, so furrows keep their size on the
+        surface instead of shrinking where the projection is oblique.
+    centroids, pixels
+        Seed stages: triangle centroids first (steps 2/6), then every pixel centre (steps 3/7).
+    max_segments
+        Safety cap on the segments of one half-furrow (N_limit already bounds it by f_limit + 1).
+    units
+        ``px``: the thesis's pixel units (k_scale adapts them to the resolution). ``mm``: physical:
+        the length functions are rescaled so that f_density(1) = ``spacing_mm`` on the surface
+        (through the texture's ``texel_size``, mm per texel), f_width(1) = ``width_mm`` (0 keeps the
+        thesis's width/density ratio of 1/7), f_depth(1) = ``depth_um`` with ``relief_um`` the depth
+        that h = 1 -> 0 stands for; k_scale still multiplies the lengths, and k_bump multiplies true
+        slopes (relief over texel size) instead of height steps per texel. Real skin: about 1 closed
+        cell per mm^2 on an adult forearm (spacing about 1 mm), 3 on a child's (about 0.6 mm);
+        furrows 20 to 200 um deep.
     """
 
     scale: float = 1.0
     noise: float = 0.0
     bump: float = 0.5
     seed: int = 0
+    angle0: float = 1.0
+    angle1: float = -0.4
+    length0: float = 4.0
+    length1: float = 1.0
+    density0: float = 1.0
+    density1: float = 6.0
+    width0: float = 0.0
+    width1: float = 1.0
+    depth0: float = 0.0
+    depth1: float = 0.0
+    depth2: float = 0.25
+    limit0: float = 30.0
+    limit1: float = -10.0
+    angle_dist: str = "uniform"
+    order: str = "raster"
+    profile: str = "flat"
+    min_width: float = 1.0
+    compensate: bool = False
+    centroids: bool = True
+    pixels: bool = True
+    max_segments: int = 10000
+    units: str = "px"
+    spacing_mm: float = 1.0
+    width_mm: float = 0.0
+    depth_um: float = 50.0
+    relief_um: float = 200.0
 
-    _ranges = {"scale": (0.5, 2.0), "noise": (0.0, 1.0), "bump": (0.0, 1.0), "seed": (0, 2**63 - 1)}
-    _integers = frozenset({"seed"})
+    _ranges = {
+        "scale": (0.5, 2.0), "noise": (0.0, 1.0), "bump": (0.0, 1.0), "seed": (0, 2**63 - 1),
+        "angle0": (-10.0, 10.0), "angle1": (-10.0, 10.0),
+        "length0": (-100.0, 100.0), "length1": (-100.0, 100.0),
+        "density0": (-100.0, 100.0), "density1": (-100.0, 100.0),
+        "width0": (-100.0, 100.0), "width1": (-100.0, 100.0),
+        "depth0": (-10.0, 10.0), "depth1": (-10.0, 10.0), "depth2": (-10.0, 10.0),
+        "limit0": (-1000.0, 1000.0), "limit1": (-1000.0, 1000.0),
+        "min_width": (0.0, 16.0), "max_segments": (1, 1_000_000),
+        "spacing_mm": (0.01, 50.0), "width_mm": (0.0, 10.0), "depth_um": (0.0, 10000.0),
+        "relief_um": (1.0, 100000.0),
+    }
+    _integers = frozenset({"seed", "max_segments"})
+    _choices = {"angle_dist": ANGLE_DISTRIBUTIONS, "order": SEED_ORDERS, "profile": PROFILES, "units": UNITS}
+    _booleans = ("compensate", "centroids", "pixels")
+
+    def __post_init__(self) -> None:
+        for name in self._booleans:
+            value = getattr(self, name)
+            if isinstance(value, str) and value.lower() in ("true", "false", "1", "0", "yes", "no", "on", "off"):
+                object.__setattr__(self, name, value.lower() in ("true", "1", "yes", "on"))
+            elif not isinstance(value, bool):
+                raise ParameterError(f"FurrowParams.{name} = {value!r} is not a boolean; expected true or false")
+        super().__post_init__()
+        if self.units == "mm" and self.density0 + self.density1 <= 0:
+            raise ParameterError(
+                f"FurrowParams.density0 + density1 = {self.density0 + self.density1!r} must be > 0 in units='mm'"
+                " (f_density(1) sets the scale)"
+            )
 
 
 # --- Shading (sec. 4.2, 5.3) ------------------------------------------------------------------

@@ -48,6 +48,11 @@ class TextureMesh:
         what a distortion-compensated rasterizer needs; ``m1 = 0`` means no furrow from there.
     normals : (Vt, 3) float64
         Unit vertex normals in the texture frame ``(e_s, e_t, e_n)`` (for the normal map, sec. 4.1).
+    frames : (Vt, 3, 3) float64
+        Per texture vertex, the rows ``e_s, e_t, e_n``: the unit object-space directions of
+        increasing ``s``, increasing ``t`` and the texture frame's normal, so that a vector
+        ``(a, b, c)`` in the texture frame is ``a e_s + b e_t + c e_n`` in object space (how the
+        normal map is turned into object space for rendering). Constant for planar mappings.
     width, height : int
         Size of the texel grid (the image is ``height`` rows by ``width`` columns).
     texel_size : float
@@ -73,6 +78,7 @@ class TextureMesh:
     m1: np.ndarray
     m2: np.ndarray
     normals: np.ndarray
+    frames: np.ndarray
     width: int
     height: int
     texel_size: float

@@ -1,0 +1,180 @@
+"""``skinviz bench``: the performance targets, each timed beside a peer in the same run.
+
+Machines here are noisy, so every figure is the median of repeated runs, and what matters is the
+ratio to the peer measured in the same process moments apart.
+"""
+from __future__ import annotations
+
+import statistics
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass
+class Row:
+    task: str
+    ours_ms: float
+    target_ms: float | None = None
+    peer: str | None = None
+    peer_ms: float | None = None
+
+    def line(self) -> str:
+        tgt = f"{self.target_ms:g}" if self.target_ms is not None else "-"
+        ok = "" if self.target_ms is None else ("yes" if self.ours_ms <= self.target_ms else "NO")
+        if self.peer_ms is not None:
+            peer = f"{self.peer} {self.peer_ms:.2f} ms ({self.peer_ms / max(self.ours_ms, 1e-9):.1f}x)"
+        else:
+            peer = "-"
+        return f"| {self.task} | {self.ours_ms:.2f} | {tgt} | {ok} | {peer} |"
+
+
+def median_ms(fn: Callable[[], object], repeat: int, warmup: int = 1) -> float:
+    for _ in range(warmup):
+        fn()
+    times = []
+    for _ in range(repeat):
+        t = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t)
+    return 1e3 * statistics.median(times)
+
+
+def print_table(title: str, rows: list[Row]) -> None:
+    print(f"\n### {title}\n")
+    print("| task | median ms | target ms | within | peer, same run (peer / ours) |")
+    print("|---|---|---|---|---|")
+    for r in rows:
+        print(r.line())
+
+
+def bench_geometry(quick: bool = False) -> list[Row]:
+    import igl
+
+    from .fields import FieldInterpolator, constraint_from_tangent
+    from .mesh import load_part, make_mesh
+    from .params import InterpolationParams, ProjectionParams
+    from .project import load_preset
+    from .projection import project_mesh
+
+    rep = 5 if quick else 30
+    preset = load_preset("hand")
+    hand = load_part("hand")
+    cons = list(preset.constraints)
+    rows = []
+
+    idw = FieldInterpolator(hand, InterpolationParams(method="inverse_distance"))
+    ours = median_ms(lambda: idw.solve(cons), rep)
+    from scipy.interpolate import RBFInterpolator
+
+    idx = [c.vertex for c in cons]
+    vals = np.array([list(c.d1) + list(c.d2) for c in cons])
+    peer = median_ms(lambda: RBFInterpolator(hand.V[idx], vals, kernel="linear")(hand.V), rep)
+    rows.append(Row(f"inverse-distance fields, hand ({hand.n_vertices} v, {len(cons)} edits)", ours, 2.0,
+                    "scipy RBFInterpolator", peer))
+
+    def geodesic_rows(mesh, label, target, rep):
+        gi = FieldInterpolator(mesh, InterpolationParams(method="geodesic_heat"))
+        gi.solve(cons)  # distances from the edited vertices, as after the user's first edits
+        k = [0]
+
+        def edit():  # the user drags one vector: new direction, same vertex
+            k[0] += 1
+            c = cons[k[0] % len(cons)]
+            d1 = np.array(c.d1) * (0.9 + 0.1 * (k[0] % 3))
+            cons2 = list(cons)
+            cons2[k[0] % len(cons)] = constraint_from_tangent(mesh, c.vertex, d1, c.d2)
+            gi.solve(cons2)
+
+        ours = median_ms(edit, rep)
+        rng = np.random.default_rng(0)
+        fresh = iter(rng.choice(mesh.n_vertices, 200, replace=False).tolist())
+
+        def new_vertex():  # the user edits a vertex never edited before: one heat solve
+            v = next(fresh)
+            gi.solve(cons + [constraint_from_tangent(mesh, v, (0, 0.5, 0), (0.5, 0, 0))])
+
+        ours_new = median_ms(new_vertex, max(3, rep // 3))
+        src = np.array([cons[0].vertex], dtype=np.int64)
+        vt = np.arange(mesh.n_vertices, dtype=np.int64)
+        e = np.zeros(0, dtype=np.int64)
+        peer = median_ms(lambda: igl.exact_geodesic(mesh.V, mesh.F, src, e, vt, e), 1 if mesh.n_vertices > 20000 else 3, 0)
+        rows.append(Row(f"geodesic fields per vector edit, {label} ({mesh.n_vertices} v)", ours, target,
+                        "igl.exact_geodesic, 1 source", peer))
+        rows.append(Row(f"geodesic fields, newly edited vertex, {label}", ours_new, None,
+                        "igl.exact_geodesic, 1 source", peer))
+
+    geodesic_rows(hand, "hand", 20.0, rep)
+    V2, F2 = igl.upsample(hand.V, hand.F, 2)
+    big = make_mesh(V2, F2, name="hand x16")
+    geodesic_rows(big, "upsampled hand", 200.0, max(3, rep // 3))
+
+    f = idw.solve(cons)
+    ours = median_ms(lambda: project_mesh(hand, f, preset.projection), rep)
+    peer = _vtk_plane_map_ms(hand, rep)
+    rows.append(Row("planar projection of the hand with both fields", ours, 5.0, "vtkTextureMapToPlane (tcoords only)", peer))
+    arm = load_part("arm")
+    fa = FieldInterpolator(arm).solve([])
+    pp = ProjectionParams(kind="cylindrical", axis=(0, 1, 0))
+    ours = median_ms(lambda: project_mesh(arm, fa, pp), rep)
+    peer = _vtk_cylinder_map_ms(arm, rep)
+    rows.append(Row("cylindrical projection of the arm, seam split", ours, None, "vtkTextureMapToCylinder", peer))
+    return rows
+
+
+def _polydata(mesh):
+    import pyvista as pv
+
+    faces = np.column_stack([np.full(mesh.n_faces, 3), mesh.F]).ravel()
+    return pv.PolyData(mesh.V, faces)
+
+
+def _vtk_plane_map_ms(mesh, rep):
+    from vtkmodules.vtkFiltersTexture import vtkTextureMapToPlane
+
+    poly = _polydata(mesh)
+    f = vtkTextureMapToPlane()
+    f.SetInputData(poly)
+    f.SetNormal(0, 0, 1)
+    f.AutomaticPlaneGenerationOff()
+
+    def run():
+        f.Modified()
+        f.Update()
+
+    return median_ms(run, rep)
+
+
+def _vtk_cylinder_map_ms(mesh, rep):
+    from vtkmodules.vtkFiltersTexture import vtkTextureMapToCylinder
+
+    poly = _polydata(mesh)
+    f = vtkTextureMapToCylinder()
+    f.SetInputData(poly)
+    f.AutomaticCylinderGenerationOff()
+    f.SetPoint1(0, -100, 0)
+    f.SetPoint2(0, 100, 0)
+    f.PreventSeamOn()
+
+    def run():
+        f.Modified()
+        f.Update()
+
+    return median_ms(run, rep)
+
+
+def run_bench(quick: bool = False, only: str | None = None) -> dict[str, list[Row]]:
+    import os
+
+    os.environ.setdefault("PYVISTA_OFF_SCREEN", "true")
+    out = {}
+    groups = {"geometry": ("Geometry (issue 2): fields and texture space", bench_geometry)}
+    for key, (title, fn) in groups.items():
+        if only and key != only:
+            continue
+        rows = fn(quick)
+        print_table(title, rows)
+        out[key] = rows
+    return out

@@ -1,0 +1,234 @@
+"""The ``skinviz`` command line."""
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+from . import __version__
+from .mesh import PARTS, MeshError
+from .params import ParameterError
+from .project import PRESETS, Project, ProjectError, open_target
+
+SECTIONS = ("projection", "interpolation", "furrows", "shading")
+
+TARGET_HELP = (f"a bundled part ({', '.join(PARTS)}; {', '.join(PRESETS)} open their preset projects),"
+               " a project file (.json) or a mesh file (.obj .off .ply .stl .vtk .vtp)")
+
+
+def parse_value(text: str) -> Any:
+    """``1.5`` -> float, ``true`` -> bool, ``0,1,0`` -> tuple, anything else -> str."""
+    if "," in text:
+        return tuple(parse_value(t) for t in text.split(","))
+    try:
+        return json.loads(text)
+    except json.JSONDecodeError:
+        return text
+
+
+def apply_settings(project: Project, settings: list[str]) -> Project:
+    """Apply ``name=value`` settings; ``name`` is ``section.field`` or a field name unique to one
+    section (``scale``, ``resolution``, ``method``, ``melanin`` ...)."""
+    changes: dict[str, dict[str, Any]] = {s: {} for s in SECTIONS}
+    for item in settings:
+        if "=" not in item:
+            raise ParameterError(f"--set {item!r}: expected name=value, e.g. --set scale=1.2")
+        name, value = item.split("=", 1)
+        name = name.strip()
+        if "." in name:
+            section, key = name.split(".", 1)
+            if section not in SECTIONS:
+                raise ParameterError(f"--set {item!r}: unknown section {section!r}; sections: {', '.join(SECTIONS)}")
+        else:
+            owners = [s for s in SECTIONS if key_in(getattr(project, s), name)]
+            if not owners:
+                raise ParameterError(f"--set {item!r}: no parameter named {name!r}; see `skinviz params`")
+            if len(owners) > 1:
+                raise ParameterError(f"--set {item!r}: {name!r} is ambiguous; write one of "
+                                     + ", ".join(f"{s}.{name}" for s in owners))
+            section, key = owners[0], name
+        changes[section][key] = parse_value(value.strip())
+    updated = {s: getattr(project, s).replace(**c) for s, c in changes.items() if c}
+    return dataclasses.replace(project, **updated)
+
+
+def key_in(params, name: str) -> bool:
+    return name in {f.name for f in dataclasses.fields(params)}
+
+
+def _load(args) -> Project:
+    project = open_target(args.target)
+    if getattr(args, "resolution", None) is not None:
+        project = dataclasses.replace(project, projection=project.projection.replace(resolution=args.resolution))
+    if getattr(args, "seed", None) is not None:
+        project = dataclasses.replace(project, furrows=project.furrows.replace(seed=args.seed))
+    return apply_settings(project, getattr(args, "set", None) or [])
+
+
+# --- subcommands ------------------------------------------------------------------------------
+
+
+def cmd_info(args) -> int:
+    import numpy as np
+
+    from .pipeline import Pipeline
+    from .projection import distortion_summary
+
+    project = _load(args)
+    pipe = Pipeline(project)
+    m = pipe.mesh
+    t0 = time.perf_counter()
+    f = pipe.fields()
+    t1 = time.perf_counter()
+    tex = pipe.texture(f)
+    t2 = time.perf_counter()
+    lo, hi = m.V.min(axis=0), m.V.max(axis=0)
+    from .mesh import count_nonmanifold_edges
+
+    info = {
+        "mesh": project.mesh_label,
+        "vertices": m.n_vertices,
+        "triangles": m.n_faces,
+        "bounding_box": {"min": lo.round(3).tolist(), "max": hi.round(3).tolist()},
+        "surface_area": round(float(m.face_areas().sum()), 3),
+        "mean_edge_length": round(m.mean_edge_length(), 4),
+        "non_manifold_edges": count_nonmanifold_edges(m.F),
+        "edited_vertices": len(project.constraints),
+        "interpolation": project.interpolation.method,
+        "field_1_magnitude": _stats(f.m1),
+        "field_2_magnitude": _stats(f.m2),
+        "angle_between_fields_deg": _stats(np.degrees(np.arccos(np.clip(
+            np.einsum("ij,ij->i", f.d1, f.d2) / np.maximum(f.m1 * f.m2, 1e-300), -1, 1)))),
+        "projection": project.projection.kind,
+        "texel_grid": [tex.width, tex.height],
+        "texel_size_mm": round(tex.texel_size, 5),
+        "periodic": tex.periodic,
+        "seam_duplicated_vertices": int(tex.uv.shape[0] - m.n_vertices),
+        "distortion": {k: round(v, 4) for k, v in distortion_summary(tex, m.face_areas()).items()},
+        "timing_ms": {"interpolate": round(1e3 * (t1 - t0), 2), "project": round(1e3 * (t2 - t1), 2)},
+    }
+    if args.json:
+        print(json.dumps(info, indent=2))
+    else:
+        for k, v in info.items():
+            print(f"{k:28s} {v}")
+    return 0
+
+
+def _stats(x) -> dict[str, float]:
+    import numpy as np
+
+    return {"min": round(float(np.min(x)), 4), "mean": round(float(np.mean(x)), 4), "max": round(float(np.max(x)), 4)}
+
+
+def cmd_fields(args) -> int:
+    from .pipeline import Pipeline
+    from .plots import plot_fields
+
+    project = _load(args)
+    pipe = Pipeline(project)
+    tex = pipe.texture()
+    out = plot_fields(tex, args.output, edited_vertices=[c.vertex for c in project.constraints],
+                      spacing=args.spacing,
+                      title=f"{project.mesh_label}: {project.projection.kind}, {project.interpolation.method},"
+                            f" {len(project.constraints)} edited")
+    print(f"wrote {out} ({tex.width}x{tex.height}; field 1 red, field 2 green, edited vertices blue)")
+    return 0
+
+
+def cmd_params(args) -> int:
+    from . import params as P
+
+    for section, cls in (("projection", P.ProjectionParams), ("interpolation", P.InterpolationParams),
+                         ("furrows", P.FurrowParams), ("shading", P.ShadingParams)):
+        print(f"[{section}]")
+        inst = cls()
+        for f in dataclasses.fields(cls):
+            rng = cls._ranges.get(f.name) or cls._choices.get(f.name)
+            extra = f"  range {list(rng)}" if rng else ""
+            print(f"  {f.name:22s} = {getattr(inst, f.name)!r}{extra}")
+    return 0
+
+
+def cmd_save(args) -> int:
+    from .project import save_project
+
+    project = _load(args)
+    save_project(project, args.output)
+    print(f"wrote {args.output}")
+    return 0
+
+
+def cmd_bench(args) -> int:
+    from .bench import run_bench
+
+    run_bench(quick=args.quick, only=args.only)
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="skinviz",
+        description="Skin wrinkles generated along direction fields on body-part meshes (after Bando 2001).",
+        epilog="Examples:\n  skinviz info hand\n  skinviz fields hand -o hand-fields.png\n"
+               "  skinviz fields arm --set interpolation.method=geodesic_heat -o arm.png",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument("--version", action="version", version=f"skinviz {__version__}")
+    sub = p.add_subparsers(dest="command", metavar="COMMAND")
+
+    def add(name, func, help_):
+        sp = sub.add_parser(name, help=help_, description=help_)
+        sp.set_defaults(func=func)
+        return sp
+
+    def target(sp):
+        sp.add_argument("target", metavar="PART_OR_PROJECT", help=TARGET_HELP)
+        sp.add_argument("--set", action="append", metavar="NAME=VALUE",
+                        help="override a parameter, e.g. scale=1.2 or projection.resolution=1024 (repeatable;"
+                             " `skinviz params` lists them)")
+
+    sp = add("info", cmd_info, "print mesh, field and texture-space statistics")
+    target(sp)
+    sp.add_argument("--json", action="store_true", help="print JSON instead of a table")
+
+    sp = add("fields", cmd_fields, "write a picture of the fields in texture space (field 1 red, field 2 green)")
+    target(sp)
+    sp.add_argument("-o", "--output", required=True, type=Path, help="output PNG")
+    sp.add_argument("--resolution", type=int, help="texels along the longer side (64 to 8192)")
+    sp.add_argument("--spacing", type=float, default=10.0, help="texels between drawn vectors (default 10)")
+
+    add("params", cmd_params, "list every parameter with its default and range")
+
+    sp = add("save", cmd_save, "write a project file for a part, preset or project with --set overrides")
+    target(sp)
+    sp.add_argument("-o", "--output", required=True, type=Path, help="project file to write (.json)")
+
+    sp = add("bench", cmd_bench, "run the benchmarks (each beside its peers, in the same run)")
+    sp.add_argument("--quick", action="store_true", help="fewer repeats (for a smoke test)")
+    sp.add_argument("--only", choices=("geometry",), help="run one group only")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if not getattr(args, "func", None):
+        parser.print_help()
+        return 2
+    try:
+        return int(args.func(args) or 0)
+    except (MeshError, ProjectError, ParameterError) as exc:
+        print(f"skinviz: error: {exc}", file=sys.stderr)
+        return 2
+    except MemoryError as exc:
+        print(f"skinviz: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

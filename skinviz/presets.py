@@ -1,0 +1,118 @@
+"""How the bundled preset projects (``data/presets/*.json``) were made, so they can be remade.
+
+In the spirit of the thesis's figures 6.1 to 6.3 (21, 29 and 9 edited vertices on the hand, the
+foot and the arm): the edited vertices are spread evenly over the skin that the projection sees
+(farthest-point sampling), and each gets two vectors from a simple description of how skin lines
+run on that part: crossing at roughly +-40 degrees about the long axis on the back of the hand and
+the top of the foot, turning more transverse (and deeper) towards the wrist and the ankle, finer
+on fingers and toes; on the forearm two helical directions about 30 degrees off the circumference.
+
+Run ``python -m skinviz.presets`` to rewrite the files (deterministic).
+"""
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+
+from .fields import constraint_from_tangent
+from .mesh import Mesh, load_part
+from .params import FurrowParams, ProjectionParams, ShadingParams
+from .project import Project, preset_path, save_project
+
+
+def farthest_points(V: np.ndarray, candidates: np.ndarray, k: int) -> list[int]:
+    """``k`` vertices of ``candidates`` spread evenly (greedy farthest-point sampling)."""
+    P = V[candidates]
+    first = int(np.argmin(np.linalg.norm(P - P.mean(axis=0), axis=1)))
+    chosen = [first]
+    d = np.linalg.norm(P - P[first], axis=1)
+    for _ in range(k - 1):
+        nxt = int(np.argmax(d))
+        chosen.append(nxt)
+        d = np.minimum(d, np.linalg.norm(P - P[nxt], axis=1))
+    return [int(candidates[i]) for i in chosen]
+
+
+def _rot(v: np.ndarray, axis: np.ndarray, deg: float) -> np.ndarray:
+    a = math.radians(deg)
+    axis = axis / np.linalg.norm(axis)
+    return v * math.cos(a) + np.cross(axis, v) * math.sin(a) + axis * axis.dot(v) * (1 - math.cos(a))
+
+
+def _hand(mesh: Mesh):
+    cand = np.flatnonzero(mesh.N[:, 2] > 0.6)
+    out = []
+    for v in farthest_points(mesh.V, cand, 21):
+        y = mesh.V[v, 1]
+        if y < 25:  # wrist: transverse, deep
+            ang, mag = 62.0, 1.3
+        elif y > 115:  # fingers: across the finger, fine
+            ang, mag = 70.0, 0.7
+        else:  # back of the hand
+            ang, mag = 40.0, 1.0
+        axis = np.array([0.0, 1.0, 0.0])
+        z = np.array([0.0, 0.0, 1.0])
+        out.append((v, _rot(axis, z, ang) * mag, _rot(axis, z, -ang) * mag))
+    return out
+
+
+def _foot(mesh: Mesh):
+    cand = np.flatnonzero(mesh.N[:, 1] > 0.5)
+    out = []
+    for v in farthest_points(mesh.V, cand, 29):
+        z = mesh.V[v, 2]
+        if z < -70:  # front of the ankle
+            ang, mag = 65.0, 1.2
+        elif z > 40:  # toes
+            ang, mag = 60.0, 0.7
+        else:
+            ang, mag = 45.0, 1.0
+        axis = np.array([0.0, 0.0, 1.0])
+        up = np.array([0.0, 1.0, 0.0])
+        out.append((v, _rot(axis, up, ang) * mag, _rot(axis, up, -ang) * mag))
+    return out
+
+
+def _arm(mesh: Mesh):
+    out = []
+    for y in (-60.0, 0.0, 60.0):
+        for s_deg in (0.0, 120.0, 240.0):
+            s = math.radians(s_deg)
+            target = np.array([40 * math.sin(s), y, 40 * math.cos(s)])
+            d = np.linalg.norm(mesh.V - target, axis=1) - 1e3 * (mesh.N @ np.array([math.sin(s), 0, math.cos(s)]))
+            v = int(np.argmin(d))
+            circ = np.array([math.cos(s), 0.0, -math.sin(s)])
+            ax = np.array([0.0, 1.0, 0.0])
+            mag = 0.8 if y < -30 else 1.2 if y > 30 else 1.0
+            a = math.radians(30.0)
+            out.append((v, (circ * math.cos(a) + ax * math.sin(a)) * mag, (circ * math.cos(a) - ax * math.sin(a)) * mag))
+    return out
+
+
+def make_preset(name: str) -> Project:
+    mesh = load_part(name)
+    shading = ShadingParams(lighting="blinn", melanin=0.2, blood=0.5, specular=0.2, shininess=100.0)
+    if name == "hand":
+        edits, proj, scale = _hand(mesh), ProjectionParams(kind="planar", axis=(0, 0, 1)), 1.1
+    elif name == "foot":
+        edits, proj, scale = _foot(mesh), ProjectionParams(kind="planar", axis=(0, 1, 0)), 1.0
+    elif name == "arm":
+        edits, proj, scale = _arm(mesh), ProjectionParams(kind="cylindrical", axis=(0, 1, 0)), 0.8
+    else:
+        raise ValueError(f"no preset recipe for {name!r}")
+    cons = [constraint_from_tangent(mesh, v, d1, d2) for v, d1, d2 in edits]
+    cons = [c.__class__(vertex=c.vertex, d1=tuple(round(x, 6) for x in c.d1), d2=tuple(round(x, 6) for x in c.d2),
+                        weight=1.0) for c in cons]
+    return Project(part=name, projection=proj, furrows=FurrowParams(scale=scale, noise=0.0, bump=0.5),
+                   shading=shading, constraints=tuple(cons))
+
+
+def write_presets() -> list[Path]:
+    return [save_project(make_preset(n), preset_path(n)) for n in ("hand", "foot", "arm")]
+
+
+if __name__ == "__main__":
+    for p in write_presets():
+        print(p)
