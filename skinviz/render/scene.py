@@ -1,0 +1,811 @@
+"""Skin rendering in VTK: the four display modes of Bando (2001) sec. 5.1 (3), custom GLSL shading.
+
+Three layers, so that the desktop application can reuse the middle one inside a pyvistaqt
+``QtInteractor``:
+
+* :class:`SkinScene`: plain arrays (mesh, texture coordinates, normal map, height field, glyphs).
+* :class:`SkinActors`: builds the VTK actors of every display mode for a scene and adds them to any
+  ``pyvista.Plotter``-like object (``add_actor`` / ``remove_actor`` / ``renderer``); switching mode,
+  lighting model, material, light direction, normal map or height field updates textures, uniforms
+  and visibility without rebuilding the actors or recompiling shaders.
+* :class:`SkinRenderer`: one off-screen plotter with its render window, camera placement from
+  ``(azimuth, elevation)``, and :meth:`SkinRenderer.render` returning the image as an array;
+  :func:`render_image` and :func:`save_screenshot` are one-call wrappers.
+
+Shading
+-------
+Each lighting model is a GLSL function ``vec3 skinShade(vec3 N, vec3 L, vec3 V)`` in a file of its
+own (``blinn.glsl``, ``lafortune.glsl``, ``kelemen.glsl``), inserted at ``//VTK::Light::Dec``; the
+display mode's body (``wrinkles.glsl``, ``overview.glsl``, ``height.glsl``) replaces
+``//VTK::Light::Impl``. The maths is that of :mod:`skinviz.shading`, whose functions are the
+reference the tests compare pixels with. Material and light are uniforms.
+
+Wrinkles mode samples the normal map per fragment (bilinear, REPEAT wrap, so texture coordinates of
+cylindrical seam triangles may exceed 1), rotates it with the model (VTK's ``normalMatrix``, the
+thesis's ``M n`` of sec. 5.3), and shades it with a parallel light whose direction is given in view
+space (default ``(0, 0, 1)``, towards the viewer). The view vector is ``(0, 0, 1)`` in view space
+for the default orthographic projection, the direction to the eye otherwise.
+
+Overview mode is the same shading (Blinn with the skin material, as in the thesis: the BRDFs are
+for Wrinkles mode only) with the interpolated vertex normals. ``overview_shading='vtk'`` draws it
+with VTK's own lighting instead (the benchmark's baseline).
+"""
+from __future__ import annotations
+
+import importlib.resources
+import math
+import os
+from dataclasses import dataclass
+from typing import Any, Sequence
+
+import numpy as np
+
+from skinviz import shading as _sh
+from skinviz.params import ShadingParams
+from skinviz.render import _configure_headless
+
+_configure_headless()
+
+import pyvista as pv  # noqa: E402
+from vtkmodules.util.numpy_support import numpy_to_vtk, numpy_to_vtkIdTypeArray, vtk_to_numpy  # noqa: E402
+from vtkmodules.vtkCommonCore import vtkPoints  # noqa: E402
+from vtkmodules.vtkCommonDataModel import vtkCellArray, vtkImageData, vtkPolyData  # noqa: E402
+from vtkmodules.vtkRenderingCore import (  # noqa: E402
+    vtkActor,
+    vtkLight,
+    vtkMapper,
+    vtkPolyDataMapper,
+    vtkTexture,
+    vtkWindowToImageFilter,
+)
+
+import vtkmodules.vtkRenderingOpenGL2  # noqa: E402,F401  (registers the OpenGL implementations)
+
+__all__ = [
+    "MODES",
+    "ShaderError",
+    "SkinScene",
+    "SkinActors",
+    "SkinRenderer",
+    "render_image",
+    "save_screenshot",
+    "load_glsl",
+]
+
+#: Display modes of sec. 5.1 (3).
+MODES = ("overview", "edit", "height", "wrinkles")
+
+_LIGHTING_GLSL = {"blinn": "blinn", "brdf1": "lafortune", "brdf2": "kelemen"}
+
+#: Colours of Edit vectors mode (sec. 5.1 (3)): mesh white, vertices blue, field 1 red, field 2 green.
+EDIT_MESH_COLOR = (1.0, 1.0, 1.0)
+EDIT_VERTEX_COLOR = (0.0, 0.0, 1.0)
+EDIT_D1_COLOR = (1.0, 0.0, 0.0)
+EDIT_D2_COLOR = (0.0, 1.0, 0.0)
+
+
+class ShaderError(RuntimeError):
+    """VTK reported an error while rendering (a GLSL compile or link error, among others)."""
+
+
+def load_glsl(name: str) -> str:
+    """The text of ``skinviz/render/<name>.glsl`` (package data)."""
+    return (importlib.resources.files("skinviz.render") / f"{name}.glsl").read_text(encoding="utf-8")
+
+
+# --- The scene -------------------------------------------------------------------------------
+
+
+def _as(a: Any, dtype: Any, shape: tuple[int | None, ...], what: str) -> np.ndarray:
+    arr = np.ascontiguousarray(np.asarray(a), dtype=dtype)
+    if arr.ndim != len(shape) or any(s is not None and s != d for s, d in zip(shape, arr.shape)):
+        want = "(" + ", ".join("N" if s is None else str(s) for s in shape) + ")"
+        raise ValueError(f"SkinScene.{what} must have shape {want}, got {np.shape(a)}")
+    if dtype is not np.bool_ and arr.dtype.kind == "f" and not np.all(np.isfinite(arr)):
+        raise ValueError(f"SkinScene.{what} contains NaN or infinity")
+    return arr
+
+
+@dataclass(eq=False)
+class SkinScene:
+    """Everything the renderer draws, as plain arrays.
+
+    Attributes
+    ----------
+    points : (V, 3) float64
+        Object-space vertex positions (texture-space vertices: seam duplicates included).
+    faces : (F, 3) int64
+        Triangles indexing ``points``.
+    normals : (V, 3) float64
+        Unit vertex normals, object space (Overview mode; fallback where the normal map is empty).
+    tcoords : (V, 2) float64
+        Texture coordinates in texture units, ``u = s / width``, ``v = t / height`` with ``t`` up:
+        ``v = 1`` is the top of the images (row 0). ``u`` may exceed 1 (or be negative) on the
+        seam triangles of a cylindrical mapping: textures wrap (REPEAT).
+    normal_map : (H, W, 3) float32 or None
+        Unit normals in **object space**, ``xyz`` stored as they are (no packing: the texture is
+        float), row 0 = top = largest ``t``. Texels with a zero vector mean "no normal" and fall back
+        to the interpolated vertex normal. ``None``: Wrinkles mode shows the vertex normals.
+    height : (H', W') float32 or None
+        Height field in [0, 1] (1 = skin surface), row 0 = top. ``None``: a white surface.
+    glyph_points : (K, 3) float64 or None
+        Where the direction vectors of Edit vectors mode start (usually the vertices).
+    glyph_d1, glyph_d2 : (K, 3) float64 or None
+        Field 1 (red) and field 2 (green) as 3D vectors of magnitude 0 to 2.
+    edited : (K,) bool or None
+        Which vectors the user edited (``only_edited`` shows just those). ``None``: none.
+    glyph_scale : float or None
+        Model length of a vector of magnitude 1. ``None``: 3 % of the bounding-box diagonal.
+    """
+
+    points: np.ndarray
+    faces: np.ndarray
+    normals: np.ndarray
+    tcoords: np.ndarray
+    normal_map: np.ndarray | None = None
+    height: np.ndarray | None = None
+    glyph_points: np.ndarray | None = None
+    glyph_d1: np.ndarray | None = None
+    glyph_d2: np.ndarray | None = None
+    edited: np.ndarray | None = None
+    glyph_scale: float | None = None
+
+    def __post_init__(self) -> None:
+        self.points = _as(self.points, np.float64, (None, 3), "points")
+        nv = self.points.shape[0]
+        self.faces = _as(self.faces, np.int64, (None, 3), "faces")
+        if self.faces.size and (self.faces.min() < 0 or self.faces.max() >= nv):
+            raise ValueError(f"SkinScene.faces index outside [0, {nv}) (range {self.faces.min()}..{self.faces.max()})")
+        self.normals = _as(self.normals, np.float64, (nv, 3), "normals")
+        self.tcoords = _as(self.tcoords, np.float64, (nv, 2), "tcoords")
+        if self.normal_map is not None:
+            self.normal_map = _as(self.normal_map, np.float32, (None, None, 3), "normal_map")
+        if self.height is not None:
+            self.height = _as(self.height, np.float32, (None, None), "height")
+        if self.glyph_points is not None:
+            self.glyph_points = _as(self.glyph_points, np.float64, (None, 3), "glyph_points")
+            k = self.glyph_points.shape[0]
+            for name in ("glyph_d1", "glyph_d2"):
+                v = getattr(self, name)
+                if v is not None:
+                    setattr(self, name, _as(v, np.float64, (k, 3), name))
+            if self.edited is not None:
+                self.edited = _as(self.edited, np.bool_, (k,), "edited")
+        if self.glyph_scale is not None and not (math.isfinite(self.glyph_scale) and self.glyph_scale > 0):
+            raise ValueError(f"SkinScene.glyph_scale = {self.glyph_scale!r} must be a positive number")
+
+    @property
+    def diagonal(self) -> float:
+        """Length of the bounding-box diagonal of ``points``."""
+        if not len(self.points):
+            return 1.0
+        return float(np.linalg.norm(self.points.max(axis=0) - self.points.min(axis=0))) or 1.0
+
+
+# --- VTK helpers -------------------------------------------------------------------------------
+
+
+def _triangles(points: np.ndarray, faces: np.ndarray) -> vtkPolyData:
+    pd = vtkPolyData()
+    pts = vtkPoints()
+    pts.SetData(numpy_to_vtk(points, deep=True))
+    pd.SetPoints(pts)
+    cells = vtkCellArray()
+    offsets = np.arange(0, 3 * len(faces) + 1, 3, dtype=np.int64)
+    cells.SetData(numpy_to_vtkIdTypeArray(offsets, deep=True), numpy_to_vtkIdTypeArray(faces.ravel(), deep=True))
+    pd.SetPolys(cells)
+    return pd
+
+
+def _float_image(arr: np.ndarray) -> vtkImageData:
+    """A vtkImageData of a (H, W[, C]) float32 image whose row 0 is the top (largest t)."""
+    arr = np.asarray(arr, dtype=np.float32)
+    h, w = arr.shape[:2]
+    c = 1 if arr.ndim == 2 else arr.shape[2]
+    img = vtkImageData()
+    img.SetDimensions(w, h, 1)
+    data = numpy_to_vtk(np.ascontiguousarray(arr[::-1]).reshape(h * w, c), deep=True)
+    data.SetName("texels")
+    img.GetPointData().SetScalars(data)
+    return img
+
+
+def _float_texture(arr: np.ndarray, *, mipmap: bool) -> vtkTexture:
+    tex = vtkTexture()
+    tex.SetColorModeToDirectScalars()  # float texels straight to the shader, no lookup table
+    tex.InterpolateOn()
+    tex.RepeatOn()  # REPEAT in s (and t): seam triangles of cylindrical maps have u > 1
+    tex.EdgeClampOff()
+    tex.SetMipmap(mipmap)
+    tex.SetInputData(_float_image(arr))
+    return tex
+
+
+def _set_texture_image(tex: vtkTexture, arr: np.ndarray) -> None:
+    tex.SetInputData(_float_image(arr))
+    tex.Modified()
+
+
+def _plain_actor(pd: vtkPolyData) -> vtkActor:
+    mapper = vtkPolyDataMapper()
+    mapper.SetInputData(pd)
+    mapper.ScalarVisibilityOff()
+    actor = vtkActor()
+    actor.SetMapper(mapper)
+    return actor
+
+
+def _unit(v: Sequence[float], what: str) -> tuple[float, float, float]:
+    a = np.asarray(v, dtype=np.float64).reshape(-1)
+    n = float(np.linalg.norm(a)) if a.shape == (3,) else 0.0
+    if a.shape != (3,) or not math.isfinite(n) or n < 1e-12:
+        raise ValueError(f"{what} = {v!r} must be a non-zero 3-vector")
+    return tuple(float(x) for x in a / n)  # type: ignore[return-value]
+
+
+# --- The actors of the display modes -----------------------------------------------------------
+
+
+class SkinActors:
+    """The VTK actors of the four display modes for one :class:`SkinScene`.
+
+    Parameters
+    ----------
+    plotter : pyvista.Plotter-like
+        Anything with ``add_actor(actor, reset_camera=..., name=...)``, ``remove_actor(actor)`` and
+        ``renderer`` (a pyvista ``Plotter``, or a pyvistaqt ``QtInteractor``).
+    scene : SkinScene
+    mode, shading, light, only_edited, brdf1, brdf2
+        Initial state; see the ``set_*`` methods.
+    own_light : bool
+        Replace the plotter's lights by one parallel camera light along ``light`` (used by Edit
+        vectors mode and ``overview_shading='vtk'``; the GLSL modes take the light from a uniform).
+        The custom shaders need at least one VTK light in the renderer either way.
+    mipmap : bool
+        Mipmapped (trilinear) sampling of the normal map and height field. Off by default: the
+        thesis samples one texel per point, and the reference tests assume bilinear sampling.
+    overview_shading : 'skin' or 'vtk'
+        Overview mode in the skin shader (the thesis's Blinn with eq. 5.7) or in VTK's own lighting
+        with the same material (ambient 0.3 r, diffuse 0.7 r, specular 0.7 r_specular, power n).
+    """
+
+    def __init__(
+        self,
+        plotter: Any,
+        scene: SkinScene,
+        *,
+        mode: str = "wrinkles",
+        shading: ShadingParams = ShadingParams(),
+        light: Sequence[float] = (0.0, 0.0, 1.0),
+        only_edited: bool = False,
+        brdf1: _sh.LafortuneBRDF | None = None,
+        brdf2: _sh.KelemenSkinBRDF | None = None,
+        own_light: bool = True,
+        mipmap: bool = False,
+        overview_shading: str = "skin",
+    ) -> None:
+        if overview_shading not in ("skin", "vtk"):
+            raise ValueError(f"overview_shading = {overview_shading!r} is not one of skin, vtk")
+        self.plotter = plotter
+        self.scene = scene
+        self._mipmap = bool(mipmap)
+        self.overview_shading = overview_shading
+        self.shading = shading
+        self.brdf1 = _sh.default_lafortune() if brdf1 is None else brdf1
+        self.brdf2 = _sh.KelemenSkinBRDF() if brdf2 is None else brdf2
+        self.light = _unit(light, "light")
+        self.only_edited = bool(only_edited)
+        self.mode = "wrinkles"
+
+        vtkMapper.SetResolveCoincidentTopologyToPolygonOffset()  # vertices and vectors over the mesh
+
+        self._vtk_light: vtkLight | None = None
+        if own_light:
+            plotter.renderer.RemoveAllLights()
+            self._vtk_light = vtkLight()
+            self._vtk_light.SetLightTypeToCameraLight()
+            self._vtk_light.SetPositional(False)
+            self._vtk_light.SetFocalPoint(0.0, 0.0, 0.0)
+            self._vtk_light.SetIntensity(1.0)
+            plotter.renderer.AddLight(self._vtk_light)
+
+        self._build(scene)
+        self.set_light(self.light)
+        self.set_shading(shading)
+        self.set_mode(mode)
+
+    # -- construction -------------------------------------------------------------------------
+
+    def _build(self, scene: SkinScene) -> None:
+        pd = _triangles(scene.points, scene.faces)
+        normals = numpy_to_vtk(scene.normals, deep=True)
+        normals.SetName("Normals")
+        pd.GetPointData().SetNormals(normals)
+        tc = numpy_to_vtk(scene.tcoords.astype(np.float32), deep=True)
+        tc.SetName("TCoords")
+        pd.GetPointData().SetTCoords(tc)
+        self._pd = pd
+
+        nm = scene.normal_map if scene.normal_map is not None else np.zeros((1, 1, 3), np.float32)
+        hf = scene.height if scene.height is not None else np.ones((1, 1), np.float32)
+        self.normal_texture = _float_texture(nm, mipmap=self._mipmap)
+        self.height_texture = _float_texture(hf, mipmap=self._mipmap)
+
+        self.actors: dict[str, vtkActor] = {}
+        for lighting, glsl in _LIGHTING_GLSL.items():
+            a = self._shader_actor(pd, glsl, "wrinkles")
+            a.GetProperty().SetTexture("normalmap", self.normal_texture)
+            self.actors[f"wrinkles_{lighting}"] = a
+        self.actors["overview"] = self._shader_actor(pd, "blinn", "overview")
+        a = self._shader_actor(pd, None, "height")
+        a.GetProperty().SetTexture("heightmap", self.height_texture)
+        self.actors["height"] = a
+
+        a = _plain_actor(pd)
+        a.GetProperty().SetInterpolationToPhong()
+        self.actors["overview_vtk"] = a
+
+        # Edit vectors: flat white mesh (no normals: VTK derives face normals), blue vertices.
+        flat = _triangles(scene.points, scene.faces)
+        a = _plain_actor(flat)
+        p = a.GetProperty()
+        p.SetInterpolationToFlat()
+        p.SetColor(*EDIT_MESH_COLOR)
+        p.SetAmbient(_sh.I_AMBIENT)
+        p.SetDiffuse(_sh.I_LIGHT)
+        p.SetSpecular(0.0)
+        self.actors["edit_mesh"] = a
+        verts = pv.PolyData(scene.points)
+        a = _plain_actor(verts)
+        p = a.GetProperty()
+        p.SetColor(*EDIT_VERTEX_COLOR)
+        p.SetPointSize(4.0)
+        p.LightingOff()
+        self.actors["edit_vertices"] = a
+        self._glyph_pd = {"d1": vtkPolyData(), "d2": vtkPolyData()}
+        for key, color in (("d1", EDIT_D1_COLOR), ("d2", EDIT_D2_COLOR)):
+            a = _plain_actor(self._glyph_pd[key])
+            p = a.GetProperty()
+            p.SetColor(*color)
+            p.SetLineWidth(2.0)
+            p.LightingOff()
+            self.actors[f"edit_{key}"] = a
+        self._update_glyphs()
+
+        for name, actor in self.actors.items():
+            actor.SetVisibility(False)
+            self.plotter.add_actor(actor, reset_camera=False, name=f"skinviz-{name}")
+
+    @staticmethod
+    def _shader_actor(pd: vtkPolyData, model: str | None, body: str) -> vtkActor:
+        a = _plain_actor(pd)
+        a.GetProperty().SetInterpolationToPhong()
+        sp = a.GetShaderProperty()
+        if model is not None:
+            sp.AddFragmentShaderReplacement("//VTK::Light::Dec", True, "//VTK::Light::Dec\n" + load_glsl(model), False)
+        sp.AddFragmentShaderReplacement("//VTK::Light::Impl", True, load_glsl(body), False)
+        # Without this VTK multiplies the colour by the texture a second time.
+        sp.AddFragmentShaderReplacement("//VTK::TCoord::Impl", True, "", False)
+        return a
+
+    def _update_glyphs(self) -> None:
+        s = self.scene
+        for key in ("d1", "d2"):
+            pd = self._glyph_pd[key]
+            vecs = getattr(s, f"glyph_{key}")
+            if s.glyph_points is None or vecs is None:
+                pd.Initialize()
+                pd.Modified()
+                continue
+            keep = np.ones(len(s.glyph_points), bool)
+            if self.only_edited:
+                keep = s.edited.copy() if s.edited is not None else np.zeros(len(s.glyph_points), bool)
+            keep &= np.linalg.norm(vecs, axis=1) > 0
+            p0 = s.glyph_points[keep]
+            scale = s.glyph_scale if s.glyph_scale is not None else 0.03 * s.diagonal
+            p1 = p0 + scale * vecs[keep]
+            k = len(p0)
+            new = pv.PolyData(np.vstack([p0, p1]).reshape(-1, 3)) if k else pv.PolyData()
+            if k:
+                new.lines = np.column_stack([np.full(k, 2), np.arange(k), np.arange(k) + k]).ravel()
+                new.verts = np.empty(0, dtype=np.int64)
+            pd.ShallowCopy(new)
+            pd.Modified()
+
+    # -- state -----------------------------------------------------------------------------------
+
+    def set_mode(self, mode: str) -> None:
+        """Show one display mode: 'overview', 'edit', 'height' or 'wrinkles' (sec. 5.1 (3))."""
+        if mode not in MODES:
+            raise ValueError(f"mode = {mode!r} is not one of {', '.join(MODES)}")
+        self.mode = mode
+        visible: set[str] = set()
+        if mode == "wrinkles":
+            visible = {f"wrinkles_{self.shading.lighting}"}
+        elif mode == "overview":
+            visible = {"overview" if self.overview_shading == "skin" else "overview_vtk"}
+        elif mode == "height":
+            visible = {"height"}
+        else:
+            visible = {"edit_mesh", "edit_vertices", "edit_d1", "edit_d2"}
+        for name, actor in self.actors.items():
+            actor.SetVisibility(name in visible)
+
+    def set_overview_shading(self, overview_shading: str) -> None:
+        """'skin' (the GLSL Blinn with the skin material) or 'vtk' (VTK's lighting)."""
+        if overview_shading not in ("skin", "vtk"):
+            raise ValueError(f"overview_shading = {overview_shading!r} is not one of skin, vtk")
+        self.overview_shading = overview_shading
+        self.set_mode(self.mode)
+
+    def set_shading(self, shading: ShadingParams) -> None:
+        """Lighting model and skin material (:class:`~skinviz.params.ShadingParams`)."""
+        self.shading = shading
+        r = tuple(float(x) for x in _sh.skin_diffuse_color(shading.melanin, shading.blood))
+        blinn = {
+            "skinAmbient": r,
+            "skinDiffuse": r,
+            "skinSpecular": float(shading.specular),
+            "skinShininess": float(shading.shininess),
+        }
+        for name in ("wrinkles_blinn", "overview"):
+            self._set_uniforms(self.actors[name], blinn)
+        self._set_brdf_uniforms()
+        p = self.actors["overview_vtk"].GetProperty()
+        p.SetColor(*r)
+        p.SetAmbientColor(*r)
+        p.SetDiffuseColor(*r)
+        p.SetAmbient(_sh.I_AMBIENT)
+        p.SetDiffuse(_sh.I_LIGHT)
+        p.SetSpecularColor(1.0, 1.0, 1.0)
+        p.SetSpecular(_sh.I_LIGHT * float(shading.specular))
+        p.SetSpecularPower(float(shading.shininess))
+        self.set_mode(self.mode)
+
+    def set_brdf(
+        self, brdf1: _sh.LafortuneBRDF | str | os.PathLike[str] | None = None, brdf2: _sh.KelemenSkinBRDF | None = None
+    ) -> None:
+        """Replace the BRDF1 coefficients (a :class:`LafortuneBRDF` or a path to its JSON file) and/or
+        the BRDF2 parameters."""
+        if brdf1 is not None:
+            self.brdf1 = brdf1 if isinstance(brdf1, _sh.LafortuneBRDF) else _sh.load_lafortune(brdf1)
+        if brdf2 is not None:
+            self.brdf2 = brdf2
+        self._set_brdf_uniforms()
+
+    def _set_brdf_uniforms(self) -> None:
+        b = self.brdf1
+        d = tuple(float(x) for x in b.diffuse_albedo)
+
+        def padded(a: np.ndarray) -> list[float]:
+            out = np.zeros((_sh.MAX_LOBES, 3), np.float64)
+            out[: b.lobe_count] = a
+            return [float(x) for x in out.ravel()]
+
+        self._set_uniforms(
+            self.actors["wrinkles_brdf1"],
+            {
+                "skinAmbient": d,
+                "skinDiffuse": d,
+                "skinLightScale": float(_sh.LIGHT_SCALE),
+                "lafLobes": int(b.lobe_count),
+                "lafCxy": padded(b.cxy),
+                "lafCz": padded(b.cz),
+                "lafN": padded(b.n),
+            },
+        )
+        k = self.brdf2
+        a = tuple(float(x) for x in k.albedo)
+        self._set_uniforms(
+            self.actors["wrinkles_brdf2"],
+            {
+                "skinAmbient": a,
+                "skinDiffuse": a,
+                "ksF0": float(k.f0),
+                "ksRoughness": float(k.roughness),
+                "ksRhoS": float(k.rho_s),
+            },
+        )
+
+    def set_light(self, light: Sequence[float]) -> None:
+        """Direction towards the parallel light, in view space ((0, 0, 1): from the viewer)."""
+        self.light = _unit(light, "light")
+        for name in ("wrinkles_blinn", "wrinkles_brdf1", "wrinkles_brdf2", "overview"):
+            self._set_uniforms(self.actors[name], {"skinLightDir": self.light})
+        if self._vtk_light is not None:
+            self._vtk_light.SetPosition(*self.light)
+
+    def set_only_edited(self, only_edited: bool) -> None:
+        """Edit vectors mode: show only the edited direction vectors (sec. 5.1 (4))."""
+        self.only_edited = bool(only_edited)
+        self._update_glyphs()
+
+    def set_normal_map(self, normal_map: np.ndarray | None) -> None:
+        """New normal map ((H, W, 3) float32, object space, row 0 at the top); same actors."""
+        self.scene.normal_map = None if normal_map is None else _as(normal_map, np.float32, (None, None, 3), "normal_map")
+        nm = self.scene.normal_map if self.scene.normal_map is not None else np.zeros((1, 1, 3), np.float32)
+        _set_texture_image(self.normal_texture, nm)
+
+    def set_height(self, height: np.ndarray | None) -> None:
+        """New height field ((H, W) float32 in [0, 1], row 0 at the top)."""
+        self.scene.height = None if height is None else _as(height, np.float32, (None, None), "height")
+        hf = self.scene.height if self.scene.height is not None else np.ones((1, 1), np.float32)
+        _set_texture_image(self.height_texture, hf)
+
+    def set_glyphs(
+        self,
+        points: np.ndarray | None,
+        d1: np.ndarray | None,
+        d2: np.ndarray | None,
+        edited: np.ndarray | None = None,
+        scale: float | None = None,
+    ) -> None:
+        """New direction vectors for Edit vectors mode (see :class:`SkinScene`)."""
+        s = self.scene
+        new = SkinScene(
+            points=s.points[:0], faces=s.faces[:0], normals=s.normals[:0], tcoords=s.tcoords[:0],
+            glyph_points=points, glyph_d1=d1, glyph_d2=d2, edited=edited,
+            glyph_scale=scale if scale is not None else s.glyph_scale,
+        )
+        s.glyph_points, s.glyph_d1, s.glyph_d2, s.edited = new.glyph_points, new.glyph_d1, new.glyph_d2, new.edited
+        s.glyph_scale = new.glyph_scale
+        self._update_glyphs()
+
+    def remove(self) -> None:
+        """Take the actors (and the light, if owned) out of the plotter."""
+        for actor in self.actors.values():
+            self.plotter.remove_actor(actor, reset_camera=False, render=False)
+        if self._vtk_light is not None:
+            self.plotter.renderer.RemoveLight(self._vtk_light)
+            self._vtk_light = None
+
+    @staticmethod
+    def _set_uniforms(actor: vtkActor, values: dict[str, Any]) -> None:
+        u = actor.GetShaderProperty().GetFragmentCustomUniforms()
+        values = {"skinIAmbient": _sh.I_AMBIENT, "skinILight": _sh.I_LIGHT, **values}
+        for name, v in values.items():
+            if isinstance(v, (bool, int)):
+                u.SetUniformi(name, int(v))
+            elif isinstance(v, float):
+                u.SetUniformf(name, v)
+            elif isinstance(v, tuple) and len(v) == 3:
+                u.SetUniform3f(name, v)
+            else:
+                u.SetUniform1fv(name, len(v), list(v))
+
+
+# --- The off-screen renderer ---------------------------------------------------------------------
+
+
+class SkinRenderer:
+    """One off-screen render window showing a :class:`SkinScene` (reuse it for many frames).
+
+    Parameters
+    ----------
+    scene : SkinScene
+    size : (width, height)
+        Image size in pixels.
+    background : RGB in [0, 1]
+    plotter : pyvista.Plotter, optional
+        Draw into this plotter instead of a new off-screen one (it is then not closed by
+        :meth:`close`).
+    **actor_options
+        Passed to :class:`SkinActors` (mode, shading, light, only_edited, brdf1, brdf2, mipmap,
+        overview_shading).
+
+    Examples
+    --------
+    >>> with SkinRenderer(scene, size=(1024, 768)) as r:       # doctest: +SKIP
+    ...     r.set_view(azimuth=30, elevation=10)
+    ...     img = r.render()                                    # (768, 1024, 3) uint8
+    """
+
+    def __init__(
+        self,
+        scene: SkinScene,
+        *,
+        size: tuple[int, int] = (1024, 768),
+        background: Sequence[float] = (0.0, 0.0, 0.0),
+        plotter: Any = None,
+        **actor_options: Any,
+    ) -> None:
+        w, h = (int(size[0]), int(size[1]))
+        if w < 1 or h < 1:
+            raise ValueError(f"size = {size!r} must be two positive integers (width, height)")
+        self._own_plotter = plotter is None
+        if plotter is None:
+            plotter = pv.Plotter(off_screen=True, window_size=[w, h], lighting="none")
+        self.plotter = plotter
+        self.render_window = plotter.render_window
+        self.render_window.SetMultiSamples(0)  # no MSAA: exact, deterministic pixels
+        self.renderer = plotter.renderer
+        self.renderer.SetBackground(*background)
+        self.renderer.SetUseFXAA(False)
+        self.actors = SkinActors(plotter, scene, **actor_options)
+        self.scene = scene
+        self._view = (0.0, 0.0)
+        self._parallel = True
+        self._zoom = 1.0
+        self.set_view()
+
+    # delegate the state setters
+    def set_mode(self, mode: str) -> None:
+        self.actors.set_mode(mode)
+
+    def set_shading(self, shading: ShadingParams) -> None:
+        self.actors.set_shading(shading)
+
+    def set_light(self, light: Sequence[float]) -> None:
+        self.actors.set_light(light)
+
+    def set_only_edited(self, only_edited: bool) -> None:
+        self.actors.set_only_edited(only_edited)
+
+    def set_normal_map(self, normal_map: np.ndarray | None) -> None:
+        self.actors.set_normal_map(normal_map)
+
+    def set_height(self, height: np.ndarray | None) -> None:
+        self.actors.set_height(height)
+
+    def set_brdf(self, brdf1: Any = None, brdf2: Any = None) -> None:
+        self.actors.set_brdf(brdf1, brdf2)
+
+    @property
+    def size(self) -> tuple[int, int]:
+        w, h = self.render_window.GetSize()
+        return int(w), int(h)
+
+    def set_size(self, size: tuple[int, int]) -> None:
+        self.render_window.SetSize(int(size[0]), int(size[1]))
+        self.set_view(self._view, parallel=self._parallel, zoom=self._zoom)
+
+    def set_view(
+        self, view: tuple[float, float] = (0.0, 0.0), *, parallel: bool = True, zoom: float = 1.0
+    ) -> None:
+        """Place the camera: ``view = (azimuth, elevation)`` in degrees about the scene's centre.
+
+        ``(0, 0)`` looks along ``-z`` with ``+y`` up (the thesis's view direction ``(0, 0, 1)``).
+        Azimuth turns the eye about ``+y`` towards ``+x``, elevation raises it towards ``+y``. The
+        camera frames the mesh's projected extent with a 5 % margin, divided by ``zoom``.
+        ``parallel``: orthographic projection (the thesis's) or a 30-degree perspective.
+        """
+        az, el = (math.radians(float(view[0])), math.radians(float(view[1])))
+        self._view, self._parallel, self._zoom = (float(view[0]), float(view[1])), bool(parallel), float(zoom)
+        d = np.array([math.cos(el) * math.sin(az), math.sin(el), math.cos(el) * math.cos(az)])
+        up = np.array([-math.sin(el) * math.sin(az), math.cos(el), -math.sin(el) * math.cos(az)])
+        right = np.cross(up, d)
+        pts = self.scene.points
+        lo, hi = pts.min(axis=0), pts.max(axis=0)
+        c = 0.5 * (lo + hi)
+        rel = pts - c
+        x, y, z = rel @ right, rel @ up, rel @ d
+        w, h = self.size
+        aspect = w / h
+        half = max(0.5 * (y.max() - y.min()), 0.5 * (x.max() - x.min()) / aspect, 1e-9) * 1.05 / self._zoom
+        centre = c + right * 0.5 * (x.max() + x.min()) + up * 0.5 * (y.max() + y.min())
+        depth = float(z.max() - z.min()) + 1e-9
+        cam = self.renderer.GetActiveCamera()
+        cam.SetParallelProjection(self._parallel)
+        cam.SetViewAngle(30.0)
+        if self._parallel:
+            dist = float(z.max()) + depth + half
+        else:
+            dist = half / math.tan(math.radians(15.0)) + float(z.max())
+        cam.SetFocalPoint(*centre)
+        cam.SetPosition(*(centre + dist * d))
+        cam.SetViewUp(*up)
+        cam.SetParallelScale(half)
+        self.renderer.ResetCameraClippingRange()
+
+    def render(self) -> np.ndarray:
+        """Draw one frame and return it, ``(H, W, 3) uint8``, row 0 at the top.
+
+        Raises
+        ------
+        ShaderError
+            VTK reported an error (a GLSL compile error, for one) instead of drawing.
+        """
+        self._draw()
+        grab = vtkWindowToImageFilter()
+        grab.SetInput(self.render_window)
+        grab.SetInputBufferTypeToRGB()
+        grab.ReadFrontBufferOff()
+        grab.ShouldRerenderOff()
+        grab.Update()
+        out = grab.GetOutput()
+        w, h, _ = out.GetDimensions()
+        img = vtk_to_numpy(out.GetPointData().GetScalars()).reshape(h, w, -1)[::-1, :, :3]
+        return np.ascontiguousarray(img, dtype=np.uint8)
+
+    def _draw(self) -> None:
+        self.renderer.ResetCameraClippingRange()
+        with pv.VtkErrorCatcher(raise_errors=False, send_to_logging=False) as catcher:
+            self.render_window.Render()
+        errors = [str(e) for e in catcher.error_events]
+        if errors:
+            raise ShaderError("VTK failed to render:\n" + "\n".join(errors))
+
+    def draw(self) -> None:
+        """Draw one frame and wait for it to finish, without reading it back (benchmarks)."""
+        self._draw()
+        self.render_window.WaitForCompletion()
+
+    def screenshot(self, path: str | os.PathLike[str]) -> np.ndarray:
+        """Render, write the image to ``path`` (format from the extension, via OpenImageIO or VTK's
+        PNG writer), and return it."""
+        img = self.render()
+        _write_image(path, img)
+        return img
+
+    def close(self) -> None:
+        """Release the window (only one this renderer opened)."""
+        if self._own_plotter and self.plotter is not None:
+            self.plotter.close()
+            self.plotter = None
+
+    def __enter__(self) -> "SkinRenderer":
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        self.close()
+
+
+def _write_image(path: str | os.PathLike[str], img: np.ndarray) -> None:
+    path = os.fspath(path)
+    try:
+        import OpenImageIO as oiio
+    except ImportError:  # pragma: no cover - OpenImageIO is a dependency
+        oiio = None
+    if oiio is not None:
+        h, w, c = img.shape
+        out = oiio.ImageOutput.create(path)
+        if out is None:
+            raise OSError(f"cannot write {path}: {oiio.geterror()}")
+        try:
+            if not out.open(path, oiio.ImageSpec(w, h, c, oiio.UINT8)) or not out.write_image(img):
+                raise OSError(f"cannot write {path}: {out.geterror()}")
+        finally:
+            out.close()
+        return
+    pv.wrap(img).save(path)  # pragma: no cover
+
+
+# --- One-call wrappers -------------------------------------------------------------------------------
+
+
+def render_image(
+    scene: SkinScene,
+    *,
+    mode: str = "wrinkles",
+    shading: ShadingParams = ShadingParams(),
+    size: tuple[int, int] = (1024, 768),
+    light: Sequence[float] = (0.0, 0.0, 1.0),
+    view: tuple[float, float] = (0.0, 0.0),
+    parallel: bool = True,
+    only_edited: bool = False,
+    zoom: float = 1.0,
+    background: Sequence[float] = (0.0, 0.0, 0.0),
+    brdf1: _sh.LafortuneBRDF | str | os.PathLike[str] | None = None,
+    brdf2: _sh.KelemenSkinBRDF | None = None,
+) -> np.ndarray:
+    """Render ``scene`` off-screen once and return the image, ``(H, W, 3) uint8`` (row 0 at the top).
+
+    ``view`` is ``(azimuth, elevation)`` in degrees, ``light`` the direction towards the parallel
+    light in view space; ``brdf1`` may be a Lafortune JSON file. For many frames keep a
+    :class:`SkinRenderer` instead (the first frame of a window costs about half a second).
+    """
+    if brdf1 is not None and not isinstance(brdf1, _sh.LafortuneBRDF):
+        brdf1 = _sh.load_lafortune(brdf1)
+    with SkinRenderer(
+        scene, size=size, background=background, mode=mode, shading=shading, light=light,
+        only_edited=only_edited, brdf1=brdf1, brdf2=brdf2,
+    ) as r:
+        r.set_view(view, parallel=parallel, zoom=zoom)
+        return r.render()
+
+
+def save_screenshot(path: str | os.PathLike[str], scene: SkinScene, **options: Any) -> np.ndarray:
+    """:func:`render_image` and write the image to ``path`` (PNG, TIFF, EXR, ... by extension)."""
+    img = render_image(scene, **options)
+    _write_image(path, img)
+    return img
