@@ -65,17 +65,20 @@ def bench_geometry(quick: bool = False) -> list[Row]:
     cons = list(preset.constraints)
     rows = []
 
-    idw = FieldInterpolator(hand, InterpolationParams(method="inverse_distance"))
-    ours = median_ms(lambda: idw.solve(cons), rep)
     from scipy.interpolate import RBFInterpolator
 
     idx = [c.vertex for c in cons]
     vals = np.array([list(c.d1) + list(c.d2) for c in cons])
     peer = median_ms(lambda: RBFInterpolator(hand.V[idx], vals, kernel="linear")(hand.V), rep)
-    rows.append(Row(f"inverse-distance fields, hand ({hand.n_vertices} v, {len(cons)} edits)", ours, 2.0,
-                    "scipy RBFInterpolator", peer))
+    idw = FieldInterpolator(hand, InterpolationParams(method="inverse_distance"))
+    ours = median_ms(lambda: idw.solve(cons), rep)  # distances cached: what a vector edit costs
+    rows.append(Row(f"inverse-distance fields per vector edit, hand ({hand.n_vertices} v, {len(cons)} edits)",
+                    ours, 2.0, "scipy RBFInterpolator (linear)", peer))
+    cold = median_ms(lambda: FieldInterpolator(hand).solve(cons), rep)
+    rows.append(Row("inverse-distance fields from scratch (all distances), hand", cold, None,
+                    "scipy RBFInterpolator (linear)", peer))
 
-    def geodesic_rows(mesh, label, target, rep):
+    def geodesic_rows(mesh, label, target, rep, exact_peer=True):
         gi = FieldInterpolator(mesh, InterpolationParams(method="geodesic_heat"))
         gi.solve(cons)  # distances from the edited vertices, as after the user's first edits
         k = [0]
@@ -97,19 +100,27 @@ def bench_geometry(quick: bool = False) -> list[Row]:
             gi.solve(cons + [constraint_from_tangent(mesh, v, (0, 0.5, 0), (0.5, 0, 0))])
 
         ours_new = median_ms(new_vertex, max(3, rep // 3))
-        src = np.array([cons[0].vertex], dtype=np.int64)
-        vt = np.arange(mesh.n_vertices, dtype=np.int64)
-        e = np.zeros(0, dtype=np.int64)
-        peer = median_ms(lambda: igl.exact_geodesic(mesh.V, mesh.F, src, e, vt, e), 1 if mesh.n_vertices > 20000 else 3, 0)
+        if exact_peer:
+            src = np.array([cons[0].vertex], dtype=np.int64)
+            vt = np.arange(mesh.n_vertices, dtype=np.int64)
+            e = np.zeros(0, dtype=np.int64)
+            peer_name, peer = "igl.exact_geodesic, 1 source", median_ms(
+                lambda: igl.exact_geodesic(mesh.V, mesh.F, src, e, vt, e), 3, 0)
+        else:  # exact geodesics take minutes here: the peer is the heat method without the split
+            def heat_from_scratch():
+                d = igl.HeatGeodesicsData()
+                igl.heat_geodesics_precompute(mesh.V, mesh.F, mesh.mean_edge_length() ** 2, d)
+                igl.heat_geodesics_solve(d, np.array([cons[0].vertex], dtype=np.int64))
+
+            peer_name, peer = "heat geodesics without precompute, 1 source", median_ms(heat_from_scratch, 1, 0)
         rows.append(Row(f"geodesic fields per vector edit, {label} ({mesh.n_vertices} v)", ours, target,
-                        "igl.exact_geodesic, 1 source", peer))
-        rows.append(Row(f"geodesic fields, newly edited vertex, {label}", ours_new, None,
-                        "igl.exact_geodesic, 1 source", peer))
+                        peer_name, peer))
+        rows.append(Row(f"geodesic fields, newly edited vertex, {label}", ours_new, None, peer_name, peer))
 
     geodesic_rows(hand, "hand", 20.0, rep)
     V2, F2 = igl.upsample(hand.V, hand.F, 2)
     big = make_mesh(V2, F2, name="hand x16")
-    geodesic_rows(big, "upsampled hand", 200.0, max(3, rep // 3))
+    geodesic_rows(big, "upsampled hand", 200.0, max(3, rep // 3), exact_peer=False)
 
     f = idw.solve(cons)
     ours = median_ms(lambda: project_mesh(hand, f, preset.projection), rep)
@@ -137,8 +148,11 @@ def _vtk_plane_map_ms(mesh, rep):
     poly = _polydata(mesh)
     f = vtkTextureMapToPlane()
     f.SetInputData(poly)
-    f.SetNormal(0, 0, 1)
+    lo, hi = mesh.V.min(axis=0), mesh.V.max(axis=0)
     f.AutomaticPlaneGenerationOff()
+    f.SetOrigin(lo[0], lo[1], 0.0)
+    f.SetPoint1(hi[0], lo[1], 0.0)
+    f.SetPoint2(lo[0], hi[1], 0.0)
 
     def run():
         f.Modified()

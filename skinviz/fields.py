@@ -153,25 +153,32 @@ class FieldInterpolator:
 
     # -- distances ----------------------------------------------------------------------------
     def distances(self, vertices: Sequence[int]) -> np.ndarray:
-        """(nV, k) distance from every vertex to each of ``vertices`` (per the method)."""
+        """(nV, k) distance from every vertex to each of ``vertices`` (per the method).
+
+        Columns are cached per vertex: an edit of a vector or weight needs no new distances.
+        """
         V = self.mesh.V
-        vs = np.asarray(vertices, dtype=np.int64)
-        if self.params.method == "inverse_distance":
+        vs = [int(v) for v in vertices]
+        missing = [v for v in dict.fromkeys(vs) if v not in self._dist]
+        if missing and self.params.method == "inverse_distance":
             # |a - b|^2 = |a|^2 + |b|^2 - 2 a.b through one BLAS product, on centred coordinates
             if self._centred is None:
                 self._centred = V - V.mean(axis=0)
                 self._sqnorm = np.einsum("ij,ij->i", self._centred, self._centred)
-            C = self._centred
-            d2 = self._sqnorm[:, None] + self._sqnorm[vs][None, :] - 2.0 * (C @ C[vs].T)
+            C, sq = self._centred, self._sqnorm
+            mi = np.array(missing, dtype=np.int64)
+            d2 = sq[:, None] + sq[mi][None, :] - 2.0 * (C @ C[mi].T)
             np.maximum(d2, 0.0, out=d2)
-            d2[vs, np.arange(vs.size)] = 0.0
-            return np.sqrt(d2, out=d2)
-        cols = []
-        for v in vs.tolist():
-            if v not in self._dist:
+            d2[mi, np.arange(mi.size)] = 0.0
+            d = np.sqrt(d2, out=d2)
+            for j, v in enumerate(missing):
+                self._dist[v] = d[:, j]
+        else:
+            for v in missing:
                 self._dist[v] = self._geodesic_from(v)
-            cols.append(self._dist[v])
-        return np.stack(cols, axis=1) if cols else np.zeros((V.shape[0], 0))
+        if len(self._dist) > 4096:  # bound the cache on long sessions: keep the vertices in use
+            self._dist = {v: self._dist[v] for v in vs}
+        return np.stack([self._dist[v] for v in vs], axis=1) if vs else np.zeros((V.shape[0], 0))
 
     def _geodesic_from(self, v: int) -> np.ndarray:
         import igl

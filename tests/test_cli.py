@@ -1,0 +1,59 @@
+import json
+import subprocess
+import sys
+
+from skinviz.cli import apply_settings, main
+from skinviz.project import load_preset
+
+
+def run(*args):
+    return subprocess.run([sys.executable, "-m", "skinviz", *args], capture_output=True, text=True, timeout=300)
+
+
+def test_help_lists_the_subcommands():
+    r = run("--help")
+    assert r.returncode == 0
+    for cmd in ("info", "fields", "params", "bench"):
+        assert cmd in r.stdout
+
+
+def test_info_reports_the_mesh_and_fields(capsys):
+    assert main(["info", "hand", "--json"]) == 0
+    info = json.loads(capsys.readouterr().out)
+    assert info["vertices"] == 6609 and info["triangles"] == 13131 and info["edited_vertices"] == 21
+    assert info["texel_grid"] == [512, 512] and info["projection"] == "planar"
+    assert 0.7 <= info["field_1_magnitude"]["min"] <= info["field_1_magnitude"]["max"] <= 1.3
+
+
+def test_fields_picture_has_red_and_green_vectors(tmp_path):
+    import OpenImageIO as oiio
+
+    out = tmp_path / "f.png"
+    assert main(["fields", "arm", "-o", str(out), "--resolution", "256"]) == 0
+    img = oiio.ImageBuf(str(out)).get_pixels(oiio.FLOAT)[..., :3]
+    assert max(img.shape[:2]) == 256
+    red = (img[..., 0] > 0.7) & (img[..., 1] < 0.3) & (img[..., 2] < 0.3)
+    green = (img[..., 1] > 0.5) & (img[..., 0] < 0.3) & (img[..., 2] < 0.3)
+    white = img.min(axis=2) > 0.95
+    assert red.sum() > 100 and green.sum() > 100 and white.sum() > 1000
+
+
+def test_set_overrides_and_errors():
+    p = apply_settings(load_preset("hand"), ["scale=1.5", "projection.resolution=1024", "method=harmonic",
+                                             "axis=0,1,0"])
+    assert p.furrows.scale == 1.5 and p.projection.resolution == 1024
+    assert p.interpolation.method == "harmonic" and p.projection.axis == (0.0, 1.0, 0.0)
+    r = run("info", "hand", "--set", "scale=7")
+    assert r.returncode == 2 and "FurrowParams.scale = 7 is out of range [0.5, 2.0]" in r.stderr
+    r = run("info", "hand", "--set", "bogus=1")
+    assert r.returncode == 2 and "no parameter named 'bogus'" in r.stderr
+    r = run("fields", "no-such-part", "-o", "x.png")
+    assert r.returncode == 2 and "neither a bundled part" in r.stderr
+    assert "Traceback" not in r.stderr
+
+
+def test_bad_mesh_file_is_a_clean_error(tmp_path):
+    bad = tmp_path / "bad.obj"
+    bad.write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 4\n")
+    r = run("info", str(bad))
+    assert r.returncode == 2 and "indexes past the 3 vertices" in r.stderr and "Traceback" not in r.stderr

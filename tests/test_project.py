@@ -1,0 +1,128 @@
+import json
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+
+import pytest
+
+from skinviz.fields import Constraint
+from skinviz.params import FurrowParams, InterpolationParams, ProjectionParams, ShadingParams
+from skinviz.project import (Project, ProjectError, dumps_project, load_preset, load_project, open_target,
+                             save_project)
+
+
+def sample_project():
+    return Project(
+        part="arm",
+        projection=ProjectionParams(kind="cylindrical", axis=(0.0, 1.0, 0.0), resolution=1024, margin=3),
+        interpolation=InterpolationParams(method="geodesic_heat", power=1.5),
+        furrows=FurrowParams(scale=0.8, noise=0.1, bump=0.7, seed=12345),
+        shading=ShadingParams(lighting="brdf1", melanin=0.1, blood=0.3, specular=0.25, shininess=64.5),
+        constraints=(Constraint(vertex=5, d1=(0.1, 0.2, 1 / 3), d2=(0.7, -0.1, 1e-17), weight=2.5),
+                     Constraint(vertex=1000, d1=(0.0, 0.0, 0.0), d2=(1.0, 0.0, 0.0), weight=0.0)),
+    )
+
+
+def test_round_trip_is_exact(tmp_path):
+    p = sample_project()
+    path = save_project(p, tmp_path / "a.json")
+    q = load_project(path)
+    assert q == p
+    assert q.constraints[0].d1[2] == 1 / 3  # bit-exact floats
+    assert dumps_project(q) == path.read_text()  # and the text re-saves identically
+
+
+def test_mesh_path_relative_to_the_project(tmp_path):
+    import shutil
+
+    from skinviz.mesh import part_path
+
+    (tmp_path / "meshes").mkdir()
+    shutil.copy(part_path("arm"), tmp_path / "meshes" / "mine.ply")
+    p = Project(part=None, mesh_path="meshes/mine.ply")
+    save_project(p, tmp_path / "p.json")
+    q = load_project(tmp_path / "p.json")
+    assert q.load_mesh().n_vertices == 2938
+
+
+def test_presets_have_the_thesis_counts_of_edited_vertices():
+    for name, n, kind in (("hand", 21, "planar"), ("foot", 29, "planar"), ("arm", 9, "cylindrical")):
+        p = load_preset(name)
+        assert len(p.constraints) == n and p.projection.kind == kind and p.part == name
+        m = p.load_mesh()
+        assert max(c.vertex for c in p.constraints) < m.n_vertices
+    assert load_preset("foot").projection.axis == (0.0, 1.0, 0.0)
+
+
+@pytest.mark.parametrize("text,match", [
+    ('{"format": "skinviz-project", "version": 1, "mesh": {"part": "hand"}', "corrupt project file, not valid JSON"),
+    ("", "corrupt"),
+    ("[1, 2]", "not a JSON object"),
+    ('{"format": "other", "version": 1}', "not a skinviz project"),
+    ('{"format": "skinviz-project", "version": 7, "mesh": {"part": "hand"}}', "newer skinviz.*version 7.*Upgrade"),
+    ('{"format": "skinviz-project", "version": "1"}', "no valid version"),
+    ('{"format": "skinviz-project", "version": 1, "mesh": {"part": "elbow"}}', "unknown body part 'elbow'"),
+    ('{"format": "skinviz-project", "version": 1, "mesh": {"part": "hand"}, "furrows": {"scael": 1}}',
+     "unknown furrows parameters scael"),
+    ('{"format": "skinviz-project", "version": 1, "mesh": {"part": "hand"}, "furrows": {"scale": 9}}',
+     r"FurrowParams.scale = 9 is out of range"),
+    ('{"format": "skinviz-project", "version": 1, "mesh": {"part": "hand"}, "constraints": [{"vertex": 1}]}',
+     "constraint 0 must have"),
+    ('{"format": "skinviz-project", "version": 1, "mesh": {"part": "hand"}, "extra": 1}', "unknown sections extra"),
+])
+def test_bad_project_files_say_what_is_wrong(tmp_path, text, match):
+    p = tmp_path / "bad.json"
+    p.write_text(text)
+    with pytest.raises(ProjectError, match=match):
+        load_project(p)
+
+
+def test_missing_file_and_targets(tmp_path):
+    with pytest.raises(ProjectError, match="no such project file"):
+        load_project(tmp_path / "nope.json")
+    assert open_target("hand").constraints  # the preset
+    assert open_target("leg").constraints == ()
+    with pytest.raises(ProjectError, match="neither a bundled part"):
+        open_target("elbow")
+
+
+def test_save_keeps_the_file_mode_and_leaves_no_temporaries(tmp_path):
+    path = tmp_path / "p.json"
+    save_project(sample_project(), path)
+    os.chmod(path, 0o640)
+    save_project(sample_project().replace(part="hand", projection=ProjectionParams()), path)
+    assert (os.stat(path).st_mode & 0o777) == 0o640
+    assert sorted(x.name for x in tmp_path.iterdir()) == ["p.json"]
+
+
+def test_a_process_killed_while_saving_never_corrupts_the_previous_file(tmp_path):
+    """A child saves big projects in a loop; we SIGKILL it at random moments and check the file."""
+    path = tmp_path / "p.json"
+    script = textwrap.dedent(f"""
+        import sys
+        from skinviz.fields import Constraint
+        from skinviz.project import Project, save_project
+        i = 0
+        while True:
+            cons = tuple(Constraint(vertex=v, d1=(0.5, 0.0, i % 7 / 10), d2=(0.0, 0.5, 0.0)) for v in range(3000))
+            save_project(Project(part="hand", constraints=cons), {str(path)!r})
+            i += 1
+            print(i, flush=True)
+    """)
+    kills = 0
+    rng = __import__("random").Random(7)
+    for _ in range(6):
+        proc = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE, text=True)
+        proc.stdout.readline()  # at least one complete save
+        time.sleep(rng.uniform(0.0, 0.3))
+        proc.send_signal(signal.SIGKILL)
+        proc.wait()
+        proc.stdout.close()
+        kills += 1
+        p = load_project(path)  # never torn: always a complete, valid document
+        assert len(p.constraints) == 3000
+        json.loads(path.read_text())
+    assert kills == 6
