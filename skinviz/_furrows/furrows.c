@@ -1,2 +1,1040 @@
+/* skinviz furrow rasterizer: the C core. It knows nothing of Python (see furrows.h).
+ *
+ * Point location: every valid face gets its barycentric map (relative to its first vertex) and
+ * bounding box; a uniform grid of cells (about one face per cell) lists, per cell, the faces whose
+ * box meets it in DESCENDING index order, so the first face found to contain a point is the
+ * painter's-order winner. The face-id image rasterizes faces in ascending order with the very same
+ * containment predicate, so both agree exactly at pixel centres.
+ *
+ * Furrows (sec. 3.3): per segment, the direction is interpolated barycentrically at P, rotated by a
+ * random angle of size f_angle, and followed for f_length. The segment is walked cell by cell
+ * (Amanatides-Woo, every pixel the segment passes through): the first pixel whose centre line
+ * belongs to another furrow of this field ends it (Q = middle of the segment's span inside that
+ * pixel); the first point outside every triangle (or the image) ends it at the border (Q found by
+ * bisection to 1/1024 of the step). Then B is set on the pixel centres within f_density/2 of PQ
+ * and on the centre-line pixels, the centre-line pixels get the furrow's id, and PQ is drawn as a
+ * capsule of width f_width and depth f_depth, box-filtered across its width (anti-aliased), into
+ * the pixels inside the mesh, by taking the minimum.
+ */
 #include "furrows.h"
+
+#include <float.h>
+#include <math.h>
+#include <stdlib.h>
+#include <string.h>
+
 int skv_abi_version(void) { return SKV_ABI_VERSION; }
+
+#define BARY_EPS 1e-9
+/* floor/ceil without a libm call (baseline x86-64 has no SSE4.1 round instruction). */
+static inline double ffloor(double x) {
+    if (!(fabs(x) < 4e18)) return floor(x);
+    double t = (double)(int64_t)x;
+    return t > x ? t - 1.0 : t;
+}
+static inline double fceil(double x) {
+    if (!(fabs(x) < 4e18)) return ceil(x);
+    double t = (double)(int64_t)x;
+    return t < x ? t + 1.0 : t;
+}
+#define MIN2(a, b) ((a) < (b) ? (a) : (b))
+#define MAX2(a, b) ((a) > (b) ? (a) : (b))
+
+static inline int64_t wrap_i(int64_t x, int64_t W) {
+    int64_t m = x % W;
+    return m < 0 ? m + W : m;
+}
+#define COORD_MAX 1e9
+#define MAX_GRID_ENTRIES ((int64_t)1 << 26)
+
+/* ------------------------------------------------------------------ random numbers ---- */
+
+static inline uint64_t mix64(uint64_t z) {
+    z = (z ^ (z >> 30)) * UINT64_C(0xBF58476D1CE4E5B9);
+    z = (z ^ (z >> 27)) * UINT64_C(0x94D049BB133111EB);
+    return z ^ (z >> 31);
+}
+
+/* splitmix64 stream */
+static inline uint64_t rng_next(uint64_t *state) {
+    *state += UINT64_C(0x9E3779B97F4A7C15);
+    return mix64(*state);
+}
+
+static inline double rng_uniform(uint64_t *state) { /* [0, 1) */
+    return (double)(rng_next(state) >> 11) * (1.0 / 9007199254740992.0);
+}
+
+/* Bijection of [0, n) (Feistel network on 2h bits, cycle walking). */
+typedef struct { uint64_t n, mask; int h; uint64_t key[4]; } perm_t;
+
+static void perm_init(perm_t *p, uint64_t n, uint64_t seed) {
+    int bits = 1;
+    while (bits < 62 && (UINT64_C(1) << bits) < n) bits++;
+    p->h = (bits + 1) / 2;
+    p->mask = (UINT64_C(1) << p->h) - 1;
+    p->n = n;
+    uint64_t st = seed ^ UINT64_C(0x5851F42D4C957F2D);
+    for (int r = 0; r < 4; r++) p->key[r] = rng_next(&st);
+}
+
+static uint64_t perm_apply(const perm_t *p, uint64_t i) {
+    uint64_t x = i;
+    do {
+        uint64_t l = x >> p->h, r = x & p->mask;
+        for (int k = 0; k < 4; k++) {
+            uint64_t nl = r;
+            r = l ^ (mix64(r ^ p->key[k]) & p->mask);
+            l = nl;
+        }
+        x = (l << p->h) | r;
+    } while (x >= p->n);
+    return x;
+}
+
+/* ------------------------------------------------------------------ point location ---- */
+
+typedef struct {
+    double as, at;          /* first vertex */
+    double e0, e1, e2, e3;  /* (b1, b2) = E (s - as, t - at) */
+    double smin, smax, tmin, tmax;
+    int valid;
+} face_geom;
+
+/* A grid entry: the face and its box rounded outwards to float (a cheap first rejection). */
+struct cell_ent { float smin, smax, tmin, tmax; int32_t f; };
+
+static inline float f_down(double x) {
+    float v = (float)x;
+    if ((double)v > x) v = nextafterf(v, -INFINITY);
+    return v;
+}
+static inline float f_up(double x) {
+    float v = (float)x;
+    if ((double)v < x) v = nextafterf(v, INFINITY);
+    return v;
+}
+
+typedef struct {
+    const skv_mesh *m;
+    face_geom *fg;
+    int32_t gw, gh;
+    double inv_g;
+    int32_t *cell_start; /* gw*gh + 1 */
+    struct cell_ent *cell_faces;
+} locator;
+
+static void face_geom_build(const skv_mesh *m, int32_t f, face_geom *g) {
+    memset(g, 0, sizeof *g);
+    const int32_t *fv = m->faces + 3 * (size_t)f;
+    double s[3], t[3];
+    for (int k = 0; k < 3; k++) {
+        int32_t v = fv[k];
+        if (v < 0 || v >= m->nv) return;
+        s[k] = m->uv[2 * (size_t)v];
+        t[k] = m->uv[2 * (size_t)v + 1];
+        if (!isfinite(s[k]) || !isfinite(t[k]) || fabs(s[k]) > COORD_MAX || fabs(t[k]) > COORD_MAX) return;
+    }
+    double bs = s[1] - s[0], bt = t[1] - t[0], cs = s[2] - s[0], ct = t[2] - t[0];
+    double det = bs * ct - cs * bt;
+    double ext = fmax(fmax(fabs(bs), fabs(cs)), fmax(fabs(bt), fabs(ct)));
+    if (!(ext > 0.0) || !(fabs(det) > 1e-13 * ext * ext) || !(fabs(det) > 1e-200)) return;
+    double id = 1.0 / det;
+    g->as = s[0]; g->at = t[0];
+    g->e0 = ct * id;  g->e1 = -cs * id;
+    g->e2 = -bt * id; g->e3 = bs * id;
+    if (!isfinite(g->e0) || !isfinite(g->e1) || !isfinite(g->e2) || !isfinite(g->e3)) return;
+    g->smin = fmin(s[0], fmin(s[1], s[2])); g->smax = fmax(s[0], fmax(s[1], s[2]));
+    g->tmin = fmin(t[0], fmin(t[1], t[2])); g->tmax = fmax(t[0], fmax(t[1], t[2]));
+    g->valid = 1;
+}
+
+static inline int bary_at(const face_geom *g, double s, double t, double *b1, double *b2) {
+    double ds = s - g->as, dt = t - g->at;
+    double u = g->e0 * ds + g->e1 * dt, v = g->e2 * ds + g->e3 * dt;
+    if (u >= -BARY_EPS && v >= -BARY_EPS && u + v <= 1.0 + BARY_EPS) {
+        *b1 = u; *b2 = v;
+        return 1;
+    }
+    return 0;
+}
+
+/* Whether face g contains (s, t); s is wrapped into [0, W) when periodic and the face is tried at
+ * s + kW for every k that puts the point in its box. */
+static inline int face_contains(const face_geom *g, int periodic, double W, double s, double t,
+                                double *b1, double *b2) {
+    if (!g->valid || t < g->tmin || t > g->tmax) return 0;
+    if (!periodic) {
+        if (s < g->smin || s > g->smax) return 0;
+        return bary_at(g, s, t, b1, b2);
+    }
+    double k0 = fceil((g->smin - s) / W), k1 = ffloor((g->smax - s) / W);
+    if (k1 - k0 > 3) k1 = k0 + 3;
+    for (double k = k0; k <= k1; k += 1.0) {
+        if (bary_at(g, s + k * W, t, b1, b2)) return 1;
+    }
+    return 0;
+}
+
+static inline int32_t cell_of(double x, double inv_g, int32_t n) {
+    double c = ffloor(x * inv_g);
+    if (c < 0) return 0;
+    if (c >= n) return n - 1;
+    return (int32_t)c;
+}
+
+/* Column pieces of a face's s-range, in wrapped coordinates [0, W) when periodic: up to 2. Returns
+ * the number of pieces; (-1) means "all columns". */
+static int s_pieces(const face_geom *g, int periodic, double W, double lo[2], double hi[2]) {
+    if (!periodic) {
+        if (g->smax < 0 || g->smin > W) return 0;
+        lo[0] = fmax(g->smin, 0.0); hi[0] = fmin(g->smax, W);
+        return 1;
+    }
+    double k0 = ffloor(g->smin / W), k1 = ffloor(g->smax / W);
+    if (k1 - k0 >= 2 || g->smax - g->smin >= W - 2.0) return -1;
+    if (k1 == k0) {
+        lo[0] = g->smin - k0 * W; hi[0] = g->smax - k0 * W;
+        return 1;
+    }
+    lo[0] = g->smin - k0 * W; hi[0] = W;
+    lo[1] = 0.0; hi[1] = g->smax - k1 * W;
+    return 2;
+}
+
+static void locator_free(locator *L) {
+    free(L->fg); free(L->cell_start); free(L->cell_faces);
+    memset(L, 0, sizeof *L);
+}
+
+/* Visit the cells of face f (cell columns expanded by one to be safe at boundaries). mode 0:
+ * count, 1: fill. */
+static int64_t grid_face(locator *L, int32_t f, int mode, int32_t *fillpos) {
+    const skv_mesh *m = L->m;
+    const face_geom *g = &L->fg[f];
+    double W = m->width, H = m->height;
+    int64_t added = 0;
+    if (!g->valid || g->tmax < 0 || g->tmin > H) return 0;
+    int32_t cy0 = cell_of(g->tmin, L->inv_g, L->gh), cy1 = cell_of(g->tmax, L->inv_g, L->gh);
+    double lo[2], hi[2];
+    int np = s_pieces(g, m->periodic, W, lo, hi);
+    if (np == 0) return 0;
+    int32_t cols[2][2];
+    int ncol = 0;
+    if (np < 0) {
+        cols[0][0] = 0; cols[0][1] = L->gw - 1; ncol = 1;
+    } else {
+        for (int p = 0; p < np; p++) {
+            /* cell_of is monotone, so the exact range suffices without wrapping; the wrapped
+             * pieces of a periodic face are rounded differently from the shifted point tests,
+             * hence one more column on each side there */
+            int32_t a = cell_of(lo[p], L->inv_g, L->gw), b = cell_of(hi[p], L->inv_g, L->gw);
+            if (m->periodic) { a -= 1; b += 1; }
+            cols[ncol][0] = a; cols[ncol][1] = b; ncol++;
+        }
+        /* merge/limit wrapped ranges so no cell is listed twice */
+        int64_t total = 0;
+        for (int p = 0; p < ncol; p++) total += (int64_t)cols[p][1] - cols[p][0] + 1;
+        if (m->periodic && total >= L->gw) { cols[0][0] = 0; cols[0][1] = L->gw - 1; ncol = 1; }
+    }
+    for (int32_t cy = cy0; cy <= cy1; cy++) {
+        for (int p = 0; p < ncol; p++) {
+            for (int32_t c = cols[p][0]; c <= cols[p][1]; c++) {
+                int32_t cx = c;
+                if (cx < 0) cx += L->gw;
+                if (cx >= L->gw) cx -= L->gw;
+                size_t cell = (size_t)cy * L->gw + cx;
+                if (mode == 0) L->cell_start[cell + 1]++;
+                else {
+                    struct cell_ent *e = &L->cell_faces[fillpos[cell]++];
+                    e->f = f;
+                    e->tmin = f_down(g->tmin); e->tmax = f_up(g->tmax);
+                    if (m->periodic) { e->smin = -INFINITY; e->smax = INFINITY; }
+                    else { e->smin = f_down(g->smin); e->smax = f_up(g->smax); }
+                }
+                added++;
+            }
+        }
+    }
+    return added;
+}
+
+static int locator_build(const skv_mesh *m, locator *L) {
+    memset(L, 0, sizeof *L);
+    L->m = m;
+    size_t nf = m->nf > 0 ? (size_t)m->nf : 0;
+    L->fg = (face_geom *)malloc((nf ? nf : 1) * sizeof(face_geom));
+    if (!L->fg) return SKV_ENOMEM;
+    int64_t nvalid = 0;
+    for (size_t f = 0; f < nf; f++) {
+        face_geom_build(m, (int32_t)f, &L->fg[f]);
+        nvalid += L->fg[f].valid;
+    }
+    double area = (double)m->width * (double)m->height;
+    double gsize = sqrt(area / (4.0 * (double)(nvalid > 0 ? nvalid : 1)));
+    if (gsize < 1.0) gsize = 1.0;
+    for (int attempt = 0; attempt < 40; attempt++) {
+        double gw = fceil(m->width / gsize), gh = fceil(m->height / gsize);
+        if (gw * gh > 4e6) { gsize *= 1.5; continue; }
+        L->gw = (int32_t)gw; L->gh = (int32_t)gh; L->inv_g = 1.0 / gsize;
+        free(L->cell_start);
+        L->cell_start = (int32_t *)calloc((size_t)L->gw * L->gh + 1, sizeof(int32_t));
+        if (!L->cell_start) { locator_free(L); return SKV_ENOMEM; }
+        /* count (int32 per cell, but stop early if the total explodes) */
+        int64_t total = 0;
+        int overflow = 0;
+        for (size_t f = 0; f < nf && !overflow; f++) {
+            total += grid_face(L, (int32_t)f, 0, NULL);
+            if (total > MAX_GRID_ENTRIES) overflow = 1;
+        }
+        if (overflow) { gsize *= 2.0; continue; }
+        for (size_t c = 1; c <= (size_t)L->gw * L->gh; c++) L->cell_start[c] += L->cell_start[c - 1];
+        total = L->cell_start[(size_t)L->gw * L->gh];
+        L->cell_faces = (struct cell_ent *)malloc((size_t)(total ? total : 1) * sizeof(struct cell_ent));
+        int32_t *pos = (int32_t *)malloc(((size_t)L->gw * L->gh + 1) * sizeof(int32_t));
+        if (!L->cell_faces || !pos) { free(pos); locator_free(L); return SKV_ENOMEM; }
+        memcpy(pos, L->cell_start, ((size_t)L->gw * L->gh + 1) * sizeof(int32_t));
+        for (size_t f = nf; f-- > 0;) grid_face(L, (int32_t)f, 1, pos);
+        free(pos);
+        return SKV_OK;
+    }
+    locator_free(L);
+    return SKV_ENOMEM;
+}
+
+/* Painter's-order face containing (s, t), or -1 (outside the image or every triangle). */
+static int32_t locate(const locator *L, double s, double t, double *b1, double *b2) {
+    const skv_mesh *m = L->m;
+    double W = m->width;
+    if (!isfinite(s) || !isfinite(t)) return -1;
+    if (m->periodic) {
+        s -= W * ffloor(s / W);
+        if (s >= W || s < 0) s = 0.0;
+    } else if (s < 0 || s >= W) {
+        return -1;
+    }
+    if (t < 0 || t >= m->height) return -1;
+    size_t cell = (size_t)cell_of(t, L->inv_g, L->gh) * L->gw + cell_of(s, L->inv_g, L->gw);
+    const struct cell_ent *e = L->cell_faces + L->cell_start[cell], *end = L->cell_faces + L->cell_start[cell + 1];
+    for (; e < end; e++) {
+        if (t < e->tmin || t > e->tmax || s < e->smin || s > e->smax) continue;
+        if (face_contains(&L->fg[e->f], m->periodic, W, s, t, b1, b2)) return e->f;
+    }
+    return -1;
+}
+
+static int mesh_ok(const skv_mesh *m) {
+    return m && m->width > 0 && m->height > 0 && m->width <= SKV_MAX_SIDE && m->height <= SKV_MAX_SIDE &&
+           m->nv >= 0 && m->nf >= 0 && (m->nv == 0 || m->uv) && (m->nf == 0 || m->faces);
+}
+
+/* Row span of face g at height t: the x (unshifted) where all barycentrics are >= 0. */
+static inline int face_row_span(const face_geom *g, double t, double *xa, double *xb) {
+    double dt = t - g->at, lo = -INFINITY, hi = INFINITY;
+    double al[3] = {g->e1 * dt, g->e3 * dt, 1.0 - g->e1 * dt - g->e3 * dt};
+    double be[3] = {g->e0, g->e2, -(g->e0 + g->e2)};
+    for (int k = 0; k < 3; k++) {
+        if (be[k] > 0) lo = MAX2(lo, -al[k] / be[k]);
+        else if (be[k] < 0) hi = MIN2(hi, -al[k] / be[k]);
+        else if (al[k] < 0) return 0;
+    }
+    lo += g->as; hi += g->as;
+    lo = MAX2(lo, g->smin); hi = MIN2(hi, g->smax);
+    *xa = lo; *xb = hi;
+    return 1;
+}
+
+static void raster_faces(const locator *L, int32_t *faceid) {
+    const skv_mesh *m = L->m;
+    int32_t W = m->width, H = m->height;
+    for (size_t i = 0; i < (size_t)W * H; i++) faceid[i] = -1;
+    for (int32_t f = 0; f < m->nf; f++) {
+        const face_geom *g = &L->fg[f];
+        if (!g->valid || g->tmax < 0.5 || g->tmin > H - 0.5) continue;
+        if (!m->periodic && (g->smax < 0.5 || g->smin > W - 0.5)) continue;
+        double r0 = fceil(g->tmin - 0.5), r1 = ffloor(g->tmax - 0.5);
+        if (r0 < 0) r0 = 0;
+        if (r1 > H - 1) r1 = H - 1;
+        for (int32_t ty = (int32_t)r0; ty <= (int32_t)r1; ty++) {
+            double t = ty + 0.5, xa, xb;
+            int32_t *rowp = faceid + (size_t)(H - 1 - ty) * W;
+            if (!face_row_span(g, t, &xa, &xb)) { xa = g->smin; xb = g->smin - 1.0; }
+            /* interior: certainly contained (margin far above rounding); border: tested exactly */
+            double ia = xa + 1e-6, ib = xb - 1e-6;
+            double ta = fceil(MAX2(xa, g->smin) - 1.5), tb = ffloor(MIN2(xb, g->smax) + 0.5);
+            if (ta < fceil(g->smin - 0.5)) ta = fceil(g->smin - 0.5);
+            if (tb > ffloor(g->smax - 0.5)) tb = ffloor(g->smax - 0.5);
+            if (!m->periodic) {
+                if (ta < 0) ta = 0;
+                if (tb > W - 1) tb = W - 1;
+            } else if (tb - ta >= W) {
+                tb = ta + W - 1;
+            }
+            for (double jj = ta; jj <= tb; jj += 1.0) {
+                double x = jj + 0.5;
+                int32_t j = m->periodic ? (int32_t)wrap_i((int64_t)jj, W) : (int32_t)jj;
+                double b1, b2;
+                if ((x >= ia && x <= ib && !m->periodic) ||
+                    face_contains(g, m->periodic, W, j + 0.5, t, &b1, &b2))
+                    rowp[j] = f;
+            }
+        }
+    }
+}
+
+struct skv_locator {
+    skv_mesh mesh;     /* with uv/faces pointing at the copies below */
+    double *uv;
+    int32_t *faces;
+    locator L;
+};
+
+void skv_locator_free(skv_locator *loc) {
+    if (!loc) return;
+    locator_free(&loc->L);
+    free(loc->uv);
+    free(loc->faces);
+    free(loc);
+}
+
+int skv_locator_new(const skv_mesh *mesh, skv_locator **out) {
+    if (!out) return SKV_EINVAL;
+    *out = NULL;
+    if (!mesh_ok(mesh)) return SKV_EINVAL;
+    skv_locator *loc = (skv_locator *)calloc(1, sizeof *loc);
+    if (!loc) return SKV_ENOMEM;
+    size_t nv = (size_t)mesh->nv, nf = (size_t)mesh->nf;
+    loc->uv = (double *)malloc((nv ? nv : 1) * 2 * sizeof(double));
+    loc->faces = (int32_t *)malloc((nf ? nf : 1) * 3 * sizeof(int32_t));
+    if (!loc->uv || !loc->faces) { skv_locator_free(loc); return SKV_ENOMEM; }
+    if (nv) memcpy(loc->uv, mesh->uv, nv * 2 * sizeof(double));
+    if (nf) memcpy(loc->faces, mesh->faces, nf * 3 * sizeof(int32_t));
+    loc->mesh = *mesh;
+    loc->mesh.uv = loc->uv;
+    loc->mesh.faces = loc->faces;
+    int rc = locator_build(&loc->mesh, &loc->L);
+    if (rc) { skv_locator_free(loc); return rc; }
+    *out = loc;
+    return SKV_OK;
+}
+
+const skv_mesh *skv_locator_mesh(const skv_locator *loc) { return loc ? &loc->mesh : NULL; }
+
+int skv_locator_face_ids(const skv_locator *loc, int32_t *faceid) {
+    if (!loc || !faceid) return SKV_EINVAL;
+    raster_faces(&loc->L, faceid);
+    return SKV_OK;
+}
+
+int skv_face_ids(const skv_mesh *mesh, int32_t *faceid) {
+    if (!mesh_ok(mesh) || !faceid) return SKV_EINVAL;
+    locator L;
+    int rc = locator_build(mesh, &L);
+    if (rc) return rc;
+    raster_faces(&L, faceid);
+    locator_free(&L);
+    return SKV_OK;
+}
+
+/* ------------------------------------------------------------------ furrows ---- */
+
+enum { END_NONE = 0, END_FURROW = 1, END_BORDER = 2 };
+
+typedef struct {
+    const locator *L;
+    const skv_params *p;
+    const skv_field *fd;
+    const int32_t *faceid;
+    skv_stats *st;
+    int32_t W, H, periodic;
+    uint64_t rng;
+    int32_t cache_face;
+    double max_len;
+    int64_t vis[256]; /* pixels of the last walk (centre line), valid when nvis >= 0 */
+    int nvis;
+} ctx_t;
+
+static inline int wrap_col(const ctx_t *c, int64_t cx, int32_t *col) {
+    if (c->periodic) {
+        int64_t w = cx % c->W;
+        if (w < 0) w += c->W;
+        *col = (int32_t)w;
+        return 1;
+    }
+    if (cx < 0 || cx >= c->W) return 0;
+    *col = (int32_t)cx;
+    return 1;
+}
+
+/* Pixel index of the cell (cx, cy) in t-up cell coordinates; -1 outside the image. */
+static inline int64_t cell_pixel(const ctx_t *c, int64_t cx, int64_t cy) {
+    int32_t col;
+    if (cy < 0 || cy >= c->H || !wrap_col(c, cx, &col)) return -1;
+    return (int64_t)(c->H - 1 - cy) * c->W + col;
+}
+
+static int inside(ctx_t *c, double s, double t) {
+    double b1, b2;
+    if (!isfinite(s) || !isfinite(t) || t < 0 || t >= c->H) return 0;
+    if (!c->periodic && (s < 0 || s >= c->W)) return 0;
+    if (c->cache_face >= 0) {
+        double ss = s;
+        if (c->periodic) { ss -= c->W * ffloor(ss / c->W); if (ss >= c->W || ss < 0) ss = 0; }
+        if (face_contains(&c->L->fg[c->cache_face], c->periodic, c->W, ss, t, &b1, &b2)) return 1;
+    }
+    int32_t f = locate(c->L, s, t, &b1, &b2);
+    if (f >= 0) c->cache_face = f;
+    return f >= 0;
+}
+
+/* Cell walk of P + u (Q - P), u in [0, 1]. */
+typedef struct {
+    int64_t cx, cy;
+    int sx, sy;
+    double tmx, tmy, tdx, tdy, tcur;
+    int64_t left;
+} walker;
+
+static void walk_init(walker *w, double ps, double pt, double qs, double qt) {
+    double dx = qs - ps, dy = qt - pt;
+    w->cx = (int64_t)ffloor(ps); w->cy = (int64_t)ffloor(pt);
+    w->sx = dx > 0 ? 1 : (dx < 0 ? -1 : 0);
+    w->sy = dy > 0 ? 1 : (dy < 0 ? -1 : 0);
+    w->tdx = w->sx ? 1.0 / fabs(dx) : INFINITY;
+    w->tdy = w->sy ? 1.0 / fabs(dy) : INFINITY;
+    w->tmx = w->sx > 0 ? ((double)w->cx + 1.0 - ps) / dx : (w->sx < 0 ? (ps - (double)w->cx) / -dx : INFINITY);
+    w->tmy = w->sy > 0 ? ((double)w->cy + 1.0 - pt) / dy : (w->sy < 0 ? (pt - (double)w->cy) / -dy : INFINITY);
+    w->tcur = 0.0;
+    w->left = (int64_t)(fabs(dx) + fabs(dy)) + 4;
+}
+
+/* Current cell spans [w->tcur, *tb]; returns 0 once the walk is done. */
+static int walk_next(walker *w, double *ta, double *tb, int first) {
+    if (!first) {
+        double tn = MIN2(w->tmx, w->tmy);
+        if (tn >= 1.0 || --w->left <= 0) return 0;
+        if (w->tmx < w->tmy) { w->cx += w->sx; w->tcur = w->tmx; w->tmx += w->tdx; }
+        else { w->cy += w->sy; w->tcur = w->tmy; w->tmy += w->tdy; }
+    }
+    *ta = w->tcur;
+    *tb = MIN2(MIN2(w->tmx, w->tmy), 1.0);
+    return 1;
+}
+
+static double bisect_border(ctx_t *c, double ps, double pt, double dx, double dy, double lo, double hi) {
+    for (int k = 0; k < 10; k++) {
+        double mid = 0.5 * (lo + hi);
+        if (inside(c, ps + mid * dx, pt + mid * dy)) lo = mid; else hi = mid;
+    }
+    return lo;
+}
+
+/* Step 3: how far P -> Q0 goes before another furrow or the border. */
+static double walk_segment(ctx_t *c, double ps, double pt, double qs, double qt, int32_t cur, int *reason) {
+    double dx = qs - ps, dy = qt - pt;
+    double last_in = 0.0, ta, tb;
+    walker w;
+    walk_init(&w, ps, pt, qs, qt);
+    *reason = END_NONE;
+    c->nvis = 0;
+    for (int first = 1; walk_next(&w, &ta, &tb, first); first = 0) {
+        int64_t pix = cell_pixel(c, w.cx, w.cy);
+        double tm = 0.5 * (ta + tb);
+        if (pix < 0 || !inside(c, ps + tm * dx, pt + tm * dy)) {
+            *reason = END_BORDER;
+            c->nvis = -1;
+            return bisect_border(c, ps, pt, dx, dy, last_in, pix < 0 ? MAX2(ta, last_in) : tm);
+        }
+        last_in = tm;
+        if (c->nvis >= 0) {
+            if (c->nvis < 256) c->vis[c->nvis++] = pix; else c->nvis = -1;
+        }
+        int32_t own = c->fd->ids[pix];
+        if (own != 0 && own != cur) {
+            *reason = END_FURROW;
+            return tm;
+        }
+    }
+    if (!inside(c, qs, qt)) {
+        *reason = END_BORDER;
+        c->nvis = -1;
+        return bisect_border(c, ps, pt, dx, dy, last_in, 1.0);
+    }
+    return 1.0;
+}
+
+/* Centre line: id and B on every pixel the segment passes through. */
+static void mark_centre(ctx_t *c, double ps, double pt, double qs, double qt, int32_t cur) {
+    double ta, tb;
+    walker w;
+    walk_init(&w, ps, pt, qs, qt);
+    for (int first = 1; walk_next(&w, &ta, &tb, first); first = 0) {
+        int64_t pix = cell_pixel(c, w.cx, w.cy);
+        if (pix < 0) continue;
+        if (c->fd->ids[pix] == 0) c->fd->ids[pix] = cur;
+        c->fd->mark[pix] = 1;
+    }
+}
+
+/* Antiderivative of the cross-section profile p(u), u in [-1, 1] (p(0) = 1). */
+static inline double profile_F(int profile, double u) {
+    if (u < -1.0) u = -1.0;
+    if (u > 1.0) u = 1.0;
+    switch (profile) {
+    case SKV_PROFILE_V: return u - 0.5 * u * fabs(u);          /* p = 1 - |u| */
+    case SKV_PROFILE_ROUND: return u - u * u * u / 3.0;        /* p = 1 - u^2 */
+    default: return u;                                         /* p = 1 */
+    }
+}
+
+/* Per-segment constants of the rows' x-intervals of a capsule (segment P + u v, radius R). */
+typedef struct {
+    double ps, pt, vx, vy, R, R2, qx, qy;
+    int kind;              /* 0: point, 1: general, 2: horizontal, 3: vertical */
+    double k1, k2, k3, k4; /* slab bounds: x - ps in [wy k1 + {0, k2}] and [wy k3 -+ k4] */
+} capsule_t;
+
+static inline void capsule_init(capsule_t *c, double ps, double pt, double vx, double vy, double len, double R) {
+    c->ps = ps; c->pt = pt; c->vx = vx; c->vy = vy; c->R = R; c->R2 = R * R;
+    c->qx = ps + vx; c->qy = pt + vy;
+    double ax = fabs(vx), ay = fabs(vy);
+    if (!(len > 0)) { c->kind = 0; return; }
+    if (ax > 1e-12 * len && ay > 1e-12 * len) {
+        c->kind = 1;
+        c->k1 = -vy / vx; c->k2 = len * len / vx; c->k3 = vx / vy; c->k4 = R * len / ay;
+    } else if (ax > 1e-12 * len) {
+        c->kind = 2;
+        c->k1 = -vy / vx; c->k2 = len * len / vx;
+    } else {
+        c->kind = 3;
+    }
+}
+
+/* x-interval of row y within distance R of the segment; 0 if empty. */
+static inline int capsule_row(const capsule_t *c, double y, double *xl, double *xr) {
+    double lo = INFINITY, hi = -INFINITY, dy, h;
+    dy = y - c->pt;
+    if (dy * dy <= c->R2) { h = sqrt(c->R2 - dy * dy); lo = c->ps - h; hi = c->ps + h; }
+    dy = y - c->qy;
+    if (dy * dy <= c->R2) { h = sqrt(c->R2 - dy * dy); lo = MIN2(lo, c->qx - h); hi = MAX2(hi, c->qx + h); }
+    double wy = y - c->pt;
+    if (c->kind == 1 || c->kind == 2) {
+        double a0 = wy * c->k1, a1 = a0 + c->k2;
+        double a = MIN2(a0, a1), b = MAX2(a0, a1);
+        if (c->kind == 1) {
+            double m = wy * c->k3;
+            a = MAX2(a, m - c->k4); b = MIN2(b, m + c->k4);
+        } else if (wy * wy > c->R2) {
+            a = 1; b = 0;
+        }
+        if (a <= b) { lo = MIN2(lo, c->ps + a); hi = MAX2(hi, c->ps + b); }
+    } else if (c->kind == 3) {
+        double ya = MIN2(c->pt, c->qy), yb = MAX2(c->pt, c->qy);
+        if (y >= ya && y <= yb) { lo = MIN2(lo, c->ps - c->R); hi = MAX2(hi, c->ps + c->R); }
+    }
+    if (!(lo <= hi)) return 0;
+    *xl = lo; *xr = hi;
+    return 1;
+}
+
+static inline void row_range(const ctx_t *c, double xl, double xr, int64_t *s0, int64_t *s1) {
+    double a = fceil(xl - 0.5), b = ffloor(xr - 0.5);
+    if (!c->periodic) {
+        if (a < 0) a = 0;
+        if (b > c->W - 1) b = c->W - 1;
+    } else {
+        double lim = 4.0 * c->W + 8.0; /* keep the casts in range */
+        if (a < -lim) a = -lim;
+        if (b > lim) b = lim;
+        if (b - a >= c->W) b = a + c->W - 1; /* never visit a wrapped column twice */
+    }
+    *s0 = (int64_t)a; *s1 = (int64_t)b;
+}
+
+
+/* Steps 4-5: B within f_density/2 of PQ; PQ drawn with width 2 rw and depth `depth`. */
+static void draw_capsule(ctx_t *c, double ps, double pt, double qs, double qt, double rw, double rd,
+                         double depth) {
+    double R = MAX2(rw + 0.5, rd);
+    double t0 = ffloor(MIN2(pt, qt) - R), t1 = fceil(MAX2(pt, qt) + R);
+    if (t0 < 0) t0 = 0;
+    if (t1 > c->H - 1) t1 = c->H - 1;
+    if (t1 < t0) return;
+    double vx = qs - ps, vy = qt - pt, vv = vx * vx + vy * vy, len = sqrt(vv);
+    double inv_vv = vv > 0 ? 1.0 / vv : 0.0;
+    double rlim = rw + 0.5, rlim2 = rlim * rlim;
+    double inv_rw = rw > 0 ? 1.0 / rw : 0.0;
+    int profile = c->p->profile, draw = rw > 0 && depth > 0;
+    float *img = c->fd->img;
+    uint8_t *mark = c->fd->mark;
+    const int32_t *faceid = c->faceid;
+    int64_t W = c->W;
+    capsule_t cb, cd;
+    capsule_init(&cb, ps, pt, vx, vy, len, rd);
+    capsule_init(&cd, ps, pt, vx, vy, len, rlim);
+    for (int64_t ty = (int64_t)t0; ty <= (int64_t)t1; ty++) {
+        double y = (double)ty + 0.5, xl, xr;
+        size_t rowbase = (size_t)(c->H - 1 - ty) * (size_t)W;
+        int64_t s0, s1;
+        /* B: the pixel centres of this row within rd of PQ form one interval */
+        if (rd > 0 && capsule_row(&cb, y, &xl, &xr)) {
+            row_range(c, xl, xr, &s0, &s1);
+            if (s1 >= s0) {
+                if (!c->periodic) {
+                    memset(mark + rowbase + s0, 1, (size_t)(s1 - s0 + 1));
+                } else {
+                    int64_t a = wrap_i(s0, W), n = s1 - s0 + 1;
+                    int64_t n1 = MIN2(n, W - a);
+                    memset(mark + rowbase + a, 1, (size_t)n1);
+                    if (n > n1) memset(mark + rowbase, 1, (size_t)(n - n1));
+                }
+            }
+        }
+        if (!draw || !capsule_row(&cd, y, &xl, &xr)) continue;
+        row_range(c, xl, xr, &s0, &s1);
+        double wy = y - pt;
+        for (int64_t sx = s0; sx <= s1; sx++) {
+            double wx = (double)sx + 0.5 - ps;
+            double u = (wx * vx + wy * vy) * inv_vv;
+            u = u < 0 ? 0 : (u > 1 ? 1 : u);
+            double ex = wx - u * vx, ey = wy - u * vy;
+            double d2 = ex * ex + ey * ey;
+            size_t pix = rowbase + (size_t)(c->periodic ? wrap_i(sx, W) : sx);
+            if (d2 < rlim2 && faceid[pix] >= 0) {
+                double d = sqrt(d2), cov;
+                if (profile == SKV_PROFILE_FLAT) cov = MIN2(d + 0.5, rw) - MAX2(d - 0.5, -rw);
+                else cov = rw * (profile_F(profile, (d + 0.5) * inv_rw) - profile_F(profile, (d - 0.5) * inv_rw));
+                if (cov > 1.0) cov = 1.0;
+                double v = 1.0 - depth * cov;
+                if (v < 0) v = 0;
+                float fv = (float)v;
+                if (fv < img[pix]) img[pix] = fv;
+            }
+        }
+    }
+}
+
+static inline double clampd(double x, double lo, double hi) {
+    if (!(x >= lo)) return lo; /* also NaN -> lo */
+    return x > hi ? hi : x;
+}
+
+static double sample_angle(ctx_t *c, double a) {
+    a = fabs(a);
+    if (!(a > 0) || !isfinite(a)) return 0.0;
+    switch (c->p->angle_dist) {
+    case SKV_ANGLE_UNIFORM_FULL: return (2.0 * rng_uniform(&c->rng) - 1.0) * a;
+    case SKV_ANGLE_NORMAL: {
+        double u1 = rng_uniform(&c->rng), u2 = rng_uniform(&c->rng);
+        double z = sqrt(-2.0 * log(1.0 - u1)) * cos(6.283185307179586 * u2);
+        return clampd(0.5 * a * z, -3.141592653589793, 3.141592653589793);
+    }
+    case SKV_ANGLE_SIGN: return (rng_next(&c->rng) >> 63) ? a : -a;
+    default: return (rng_uniform(&c->rng) - 0.5) * a;
+    }
+}
+
+/* One half of a furrow from (ps, pt) along sign * F. */
+static void furrow_half(ctx_t *c, double ps, double pt, double sign, int32_t cur) {
+    const skv_params *p = c->p;
+    const skv_mesh *m = c->L->m;
+    const double *dir = c->fd->dir, *mag = c->fd->mag, *fsc = c->fd->face_scale;
+    double nlimit = INFINITY;
+    int64_t nseg = 0;
+    int64_t maxseg = p->max_segments > 0 ? p->max_segments : 1;
+    for (;;) {
+        double b1, b2;
+        int32_t f = locate(c->L, ps, pt, &b1, &b2);
+        if (f < 0) { c->st->end_border++; return; }
+        c->cache_face = f;
+        double b0 = 1.0 - b1 - b2;
+        const int32_t *fv = m->faces + 3 * (size_t)f;
+        double dx = sign * (b0 * dir[2 * (size_t)fv[0]] + b1 * dir[2 * (size_t)fv[1]] + b2 * dir[2 * (size_t)fv[2]]);
+        double dy = sign * (b0 * dir[2 * (size_t)fv[0] + 1] + b1 * dir[2 * (size_t)fv[1] + 1] + b2 * dir[2 * (size_t)fv[2] + 1]);
+        double x = sqrt(dx * dx + dy * dy);
+        if (!isfinite(x) || !(x > 1e-12)) { c->st->end_nodir++; return; }
+        double xf = x, lenfac = 1.0, widfac = 1.0;
+        if (p->compensate && mag) {
+            xf = b0 * mag[fv[0]] + b1 * mag[fv[1]] + b2 * mag[fv[2]];
+            if (!isfinite(xf) || !(xf > 1e-12)) { c->st->end_nodir++; return; }
+            lenfac = clampd(x / xf, 0.05, 20.0);
+            widfac = fsc ? clampd(fsc[f], 0.05, 20.0) : 1.0;
+        }
+        double th = sample_angle(c, p->angle0 + p->angle1 * xf);
+        double cs = cos(th), sn = sin(th);
+        double ux = (cs * dx - sn * dy) / x, uy = (sn * dx + cs * dy) / x;
+        double len = clampd(p->len_scale * (p->length0 + p->length1 * xf) * lenfac, 0.0, c->max_len);
+        double dens = clampd(p->width_scale * (p->density0 + p->density1 * xf) * widfac, 0.0, c->max_len);
+        double wid = clampd(p->width_scale * (p->width0 + p->width1 * xf) * widfac, 0.0, c->max_len);
+        if (wid < p->min_width) wid = clampd(p->min_width, 0.0, c->max_len);
+        double depth = clampd(p->depth_scale * (p->depth0 + xf * (p->depth1 + xf * p->depth2)), 0.0, 1.0);
+        double qs = ps + len * ux, qt = pt + len * uy;
+        int reason;
+        double tq = walk_segment(c, ps, pt, qs, qt, cur, &reason);
+        qs = ps + tq * (qs - ps);
+        qt = pt + tq * (qt - pt);
+        if (c->nvis >= 0) { /* the walk's cells are the centre line's */
+            for (int k = 0; k < c->nvis; k++) {
+                int64_t pix = c->vis[k];
+                if (c->fd->ids[pix] == 0) c->fd->ids[pix] = cur;
+                c->fd->mark[pix] = 1;
+            }
+        } else {
+            mark_centre(c, ps, pt, qs, qt, cur);
+        }
+        draw_capsule(c, ps, pt, qs, qt, 0.5 * wid, 0.5 * dens, depth);
+        nseg++;
+        int code = reason == END_FURROW ? 1 : reason == END_BORDER ? 2 : (nlimit <= 0 || nseg >= maxseg) ? 3 : 0;
+        if (c->fd->segs && c->st->segments < c->fd->segs_cap) {
+            double *r = c->fd->segs + 6 * (size_t)c->st->segments;
+            r[0] = ps; r[1] = pt; r[2] = qs; r[3] = qt; r[4] = sign * cur; r[5] = code;
+        }
+        c->st->segments++;
+        if (code == 1) { c->st->end_furrow++; return; }
+        if (code == 2) { c->st->end_border++; return; }
+        if (code == 3) { c->st->end_limit++; return; }
+        double fl = ffloor(clampd(p->limit0 + p->limit1 * xf, -1e9, 1e9));
+        nlimit = MIN2(nlimit, fl) - 1.0;
+        ps = qs; pt = qt;
+        if (c->periodic) ps -= c->W * ffloor(ps / c->W);
+    }
+}
+
+/* Whether the field has a direction at (ps, pt): a seed without one draws nothing (no id). */
+static int has_direction(ctx_t *c, double ps, double pt) {
+    double b1, b2;
+    int32_t f = locate(c->L, ps, pt, &b1, &b2);
+    if (f < 0) return 0;
+    const int32_t *fv = c->L->m->faces + 3 * (size_t)f;
+    const double *dir = c->fd->dir;
+    double b0 = 1.0 - b1 - b2;
+    double dx = b0 * dir[2 * (size_t)fv[0]] + b1 * dir[2 * (size_t)fv[1]] + b2 * dir[2 * (size_t)fv[2]];
+    double dy = b0 * dir[2 * (size_t)fv[0] + 1] + b1 * dir[2 * (size_t)fv[1] + 1] + b2 * dir[2 * (size_t)fv[2] + 1];
+    double x = sqrt(dx * dx + dy * dy);
+    if (!isfinite(x) || !(x > 1e-12)) return 0;
+    if (c->p->compensate && c->fd->mag) {
+        const double *mag = c->fd->mag;
+        double m = b0 * mag[fv[0]] + b1 * mag[fv[1]] + b2 * mag[fv[2]];
+        if (!isfinite(m) || !(m > 1e-12)) return 0;
+    }
+    return 1;
+}
+
+static void furrow(ctx_t *c, double ps, double pt, int32_t cur) {
+    if (c->fd->seeds && cur <= c->fd->seeds_cap) {
+        c->fd->seeds[2 * (size_t)(cur - 1)] = ps;
+        c->fd->seeds[2 * (size_t)(cur - 1) + 1] = pt;
+    }
+    c->st->furrows++;
+    furrow_half(c, ps, pt, 1.0, cur);
+    furrow_half(c, ps, pt, -1.0, cur);
+}
+
+static int field_ok(const skv_params *params, const skv_field *field) {
+    return field && field->dir && field->img && field->ids && field->mark && (!params->compensate || field->mag) &&
+           (field->seeds_cap <= 0 || field->seeds) && (field->segs_cap <= 0 || field->segs);
+}
+
+static void draw_field_loc(const locator *Lp, const int32_t *faceid, const skv_params *params,
+                           const skv_field *field, skv_stats *stats) {
+    const locator L = *Lp;
+    const skv_mesh *mesh = L.m;
+    memset(stats, 0, sizeof *stats);
+    ctx_t c;
+    memset(&c, 0, sizeof c);
+    c.L = &L; c.p = params; c.fd = field; c.faceid = faceid; c.st = stats;
+    c.W = mesh->width; c.H = mesh->height; c.periodic = mesh->periodic != 0;
+    c.rng = mix64(field->seed ^ UINT64_C(0xD1B54A32D192ED03));
+    c.cache_face = -1;
+    c.max_len = 4.0 * ((double)c.W + (double)c.H);
+    int32_t nid = 0;
+    const int32_t id_max = INT32_MAX - 1;
+    size_t npix = (size_t)c.W * c.H;
+
+    if (params->centroids && mesh->nf > 0) {
+        perm_t pm;
+        perm_init(&pm, (uint64_t)mesh->nf, field->seed ^ UINT64_C(0xA0761D6478BD642F));
+        for (int64_t k = 0; k < mesh->nf && nid < id_max; k++) {
+            int32_t f = params->order == SKV_ORDER_SHUFFLED ? (int32_t)perm_apply(&pm, (uint64_t)k) : (int32_t)k;
+            const face_geom *g = &L.fg[f];
+            if (!g->valid) continue;
+            const int32_t *fv = mesh->faces + 3 * (size_t)f;
+            double ps = (mesh->uv[2 * (size_t)fv[0]] + mesh->uv[2 * (size_t)fv[1]] + mesh->uv[2 * (size_t)fv[2]]) / 3.0;
+            double pt = (mesh->uv[2 * (size_t)fv[0] + 1] + mesh->uv[2 * (size_t)fv[1] + 1] + mesh->uv[2 * (size_t)fv[2] + 1]) / 3.0;
+            if (c.periodic) { ps -= c.W * ffloor(ps / c.W); if (ps >= c.W || ps < 0) ps = 0; }
+            int64_t pix = cell_pixel(&c, (int64_t)ffloor(ps), (int64_t)ffloor(pt));
+            if (pix < 0) continue;
+            stats->seeds_tested++;
+            if (field->mark[pix]) continue;
+            if (!has_direction(&c, ps, pt)) continue;
+            furrow(&c, ps, pt, ++nid);
+        }
+    }
+    if (params->pixels) {
+        perm_t pm;
+        perm_init(&pm, (uint64_t)npix, field->seed ^ UINT64_C(0xE7037ED1A0B428DB));
+        for (size_t k = 0; k < npix && nid < id_max; k++) {
+            size_t pix = params->order == SKV_ORDER_SHUFFLED ? (size_t)perm_apply(&pm, k) : k;
+            if (faceid[pix] < 0 || field->mark[pix]) continue;
+            stats->seeds_tested++;
+            int32_t row = (int32_t)(pix / c.W), col = (int32_t)(pix % c.W);
+            double ps = col + 0.5, pt = (double)(c.H - row) - 0.5;
+            if (!has_direction(&c, ps, pt)) continue;
+            furrow(&c, ps, pt, ++nid);
+        }
+    }
+}
+
+int skv_draw_field(const skv_mesh *mesh, const int32_t *faceid, const skv_params *params,
+                   const skv_field *field, skv_stats *stats) {
+    if (!mesh_ok(mesh) || !faceid || !params || !stats || !field_ok(params, field)) return SKV_EINVAL;
+    locator L;
+    int rc = locator_build(mesh, &L);
+    if (rc) return rc;
+    draw_field_loc(&L, faceid, params, field, stats);
+    locator_free(&L);
+    return SKV_OK;
+}
+
+int skv_rasterize_loc(const skv_locator *loc, const skv_params *params, int32_t *faceid, int compute_faceid,
+                      const skv_field *fields, int nfields, float *h0, skv_stats *stats) {
+    if (!loc || !faceid || !params || !h0 || !stats || nfields < 0 || (nfields > 0 && !fields))
+        return SKV_EINVAL;
+    const skv_mesh *mesh = &loc->mesh;
+    size_t n = (size_t)mesh->width * mesh->height;
+    for (int k = 0; k < nfields; k++) {
+        if (!field_ok(params, &fields[k]) || (k > 0 && fields[k].img == h0)) return SKV_EINVAL;
+    }
+    if (compute_faceid) raster_faces(&loc->L, faceid);
+    if (nfields == 0 || fields[0].img != h0)
+        for (size_t i = 0; i < n; i++) h0[i] = 1.0f;
+    for (int k = 0; k < nfields; k++) {
+        const skv_field *fd = &fields[k];
+        for (size_t i = 0; i < n; i++) fd->img[i] = 1.0f;
+        memset(fd->ids, 0, n * sizeof(int32_t));
+        memset(fd->mark, 0, n);
+        draw_field_loc(&loc->L, faceid, params, fd, &stats[k]);
+        if (fd->img != h0) skv_min_merge(h0, fd->img, n);
+    }
+    return SKV_OK;
+}
+
+int skv_rasterize(const skv_mesh *mesh, const skv_params *params, int32_t *faceid, int compute_faceid,
+                  const skv_field *fields, int nfields, float *h0, skv_stats *stats) {
+    if (!mesh_ok(mesh)) return SKV_EINVAL;
+    skv_locator *loc;
+    int rc = skv_locator_new(mesh, &loc);
+    if (rc) return rc;
+    rc = skv_rasterize_loc(loc, params, faceid, compute_faceid, fields, nfields, h0, stats);
+    skv_locator_free(loc);
+    return rc;
+}
+
+void skv_min_merge(float *h, const float *img, size_t n) {
+    for (size_t i = 0; i < n; i++) h[i] = img[i] < h[i] ? img[i] : h[i];
+}
+
+void skv_apply_noise(const float *h0, float *out, const int32_t *faceid, size_t n, double k_noise,
+                     uint64_t seed) {
+    uint64_t key = mix64(seed ^ UINT64_C(0x2545F4914F6CDD1D));
+    float k = (float)k_noise;
+    for (size_t i = 0; i < n; i++) {
+        float v = h0[i];
+        if (faceid[i] >= 0) {
+            float r = (float)(mix64(key + (uint64_t)i * UINT64_C(0x9E3779B97F4A7C15)) >> 40) * (1.0f / 16777216.0f);
+            v = v - r * k;
+            if (v < 0.0f) v = 0.0f;
+            if (v > 1.0f) v = 1.0f;
+            if (v != v) v = 0.0f;
+        }
+        out[i] = v;
+    }
+}
+
+/* ------------------------------------------------------------------ normal map ---- */
+
+static inline void normalize3(double v[3], double fx, double fy, double fz) {
+    double l = sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2]);
+    if (!(l > 1e-30) || !isfinite(l)) { v[0] = fx; v[1] = fy; v[2] = fz; return; }
+    v[0] /= l; v[1] /= l; v[2] /= l;
+}
+
+int skv_base_normals(const skv_mesh *mesh, const int32_t *faceid, const double *normals, float *out_base) {
+    if (!mesh_ok(mesh) || !faceid || !out_base || (mesh->nv > 0 && !normals)) return SKV_EINVAL;
+    int32_t W = mesh->width, H = mesh->height;
+    double Wd = W;
+    face_geom g;
+    int32_t gface = -1;
+    for (int32_t i = 0; i < H; i++) {
+        for (int32_t j = 0; j < W; j++) {
+            size_t pix = (size_t)i * W + j;
+            int32_t f = faceid[pix];
+            double n[3] = {0.0, 0.0, 1.0};
+            if (f >= 0 && f < mesh->nf) {
+                if (f != gface) { face_geom_build(mesh, f, &g); gface = f; }
+                double b1 = 0, b2 = 0;
+                if (g.valid && face_contains(&g, mesh->periodic, Wd, j + 0.5, H - i - 0.5, &b1, &b2)) {
+                    const int32_t *fv = mesh->faces + 3 * (size_t)f;
+                    double b[3] = {1.0 - b1 - b2, b1, b2};
+                    n[2] = 0.0;
+                    for (int k = 0; k < 3; k++)
+                        for (int a = 0; a < 3; a++) n[a] += b[k] * normals[3 * (size_t)fv[k] + a];
+                    normalize3(n, 0.0, 0.0, 1.0);
+                }
+            }
+            out_base[3 * pix] = (float)n[0]; out_base[3 * pix + 1] = (float)n[1]; out_base[3 * pix + 2] = (float)n[2];
+        }
+    }
+    return SKV_OK;
+}
+
+static inline float rnorm3f(float x, float y, float z) {
+    float l2 = x * x + y * y + z * z;
+    return l2 > 1e-30f && l2 < 1e30f ? 1.0f / sqrtf(l2) : 0.0f;
+}
+
+int skv_perturb_normals(int32_t width, int32_t height, int32_t periodic, const int32_t *faceid,
+                        const float *base, const float *h, double k_s, double k_t, float *out_world,
+                        float *out_tangent) {
+    if (width <= 0 || height <= 0 || width > SKV_MAX_SIDE || height > SKV_MAX_SIDE || !faceid || !base || !h)
+        return SKV_EINVAL;
+    float ks = isfinite(k_s) ? (float)k_s : 0.0f, kt = isfinite(k_t) ? (float)k_t : 0.0f;
+    int32_t W = width, H = height;
+    for (int32_t i = 0; i < H; i++) {
+        const float *hr = h + (size_t)i * W, *hu = i > 0 ? hr - W : NULL;
+        for (int32_t j = 0; j < W; j++) {
+            size_t pix = (size_t)i * W + j;
+            float Nx = 0.0f, Ny = 0.0f, Nz = 1.0f, tx = 0.0f, ty = 0.0f, tz = 1.0f;
+            if (faceid[pix] >= 0) {
+                float nx = base[3 * pix], ny = base[3 * pix + 1], nz = base[3 * pix + 2];
+                float hc = hr[j], hs = 0.0f, ht = 0.0f;
+                int32_t jr = j + 1;
+                if (jr >= W) jr = periodic ? 0 : -1;
+                if (jr >= 0) hs = hr[jr] - hc;
+                if (hu) ht = hu[j] - hc;
+                if (!(hs == hs) || hs > 1e30f || hs < -1e30f) hs = 0.0f;
+                if (!(ht == ht) || ht > 1e30f || ht < -1e30f) ht = 0.0f;
+                hs *= ks; ht *= kt;
+                /* eq. 4.10: n + k hs (n x (0, nz, -ny)) + k ht ((nz, 0, -nx) x n) */
+                Nx = nx - hs * (ny * ny + nz * nz) + ht * (nx * ny);
+                Ny = ny + hs * (nx * ny) - ht * (nx * nx + nz * nz);
+                Nz = nz + hs * (nx * nz) + ht * (ny * nz);
+                float r = rnorm3f(Nx, Ny, Nz);
+                if (r > 0) { Nx *= r; Ny *= r; Nz *= r; } else { Nx = nx; Ny = ny; Nz = nz; }
+                if (out_tangent) {
+                    /* T along dP/ds = (nz, 0, -nx); B = n x T */
+                    float Tx = nz, Ty = 0.0f, Tz = -nx;
+                    float rt = rnorm3f(Tx, 0.0f, Tz);
+                    if (rt > 0 && rt < 1e6f) { Tx *= rt; Tz *= rt; } else { Tx = 1.0f; Tz = 0.0f; }
+                    float Bx = ny * Tz - nz * Ty, By = nz * Tx - nx * Tz, Bz = nx * Ty - ny * Tx;
+                    tx = Nx * Tx + Ny * Ty + Nz * Tz;
+                    ty = Nx * Bx + Ny * By + Nz * Bz;
+                    tz = Nx * nx + Ny * ny + Nz * nz;
+                }
+            }
+            if (out_world) { out_world[3 * pix] = Nx; out_world[3 * pix + 1] = Ny; out_world[3 * pix + 2] = Nz; }
+            if (out_tangent) { out_tangent[3 * pix] = tx; out_tangent[3 * pix + 1] = ty; out_tangent[3 * pix + 2] = tz; }
+        }
+    }
+    return SKV_OK;
+}

@@ -1,18 +1,396 @@
-/* CPython shim over the C core: checks buffers, releases the GIL, calls furrows.c. */
+/* CPython shim over the C core: checks buffers (buffer protocol, no numpy C API), releases the GIL,
+ * calls furrows.c. The public, validating API is skinviz/furrows.py and skinviz/normalmap.py; this
+ * layer only guarantees that every buffer has the dtype, contiguity and size the core will touch. */
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
+#include <string.h>
 #include "furrows.h"
+
+/* Kind: 'f' float, 'i' signed int, 'u' unsigned int. */
+static int format_kind(const char *fmt) {
+    if (!fmt) return 'u'; /* plain bytes */
+    while (*fmt == '@' || *fmt == '=' || *fmt == '<' || *fmt == '>' || *fmt == '!') fmt++;
+    switch (*fmt) {
+    case 'f': case 'd': return 'f';
+    case 'b': case 'h': case 'i': case 'l': case 'q': case 'n': return 'i';
+    case 'B': case 'H': case 'I': case 'L': case 'Q': case 'N': case 'c': return 'u';
+    default: return 0;
+    }
+}
+
+/* Get a C-contiguous buffer of `count` items of (kind, itemsize); obj None allowed when optional. */
+static int get_buf(PyObject *obj, Py_buffer *view, int kind, Py_ssize_t itemsize, int writable,
+                   Py_ssize_t count, const char *name, int optional) {
+    memset(view, 0, sizeof *view);
+    if (obj == Py_None) {
+        if (optional) return 0;
+        PyErr_Format(PyExc_TypeError, "%s: a buffer is required", name);
+        return -1;
+    }
+    int flags = PyBUF_C_CONTIGUOUS | PyBUF_FORMAT | (writable ? PyBUF_WRITABLE : 0);
+    if (PyObject_GetBuffer(obj, view, flags) < 0) return -1;
+    if (view->itemsize != itemsize || format_kind(view->format) != kind) {
+        PyErr_Format(PyExc_TypeError, "%s: expected items of kind '%c' and size %zd, got format '%s' size %zd",
+                     name, kind, itemsize, view->format ? view->format : "B", view->itemsize);
+        PyBuffer_Release(view);
+        view->obj = NULL; view->buf = NULL;
+        return -1;
+    }
+    if (view->len != count * itemsize) {
+        PyErr_Format(PyExc_ValueError, "%s: expected %zd items, got %zd", name, count, view->len / itemsize);
+        PyBuffer_Release(view);
+        view->obj = NULL; view->buf = NULL;
+        return -1;
+    }
+    return 0;
+}
+
+#define NBUF 32
+typedef struct { Py_buffer b[NBUF]; int n; } bufset;
+
+static void release_all(bufset *s) {
+    for (int i = 0; i < s->n; i++)
+        if (s->b[i].obj) PyBuffer_Release(&s->b[i]);
+    s->n = 0;
+}
+
+static void *take(bufset *s, PyObject *obj, int kind, Py_ssize_t itemsize, int writable, Py_ssize_t count,
+                  const char *name, int optional, int *err) {
+    if (*err) return NULL;
+    Py_buffer *v = &s->b[s->n++];
+    if (get_buf(obj, v, kind, itemsize, writable, count, name, optional) < 0) { *err = 1; return NULL; }
+    return v->buf;
+}
+
+static int raise_rc(int rc) {
+    if (rc == SKV_ENOMEM) { PyErr_NoMemory(); return -1; }
+    if (rc != SKV_OK) { PyErr_Format(PyExc_ValueError, "furrow core rejected its arguments (code %d)", rc); return -1; }
+    return 0;
+}
+
+static int parse_mesh(PyObject *uv, PyObject *faces, int width, int height, int periodic, bufset *s, skv_mesh *m,
+                      int *err) {
+    if (width <= 0 || height <= 0 || width > SKV_MAX_SIDE || height > SKV_MAX_SIDE) {
+        PyErr_Format(PyExc_ValueError, "grid %d x %d is out of range [1, %d]", width, height, SKV_MAX_SIDE);
+        *err = 1;
+        return -1;
+    }
+    Py_buffer tmp;
+    if (PyObject_GetBuffer(uv, &tmp, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT) < 0) { *err = 1; return -1; }
+    Py_ssize_t nuv = tmp.len / 16;
+    PyBuffer_Release(&tmp);
+    if (PyObject_GetBuffer(faces, &tmp, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT) < 0) { *err = 1; return -1; }
+    Py_ssize_t nfc = tmp.len / 12;
+    PyBuffer_Release(&tmp);
+    if (nuv > INT32_MAX || nfc > INT32_MAX) {
+        PyErr_SetString(PyExc_ValueError, "mesh too large for int32 indices");
+        *err = 1;
+        return -1;
+    }
+    m->nv = (int32_t)nuv; m->nf = (int32_t)nfc;
+    m->uv = (const double *)take(s, uv, 'f', 8, 0, 2 * nuv, "uv", 0, err);
+    m->faces = (const int32_t *)take(s, faces, 'i', 4, 0, 3 * nfc, "faces", 0, err);
+    m->width = width; m->height = height; m->periodic = periodic != 0;
+    return *err ? -1 : 0;
+}
 
 static PyObject *py_abi_version(PyObject *self, PyObject *args) {
     (void)self; (void)args;
     return PyLong_FromLong(skv_abi_version());
 }
 
+static PyObject *py_face_ids(PyObject *self, PyObject *args) {
+    (void)self;
+    PyObject *uv, *faces, *out;
+    int width, height, periodic;
+    if (!PyArg_ParseTuple(args, "OOiipO", &uv, &faces, &width, &height, &periodic, &out)) return NULL;
+    bufset s = {.n = 0};
+    int err = 0;
+    skv_mesh m;
+    parse_mesh(uv, faces, width, height, periodic, &s, &m, &err);
+    int32_t *fid = (int32_t *)take(&s, out, 'i', 4, 1, (Py_ssize_t)width * height, "faceid", 0, &err);
+    if (err) { release_all(&s); return NULL; }
+    int rc;
+    Py_BEGIN_ALLOW_THREADS
+    rc = skv_face_ids(&m, fid);
+    Py_END_ALLOW_THREADS
+    release_all(&s);
+    if (raise_rc(rc)) return NULL;
+    Py_RETURN_NONE;
+}
+
+static PyObject *stats_dict(const skv_stats *st) {
+    return Py_BuildValue("{s:L,s:L,s:L,s:L,s:L,s:L,s:L}", "furrows", (long long)st->furrows, "segments",
+                         (long long)st->segments, "end_furrow", (long long)st->end_furrow, "end_border",
+                         (long long)st->end_border, "end_limit", (long long)st->end_limit, "end_nodir",
+                         (long long)st->end_nodir, "seeds_tested", (long long)st->seeds_tested);
+}
+
+#define LOC_NAME "skinviz._furrows.locator"
+
+static void loc_destructor(PyObject *cap) {
+    skv_locator *loc = (skv_locator *)PyCapsule_GetPointer(cap, LOC_NAME);
+    if (loc) skv_locator_free(loc);
+    else PyErr_Clear();
+}
+
+static skv_locator *get_loc(PyObject *cap) {
+    return (skv_locator *)PyCapsule_GetPointer(cap, LOC_NAME); /* sets TypeError/ValueError when not one */
+}
+
+static PyObject *py_locator(PyObject *self, PyObject *args) {
+    (void)self;
+    PyObject *uv, *faces;
+    int width, height, periodic;
+    if (!PyArg_ParseTuple(args, "OOiip", &uv, &faces, &width, &height, &periodic)) return NULL;
+    bufset s = {.n = 0};
+    int err = 0;
+    skv_mesh m;
+    parse_mesh(uv, faces, width, height, periodic, &s, &m, &err);
+    if (err) { release_all(&s); return NULL; }
+    skv_locator *loc = NULL;
+    int rc;
+    Py_BEGIN_ALLOW_THREADS
+    rc = skv_locator_new(&m, &loc);
+    Py_END_ALLOW_THREADS
+    release_all(&s);
+    if (raise_rc(rc)) return NULL;
+    PyObject *cap = PyCapsule_New(loc, LOC_NAME, loc_destructor);
+    if (!cap) skv_locator_free(loc);
+    return cap;
+}
+
+static PyObject *py_locator_face_ids(PyObject *self, PyObject *args) {
+    (void)self;
+    PyObject *cap, *out;
+    if (!PyArg_ParseTuple(args, "OO", &cap, &out)) return NULL;
+    skv_locator *loc = get_loc(cap);
+    if (!loc) return NULL;
+    const skv_mesh *m = skv_locator_mesh(loc);
+    bufset s = {.n = 0};
+    int err = 0;
+    int32_t *fid = (int32_t *)take(&s, out, 'i', 4, 1, (Py_ssize_t)m->width * m->height, "faceid", 0, &err);
+    if (err) { release_all(&s); return NULL; }
+    int rc;
+    Py_BEGIN_ALLOW_THREADS
+    rc = skv_locator_face_ids(loc, fid);
+    Py_END_ALLOW_THREADS
+    release_all(&s);
+    if (raise_rc(rc)) return NULL;
+    Py_RETURN_NONE;
+}
+
+/* rasterize(locator, faceid, compute_faceid, params, h0, fields)
+ * fields: tuple of 1 or 2 tuples (dir, mag|None, face_scale|None, seed, img, ids, mark, seeds|None,
+ * segs|None). */
+static PyObject *py_rasterize(PyObject *self, PyObject *args) {
+    (void)self;
+    PyObject *cap, *faceid, *h0, *flist;
+    int compute;
+    skv_params p;
+    memset(&p, 0, sizeof p);
+    if (!PyArg_ParseTuple(args, "OOp(dddddddddddddddddiiiiiii)OO", &cap, &faceid, &compute, &p.angle0, &p.angle1, &p.length0, &p.length1, &p.density0,
+                          &p.density1, &p.width0, &p.width1, &p.depth0, &p.depth1, &p.depth2, &p.limit0,
+                          &p.limit1, &p.len_scale, &p.width_scale, &p.depth_scale, &p.min_width, &p.angle_dist,
+                          &p.order, &p.profile, &p.compensate, &p.centroids, &p.pixels, &p.max_segments, &h0,
+                          &flist))
+        return NULL;
+    if (!PyTuple_Check(flist) || PyTuple_GET_SIZE(flist) < 1 || PyTuple_GET_SIZE(flist) > 2) {
+        PyErr_SetString(PyExc_TypeError, "fields: expected a tuple of 1 or 2 field tuples");
+        return NULL;
+    }
+    int nfields = (int)PyTuple_GET_SIZE(flist);
+    skv_locator *loc = get_loc(cap);
+    if (!loc) return NULL;
+    const skv_mesh m = *skv_locator_mesh(loc);
+    bufset s = {.n = 0};
+    int err = 0;
+    Py_ssize_t n = (Py_ssize_t)m.width * m.height;
+    int32_t *fid = (int32_t *)take(&s, faceid, 'i', 4, compute, n, "faceid", 0, &err);
+    float *ph0 = (float *)take(&s, h0, 'f', 4, 1, n, "h0", 0, &err);
+    skv_field fd[2];
+    memset(fd, 0, sizeof fd);
+    for (int k = 0; k < nfields && !err; k++) {
+        PyObject *dir, *mag, *fsc, *img, *ids, *mark, *seeds, *segs;
+        unsigned long long seed;
+        if (!PyArg_ParseTuple(PyTuple_GET_ITEM(flist, k), "OOOKOOOOO", &dir, &mag, &fsc, &seed, &img, &ids, &mark,
+                              &seeds, &segs)) { err = 1; break; }
+        fd[k].seed = (uint64_t)seed;
+        fd[k].dir = (const double *)take(&s, dir, 'f', 8, 0, 2 * (Py_ssize_t)m.nv, "dir", 0, &err);
+        fd[k].mag = (const double *)take(&s, mag, 'f', 8, 0, (Py_ssize_t)m.nv, "mag", 1, &err);
+        fd[k].face_scale = (const double *)take(&s, fsc, 'f', 8, 0, (Py_ssize_t)m.nf, "face_scale", 1, &err);
+        fd[k].img = (float *)take(&s, img, 'f', 4, 1, n, "img", 0, &err);
+        fd[k].ids = (int32_t *)take(&s, ids, 'i', 4, 1, n, "ids", 0, &err);
+        fd[k].mark = (uint8_t *)take(&s, mark, 'u', 1, 1, n, "mark", 0, &err);
+        if (!err && seeds != Py_None) {
+            Py_buffer *v = &s.b[s.n++];
+            if (PyObject_GetBuffer(seeds, v, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT | PyBUF_WRITABLE) < 0) {
+                v->obj = NULL;
+                err = 1;
+            } else if (v->itemsize != 8 || format_kind(v->format) != 'f' || (v->len / 8) % 2) {
+                PyErr_SetString(PyExc_TypeError, "seeds: expected a writable float64 buffer of shape (k, 2)");
+                err = 1;
+            } else {
+                fd[k].seeds = (double *)v->buf;
+                fd[k].seeds_cap = (int64_t)(v->len / 16);
+            }
+        }
+        if (!err && segs != Py_None) {
+            Py_buffer *v = &s.b[s.n++];
+            if (PyObject_GetBuffer(segs, v, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT | PyBUF_WRITABLE) < 0) {
+                v->obj = NULL;
+                err = 1;
+            } else if (v->itemsize != 8 || format_kind(v->format) != 'f' || (v->len / 8) % 6) {
+                PyErr_SetString(PyExc_TypeError, "segs: expected a writable float64 buffer of shape (k, 6)");
+                err = 1;
+            } else {
+                fd[k].segs = (double *)v->buf;
+                fd[k].segs_cap = (int64_t)(v->len / 48);
+            }
+        }
+        if (!err && p.compensate && !fd[k].mag) {
+            PyErr_SetString(PyExc_ValueError, "mag is required when compensating");
+            err = 1;
+        }
+        if (!err && k > 0 && fd[k].img == (float *)ph0) {
+            PyErr_SetString(PyExc_ValueError, "the second field's image must not be h0");
+            err = 1;
+        }
+    }
+    if (err) { release_all(&s); return NULL; }
+    skv_stats st[2];
+    memset(st, 0, sizeof st);
+    int rc;
+    Py_BEGIN_ALLOW_THREADS
+    rc = skv_rasterize_loc(loc, &p, fid, compute, fd, nfields, ph0, st);
+    Py_END_ALLOW_THREADS
+    release_all(&s);
+    if (raise_rc(rc)) return NULL;
+    PyObject *out = PyTuple_New(nfields);
+    if (!out) return NULL;
+    for (int k = 0; k < nfields; k++) {
+        PyObject *d = stats_dict(&st[k]);
+        if (!d) { Py_DECREF(out); return NULL; }
+        PyTuple_SET_ITEM(out, k, d);
+    }
+    return out;
+}
+
+static PyObject *py_min_merge(PyObject *self, PyObject *args) {
+    (void)self;
+    PyObject *h, *img;
+    if (!PyArg_ParseTuple(args, "OO", &h, &img)) return NULL;
+    Py_buffer vh;
+    if (PyObject_GetBuffer(h, &vh, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT | PyBUF_WRITABLE) < 0) return NULL;
+    Py_ssize_t n = vh.len / 4;
+    PyBuffer_Release(&vh);
+    bufset s = {.n = 0};
+    int err = 0;
+    float *ph = (float *)take(&s, h, 'f', 4, 1, n, "h", 0, &err);
+    const float *pi = (const float *)take(&s, img, 'f', 4, 0, n, "img", 0, &err);
+    if (err) { release_all(&s); return NULL; }
+    Py_BEGIN_ALLOW_THREADS
+    skv_min_merge(ph, pi, (size_t)n);
+    Py_END_ALLOW_THREADS
+    release_all(&s);
+    Py_RETURN_NONE;
+}
+
+static PyObject *py_apply_noise(PyObject *self, PyObject *args) {
+    (void)self;
+    PyObject *h0, *out, *faceid;
+    double k;
+    unsigned long long seed;
+    if (!PyArg_ParseTuple(args, "OOOdK", &h0, &out, &faceid, &k, &seed)) return NULL;
+    Py_buffer vh;
+    if (PyObject_GetBuffer(h0, &vh, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT) < 0) return NULL;
+    Py_ssize_t n = vh.len / 4;
+    PyBuffer_Release(&vh);
+    bufset s = {.n = 0};
+    int err = 0;
+    const float *ph = (const float *)take(&s, h0, 'f', 4, 0, n, "h0", 0, &err);
+    float *po = (float *)take(&s, out, 'f', 4, 1, n, "out", 0, &err);
+    const int32_t *pf = (const int32_t *)take(&s, faceid, 'i', 4, 0, n, "faceid", 0, &err);
+    if (err) { release_all(&s); return NULL; }
+    Py_BEGIN_ALLOW_THREADS
+    skv_apply_noise(ph, po, pf, (size_t)n, k, (uint64_t)seed);
+    Py_END_ALLOW_THREADS
+    release_all(&s);
+    Py_RETURN_NONE;
+}
+
+static PyObject *py_base_normals(PyObject *self, PyObject *args) {
+    (void)self;
+    PyObject *uv, *faces, *faceid, *normals, *out;
+    int width, height, periodic;
+    if (!PyArg_ParseTuple(args, "OOiipOOO", &uv, &faces, &width, &height, &periodic, &faceid, &normals, &out))
+        return NULL;
+    bufset s = {.n = 0};
+    int err = 0;
+    skv_mesh m;
+    parse_mesh(uv, faces, width, height, periodic, &s, &m, &err);
+    Py_ssize_t n = (Py_ssize_t)width * height;
+    const int32_t *fid = (const int32_t *)take(&s, faceid, 'i', 4, 0, n, "faceid", 0, &err);
+    const double *nrm = (const double *)take(&s, normals, 'f', 8, 0, 3 * (Py_ssize_t)m.nv, "normals", 0, &err);
+    float *pb = (float *)take(&s, out, 'f', 4, 1, 3 * n, "out_base", 0, &err);
+    if (err) { release_all(&s); return NULL; }
+    int rc;
+    Py_BEGIN_ALLOW_THREADS
+    rc = skv_base_normals(&m, fid, nrm, pb);
+    Py_END_ALLOW_THREADS
+    release_all(&s);
+    if (raise_rc(rc)) return NULL;
+    Py_RETURN_NONE;
+}
+
+static PyObject *py_perturb_normals(PyObject *self, PyObject *args) {
+    (void)self;
+    PyObject *faceid, *base, *h, *ow, *ot;
+    int width, height, periodic;
+    double ks, kt;
+    if (!PyArg_ParseTuple(args, "iipOOOddOO", &width, &height, &periodic, &faceid, &base, &h, &ks, &kt, &ow, &ot))
+        return NULL;
+    if (width <= 0 || height <= 0 || width > SKV_MAX_SIDE || height > SKV_MAX_SIDE) {
+        PyErr_Format(PyExc_ValueError, "grid %d x %d is out of range [1, %d]", width, height, SKV_MAX_SIDE);
+        return NULL;
+    }
+    bufset s = {.n = 0};
+    int err = 0;
+    Py_ssize_t n = (Py_ssize_t)width * height;
+    const int32_t *fid = (const int32_t *)take(&s, faceid, 'i', 4, 0, n, "faceid", 0, &err);
+    const float *pb = (const float *)take(&s, base, 'f', 4, 0, 3 * n, "base", 0, &err);
+    const float *ph = (const float *)take(&s, h, 'f', 4, 0, n, "h", 0, &err);
+    float *pw = (float *)take(&s, ow, 'f', 4, 1, 3 * n, "out_world", 1, &err);
+    float *pt = (float *)take(&s, ot, 'f', 4, 1, 3 * n, "out_tangent", 1, &err);
+    if (err) { release_all(&s); return NULL; }
+    int rc;
+    Py_BEGIN_ALLOW_THREADS
+    rc = skv_perturb_normals(width, height, periodic, fid, pb, ph, ks, kt, pw, pt);
+    Py_END_ALLOW_THREADS
+    release_all(&s);
+    if (raise_rc(rc)) return NULL;
+    Py_RETURN_NONE;
+}
+
 static PyMethodDef methods[] = {
     {"abi_version", py_abi_version, METH_NOARGS, "ABI version of the C core."},
+    {"face_ids", py_face_ids, METH_VARARGS,
+     "face_ids(uv, faces, width, height, periodic, out_faceid): painter's-order face-id image."},
+    {"locator", py_locator, METH_VARARGS,
+     "locator(uv, faces, width, height, periodic) -> capsule: point-location structure of a projected mesh."},
+    {"locator_face_ids", py_locator_face_ids, METH_VARARGS, "locator_face_ids(locator, out_faceid)."},
+    {"rasterize", py_rasterize, METH_VARARGS,
+     "rasterize(locator, faceid, compute_faceid, params, h0, fields) -> stats: "
+     "steps 1-8 of thesis sec. 3.3; fields = ((dir, mag, face_scale, seed, img, ids, mark, seeds), ...)."},
+    {"min_merge", py_min_merge, METH_VARARGS, "min_merge(h, img): h = min(h, img) in place."},
+    {"apply_noise", py_apply_noise, METH_VARARGS, "apply_noise(h0, out, faceid, k_noise, seed): step 9."},
+    {"base_normals", py_base_normals, METH_VARARGS,
+     "base_normals(uv, faces, width, height, periodic, faceid, normals, out): unperturbed n(s, t), sec. 4.1."},
+    {"perturb_normals", py_perturb_normals, METH_VARARGS,
+     "perturb_normals(width, height, periodic, faceid, base, h, k_s, k_t, out_world, out_tangent): eq. 4.10."},
     {NULL, NULL, 0, NULL},
 };
 
-static struct PyModuleDef moduledef = {PyModuleDef_HEAD_INIT, "_furrows", "skinviz C furrow rasterizer", -1, methods};
+static struct PyModuleDef moduledef = {PyModuleDef_HEAD_INIT, "_furrows", "skinviz C furrow rasterizer", -1, methods, NULL, NULL, NULL, NULL};
 
 PyMODINIT_FUNC PyInit__furrows(void) { return PyModule_Create(&moduledef); }

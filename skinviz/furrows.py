@@ -1,0 +1,505 @@
+"""The wrinkle height field of thesis sec. 3.3: public API over the C furrow rasterizer.
+
+Three layers (see DESIGN.md): the C core (``skinviz/_furrows/furrows.c``) knows nothing of Python;
+the shim (``module.c``) checks buffers and releases the GIL; this module validates the
+:class:`~skinviz.texture.TextureMesh`, converts its arrays once, allocates every buffer (so the
+memory guard can count them), and raises errors that quote bad shapes.
+
+Reading of the thesis (see ALGORITHM-NOTES.md): the image starts at 1 (skin surface); a furrow is
+drawn at height ``1 - f_depth`` by taking the minimum; B is marked within ``f_density / 2`` of each
+segment's centre line (and on the pixels the centre line passes through, as an OpenGL line always
+covers at least those); a moving furrow stops at the first pixel whose centre line belongs to
+another furrow of the same field, or at the mesh border; both halves of a furrow (along F and -F
+from the seed) share one id, so neither stops on the other. Fields are drawn separately, into two
+images with their own B, merged by the minimum (step 8); noise (step 9) only deepens and the result
+is clamped to [0, 1], as a colour buffer is. Nothing is drawn outside the mesh's projection (pixels
+whose centre no triangle contains).
+
+Determinism: every random choice comes from splitmix64 streams seeded from ``params.seed`` and the
+field number (field 1 and field 2 have independent streams), so equal inputs give bit-identical
+outputs. The noise is a counter-based hash of (seed, pixel), so changing ``noise`` only rescales it.
+"""
+from __future__ import annotations
+
+import dataclasses
+import os
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from . import _furrows
+from .params import FurrowParams, ParameterError
+from .texture import TextureMesh
+
+MAX_SIDE = 8192
+
+_ANGLE = {"uniform": 0, "uniform_full": 1, "normal": 2, "sign": 3}
+_ORDER = {"raster": 0, "shuffled": 1}
+_PROFILE = {"flat": 0, "v": 1, "round": 2}
+
+#: Parameters that a remake (noise and normal map only) may change without a generate.
+REMAKE_PARAMS = frozenset({"noise", "bump"})
+
+
+class MemoryLimitError(MemoryError):
+    """A grid that needs more memory than is available (the message states how much)."""
+
+
+# ----------------------------------------------------------------------------- validation ---
+
+def _as(name: str, a: Any, dtype: Any, shape: tuple[int | None, ...]) -> np.ndarray:
+    arr = np.asarray(a)
+    if arr.ndim != len(shape) or any(s is not None and s != n for s, n in zip(shape, arr.shape)):
+        want = "(" + ", ".join("n" if s is None else str(s) for s in shape) + ")"
+        raise ValueError(f"TextureMesh.{name} has shape {arr.shape}; expected {want}")
+    return np.ascontiguousarray(arr, dtype=dtype)
+
+
+@dataclass(frozen=True, eq=False)
+class _Prepared:
+    """The TextureMesh's arrays converted once for the C core."""
+
+    uv: np.ndarray
+    faces: np.ndarray
+    d: tuple[np.ndarray, np.ndarray]
+    m: tuple[np.ndarray, np.ndarray]
+    normals: np.ndarray
+    face_scale: np.ndarray
+    width: int
+    height: int
+    periodic: bool
+    texel_size: float
+    _cache: dict = field(default_factory=dict, repr=False)
+
+    def mesh_args(self) -> tuple:
+        return (self.uv, self.faces, self.width, self.height, self.periodic)
+
+    def locator(self):
+        """The C point-location structure (built once per mesh: the precompute of a generate)."""
+        loc = self._cache.get("locator")
+        if loc is None:
+            loc = self._cache["locator"] = _furrows.locator(*self.mesh_args())
+        return loc
+
+    def faceid(self) -> np.ndarray:
+        """(H, W) int32 painter's-order face-id image (cached; read-only)."""
+        fid = self._cache.get("faceid")
+        if fid is None:
+            fid = np.empty((self.height, self.width), dtype=np.int32)
+            _furrows.locator_face_ids(self.locator(), fid)
+            fid.setflags(write=False)
+            self._cache["faceid"] = fid
+        return fid
+
+    def base_normals(self) -> np.ndarray:
+        """(H, W, 3) float32 unperturbed normal map n(s, t) (cached; read-only)."""
+        base = self._cache.get("base")
+        if base is None:
+            base = np.empty((self.height, self.width, 3), dtype=np.float32)
+            _furrows.base_normals(*self.mesh_args(), self.faceid(), self.normals, base)
+            base.setflags(write=False)
+            self._cache["base"] = base
+        return base
+
+    def precompute(self) -> None:
+        """Build everything that depends on the mesh only (locator, face ids, base normals)."""
+        self.base_normals()
+
+
+def prepare_mesh(tex: TextureMesh) -> _Prepared:
+    """Validate ``tex`` and convert its arrays once (float64 / int32, C-contiguous)."""
+    width, height = int(tex.width), int(tex.height)
+    if width < 1 or height < 1:
+        raise ValueError(f"TextureMesh grid {height} x {width} is empty")
+    if width > MAX_SIDE or height > MAX_SIDE:
+        raise ValueError(
+            f"TextureMesh grid {height} x {width} exceeds the largest supported side {MAX_SIDE}; "
+            f"choose a resolution of at most {MAX_SIDE}"
+        )
+    uv = _as("uv", tex.uv, np.float64, (None, 2))
+    nv = uv.shape[0]
+    faces64 = np.asarray(tex.faces)
+    if faces64.ndim != 2 or faces64.shape[1] != 3:
+        raise ValueError(f"TextureMesh.faces has shape {faces64.shape}; expected (n, 3)")
+    if faces64.size and (faces64.min() < 0 or faces64.max() >= nv):
+        raise ValueError(
+            f"TextureMesh.faces index vertices in [{faces64.min()}, {faces64.max()}]; uv has {nv} vertices"
+        )
+    faces = np.ascontiguousarray(faces64, dtype=np.int32)
+    nf = faces.shape[0]
+    d1 = _as("d1", tex.d1, np.float64, (nv, 2))
+    d2 = _as("d2", tex.d2, np.float64, (nv, 2))
+    m1 = _as("m1", tex.m1, np.float64, (nv,))
+    m2 = _as("m2", tex.m2, np.float64, (nv,))
+    normals = _as("normals", tex.normals, np.float64, (nv, 3))
+    face_scale = _as("face_scale", tex.face_scale, np.float64, (nf,))
+    texel = float(tex.texel_size)
+    return _Prepared(uv, faces, (d1, d2), (m1, m2), normals, face_scale, width, height, bool(tex.periodic), texel)
+
+
+# ----------------------------------------------------------------------------- memory -------
+
+def estimate_bytes(width: int, height: int, *, normal_maps: int = 2, keep_fields: bool = False,
+                   record_seeds: bool = False) -> int:
+    """Peak bytes a generate needs on a ``height x width`` grid.
+
+    Outputs: the noise-free and the noisy height (float32 each), ``normal_maps`` normal maps
+    (3 float32 each). Scratch: face ids (int32), one field image (float32), the furrow ids (int32)
+    and B (uint8), reused by both fields; optional per-field images and seed records.
+    """
+    n = int(width) * int(height)
+    total = n * (4 + 4) + normal_maps * n * 12 + n * (4 + 4 + 4 + 1)
+    if keep_fields:
+        total += n * (4 + 4) * 2
+    if record_seeds:
+        total += 2 * _seed_cap(n) * 16
+    return total
+
+
+def _seed_cap(n: int) -> int:
+    return max(16, n // 2)
+
+
+def _available_bytes() -> int | None:
+    try:
+        import psutil  # type: ignore[import-not-found]
+
+        return int(psutil.virtual_memory().available)
+    except Exception:  # pragma: no cover - psutil is a test dependency here
+        try:
+            return int(os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE"))
+        except (ValueError, OSError, AttributeError):
+            return None
+
+
+def check_memory(width: int, height: int, **kw: Any) -> int:
+    """Raise :class:`MemoryLimitError` unless a ``height x width`` generate fits; return bytes."""
+    if width > MAX_SIDE or height > MAX_SIDE:
+        need = estimate_bytes(width, height, **kw)
+        raise MemoryLimitError(
+            f"grid {height} x {width} exceeds the largest supported side {MAX_SIDE} "
+            f"(it would need {need / 2**20:.0f} MiB = {need} bytes)"
+        )
+    need = estimate_bytes(width, height, **kw)
+    avail = _available_bytes()
+    if avail is not None and need > avail:
+        raise MemoryLimitError(
+            f"grid {height} x {width} needs {need / 2**20:.0f} MiB ({need} bytes) but only "
+            f"{avail / 2**20:.0f} MiB are available; choose a lower resolution"
+        )
+    return need
+
+
+# ----------------------------------------------------------------------------- parameters ---
+
+def core_params(params: FurrowParams, texel_size: float = 1.0) -> tuple:
+    """The C core's parameter tuple (functions 5.1-5.6 with unit conversion folded in)."""
+    p = params
+    w0, w1 = p.width0, p.width1
+    if p.units == "px":
+        len_scale = width_scale = p.scale
+        depth_scale = 1.0
+    else:
+        if not (texel_size > 0 and np.isfinite(texel_size)):
+            raise ParameterError(f"units='mm' needs a positive texel_size; the texture has {texel_size!r}")
+        px_per_mm = 1.0 / texel_size
+        ref = p.density0 + p.density1
+        len_scale = width_scale = p.scale * p.spacing_mm * px_per_mm / ref
+        if p.width_mm > 0:
+            wref = p.width0 + p.width1
+            if wref <= 0:
+                raise ParameterError(f"FurrowParams.width0 + width1 = {wref!r} must be > 0 to set width_mm")
+            r = p.width_mm * px_per_mm * p.scale / (width_scale * wref)
+            w0, w1 = w0 * r, w1 * r
+        dref = p.depth0 + p.depth1 + p.depth2
+        if dref <= 0:
+            raise ParameterError(f"FurrowParams.depth0 + depth1 + depth2 = {dref!r} must be > 0 in units='mm'")
+        depth_scale = (p.depth_um / p.relief_um) / dref
+    return (
+        float(p.angle0), float(p.angle1), float(p.length0), float(p.length1),
+        float(p.density0), float(p.density1), float(w0), float(w1),
+        float(p.depth0), float(p.depth1), float(p.depth2), float(p.limit0), float(p.limit1),
+        float(len_scale), float(width_scale), float(depth_scale), float(p.min_width),
+        _ANGLE[p.angle_dist], _ORDER[p.order], _PROFILE[p.profile], int(p.compensate),
+        int(p.centroids), int(p.pixels), int(p.max_segments),
+    )
+
+
+_MASK64 = (1 << 64) - 1
+
+
+def field_seed(seed: int, field_index: int) -> int:
+    """Seed of field ``field_index`` (1 or 2)'s random stream (the core hashes it further)."""
+    return (int(seed) * 0x9E3779B97F4A7C15 + field_index * 0xBF58476D1CE4E5B9) & _MASK64
+
+
+def noise_seed(seed: int) -> int:
+    """Seed of the step-9 noise."""
+    return (int(seed) * 0x94D049BB133111EB + 0x2545F4914F6CDD1D) & _MASK64
+
+
+# ----------------------------------------------------------------------------- results ------
+
+@dataclass(frozen=True, eq=False)
+class FurrowResult:
+    """Output of :func:`rasterize_furrows`.
+
+    Attributes
+    ----------
+    height0 : (H, W) float32
+        Noise-free height field (step 8), 1 = skin surface, lower = furrow.
+    faceid : (H, W) int32
+        Painter's-order face containing each texel centre, -1 outside the mesh's projection.
+    fields : tuple of 2 (H, W) float32 or None
+        The per-field images (steps 4 and 8's operands) when ``keep_fields``.
+    ids : tuple of 2 (H, W) int32 or None
+        Per-field furrow id of the centre line through each pixel (0: none), when ``keep_fields``.
+    marks : tuple of 2 (H, W) bool or None
+        Per-field buffer B at the end, when ``keep_fields``.
+    seeds : tuple of 2 (k, 2) float64 or None
+        Per-field seed point (s, t) of furrow id k+1, when ``record_seeds``.
+    segments : tuple of 2 (k, 6) float64 or None
+        Per-field segments in drawing order, rows ``(Ps, Pt, Qs, Qt, +-id, end)``: ``+id`` for the
+        half along F, ``-id`` along -F; ``end`` 0 continues, 1 ended on another furrow, 2 on the
+        border, 3 by N_limit. At most ``record_segments`` rows.
+    stats : dict
+        Per-field counters (furrows, segments, how halves ended), furrow count, coverage (fraction
+        of mesh texels lowered by a furrow) and timings in seconds.
+    """
+
+    height0: np.ndarray
+    faceid: np.ndarray
+    fields: tuple[np.ndarray | None, np.ndarray | None]
+    ids: tuple[np.ndarray | None, np.ndarray | None]
+    marks: tuple[np.ndarray | None, np.ndarray | None]
+    seeds: tuple[np.ndarray | None, np.ndarray | None]
+    segments: tuple[np.ndarray | None, np.ndarray | None]
+    stats: dict
+
+
+def face_id_image(tex: TextureMesh | _Prepared) -> np.ndarray:
+    """(H, W) int32 painter's-order face id of each texel centre (-1: outside every triangle)."""
+    prep = tex if isinstance(tex, _Prepared) else prepare_mesh(tex)
+    return prep.faceid().copy()
+
+
+def rasterize_furrows(
+    tex: TextureMesh | _Prepared,
+    params: FurrowParams,
+    *,
+    fields: tuple[int, ...] = (1, 2),
+    keep_fields: bool = False,
+    record_seeds: bool = False,
+    record_segments: int = 0,
+    faceid: np.ndarray | None = None,
+) -> FurrowResult:
+    """Generate the noise-free wrinkle height field (thesis sec. 3.3, steps 1-8).
+
+    Parameters
+    ----------
+    tex : TextureMesh
+        The projected mesh and fields (texel units); see :mod:`skinviz.texture`.
+    params : FurrowParams
+        Functions 5.1-5.6 and their options.
+    fields : tuple of int
+        Which fields to draw (1, 2 or both).
+    keep_fields, record_seeds : bool
+        Also return the per-field images, id images and B buffers / the seed of every furrow.
+    record_segments : int
+        Also return up to this many segments per field (for tests and figures).
+    faceid : (H, W) int32, optional
+        A face-id image to use instead of the mesh's own (the default, computed once per prepared
+        mesh and cached with the point-location grid).
+
+    Returns
+    -------
+    FurrowResult
+    """
+    if not isinstance(params, FurrowParams):
+        raise TypeError(f"params must be a FurrowParams, got {type(params).__name__}")
+    bad = [f for f in fields if f not in (1, 2)]
+    if bad or not fields:
+        raise ValueError(f"fields = {fields!r}; expected a non-empty subset of (1, 2)")
+    prep = tex if isinstance(tex, _Prepared) else prepare_mesh(tex)
+    H, W = prep.height, prep.width
+    check_memory(W, H, normal_maps=0, keep_fields=keep_fields, record_seeds=record_seeds)
+    record_segments = int(record_segments)
+    if record_segments < 0:
+        raise ValueError(f"record_segments = {record_segments}; expected >= 0")
+    cp = core_params(params, prep.texel_size)
+    t0 = time.perf_counter()
+    compute = False
+    if faceid is None:
+        fid = prep.faceid()
+    else:
+        fid = np.ascontiguousarray(faceid, dtype=np.int32)
+        if fid.shape != (H, W):
+            raise ValueError(f"faceid has shape {fid.shape}; expected {(H, W)}")
+    h0 = np.empty((H, W), dtype=np.float32)
+    order = sorted(set(fields))
+    kept_f: list[np.ndarray | None] = [None, None]
+    kept_i: list[np.ndarray | None] = [None, None]
+    kept_b: list[np.ndarray | None] = [None, None]
+    kept_s: list[np.ndarray | None] = [None, None]
+    kept_g: list[np.ndarray | None] = [None, None]
+    if not keep_fields:
+        ids = np.empty((H, W), dtype=np.int32)
+        mark = np.empty((H, W), dtype=np.uint8)
+        scratch = np.empty((H, W), dtype=np.float32) if len(order) > 1 else None
+    args = []
+    for n_, k in enumerate(order):
+        if keep_fields:
+            img = np.empty((H, W), dtype=np.float32)
+            fids = np.empty((H, W), dtype=np.int32)
+            fmark = np.empty((H, W), dtype=np.uint8)
+            kept_f[k - 1], kept_i[k - 1], kept_b[k - 1] = img, fids, fmark
+        else:
+            img = h0 if n_ == 0 else scratch
+            fids, fmark = ids, mark
+        seeds = np.full((_seed_cap(H * W), 2), np.nan) if record_seeds else None
+        segs = np.full((record_segments, 6), np.nan) if record_segments else None
+        kept_s[k - 1] = seeds
+        kept_g[k - 1] = segs
+        args.append((
+            prep.d[k - 1], prep.m[k - 1] if params.compensate else None,
+            prep.face_scale if params.compensate else None, field_seed(params.seed, k), img, fids, fmark, seeds, segs,
+        ))
+    st_list = _furrows.rasterize(prep.locator(), fid, compute, cp, h0, tuple(args))
+    per_field = {k: st for k, st in zip(order, st_list)}
+    for k in order:
+        if kept_b[k - 1] is not None:
+            kept_b[k - 1] = kept_b[k - 1].view(bool)
+        if kept_s[k - 1] is not None:
+            kept_s[k - 1] = kept_s[k - 1][: min(per_field[k]["furrows"], len(kept_s[k - 1]))]
+        if kept_g[k - 1] is not None:
+            kept_g[k - 1] = kept_g[k - 1][: min(per_field[k]["segments"], len(kept_g[k - 1]))]
+    t2 = time.perf_counter()
+    inside = fid >= 0
+    n_inside = int(np.count_nonzero(inside))
+    covered = int(np.count_nonzero(h0[inside] < 1.0)) if n_inside else 0
+    stats = {
+        "fields": {str(k): v for k, v in per_field.items()},
+        "furrows": int(sum(v["furrows"] for v in per_field.values())),
+        "segments": int(sum(v["segments"] for v in per_field.values())),
+        "mesh_texels": n_inside,
+        "coverage": covered / n_inside if n_inside else 0.0,
+        "timings": {"furrows": t2 - t0},
+    }
+    return FurrowResult(h0, fid, tuple(kept_f), tuple(kept_i), tuple(kept_b), tuple(kept_s), tuple(kept_g),  # type: ignore[arg-type]
+                        stats)
+
+
+def apply_noise(h0: np.ndarray, noise: float, seed: int, faceid: np.ndarray | None = None) -> np.ndarray:
+    """Step 9: ``h = clamp(h0 - r k_noise, 0, 1)`` with ``r`` uniform in [0, 1) per texel.
+
+    ``r`` is a hash of (``seed``, texel index), independent of ``noise``. With ``faceid`` the
+    noise goes only inside the mesh's projection (``faceid >= 0``); without it, everywhere.
+    Returns a new (H, W) float32 array; ``h0`` is not modified.
+    """
+    h0 = np.asarray(h0)
+    if h0.ndim != 2:
+        raise ValueError(f"h0 has shape {h0.shape}; expected (H, W)")
+    if not (0.0 <= float(noise) <= 1.0):
+        raise ParameterError(f"noise = {noise!r} is out of range [0.0, 1.0]")
+    h0c = np.ascontiguousarray(h0, dtype=np.float32)
+    if faceid is None:
+        fid = np.zeros(h0c.shape, dtype=np.int32)
+    else:
+        fid = np.ascontiguousarray(faceid, dtype=np.int32)
+        if fid.shape != h0c.shape:
+            raise ValueError(f"faceid has shape {fid.shape}; expected {h0c.shape}")
+    out = np.empty_like(h0c)
+    _furrows.apply_noise(h0c, out, fid, float(noise), noise_seed(seed))
+    return out
+
+
+# ----------------------------------------------------------------------------- generator ----
+
+@dataclass(eq=False)
+class WrinkleMaps:
+    """Everything one generate produces: heights, normal maps, statistics."""
+
+    height: np.ndarray           # (H, W) float32, with noise (step 9)
+    height0: np.ndarray          # (H, W) float32, noise-free (cached for remakes)
+    normal: np.ndarray           # (H, W, 3) float32, perturbed normals in the texture frame (eq. 4.10)
+    tangent_normal: np.ndarray   # (H, W, 3) float32, tangent-space normal map (see normalmap.py)
+    faceid: np.ndarray           # (H, W) int32
+    stats: dict
+    params: FurrowParams
+    timings: dict = field(default_factory=dict)
+
+
+class WrinkleGenerator:
+    """Generate / remake for one texture mesh (thesis sec. 5.1 (7)).
+
+    :meth:`update` generates when a parameter of the furrows changed and otherwise *remakes*: a
+    change of only ``noise`` or ``bump`` reapplies step 9 and the normal map to the cached
+    noise-free height field, far cheaper than a generate.
+    """
+
+    def __init__(self, tex: TextureMesh) -> None:
+        self.tex = tex
+        self._prep = prepare_mesh(tex)
+        self.maps: WrinkleMaps | None = None
+
+    @property
+    def prepared(self) -> _Prepared:
+        return self._prep
+
+    def generate(self, params: FurrowParams, *, fields: tuple[int, ...] = (1, 2)) -> WrinkleMaps:
+        """Steps 1-9 and the normal maps."""
+        from .normalmap import normal_maps
+
+        prep = self._prep
+        check_memory(prep.width, prep.height, normal_maps=2)
+        t0 = time.perf_counter()
+        prep.precompute()
+        tp = time.perf_counter()
+        res = rasterize_furrows(prep, params, fields=fields)
+        t1 = time.perf_counter()
+        h = apply_noise(res.height0, params.noise, params.seed, res.faceid)
+        t2 = time.perf_counter()
+        nw, nt = normal_maps(prep, h, params)
+        t3 = time.perf_counter()
+        timings = {"precompute": tp - t0, **res.stats["timings"], "noise": t2 - t1, "normal_map": t3 - t2,
+                   "generate": t3 - t0}
+        stats = dict(res.stats)
+        stats["timings"] = timings
+        self.maps = WrinkleMaps(h, res.height0, nw, nt, res.faceid, stats, params, timings)
+        self._fields = fields
+        return self.maps
+
+    def remake(self, params: FurrowParams) -> WrinkleMaps:
+        """Step 9 and the normal maps again on the cached noise-free height (only noise/bump changed)."""
+        from .normalmap import normal_maps
+
+        if self.maps is None:
+            raise RuntimeError("remake needs a generate first")
+        changed = _changed(self.maps.params, params)
+        if changed - REMAKE_PARAMS:
+            raise ValueError(
+                f"remake reuses the height field, but {', '.join(sorted(changed - REMAKE_PARAMS))} changed; generate"
+            )
+        prep = self._prep
+        t0 = time.perf_counter()
+        h = apply_noise(self.maps.height0, params.noise, params.seed, self.maps.faceid)
+        t1 = time.perf_counter()
+        nw, nt = normal_maps(prep, h, params)
+        t2 = time.perf_counter()
+        timings = {"noise": t1 - t0, "normal_map": t2 - t1, "remake": t2 - t0}
+        stats = dict(self.maps.stats)
+        stats["timings"] = {**self.maps.stats["timings"], "remake": timings}
+        self.maps = WrinkleMaps(h, self.maps.height0, nw, nt, self.maps.faceid, stats, params, timings)
+        return self.maps
+
+    def update(self, params: FurrowParams) -> WrinkleMaps:
+        """Remake when only ``noise``/``bump`` changed since the last generate, else generate."""
+        if self.maps is not None and not (_changed(self.maps.params, params) - REMAKE_PARAMS):
+            return self.remake(params)
+        return self.generate(params)
+
+
+def _changed(a: FurrowParams, b: FurrowParams) -> set[str]:
+    return {f.name for f in dataclasses.fields(a) if getattr(a, f.name) != getattr(b, f.name)}

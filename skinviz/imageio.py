@@ -1,0 +1,233 @@
+"""Export and import of the generated maps through OpenImageIO.
+
+Images are written as they are indexed, row 0 at the top (largest ``t``). Formats:
+
+* height: 16-bit grey PNG (``round(clip(h, 0, 1) * 65535)``), 32-bit float EXR (exact), optionally
+  32-bit float TIFF (exact);
+* normal maps: 16-bit RGB PNG of ``(n + 1) / 2`` (see :mod:`skinviz.normalmap` for the tangent-space
+  convention), optionally 16-bit RGB TIFF; the float values themselves go to EXR on request.
+"""
+from __future__ import annotations
+
+import json
+import os
+import time
+from pathlib import Path
+from typing import Any, Iterable
+
+import numpy as np
+
+HEIGHT_FORMATS = ("png", "exr", "tif")
+
+
+class ImageIOError(OSError):
+    """OpenImageIO could not write or read a file (its own message is included)."""
+
+
+def _oiio():
+    import OpenImageIO as oiio  # imported lazily: importing skinviz stays light
+
+    return oiio
+
+
+def write_image(path: str | os.PathLike, pixels: np.ndarray, dtype: str = "uint16") -> Path:
+    """Write an (H, W) or (H, W, C) array. ``dtype``: ``uint16`` (values in [0, 1] are scaled to
+    0..65535 and rounded), ``uint8``, ``float`` (32-bit) or ``half``."""
+    oiio = _oiio()
+    path = Path(path)
+    a = np.asarray(pixels)
+    if a.ndim == 2:
+        a = a[:, :, None]
+    if a.ndim != 3 or a.shape[2] not in (1, 2, 3, 4) or a.shape[0] < 1 or a.shape[1] < 1:
+        raise ValueError(f"image array has shape {np.shape(pixels)}; expected (H, W) or (H, W, 1..4)")
+    h, w, c = a.shape
+    if dtype == "uint16":
+        data = np.round(np.clip(np.nan_to_num(a.astype(np.float64), nan=0.0), 0.0, 1.0) * 65535.0).astype(np.uint16)
+        fmt = oiio.UINT16
+    elif dtype == "uint8":
+        data = np.round(np.clip(np.nan_to_num(a.astype(np.float64), nan=0.0), 0.0, 1.0) * 255.0).astype(np.uint8)
+        fmt = oiio.UINT8
+    elif dtype == "float":
+        data = np.ascontiguousarray(a, dtype=np.float32)
+        fmt = oiio.FLOAT
+    elif dtype == "half":
+        data = np.ascontiguousarray(a, dtype=np.float16)
+        fmt = oiio.HALF
+    else:
+        raise ValueError(f"dtype = {dtype!r}; expected uint16, uint8, float or half")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    out = oiio.ImageOutput.create(str(path))
+    if out is None:
+        raise ImageIOError(f"OpenImageIO cannot write {path}: {oiio.geterror()}")
+    spec = oiio.ImageSpec(w, h, c, fmt)
+    if not out.open(str(path), spec):
+        raise ImageIOError(f"OpenImageIO cannot open {path} for writing: {out.geterror()}")
+    ok = out.write_image(np.ascontiguousarray(data))
+    out.close()
+    if not ok:
+        raise ImageIOError(f"OpenImageIO failed writing {path}: {out.geterror()}")
+    return path
+
+
+def read_image(path: str | os.PathLike, dtype: str | None = None) -> np.ndarray:
+    """Read an image as (H, W) (one channel) or (H, W, C). ``dtype=None`` keeps the file's own
+    type (uint16 PNG/TIFF -> uint16, EXR -> float32 / float16); ``"float"`` converts to float32
+    (integers scaled to [0, 1])."""
+    oiio = _oiio()
+    inp = oiio.ImageInput.open(str(path))
+    if inp is None:
+        raise ImageIOError(f"OpenImageIO cannot read {path}: {oiio.geterror()}")
+    try:
+        spec = inp.spec()
+        if dtype == "float":
+            fmt = oiio.FLOAT
+        elif dtype is None:
+            fmt = spec.format
+        else:
+            fmt = {"uint16": oiio.UINT16, "uint8": oiio.UINT8, "half": oiio.HALF}[dtype]
+        a = inp.read_image(fmt)
+    finally:
+        inp.close()
+    if a is None:
+        raise ImageIOError(f"OpenImageIO failed reading {path}: {oiio.geterror()}")
+    a = np.asarray(a)
+    if a.ndim == 3 and a.shape[2] == 1:
+        a = a[:, :, 0]
+    return a
+
+
+def write_height(path: str | os.PathLike, h: np.ndarray) -> Path:
+    """Height field: 16-bit PNG for ``.png``, float EXR / TIFF for ``.exr`` / ``.tif``."""
+    suffix = Path(path).suffix.lower()
+    h = np.asarray(h)
+    if h.ndim != 2:
+        raise ValueError(f"height field has shape {h.shape}; expected (H, W)")
+    if suffix == ".png":
+        return write_image(path, h, "uint16")
+    if suffix in (".exr", ".tif", ".tiff"):
+        return write_image(path, h, "float")
+    raise ValueError(f"height format {suffix!r} not supported; use .png, .exr or .tif")
+
+
+def write_normals(path: str | os.PathLike, n: np.ndarray) -> Path:
+    """Normal map (H, W, 3) unit vectors: 16-bit PNG / TIFF of ``(n + 1) / 2``; EXR keeps floats."""
+    n = np.asarray(n)
+    if n.ndim != 3 or n.shape[2] != 3:
+        raise ValueError(f"normal map has shape {n.shape}; expected (H, W, 3)")
+    suffix = Path(path).suffix.lower()
+    if suffix in (".png", ".tif", ".tiff"):
+        return write_image(path, np.clip((n.astype(np.float64) + 1.0) * 0.5, 0.0, 1.0), "uint16")
+    if suffix == ".exr":
+        return write_image(path, n, "float")
+    raise ValueError(f"normal map format {suffix!r} not supported; use .png, .tif or .exr")
+
+
+def quantize16(a: np.ndarray) -> np.ndarray:
+    """What a 16-bit PNG stores for values in [0, 1]."""
+    return np.round(np.clip(np.asarray(a, dtype=np.float64), 0.0, 1.0) * 65535.0).astype(np.uint16)
+
+
+def _json_default(o: Any):
+    if isinstance(o, (np.integer,)):
+        return int(o)
+    if isinstance(o, (np.floating,)):
+        return float(o)
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    if isinstance(o, Path):
+        return str(o)
+    raise TypeError(f"not JSON serialisable: {type(o).__name__}")
+
+
+def generate_outputs(
+    tex,
+    params,
+    outdir: str | os.PathLike,
+    *,
+    formats: Iterable[str] = ("png", "exr"),
+    tiff: bool = False,
+    generator=None,
+    extra: dict[str, Any] | None = None,
+    prefix: str = "",
+) -> dict[str, Any]:
+    """Generate the maps of ``tex`` with ``params`` and write them and ``report.json`` to ``outdir``.
+
+    Parameters
+    ----------
+    tex : TextureMesh
+    params : FurrowParams
+    outdir : path
+        Created if missing.
+    formats : iterable of {"png", "exr", "tif"}
+        Height-field formats; normal maps are always 16-bit PNG (plus TIFF with ``"tif"`` or
+        ``tiff=True``, plus float EXR with ``"exr"``).
+    tiff : bool
+        Also write TIFFs (same as adding ``"tif"`` to ``formats``).
+    generator : WrinkleGenerator, optional
+        Reuse one (its caches), e.g. from the desktop app; else a new one is made for ``tex``.
+    extra : dict, optional
+        Merged into the report (e.g. the project path, the CLI's arguments).
+    prefix : str
+        Prefix of the file names.
+
+    Returns
+    -------
+    dict
+        The report written to ``report.json``: parameters, grid, timings, furrow count, coverage,
+        memory estimate and the files written.
+    """
+    from .furrows import WrinkleGenerator, estimate_bytes
+
+    fmts = [f.lower().lstrip(".") for f in formats]
+    if tiff and "tif" not in fmts:
+        fmts.append("tif")
+    bad = [f for f in fmts if f not in HEIGHT_FORMATS]
+    if bad:
+        raise ValueError(f"formats {bad!r} not supported; choose from {', '.join(HEIGHT_FORMATS)}")
+    out = Path(outdir)
+    out.mkdir(parents=True, exist_ok=True)
+    gen = generator if generator is not None else WrinkleGenerator(tex)
+    maps = gen.generate(params)
+    tw = time.perf_counter()
+    files: dict[str, str] = {}
+
+    def put(key: str, path: Path) -> None:
+        files[key] = path.name
+
+    for f in fmts:
+        put(f"height.{f}", write_height(out / f"{prefix}height.{f}", maps.height))
+    if "exr" in fmts:
+        put("height_noise_free.exr", write_height(out / f"{prefix}height_noise_free.exr", maps.height0))
+    put("normal.png", write_normals(out / f"{prefix}normal.png", maps.normal))
+    put("normal_tangent.png", write_normals(out / f"{prefix}normal_tangent.png", maps.tangent_normal))
+    if "tif" in fmts:
+        put("normal.tif", write_normals(out / f"{prefix}normal.tif", maps.normal))
+        put("normal_tangent.tif", write_normals(out / f"{prefix}normal_tangent.tif", maps.tangent_normal))
+    if "exr" in fmts:
+        put("normal.exr", write_normals(out / f"{prefix}normal.exr", maps.normal))
+        put("normal_tangent.exr", write_normals(out / f"{prefix}normal_tangent.exr", maps.tangent_normal))
+    write_s = time.perf_counter() - tw
+    H, W = maps.height.shape
+    report: dict[str, Any] = {
+        "format": "skinviz-generate-report",
+        "version": 1,
+        "grid": {"width": W, "height": H, "periodic": bool(tex.periodic), "texel_size": float(tex.texel_size)},
+        "parameters": params.to_dict(),
+        "furrows": maps.stats["furrows"],
+        "segments": maps.stats["segments"],
+        "coverage": maps.stats["coverage"],
+        "mesh_texels": maps.stats["mesh_texels"],
+        "fields": maps.stats["fields"],
+        "timings_s": {**maps.timings, "write": write_s},
+        "memory_estimate_bytes": estimate_bytes(W, H, normal_maps=2),
+        "normal_map_convention": "texture frame (e_s, e_t, e_n) and tangent space T=dP/ds, B=N x T (OpenGL/Blender Y+),"
+                                 " encoded (n+1)/2, row 0 = top",
+        "files": files,
+    }
+    if extra:
+        report.update(extra)
+    text = json.dumps(report, indent=2, default=_json_default)
+    tmp = out / f".{prefix}report.json.tmp"
+    tmp.write_text(text + "\n")
+    os.replace(tmp, out / f"{prefix}report.json")
+    return report
