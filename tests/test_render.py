@@ -617,3 +617,23 @@ def test_headless_environment_is_configured_on_import():
     code = "import os, skinviz.render; print(os.environ['VTK_DEFAULT_OPENGL_WINDOW'])"
     out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "vtkEGLRenderWindow"
+
+
+def test_render_image_takes_a_lafortune_file(tmp_path):
+    path = tmp_path / "grey.json"
+    path.write_text(json.dumps({"diffuse_albedo": 0.5, "lobes": [{"Cxy": -1.0, "Cz": 0.9, "n": 12.0}]}))
+    s = quad_scene(np.tile(np.array([0.0, 0.0, 1.0], np.float32), (4, 4, 1)))
+    img = rs.render_image(s, shading=ShadingParams(lighting="brdf1"), size=(64, 48), brdf1=path)
+    b = sh.load_lafortune(path)
+    want = np.round(np.clip(sh.shade_lafortune([0, 0, 1.0], [0, 0, 1.0], [0, 0, 1.0], b), 0, 1) * 255)
+    assert np.abs(img[24, 32].astype(float) - want).max() <= 1.0
+    assert img[24, 32, 0] == img[24, 32, 1] == img[24, 32, 2]
+
+
+def test_benchmark_smoke():
+    from skinviz.render import bench
+
+    rows = bench.bench_render(size=(64, 48), frames=2, warmup=1, texture_size=32, verbose=False)
+    assert [r.case for r in rows] == [c[0] for c in bench.CASES]
+    assert rows[0].ratio == 1.0 and all(r.fps > 0 for r in rows)
+    assert "wrinkles brdf1" in bench.format_table(rows)

@@ -6,8 +6,11 @@
 //
 // with u = L, v = V and z = N (isotropic lobes need no tangent frame).
 // Uniforms: vec3 skinAmbient (= D), vec3 skinDiffuse (D), float skinIAmbient, float skinILight,
-//   float skinLightScale (pi), int lafLobes, float lafCxy[3*SKIN_MAX_LOBES], lafCz[...], lafN[...]
-//   (lobe i, channel j at index 3*i + j).
+//   float skinLightScale (pi), and per lobe i: vec3 lafCxy<i>, lafCz<i>, lafN<i> (RGB).
+// The renderer writes one line per lobe i of the loaded BRDF in place of the lobes marker
+// comment below (unrolled: llvmpipe runs that faster than a loop over uniform arrays):
+//   f += pow(max(lafCxy<i> * uxyvxy + lafCz<i> * uzvz, vec3(0.0)), lafN<i>);
+// pow(0, n) is defined (0) for n > 0, which load_lafortune enforces.
 const float SKIN_PI = 3.14159265358979;
 
 vec3 skinShade(vec3 N, vec3 L, vec3 V)
@@ -19,15 +22,7 @@ vec3 skinShade(vec3 N, vec3 L, vec3 V)
     float uzvz = uz * dot(N, V);
     float uxyvxy = dot(L, V) - uzvz;
     vec3 f = skinDiffuse * (1.0 / SKIN_PI);
-    for (int i = 0; i < lafLobes; ++i)
-    {
-      vec3 cxy = vec3(lafCxy[3 * i], lafCxy[3 * i + 1], lafCxy[3 * i + 2]);
-      vec3 cz = vec3(lafCz[3 * i], lafCz[3 * i + 1], lafCz[3 * i + 2]);
-      vec3 n = vec3(lafN[3 * i], lafN[3 * i + 1], lafN[3 * i + 2]);
-      vec3 b = cxy * uxyvxy + cz * uzvz;
-      vec3 p = pow(max(b, vec3(1e-30)), n);
-      f += mix(vec3(0.0), p, greaterThan(b, vec3(0.0)));
-    }
+    // @SKIN_LAFORTUNE_LOBES@
     c += skinILight * skinLightScale * f * uz;
   }
   return c;

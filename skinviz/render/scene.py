@@ -93,6 +93,20 @@ def load_glsl(name: str) -> str:
     return (importlib.resources.files("skinviz.render") / f"{name}.glsl").read_text(encoding="utf-8")
 
 
+_LOBES_MARKER = "// @SKIN_LAFORTUNE_LOBES@"
+
+
+def lafortune_glsl(lobes: int) -> str:
+    """``lafortune.glsl`` with its lobe sum unrolled for ``lobes`` lobes (uniforms lafCxy<i>, ...)."""
+    text = load_glsl("lafortune")
+    if _LOBES_MARKER not in text:
+        raise ShaderError(f"lafortune.glsl lacks the marker {_LOBES_MARKER!r}")
+    lines = "\n".join(
+        f"    f += pow(max(lafCxy{i} * uxyvxy + lafCz{i} * uzvz, vec3(0.0)), lafN{i});" for i in range(lobes)
+    )
+    return text.replace(_LOBES_MARKER, lines or "// no lobes")
+
+
 # --- The scene -------------------------------------------------------------------------------
 
 
@@ -198,8 +212,13 @@ def _triangles(points: np.ndarray, faces: np.ndarray) -> vtkPolyData:
 
 
 def _float_image(arr: np.ndarray) -> vtkImageData:
-    """A vtkImageData of a (H, W[, C]) float32 image whose row 0 is the top (largest t)."""
+    """A vtkImageData of a (H, W[, C]) float32 image whose row 0 is the top (largest t).
+
+    Three channels are padded to four (RGBA32F): llvmpipe samples those faster than RGB32F.
+    """
     arr = np.asarray(arr, dtype=np.float32)
+    if arr.ndim == 3 and arr.shape[2] == 3:
+        arr = np.concatenate([arr, np.zeros(arr.shape[:2] + (1,), np.float32)], axis=2)
     h, w = arr.shape[:2]
     c = 1 if arr.ndim == 2 else arr.shape[2]
     img = vtkImageData()
@@ -267,6 +286,8 @@ class SkinActors:
     overview_shading : 'skin' or 'vtk'
         Overview mode in the skin shader (the thesis's Blinn with eq. 5.7) or in VTK's own lighting
         with the same material (ambient 0.3 r, diffuse 0.7 r, specular 0.7 r_specular, power n).
+    vertex_size, glyph_width : float
+        Edit vectors mode: size of the vertex dots and width of the vector lines, in pixels.
     """
 
     def __init__(
@@ -283,6 +304,8 @@ class SkinActors:
         own_light: bool = True,
         mipmap: bool = False,
         overview_shading: str = "skin",
+        vertex_size: float = 3.0,
+        glyph_width: float = 2.0,
     ) -> None:
         if overview_shading not in ("skin", "vtk"):
             raise ValueError(f"overview_shading = {overview_shading!r} is not one of skin, vtk")
@@ -296,6 +319,9 @@ class SkinActors:
         self.light = _unit(light, "light")
         self.only_edited = bool(only_edited)
         self.mode = "wrinkles"
+        self._lafortune_lobes = -1
+        self._vertex_size = float(vertex_size)
+        self._glyph_width = float(glyph_width)
 
         vtkMapper.SetResolveCoincidentTopologyToPolygonOffset()  # vertices and vectors over the mesh
 
@@ -359,7 +385,7 @@ class SkinActors:
         a = _plain_actor(verts)
         p = a.GetProperty()
         p.SetColor(*EDIT_VERTEX_COLOR)
-        p.SetPointSize(4.0)
+        p.SetPointSize(self._vertex_size)
         p.LightingOff()
         self.actors["edit_vertices"] = a
         self._glyph_pd = {"d1": vtkPolyData(), "d2": vtkPolyData()}
@@ -367,7 +393,7 @@ class SkinActors:
             a = _plain_actor(self._glyph_pd[key])
             p = a.GetProperty()
             p.SetColor(*color)
-            p.SetLineWidth(2.0)
+            p.SetLineWidth(self._glyph_width)
             p.LightingOff()
             self.actors[f"edit_{key}"] = a
         self._update_glyphs()
@@ -376,17 +402,24 @@ class SkinActors:
             actor.SetVisibility(False)
             self.plotter.add_actor(actor, reset_camera=False, name=f"skinviz-{name}")
 
-    @staticmethod
-    def _shader_actor(pd: vtkPolyData, model: str | None, body: str) -> vtkActor:
+    def _shader_actor(self, pd: vtkPolyData, model: str | None, body: str) -> vtkActor:
         a = _plain_actor(pd)
         a.GetProperty().SetInterpolationToPhong()
-        sp = a.GetShaderProperty()
-        if model is not None:
-            sp.AddFragmentShaderReplacement("//VTK::Light::Dec", True, "//VTK::Light::Dec\n" + load_glsl(model), False)
+        if model == "lafortune":
+            code: str | None = lafortune_glsl(self.brdf1.lobe_count)
+            self._lafortune_lobes = self.brdf1.lobe_count
+        else:
+            code = None if model is None else load_glsl(model)
+        self._add_replacements(a.GetShaderProperty(), code, body)
+        return a
+
+    @staticmethod
+    def _add_replacements(sp: Any, model_code: str | None, body: str) -> None:
+        if model_code is not None:
+            sp.AddFragmentShaderReplacement("//VTK::Light::Dec", True, "//VTK::Light::Dec\n" + model_code, False)
         sp.AddFragmentShaderReplacement("//VTK::Light::Impl", True, load_glsl(body), False)
         # Without this VTK multiplies the colour by the texture a second time.
         sp.AddFragmentShaderReplacement("//VTK::TCoord::Impl", True, "", False)
-        return a
 
     def _update_glyphs(self) -> None:
         s = self.scene
@@ -475,25 +508,22 @@ class SkinActors:
 
     def _set_brdf_uniforms(self) -> None:
         b = self.brdf1
+        actor = self.actors["wrinkles_brdf1"]
+        sp = actor.GetShaderProperty()
+        if b.lobe_count != self._lafortune_lobes:
+            # The lobes are unrolled in the GLSL: a file with another number of lobes recompiles.
+            sp.ClearAllFragmentShaderReplacements()
+            self._add_replacements(sp, lafortune_glsl(b.lobe_count), "wrinkles")
+            sp.GetFragmentCustomUniforms().RemoveAllUniforms()
+            self._set_uniforms(actor, {"skinLightDir": self.light})
+            self._lafortune_lobes = b.lobe_count
         d = tuple(float(x) for x in b.diffuse_albedo)
-
-        def padded(a: np.ndarray) -> list[float]:
-            out = np.zeros((_sh.MAX_LOBES, 3), np.float64)
-            out[: b.lobe_count] = a
-            return [float(x) for x in out.ravel()]
-
-        self._set_uniforms(
-            self.actors["wrinkles_brdf1"],
-            {
-                "skinAmbient": d,
-                "skinDiffuse": d,
-                "skinLightScale": float(_sh.LIGHT_SCALE),
-                "lafLobes": int(b.lobe_count),
-                "lafCxy": padded(b.cxy),
-                "lafCz": padded(b.cz),
-                "lafN": padded(b.n),
-            },
-        )
+        values: dict[str, Any] = {"skinAmbient": d, "skinDiffuse": d, "skinLightScale": float(_sh.LIGHT_SCALE)}
+        for i in range(b.lobe_count):
+            values[f"lafCxy{i}"] = tuple(float(x) for x in b.cxy[i])
+            values[f"lafCz{i}"] = tuple(float(x) for x in b.cz[i])
+            values[f"lafN{i}"] = tuple(float(x) for x in b.n[i])
+        self._set_uniforms(actor, values)
         k = self.brdf2
         a = tuple(float(x) for x in k.albedo)
         self._set_uniforms(
@@ -591,7 +621,7 @@ class SkinRenderer:
         :meth:`close`).
     **actor_options
         Passed to :class:`SkinActors` (mode, shading, light, only_edited, brdf1, brdf2, mipmap,
-        overview_shading).
+        overview_shading, vertex_size, glyph_width).
 
     Examples
     --------
