@@ -637,3 +637,12 @@ def test_benchmark_smoke():
     assert [r.case for r in rows] == [c[0] for c in bench.CASES]
     assert rows[0].ratio == 1.0 and all(r.fps > 0 for r in rows)
     assert "wrinkles brdf1" in bench.format_table(rows)
+
+
+def test_mipmapped_sampling_renders_and_stays_close():
+    s = quad_scene(quad_normal_map())
+    plain = rs.render_image(s, size=SIZE)
+    with rs.SkinRenderer(quad_scene(quad_normal_map()), size=SIZE, mipmap=True) as r:
+        mip = r.render()
+    # the map is magnified here (128 texels over 160 pixels), so mipmapping changes little
+    assert np.abs(mip.astype(int) - plain.astype(int)).mean() < 1.0

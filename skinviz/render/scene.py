@@ -400,7 +400,7 @@ class SkinActors:
 
         for name, actor in self.actors.items():
             actor.SetVisibility(False)
-            self.plotter.add_actor(actor, reset_camera=False, name=f"skinviz-{name}")
+            self.plotter.add_actor(actor, reset_camera=False, name=f"skinviz-{name}", render=False)
 
     def _shader_actor(self, pd: vtkPolyData, model: str | None, body: str) -> vtkActor:
         a = _plain_actor(pd)
