@@ -646,3 +646,14 @@ def test_mipmapped_sampling_renders_and_stays_close():
         mip = r.render()
     # the map is magnified here (128 texels over 160 pixels), so mipmapping changes little
     assert np.abs(mip.astype(int) - plain.astype(int)).mean() < 1.0
+
+
+def test_set_glyphs_replaces_the_vectors():
+    s = _edit_scene(lambda k: np.zeros(k, bool))
+    with rs.SkinRenderer(s, size=SIZE, mode="edit") as r:
+        before = _colour_counts(r.render())
+        k = len(s.glyph_points)
+        r.actors.set_glyphs(s.glyph_points, 2.0 * s.glyph_d1, np.zeros((k, 3)), scale=0.12)
+        after = _colour_counts(r.render())
+    assert after[0] > 1.5 * before[0]  # red vectors twice as long
+    assert after[1] == 0  # zero vectors are not drawn
