@@ -179,12 +179,29 @@ def _vtk_cylinder_map_ms(mesh, rep):
     return median_ms(run, rep)
 
 
+def bench_rendering(quick: bool = False) -> list[Row]:
+    """Frame times of Wrinkles mode per lighting model beside Overview in plain VTK shading."""
+    from .render.bench import bench_render
+
+    res = bench_render(frames=15 if quick else 60, verbose=False)
+    base = res[0].ms
+    return [Row(f"{r.case}, {r.size[0]}x{r.size[1]} ({r.fps:.0f} fps)", r.ms,
+                None if r.mode == "overview" else min(1000 / 30, 1.5 * base),
+                None if r is res[0] else res[0].case, None if r is res[0] else base) for r in res]
+
+
+GROUPS = {
+    "geometry": ("Geometry (issue 2): fields and texture space", bench_geometry),
+    "render": ("Rendering (issue 4): frame time; target 30 fps and 1.5x plain VTK", bench_rendering),
+}
+
+
 def run_bench(quick: bool = False, only: str | None = None) -> dict[str, list[Row]]:
     import os
 
     os.environ.setdefault("PYVISTA_OFF_SCREEN", "true")
     out = {}
-    groups = {"geometry": ("Geometry (issue 2): fields and texture space", bench_geometry)}
+    groups = GROUPS
     for key, (title, fn) in groups.items():
         if only and key != only:
             continue

@@ -163,6 +163,42 @@ def cmd_save(args) -> int:
     return 0
 
 
+def _pair(text: str, what: str, kind=float, n: int = 2):
+    parts = text.replace("x", ",").split(",")
+    try:
+        vals = tuple(kind(v) for v in parts)
+    except ValueError:
+        vals = ()
+    if len(vals) != n:
+        raise ParameterError(f"{what} = {text!r}: expected {n} numbers")
+    return vals
+
+
+def cmd_render(args) -> int:
+    """Generate the wrinkles of a project and render one view of it off-screen."""
+    from .render.scene import save_screenshot
+
+    project = _load(args)
+    if args.lighting:
+        project = dataclasses.replace(project, shading=project.shading.replace(lighting=args.lighting))
+    size = _pair(args.size, "--size", int)
+    if not (16 <= size[0] <= 8192 and 16 <= size[1] <= 8192):
+        raise ParameterError(f"--size = {args.size}: width and height must be 16 to 8192 pixels")
+    light = _pair(args.light, "--light", float, 3)
+    view = _pair(args.view, "--view", float)
+    t0 = time.perf_counter()
+    from .pipeline import render_state
+
+    state = render_state(project, need_wrinkles=args.mode in ("wrinkles", "height"))
+    t1 = time.perf_counter()
+    save_screenshot(args.output, state["scene"], mode=args.mode, shading=project.shading, size=size, light=light,
+                    view=view, parallel=not args.perspective, only_edited=args.only_edited, zoom=args.zoom)
+    t2 = time.perf_counter()
+    print(f"wrote {args.output} ({size[0]}x{size[1]}, {args.mode}, {project.shading.lighting};"
+          f" wrinkles {1e3 * (t1 - t0):.0f} ms, render {1e3 * (t2 - t1):.0f} ms)")
+    return 0
+
+
 def cmd_bench(args) -> int:
     from .bench import run_bench
 
@@ -208,9 +244,24 @@ def build_parser() -> argparse.ArgumentParser:
     target(sp)
     sp.add_argument("-o", "--output", required=True, type=Path, help="project file to write (.json)")
 
+    sp = add("render", cmd_render, "generate the wrinkles and render an image off-screen (no display needed)")
+    target(sp)
+    sp.add_argument("-o", "--output", required=True, type=Path, help="image to write (.png, .tif, .exr, .jpg)")
+    sp.add_argument("--mode", default="wrinkles", choices=("wrinkles", "overview", "edit", "height"),
+                    help="display mode of thesis sec. 5.1 (default wrinkles)")
+    sp.add_argument("--lighting", choices=("blinn", "brdf1", "brdf2"), help="skin material (default: the project's)")
+    sp.add_argument("--size", default="1024x768", help="image size WxH (default 1024x768)")
+    sp.add_argument("--light", default="0,0,1", help="direction towards the light, view space (default 0,0,1)")
+    sp.add_argument("--view", default="0,0", help="azimuth,elevation of the camera in degrees (default 0,0)")
+    sp.add_argument("--zoom", type=float, default=1.0, help="camera zoom (default 1)")
+    sp.add_argument("--perspective", action="store_true", help="perspective instead of orthographic projection")
+    sp.add_argument("--only-edited", action="store_true", help="edit mode: show only the edited vectors")
+    sp.add_argument("--resolution", type=int, help="texels along the longer side of the texture (64 to 8192)")
+    sp.add_argument("--seed", type=int, help="random seed of the wrinkle pattern")
+
     sp = add("bench", cmd_bench, "run the benchmarks (each beside its peers, in the same run)")
     sp.add_argument("--quick", action="store_true", help="fewer repeats (for a smoke test)")
-    sp.add_argument("--only", choices=("geometry",), help="run one group only")
+    sp.add_argument("--only", choices=("geometry", "furrows", "render"), help="run one group only")
     return p
 
 

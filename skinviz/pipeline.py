@@ -39,3 +39,74 @@ class Pipeline:
 
     def texture(self, fields: DirectionFields | None = None) -> TextureMesh:
         return project_mesh(self.mesh, fields if fields is not None else self.fields(), self.project.projection)
+
+
+# --- wrinkles and rendering -------------------------------------------------------------------
+
+
+def object_space_normals(tex: TextureMesh, normal_tex, prepared=None):
+    """(H, W, 3) float32 normal map in object space from one in the texture frame.
+
+    Each texel's vector ``(a, b, c)`` in ``(e_s, e_t, e_n)`` becomes ``a e_s + b e_t + c e_n``, with
+    the texture frames of ``tex.frames`` interpolated over the projected triangles (exact for
+    planar mappings, whose frame is constant). Texels outside the mesh get the zero vector, which
+    the renderer reads as "use the vertex normal".
+    """
+    import numpy as np
+
+    from . import _furrows
+    from .furrows import prepare_mesh
+
+    prep = prepared if prepared is not None else prepare_mesh(tex)
+    n = np.asarray(normal_tex, dtype=np.float32)
+    fid = prep.faceid()
+    fr = tex.frames
+    if np.all(fr == fr[:1]):  # one frame everywhere
+        out = n @ fr[0].astype(np.float32)
+    else:
+        out = np.zeros_like(n)
+        tmp = np.empty_like(n)
+        for k in range(3):
+            rows = np.ascontiguousarray(fr[:, k, :], dtype=prep.normals.dtype)
+            _furrows.base_normals(*prep.mesh_args(), fid, rows, tmp)
+            out += n[..., k : k + 1] * tmp
+        out /= np.maximum(np.linalg.norm(out, axis=2, keepdims=True), 1e-12)
+    out[fid < 0] = 0.0
+    return np.ascontiguousarray(out, dtype=np.float32)
+
+
+def build_scene(pipe: "Pipeline", fields: DirectionFields, tex: TextureMesh, maps=None, *, prepared=None):
+    """The renderer's :class:`~skinviz.render.scene.SkinScene` for a pipeline's current state."""
+    import numpy as np
+
+    from .render.scene import SkinScene
+
+    m = pipe.mesh
+    vm = tex.vertex_map
+    edited = np.zeros(m.n_vertices, dtype=bool)
+    edited[[c.vertex for c in pipe.project.constraints]] = True
+    kw = {}
+    if maps is not None:
+        kw["normal_map"] = object_space_normals(tex, maps.normal, prepared)
+        kw["height"] = maps.height
+    return SkinScene(
+        points=m.V[vm], faces=tex.faces.astype(np.int64), normals=m.N[vm],
+        tcoords=tex.uv / np.array([tex.width, tex.height], dtype=np.float64),
+        glyph_points=m.V, glyph_d1=fields.d1, glyph_d2=fields.d2, edited=edited,
+        glyph_scale=1.5 * m.mean_edge_length(), **kw,
+    )
+
+
+def render_state(project: Project, *, need_wrinkles: bool = True) -> dict:
+    """Fields, texture, wrinkle maps and the renderer's scene for a project."""
+    from .furrows import WrinkleGenerator
+
+    pipe = Pipeline(project)
+    f = pipe.fields()
+    tex = pipe.texture(f)
+    maps = gen = None
+    if need_wrinkles:
+        gen = WrinkleGenerator(tex)
+        maps = gen.generate(project.furrows)
+    scene = build_scene(pipe, f, tex, maps, prepared=gen.prepared if gen else None)
+    return {"pipeline": pipe, "fields": f, "texture": tex, "maps": maps, "scene": scene}

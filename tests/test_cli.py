@@ -57,3 +57,17 @@ def test_bad_mesh_file_is_a_clean_error(tmp_path):
     bad.write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 4\n")
     r = run("info", str(bad))
     assert r.returncode == 2 and "indexes past the 3 vertices" in r.stderr and "Traceback" not in r.stderr
+
+
+def test_render_writes_the_wrinkled_hand_off_screen(tmp_path):
+    import OpenImageIO as oiio
+
+    out = tmp_path / "hand.png"
+    r = run("render", "hand", "-o", str(out), "--size", "320x240", "--resolution", "256")
+    assert r.returncode == 0, r.stderr
+    img = oiio.ImageBuf(str(out)).get_pixels(oiio.FLOAT)[..., :3]
+    assert img.shape == (240, 320, 3)
+    skin = (img[..., 0] > img[..., 2] + 0.1) & (img[..., 0] > 0.3)  # skin tones: red over blue
+    assert 0.1 < skin.mean() < 0.8
+    r = run("render", "hand", "-o", str(out), "--size", "5x5")
+    assert r.returncode == 2 and "16 to 8192" in r.stderr

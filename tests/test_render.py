@@ -633,7 +633,7 @@ def test_render_image_takes_a_lafortune_file(tmp_path):
 def test_benchmark_smoke():
     from skinviz.render import bench
 
-    rows = bench.bench_render(size=(64, 48), frames=2, warmup=1, texture_size=32, verbose=False)
+    rows = bench.bench_render(size=(64, 48), frames=2, warmup=1, texture_size=64, verbose=False)
     assert [r.case for r in rows] == [c[0] for c in bench.CASES]
     assert rows[0].ratio == 1.0 and all(r.fps > 0 for r in rows)
     assert "wrinkles brdf1" in bench.format_table(rows)
