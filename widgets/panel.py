@@ -1,0 +1,308 @@
+"""The control panel of thesis sec. 5.1 (Figure 5.1), numbered as there.
+
+(1) Body part + Read. (2) Reset view / Reset light. (3) Display: Overview, Edit vectors, Height
+field, Wrinkles. (4) Direction vectors: Only edited, Initialize, Interpolate (+ the interpolation
+method). (5) Quit. (6) Weight of the selected vertex, 0 to 10. (7) Wrinkles: Scale 0.5 to 2,
+Generate, Noise 0 to 1, Bump 0 to 1, Remake (+ the texture resolution and *Live preview*, beyond
+the thesis). (8) Skin material: BRDF1, BRDF2 or Blinn ("Use parameters below") with Melanin,
+Blood, Specular 0 to 1 and Shininess 0 to 128.
+
+Parameter controls write to the :class:`~skinviz.session.Session` directly (one event per user
+change; the moves of one slider make one undo step, sealed on release). Actions that need the
+window (Read, which may fail and shows a dialog; Generate; Quit ...) are Qt signals of the panel.
+The panel refreshes itself from the session's events with its own signals blocked, so a refresh
+never writes back.
+"""
+from __future__ import annotations
+
+from typing import Any, Callable
+
+from PySide6.QtCore import Qt, Signal
+from PySide6.QtWidgets import (QButtonGroup, QCheckBox, QComboBox, QDoubleSpinBox, QFormLayout, QGroupBox,
+                               QHBoxLayout, QLabel, QPushButton, QRadioButton, QSlider, QVBoxLayout, QWidget)
+
+from skinviz.mesh import PARTS
+from skinviz.params import INTERPOLATION_METHODS, WEIGHT_RANGE
+from skinviz.session import Session, SessionEvent
+
+__all__ = ["FloatControl", "ControlPanel", "DISPLAY_MODES", "LIGHTINGS", "RESOLUTIONS"]
+
+#: (mode, label) of sec. 5.1 (3).
+DISPLAY_MODES = (("overview", "Overview"), ("edit", "Edit vectors"), ("height", "Height field"),
+                 ("wrinkles", "Wrinkles"))
+#: (lighting, label) of sec. 5.1 (8).
+LIGHTINGS = (("brdf1", "BRDF1"), ("brdf2", "BRDF2"), ("blinn", "Use parameters below (Blinn)"))
+RESOLUTIONS = (256, 512, 1024, 2048, 4096)
+_METHOD_LABELS = {"inverse_distance": "Inverse distance (thesis)", "geodesic_heat": "Geodesic (heat)",
+                  "geodesic_exact": "Geodesic (exact)", "harmonic": "Harmonic"}
+
+
+class FloatControl(QWidget):
+    """A slider and a spin box showing one number in ``[lo, hi]``.
+
+    ``valueChanged(float)`` fires on every user change (not on :meth:`set_value`),
+    ``editingFinished()`` when the slider is released or the spin box's editing ends.
+    """
+
+    valueChanged = Signal(float)
+    editingFinished = Signal()
+
+    def __init__(self, lo: float, hi: float, value: float, *, decimals: int = 3, steps: int = 1000,
+                 parent: QWidget | None = None) -> None:
+        super().__init__(parent)
+        self.lo, self.hi, self.steps = float(lo), float(hi), int(steps)
+        self.slider = QSlider(Qt.Orientation.Horizontal)
+        self.slider.setRange(0, self.steps)
+        self.spin = QDoubleSpinBox()
+        self.spin.setRange(self.lo, self.hi)
+        self.spin.setDecimals(decimals)
+        self.spin.setSingleStep((self.hi - self.lo) / 100.0)
+        self.spin.setKeyboardTracking(False)
+        lay = QHBoxLayout(self)
+        lay.setContentsMargins(0, 0, 0, 0)
+        lay.addWidget(self.slider, 3)
+        lay.addWidget(self.spin, 1)
+        self.set_value(value)
+        self.slider.valueChanged.connect(self._from_slider)
+        self.slider.sliderReleased.connect(self.editingFinished)
+        self.spin.valueChanged.connect(self._from_spin)
+        self.spin.editingFinished.connect(self.editingFinished)
+
+    def value(self) -> float:
+        return float(self.spin.value())
+
+    def set_value(self, value: float) -> None:
+        """Show ``value`` without emitting anything."""
+        for w in (self.slider, self.spin):
+            w.blockSignals(True)
+        self.spin.setValue(float(value))
+        self.slider.setValue(self._to_step(float(value)))
+        for w in (self.slider, self.spin):
+            w.blockSignals(False)
+
+    def _to_step(self, v: float) -> int:
+        return int(round((v - self.lo) / (self.hi - self.lo) * self.steps)) if self.hi > self.lo else 0
+
+    def _from_slider(self, i: int) -> None:
+        v = round(self.lo + (self.hi - self.lo) * i / self.steps, self.spin.decimals())
+        self.spin.blockSignals(True)
+        self.spin.setValue(v)
+        self.spin.blockSignals(False)
+        self.valueChanged.emit(float(self.spin.value()))
+
+    def _from_spin(self, v: float) -> None:
+        self.slider.blockSignals(True)
+        self.slider.setValue(self._to_step(v))
+        self.slider.blockSignals(False)
+        self.valueChanged.emit(float(v))
+        if not self.slider.isSliderDown():
+            self.editingFinished.emit()
+
+
+class ControlPanel(QWidget):
+    """Every control of the thesis's panel, bound to ``session`` (see the module docs)."""
+
+    readRequested = Signal(str)           # (1) body part name
+    resetViewRequested = Signal()         # (2)
+    resetLightRequested = Signal()        # (2)
+    interpolateRequested = Signal()       # (4)
+    quitRequested = Signal()              # (5)
+    generateRequested = Signal()          # (7)
+    remakeRequested = Signal()            # (7)
+    editFinished = Signal()               # a slider released: time for full resolution
+    liveChanged = Signal(bool)
+
+    def __init__(self, session: Session, parent: QWidget | None = None) -> None:
+        super().__init__(parent)
+        self.session = session
+        s = session.project
+        root = QVBoxLayout(self)
+
+        # (1) body part
+        box = QGroupBox("Body part")
+        lay = QHBoxLayout(box)
+        self.part = QComboBox()
+        self.part.addItems(list(PARTS))
+        self.read_button = QPushButton("Read")
+        self.read_button.clicked.connect(lambda: self.readRequested.emit(self.part.currentText()))
+        lay.addWidget(self.part, 1)
+        lay.addWidget(self.read_button)
+        root.addWidget(box)
+
+        # (2) view and light
+        box = QGroupBox("View and light")
+        lay = QHBoxLayout(box)
+        self.reset_view_button = QPushButton("Reset view")
+        self.reset_light_button = QPushButton("Reset light")
+        self.reset_view_button.clicked.connect(self.resetViewRequested)
+        self.reset_light_button.clicked.connect(self.resetLightRequested)
+        lay.addWidget(self.reset_view_button)
+        lay.addWidget(self.reset_light_button)
+        root.addWidget(box)
+
+        # (3) display
+        box = QGroupBox("Display")
+        lay = QVBoxLayout(box)
+        self.mode_group = QButtonGroup(self)
+        self.mode_buttons: dict[str, QRadioButton] = {}
+        for k, (mode, label) in enumerate(DISPLAY_MODES):
+            b = QRadioButton(label)
+            self.mode_group.addButton(b, k)
+            self.mode_buttons[mode] = b
+            lay.addWidget(b)
+        self.mode_group.idClicked.connect(lambda k: self.session.set_mode(DISPLAY_MODES[k][0]))
+        root.addWidget(box)
+
+        # (4) direction vectors, (6) weight
+        box = QGroupBox("Direction vectors")
+        form = QFormLayout(box)
+        self.only_edited = QCheckBox("Only edited")
+        self.only_edited.toggled.connect(self.session.set_only_edited)
+        form.addRow(self.only_edited)
+        self.method = QComboBox()
+        for m in INTERPOLATION_METHODS:
+            self.method.addItem(_METHOD_LABELS.get(m, m), m)
+        self.method.currentIndexChanged.connect(
+            lambda i: self.session.set_interpolation(method=self.method.itemData(i)))
+        form.addRow("Method", self.method)
+        row = QHBoxLayout()
+        self.initialize_button = QPushButton("Initialize")
+        self.interpolate_button = QPushButton("Interpolate")
+        self.initialize_button.clicked.connect(self.session.initialize)
+        self.interpolate_button.clicked.connect(self.interpolateRequested)
+        row.addWidget(self.initialize_button)
+        row.addWidget(self.interpolate_button)
+        form.addRow(row)
+        self.weight = FloatControl(*WEIGHT_RANGE, 1.0, decimals=2)
+        self.weight.valueChanged.connect(self._weight_changed)
+        self.weight.editingFinished.connect(self._finished)
+        self.weight_label = QLabel("Weight")
+        form.addRow(self.weight_label, self.weight)
+        self.selected_label = QLabel("")
+        form.addRow(self.selected_label)
+        root.addWidget(box)
+
+        # (7) wrinkles
+        box = QGroupBox("Wrinkles")
+        form = QFormLayout(box)
+        self.scale = FloatControl(0.5, 2.0, s.furrows.scale)
+        self.noise = FloatControl(0.0, 1.0, s.furrows.noise)
+        self.bump = FloatControl(0.0, 1.0, s.furrows.bump)
+        self._bind(self.scale, lambda v: self.session.set_furrows(scale=v, group=("furrows", "scale")))
+        self._bind(self.noise, lambda v: self.session.set_furrows(noise=v, group=("furrows", "noise")))
+        self._bind(self.bump, lambda v: self.session.set_furrows(bump=v, group=("furrows", "bump")))
+        self.generate_button = QPushButton("Generate")
+        self.remake_button = QPushButton("Remake")
+        self.generate_button.clicked.connect(self.generateRequested)
+        self.remake_button.clicked.connect(self.remakeRequested)
+        form.addRow("Scale", self.scale)
+        form.addRow(self.generate_button)
+        form.addRow("Noise", self.noise)
+        form.addRow("Bump", self.bump)
+        form.addRow(self.remake_button)
+        self.resolution = QComboBox()
+        self.resolution.currentIndexChanged.connect(self._resolution_changed)
+        form.addRow("Resolution", self.resolution)
+        self.live = QCheckBox("Live preview")
+        self.live.setChecked(True)
+        self.live.toggled.connect(self.liveChanged)
+        form.addRow(self.live)
+        root.addWidget(box)
+
+        # (8) skin material
+        box = QGroupBox("Skin material")
+        form = QFormLayout(box)
+        self.lighting_group = QButtonGroup(self)
+        self.lighting_buttons: dict[str, QRadioButton] = {}
+        for k, (lighting, label) in enumerate(LIGHTINGS):
+            b = QRadioButton(label)
+            self.lighting_group.addButton(b, k)
+            self.lighting_buttons[lighting] = b
+            form.addRow(b)
+        self.lighting_group.idClicked.connect(lambda k: self.session.set_shading(lighting=LIGHTINGS[k][0]))
+        self.melanin = FloatControl(0.0, 1.0, s.shading.melanin)
+        self.blood = FloatControl(0.0, 1.0, s.shading.blood)
+        self.specular = FloatControl(0.0, 1.0, s.shading.specular)
+        self.shininess = FloatControl(0.0, 128.0, s.shading.shininess, decimals=1, steps=1280)
+        for name in ("melanin", "blood", "specular", "shininess"):
+            self._bind(getattr(self, name), _shading_setter(self.session, name))
+            form.addRow(name.capitalize(), getattr(self, name))
+        root.addWidget(box)
+
+        # (5) quit
+        self.quit_button = QPushButton("Quit")
+        self.quit_button.clicked.connect(self.quitRequested)
+        root.addWidget(self.quit_button)
+        root.addStretch(1)
+
+        self._unsubscribe = session.subscribe(self.on_event)
+        self.refresh()
+
+    def _bind(self, control: FloatControl, setter: Callable[[float], Any]) -> None:
+        control.valueChanged.connect(setter)
+        control.editingFinished.connect(self._finished)
+
+    def _finished(self) -> None:
+        self.session.seal()
+        self.editFinished.emit()
+
+    def _weight_changed(self, v: float) -> None:
+        if self.session.selected is not None:
+            self.session.set_weight(v)
+
+    def _resolution_changed(self, i: int) -> None:
+        r = self.resolution.itemData(i)
+        if r is not None and r != self.session.project.projection.resolution:
+            self.session.set_projection(resolution=int(r))
+
+    # -- refresh from the session -----------------------------------------------------------
+    def on_event(self, ev: SessionEvent) -> None:
+        self.refresh()
+
+    def refresh(self) -> None:
+        """Show the session's state in every control, emitting nothing."""
+        s = self.session
+        p = s.project
+        widgets = [self.part, self.mode_group, self.only_edited, self.method, self.resolution, self.lighting_group,
+                   *self.mode_buttons.values(), *self.lighting_buttons.values()]
+        for w in widgets:
+            w.blockSignals(True)
+        try:
+            if p.part is not None:
+                self.part.setCurrentText(p.part)
+            self.mode_buttons[s.mode].setChecked(True)
+            self.only_edited.setChecked(s.only_edited)
+            self.method.setCurrentIndex(max(0, self.method.findData(p.interpolation.method)))
+            self.resolution.clear()
+            res = sorted(set(RESOLUTIONS) | {p.projection.resolution})
+            for r in res:
+                self.resolution.addItem(f"{r} x {r}", r)
+            self.resolution.setCurrentIndex(res.index(p.projection.resolution))
+            self.lighting_buttons[p.shading.lighting].setChecked(True)
+        finally:
+            for w in widgets:
+                w.blockSignals(False)
+        self.scale.set_value(p.furrows.scale)
+        self.noise.set_value(p.furrows.noise)
+        self.bump.set_value(p.furrows.bump)
+        for name in ("melanin", "blood", "specular", "shininess"):
+            getattr(self, name).set_value(getattr(p.shading, name))
+        sel = s.selected
+        self.weight.setEnabled(sel is not None)
+        self.weight_label.setEnabled(sel is not None)
+        c = s.constraint() if sel is not None else None
+        self.weight.set_value(c.weight if c is not None else 1.0)
+        if sel is None:
+            self.selected_label.setText("Edit vectors: click a vertex")
+        else:
+            self.selected_label.setText(f"Vertex {sel}" + (" (edited)" if c is not None else ""))
+        blinn = p.shading.lighting == "blinn"
+        for name in ("melanin", "blood", "specular", "shininess"):
+            getattr(self, name).setEnabled(blinn)
+
+    def close_session(self) -> None:
+        self._unsubscribe()
+
+
+def _shading_setter(session: Session, name: str) -> Callable[[float], None]:
+    return lambda v: session.set_shading(**{name: v}, group=("shading", name))

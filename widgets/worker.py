@@ -1,0 +1,263 @@
+"""Background interpolation and wrinkle generation, off the GUI thread, latest request wins.
+
+:class:`GenerateWorker` owns one daemon thread. :meth:`GenerateWorker.submit` replaces the one
+pending request (an older one not yet started is dropped: *coalescing*), so while the user drags a
+vector only the newest state is computed. A request runs a list of stages:
+
+``fields``   interpolate the fields only (INTERPOLATE with live preview off);
+``preview``  fields, texture space and wrinkles at :func:`preview_resolution`;
+``full``     the same at the project's resolution (GENERATE; REMAKE when only noise/bump changed).
+
+Between stages the thread checks for a newer request and abandons the rest of the old one. Each
+finished stage is sent to the GUI thread through the Qt signal :attr:`GenerateWorker.resultReady`
+(a queued connection, since the receiver lives on the GUI thread) as a :class:`JobResult` whose
+normal map and height field are already converted to ``vtkImageData`` here, so that the GUI
+thread only swaps texture inputs.
+
+A plain ``threading.Thread`` with a condition variable is used rather than a ``QThreadPool``:
+a single slot of pending work makes "latest wins" trivial, and the heavy calls (the C furrow core
+releases the GIL, NumPy and BLAS mostly do) leave the GUI thread free.
+
+The preview keeps the same texture coordinates as the full resolution: its margin is scaled with
+the resolution (exact when ``margin * preview / resolution`` is an integer), so the GUI can show a
+preview map on the actors built for the full one.
+"""
+from __future__ import annotations
+
+import threading
+import time
+import traceback
+from dataclasses import dataclass, field
+from typing import Any, Callable
+
+import numpy as np
+from PySide6.QtCore import QObject, Signal
+
+from skinviz.fields import DirectionFields
+from skinviz.furrows import WrinkleGenerator
+from skinviz.mesh import Mesh
+from skinviz.params import ProjectionParams
+from skinviz.pipeline import object_space_normals
+from skinviz.project import Project
+from skinviz.projection import project_mesh
+
+__all__ = ["STAGES", "JobRequest", "JobResult", "GenerateWorker", "preview_resolution", "preview_projection"]
+
+STAGES = ("fields", "preview", "full")
+#: Largest preview resolution (the hand's wrinkles at 512 take about 0.08 s on these machines).
+PREVIEW_MAX = 512
+
+
+def preview_resolution(resolution: int) -> int:
+    """The preview's texels along the longer side: ``min(resolution, 512)``."""
+    return min(int(resolution), PREVIEW_MAX)
+
+
+def preview_projection(p: ProjectionParams) -> ProjectionParams:
+    """``p`` at the preview resolution, with the margin scaled so that texture coordinates match."""
+    r = preview_resolution(p.resolution)
+    if r == p.resolution:
+        return p
+    margin = int(round(p.margin * r / p.resolution))
+    margin = min(margin, max(0, (r // 2 - 1) // 2))
+    return p.replace(resolution=r, margin=margin)
+
+
+@dataclass(frozen=True)
+class JobRequest:
+    """One unit of work: the project state to compute and the stages to run."""
+
+    token: int
+    generation: int
+    project: Project
+    stages: tuple[str, ...]
+    submitted: float = field(default_factory=time.perf_counter)
+
+
+@dataclass(eq=False)
+class JobResult:
+    """One finished stage (built on the worker thread, applied on the GUI thread)."""
+
+    request: JobRequest
+    stage: str
+    fields: DirectionFields
+    width: int = 0
+    height: int = 0
+    normal_map: np.ndarray | None = None      # (H, W, 3) float32, object space, row 0 top
+    height_map: np.ndarray | None = None      # (H, W) float32, row 0 top
+    normal_image: Any = None                  # vtkImageData of normal_map (texture layout)
+    height_image: Any = None                  # vtkImageData of height_map
+    remade: bool = False
+    timings: dict[str, float] = field(default_factory=dict)
+    finished: float = 0.0
+
+    @property
+    def latency(self) -> float:
+        """Seconds from :meth:`GenerateWorker.submit` to the end of this stage."""
+        return self.finished - self.request.submitted
+
+
+def _image(arr: np.ndarray) -> Any:
+    # The renderer's own conversion (RGBA32F padding, row flip), so that the texture layout is the
+    # one SkinActors.set_normal_map / set_height would make. It is private to skinviz.render.scene:
+    # a public SkinActors method taking a prepared image would be cleaner (asked for).
+    from skinviz.render.scene import _float_image
+
+    return _float_image(arr)
+
+
+class GenerateWorker(QObject):
+    """The background thread of the desktop app (see the module docs).
+
+    Parameters
+    ----------
+    mesh : Mesh
+        The session's mesh (read only here).
+    solve_fields : callable
+        ``solve_fields(project) -> DirectionFields``, thread-safe (:meth:`Session.solve_fields`).
+    make_images : bool
+        Convert the maps to ``vtkImageData`` on the worker thread (the GUI thread then only swaps
+        texture inputs).
+    """
+
+    resultReady = Signal(object)  # JobResult
+    failed = Signal(object, str)  # JobRequest, message
+    busyChanged = Signal(bool)
+
+    def __init__(self, mesh: Mesh, solve_fields: Callable[[Project], DirectionFields], *,
+                 make_images: bool = True, parent: QObject | None = None) -> None:
+        super().__init__(parent)
+        self._cond = threading.Condition()
+        self._pending: JobRequest | None = None
+        self._running: JobRequest | None = None
+        self._stop = False
+        self._token = 0
+        self.generation = 0
+        self.make_images = make_images
+        self._mesh = mesh
+        self._solve = solve_fields
+        self._generators: dict[str, tuple[DirectionFields, ProjectionParams, WrinkleGenerator]] = {}
+        self._thread = threading.Thread(target=self._run, name="skinviz-generate", daemon=True)
+        self._thread.start()
+
+    # -- GUI-thread API -------------------------------------------------------------------------
+    def reset(self, mesh: Mesh, solve_fields: Callable[[Project], DirectionFields]) -> None:
+        """A new mesh: drop pending work and caches; results of older requests are stale."""
+        with self._cond:
+            self.generation += 1
+            self._pending = None
+            self._mesh = mesh
+            self._solve = solve_fields
+            self._generators = {}
+
+    def submit(self, project: Project, stages: tuple[str, ...] = ("preview", "full")) -> JobRequest:
+        """Queue ``project`` (replacing any request not started yet); returns the request."""
+        bad = [s for s in stages if s not in STAGES]
+        if bad or not stages:
+            raise ValueError(f"stages = {stages!r}: each must be one of {', '.join(STAGES)}")
+        if "preview" in stages and preview_resolution(project.projection.resolution) == project.projection.resolution:
+            stages = tuple(s for s in stages if s != "preview") or ("full",)
+        with self._cond:
+            self._token += 1
+            req = JobRequest(self._token, self.generation, project, tuple(stages))
+            self._pending = req
+            self._cond.notify()
+        return req
+
+    def is_stale(self, request: JobRequest) -> bool:
+        """Whether a newer request was submitted after ``request`` (or the mesh changed)."""
+        return request.token != self._token or request.generation != self.generation
+
+    @property
+    def busy(self) -> bool:
+        with self._cond:
+            return self._pending is not None or self._running is not None
+
+    def wait_idle(self, timeout: float = 30.0) -> bool:
+        """Block until no work is pending or running (tests and the command line only)."""
+        end = time.monotonic() + timeout
+        with self._cond:
+            while self._pending is not None or self._running is not None:
+                left = end - time.monotonic()
+                if left <= 0:
+                    return False
+                self._cond.wait(left)
+        return True
+
+    def stop(self, timeout: float = 10.0) -> None:
+        """Finish the running stage, drop the rest and end the thread."""
+        with self._cond:
+            self._stop = True
+            self._pending = None
+            self._cond.notify_all()
+        self._thread.join(timeout)
+
+    # -- worker thread --------------------------------------------------------------------------
+    def _run(self) -> None:
+        while True:
+            with self._cond:
+                while self._pending is None and not self._stop:
+                    self._cond.wait()
+                if self._stop:
+                    return
+                req, self._pending = self._pending, None
+                self._running = req
+                mesh, solve, gens = self._mesh, self._solve, self._generators
+            self.busyChanged.emit(True)
+            try:
+                for stage in req.stages:
+                    with self._cond:
+                        if self._stop or self._pending is not None or req.generation != self.generation:
+                            break
+                    result = self._compute(req, stage, mesh, solve, gens)
+                    if self._stop:
+                        break
+                    self.resultReady.emit(result)
+            except Exception as exc:  # noqa: BLE001 - reported to the GUI, never lost
+                msg = f"{type(exc).__name__}: {exc}"
+                if not isinstance(exc, (ValueError, MemoryError)):
+                    msg += "\n\n" + traceback.format_exc()
+                self.failed.emit(req, msg)
+            finally:
+                with self._cond:
+                    self._running = None
+                    self._cond.notify_all()
+                    idle = self._pending is None
+                if idle and not self._stop:
+                    self.busyChanged.emit(False)
+
+    def _compute(self, req: JobRequest, stage: str, mesh: Mesh, solve: Callable, gens: dict) -> JobResult:
+        t0 = time.perf_counter()
+        project = req.project
+        fields = solve(project)
+        t1 = time.perf_counter()
+        if stage == "fields":
+            return JobResult(req, stage, fields, timings={"fields": t1 - t0}, finished=time.perf_counter())
+        proj = preview_projection(project.projection) if stage == "preview" else project.projection
+        cached = gens.get(stage)
+        remade = False
+        if cached is not None and cached[0] is fields and cached[1] == proj:
+            gen = cached[2]
+            before = gen.maps
+            maps = gen.update(project.furrows)
+            remade = before is not None and maps.height0 is before.height0
+        else:
+            gen = WrinkleGenerator(project_mesh(mesh, fields, proj))
+            maps = gen.generate(project.furrows)
+            gens[stage] = (fields, proj, gen)
+        t3 = time.perf_counter()
+        tex = gen.tex
+        normal = object_space_normals(tex, maps.normal, gen.prepared)
+        height = np.ascontiguousarray(maps.height, dtype=np.float32)
+        t4 = time.perf_counter()
+        nimg = himg = None
+        if self.make_images:
+            nimg, himg = _image(normal), _image(height)
+        t5 = time.perf_counter()
+        return JobResult(
+            req, stage, fields, width=tex.width, height=tex.height, normal_map=normal, height_map=height,
+            normal_image=nimg, height_image=himg, remade=remade,
+            timings={"fields": t1 - t0, "wrinkles": t3 - t1, "normals": t4 - t3,
+                     "images": t5 - t4, "total": t5 - t0},
+            finished=time.perf_counter(),
+        )
