@@ -294,6 +294,8 @@ def rasterize_furrows(
     record_seeds: bool = False,
     record_segments: int = 0,
     faceid: np.ndarray | None = None,
+    out: np.ndarray | None = None,
+    work: dict | None = None,
 ) -> FurrowResult:
     """Generate the noise-free wrinkle height field (thesis sec. 3.3, steps 1-8).
 
@@ -309,6 +311,11 @@ def rasterize_furrows(
         Also return the per-field images, id images and B buffers / the seed of every furrow.
     record_segments : int
         Also return up to this many segments per field (for tests and figures).
+    out : (H, W) float32, optional
+        Where to write the height field (else a new array).
+    work : dict, optional
+        Scratch buffers kept between calls (filled on first use): fresh large arrays cost page
+        faults on every call, which at 4096 texels is a good part of a generate.
     faceid : (H, W) int32, optional
         A face-id image to use instead of the mesh's own (the default, computed once per prepared
         mesh and cached with the point-location grid).
@@ -337,17 +344,30 @@ def rasterize_furrows(
         fid = np.ascontiguousarray(faceid, dtype=np.int32)
         if fid.shape != (H, W):
             raise ValueError(f"faceid has shape {fid.shape}; expected {(H, W)}")
-    h0 = np.empty((H, W), dtype=np.float32)
+    if out is not None:
+        if out.shape != (H, W) or out.dtype != np.float32 or not out.flags.c_contiguous or not out.flags.writeable:
+            raise ValueError(f"out has shape {out.shape} and dtype {out.dtype}; expected writable {(H, W)} float32")
+        h0 = out
+    else:
+        h0 = np.empty((H, W), dtype=np.float32)
     order = sorted(set(fields))
+    work = {} if work is None else work
+
+    def scratch_buf(name: str, dtype) -> np.ndarray:
+        a = work.get(name)
+        if a is None or a.shape != (H, W) or a.dtype != dtype:
+            a = work[name] = np.empty((H, W), dtype=dtype)
+        return a
+
     kept_f: list[np.ndarray | None] = [None, None]
     kept_i: list[np.ndarray | None] = [None, None]
     kept_b: list[np.ndarray | None] = [None, None]
     kept_s: list[np.ndarray | None] = [None, None]
     kept_g: list[np.ndarray | None] = [None, None]
     if not keep_fields:
-        ids = np.empty((H, W), dtype=np.int32)
-        mark = np.empty((H, W), dtype=np.uint8)
-        scratch = np.empty((H, W), dtype=np.float32) if len(order) > 1 else None
+        ids = scratch_buf("ids", np.int32)
+        mark = scratch_buf("mark", np.uint8)
+        scratch = scratch_buf("img", np.float32) if len(order) > 1 else None
     args = []
     for n_, k in enumerate(order):
         if keep_fields:
@@ -391,12 +411,14 @@ def rasterize_furrows(
                         stats)
 
 
-def apply_noise(h0: np.ndarray, noise: float, seed: int, faceid: np.ndarray | None = None) -> np.ndarray:
+def apply_noise(h0: np.ndarray, noise: float, seed: int, faceid: np.ndarray | None = None, *,
+                out: np.ndarray | None = None) -> np.ndarray:
     """Step 9: ``h = clamp(h0 - r k_noise, 0, 1)`` with ``r`` uniform in [0, 1) per texel.
 
     ``r`` is a hash of (``seed``, texel index), independent of ``noise``. With ``faceid`` the
     noise goes only inside the mesh's projection (``faceid >= 0``); without it, everywhere.
-    Returns a new (H, W) float32 array; ``h0`` is not modified.
+    Returns a new (H, W) float32 array (or ``out``, written in place); ``h0`` is not modified
+    unless it is ``out``.
     """
     h0 = np.asarray(h0)
     if h0.ndim != 2:
@@ -410,7 +432,10 @@ def apply_noise(h0: np.ndarray, noise: float, seed: int, faceid: np.ndarray | No
         fid = np.ascontiguousarray(faceid, dtype=np.int32)
         if fid.shape != h0c.shape:
             raise ValueError(f"faceid has shape {fid.shape}; expected {h0c.shape}")
-    out = np.empty_like(h0c)
+    if out is None:
+        out = np.empty_like(h0c)
+    elif out.shape != h0c.shape or out.dtype != np.float32 or not out.flags.c_contiguous:
+        raise ValueError(f"out has shape {out.shape} and dtype {out.dtype}; expected {h0c.shape} float32")
     _furrows.apply_noise(h0c, out, fid, float(noise), noise_seed(seed))
     return out
 
@@ -437,12 +462,29 @@ class WrinkleGenerator:
     :meth:`update` generates when a parameter of the furrows changed and otherwise *remakes*: a
     change of only ``noise`` or ``bump`` reapplies step 9 and the normal map to the cached
     noise-free height field, far cheaper than a generate.
+
+    The mesh's precompute (point-location grid, face ids, unperturbed normals) is done on the first
+    generate and kept. With ``reuse_buffers`` (the default) the output arrays are also kept and
+    overwritten by the next generate or remake (as an interactive session wants: no page faults
+    on hundreds of MiB at every edit); copy a :class:`WrinkleMaps`'s arrays to keep them, or pass
+    ``reuse_buffers=False`` to get fresh arrays every time.
     """
 
-    def __init__(self, tex: TextureMesh) -> None:
+    def __init__(self, tex: TextureMesh, *, reuse_buffers: bool = True) -> None:
         self.tex = tex
         self._prep = prepare_mesh(tex)
         self.maps: WrinkleMaps | None = None
+        self.reuse_buffers = reuse_buffers
+        self._work: dict = {}
+        self._bufs: dict = {}
+
+    def _buf(self, name: str, shape: tuple, dtype=np.float32) -> np.ndarray | None:
+        if not self.reuse_buffers:
+            return None
+        a = self._bufs.get(name)
+        if a is None or a.shape != shape:
+            a = self._bufs[name] = np.empty(shape, dtype=dtype)
+        return a
 
     @property
     def prepared(self) -> _Prepared:
@@ -457,11 +499,13 @@ class WrinkleGenerator:
         t0 = time.perf_counter()
         prep.precompute()
         tp = time.perf_counter()
-        res = rasterize_furrows(prep, params, fields=fields)
+        H, W = prep.height, prep.width
+        work = self._work if self.reuse_buffers else None
+        res = rasterize_furrows(prep, params, fields=fields, out=self._buf("h0", (H, W)), work=work)
         t1 = time.perf_counter()
-        h = apply_noise(res.height0, params.noise, params.seed, res.faceid)
+        h = apply_noise(res.height0, params.noise, params.seed, res.faceid, out=self._buf("h", (H, W)))
         t2 = time.perf_counter()
-        nw, nt = normal_maps(prep, h, params)
+        nw, nt = normal_maps(prep, h, params, out=(self._buf("nw", (H, W, 3)), self._buf("nt", (H, W, 3))))
         t3 = time.perf_counter()
         timings = {"precompute": tp - t0, **res.stats["timings"], "noise": t2 - t1, "normal_map": t3 - t2,
                    "generate": t3 - t0}
@@ -484,9 +528,10 @@ class WrinkleGenerator:
             )
         prep = self._prep
         t0 = time.perf_counter()
-        h = apply_noise(self.maps.height0, params.noise, params.seed, self.maps.faceid)
+        H, W = prep.height, prep.width
+        h = apply_noise(self.maps.height0, params.noise, params.seed, self.maps.faceid, out=self._buf("h", (H, W)))
         t1 = time.perf_counter()
-        nw, nt = normal_maps(prep, h, params)
+        nw, nt = normal_maps(prep, h, params, out=(self._buf("nw", (H, W, 3)), self._buf("nt", (H, W, 3))))
         t2 = time.perf_counter()
         timings = {"noise": t1 - t0, "normal_map": t2 - t1, "remake": t2 - t0}
         stats = dict(self.maps.stats)

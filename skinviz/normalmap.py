@@ -54,6 +54,7 @@ def normal_maps(
     faceid: np.ndarray | None = None,
     tangent: bool = True,
     world: bool = True,
+    out: tuple[np.ndarray | None, np.ndarray | None] | None = None,
 ) -> tuple[np.ndarray | None, np.ndarray | None]:
     """Perturbed normal map in the texture frame and the tangent-space normal map.
 
@@ -66,6 +67,8 @@ def normal_maps(
         ``bump`` (and units) from a FurrowParams, or k_bump itself.
     faceid : (H, W) int32, optional
         Face-id image of ``tex`` (computed if absent).
+    out : pair of (H, W, 3) float32 or None, optional
+        Arrays to write the two maps into (else new ones).
 
     Returns
     -------
@@ -89,8 +92,12 @@ def normal_maps(
         same = fid is prep.faceid() or np.array_equal(fid, prep.faceid())
         base = prep.base_normals() if same else base_normals(prep, faceid=fid)
     ks, kt = bump_factors(params, prep.texel_size)
-    ow = np.empty((H, W, 3), dtype=np.float32) if world else None
-    ot = np.empty((H, W, 3), dtype=np.float32) if tangent else None
+    ow0, ot0 = out if out is not None else (None, None)
+    for a in (ow0, ot0):
+        if a is not None and (a.shape != (H, W, 3) or a.dtype != np.float32 or not a.flags.c_contiguous):
+            raise ValueError(f"out array has shape {a.shape} and dtype {a.dtype}; expected {(H, W, 3)} float32")
+    ow = (ow0 if ow0 is not None else np.empty((H, W, 3), dtype=np.float32)) if world else None
+    ot = (ot0 if ot0 is not None else np.empty((H, W, 3), dtype=np.float32)) if tangent else None
     _furrows.perturb_normals(W, H, prep.periodic, fid, base, hc, ks, kt, ow, ot)
     return ow, ot
 

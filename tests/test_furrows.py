@@ -360,10 +360,16 @@ def test_remake_reuses_the_noise_free_height_and_matches_a_generate():
     fresh = WrinkleGenerator(tex).generate(p.replace(noise=0.4, bump=0.9))
     assert fresh.height.tobytes() == m1.height.tobytes()
     assert fresh.normal.tobytes() == m1.normal.tobytes()
+    before = m1.height0.copy()
     m2 = g.update(p.replace(scale=1.5))
-    assert m2.height0 is not h0 and "generate" in m2.timings
+    assert "generate" in m2.timings and not np.array_equal(m2.height0, before)
     with pytest.raises(ValueError, match="scale"):
         g.remake(p)
+    # fresh buffers on request: earlier results stay intact
+    g = WrinkleGenerator(tex, reuse_buffers=False)
+    a = g.generate(p)
+    b = g.update(p.replace(noise=0.3))
+    assert b.height0 is a.height0 and b.height is not a.height and not np.array_equal(a.height, b.height)
 
 
 def test_noise_only_deepens_and_is_scaled_by_k_noise():

@@ -37,6 +37,9 @@ static inline double fceil(double x) {
     double t = (double)(int64_t)x;
     return t < x ? t + 1.0 : t;
 }
+/* The same for values known to be finite and far below 2^53 (grid coordinates). */
+static inline double bfloor(double x) { double t = (double)(int64_t)x; return t > x ? t - 1.0 : t; }
+static inline double bceil(double x) { double t = (double)(int64_t)x; return t < x ? t + 1.0 : t; }
 #define MIN2(a, b) ((a) < (b) ? (a) : (b))
 #define MAX2(a, b) ((a) > (b) ? (a) : (b))
 
@@ -177,7 +180,7 @@ static inline int face_contains(const face_geom *g, int periodic, double W, doub
 }
 
 static inline int32_t cell_of(double x, double inv_g, int32_t n) {
-    double c = ffloor(x * inv_g);
+    double c = bfloor(x * inv_g); /* |x| <= COORD_MAX or inside the grid */
     if (c < 0) return 0;
     if (c >= n) return n - 1;
     return (int32_t)c;
@@ -450,6 +453,7 @@ typedef struct {
     uint64_t rng;
     int32_t cache_face;
     double max_len;
+    int64_t b_ty_max;  /* B rows above this (t-up index) are never read again: not marked */
     int64_t vis[256]; /* pixels of the last walk (centre line), valid when nvis >= 0 */
     int nvis;
 } ctx_t;
@@ -473,9 +477,11 @@ static inline int64_t cell_pixel(const ctx_t *c, int64_t cx, int64_t cy) {
     return (int64_t)(c->H - 1 - cy) * c->W + col;
 }
 
+/* Whether (s, t) is in some triangle (any: the border test needs no painter's order). s and t
+ * are finite here (points of a segment from a point inside the grid, of bounded length). */
 static int inside(ctx_t *c, double s, double t) {
     double b1, b2;
-    if (!isfinite(s) || !isfinite(t) || t < 0 || t >= c->H) return 0;
+    if (!(t >= 0 && t < c->H)) return 0;
     if (!c->periodic && (s < 0 || s >= c->W)) return 0;
     if (c->cache_face >= 0) {
         double ss = s;
@@ -497,7 +503,7 @@ typedef struct {
 
 static void walk_init(walker *w, double ps, double pt, double qs, double qt) {
     double dx = qs - ps, dy = qt - pt;
-    w->cx = (int64_t)ffloor(ps); w->cy = (int64_t)ffloor(pt);
+    w->cx = (int64_t)bfloor(ps); w->cy = (int64_t)bfloor(pt);
     w->sx = dx > 0 ? 1 : (dx < 0 ? -1 : 0);
     w->sy = dy > 0 ? 1 : (dy < 0 ? -1 : 0);
     w->tdx = w->sx ? 1.0 / fabs(dx) : INFINITY;
@@ -638,7 +644,8 @@ static inline int capsule_row(const capsule_t *c, double y, double *xl, double *
 }
 
 static inline void row_range(const ctx_t *c, double xl, double xr, int64_t *s0, int64_t *s1) {
-    double a = fceil(xl - 0.5), b = ffloor(xr - 0.5);
+    /* xl, xr are within max_len + R of a point inside the grid: bounded */
+    double a = bceil(xl - 0.5), b = bfloor(xr - 0.5);
     if (!c->periodic) {
         if (a < 0) a = 0;
         if (b > c->W - 1) b = c->W - 1;
@@ -656,7 +663,7 @@ static inline void row_range(const ctx_t *c, double xl, double xr, int64_t *s0, 
 static void draw_capsule(ctx_t *c, double ps, double pt, double qs, double qt, double rw, double rd,
                          double depth) {
     double R = MAX2(rw + 0.5, rd);
-    double t0 = ffloor(MIN2(pt, qt) - R), t1 = fceil(MAX2(pt, qt) + R);
+    double t0 = bfloor(MIN2(pt, qt) - R), t1 = bceil(MAX2(pt, qt) + R);
     if (t0 < 0) t0 = 0;
     if (t1 > c->H - 1) t1 = c->H - 1;
     if (t1 < t0) return;
@@ -670,28 +677,38 @@ static void draw_capsule(ctx_t *c, double ps, double pt, double qs, double qt, d
     const int32_t *faceid = c->faceid;
     int64_t W = c->W;
     capsule_t cb, cd;
-    capsule_init(&cb, ps, pt, vx, vy, len, rd);
-    capsule_init(&cd, ps, pt, vx, vy, len, rlim);
-    for (int64_t ty = (int64_t)t0; ty <= (int64_t)t1; ty++) {
-        double y = (double)ty + 0.5, xl, xr;
-        size_t rowbase = (size_t)(c->H - 1 - ty) * (size_t)W;
-        int64_t s0, s1;
-        /* B: the pixel centres of this row within rd of PQ form one interval */
-        if (rd > 0 && capsule_row(&cb, y, &xl, &xr)) {
+    /* B: the pixel centres of each row within rd of PQ form one interval */
+    if (rd > 0) {
+        capsule_init(&cb, ps, pt, vx, vy, len, rd);
+        double b0 = bfloor(MIN2(pt, qt) - rd), b1 = bceil(MAX2(pt, qt) + rd);
+        if (b0 < t0) b0 = t0;
+        if (b1 > t1) b1 = t1;
+        if (b1 > (double)c->b_ty_max) b1 = (double)c->b_ty_max;
+        for (int64_t ty = (int64_t)b0; ty <= (int64_t)b1; ty++) {
+            double xl, xr;
+            if (!capsule_row(&cb, (double)ty + 0.5, &xl, &xr)) continue;
+            int64_t s0, s1;
             row_range(c, xl, xr, &s0, &s1);
-            if (s1 >= s0) {
-                if (!c->periodic) {
-                    memset(mark + rowbase + s0, 1, (size_t)(s1 - s0 + 1));
-                } else {
-                    int64_t a = wrap_i(s0, W), n = s1 - s0 + 1;
-                    int64_t n1 = MIN2(n, W - a);
-                    memset(mark + rowbase + a, 1, (size_t)n1);
-                    if (n > n1) memset(mark + rowbase, 1, (size_t)(n - n1));
-                }
-            }
+            if (s1 < s0) continue;
+            uint8_t *row = mark + (size_t)(c->H - 1 - ty) * (size_t)W;
+            int64_t a = c->periodic ? wrap_i(s0, W) : s0, n = s1 - s0 + 1;
+            int64_t n1 = MIN2(n, W - a);
+            if (n1 <= 16) { for (int64_t k = 0; k < n1; k++) row[a + k] = 1; }
+            else memset(row + a, 1, (size_t)n1);
+            if (n > n1) memset(row, 1, (size_t)(n - n1));
         }
-        if (!draw || !capsule_row(&cd, y, &xl, &xr)) continue;
+    }
+    if (!draw) return;
+    capsule_init(&cd, ps, pt, vx, vy, len, rlim);
+    double d0 = bfloor(MIN2(pt, qt) - rlim), d1 = bceil(MAX2(pt, qt) + rlim);
+    if (d0 < t0) d0 = t0;
+    if (d1 > t1) d1 = t1;
+    for (int64_t ty = (int64_t)d0; ty <= (int64_t)d1; ty++) {
+        double y = (double)ty + 0.5, xl, xr;
+        if (!capsule_row(&cd, y, &xl, &xr)) continue;
+        int64_t s0, s1;
         row_range(c, xl, xr, &s0, &s1);
+        size_t rowbase = (size_t)(c->H - 1 - ty) * (size_t)W;
         double wy = y - pt;
         for (int64_t sx = s0; sx <= s1; sx++) {
             double wx = (double)sx + 0.5 - ps;
@@ -847,6 +864,7 @@ static void draw_field_loc(const locator *Lp, const int32_t *faceid, const skv_p
     c.rng = mix64(field->seed ^ UINT64_C(0xD1B54A32D192ED03));
     c.cache_face = -1;
     c.max_len = 4.0 * ((double)c.W + (double)c.H);
+    c.b_ty_max = c.H - 1;
     int32_t nid = 0;
     const int32_t id_max = INT32_MAX - 1;
     size_t npix = (size_t)c.W * c.H;
@@ -872,10 +890,21 @@ static void draw_field_loc(const locator *Lp, const int32_t *faceid, const skv_p
     }
     if (params->pixels) {
         perm_t pm;
-        perm_init(&pm, (uint64_t)npix, field->seed ^ UINT64_C(0xE7037ED1A0B428DB));
+        int shuffled = params->order == SKV_ORDER_SHUFFLED;
+        if (shuffled) perm_init(&pm, (uint64_t)npix, field->seed ^ UINT64_C(0xE7037ED1A0B428DB));
         for (size_t k = 0; k < npix && nid < id_max; k++) {
-            size_t pix = params->order == SKV_ORDER_SHUFFLED ? (size_t)perm_apply(&pm, k) : k;
-            if (faceid[pix] < 0 || field->mark[pix]) continue;
+            size_t pix;
+            if (shuffled) {
+                pix = (size_t)perm_apply(&pm, k);
+                if (field->mark[pix]) continue;
+            } else { /* jump to the next pixel not in B */
+                const uint8_t *z = (const uint8_t *)memchr(field->mark + k, 0, npix - k);
+                if (!z) break;
+                k = pix = (size_t)(z - field->mark);
+                /* the raster scan never reads B above its row again: stop marking there */
+                c.b_ty_max = c.H - 1 - (int64_t)(pix / c.W);
+            }
+            if (faceid[pix] < 0) continue;
             stats->seeds_tested++;
             int32_t row = (int32_t)(pix / c.W), col = (int32_t)(pix % c.W);
             double ps = col + 0.5, pt = (double)(c.H - row) - 0.5;
@@ -906,16 +935,21 @@ int skv_rasterize_loc(const skv_locator *loc, const skv_params *params, int32_t 
         if (!field_ok(params, &fields[k]) || (k > 0 && fields[k].img == h0)) return SKV_EINVAL;
     }
     if (compute_faceid) raster_faces(&loc->L, faceid);
+    /* B starts TRUE outside the mesh (no furrow can start there), so the seed loop only reads B */
+    uint8_t *outside = nfields > 0 ? (uint8_t *)malloc(n ? n : 1) : NULL;
+    if (nfields > 0 && !outside) return SKV_ENOMEM;
+    for (size_t i = 0; i < n && outside; i++) outside[i] = (uint8_t)(faceid[i] < 0);
     if (nfields == 0 || fields[0].img != h0)
         for (size_t i = 0; i < n; i++) h0[i] = 1.0f;
     for (int k = 0; k < nfields; k++) {
         const skv_field *fd = &fields[k];
         for (size_t i = 0; i < n; i++) fd->img[i] = 1.0f;
         memset(fd->ids, 0, n * sizeof(int32_t));
-        memset(fd->mark, 0, n);
+        memcpy(fd->mark, outside, n);
         draw_field_loc(&loc->L, faceid, params, fd, &stats[k]);
         if (fd->img != h0) skv_min_merge(h0, fd->img, n);
     }
+    free(outside);
     return SKV_OK;
 }
 

@@ -94,7 +94,9 @@ typedef struct skv_stats {
  *   faceid:     n int32, from skv_face_ids (read only)
  *   img:        n float32, furrows are min-drawn into it (caller initialises, e.g. to 1)
  *   ids:        n int32 per-pixel furrow id of the centre line, must be zeroed by the caller
- *   mark:       n uint8 buffer B, must be zeroed by the caller
+ *   mark:       n uint8 buffer B, must be zeroed by the caller. In the raster-order pixel phase B is
+ *               no longer updated on the rows the scan has passed (they are never read again), so
+ *               at the end B holds every mark that could have stopped a seed, not every mark.
  *   seeds:      optional record of furrow seeds: seeds_cap x 2 float64 (s, t) of furrow id k at
  *               row k-1 (NULL or cap 0: none).
  *   segs:       optional record of the segments drawn, in order: segs_cap x 6 float64 rows
@@ -123,7 +125,8 @@ int skv_draw_field(const skv_mesh *mesh, const int32_t *faceid, const skv_params
 
 /* Steps 1-8 for nfields fields (1 or 2) in one call, sharing the point-location structure:
  * computes the face-id image first when compute_faceid (else faceid is read), then, per field,
- * initialises fields[k].img to 1, zeroes fields[k].ids and .mark, draws, and min-merges the image
+ * initialises fields[k].img to 1, zeroes fields[k].ids, sets .mark (B) to TRUE exactly outside
+ * the mesh (faceid < 0: no furrow starts there) and FALSE inside, draws, and min-merges the image
  * into h0 (fields[0].img may BE h0; later fields' images must not). Buffers may be shared between
  * fields (ids, mark, and img for k > 0). stats: nfields entries. */
 int skv_rasterize(const skv_mesh *mesh, const skv_params *params, int32_t *faceid, int compute_faceid,

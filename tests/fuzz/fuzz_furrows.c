@@ -1,0 +1,199 @@
+/* Random-input driver for the furrow core, built with AddressSanitizer and UBSan by run_asan.sh.
+ *
+ * Every iteration draws a random grid (1 x 1 to a few hundred texels a side, sometimes very thin or
+ * long), a random mesh whose coordinates, vectors and normals include NaN, +-Inf, zero, huge and
+ * tiny values, out-of-range and repeated vertex indices and degenerate triangles, random
+ * parameters (including NaN, negative and huge constants), and calls every entry point of
+ * furrows.h on buffers allocated to exactly the size the API documents, so any out-of-bounds
+ * access is caught by ASan. Usage: fuzz_furrows SECONDS [SEED]. Exit status 0 = no finding. */
+#define _POSIX_C_SOURCE 199309L
+#include "furrows.h"
+
+#include <math.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <time.h>
+
+static uint64_t rs;
+static uint64_t rnd(void) {
+    rs += 0x9E3779B97F4A7C15ull;
+    uint64_t z = rs;
+    z = (z ^ (z >> 30)) * 0xBF58476D1CE4E5B9ull;
+    z = (z ^ (z >> 27)) * 0x94D049BB133111EBull;
+    return z ^ (z >> 31);
+}
+static double unif(void) { return (double)(rnd() >> 11) * (1.0 / 9007199254740992.0); }
+static int irange(int lo, int hi) { return lo + (int)(rnd() % (uint64_t)(hi - lo + 1)); }
+
+static double special(void) {
+    switch (rnd() % 10) {
+    case 0: return NAN;
+    case 1: return INFINITY;
+    case 2: return -INFINITY;
+    case 3: return 0.0;
+    case 4: return 1e300;
+    case 5: return -1e300;
+    case 6: return 1e-300;
+    case 7: return 1e12;
+    case 8: return -0.0;
+    default: return 4e18;
+    }
+}
+
+/* value: mostly in [lo, hi], sometimes special */
+static double val(double lo, double hi, int pct_special) {
+    if ((int)(rnd() % 100) < pct_special) return special();
+    return lo + (hi - lo) * unif();
+}
+
+static void *xmalloc(size_t n) {
+    void *p = malloc(n ? n : 1);
+    if (!p) { fprintf(stderr, "out of memory\n"); exit(2); }
+    return p;
+}
+
+static double now(void) {
+    struct timespec ts;
+    clock_gettime(CLOCK_MONOTONIC, &ts);
+    return ts.tv_sec + 1e-9 * ts.tv_nsec;
+}
+
+int main(int argc, char **argv) {
+    double seconds = argc > 1 ? atof(argv[1]) : 10.0;
+    rs = argc > 2 ? strtoull(argv[2], NULL, 10) : (uint64_t)time(NULL);
+    printf("fuzz_furrows: %.0f s, seed %llu, abi %d\n", seconds, (unsigned long long)rs, skv_abi_version());
+    double t_end = now() + seconds;
+    long iters = 0, furrows = 0, segments = 0;
+    while (now() < t_end) {
+        iters++;
+        int W, H;
+        switch (rnd() % 6) {
+        case 0: W = irange(1, 3); H = irange(1, 3); break;
+        case 1: W = irange(1, 600); H = irange(1, 4); break;
+        case 2: W = irange(1, 4); H = irange(1, 600); break;
+        default: W = irange(1, 160); H = irange(1, 160); break;
+        }
+        int weird = rnd() % 4 == 0;
+        if (weird) { /* weird constants can make every step huge: keep those rounds small */
+            if (W > 64) W = irange(1, 64);
+            if (H > 64) H = irange(1, 64);
+        }
+        int periodic = (int)(rnd() % 3 == 0);
+        int nv = irange(0, 60), nf = irange(0, 90);
+        int sp = irange(0, 25); /* percentage of special values this round */
+        skv_mesh m;
+        double *uv = xmalloc(sizeof(double) * 2 * nv);
+        int32_t *faces = xmalloc(sizeof(int32_t) * 3 * nf);
+        double *d1 = xmalloc(sizeof(double) * 2 * nv), *d2 = xmalloc(sizeof(double) * 2 * nv);
+        double *m1 = xmalloc(sizeof(double) * nv), *nrm = xmalloc(sizeof(double) * 3 * nv);
+        double *fsc = xmalloc(sizeof(double) * nf);
+        for (int i = 0; i < nv; i++) {
+            double span = rnd() % 4 == 0 ? 3.0 : 1.3;
+            uv[2 * i] = val(-0.3 * W, span * W, sp);
+            uv[2 * i + 1] = val(-0.3 * H, span * H, sp);
+            if (i > 0 && rnd() % 8 == 0) { uv[2 * i] = uv[2 * i - 2]; uv[2 * i + 1] = uv[2 * i - 1]; } /* duplicate */
+            for (int k = 0; k < 2; k++) { d1[2 * i + k] = val(-2.5, 2.5, sp); d2[2 * i + k] = val(-2.5, 2.5, sp); }
+            m1[i] = val(0.0, 2.0, sp);
+            for (int k = 0; k < 3; k++) nrm[3 * i + k] = val(-1, 1, sp);
+        }
+        for (int f = 0; f < nf; f++) {
+            for (int k = 0; k < 3; k++) {
+                int v = nv ? irange(0, nv - 1) : 0;
+                if (rnd() % 50 == 0) v = irange(-3, nv + 3); /* out of range */
+                faces[3 * f + k] = v;
+            }
+            if (rnd() % 10 == 0) faces[3 * f + 2] = faces[3 * f + 1]; /* degenerate */
+            fsc[f] = val(0.0, 3.0, sp);
+        }
+        m.nv = nv; m.nf = nf; m.uv = uv; m.faces = faces; m.width = W; m.height = H; m.periodic = periodic;
+
+        size_t n = (size_t)W * H;
+        int32_t *fid = xmalloc(sizeof(int32_t) * n);
+        float *h0 = xmalloc(sizeof(float) * n), *img = xmalloc(sizeof(float) * n);
+        int32_t *ids = xmalloc(sizeof(int32_t) * n), *ids2 = xmalloc(sizeof(int32_t) * n);
+        uint8_t *mark = xmalloc(n), *mark2 = xmalloc(n);
+        int64_t scap = irange(0, 40), gcap = irange(0, 200);
+        double *seeds = xmalloc(sizeof(double) * 2 * (size_t)scap), *segs = xmalloc(sizeof(double) * 6 * (size_t)gcap);
+
+        skv_params p;
+        p.angle0 = weird ? val(-20, 20, 20) : 1.0; p.angle1 = weird ? val(-20, 20, 20) : -0.4;
+        p.length0 = weird ? val(-50, 200, 20) : 4.0; p.length1 = weird ? val(-50, 50, 20) : 1.0;
+        p.density0 = weird ? val(-10, 40, 20) : 1.0; p.density1 = weird ? val(-10, 40, 20) : 6.0;
+        p.width0 = weird ? val(-10, 40, 20) : 0.0; p.width1 = weird ? val(-10, 40, 20) : 1.0;
+        p.depth0 = weird ? val(-2, 2, 20) : 0.0; p.depth1 = weird ? val(-2, 2, 20) : 0.0;
+        p.depth2 = weird ? val(-2, 2, 20) : 0.25;
+        p.limit0 = weird ? val(-100, 100, 20) : 30.0; p.limit1 = weird ? val(-100, 100, 20) : -10.0;
+        p.len_scale = val(0.1, 3.0, weird ? 10 : 0); p.width_scale = val(0.1, 3.0, weird ? 10 : 0);
+        p.depth_scale = val(0.0, 2.0, weird ? 10 : 0); p.min_width = val(0.0, 5.0, weird ? 10 : 0);
+        p.angle_dist = irange(-1, 4); p.order = irange(0, 1); p.profile = irange(-1, 3);
+        p.compensate = irange(0, 1); p.centroids = irange(0, 1); p.pixels = irange(0, 1);
+        p.max_segments = weird ? irange(0, 8) : irange(0, 60);
+
+        skv_field fd[2];
+        memset(fd, 0, sizeof fd);
+        fd[0].dir = d1; fd[0].mag = m1; fd[0].face_scale = rnd() % 2 ? fsc : NULL; fd[0].seed = rnd();
+        fd[0].img = h0; fd[0].ids = ids; fd[0].mark = mark;
+        fd[0].seeds = scap ? seeds : NULL; fd[0].seeds_cap = scap; fd[0].segs = gcap ? segs : NULL; fd[0].segs_cap = gcap;
+        fd[1] = fd[0];
+        fd[1].dir = d2; fd[1].seed = rnd(); fd[1].img = img;
+        if (rnd() % 2) { fd[1].ids = ids2; fd[1].mark = mark2; }
+        skv_stats st[2];
+        int nfields = irange(0, 2);
+
+        int rc = skv_face_ids(&m, fid);
+        if (rc != SKV_OK) { fprintf(stderr, "skv_face_ids rc %d\n", rc); return 1; }
+        if (rnd() % 2) {
+            rc = skv_rasterize(&m, &p, fid, 1, fd, nfields, h0, st);
+        } else {
+            skv_locator *loc = NULL;
+            rc = skv_locator_new(&m, &loc);
+            if (rc == SKV_OK) {
+                rc = skv_rasterize_loc(loc, &p, fid, 0, fd, nfields, h0, st);
+                if (rc == SKV_OK) rc = skv_rasterize_loc(loc, &p, fid, 0, fd, nfields, h0, st);
+                skv_locator_free(loc);
+            }
+        }
+        if (rc != SKV_OK) { fprintf(stderr, "skv_rasterize rc %d\n", rc); return 1; }
+        for (int k = 0; k < nfields; k++) { furrows += st[k].furrows; segments += st[k].segments; }
+        for (size_t i = 0; i < n; i++) {
+            if (!(h0[i] >= 0.0f && h0[i] <= 1.0f)) { fprintf(stderr, "height %g out of [0,1] at %zu\n", h0[i], i); return 1; }
+            if (fid[i] < -1 || fid[i] >= nf) { fprintf(stderr, "bad face id %d\n", fid[i]); return 1; }
+        }
+        for (int64_t k = 0; k < (nfields ? st[0].segments : 0) && k < gcap; k++) {
+            for (int c = 0; c < 4; c++)
+                if (!isfinite(segs[6 * k + c])) { fprintf(stderr, "non-finite segment\n"); return 1; }
+        }
+        /* a field alone, on its own buffers (caller-zeroed) */
+        if (nv > 0) {
+            for (size_t i = 0; i < n; i++) { img[i] = 1.0f; ids2[i] = 0; mark2[i] = 0; }
+            skv_field one = fd[1];
+            one.img = img; one.ids = ids2; one.mark = mark2;
+            rc = skv_draw_field(&m, fid, &p, &one, &st[0]);
+            if (rc != SKV_OK) { fprintf(stderr, "skv_draw_field rc %d\n", rc); return 1; }
+        }
+        skv_apply_noise(h0, img, fid, n, val(0.0, 1.0, sp), rnd());
+        skv_apply_noise(img, img, fid, n, val(0.0, 1.0, sp), rnd()); /* in place */
+        float *base = xmalloc(sizeof(float) * 3 * n), *w3 = xmalloc(sizeof(float) * 3 * n), *t3 = xmalloc(sizeof(float) * 3 * n);
+        rc = skv_base_normals(&m, fid, nrm, base);
+        if (rc != SKV_OK) { fprintf(stderr, "skv_base_normals rc %d\n", rc); return 1; }
+        if (rnd() % 4 == 0) for (size_t i = 0; i < n; i++) img[i] = (float)val(0, 1, 30);
+        rc = skv_perturb_normals(W, H, periodic, fid, base, img, val(-2, 2, sp), val(-2, 2, sp),
+                                 rnd() % 3 ? w3 : NULL, rnd() % 3 ? t3 : NULL);
+        if (rc != SKV_OK) { fprintf(stderr, "skv_perturb_normals rc %d\n", rc); return 1; }
+        /* invalid arguments are refused, not crashed on */
+        skv_mesh bad = m;
+        bad.width = 0;
+        if (skv_face_ids(&bad, fid) != SKV_EINVAL) { fprintf(stderr, "width 0 accepted\n"); return 1; }
+        bad = m;
+        bad.height = SKV_MAX_SIDE + 1;
+        if (skv_rasterize(&bad, &p, fid, 1, fd, nfields, h0, st) != SKV_EINVAL) { fprintf(stderr, "huge accepted\n"); return 1; }
+        if (skv_rasterize(&m, &p, fid, 1, NULL, 1, h0, st) != SKV_EINVAL) { fprintf(stderr, "NULL fields accepted\n"); return 1; }
+
+        free(base); free(w3); free(t3);
+        free(uv); free(faces); free(d1); free(d2); free(m1); free(nrm); free(fsc);
+        free(fid); free(h0); free(img); free(ids); free(ids2); free(mark); free(mark2); free(seeds); free(segs);
+    }
+    printf("fuzz_furrows: %ld iterations, %ld furrows, %ld segments, no finding\n", iters, furrows, segments);
+    return 0;
+}

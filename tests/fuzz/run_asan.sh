@@ -1,0 +1,20 @@
+#!/usr/bin/env bash
+# Build the furrow core with AddressSanitizer + UndefinedBehaviorSanitizer and fuzz it with random
+# meshes for a bounded time (default 30 s, at most 60). Usage: tests/fuzz/run_asan.sh [SECONDS] [SEED]
+# Exit status 0: no finding. Uses $CC (default: gcc, else clang; either needs its sanitizer runtime).
+set -euo pipefail
+here="$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)"
+root="$(cd "$here/../.." && pwd)"
+secs="${1:-30}"
+if [ "$secs" -gt 60 ]; then secs=60; fi
+seed="${2:-$(date +%s)}"
+cc="${CC:-$(command -v gcc || command -v clang)}"
+out="${TMPDIR:-/tmp}/skinviz-fuzz-$$"
+mkdir -p "$out"
+trap 'rm -rf "$out"' EXIT
+"$cc" -std=c99 -O1 -g -fno-omit-frame-pointer -Wall -Wextra \
+  -fsanitize=address,undefined,float-cast-overflow -fno-sanitize-recover=all \
+  -I"$root/skinviz/_furrows" "$root/skinviz/_furrows/furrows.c" "$here/fuzz_furrows.c" -lm -o "$out/fuzz_furrows"
+ASAN_OPTIONS="detect_leaks=1:abort_on_error=0:halt_on_error=1" \
+UBSAN_OPTIONS="print_stacktrace=1:halt_on_error=1" \
+  "$out/fuzz_furrows" "$secs" "$seed"
