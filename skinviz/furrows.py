@@ -35,6 +35,15 @@ from .texture import TextureMesh
 
 MAX_SIDE = 8192
 
+#: Grids of at least this many texels use two threads by default (the fields in parallel, the
+#: noise and normal maps by bands of rows); smaller ones stay on one core.
+THREADS_MIN_TEXELS = 1 << 20
+
+
+def default_threads(width: int, height: int) -> int:
+    """Threads used when ``threads=None``: 2 for grids of 1024 x 1024 texels and more, else 1."""
+    return 2 if int(width) * int(height) >= THREADS_MIN_TEXELS and (os.cpu_count() or 1) >= 2 else 1
+
 _ANGLE = {"uniform": 0, "uniform_full": 1, "normal": 2, "sign": 3}
 _ORDER = {"raster": 0, "shuffled": 1}
 _PROFILE = {"flat": 0, "v": 1, "round": 2}
@@ -296,6 +305,7 @@ def rasterize_furrows(
     faceid: np.ndarray | None = None,
     out: np.ndarray | None = None,
     work: dict | None = None,
+    threads: int | None = None,
 ) -> FurrowResult:
     """Generate the noise-free wrinkle height field (thesis sec. 3.3, steps 1-8).
 
@@ -316,6 +326,9 @@ def rasterize_furrows(
     work : dict, optional
         Scratch buffers kept between calls (filled on first use): fresh large arrays cost page
         faults on every call, which at 4096 texels is a good part of a generate.
+    threads : int, optional
+        1 or 2 (default :func:`default_threads`): with 2 the fields are drawn in parallel, on
+        separate buffers; the result is the same bit for bit.
     faceid : (H, W) int32, optional
         A face-id image to use instead of the mesh's own (the default, computed once per prepared
         mesh and cached with the point-location grid).
@@ -364,10 +377,15 @@ def rasterize_furrows(
     kept_b: list[np.ndarray | None] = [None, None]
     kept_s: list[np.ndarray | None] = [None, None]
     kept_g: list[np.ndarray | None] = [None, None]
+    nthreads = default_threads(W, H) if threads is None else int(threads)
+    if nthreads not in (1, 2):
+        raise ValueError(f"threads = {threads!r}; expected 1 or 2")
     if not keep_fields:
         ids = scratch_buf("ids", np.int32)
         mark = scratch_buf("mark", np.uint8)
         scratch = scratch_buf("img", np.float32) if len(order) > 1 else None
+        if nthreads > 1 and len(order) > 1:
+            ids2, mark2 = scratch_buf("ids2", np.int32), scratch_buf("mark2", np.uint8)
     args = []
     for n_, k in enumerate(order):
         if keep_fields:
@@ -377,7 +395,7 @@ def rasterize_furrows(
             kept_f[k - 1], kept_i[k - 1], kept_b[k - 1] = img, fids, fmark
         else:
             img = h0 if n_ == 0 else scratch
-            fids, fmark = ids, mark
+            fids, fmark = (ids2, mark2) if (n_ == 1 and nthreads > 1) else (ids, mark)
         seeds = np.full((_seed_cap(H * W), 2), np.nan) if record_seeds else None
         segs = np.full((record_segments, 6), np.nan) if record_segments else None
         kept_s[k - 1] = seeds
@@ -386,7 +404,7 @@ def rasterize_furrows(
             prep.d[k - 1], prep.m[k - 1] if params.compensate else None,
             prep.face_scale if params.compensate else None, field_seed(params.seed, k), img, fids, fmark, seeds, segs,
         ))
-    st_list = _furrows.rasterize(prep.locator(), fid, compute, cp, h0, tuple(args))
+    st_list = _furrows.rasterize(prep.locator(), fid, compute, cp, h0, tuple(args), nthreads)
     per_field = {k: st for k, st in zip(order, st_list)}
     for k in order:
         if kept_b[k - 1] is not None:
@@ -412,7 +430,7 @@ def rasterize_furrows(
 
 
 def apply_noise(h0: np.ndarray, noise: float, seed: int, faceid: np.ndarray | None = None, *,
-                out: np.ndarray | None = None) -> np.ndarray:
+                out: np.ndarray | None = None, threads: int | None = None) -> np.ndarray:
     """Step 9: ``h = clamp(h0 - r k_noise, 0, 1)`` with ``r`` uniform in [0, 1) per texel.
 
     ``r`` is a hash of (``seed``, texel index), independent of ``noise``. With ``faceid`` the
@@ -436,7 +454,8 @@ def apply_noise(h0: np.ndarray, noise: float, seed: int, faceid: np.ndarray | No
         out = np.empty_like(h0c)
     elif out.shape != h0c.shape or out.dtype != np.float32 or not out.flags.c_contiguous:
         raise ValueError(f"out has shape {out.shape} and dtype {out.dtype}; expected {h0c.shape} float32")
-    _furrows.apply_noise(h0c, out, fid, float(noise), noise_seed(seed))
+    nthreads = default_threads(h0c.shape[1], h0c.shape[0]) if threads is None else int(threads)
+    _furrows.apply_noise(h0c, out, fid, float(noise), noise_seed(seed), nthreads)
     return out
 
 
@@ -467,11 +486,13 @@ class WrinkleGenerator:
     generate and kept. With ``reuse_buffers`` (the default) the output arrays are also kept and
     overwritten by the next generate or remake (as an interactive session wants: no page faults
     on hundreds of MiB at every edit); copy a :class:`WrinkleMaps`'s arrays to keep them, or pass
-    ``reuse_buffers=False`` to get fresh arrays every time.
+    ``reuse_buffers=False`` to get fresh arrays every time. The noise-free height alternates
+    between two buffers, so ``new.height0 is old.height0`` holds exactly after a remake.
     """
 
-    def __init__(self, tex: TextureMesh, *, reuse_buffers: bool = True) -> None:
+    def __init__(self, tex: TextureMesh, *, reuse_buffers: bool = True, threads: int | None = None) -> None:
         self.tex = tex
+        self.threads = default_threads(tex.width, tex.height) if threads is None else int(threads)
         self._prep = prepare_mesh(tex)
         self.maps: WrinkleMaps | None = None
         self.reuse_buffers = reuse_buffers
@@ -501,11 +522,17 @@ class WrinkleGenerator:
         tp = time.perf_counter()
         H, W = prep.height, prep.width
         work = self._work if self.reuse_buffers else None
-        res = rasterize_furrows(prep, params, fields=fields, out=self._buf("h0", (H, W)), work=work)
+        # two noise-free buffers used in turn, so that a generate never returns the previous
+        # result's ``height0`` object (``maps.height0 is before.height0`` means "remade")
+        prev = self.maps.height0 if self.maps is not None else None
+        name = "h0b" if prev is not None and prev is self._bufs.get("h0a") else "h0a"
+        th = self.threads
+        res = rasterize_furrows(prep, params, fields=fields, out=self._buf(name, (H, W)), work=work, threads=th)
         t1 = time.perf_counter()
-        h = apply_noise(res.height0, params.noise, params.seed, res.faceid, out=self._buf("h", (H, W)))
+        h = apply_noise(res.height0, params.noise, params.seed, res.faceid, out=self._buf("h", (H, W)), threads=th)
         t2 = time.perf_counter()
-        nw, nt = normal_maps(prep, h, params, out=(self._buf("nw", (H, W, 3)), self._buf("nt", (H, W, 3))))
+        nw, nt = normal_maps(prep, h, params, out=(self._buf("nw", (H, W, 3)), self._buf("nt", (H, W, 3))),
+                             threads=th)
         t3 = time.perf_counter()
         timings = {"precompute": tp - t0, **res.stats["timings"], "noise": t2 - t1, "normal_map": t3 - t2,
                    "generate": t3 - t0}
@@ -529,9 +556,12 @@ class WrinkleGenerator:
         prep = self._prep
         t0 = time.perf_counter()
         H, W = prep.height, prep.width
-        h = apply_noise(self.maps.height0, params.noise, params.seed, self.maps.faceid, out=self._buf("h", (H, W)))
+        th = self.threads
+        h = apply_noise(self.maps.height0, params.noise, params.seed, self.maps.faceid, out=self._buf("h", (H, W)),
+                        threads=th)
         t1 = time.perf_counter()
-        nw, nt = normal_maps(prep, h, params, out=(self._buf("nw", (H, W, 3)), self._buf("nt", (H, W, 3))))
+        nw, nt = normal_maps(prep, h, params, out=(self._buf("nw", (H, W, 3)), self._buf("nt", (H, W, 3))),
+                             threads=th)
         t2 = time.perf_counter()
         timings = {"noise": t1 - t0, "normal_map": t2 - t1, "remake": t2 - t0}
         stats = dict(self.maps.stats)

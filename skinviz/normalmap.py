@@ -55,6 +55,7 @@ def normal_maps(
     tangent: bool = True,
     world: bool = True,
     out: tuple[np.ndarray | None, np.ndarray | None] | None = None,
+    threads: int | None = None,
 ) -> tuple[np.ndarray | None, np.ndarray | None]:
     """Perturbed normal map in the texture frame and the tangent-space normal map.
 
@@ -69,6 +70,8 @@ def normal_maps(
         Face-id image of ``tex`` (computed if absent).
     out : pair of (H, W, 3) float32 or None, optional
         Arrays to write the two maps into (else new ones).
+    threads : int, optional
+        1 or 2 bands of rows in parallel (default: 2 from 1024 x 1024 texels); same result.
 
     Returns
     -------
@@ -98,7 +101,10 @@ def normal_maps(
             raise ValueError(f"out array has shape {a.shape} and dtype {a.dtype}; expected {(H, W, 3)} float32")
     ow = (ow0 if ow0 is not None else np.empty((H, W, 3), dtype=np.float32)) if world else None
     ot = (ot0 if ot0 is not None else np.empty((H, W, 3), dtype=np.float32)) if tangent else None
-    _furrows.perturb_normals(W, H, prep.periodic, fid, base, hc, ks, kt, ow, ot)
+    from .furrows import default_threads
+
+    nthreads = default_threads(W, H) if threads is None else int(threads)
+    _furrows.perturb_normals(W, H, prep.periodic, fid, base, hc, ks, kt, ow, ot, nthreads)
     return ow, ot
 
 

@@ -363,6 +363,7 @@ def test_remake_reuses_the_noise_free_height_and_matches_a_generate():
     before = m1.height0.copy()
     m2 = g.update(p.replace(scale=1.5))
     assert "generate" in m2.timings and not np.array_equal(m2.height0, before)
+    assert m2.height0 is not h0  # a generate never hands back the previous noise-free buffer
     with pytest.raises(ValueError, match="scale"):
         g.remake(p)
     # fresh buffers on request: earlier results stay intact
@@ -439,3 +440,15 @@ def test_weird_constants_terminate():
     p = FurrowParams(limit0=-50.0, limit1=0.0, length0=0.0, length1=0.0, max_segments=5)
     r = rasterize_furrows(tex, p, fields=(1,))
     assert r.stats["fields"]["1"]["segments"] <= 2 * 2 * r.stats["fields"]["1"]["furrows"]
+
+
+def test_two_threads_give_the_same_result():
+    tex = grid_mesh(160, 120, d1=(0.9, 0.3), d2=(-0.3, 0.9), n=8)
+    p = FurrowParams(seed=9, noise=0.3)
+    a = WrinkleGenerator(tex, threads=1).generate(p)
+    b = WrinkleGenerator(tex, threads=2).generate(p)
+    for name in ("height0", "height", "normal", "tangent_normal"):
+        assert getattr(a, name).tobytes() == getattr(b, name).tobytes(), name
+    assert a.stats["fields"] == b.stats["fields"]
+    with pytest.raises(ValueError, match="threads"):
+        rasterize_furrows(tex, p, threads=3)

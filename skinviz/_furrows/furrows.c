@@ -16,14 +16,54 @@
  * capsule of width f_width and depth f_depth, box-filtered across its width (anti-aliased), into
  * the pixels inside the mesh, by taking the minimum.
  */
+#if !defined(_WIN32) && !defined(_POSIX_C_SOURCE)
+#define _POSIX_C_SOURCE 200809L
+#endif
 #include "furrows.h"
 
 #include <float.h>
 #include <math.h>
 #include <stdlib.h>
 #include <string.h>
+#if !defined(_WIN32)
+#include <pthread.h>
+#define SKV_HAVE_THREADS 1
+#else
+#define SKV_HAVE_THREADS 0
+#endif
 
 int skv_abi_version(void) { return SKV_ABI_VERSION; }
+
+/* ------------------------------------------------------------------ two-way parallelism ---- */
+/* Work is split in two independent halves (the two fields; two bands of rows); each half
+ * writes only its own outputs, so results do not depend on the thread count. */
+typedef void (*task_fn)(void *);
+struct tramp { task_fn fn; void *arg; };
+#if SKV_HAVE_THREADS
+static void *tramp_run(void *p) {
+    struct tramp *t = (struct tramp *)p;
+    t->fn(t->arg);
+    return NULL;
+}
+#endif
+
+static void run_pair(task_fn fn, void *a, void *b, int threads) {
+#if SKV_HAVE_THREADS
+    if (threads > 1 && b) {
+        pthread_t th;
+        struct tramp t = {fn, b};
+        if (pthread_create(&th, NULL, tramp_run, &t) == 0) {
+            fn(a);
+            pthread_join(th, NULL);
+            return;
+        }
+    }
+#else
+    (void)threads;
+#endif
+    fn(a);
+    if (b) fn(b);
+}
 
 #define BARY_EPS 1e-9
 /* floor/ceil without a libm call (baseline x86-64 has no SSE4.1 round instruction). */
@@ -925,9 +965,27 @@ int skv_draw_field(const skv_mesh *mesh, const int32_t *faceid, const skv_params
     return SKV_OK;
 }
 
+typedef struct {
+    const locator *L;
+    const int32_t *faceid;
+    const skv_params *params;
+    const skv_field *fd;
+    skv_stats *st;
+    const uint8_t *outside;
+    size_t n;
+} field_task;
+
+static void field_task_run(void *p) {
+    field_task *t = (field_task *)p;
+    for (size_t i = 0; i < t->n; i++) t->fd->img[i] = 1.0f;
+    memset(t->fd->ids, 0, t->n * sizeof(int32_t));
+    memcpy(t->fd->mark, t->outside, t->n);
+    draw_field_loc(t->L, t->faceid, t->params, t->fd, t->st);
+}
+
 int skv_rasterize_loc(const skv_locator *loc, const skv_params *params, int32_t *faceid, int compute_faceid,
-                      const skv_field *fields, int nfields, float *h0, skv_stats *stats) {
-    if (!loc || !faceid || !params || !h0 || !stats || nfields < 0 || (nfields > 0 && !fields))
+                      const skv_field *fields, int nfields, float *h0, skv_stats *stats, int threads) {
+    if (!loc || !faceid || !params || !h0 || !stats || nfields < 0 || nfields > 2 || (nfields > 0 && !fields))
         return SKV_EINVAL;
     const skv_mesh *mesh = &loc->mesh;
     size_t n = (size_t)mesh->width * mesh->height;
@@ -941,13 +999,24 @@ int skv_rasterize_loc(const skv_locator *loc, const skv_params *params, int32_t 
     for (size_t i = 0; i < n && outside; i++) outside[i] = (uint8_t)(faceid[i] < 0);
     if (nfields == 0 || fields[0].img != h0)
         for (size_t i = 0; i < n; i++) h0[i] = 1.0f;
+    field_task t[2];
     for (int k = 0; k < nfields; k++) {
-        const skv_field *fd = &fields[k];
-        for (size_t i = 0; i < n; i++) fd->img[i] = 1.0f;
-        memset(fd->ids, 0, n * sizeof(int32_t));
-        memcpy(fd->mark, outside, n);
-        draw_field_loc(&loc->L, faceid, params, fd, &stats[k]);
-        if (fd->img != h0) skv_min_merge(h0, fd->img, n);
+        t[k].L = &loc->L; t[k].faceid = faceid; t[k].params = params; t[k].fd = &fields[k];
+        t[k].st = &stats[k]; t[k].outside = outside; t[k].n = n;
+    }
+    /* the fields run in parallel only when they share no buffer */
+    int separate = nfields == 2 && fields[0].ids != fields[1].ids && fields[0].mark != fields[1].mark &&
+                   fields[0].img != fields[1].img && (fields[0].seeds != fields[1].seeds || !fields[0].seeds) &&
+                   (fields[0].segs != fields[1].segs || !fields[0].segs);
+    if (nfields == 2 && separate && threads > 1) {
+        run_pair(field_task_run, &t[0], &t[1], threads);
+        if (fields[0].img != h0) skv_min_merge(h0, fields[0].img, n);
+        skv_min_merge(h0, fields[1].img, n);
+    } else {
+        for (int k = 0; k < nfields; k++) {
+            field_task_run(&t[k]);
+            if (fields[k].img != h0) skv_min_merge(h0, fields[k].img, n);
+        }
     }
     free(outside);
     return SKV_OK;
@@ -959,7 +1028,7 @@ int skv_rasterize(const skv_mesh *mesh, const skv_params *params, int32_t *facei
     skv_locator *loc;
     int rc = skv_locator_new(mesh, &loc);
     if (rc) return rc;
-    rc = skv_rasterize_loc(loc, params, faceid, compute_faceid, fields, nfields, h0, stats);
+    rc = skv_rasterize_loc(loc, params, faceid, compute_faceid, fields, nfields, h0, stats, 1);
     skv_locator_free(loc);
     return rc;
 }
@@ -968,21 +1037,33 @@ void skv_min_merge(float *h, const float *img, size_t n) {
     for (size_t i = 0; i < n; i++) h[i] = img[i] < h[i] ? img[i] : h[i];
 }
 
-void skv_apply_noise(const float *h0, float *out, const int32_t *faceid, size_t n, double k_noise,
-                     uint64_t seed) {
-    uint64_t key = mix64(seed ^ UINT64_C(0x2545F4914F6CDD1D));
-    float k = (float)k_noise;
-    for (size_t i = 0; i < n; i++) {
-        float v = h0[i];
-        if (faceid[i] >= 0) {
-            float r = (float)(mix64(key + (uint64_t)i * UINT64_C(0x9E3779B97F4A7C15)) >> 40) * (1.0f / 16777216.0f);
-            v = v - r * k;
+typedef struct { const float *h0; float *out; const int32_t *faceid; size_t i0, i1; uint64_t key; float k; } noise_task;
+
+static void noise_run(void *p) {
+    const noise_task *t = (const noise_task *)p;
+    for (size_t i = t->i0; i < t->i1; i++) {
+        float v = t->h0[i];
+        if (t->faceid[i] >= 0) {
+            float r = (float)(mix64(t->key + (uint64_t)i * UINT64_C(0x9E3779B97F4A7C15)) >> 40) * (1.0f / 16777216.0f);
+            v = v - r * t->k;
             if (v < 0.0f) v = 0.0f;
             if (v > 1.0f) v = 1.0f;
             if (v != v) v = 0.0f;
         }
-        out[i] = v;
+        t->out[i] = v;
     }
+}
+
+void skv_apply_noise(const float *h0, float *out, const int32_t *faceid, size_t n, double k_noise,
+                     uint64_t seed, int threads) {
+    if (!h0 || !out || !faceid) return;
+    noise_task t[2];
+    t[0].h0 = h0; t[0].out = out; t[0].faceid = faceid; t[0].key = mix64(seed ^ UINT64_C(0x2545F4914F6CDD1D));
+    t[0].k = (float)clampd(k_noise, -1e6, 1e6);
+    t[1] = t[0];
+    t[0].i0 = 0; t[0].i1 = threads > 1 ? n / 2 : n;
+    t[1].i0 = t[0].i1; t[1].i1 = n;
+    run_pair(noise_run, &t[0], threads > 1 ? &t[1] : NULL, threads);
 }
 
 /* ------------------------------------------------------------------ normal map ---- */
@@ -1027,14 +1108,22 @@ static inline float rnorm3f(float x, float y, float z) {
     return l2 > 1e-30f && l2 < 1e30f ? 1.0f / sqrtf(l2) : 0.0f;
 }
 
-int skv_perturb_normals(int32_t width, int32_t height, int32_t periodic, const int32_t *faceid,
-                        const float *base, const float *h, double k_s, double k_t, float *out_world,
-                        float *out_tangent) {
-    if (width <= 0 || height <= 0 || width > SKV_MAX_SIDE || height > SKV_MAX_SIDE || !faceid || !base || !h)
-        return SKV_EINVAL;
-    float ks = isfinite(k_s) ? (float)k_s : 0.0f, kt = isfinite(k_t) ? (float)k_t : 0.0f;
-    int32_t W = width, H = height;
-    for (int32_t i = 0; i < H; i++) {
+typedef struct {
+    int32_t W, H, periodic, i0, i1;
+    const int32_t *faceid;
+    const float *base, *h;
+    float ks, kt;
+    float *out_world, *out_tangent;
+} perturb_task;
+
+static void perturb_run(void *p) {
+    const perturb_task *q = (const perturb_task *)p;
+    int32_t W = q->W;
+    const int32_t *faceid = q->faceid;
+    const float *base = q->base, *h = q->h;
+    float ks = q->ks, kt = q->kt, *out_world = q->out_world, *out_tangent = q->out_tangent;
+    int32_t periodic = q->periodic;
+    for (int32_t i = q->i0; i < q->i1; i++) {
         const float *hr = h + (size_t)i * W, *hu = i > 0 ? hr - W : NULL;
         for (int32_t j = 0; j < W; j++) {
             size_t pix = (size_t)i * W + j;
@@ -1070,5 +1159,21 @@ int skv_perturb_normals(int32_t width, int32_t height, int32_t periodic, const i
             if (out_tangent) { out_tangent[3 * pix] = tx; out_tangent[3 * pix + 1] = ty; out_tangent[3 * pix + 2] = tz; }
         }
     }
+}
+
+int skv_perturb_normals(int32_t width, int32_t height, int32_t periodic, const int32_t *faceid,
+                        const float *base, const float *h, double k_s, double k_t, float *out_world,
+                        float *out_tangent, int threads) {
+    if (width <= 0 || height <= 0 || width > SKV_MAX_SIDE || height > SKV_MAX_SIDE || !faceid || !base || !h)
+        return SKV_EINVAL;
+    perturb_task t[2];
+    t[0].W = width; t[0].H = height; t[0].periodic = periodic != 0; t[0].faceid = faceid; t[0].base = base;
+    t[0].h = h; t[0].out_world = out_world; t[0].out_tangent = out_tangent;
+    t[0].ks = isfinite(k_s) ? (float)clampd(k_s, -1e30, 1e30) : 0.0f;
+    t[0].kt = isfinite(k_t) ? (float)clampd(k_t, -1e30, 1e30) : 0.0f;
+    t[1] = t[0];
+    t[0].i0 = 0; t[0].i1 = threads > 1 ? height / 2 : height;
+    t[1].i0 = t[0].i1; t[1].i1 = height;
+    run_pair(perturb_run, &t[0], threads > 1 ? &t[1] : NULL, threads);
     return SKV_OK;
 }

@@ -123,7 +123,8 @@ int skv_face_ids(const skv_mesh *mesh, int32_t *faceid);
 int skv_draw_field(const skv_mesh *mesh, const int32_t *faceid, const skv_params *params,
                    const skv_field *field, skv_stats *stats);
 
-/* Steps 1-8 for nfields fields (1 or 2) in one call, sharing the point-location structure:
+/* (threads: 1 = serial; 2 = two threads, same results; apply_noise and perturb_normals split rows.)
+ * Steps 1-8 for nfields fields (1 or 2) in one call, sharing the point-location structure:
  * computes the face-id image first when compute_faceid (else faceid is read), then, per field,
  * initialises fields[k].img to 1, zeroes fields[k].ids, sets .mark (B) to TRUE exactly outside
  * the mesh (faceid < 0: no furrow starts there) and FALSE inside, draws, and min-merges the image
@@ -138,7 +139,7 @@ void skv_min_merge(float *h, const float *img, size_t n);
 /* Step 9: out[i] = clamp(h0[i] - r_i k_noise, 0, 1) inside the mesh (faceid >= 0), h0[i]
  * elsewhere; r_i uniform in [0,1) from a counter-based hash of (seed, i). out may equal h0. */
 void skv_apply_noise(const float *h0, float *out, const int32_t *faceid, size_t n, double k_noise,
-                     uint64_t seed);
+                     uint64_t seed, int threads);
 
 /* A reusable point-location structure for one projected mesh (copies uv and faces): build once,
  * rasterize many times (a generate after a parameter change needs no rebuild). */
@@ -147,8 +148,9 @@ int skv_locator_new(const skv_mesh *mesh, skv_locator **out);
 void skv_locator_free(skv_locator *loc);
 const skv_mesh *skv_locator_mesh(const skv_locator *loc);
 int skv_locator_face_ids(const skv_locator *loc, int32_t *faceid);
+/* threads > 1: the two fields are drawn in parallel when they share no buffer (same result). */
 int skv_rasterize_loc(const skv_locator *loc, const skv_params *params, int32_t *faceid, int compute_faceid,
-                      const skv_field *fields, int nfields, float *h0, skv_stats *stats);
+                      const skv_field *fields, int nfields, float *h0, skv_stats *stats, int threads);
 
 /* Sec. 4.1, first half: the unperturbed normal map n(s, t): vertex normals (nv x 3 float64, texture
  * frame) interpolated over the triangle faceid names, normalised; (0, 0, 1) outside the mesh.
@@ -163,6 +165,6 @@ int skv_base_normals(const skv_mesh *mesh, const int32_t *faceid, const double *
  * hold (0, 0, 1). */
 int skv_perturb_normals(int32_t width, int32_t height, int32_t periodic, const int32_t *faceid,
                         const float *base, const float *h, double k_s, double k_t, float *out_world,
-                        float *out_tangent);
+                        float *out_tangent, int threads);
 
 #endif

@@ -180,20 +180,20 @@ static PyObject *py_locator_face_ids(PyObject *self, PyObject *args) {
     Py_RETURN_NONE;
 }
 
-/* rasterize(locator, faceid, compute_faceid, params, h0, fields)
+/* rasterize(locator, faceid, compute_faceid, params, h0, fields, threads)
  * fields: tuple of 1 or 2 tuples (dir, mag|None, face_scale|None, seed, img, ids, mark, seeds|None,
  * segs|None). */
 static PyObject *py_rasterize(PyObject *self, PyObject *args) {
     (void)self;
     PyObject *cap, *faceid, *h0, *flist;
-    int compute;
+    int compute, threads = 1;
     skv_params p;
     memset(&p, 0, sizeof p);
-    if (!PyArg_ParseTuple(args, "OOp(dddddddddddddddddiiiiiii)OO", &cap, &faceid, &compute, &p.angle0, &p.angle1, &p.length0, &p.length1, &p.density0,
+    if (!PyArg_ParseTuple(args, "OOp(dddddddddddddddddiiiiiii)OO|i", &cap, &faceid, &compute, &p.angle0, &p.angle1, &p.length0, &p.length1, &p.density0,
                           &p.density1, &p.width0, &p.width1, &p.depth0, &p.depth1, &p.depth2, &p.limit0,
                           &p.limit1, &p.len_scale, &p.width_scale, &p.depth_scale, &p.min_width, &p.angle_dist,
                           &p.order, &p.profile, &p.compensate, &p.centroids, &p.pixels, &p.max_segments, &h0,
-                          &flist))
+                          &flist, &threads))
         return NULL;
     if (!PyTuple_Check(flist) || PyTuple_GET_SIZE(flist) < 1 || PyTuple_GET_SIZE(flist) > 2) {
         PyErr_SetString(PyExc_TypeError, "fields: expected a tuple of 1 or 2 field tuples");
@@ -262,7 +262,7 @@ static PyObject *py_rasterize(PyObject *self, PyObject *args) {
     memset(st, 0, sizeof st);
     int rc;
     Py_BEGIN_ALLOW_THREADS
-    rc = skv_rasterize_loc(loc, &p, fid, compute, fd, nfields, ph0, st);
+    rc = skv_rasterize_loc(loc, &p, fid, compute, fd, nfields, ph0, st, threads);
     Py_END_ALLOW_THREADS
     release_all(&s);
     if (raise_rc(rc)) return NULL;
@@ -301,7 +301,8 @@ static PyObject *py_apply_noise(PyObject *self, PyObject *args) {
     PyObject *h0, *out, *faceid;
     double k;
     unsigned long long seed;
-    if (!PyArg_ParseTuple(args, "OOOdK", &h0, &out, &faceid, &k, &seed)) return NULL;
+    int threads = 1;
+    if (!PyArg_ParseTuple(args, "OOOdK|i", &h0, &out, &faceid, &k, &seed, &threads)) return NULL;
     Py_buffer vh;
     if (PyObject_GetBuffer(h0, &vh, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT) < 0) return NULL;
     Py_ssize_t n = vh.len / 4;
@@ -313,7 +314,7 @@ static PyObject *py_apply_noise(PyObject *self, PyObject *args) {
     const int32_t *pf = (const int32_t *)take(&s, faceid, 'i', 4, 0, n, "faceid", 0, &err);
     if (err) { release_all(&s); return NULL; }
     Py_BEGIN_ALLOW_THREADS
-    skv_apply_noise(ph, po, pf, (size_t)n, k, (uint64_t)seed);
+    skv_apply_noise(ph, po, pf, (size_t)n, k, (uint64_t)seed, threads);
     Py_END_ALLOW_THREADS
     release_all(&s);
     Py_RETURN_NONE;
@@ -346,9 +347,10 @@ static PyObject *py_base_normals(PyObject *self, PyObject *args) {
 static PyObject *py_perturb_normals(PyObject *self, PyObject *args) {
     (void)self;
     PyObject *faceid, *base, *h, *ow, *ot;
-    int width, height, periodic;
+    int width, height, periodic, threads = 1;
     double ks, kt;
-    if (!PyArg_ParseTuple(args, "iipOOOddOO", &width, &height, &periodic, &faceid, &base, &h, &ks, &kt, &ow, &ot))
+    if (!PyArg_ParseTuple(args, "iipOOOddOO|i", &width, &height, &periodic, &faceid, &base, &h, &ks, &kt, &ow, &ot,
+                          &threads))
         return NULL;
     if (width <= 0 || height <= 0 || width > SKV_MAX_SIDE || height > SKV_MAX_SIDE) {
         PyErr_Format(PyExc_ValueError, "grid %d x %d is out of range [1, %d]", width, height, SKV_MAX_SIDE);
@@ -365,7 +367,7 @@ static PyObject *py_perturb_normals(PyObject *self, PyObject *args) {
     if (err) { release_all(&s); return NULL; }
     int rc;
     Py_BEGIN_ALLOW_THREADS
-    rc = skv_perturb_normals(width, height, periodic, fid, pb, ph, ks, kt, pw, pt);
+    rc = skv_perturb_normals(width, height, periodic, fid, pb, ph, ks, kt, pw, pt, threads);
     Py_END_ALLOW_THREADS
     release_all(&s);
     if (raise_rc(rc)) return NULL;
@@ -380,14 +382,15 @@ static PyMethodDef methods[] = {
      "locator(uv, faces, width, height, periodic) -> capsule: point-location structure of a projected mesh."},
     {"locator_face_ids", py_locator_face_ids, METH_VARARGS, "locator_face_ids(locator, out_faceid)."},
     {"rasterize", py_rasterize, METH_VARARGS,
-     "rasterize(locator, faceid, compute_faceid, params, h0, fields) -> stats: "
+     "rasterize(locator, faceid, compute_faceid, params, h0, fields, threads=1) -> stats: "
      "steps 1-8 of thesis sec. 3.3; fields = ((dir, mag, face_scale, seed, img, ids, mark, seeds), ...)."},
     {"min_merge", py_min_merge, METH_VARARGS, "min_merge(h, img): h = min(h, img) in place."},
-    {"apply_noise", py_apply_noise, METH_VARARGS, "apply_noise(h0, out, faceid, k_noise, seed): step 9."},
+    {"apply_noise", py_apply_noise, METH_VARARGS, "apply_noise(h0, out, faceid, k_noise, seed, threads=1): step 9."},
     {"base_normals", py_base_normals, METH_VARARGS,
      "base_normals(uv, faces, width, height, periodic, faceid, normals, out): unperturbed n(s, t), sec. 4.1."},
     {"perturb_normals", py_perturb_normals, METH_VARARGS,
-     "perturb_normals(width, height, periodic, faceid, base, h, k_s, k_t, out_world, out_tangent): eq. 4.10."},
+     "perturb_normals(width, height, periodic, faceid, base, h, k_s, k_t, out_world, out_tangent, threads=1): "
+     "eq. 4.10."},
     {NULL, NULL, 0, NULL},
 };
 

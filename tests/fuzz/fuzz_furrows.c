@@ -149,8 +149,9 @@ int main(int argc, char **argv) {
             skv_locator *loc = NULL;
             rc = skv_locator_new(&m, &loc);
             if (rc == SKV_OK) {
-                rc = skv_rasterize_loc(loc, &p, fid, 0, fd, nfields, h0, st);
-                if (rc == SKV_OK) rc = skv_rasterize_loc(loc, &p, fid, 0, fd, nfields, h0, st);
+                int th = irange(1, 2);
+                rc = skv_rasterize_loc(loc, &p, fid, 0, fd, nfields, h0, st, th);
+                if (rc == SKV_OK) rc = skv_rasterize_loc(loc, &p, fid, 0, fd, nfields, h0, st, 3 - th);
                 skv_locator_free(loc);
             }
         }
@@ -172,14 +173,14 @@ int main(int argc, char **argv) {
             rc = skv_draw_field(&m, fid, &p, &one, &st[0]);
             if (rc != SKV_OK) { fprintf(stderr, "skv_draw_field rc %d\n", rc); return 1; }
         }
-        skv_apply_noise(h0, img, fid, n, val(0.0, 1.0, sp), rnd());
-        skv_apply_noise(img, img, fid, n, val(0.0, 1.0, sp), rnd()); /* in place */
+        skv_apply_noise(h0, img, fid, n, val(0.0, 1.0, sp), rnd(), irange(1, 2));
+        skv_apply_noise(img, img, fid, n, val(0.0, 1.0, sp), rnd(), irange(1, 2)); /* in place */
         float *base = xmalloc(sizeof(float) * 3 * n), *w3 = xmalloc(sizeof(float) * 3 * n), *t3 = xmalloc(sizeof(float) * 3 * n);
         rc = skv_base_normals(&m, fid, nrm, base);
         if (rc != SKV_OK) { fprintf(stderr, "skv_base_normals rc %d\n", rc); return 1; }
         if (rnd() % 4 == 0) for (size_t i = 0; i < n; i++) img[i] = (float)val(0, 1, 30);
         rc = skv_perturb_normals(W, H, periodic, fid, base, img, val(-2, 2, sp), val(-2, 2, sp),
-                                 rnd() % 3 ? w3 : NULL, rnd() % 3 ? t3 : NULL);
+                                 rnd() % 3 ? w3 : NULL, rnd() % 3 ? t3 : NULL, irange(1, 2));
         if (rc != SKV_OK) { fprintf(stderr, "skv_perturb_normals rc %d\n", rc); return 1; }
         /* invalid arguments are refused, not crashed on */
         skv_mesh bad = m;
