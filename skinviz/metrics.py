@@ -117,8 +117,17 @@ def _build_luts() -> tuple[list[np.ndarray], np.ndarray]:
 _DELETE, _CROSSING = _build_luts()
 
 
+_SHIFTS = ((-1, 0, 1), (-1, 1, 2), (0, 1, 4), (1, 1, 8), (1, 0, 16), (1, -1, 32), (0, -1, 64), (-1, -1, 128))
+
+
 def _codes(mask: np.ndarray) -> np.ndarray:
-    return ndi.correlate(mask.astype(np.int32), _CODE_KERNEL, mode="constant", cval=0)
+    """(H, W) uint8 neighbourhood code (bits as in ``_CODE_KERNEL``; outside the image is 0)."""
+    m = np.pad(np.asarray(mask, dtype=np.uint8), 1)
+    H, W = m.shape[0] - 2, m.shape[1] - 2
+    code = np.zeros((H, W), dtype=np.uint8)
+    for dr, dc, bit in _SHIFTS:
+        code |= m[1 + dr:1 + dr + H, 1 + dc:1 + dc + W] * np.uint8(bit)
+    return code
 
 
 def _disk(r: float) -> np.ndarray:
@@ -478,8 +487,8 @@ def closed_cells(mask: np.ndarray, region: np.ndarray | None = None, *, min_cell
 
 
 def _hull(points: np.ndarray) -> np.ndarray:
-    """Convex hull (counter-clockwise, no collinear points) by Andrew's monotone chain."""
-    pts = np.unique(points, axis=0)
+    """Convex hull (counter-clockwise, no collinear points) of distinct points, Andrew's monotone chain."""
+    pts = np.asarray(points)  # distinct points (pixel centres)
     if len(pts) < 3:
         return pts
     pts = pts[np.lexsort((pts[:, 1], pts[:, 0]))]
