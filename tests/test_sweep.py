@@ -278,3 +278,17 @@ def test_cli_list_and_metrics(tmp_path, capsys):
     assert main(["metrics", str(tmp_path / "h.png"), "--json"]) == 0
     res = json.loads(capsys.readouterr().out)
     assert res["crossings"] == 1 and res["endpoints"] == 0 and res["coverage"] == pytest.approx(79 / 1600)
+
+
+def test_render_output(tmp_path):
+    pytest.importorskip("vtk")
+    s = parse_sweep({"set": ["resolution=64"], "outputs": ["render:wrinkles"], "axes": {"bump": [0.5]},
+                     "render": {"size": [96, 72]}})
+    rep = run_sweep(s, tmp_path / "o", workers=1, progress=False, reports=False)
+    assert rep.done == 1, (tmp_path / "o" / "failed").iterdir() and [
+        p.read_text() for p in (tmp_path / "o" / "failed").iterdir()]
+    from skinviz.sweep import _read_image
+
+    (folder,) = [p for p in (tmp_path / "o" / "points").iterdir()]
+    img = _read_image(folder / "render_wrinkles.png")
+    assert img.shape == (72, 96, 3) and img.max() > 0.3  # the lit hand, not a black frame
