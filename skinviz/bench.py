@@ -190,9 +190,18 @@ def bench_rendering(quick: bool = False) -> list[Row]:
                 None if r is res[0] else res[0].case, None if r is res[0] else base) for r in res]
 
 
+def bench_sweeps(quick: bool = False) -> list[Row]:
+    """16-point sweep at 512 with 1 and 2 local workers, and the per-point overhead."""
+    from .sweep import bench_sweep
+
+    bench_sweep(quick=quick, print_table=True)
+    return []
+
+
 GROUPS = {
     "geometry": ("Geometry (issue 2): fields and texture space", bench_geometry),
     "render": ("Rendering (issue 4): frame time; target 30 fps and 1.5x plain VTK", bench_rendering),
+    "sweep": ("Sweeps (issue 6): 16 points at 512, 1 vs 2 local workers", bench_sweeps),
 }
 
 
@@ -206,6 +215,7 @@ def run_bench(quick: bool = False, only: str | None = None) -> dict[str, list[Ro
         if only and key != only:
             continue
         rows = fn(quick)
-        print_table(title, rows)
+        if rows:
+            print_table(title, rows)
         out[key] = rows
     return out

@@ -259,9 +259,14 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--resolution", type=int, help="texels along the longer side of the texture (64 to 8192)")
     sp.add_argument("--seed", type=int, help="random seed of the wrinkle pattern")
 
+    from .sweep_cli import add_metrics_parser, add_sweep_parser
+
+    add_sweep_parser(sub)
+    add_metrics_parser(sub)
+
     sp = add("bench", cmd_bench, "run the benchmarks (each beside its peers, in the same run)")
     sp.add_argument("--quick", action="store_true", help="fewer repeats (for a smoke test)")
-    sp.add_argument("--only", choices=("geometry", "furrows", "render"), help="run one group only")
+    sp.add_argument("--only", choices=("geometry", "furrows", "render", "sweep"), help="run one group only")
     return p
 
 
