@@ -20,9 +20,25 @@ from typing import Callable
 
 import numpy as np
 
-from .bench import Row, median_ms, print_table
+from .bench import Row, print_table
 
 THESIS_512_MS = 8000.0
+
+
+def median_cpu_ms(fn: Callable[[], object], repeat: int, warmup: int = 1) -> tuple[float, float]:
+    """(median wall ms, median CPU ms of this process) of ``fn``: on a loaded machine the CPU time
+    shows what the code costs, the wall time what a user waits."""
+    import statistics
+
+    for _ in range(warmup):
+        fn()
+    wall, cpu = [], []
+    for _ in range(repeat):
+        c, t = time.process_time(), time.perf_counter()
+        fn()
+        wall.append(time.perf_counter() - t)
+        cpu.append(time.process_time() - c)
+    return 1e3 * statistics.median(wall), 1e3 * statistics.median(cpu)
 
 
 def hand_texture(resolution: int):
@@ -110,22 +126,25 @@ def bench_furrows(quick: bool = False, resolutions: tuple[int, ...] = (512, 4096
         gen.generate(params)
         cold = 1e3 * (time.perf_counter() - t)
         seeds = iter(range(1, 10**6))
-        gen_ms = median_ms(lambda: gen.generate(params.replace(seed=next(seeds))), rep)
+        gen_ms, gen_cpu = median_cpu_ms(lambda: gen.generate(params.replace(seed=next(seeds))), rep)
         maps = gen.generate(params)
-        remake_ms = median_ms(lambda: gen.remake(params.replace(noise=0.1 + 0.01 * (next(seeds) % 50))), rep)
+        remake_ms, remake_cpu = median_cpu_ms(
+            lambda: gen.remake(params.replace(noise=0.1 + 0.01 * (next(seeds) % 50))), rep)
         gen.remake(params)
-        label = f"hand {res}x{res}: generate (2 fields + noise + 2 normal maps), {maps.stats['furrows']} furrows"
+        label = (f"hand {res}x{res}: generate (2 fields + noise + 2 normal maps), {maps.stats['furrows']} furrows,"
+                 f" {gen.threads} thread(s), cpu {gen_cpu:.1f} ms")
         if res == 512:
             spacing = params.scale * (params.density0 + params.density1)
             vtk_run, nlines = vtk_streamlines_runner(tex, spacing)
-            vtk_ms = median_ms(vtk_run, rep)
-            rows.append(Row(label, gen_ms, 10.0, f"VTK EvenlySpacedStreamlines2D, 1 field, {nlines} lines", vtk_ms))
+            vtk_ms, vtk_cpu = median_cpu_ms(vtk_run, rep)
+            rows.append(Row(label, gen_ms, 10.0,
+                            f"VTK EvenlySpacedStreamlines2D, 1 field, {nlines} lines, cpu {vtk_cpu:.1f} ms", vtk_ms))
             rows.append(Row("hand 512: generate vs VTK target (>= 9x faster)", gen_ms, vtk_ms / 9.0,
                             "thesis (Athlon 1 GHz, OpenGL)", THESIS_512_MS))
         else:
             rows.append(Row(label, gen_ms, 600.0 if res == 4096 else None))
         rows.append(Row(f"hand {res}: first generate, with the mesh precompute", cold))
-        rows.append(Row(f"hand {res}: remake (k_noise/k_bump only)", remake_ms, gen_ms / 4.0))
+        rows.append(Row(f"hand {res}: remake (k_noise/k_bump only), cpu {remake_cpu:.1f} ms", remake_ms, gen_ms / 4.0))
         if res == max(resolutions):
             H, W = maps.height.shape
             out_bytes = maps.height.nbytes + maps.height0.nbytes + maps.normal.nbytes + maps.tangent_normal.nbytes

@@ -416,7 +416,7 @@ def rasterize_furrows(
     t2 = time.perf_counter()
     inside = fid >= 0
     n_inside = int(np.count_nonzero(inside))
-    covered = int(np.count_nonzero(h0[inside] < 1.0)) if n_inside else 0
+    covered = int(np.count_nonzero((h0 < 1.0) & inside)) if n_inside else 0
     stats = {
         "fields": {str(k): v for k, v in per_field.items()},
         "furrows": int(sum(v["furrows"] for v in per_field.values())),

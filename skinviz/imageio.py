@@ -220,6 +220,7 @@ def generate_outputs(
         "fields": maps.stats["fields"],
         "timings_s": {**maps.timings, "write": write_s},
         "memory_estimate_bytes": estimate_bytes(W, H, normal_maps=2),
+        "threads": gen.threads,
         "normal_map_convention": "texture frame (e_s, e_t, e_n) and tangent space T=dP/ds, B=N x T (OpenGL/Blender Y+),"
                                  " encoded (n+1)/2, row 0 = top",
         "files": files,
