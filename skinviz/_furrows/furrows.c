@@ -493,6 +493,7 @@ typedef struct {
     uint64_t rng;
     int32_t cache_face;
     double max_len;
+    const uint8_t *outside; /* 1 outside the mesh (faceid < 0), or NULL: read faceid */
     int64_t b_ty_max;  /* B rows above this (t-up index) are never read again: not marked */
     int64_t vis[256]; /* pixels of the last walk (centre line), valid when nvis >= 0 */
     int nvis;
@@ -715,6 +716,7 @@ static void draw_capsule(ctx_t *c, double ps, double pt, double qs, double qt, d
     float *img = c->fd->img;
     uint8_t *mark = c->fd->mark;
     const int32_t *faceid = c->faceid;
+    const uint8_t *outside = c->outside;
     int64_t W = c->W;
     capsule_t cb, cd;
     /* B: the pixel centres of each row within rd of PQ form one interval */
@@ -757,7 +759,7 @@ static void draw_capsule(ctx_t *c, double ps, double pt, double qs, double qt, d
             double ex = wx - u * vx, ey = wy - u * vy;
             double d2 = ex * ex + ey * ey;
             size_t pix = rowbase + (size_t)(c->periodic ? wrap_i(sx, W) : sx);
-            if (d2 < rlim2 && faceid[pix] >= 0) {
+            if (d2 < rlim2 && (outside ? !outside[pix] : faceid[pix] >= 0)) {
                 double d = sqrt(d2), cov;
                 if (profile == SKV_PROFILE_FLAT) cov = MIN2(d + 0.5, rw) - MAX2(d - 0.5, -rw);
                 else cov = rw * (profile_F(profile, (d + 0.5) * inv_rw) - profile_F(profile, (d - 0.5) * inv_rw));
@@ -892,8 +894,8 @@ static int field_ok(const skv_params *params, const skv_field *field) {
            (field->seeds_cap <= 0 || field->seeds) && (field->segs_cap <= 0 || field->segs);
 }
 
-static void draw_field_loc(const locator *Lp, const int32_t *faceid, const skv_params *params,
-                           const skv_field *field, skv_stats *stats) {
+static void draw_field_loc(const locator *Lp, const int32_t *faceid, const uint8_t *outside,
+                           const skv_params *params, const skv_field *field, skv_stats *stats) {
     const locator L = *Lp;
     const skv_mesh *mesh = L.m;
     memset(stats, 0, sizeof *stats);
@@ -905,6 +907,7 @@ static void draw_field_loc(const locator *Lp, const int32_t *faceid, const skv_p
     c.cache_face = -1;
     c.max_len = 4.0 * ((double)c.W + (double)c.H);
     c.b_ty_max = c.H - 1;
+    c.outside = outside;
     int32_t nid = 0;
     const int32_t id_max = INT32_MAX - 1;
     size_t npix = (size_t)c.W * c.H;
@@ -960,7 +963,7 @@ int skv_draw_field(const skv_mesh *mesh, const int32_t *faceid, const skv_params
     locator L;
     int rc = locator_build(mesh, &L);
     if (rc) return rc;
-    draw_field_loc(&L, faceid, params, field, stats);
+    draw_field_loc(&L, faceid, NULL, params, field, stats);
     locator_free(&L);
     return SKV_OK;
 }
@@ -980,7 +983,7 @@ static void field_task_run(void *p) {
     for (size_t i = 0; i < t->n; i++) t->fd->img[i] = 1.0f;
     memset(t->fd->ids, 0, t->n * sizeof(int32_t));
     memcpy(t->fd->mark, t->outside, t->n);
-    draw_field_loc(t->L, t->faceid, t->params, t->fd, t->st);
+    draw_field_loc(t->L, t->faceid, t->outside, t->params, t->fd, t->st);
 }
 
 int skv_rasterize_loc(const skv_locator *loc, const skv_params *params, int32_t *faceid, int compute_faceid,
