@@ -68,8 +68,9 @@ int main(int argc, char **argv) {
     while (now() < t_end) {
         iters++;
         int W, H;
-        switch (rnd() % 6) {
+        switch (rnd() % 7) {
         case 0: W = irange(1, 3); H = irange(1, 3); break;
+        case 6: if (rnd() % 2) { W = 8192; H = irange(1, 2); } else { W = irange(1, 2); H = 8192; } break;
         case 1: W = irange(1, 600); H = irange(1, 4); break;
         case 2: W = irange(1, 4); H = irange(1, 600); break;
         default: W = irange(1, 160); H = irange(1, 160); break;
