@@ -291,6 +291,14 @@ class Session:
         """The interpolated fields of the current project."""
         return self.solve_fields(self.project)
 
+    def release_caches(self) -> None:
+        """Drop the interpolator and the cached fields (rebuilt on the next use): a closed window
+        calls this so that native solver state does not outlive it."""
+        with self._lock:
+            self._fields_cache = None
+            if hasattr(self.pipeline, "_interp"):
+                self.pipeline._interp = None  # Pipeline.interpolator() rebuilds it when None
+
     # -- edits ----------------------------------------------------------------------------------
     def _commit(self, new: Project, action: str, group: Hashable | None = None,
                 selected: int | None | str = "keep") -> bool:

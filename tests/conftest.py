@@ -12,3 +12,10 @@ def flat_grid():
     from skinviz.mesh import make_mesh
 
     return make_mesh(*grid_mesh(5), name="grid")
+
+
+def pytest_collection_modifyitems(config, items):
+    # The Qt app tests run last: once a pyvistaqt QtInteractor has made its on-screen GL context,
+    # VTK's later off-screen windows in the same process draw wide lines one pixel wide (vtk 9.7,
+    # Mesa under Xvfb), which the pixel counts of test_render notice. Stable sort: order kept.
+    items.sort(key=lambda item: item.path.name == "test_app.py")

@@ -79,7 +79,7 @@ class MainWindow(QMainWindow):
         lay.setContentsMargins(0, 0, 0, 0)
         # off_screen=False: the test suite's conftest sets PYVISTA_OFF_SCREEN for the off-screen
         # renderer, but an interactor needs its on-screen window (Xvfb under pytest-xvfb).
-        self.plotter = QtInteractor(central, off_screen=False, auto_update=False)
+        self.plotter = QtInteractor(central, off_screen=False, auto_update=False, multi_samples=0)
         lay.addWidget(self.plotter.interactor, 1)
         self.panel = ControlPanel(self.session)
         scroll = QScrollArea()
@@ -213,7 +213,7 @@ class MainWindow(QMainWindow):
     # -- actions ------------------------------------------------------------------------------
     def reset_view(self) -> None:
         self.view.reset_camera()
-        self.view.render()
+        self.view.render_now()
 
     def reset_light(self) -> None:
         self.session.set_light((0.0, 0.0, 1.0))
@@ -314,8 +314,8 @@ class MainWindow(QMainWindow):
 
     def screenshot(self, path: str | os.PathLike[str]) -> Path:
         """Write a picture of the whole window (panel included) to ``path``."""
-        self.view.render()
         QApplication.processEvents()
+        self.view.render_now()
         img = self.grab()
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
@@ -363,6 +363,7 @@ class MainWindow(QMainWindow):
         self.panel.close_session()
         self.view.close()
         self.plotter.close()
+        self.session.release_caches()
         event.accept()
         super().closeEvent(event)
 

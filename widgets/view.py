@@ -12,6 +12,7 @@ from typing import Any, Callable
 
 import numpy as np
 import pyvista as pv
+from PySide6.QtCore import QTimer
 from vtkmodules.vtkRenderingCore import vtkActor, vtkCellPicker, vtkPolyDataMapper
 
 from skinviz.fields import DirectionFields
@@ -69,6 +70,7 @@ class SkinView:
         self.last_result: JobResult | None = None
         self._picker = vtkCellPicker()
         self._picker.SetTolerance(1e-4)
+        self._render_pending = False
         plotter.renderer.SetBackground(0.0, 0.0, 0.0)
         # overlays: the selected vertex's vectors (red, green), tip handles, the vertex itself
         self._sel_pd = {k: pv.PolyData() for k in ("d1", "d2", "tips", "vertex")}
@@ -146,6 +148,17 @@ class SkinView:
         self.render()
 
     def render(self) -> None:
+        """Render soon: the changes of one pass of the event loop (a mouse move and a worker
+        result, say) share one frame, which on llvmpipe costs tens of milliseconds."""
+        if not self._render_pending:
+            self._render_pending = True
+            QTimer.singleShot(0, self.render_now)
+
+    def render_now(self) -> None:
+        """Render at once."""
+        self._render_pending = False
+        if self.actors is None:
+            return
         self.plotter.renderer.ResetCameraClippingRange()
         self.plotter.render()
 

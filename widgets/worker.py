@@ -44,13 +44,17 @@ from skinviz.projection import project_mesh
 __all__ = ["STAGES", "JobRequest", "JobResult", "GenerateWorker", "preview_resolution", "preview_projection"]
 
 STAGES = ("fields", "preview", "full")
-#: Largest preview resolution (the hand's wrinkles at 512 take about 0.08 s on these machines).
+#: Largest and smallest preview resolution. The hand's wrinkles take about 0.05 s at 256 and
+#: 0.08 s at 512 on an idle 2-core machine; a frame of the 3D view about as long again.
 PREVIEW_MAX = 512
+PREVIEW_MIN = 256
 
 
 def preview_resolution(resolution: int) -> int:
-    """The preview's texels along the longer side: ``min(resolution, 512)``."""
-    return min(int(resolution), PREVIEW_MAX)
+    """The preview's texels along the longer side: a quarter of ``resolution``, within 256..512
+    (never more than ``resolution``): 1024 -> 256, 2048 and 4096 -> 512."""
+    r = int(resolution)
+    return min(r, max(PREVIEW_MIN, min(PREVIEW_MAX, r // 4)))
 
 
 def preview_projection(p: ProjectionParams) -> ProjectionParams:
@@ -98,12 +102,31 @@ class JobResult:
 
 
 def _image(arr: np.ndarray) -> Any:
-    # The renderer's own conversion (RGBA32F padding, row flip), so that the texture layout is the
-    # one SkinActors.set_normal_map / set_height would make. It is private to skinviz.render.scene:
-    # a public SkinActors method taking a prepared image would be cleaner (asked for).
-    from skinviz.render.scene import _float_image
+    """A ``vtkImageData`` in the texture layout of :mod:`skinviz.render.scene` (rows flipped so
+    that row 0 is the top; three channels padded to RGBA32F; scalars named ``texels``).
 
-    return _float_image(arr)
+    Built without a VTK deep copy: VTK's Python wrappers hold the GIL while they copy, which
+    froze the GUI thread for about half a second per 4096 x 4096 map; NumPy's copies release it.
+    The VTK array shares the NumPy buffer (``numpy_to_vtk(deep=False)`` keeps a reference).
+    """
+    from vtkmodules.util.numpy_support import numpy_to_vtk
+    from vtkmodules.vtkCommonDataModel import vtkImageData
+
+    a = np.asarray(arr, dtype=np.float32)
+    h, w = a.shape[:2]
+    c = 1 if a.ndim == 2 else a.shape[2]
+    if c == 3:
+        out = np.zeros((h, w, 4), np.float32)
+        out[:, :, :3] = a[::-1]
+        c = 4
+    else:
+        out = np.ascontiguousarray(a[::-1])
+    img = vtkImageData()
+    img.SetDimensions(w, h, 1)
+    data = numpy_to_vtk(out.reshape(h * w, c), deep=False)
+    data.SetName("texels")
+    img.GetPointData().SetScalars(data)
+    return img
 
 
 class GenerateWorker(QObject):
@@ -191,6 +214,7 @@ class GenerateWorker(QObject):
             self._pending = None
             self._cond.notify_all()
         self._thread.join(timeout)
+        self._generators = {}
 
     # -- worker thread --------------------------------------------------------------------------
     def _run(self) -> None:
