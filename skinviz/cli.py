@@ -264,6 +264,10 @@ def build_parser() -> argparse.ArgumentParser:
     add_sweep_parser(sub)
     add_metrics_parser(sub)
 
+    from .widgets import add_app_parser  # imports Qt only when the command runs
+
+    add_app_parser(sub)
+
     sp = add("bench", cmd_bench, "run the benchmarks (each beside its peers, in the same run)")
     sp.add_argument("--quick", action="store_true", help="fewer repeats (for a smoke test)")
     sp.add_argument("--only", choices=("geometry", "furrows", "render", "sweep"), help="run one group only")
