@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import os
 import shutil
+import signal
 import subprocess
 from pathlib import Path
 
@@ -23,7 +24,14 @@ def _compiler_with_asan() -> str | None:
 @pytest.mark.skipif(_compiler_with_asan() is None, reason="no C compiler with the ASan/UBSan runtime")
 def test_fuzz_core_under_asan():
     secs = os.environ.get("SKINVIZ_FUZZ_SECONDS", "20")
-    r = subprocess.run(["bash", str(SCRIPT), secs, "12345"], capture_output=True, text=True, timeout=180,
-                       env={**os.environ, "CC": _compiler_with_asan()})
-    assert r.returncode == 0, r.stdout[-4000:] + r.stderr[-8000:]
-    assert "no finding" in r.stdout
+    # own process group, so that a timeout also ends the fuzz binary, never leaving it behind
+    p = subprocess.Popen(["bash", str(SCRIPT), secs, "12345"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                         text=True, env={**os.environ, "CC": _compiler_with_asan()}, start_new_session=True)
+    try:
+        out, err = p.communicate(timeout=int(secs) + 150)
+    except subprocess.TimeoutExpired:
+        os.killpg(p.pid, signal.SIGKILL)
+        p.communicate()
+        pytest.fail("the fuzz run did not finish in time")
+    assert p.returncode == 0, out[-4000:] + err[-8000:]
+    assert "no finding" in out

@@ -6,14 +6,24 @@
  * parameters (including NaN, negative and huge constants), and calls every entry point of
  * furrows.h on buffers allocated to exactly the size the API documents, so any out-of-bounds
  * access is caught by ASan. Usage: fuzz_furrows SECONDS [SEED]. Exit status 0 = no finding. */
-#define _POSIX_C_SOURCE 199309L
+#define _POSIX_C_SOURCE 200809L
 #include "furrows.h"
 
 #include <math.h>
+#include <signal.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
 #include <time.h>
+#include <unistd.h>
+
+/* A run that overstays its time by far is a finding too (a hang or pathological slowness). */
+static void on_alarm(int sig) {
+    (void)sig;
+    static const char msg[] = "fuzz_furrows: FINDING: one iteration ran far past the time budget (hang?)\n";
+    if (write(2, msg, sizeof msg - 1) < 0) { /* nothing more to do */ }
+    _exit(3);
+}
 
 static uint64_t rs;
 static uint64_t rnd(void) {
@@ -64,6 +74,8 @@ int main(int argc, char **argv) {
     rs = argc > 2 ? strtoull(argv[2], NULL, 10) : (uint64_t)time(NULL);
     printf("fuzz_furrows: %.0f s, seed %llu, abi %d\n", seconds, (unsigned long long)rs, skv_abi_version());
     double t_end = now() + seconds;
+    signal(SIGALRM, on_alarm);
+    alarm((unsigned)(seconds + 60));
     long iters = 0, furrows = 0, segments = 0;
     while (now() < t_end) {
         iters++;

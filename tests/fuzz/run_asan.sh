@@ -17,4 +17,4 @@ trap 'rm -rf "$out"' EXIT
   -I"$root/skinviz/_furrows" "$root/skinviz/_furrows/furrows.c" "$here/fuzz_furrows.c" -lm -o "$out/fuzz_furrows"
 ASAN_OPTIONS="detect_leaks=1:abort_on_error=0:halt_on_error=1" \
 UBSAN_OPTIONS="print_stacktrace=1:halt_on_error=1" \
-  "$out/fuzz_furrows" "$secs" "$seed"
+  timeout --kill-after=5 $((secs + 90)) "$out/fuzz_furrows" "$secs" "$seed"
