@@ -192,6 +192,8 @@ def check_memory(width: int, height: int, **kw: Any) -> int:
             f"(it would need {need / 2**20:.0f} MiB = {need} bytes)"
         )
     need = estimate_bytes(width, height, **kw)
+    if need < (256 << 20):  # small grids: skip the (slow) query of the system's free memory
+        return need
     avail = _available_bytes()
     if avail is not None and need > avail:
         raise MemoryLimitError(
@@ -405,6 +407,9 @@ def rasterize_furrows(
             prep.face_scale if params.compensate else None, field_seed(params.seed, k), img, fids, fmark, seeds, segs,
         ))
     st_list = _furrows.rasterize(prep.locator(), fid, compute, cp, h0, tuple(args), nthreads)
+    covered, n_inside = st_list[0].pop("covered"), st_list[0].pop("inside")
+    for st in st_list[1:]:
+        st.pop("covered"), st.pop("inside")
     per_field = {k: st for k, st in zip(order, st_list)}
     for k in order:
         if kept_b[k - 1] is not None:
@@ -414,9 +419,6 @@ def rasterize_furrows(
         if kept_g[k - 1] is not None:
             kept_g[k - 1] = kept_g[k - 1][: min(per_field[k]["segments"], len(kept_g[k - 1]))]
     t2 = time.perf_counter()
-    inside = fid >= 0
-    n_inside = int(np.count_nonzero(inside))
-    covered = int(np.count_nonzero((h0 < 1.0) & inside)) if n_inside else 0
     stats = {
         "fields": {str(k): v for k, v in per_field.items()},
         "furrows": int(sum(v["furrows"] for v in per_field.values())),

@@ -1021,6 +1021,16 @@ int skv_rasterize_loc(const skv_locator *loc, const skv_params *params, int32_t 
             if (fields[k].img != h0) skv_min_merge(h0, fields[k].img, n);
         }
     }
+    if (nfields > 0) {
+        int64_t cov = 0, in = 0;
+        for (size_t i = 0; i < n; i++) {
+            int m = !outside[i];
+            in += m;
+            cov += m & (h0[i] < 1.0f);
+        }
+        stats[0].covered = cov;
+        stats[0].inside = in;
+    }
     free(outside);
     return SKV_OK;
 }

@@ -85,6 +85,8 @@ typedef struct skv_stats {
     int64_t end_limit;     /* halves that ended by N_limit (or the max_segments cap) */
     int64_t end_nodir;     /* halves that ended where |d| = 0 or undefined */
     int64_t seeds_tested;  /* seed points tested against B */
+    int64_t covered;       /* skv_rasterize*, stats[0] only: mesh texels lowered (h0 < 1) after step 8 */
+    int64_t inside;        /* skv_rasterize*, stats[0] only: mesh texels (faceid >= 0) */
 } skv_stats;
 
 /* One field's inputs and work buffers, all caller-owned (n = width*height).

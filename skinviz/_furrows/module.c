@@ -120,10 +120,11 @@ static PyObject *py_face_ids(PyObject *self, PyObject *args) {
 }
 
 static PyObject *stats_dict(const skv_stats *st) {
-    return Py_BuildValue("{s:L,s:L,s:L,s:L,s:L,s:L,s:L}", "furrows", (long long)st->furrows, "segments",
+    return Py_BuildValue("{s:L,s:L,s:L,s:L,s:L,s:L,s:L,s:L,s:L}", "furrows", (long long)st->furrows, "segments",
                          (long long)st->segments, "end_furrow", (long long)st->end_furrow, "end_border",
                          (long long)st->end_border, "end_limit", (long long)st->end_limit, "end_nodir",
-                         (long long)st->end_nodir, "seeds_tested", (long long)st->seeds_tested);
+                         (long long)st->end_nodir, "seeds_tested", (long long)st->seeds_tested, "covered",
+                         (long long)st->covered, "inside", (long long)st->inside);
 }
 
 #define LOC_NAME "skinviz._furrows.locator"
