@@ -198,8 +198,15 @@ def bench_sweeps(quick: bool = False) -> list[Row]:
     return []
 
 
+def bench_wrinkles(quick: bool = False) -> list[Row]:
+    from .bench_furrows import bench_furrows
+
+    return bench_furrows(quick=quick)
+
+
 GROUPS = {
     "geometry": ("Geometry (issue 2): fields and texture space", bench_geometry),
+    "furrows": ("Furrows (issue 3): height field, noise and normal maps of the hand preset", bench_wrinkles),
     "render": ("Rendering (issue 4): frame time; target 30 fps and 1.5x plain VTK", bench_rendering),
     "sweep": ("Sweeps (issue 6): 16 points at 512, 1 vs 2 local workers", bench_sweeps),
 }

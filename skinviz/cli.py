@@ -1,10 +1,15 @@
 """The ``skinviz`` command line."""
 from __future__ import annotations
 
+import os
+import sys
+
+if sys.argv[1:2] == ["bench"]:  # before NumPy loads: OpenBLAS's spinning threads skew timings on 2 cores
+    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
 import argparse
 import dataclasses
 import json
-import sys
 import time
 from pathlib import Path
 from typing import Any
@@ -199,6 +204,33 @@ def cmd_render(args) -> int:
     return 0
 
 
+def cmd_generate(args) -> int:
+    """Generate the height field and normal maps and write them with a JSON report."""
+    from .imageio import generate_outputs
+    from .pipeline import Pipeline
+
+    project = _load(args)
+    t0 = time.perf_counter()
+    pipe = Pipeline(project)
+    tex = pipe.texture()
+    t1 = time.perf_counter()
+    formats = [f.strip() for f in args.formats.split(",") if f.strip()]
+    report = generate_outputs(tex, project.furrows, args.output, formats=formats, tiff=args.tiff,
+                              extra={"target": str(args.target), "mesh": project.mesh_label,
+                                     "projection": project.projection.to_dict(),
+                                     "interpolation": project.interpolation.to_dict(),
+                                     "edited_vertices": len(project.constraints),
+                                     "geometry_seconds": t1 - t0})
+    if args.save_project:
+        from .project import save_project
+
+        save_project(project, Path(args.output) / "project.json")
+    files = report.get("files", [])
+    print(f"wrote {len(files)} files to {args.output} ({tex.width}x{tex.height};"
+          f" {report.get('furrows', report.get('stats', {}).get('furrows', '?'))} furrows)")
+    return 0
+
+
 def cmd_bench(args) -> int:
     from .bench import run_bench
 
@@ -243,6 +275,15 @@ def build_parser() -> argparse.ArgumentParser:
     sp = add("save", cmd_save, "write a project file for a part, preset or project with --set overrides")
     target(sp)
     sp.add_argument("-o", "--output", required=True, type=Path, help="project file to write (.json)")
+
+    sp = add("generate", cmd_generate, "generate the height field and normal maps and export them with a JSON report")
+    target(sp)
+    sp.add_argument("-o", "--output", required=True, type=Path, metavar="DIR", help="output folder")
+    sp.add_argument("--resolution", type=int, help="texels along the longer side (64 to 8192)")
+    sp.add_argument("--seed", type=int, help="random seed of the wrinkle pattern")
+    sp.add_argument("--formats", default="png,exr", help="height formats: png (16-bit), exr (float), tif (default png,exr)")
+    sp.add_argument("--tiff", action="store_true", help="also write TIFFs")
+    sp.add_argument("--save-project", action="store_true", help="also write the project used, as project.json")
 
     sp = add("render", cmd_render, "generate the wrinkles and render an image off-screen (no display needed)")
     target(sp)

@@ -77,23 +77,32 @@ def object_space_normals(tex: TextureMesh, normal_tex, prepared=None):
 
 def build_scene(pipe: "Pipeline", fields: DirectionFields, tex: TextureMesh, maps=None, *, prepared=None):
     """The renderer's :class:`~skinviz.render.scene.SkinScene` for a pipeline's current state."""
+    return make_scene(pipe.mesh, pipe.project.constraints, fields, tex,
+                      normal=None if maps is None else maps.normal, height=None if maps is None else maps.height,
+                      prepared=prepared)
+
+
+def make_scene(mesh, constraints, fields: DirectionFields, tex: TextureMesh, *, normal=None, height=None,
+               prepared=None):
+    """A :class:`~skinviz.render.scene.SkinScene` from the stages' arrays.
+
+    ``normal`` is the (H, W, 3) normal map in the texture frame (as the rasterizer writes it); it is
+    turned into object space here. The scene's vertices are the texture-space vertices (seam
+    duplicates included), its glyphs the mesh's vertices with both fields.
+    """
     import numpy as np
 
     from .render.scene import SkinScene
 
-    m = pipe.mesh
     vm = tex.vertex_map
-    edited = np.zeros(m.n_vertices, dtype=bool)
-    edited[[c.vertex for c in pipe.project.constraints]] = True
-    kw = {}
-    if maps is not None:
-        kw["normal_map"] = object_space_normals(tex, maps.normal, prepared)
-        kw["height"] = maps.height
+    edited = np.zeros(mesh.n_vertices, dtype=bool)
+    edited[[c.vertex for c in constraints]] = True
     return SkinScene(
-        points=m.V[vm], faces=tex.faces.astype(np.int64), normals=m.N[vm],
+        points=mesh.V[vm], faces=tex.faces.astype(np.int64), normals=mesh.N[vm],
         tcoords=tex.uv / np.array([tex.width, tex.height], dtype=np.float64),
-        glyph_points=m.V, glyph_d1=fields.d1, glyph_d2=fields.d2, edited=edited,
-        glyph_scale=1.5 * m.mean_edge_length(), **kw,
+        normal_map=None if normal is None else object_space_normals(tex, normal, prepared), height=height,
+        glyph_points=mesh.V, glyph_d1=fields.d1, glyph_d2=fields.d2, edited=edited,
+        glyph_scale=1.5 * mesh.mean_edge_length(),
     )
 
 

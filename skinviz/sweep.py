@@ -488,38 +488,13 @@ def _encode(img: np.ndarray, ext: str, bits: int) -> bytes:
         os.unlink(path)
 
 
-def _object_normal_map(tex, faceid: np.ndarray, normal: np.ndarray, stage: dict) -> np.ndarray:
-    """Texture-frame normals (H, W, 3) to object space, zero outside the mesh."""
-    frames = np.asarray(tex.frames)
-    if np.allclose(frames, frames[:1], atol=1e-12):
-        obj = normal.astype(np.float64) @ frames[0]
-    else:
-        fr = stage["images"].get("frames")
-        if fr is None:
-            fr = stage["images"]["frames"] = interpolate_texels(tex, faceid, frames.reshape(len(frames), 9)).reshape(
-                faceid.shape + (3, 3))
-        obj = np.einsum("hwk,hwkj->hwj", normal.astype(np.float64), fr)
-    n = np.linalg.norm(obj, axis=-1, keepdims=True)
-    obj = np.where(n > 1e-12, obj / np.maximum(n, 1e-300), 0.0)
-    obj[faceid < 0] = 0.0
-    return obj.astype(np.float32)
-
-
 def _render(mode: str, project: Project, stage: dict, height: np.ndarray, normal: np.ndarray,
             faceid: np.ndarray, opts: dict[str, Any]) -> np.ndarray:
-    from .render import SkinScene, render_image
+    from .pipeline import make_scene
+    from .render import render_image
 
-    mesh, tex, fields = stage["mesh"], stage["tex"], stage["fields"]
-    vm = np.asarray(tex.vertex_map)
-    edited = np.zeros(mesh.n_vertices, dtype=bool)
-    for c in project.constraints:
-        edited[c.vertex] = True
-    scene = SkinScene(
-        points=mesh.V[vm], faces=tex.faces, normals=mesh.N[vm],
-        tcoords=np.asarray(tex.uv) / np.array([tex.width, tex.height], dtype=np.float64),
-        normal_map=_object_normal_map(tex, faceid, normal, stage), height=height,
-        glyph_points=mesh.V, glyph_d1=fields.d1, glyph_d2=fields.d2, edited=edited,
-    )
+    scene = make_scene(stage["mesh"], project.constraints, stage["fields"], stage["tex"], normal=normal,
+                       height=height, prepared=stage["prep"])
     kw: dict[str, Any] = {"mode": mode, "shading": project.shading}
     for k in ("size", "light", "view", "background"):
         if k in opts:

@@ -71,3 +71,19 @@ def test_render_writes_the_wrinkled_hand_off_screen(tmp_path):
     assert 0.1 < skin.mean() < 0.8
     r = run("render", "hand", "-o", str(out), "--size", "5x5")
     assert r.returncode == 2 and "16 to 8192" in r.stderr
+
+
+def test_generate_writes_maps_that_read_back_and_a_report(tmp_path):
+    import OpenImageIO as oiio
+
+    r = run("generate", "arm", "-o", str(tmp_path), "--resolution", "128", "--seed", "3", "--save-project")
+    assert r.returncode == 0, r.stderr
+    report = json.loads((tmp_path / "report.json").read_text())
+    assert report["furrows"] > 0 and 0 < report["coverage"] <= 1 and report["parameters"]["seed"] == 3
+    exr = oiio.ImageBuf(str(tmp_path / "height.exr")).get_pixels(oiio.FLOAT)
+    png = oiio.ImageBuf(str(tmp_path / "height.png"))
+    assert png.spec().format == oiio.UINT16 and exr.shape[:2] == (png.spec().height, png.spec().width)
+    assert max(exr.shape[:2]) == 128 and exr.min() < 1.0 <= exr.max()
+    assert (tmp_path / "project.json").exists()
+    r = run("generate", "hand", "-o", str(tmp_path), "--resolution", "20000")
+    assert r.returncode == 2 and "[64, 8192]" in r.stderr

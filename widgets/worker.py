@@ -272,7 +272,7 @@ class GenerateWorker(QObject):
         t3 = time.perf_counter()
         tex = gen.tex
         normal = object_space_normals(tex, maps.normal, gen.prepared)
-        height = np.ascontiguousarray(maps.height, dtype=np.float32)
+        height = np.array(maps.height, dtype=np.float32)  # a copy: the generator reuses its buffers
         t4 = time.perf_counter()
         nimg = himg = None
         if self.make_images:
