@@ -136,6 +136,7 @@ class FieldInterpolator:
         self._dist: dict[int, np.ndarray] = {}
         self._centred = None
         self._sqnorm = None
+        self._inv = None
         self._heat = None
         self._components = None
         self._harmonic_key = None
@@ -226,15 +227,26 @@ class FieldInterpolator:
             out.append(np.ascontiguousarray(v))
         return DirectionFields(d1=out[0], d2=out[1])
 
+    def _inverse_distances(self, idx):
+        """``1 / d^p`` to the edited vertices, cached for the current set of edited vertices (an
+        edit of a vector or a weight reuses it), with the rows at zero distance set apart."""
+        key = tuple(idx.tolist())
+        if self._inv is None or self._inv[0] != key:
+            D = self.distances(idx)
+            p = self.params.power
+            exact = D <= 0.0
+            with np.errstate(divide="ignore"):
+                inv = 1.0 / (D if p == 1.0 else D**p)  # inf at D = 0, 0 at D = inf
+            hit = np.flatnonzero(exact.any(axis=1))
+            inv[hit] = 0.0
+            self._inv = (key, inv, hit, exact[hit])
+        return self._inv[1:]
+
     def _solve_weighted(self, idx, D1, D2, lam):
-        D = self.distances(idx)
-        p = self.params.power
-        exact = D <= 0.0
-        with np.errstate(divide="ignore", invalid="ignore"):
-            W = lam[None, :] / (D if p == 1.0 else D**p)  # inf at D = 0, 0 at D = inf
-        hit = exact.any(axis=1)
-        if hit.any():  # vertices at zero distance from a constraint (duplicates): its vectors only
-            W[hit] = exact[hit] * np.maximum(lam[None, :], _EPS)
+        inv, hit, exact_hit = self._inverse_distances(idx)
+        W = inv * lam[None, :]  # eq. 3.1: w_i = lambda_i / |p(v) - p(v_i)|
+        if hit.size:  # vertices at zero distance from a constraint (itself, duplicates): its vectors only
+            W[hit] = exact_hit * np.maximum(lam[None, :], _EPS)
         s = W.sum(axis=1)
         covered = s > 0
         vals = np.column_stack([D1, D2, np.linalg.norm(D1, axis=1), np.linalg.norm(D2, axis=1)])
