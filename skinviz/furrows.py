@@ -465,16 +465,28 @@ def apply_noise(h0: np.ndarray, noise: float, seed: int, faceid: np.ndarray | No
 
 @dataclass(eq=False)
 class WrinkleMaps:
-    """Everything one generate produces: heights, normal maps, statistics."""
+    """Everything one generate produces: heights, normal maps, statistics.
+
+    The tangent-space normal map is for export to other renderers: it is computed on first access
+    of :attr:`tangent_normal` (a quarter of a 512 generate's time otherwise), from this result's
+    height field. With buffer reuse, read it before the generator's next generate or remake.
+    """
 
     height: np.ndarray           # (H, W) float32, with noise (step 9)
     height0: np.ndarray          # (H, W) float32, noise-free (cached for remakes)
     normal: np.ndarray           # (H, W, 3) float32, perturbed normals in the texture frame (eq. 4.10)
-    tangent_normal: np.ndarray   # (H, W, 3) float32, tangent-space normal map (see normalmap.py)
+    _tangent: Any                # (H, W, 3) float32 tangent-space normal map, or a function making it
     faceid: np.ndarray           # (H, W) int32
     stats: dict
     params: FurrowParams
     timings: dict = field(default_factory=dict)
+
+    @property
+    def tangent_normal(self) -> np.ndarray:
+        """(H, W, 3) float32 tangent-space normal map (see :mod:`skinviz.normalmap`)."""
+        if callable(self._tangent):
+            self._tangent = self._tangent()
+        return self._tangent
 
 
 class WrinkleGenerator:
@@ -533,8 +545,8 @@ class WrinkleGenerator:
         t1 = time.perf_counter()
         h = apply_noise(res.height0, params.noise, params.seed, res.faceid, out=self._buf("h", (H, W)), threads=th)
         t2 = time.perf_counter()
-        nw, nt = normal_maps(prep, h, params, out=(self._buf("nw", (H, W, 3)), self._buf("nt", (H, W, 3))),
-                             threads=th)
+        nw, _ = normal_maps(prep, h, params, tangent=False, out=(self._buf("nw", (H, W, 3)), None), threads=th)
+        nt = self._tangent_maker(h, params)
         t3 = time.perf_counter()
         timings = {"precompute": tp - t0, **res.stats["timings"], "noise": t2 - t1, "normal_map": t3 - t2,
                    "generate": t3 - t0}
@@ -562,14 +574,25 @@ class WrinkleGenerator:
         h = apply_noise(self.maps.height0, params.noise, params.seed, self.maps.faceid, out=self._buf("h", (H, W)),
                         threads=th)
         t1 = time.perf_counter()
-        nw, nt = normal_maps(prep, h, params, out=(self._buf("nw", (H, W, 3)), self._buf("nt", (H, W, 3))),
-                             threads=th)
+        nw, _ = normal_maps(prep, h, params, tangent=False, out=(self._buf("nw", (H, W, 3)), None), threads=th)
+        nt = self._tangent_maker(h, params)
         t2 = time.perf_counter()
         timings = {"noise": t1 - t0, "normal_map": t2 - t1, "remake": t2 - t0}
         stats = dict(self.maps.stats)
         stats["timings"] = {**self.maps.stats["timings"], "remake": timings}
         self.maps = WrinkleMaps(h, self.maps.height0, nw, nt, self.maps.faceid, stats, params, timings)
         return self.maps
+
+    def _tangent_maker(self, h: np.ndarray, params: FurrowParams):
+        from .normalmap import normal_maps
+
+        prep, th = self._prep, self.threads
+        H, W = prep.height, prep.width
+
+        def make() -> np.ndarray:
+            return normal_maps(prep, h, params, world=False, out=(None, self._buf("nt", (H, W, 3))), threads=th)[1]
+
+        return make
 
     def update(self, params: FurrowParams) -> WrinkleMaps:
         """Remake when only ``noise``/``bump`` changed since the last generate, else generate."""
