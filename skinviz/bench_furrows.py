@@ -122,7 +122,7 @@ def bench_furrows(quick: bool = False, resolutions: tuple[int, ...] = (512, 4096
         tex, params = tex_factory(res)
         rep = rep_small if res <= 1024 else rep_big
         t = time.perf_counter()
-        gen = WrinkleGenerator(tex)
+        gen = WrinkleGenerator(tex, threads=1 if res <= 1024 else None)  # the 512 target is on one core
         gen.generate(params)
         cold = 1e3 * (time.perf_counter() - t)
         seeds = iter(range(1, 10**6))
@@ -131,7 +131,7 @@ def bench_furrows(quick: bool = False, resolutions: tuple[int, ...] = (512, 4096
         remake_ms, remake_cpu = median_cpu_ms(
             lambda: gen.remake(params.replace(noise=0.1 + 0.01 * (next(seeds) % 50))), rep)
         gen.remake(params)
-        label = (f"hand {res}x{res}: generate (2 fields + noise + 2 normal maps), {maps.stats['furrows']} furrows,"
+        label = (f"hand {res}x{res}: generate (2 fields + noise + normal map), {maps.stats['furrows']} furrows,"
                  f" {gen.threads} thread(s), cpu {gen_cpu:.1f} ms")
         if res == 512:
             spacing = params.scale * (params.density0 + params.density1)
@@ -141,6 +141,12 @@ def bench_furrows(quick: bool = False, resolutions: tuple[int, ...] = (512, 4096
                             f"VTK EvenlySpacedStreamlines2D, 1 field, {nlines} lines, cpu {vtk_cpu:.1f} ms", vtk_ms))
             rows.append(Row("hand 512: generate vs VTK target (>= 9x faster)", gen_ms, vtk_ms / 9.0,
                             "thesis (Athlon 1 GHz, OpenGL)", THESIS_512_MS))
+            g2 = WrinkleGenerator(tex)  # the default: both fields in parallel on 2 cores
+            if g2.threads > 1:
+                g2.generate(params)
+                two_ms, two_cpu = median_cpu_ms(lambda: g2.generate(params.replace(seed=next(seeds))), rep)
+                rows.append(Row(f"hand 512: generate, default {g2.threads} threads, cpu {two_cpu:.1f} ms", two_ms, None,
+                                "VTK EvenlySpacedStreamlines2D, 1 field", vtk_ms))
         else:
             rows.append(Row(label, gen_ms, 600.0 if res == 4096 else None))
         rows.append(Row(f"hand {res}: first generate, with the mesh precompute", cold))

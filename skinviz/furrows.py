@@ -37,11 +37,12 @@ MAX_SIDE = 8192
 
 #: Grids of at least this many texels use two threads by default (the fields in parallel, the
 #: noise and normal maps by bands of rows); smaller ones stay on one core.
-THREADS_MIN_TEXELS = 1 << 20
+THREADS_MIN_TEXELS = 1 << 16
 
 
 def default_threads(width: int, height: int) -> int:
-    """Threads used when ``threads=None``: 2 for grids of 1024 x 1024 texels and more, else 1."""
+    """Threads used when ``threads=None``: 2 for grids of 256 x 256 texels and more, else 1 (the
+    two fields run in parallel; at 512 that takes a generate of the hand from about 12 to 8 ms)."""
     return 2 if int(width) * int(height) >= THREADS_MIN_TEXELS and (os.cpu_count() or 1) >= 2 else 1
 
 _ANGLE = {"uniform": 0, "uniform_full": 1, "normal": 2, "sign": 3}
