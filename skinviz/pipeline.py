@@ -37,6 +37,10 @@ class Pipeline:
     def fields(self) -> DirectionFields:
         return self.interpolator().solve(self.project.constraints)
 
+    def release(self) -> None:
+        """Drop the interpolation precompute (libigl's factorisation); rebuilt when next needed."""
+        self._interp = None
+
     def texture(self, fields: DirectionFields | None = None) -> TextureMesh:
         return project_mesh(self.mesh, fields if fields is not None else self.fields(), self.project.projection)
 

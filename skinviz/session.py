@@ -296,8 +296,7 @@ class Session:
         calls this so that native solver state does not outlive it."""
         with self._lock:
             self._fields_cache = None
-            if hasattr(self.pipeline, "_interp"):
-                self.pipeline._interp = None  # Pipeline.interpolator() rebuilds it when None
+            self.pipeline.release()
 
     # -- edits ----------------------------------------------------------------------------------
     def _commit(self, new: Project, action: str, group: Hashable | None = None,
