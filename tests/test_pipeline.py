@@ -1,0 +1,57 @@
+import dataclasses
+
+import numpy as np
+
+from skinviz import _furrows
+from skinviz.furrows import prepare_mesh
+from skinviz.normalmap import base_normals
+from skinviz.pipeline import Pipeline, object_space_normals
+from skinviz.project import load_preset
+
+
+def smooth_object_normals(tex, prep, mesh):
+    """The mesh's own vertex normals (object space) interpolated over the texels, normalised."""
+    out = np.empty((tex.height, tex.width, 3), dtype=np.float32)
+    _furrows.base_normals(*prep.mesh_args(), prep.faceid(), np.ascontiguousarray(mesh.N[tex.vertex_map]), out)
+    return out
+
+
+def check_object_space(name, resolution, max_deg, **projection):
+    p = load_preset(name)
+    p = dataclasses.replace(p, projection=p.projection.replace(resolution=resolution, **projection))
+    pipe = Pipeline(p)
+    tex = pipe.texture()
+    prep = prepare_mesh(tex)
+    n_tex = base_normals(tex)  # unperturbed normal map in the texture frame (sec. 4.1)
+    obj = object_space_normals(tex, n_tex, prep)
+    inside = prep.faceid() >= 0
+    assert np.all(obj[~inside] == 0)  # "no normal": the renderer falls back to the vertex normal
+    ref = smooth_object_normals(tex, prep, pipe.mesh)
+    cos = np.clip(np.einsum("ijk,ijk->ij", obj.astype(np.float64), ref.astype(np.float64))[inside], -1, 1)
+    ang = np.degrees(np.arccos(cos))
+    assert np.quantile(ang, 0.99) < max_deg, np.quantile(ang, 0.99)
+    return ang
+
+
+def test_planar_texture_frame_normals_map_back_to_the_mesh_normals_exactly():
+    # an oblique axis: a frame that is neither the identity nor symmetric
+    ang = check_object_space("hand", 256, 0.1, axis=(0.3, -0.2, 1.0))
+    assert ang.max() < 0.2
+
+
+def test_cylindrical_frames_rotate_the_normals_back_about_the_axis():
+    # frames vary with s: interpolating frames and normals separately differs only at second order
+    check_object_space("arm", 256, 1.0)
+
+
+def test_render_scene_from_the_pipeline():
+    from skinviz.pipeline import render_state
+
+    p = load_preset("arm")
+    p = dataclasses.replace(p, projection=p.projection.replace(resolution=128))
+    st = render_state(p)
+    sc, tex = st["scene"], st["texture"]
+    assert sc.points.shape == (tex.uv.shape[0], 3) and sc.faces.shape == tex.faces.shape
+    assert sc.tcoords[:, 0].max() > 1.0  # seam triangles wrap past u = 1 (textures REPEAT)
+    assert sc.normal_map.shape == (tex.height, tex.width, 3) and sc.height.shape == (tex.height, tex.width)
+    assert sc.edited.sum() == len(p.constraints) and sc.glyph_d1.shape == (st["pipeline"].mesh.n_vertices, 3)
