@@ -338,3 +338,13 @@ def test_app_command_line_parser():
     args = p.parse_args(["app", "arm", "--size", "800x600"])
     assert args.target == "arm" and args.size == "800x600" and callable(args.func)
     assert p.parse_args(["app"]).target == "hand"
+
+
+def test_app_without_a_display_says_what_to_do():
+    import subprocess
+    import sys
+
+    env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY", "QT_QPA_PLATFORM")}
+    r = subprocess.run([sys.executable, "-m", "skinviz", "app", "hand"], env=env, capture_output=True, text=True,
+                       timeout=120)
+    assert r.returncode == 1 and "no display" in r.stderr and "xvfb-run" in r.stderr

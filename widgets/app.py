@@ -398,6 +398,10 @@ def cmd_app(args: argparse.Namespace) -> int:
     """Run the application for parsed arguments."""
     from skinviz.project import open_target
 
+    if not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY") or os.environ.get("QT_QPA_PLATFORM")):
+        # Qt would abort the process with a message that blames missing libraries
+        raise SystemExit("skinviz app: no display. Run it on a desktop, over `ssh -X`, or on a virtual screen:"
+                         " `xvfb-run -a skinviz app ...`. For pictures without a display use `skinviz render`.")
     project = open_target(args.target)  # errors before any window: the CLI reports them
     t = Path(str(args.target))
     path = t.resolve() if t.suffix.lower() == ".json" and t.exists() else None
