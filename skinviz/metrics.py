@@ -10,6 +10,11 @@ The claims of sec. 2 / 6 (Figure 6.4) and the numbers that test them:
    per-field masks, ``crossings_1`` / ``crossings_2`` (furrows of one field crossing each other)
    should be about 0 while ``t_junctions_1`` / ``t_junctions_2`` count the furrows that end at
    another of their field; in the merged image the crossings are those of the two fields.
+   Skeletons of per-field masks overcount crossings: furrows of one field that run side by side
+   within a texel or two (they touch but never meet, so neither stops) merge into one line that
+   splits again. For a generated pattern, :func:`measure_furrows` takes the exact per-field
+   topology from the rasterizer's segment records (:func:`segment_topology`); images fall back
+   to skeletons. :func:`thesis_claims` states with numbers whether each claim holds.
 
 Everything here is scipy.ndimage + numpy (no scikit-image). Conventions are those of
 :mod:`skinviz.texture`: image row 0 at the top, ``s`` right and ``t`` **up**, so a direction
@@ -85,6 +90,11 @@ __all__ = [
     "closed_cells",
     "cell_shape",
     "read_height_image",
+    "segment_topology",
+    "thesis_claims",
+    "format_claims",
+    "measure_furrows",
+    "segment_capacity",
 ]
 
 _EIGHT = np.ones((3, 3), dtype=bool)
@@ -572,6 +582,193 @@ def _cell_stats(labels: np.ndarray, n: int, *, solidity_min: float, quad_min: fl
     return areas, diamond
 
 
+# ------------------------------------------------------------------ rasterizer topology ---
+
+#: Codes of the rasterizer's segment records (column 5): how a half ended.
+_END_CONTINUES, _END_FURROW, _END_BORDER, _END_LIMIT = 0, 1, 2, 3
+
+
+def _point_pixels(s: np.ndarray, t: np.ndarray, shape: tuple[int, int], periodic: bool
+                  ) -> tuple[np.ndarray, np.ndarray]:
+    """Row and column of the texels holding points ``(s, t)`` (``t`` up; clipped to the image)."""
+    H, W = shape
+    col = np.floor(s).astype(np.int64)
+    col = np.mod(col, W) if periodic else np.clip(col, 0, W - 1)
+    row = np.clip(H - 1 - np.floor(t).astype(np.int64), 0, H - 1)
+    return row, col
+
+
+def _segment_crossings(segs: np.ndarray, W: int, periodic: bool, *, t_tol: float
+                       ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Proper intersections of the segments of one field that are not a T-junction.
+
+    Returns the indices ``(a, b)`` of the crossing segment pairs and the crossing points (n, 2)
+    in ``(s, t)``. Segments that share an end point (consecutive ones of a half, the first ones of
+    the two halves at the seed) do not intersect properly; the last segment of a half that ended
+    on another furrow (code 1) stops within the hit pixel, so it may cut the other furrow's centre
+    line by up to a pixel: an intersection within ``t_tol`` texels of its end is that T-junction.
+    """
+    from scipy.spatial import cKDTree
+
+    empty = (np.empty(0, np.int64), np.empty(0, np.int64), np.empty((0, 2)))
+    P, Q = segs[:, 0:2], segs[:, 2:4]
+    ok = np.all(np.isfinite(segs[:, :4]), axis=1)
+    if np.count_nonzero(ok) < 2:
+        return empty
+    L = np.hypot(Q[:, 0] - P[:, 0], Q[:, 1] - P[:, 1])
+    mid = 0.5 * (P + Q)
+    r = float(L[ok].max())
+    if not r > 0:
+        return empty
+    idx = np.flatnonzero(ok)
+    pts = mid[idx].copy()
+    if periodic:
+        pts[:, 0] = np.mod(pts[:, 0], W)
+        span = float(pts[:, 1].max() - pts[:, 1].min())
+        pts[:, 1] -= pts[:, 1].min()
+        tree = cKDTree(pts, boxsize=[float(W), 2.0 * span + 4.0 * r + 1.0])  # no wrap in t
+    else:
+        tree = cKDTree(pts)
+    pairs = tree.query_pairs(r * (1 + 1e-9) + 1e-9, output_type="ndarray")
+    if pairs.size == 0:
+        return empty
+    a, b = idx[pairs[:, 0]], idx[pairs[:, 1]]
+    pa, da = P[a], Q[a] - P[a]
+    pb, db = P[b].copy(), Q[b] - P[b]
+    if periodic:  # bring b to the period of a
+        pb[:, 0] += np.round((mid[a, 0] - mid[b, 0]) / W) * W
+    den = da[:, 0] * db[:, 1] - da[:, 1] * db[:, 0]
+    w = pb - pa
+    with np.errstate(divide="ignore", invalid="ignore"):
+        u = (w[:, 0] * db[:, 1] - w[:, 1] * db[:, 0]) / den
+        v = (w[:, 0] * da[:, 1] - w[:, 1] * da[:, 0]) / den
+    eps = 1e-9
+    hit = (np.abs(den) > 1e-12 * np.maximum(L[a] * L[b], 1e-300)) & (u > eps) & (u < 1 - eps) & (v > eps) & (v < 1 - eps)
+    end = segs[:, 5]
+    tee = ((end[a] == _END_FURROW) & ((1 - u) * L[a] <= t_tol)) | ((end[b] == _END_FURROW) & ((1 - v) * L[b] <= t_tol))
+    keep = hit & ~tee
+    x = pa[keep] + u[keep, None] * da[keep]
+    return a[keep], b[keep], x
+
+
+def segment_topology(segments: np.ndarray, shape: tuple[int, int], *, periodic: bool = False,
+                     valid: np.ndarray | None = None, ids: np.ndarray | None = None,
+                     t_tol: float = 1.5, touch_radius: float = 2.0) -> dict[str, Any]:
+    """Exact junction counts of one field from the rasterizer's segment records.
+
+    Parameters
+    ----------
+    segments : (k, 6) float
+        :attr:`skinviz.furrows.FurrowResult.segments` of one field, rows ``(Ps, Pt, Qs, Qt, +-id,
+        end)`` in drawing order (texel units, ``t`` up), all of them (not truncated).
+    shape : (H, W)
+        The texture grid.
+    periodic : bool
+        ``s`` wraps with period ``W`` (cylindrical mappings).
+    valid : (H, W) bool, optional
+        Only features at texels here are counted (default everywhere).
+    ids : (H, W) int, optional
+        The field's centre-line furrow ids (:attr:`~skinviz.furrows.FurrowResult.ids`): adds
+        ``touches``.
+    t_tol : float
+        An intersection within this many texels of the end of a half that ended on another
+        furrow is that T-junction, not a crossing.
+    touch_radius : float
+        Contacts within this many texels of a T-junction belong to it (see ``touches``).
+
+    Returns
+    -------
+    dict
+        ``t_junctions``: halves that ended on another furrow of the field (code 1: the thesis's
+        "intersection that is the endpoint of one of them"); ``endpoints``: halves that ended
+        freely (N_limit or no direction), not at the border; ``border_ends``; ``crossings``:
+        proper intersections of two centre-line segments of the field that are not such an end
+        (``self_crossings`` of them within one furrow, e.g. its two halves); ``junctions_other``
+        0 (segments meet pairwise); ``furrows``; with ``ids``, ``touches``: places where
+        centre lines of two different furrows run in 8-adjacent texels (less than about 1.5
+        texels apart) without meeting and without a T-junction within ``touch_radius``: they do
+        not intersect, but their furrows merge in the image (a skeleton sees a junction there).
+    """
+    segs = np.asarray(segments, dtype=np.float64)
+    if segs.ndim != 2 or segs.shape[1] != 6:
+        raise ValueError(f"segments has shape {segs.shape}; expected (k, 6)")
+    H, W = int(shape[0]), int(shape[1])
+    valid = np.ones((H, W), dtype=bool) if valid is None else np.asarray(valid, dtype=bool)
+    segs = segs[np.all(np.isfinite(segs[:, :5]), axis=1)]
+    sid = segs[:, 4].astype(np.int64)
+    # the last record of each half (signed id) says how it ended, at its Q
+    rev = sid[::-1]
+    _, last_rev = np.unique(rev, return_index=True)
+    last = len(sid) - 1 - last_rev
+    code = segs[last, 5]
+    er, ec = _point_pixels(segs[last, 2], segs[last, 3], (H, W), periodic)
+    inside = valid[er, ec]
+    tee = code == _END_FURROW
+    border = code == _END_BORDER
+    free = ~tee & ~border
+    a, b, x = _segment_crossings(segs, W, periodic, t_tol=t_tol)
+    xr, xc = _point_pixels(x[:, 0], x[:, 1], (H, W), periodic)
+    xin = valid[xr, xc]
+    same = np.abs(sid[a]) == np.abs(sid[b])
+    out: dict[str, Any] = {
+        "furrows": int(np.unique(np.abs(sid)).size),
+        "endpoints": int(np.count_nonzero(free & inside)),
+        "t_junctions": int(np.count_nonzero(tee & inside)),
+        "crossings": int(np.count_nonzero(xin)),
+        "self_crossings": int(np.count_nonzero(xin & same)),
+        "junctions_other": 0,
+        "border_ends": int(np.count_nonzero(border)),
+        "t_junction_rc": np.stack([er[tee & inside], ec[tee & inside]], 1),
+        "crossing_rc": np.stack([xr[xin], xc[xin]], 1),
+    }
+    if ids is not None:
+        out["touches"] = _touches(np.asarray(ids), valid, er[tee], ec[tee], periodic, touch_radius)
+    return out
+
+
+def _touches(ids: np.ndarray, valid: np.ndarray, tr: np.ndarray, tc: np.ndarray, periodic: bool,
+             radius: float) -> int:
+    """Runs of 8-adjacent centre-line texels of two different furrows, away from T-junctions."""
+    H, W = ids.shape
+    contact = np.zeros((H, W), dtype=bool)
+    for dr, dc in ((0, 1), (1, 0), (1, 1), (1, -1)):
+        if periodic:
+            q = np.roll(ids, -dc, axis=1)
+        else:
+            q = np.zeros_like(ids)
+            if dc >= 0:
+                q[:, :W - dc] = ids[:, dc:]
+            else:
+                q[:, -dc:] = ids[:, :W + dc]
+        if dr:
+            q = np.concatenate([q[dr:], np.zeros((dr, W), dtype=ids.dtype)], 0)
+        c = (ids > 0) & (q > 0) & (ids != q)
+        contact |= c
+        # the neighbour's texel too
+        cq = c
+        if dr:
+            cq = np.concatenate([np.zeros((dr, W), dtype=bool), c[:H - dr]], 0)
+        if periodic:
+            cq = np.roll(cq, dc, axis=1)
+        elif dc > 0:
+            cq = np.concatenate([np.zeros((H, dc), dtype=bool), cq[:, :W - dc]], 1)
+        elif dc < 0:
+            cq = np.concatenate([cq[:, -dc:], np.zeros((H, -dc), dtype=bool)], 1)
+        contact |= cq
+    if not contact.any():
+        return 0
+    lab, n = ndi.label(contact, structure=_EIGHT)
+    drop = np.zeros(n + 1, dtype=bool)
+    drop[0] = True
+    if tr.size:
+        tees = np.zeros((H, W), dtype=bool)
+        tees[tr, tc] = True
+        drop[lab[ndi.binary_dilation(tees, structure=_disk(radius))]] = True
+    inside = np.zeros(n + 1, dtype=bool)
+    inside[lab[valid & contact]] = True
+    return int(np.count_nonzero(inside & ~drop))
+
+
 # ---------------------------------------------------------------------------------- public ---
 
 def _pct(a: np.ndarray, q: float) -> float:
@@ -588,6 +785,9 @@ def pattern_metrics(
     field1: np.ndarray | None = None,
     field2: np.ndarray | None = None,
     masks: tuple[np.ndarray, np.ndarray] | None = None,
+    segments: tuple[np.ndarray | None, np.ndarray | None] | None = None,
+    ids: tuple[np.ndarray | None, np.ndarray | None] | None = None,
+    periodic: bool = False,
     region: np.ndarray | None = None,
     texel_size_mm: float | None = None,
     threshold: float | str = 0.999,
@@ -615,6 +815,19 @@ def pattern_metrics(
     masks : pair of (H, W) bool, optional
         Per-field furrow masks (the rasterizer's per-field images ``< 1``): adds ``_1`` / ``_2``
         junction counts, orientation errors (each against its own field) and spacings.
+        The junction counts of a skeleton of such a mask are approximate: furrows of one field
+        that run side by side within a texel or two merge in it (see ``touches`` in
+        :func:`segment_topology`), and look like junctions.
+    segments : pair of (k, 6) float or None, optional
+        The rasterizer's complete per-field segment records
+        (:attr:`~skinviz.furrows.FurrowResult.segments`; ``None`` for a field whose records were
+        truncated): the ``_1`` / ``_2`` junction counts become the exact topology of the centre
+        lines (:func:`segment_topology`; also ``self_crossings_k``, ``border_ends_k`` and, with
+        ``ids``, ``touches_k``), and ``topology_exact`` is 1 (0 when they come from skeletons).
+    ids : pair of (H, W) int or None, optional
+        The rasterizer's per-field centre-line furrow ids (with ``segments``: ``touches_k``).
+    periodic : bool
+        The grid wraps in ``s`` (cylindrical mappings; used with ``segments``).
     region : (H, W) bool, optional
         Texels that belong to the surface (the mesh's projection); default all.
     texel_size_mm : float, optional
@@ -727,6 +940,23 @@ def pattern_metrics(
     if masks is not None:
         for k, (m, f) in enumerate(zip(masks, (f1, f2)), 1):
             out.update(analyse(m, np.where(m, 0.0, 1.0), [f] if f is not None else [], f"_{k}", False))
+    if masks is not None or segments is not None:
+        exact = segments is not None and len(segments) == 2 and all(sg is not None for sg in segments)
+        if segments is not None:
+            if len(segments) != 2:
+                raise ValueError("segments must be a pair (records of field 1, records of field 2)")
+            for k, sg in enumerate(segments, 1):
+                if sg is None:
+                    continue
+                idk = None if ids is None else ids[k - 1]
+                if idk is not None and np.shape(idk) != shape:
+                    raise ValueError(f"ids[{k - 1}] has shape {np.shape(idk)}; expected {shape}")
+                topo = segment_topology(sg, shape, periodic=periodic, valid=valid, ids=idk)
+                for key in ("endpoints", "t_junctions", "crossings", "junctions_other", "self_crossings",
+                            "border_ends", "touches"):
+                    if key in topo:
+                        out[f"{key}_{k}"] = topo[key]
+        out["topology_exact"] = int(exact)
 
     labels, n_cells = closed_cells(mask, region, min_cell_px=min_cell_px)
     areas, diamond = _cell_stats(labels, n_cells, solidity_min=solidity_min, quad_min=quad_min, tri_max=tri_max)
@@ -745,6 +975,151 @@ def pattern_metrics(
         "diamond_fraction": float(diamond.mean()) if n_cells else math.nan,
     })
     return out
+
+
+def segment_capacity(width: int, height: int) -> int:
+    """Segment records to ask the rasterizer for (``record_segments``) so that a pattern's are
+    all kept: one per 8 texels (a dense 1024 pattern has about one per 70), at most 2**21."""
+    return int(max(4096, min(int(width) * int(height) // 8, 1 << 21)))
+
+
+def measure_furrows(tex: Any, res: Any, *, field_images: tuple[np.ndarray, np.ndarray] | None = None,
+                    **kwargs: Any) -> dict[str, float | int]:
+    """:func:`pattern_metrics` of a generated pattern, with the rasterizer's per-field data.
+
+    ``res`` is a :class:`~skinviz.furrows.FurrowResult` of ``rasterize_furrows(prep, params,
+    keep_fields=True, record_segments=segment_capacity(W, H))``: its per-field images give the
+    masks (``< 1``), its segment records (when complete) and centre-line ids the exact per-field
+    topology. ``field_images`` are the fields interpolated over the texels (computed when not
+    given); other keyword arguments go to :func:`pattern_metrics`.
+    """
+    if field_images is None:
+        from .sweep import interpolate_texels
+
+        field_images = (interpolate_texels(tex, res.faceid, tex.d1), interpolate_texels(tex, res.faceid, tex.d2))
+    fields = res.fields
+    masks = tuple(f < 1.0 for f in fields) if fields[0] is not None and fields[1] is not None else None
+    segs: list[np.ndarray | None] = [None, None]
+    per_field = res.stats.get("fields", {})
+    for k in (1, 2):
+        sg = res.segments[k - 1]
+        n = per_field.get(str(k), {}).get("segments")
+        if sg is not None and n is not None and len(sg) >= n:  # complete records only
+            segs[k - 1] = sg
+    have_segs = any(sg is not None for sg in segs)
+    return pattern_metrics(res.height0, field1=field_images[0], field2=field_images[1], masks=masks,
+                           segments=tuple(segs) if have_segs else None,  # type: ignore[arg-type]
+                           ids=res.ids if res.ids[0] is not None else None, periodic=bool(tex.periodic),
+                           region=res.faceid >= 0, **kwargs)
+
+
+# --------------------------------------------------------------------------------- claims ---
+
+def _num(metrics: dict, key: str) -> float:
+    v = metrics.get(key)
+    if v is None:
+        return math.nan
+    try:
+        return float(v)
+    except (TypeError, ValueError):
+        return math.nan
+
+
+def thesis_claims(metrics: dict, *, max_orientation_p90_deg: float = 15.0, min_diamond_fraction: float = 0.5,
+                  min_t_per_crossing: float = 10.0) -> dict[str, Any]:
+    """Whether the thesis's three claims (sec. 2 / 6) hold, from :func:`pattern_metrics`'s output.
+
+    1. ``orientation``: furrows run along the local directions: the 90th percentile of the
+       orientation error is at most ``max_orientation_p90_deg`` (per field, against its own field,
+       the worse of the two, when per-field values are there; else the merged image's).
+    2. ``diamonds``: most closed cells are roughly diamond-shaped: ``diamond_fraction`` is
+       above ``min_diamond_fraction``.
+    3. ``t_junctions``: an intersection of two furrows of the same field is the endpoint of one of
+       them: summed over the fields, T-junctions are more than zero and at least
+       ``min_t_per_crossing`` times the crossings. Needs the per-field counts (``_1`` / ``_2``);
+       ``exact`` says whether they are the rasterizer's topology (``topology_exact``) or come
+       from skeletons of the per-field masks. Crossings include a furrow crossing itself (it can
+       loop around a singular point of its field); ``self_crossings`` and ``touches`` are given
+       when known.
+
+    Returns
+    -------
+    dict
+        One entry per claim: ``holds`` (True, False, or None when the numbers are missing), the
+        numbers it rests on, the ``threshold`` and a one-line ``text``; and ``all`` (True only
+        when all three hold). JSON-safe (no NaN or infinity: None).
+    """
+    def clean(v: float) -> float | None:
+        return None if not math.isfinite(v) else v
+
+    # 1. orientation
+    per = [_num(metrics, f"orientation_error_p90_deg_{k}") for k in (1, 2)]
+    per_mean = [_num(metrics, f"orientation_error_mean_deg_{k}") for k in (1, 2)]
+    if all(math.isfinite(v) for v in per):
+        p90, mean, source = max(per), max(per_mean), "per field"
+    else:
+        p90, mean, source = (_num(metrics, "orientation_error_p90_deg"), _num(metrics, "orientation_error_mean_deg"),
+                             "merged image")
+    ok1 = None if not math.isfinite(p90) else bool(p90 <= max_orientation_p90_deg)
+    text1 = ("orientation error unknown (no direction fields)" if ok1 is None else
+             f"orientation error p90 {p90:.1f} deg (mean {mean:.1f}, {source}) "
+             f"{'<=' if ok1 else '>'} {max_orientation_p90_deg:g} deg")
+    c1 = {"holds": ok1, "p90_deg": clean(p90), "mean_deg": clean(mean), "source": source,
+          "threshold": max_orientation_p90_deg, "text": text1}
+    # 2. diamonds
+    frac, cells = _num(metrics, "diamond_fraction"), _num(metrics, "cells_count")
+    ok2 = None if not math.isfinite(frac) else bool(frac > min_diamond_fraction)
+    text2 = ("no closed cells" if ok2 is None else
+             f"diamond fraction {frac:.2f} of {int(cells) if math.isfinite(cells) else '?'} closed cells "
+             f"{'>' if ok2 else '<='} {min_diamond_fraction:g}")
+    c2 = {"holds": ok2, "diamond_fraction": clean(frac), "cells": None if not math.isfinite(cells) else int(cells),
+          "threshold": min_diamond_fraction, "text": text2}
+    # 3. T-junctions within a field, not crossings
+    tj = [_num(metrics, f"t_junctions_{k}") for k in (1, 2)]
+    cr = [_num(metrics, f"crossings_{k}") for k in (1, 2)]
+    exact = bool(_num(metrics, "topology_exact") == 1)
+    if all(math.isfinite(v) for v in tj + cr):
+        T, X = int(sum(tj)), int(sum(cr))
+        ok3: bool | None = bool(T > 0 and T >= min_t_per_crossing * X)
+        ratio = T / X if X else None
+        text3 = (f"per field {T} T-junctions vs {X} crossings "
+                 f"({'no crossings' if X == 0 else f'{ratio:.1f} per crossing'}; "
+                 f"{'exact topology' if exact else 'skeletons'}) "
+                 f"{'>=' if ok3 else '<'} {min_t_per_crossing:g} per crossing")
+        selfx = [_num(metrics, f"self_crossings_{k}") for k in (1, 2)]
+        if X and all(math.isfinite(v) for v in selfx):
+            text3 += f"; {int(sum(selfx))} of the crossings are a furrow crossing itself"
+        touches = [_num(metrics, f"touches_{k}") for k in (1, 2)]
+        if all(math.isfinite(v) for v in touches):
+            text3 += f"; {int(sum(touches))} touches (furrows of a field side by side, not meeting)"
+    else:
+        T = X = None  # type: ignore[assignment]
+        ok3, ratio, text3 = None, None, "per-field junction counts unknown (needs the per-field data)"
+    c3 = {"holds": ok3, "t_junctions": T, "crossings": X, "t_per_crossing": ratio, "exact": exact,
+          "threshold": min_t_per_crossing, "text": text3}
+    for key in ("self_crossings", "touches"):
+        if all(f"{key}_{k}" in metrics for k in (1, 2)):
+            c3[key] = int(metrics[f"{key}_1"]) + int(metrics[f"{key}_2"])
+    claims = {"orientation": c1, "diamonds": c2, "t_junctions": c3}
+    claims["all"] = all(c["holds"] is True for c in claims.values())  # type: ignore[index]
+    return claims
+
+
+_CLAIM_TITLES = {
+    "orientation": "(1) furrows run along the local directions",
+    "diamonds": "(2) most closed cells are roughly diamond-shaped",
+    "t_junctions": "(3) same-field intersections are T-junctions",
+}
+
+
+def format_claims(claims: dict[str, Any]) -> str:
+    """The claims of :func:`thesis_claims` as text, one line each."""
+    lines = []
+    for key, title in _CLAIM_TITLES.items():
+        c = claims[key]
+        verdict = {True: "HOLDS", False: "FAILS", None: "UNKNOWN"}[c["holds"]]
+        lines.append(f"{title}: {verdict}: {c['text']}")
+    return "\n".join(lines)
 
 
 def read_height_image(path: str) -> np.ndarray:

@@ -29,9 +29,10 @@ The sweep file (TOML)
 
 Outputs: ``height`` (16-bit PNG of the height field with noise, row 0 = top), ``height0`` (without
 noise), ``normal`` (16-bit PNG, tangent-space normal map, see :mod:`skinviz.normalmap`), ``metrics``
-(:func:`skinviz.metrics.pattern_metrics` of the noise-free height, with the rasterizer's per-field
-images as masks, the fields interpolated over the texels, the mesh's projection as region, and in
-``units = "mm"`` the texel size), ``render:MODE`` (``overview``, ``edit``, ``height``, ``wrinkles``: a
+(:func:`skinviz.metrics.measure_furrows`: :func:`~skinviz.metrics.pattern_metrics` of the
+noise-free height, with the rasterizer's per-field images as masks, its segment records and
+centre-line ids for the exact per-field junction counts, the fields interpolated over the texels,
+the mesh's projection as region, and in ``units = "mm"`` the texel size), ``render:MODE`` (``overview``, ``edit``, ``height``, ``wrinkles``: a
 PNG rendered off-screen with VTK).
 
 Results on disk
@@ -271,6 +272,7 @@ def parse_sweep(doc: dict[str, Any], *, base_dir: str = ".", source: str = "swee
         from .metrics import pattern_metrics
 
         ok = set(inspect.signature(pattern_metrics).parameters) - {"height", "field1", "field2", "masks",
+                                                                    "segments", "ids", "periodic",
                                                                     "region", "texel_size_mm"}
         bad = sorted(set(metrics) - ok)
         if bad:
@@ -527,7 +529,13 @@ def compute_point(project_doc: dict[str, Any], base_dir: str | None, outputs: It
         t1 = time.perf_counter()
         tex, prep, fp = stage["tex"], stage["prep"], project.furrows
         want_metrics = "metrics" in outputs
-        res = rasterize_furrows(prep, fp, keep_fields=want_metrics)
+        if want_metrics:
+            from .metrics import segment_capacity
+
+            res = rasterize_furrows(prep, fp, keep_fields=True,
+                                    record_segments=segment_capacity(prep.width, prep.height))
+        else:
+            res = rasterize_furrows(prep, fp)
         h = apply_noise(res.height0, fp.noise, fp.seed, res.faceid)
         t2 = time.perf_counter()
         renders = [o.split(":", 1)[1] for o in outputs if o.startswith("render:")]
@@ -544,15 +552,15 @@ def compute_point(project_doc: dict[str, Any], base_dir: str | None, outputs: It
         t3 = time.perf_counter()
         met: dict[str, Any] = {}
         if want_metrics:
-            from .metrics import pattern_metrics
+            from .metrics import measure_furrows
 
             imgs = stage["images"]
             if "d1" not in imgs:
                 imgs["d1"] = interpolate_texels(tex, res.faceid, tex.d1)
                 imgs["d2"] = interpolate_texels(tex, res.faceid, tex.d2)
-            masks = tuple(f < 1.0 for f in res.fields) if res.fields[0] is not None else None
-            met = pattern_metrics(res.height0, field1=imgs["d1"], field2=imgs["d2"], masks=masks,
-                                  region=res.faceid >= 0,
+            # per-field masks for orientation and spacing; the exact per-field topology from the
+            # rasterizer's segment records and centre-line ids
+            met = measure_furrows(tex, res, field_images=(imgs["d1"], imgs["d2"]),
                                   texel_size_mm=tex.texel_size if fp.units == "mm" else None, **(metrics or {}))
         t4 = time.perf_counter()
         for mode in renders:

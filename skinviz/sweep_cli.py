@@ -1,6 +1,6 @@
 """The ``skinviz sweep`` and ``skinviz metrics`` subcommands (registered by :mod:`skinviz.cli`).
 
-Standalone: ``python -m skinviz.sweep_cli sweep FILE -o DIR`` / ``... metrics IMAGE``.
+Standalone: ``python -m skinviz.sweep_cli sweep FILE -o DIR`` / ``... metrics IMAGE|PART``.
 """
 from __future__ import annotations
 
@@ -30,13 +30,25 @@ def add_sweep_parser(subparsers) -> argparse.ArgumentParser:
 
 
 def add_metrics_parser(subparsers) -> argparse.ArgumentParser:
-    """Add ``metrics HEIGHT_IMAGE`` to an argparse subparsers object."""
-    help_ = "pattern metrics of a height image (coverage, orientation, spacing, junctions, cells)"
-    sp = subparsers.add_parser("metrics", help=help_, description=help_)
-    sp.add_argument("image", type=Path, metavar="HEIGHT_IMAGE", help="height field image (1 = skin, furrows darker)")
+    """Add ``metrics HEIGHT_IMAGE|TARGET`` to an argparse subparsers object."""
+    help_ = ("pattern metrics (coverage, orientation, spacing, junctions, cells) and the thesis's three claims, "
+             "of a height image or of a part / project generated now")
+    sp = subparsers.add_parser("metrics", help=help_, description=help_ + (
+        ". For a part, preset, project or mesh the pattern is generated and measured with the rasterizer's "
+        "per-field data (exact per-field junction counts); an image gets skeleton-based counts."))
+    sp.add_argument("target", metavar="HEIGHT_IMAGE|TARGET",
+                    help="height field image (1 = skin, furrows darker), or a part / preset name, project "
+                         "file (.json) or mesh file to generate")
     sp.add_argument("--threshold", default="0.999", help="furrow texels are below this (or 'otsu'; default 0.999)")
-    sp.add_argument("--texel-size-mm", type=float, help="mm per texel: adds densities per mm^2 and mm spacings")
-    sp.add_argument("--json", action="store_true", help="print JSON")
+    sp.add_argument("--texel-size-mm", type=float,
+                    help="mm per texel: adds densities per mm^2 and mm spacings (a generated target in "
+                         "units=mm has its own)")
+    sp.add_argument("--resolution", type=int, help="generated target: texels along the longer side")
+    sp.add_argument("--seed", type=int, help="generated target: random seed of the wrinkle pattern")
+    sp.add_argument("--set", action="append", metavar="NAME=VALUE",
+                    help="generated target: set a parameter (repeatable), e.g. --set scale=2")
+    sp.add_argument("--claims", action="store_true", help="print only the thesis's claims")
+    sp.add_argument("--json", action="store_true", help="print JSON (the metrics and, under 'claims', the claims)")
     sp.set_defaults(func=cmd_metrics)
     return sp
 
@@ -67,25 +79,89 @@ def cmd_sweep(args) -> int:
     return 1 if rep.failed else 0
 
 
-def cmd_metrics(args) -> int:
-    from .metrics import pattern_metrics, read_height_image
+#: Suffixes read as height images by ``skinviz metrics`` (anything else is a part or project).
+IMAGE_SUFFIXES = (".png", ".exr", ".tif", ".tiff", ".jpg", ".jpeg", ".hdr", ".bmp", ".pgm", ".pfm")
 
-    try:
-        h = read_height_image(args.image)
-    except OSError as exc:
-        print(f"skinviz: error: {exc}", file=sys.stderr)
-        return 2
+
+def _is_image(target: str) -> bool:
+    p = Path(target)
+    return p.suffix.lower() in IMAGE_SUFFIXES
+
+
+def generated_metrics(project, **kwargs):
+    """Generate ``project``'s noise-free pattern and measure it with the rasterizer's per-field data.
+
+    Returns ``(metrics, stats)``: :func:`skinviz.metrics.measure_furrows`'s dict and the
+    rasterizer's statistics. Keyword arguments go to :func:`~skinviz.metrics.pattern_metrics`.
+    """
+    from .furrows import prepare_mesh, rasterize_furrows
+    from .metrics import measure_furrows, segment_capacity
+    from .pipeline import Pipeline
+
+    pipe = Pipeline(project)
+    tex = pipe.texture()
+    prep = prepare_mesh(tex)
+    fp = project.furrows
+    res = rasterize_furrows(prep, fp, keep_fields=True, record_segments=segment_capacity(prep.width, prep.height))
+    if fp.units == "mm":
+        kwargs["texel_size_mm"] = tex.texel_size
+    return measure_furrows(tex, res, **kwargs), res.stats
+
+
+def cmd_metrics(args) -> int:
+    from .metrics import format_claims, pattern_metrics, read_height_image, thesis_claims
+
     thr: float | str = args.threshold
     try:
         thr = float(thr)
     except ValueError:
         pass
-    res = pattern_metrics(h, threshold=thr, texel_size_mm=args.texel_size_mm)
-    if args.json:
-        print(json.dumps({k: (None if isinstance(v, float) and math.isnan(v) else v) for k, v in res.items()}, indent=2))
+    header: list[str] = []
+    if _is_image(args.target):
+        if args.resolution is not None or args.seed is not None or args.set:
+            print("skinviz: error: --resolution, --seed and --set apply to a generated target, not to an image",
+                  file=sys.stderr)
+            return 2
+        try:
+            h = read_height_image(args.target)
+        except OSError as exc:
+            print(f"skinviz: error: {exc}", file=sys.stderr)
+            return 2
+        res = pattern_metrics(h, threshold=thr, texel_size_mm=args.texel_size_mm)
     else:
+        import dataclasses
+
+        from .cli import apply_settings
+        from .mesh import MeshError
+        from .params import ParameterError
+        from .project import ProjectError, open_target
+
+        try:
+            project = open_target(args.target)
+            if args.resolution is not None:
+                project = dataclasses.replace(project, projection=project.projection.replace(resolution=args.resolution))
+            if args.seed is not None:
+                project = dataclasses.replace(project, furrows=project.furrows.replace(seed=args.seed))
+            project = apply_settings(project, args.set or [])
+            res, stats = generated_metrics(project, threshold=thr, texel_size_mm=args.texel_size_mm)
+        except (MeshError, ProjectError, ParameterError) as exc:
+            print(f"skinviz: error: {exc}", file=sys.stderr)
+            return 2
+        header.append(f"# {args.target}: {stats['furrows']} furrows, {stats['segments']} segments")
+    claims = thesis_claims(res)
+    if args.json:
+        doc = {"claims": claims} if args.claims else \
+            {**{k: (None if isinstance(v, float) and math.isnan(v) else v) for k, v in res.items()}, "claims": claims}
+        print(json.dumps(doc, indent=2))
+        return 0
+    for line in header:
+        print(line)
+    if not args.claims:
         for k, v in res.items():
             print(f"{k:30s} {v:.6g}" if isinstance(v, float) else f"{k:30s} {v}")
+        print()
+    print("thesis claims (Bando 2001, sec. 2 / 6):")
+    print(format_claims(claims))
     return 0
 
 

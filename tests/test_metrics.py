@@ -238,3 +238,145 @@ def test_bad_inputs_raise():
         pattern_metrics(np.ones((10, 10)), field1=np.ones((10, 10)))
     with pytest.raises(ValueError, match="threshold"):
         pattern_metrics(np.ones((10, 10)), threshold="median")
+
+
+# ------------------------------------------------------------- rasterizer topology / claims ---
+
+def _seg(ps, pt, qs, qt, sid, end):
+    return [ps, pt, qs, qt, sid, end]
+
+
+def test_segment_topology_counts_ts_crossings_and_ends():
+    from skinviz.metrics import segment_topology
+
+    segs = np.array([
+        _seg(10, 50, 90, 50, 1, 3),        # furrow 1: a horizontal line, one half, free end at (90, 50)
+        _seg(10, 50, 5, 50, -1, 3),        # its other half
+        _seg(40, 20, 40, 50.4, 2, 1),      # furrow 2 ends on furrow 1 (a T: Q within the hit pixel)
+        _seg(40, 20, 40, 12, -2, 2),       # ... its other half at the border
+        _seg(70, 30, 70, 80, 3, 3),        # furrow 3 crosses furrow 1 (not possible by construction)
+        _seg(70, 30, 70, 25, -3, 3),
+    ], dtype=float)
+    topo = segment_topology(segs, (100, 100))
+    assert topo["t_junctions"] == 1 and topo["crossings"] == 1 and topo["self_crossings"] == 0
+    assert topo["endpoints"] == 4 and topo["border_ends"] == 1 and topo["furrows"] == 3
+    assert tuple(topo["crossing_rc"][0]) == (100 - 1 - 50, 70)
+    # a valid region that leaves out the crossing does not count it
+    valid = np.ones((100, 100), dtype=bool)
+    valid[:, 60:] = False
+    assert segment_topology(segs, (100, 100), valid=valid)["crossings"] == 0
+    # a furrow whose halves cross (a loop) is a self-crossing
+    loop = np.array([_seg(50, 50, 60, 50, 1, 0), _seg(60, 50, 60, 60, 1, 0), _seg(60, 60, 55, 40, 1, 3),
+                     _seg(50, 50, 45, 50, -1, 3)], dtype=float)
+    topo = segment_topology(loop, (100, 100))
+    assert topo["crossings"] == 1 and topo["self_crossings"] == 1
+
+
+def test_segment_topology_periodic_seam_and_touches():
+    from skinviz.metrics import segment_topology
+
+    # furrow 2 crosses furrow 1 across the seam of a 40-texel-wide periodic grid
+    segs = np.array([_seg(35, 20, 45, 20, 1, 3), _seg(38, 10, 42, 30, 2, 3)], dtype=float)
+    assert segment_topology(segs, (40, 40), periodic=True)["crossings"] == 1
+    segs2 = segs.copy()
+    segs2[1, [0, 2]] -= 40  # the same line one period to the left
+    assert segment_topology(segs2, (40, 40), periodic=True)["crossings"] == 1
+    # two furrows on adjacent columns for a while touch once; apart, they do not
+    ids = np.zeros((40, 40), dtype=np.int32)
+    ids[5:35, 10] = 1
+    ids[5:35, 20] = 2
+    ids[15:25, 19] = 2
+    ids[15:25, 11] = 3
+    segs3 = np.array([_seg(10.5, 5, 10.5, 35, 1, 3), _seg(20.5, 5, 20.5, 35, 2, 3), _seg(11.5, 15, 11.5, 25, 3, 3)])
+    assert segment_topology(segs3, (40, 40), ids=ids)["touches"] == 1
+
+
+def _meeting_mesh():
+    from _synth import grid_mesh
+
+    return grid_mesh(96, 96, d1=(1.0, 0.25), d2=(-0.3, 1.0), n=3, texel_size=0.1)
+
+
+def test_generated_pattern_has_t_junctions_and_no_same_field_crossings():
+    from skinviz.furrows import rasterize_furrows
+    from skinviz.metrics import measure_furrows, segment_capacity, thesis_claims
+    from skinviz.params import FurrowParams
+
+    tex = _meeting_mesh()
+    params = FurrowParams(angle0=1.0, angle1=0.0, seed=5)
+    res = rasterize_furrows(tex, params, keep_fields=True, record_segments=segment_capacity(96, 96))
+    assert res.stats["fields"]["1"]["end_furrow"] > 0
+    m = measure_furrows(tex, res)
+    assert m["topology_exact"] == 1
+    for k in (1, 2):
+        assert m[f"crossings_{k}"] == 0 and m[f"self_crossings_{k}"] == 0
+        assert m[f"t_junctions_{k}"] > 0
+        assert m[f"t_junctions_{k}"] <= res.stats["fields"][str(k)]["end_furrow"]
+        assert m[f"touches_{k}"] >= 0
+    assert thesis_claims(m)["t_junctions"]["holds"] is True
+    # truncated segment records: the counts fall back to skeletons of the per-field masks
+    part = rasterize_furrows(tex, params, keep_fields=True, record_segments=10)
+    m2 = measure_furrows(tex, part)
+    assert m2["topology_exact"] == 0 and "self_crossings_1" not in m2
+    assert m2["orientation_error_p90_deg_1"] == m["orientation_error_p90_deg_1"]
+
+
+def _claim_dict(**kw):
+    base = {"orientation_error_p90_deg_1": 10.0, "orientation_error_p90_deg_2": 12.0,
+            "orientation_error_mean_deg_1": 5.0, "orientation_error_mean_deg_2": 6.0,
+            "orientation_error_p90_deg": 30.0, "orientation_error_mean_deg": 20.0,
+            "diamond_fraction": 0.6, "cells_count": 100, "t_junctions_1": 50, "t_junctions_2": 40,
+            "crossings_1": 0, "crossings_2": 1, "topology_exact": 1}
+    base.update(kw)
+    return base
+
+
+def test_thesis_claims_on_synthetic_metrics():
+    import json
+
+    from skinviz.metrics import format_claims, thesis_claims
+
+    c = thesis_claims(_claim_dict())
+    assert c["all"] is True
+    assert c["orientation"]["p90_deg"] == 12.0 and c["orientation"]["source"] == "per field"
+    assert c["t_junctions"]["t_junctions"] == 90 and c["t_junctions"]["crossings"] == 1
+    assert c["t_junctions"]["t_per_crossing"] == 90 and c["t_junctions"]["exact"] is True
+    json.dumps(c, allow_nan=False)
+    text = format_claims(c)
+    assert text.count("HOLDS") == 3 and "12.0 deg" in text
+    # each claim fails on its own
+    assert thesis_claims(_claim_dict(orientation_error_p90_deg_2=16.0))["orientation"]["holds"] is False
+    assert thesis_claims(_claim_dict(diamond_fraction=0.5))["diamonds"]["holds"] is False
+    bad = thesis_claims(_claim_dict(crossings_1=8, crossings_2=2, self_crossings_1=3, self_crossings_2=0))
+    assert bad["t_junctions"]["holds"] is False and bad["all"] is False
+    assert bad["t_junctions"]["self_crossings"] == 3 and "3 of the crossings" in bad["t_junctions"]["text"]
+    assert thesis_claims(_claim_dict(t_junctions_1=0, t_junctions_2=0, crossings_2=0))["t_junctions"]["holds"] is False
+    # thresholds are parameters
+    assert thesis_claims(_claim_dict(diamond_fraction=0.45), min_diamond_fraction=0.4)["diamonds"]["holds"] is True
+    # without per-field values: the merged orientation, and claim 3 unknown
+    merged = {k: v for k, v in _claim_dict().items() if not k[-2:] in ("_1", "_2")}
+    c = thesis_claims(merged)
+    assert c["orientation"]["source"] == "merged image" and c["orientation"]["holds"] is False
+    assert c["t_junctions"]["holds"] is None and c["all"] is False
+    c = thesis_claims({"diamond_fraction": math.nan, "cells_count": 0})
+    assert c["diamonds"]["holds"] is None and c["orientation"]["holds"] is None
+    assert "UNKNOWN" in format_claims(c)
+
+
+def test_cli_metrics_of_a_part(capsys):
+    import json
+
+    from skinviz.sweep_cli import main
+
+    assert main(["metrics", "hand", "--resolution", "128", "--set", "scale=1.5", "--json"]) == 0
+    res = json.loads(capsys.readouterr().out)
+    assert res["topology_exact"] == 1 and res["crossings_1"] == 0 and res["crossings_2"] == 0
+    assert res["t_junctions_1"] + res["t_junctions_2"] > 0
+    assert res["claims"]["t_junctions"]["holds"] is True and res["claims"]["t_junctions"]["exact"] is True
+    assert main(["metrics", "hand", "--resolution", "128", "--claims"]) == 0
+    out = capsys.readouterr().out
+    assert "(3) same-field intersections are T-junctions: HOLDS" in out and "coverage" not in out
+    assert main(["metrics", "hand", "--set", "nonsense=1"]) == 2
+    assert main(["metrics", "no-such-part"]) == 2
+    assert main(["metrics", "h.png", "--set", "scale=2"]) == 2
+    assert "apply to a generated target" in capsys.readouterr().err

@@ -129,6 +129,9 @@ def test_run_point_writes_a_complete_folder(tmp_path):
     names = {p.name for p in (tmp_path / "pt").iterdir()}
     assert names == {"height.png", "height0.png", "normal.png", "point.json", "result.json"}
     assert 0 < rec["metrics"]["coverage"] <= 1 and rec["stats"]["width"] == 64
+    # per-field junctions from the rasterizer's segment records: exact, no same-field crossings
+    assert rec["metrics"]["topology_exact"] == 1
+    assert rec["metrics"]["crossings_1"] == 0 and rec["metrics"]["crossings_2"] == 0
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".tmp")]
     from skinviz.metrics import read_height_image
 
