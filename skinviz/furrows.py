@@ -386,7 +386,9 @@ def rasterize_furrows(
     if not keep_fields:
         ids = scratch_buf("ids", np.int32)
         mark = scratch_buf("mark", np.uint8)
-        scratch = scratch_buf("img", np.float32) if len(order) > 1 else None
+        # one thread: the second field is min-drawn straight into h0 (img None), the same h0 as
+        # drawing it into its own image and merging, without that image's fill and merge passes
+        scratch = scratch_buf("img", np.float32) if len(order) > 1 and nthreads > 1 else None
         if nthreads > 1 and len(order) > 1:
             ids2, mark2 = scratch_buf("ids2", np.int32), scratch_buf("mark2", np.uint8)
     args = []

@@ -442,6 +442,20 @@ def test_weird_constants_terminate():
     assert r.stats["fields"]["1"]["segments"] <= 2 * 2 * r.stats["fields"]["1"]["furrows"]
 
 
+def test_second_field_drawn_into_h0_matches_its_own_image_merged():
+    # one thread draws the second field straight into h0 (no image of its own): the same bits as
+    # drawing it into its own image and taking the minimum (keep_fields), and as two threads
+    tex = grid_mesh(150, 110, d1=(0.8, 0.4), d2=(-0.4, 0.8), n=7)
+    for p in (FurrowParams(seed=4), FurrowParams(seed=5, order="shuffled", profile="round")):
+        a = rasterize_furrows(tex, p, threads=1)
+        b = rasterize_furrows(tex, p, threads=1, keep_fields=True)
+        c = rasterize_furrows(tex, p, threads=2)
+        assert a.height0.tobytes() == b.height0.tobytes() == c.height0.tobytes()
+        assert np.array_equal(b.height0, np.minimum(b.fields[0], b.fields[1]))
+        assert a.stats["coverage"] == b.stats["coverage"] == c.stats["coverage"]
+        assert a.stats["mesh_texels"] == int((a.faceid >= 0).sum())
+
+
 def test_two_threads_give_the_same_result():
     tex = grid_mesh(160, 120, d1=(0.9, 0.3), d2=(-0.3, 0.9), n=8)
     p = FurrowParams(seed=9, noise=0.3)

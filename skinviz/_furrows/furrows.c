@@ -144,25 +144,36 @@ typedef struct {
     int valid;
 } face_geom;
 
-/* A grid entry: the face and its box rounded outwards to float (a cheap first rejection). */
-struct cell_ent { float smin, smax, tmin, tmax; int32_t f; };
+/* A grid entry (8 bytes): the face and a conservative box, within its cell, of the points the face
+ * can contain there, quantized to 1/128 of the cell (a cheap first rejection, see cell_entry):
+ * q = (s0, t0, 127 - s1, 127 - t1) byte-wise, so that a point with quantized coordinates (a, b)
+ * passes iff every byte of (a, b, 127 - a, 127 - b) is >= that of q (one SWAR test). */
+struct cell_ent { uint32_t q; int32_t f; };
+#define QBITS 7
+#define QMAX ((1 << QBITS) - 1)
 
-static inline float f_down(double x) {
-    float v = (float)x;
-    if ((double)v > x) v = nextafterf(v, -INFINITY);
-    return v;
-}
-static inline float f_up(double x) {
-    float v = (float)x;
-    if ((double)v < x) v = nextafterf(v, INFINITY);
-    return v;
-}
+/* A face's centroid as a seed point ((s, t) wrapped into [0, W) when periodic) and its pixel index
+ * (-1: invalid face, or the centroid is outside the image). */
+struct seed_pt { double ps, pt; int64_t pix; };
+
+/* The part of a face's geometry that point location reads first, in one 64-byte line: the
+ * barycentric map and the face's exact box rounded INWARDS to float. A point inside that float box is
+ * inside the exact box; only one outside it (near or beyond the box's border) reads the exact box
+ * from face_geom, so hot_contains decides exactly as face_contains does. An invalid face gets an
+ * empty float box (and is then refused by face_contains). */
+typedef struct {
+    double as, at, e0, e1, e2, e3;
+    float smin, smax, tmin, tmax;
+} face_hot;
 
 typedef struct {
     const skv_mesh *m;
     face_geom *fg;
+    face_hot *fh;      /* 64-byte aligned, inside fh_mem */
+    void *fh_mem;
+    struct seed_pt *cen; /* per face: its centroid seed (steps 2/6), pix -1 if none */
     int32_t gw, gh;
-    double inv_g;
+    double inv_g, gsize;
     int32_t *cell_start; /* gw*gh + 1 */
     struct cell_ent *cell_faces;
 } locator;
@@ -226,6 +237,25 @@ static inline int32_t cell_of(double x, double inv_g, int32_t n) {
     return (int32_t)c;
 }
 
+/* Position of x within cell c of its axis, in 1/128 of a cell, clamped to [0, QMAX]. A monotone
+ * (non-decreasing) function of x for a fixed c: every step (product by a positive constant,
+ * subtraction of a constant, exact scaling, truncation of a non-negative value, clamping) is.
+ * So lo <= x <= hi implies qpos(lo) <= qpos(x) <= qpos(hi), whatever the rounding: a box of
+ * real bounds quantized with it never rejects a point inside it. x finite or +-Inf; NaN -> 0. */
+static inline uint32_t qpos(double x, double inv_g, int32_t c) {
+    double p = (x * inv_g - (double)c) * (double)(1 << QBITS);
+    if (!(p >= 0.0)) return 0;
+    if (p >= (double)QMAX) return QMAX;
+    return (uint32_t)p;
+}
+static inline uint32_t qpoint(uint32_t a, uint32_t b) {
+    return a | (b << 8) | ((uint32_t)(QMAX - a) << 16) | ((uint32_t)(QMAX - b) << 24);
+}
+/* every byte of the point's code >= the entry's (bytes are <= 127: no borrow between bytes) */
+static inline int qpass(uint32_t point, uint32_t ent) {
+    return (((point | 0x80808080u) - ent) & 0x80808080u) == 0x80808080u;
+}
+
 /* Column pieces of a face's s-range, in wrapped coordinates [0, W) when periodic: up to 2. Returns
  * the number of pieces; (-1) means "all columns". */
 static int s_pieces(const face_geom *g, int periodic, double W, double lo[2], double hi[2]) {
@@ -245,9 +275,109 @@ static int s_pieces(const face_geom *g, int periodic, double W, double lo[2], do
     return 2;
 }
 
+static inline float f_in_lo(double x) { /* smallest float >= x (x finite, |x| <= COORD_MAX) */
+    float v = (float)x;
+    if ((double)v < x) v = nextafterf(v, INFINITY);
+    return v;
+}
+static inline float f_in_hi(double x) { /* largest float <= x */
+    float v = (float)x;
+    if ((double)v > x) v = nextafterf(v, -INFINITY);
+    return v;
+}
+
+static void face_hot_build(const face_geom *g, face_hot *h) {
+    memset(h, 0, sizeof *h);
+    if (!g->valid) { h->smin = h->tmin = INFINITY; h->smax = h->tmax = -INFINITY; return; }
+    h->as = g->as; h->at = g->at; h->e0 = g->e0; h->e1 = g->e1; h->e2 = g->e2; h->e3 = g->e3;
+    h->smin = f_in_lo(g->smin); h->smax = f_in_hi(g->smax);
+    h->tmin = f_in_lo(g->tmin); h->tmax = f_in_hi(g->tmax);
+}
+
+/* face_contains(&fg[f], ...) for a face index f in [0, nf), reading fh[f] only, unless the point
+ * passes the barycentric test (on the very same numbers) but is not inside the inner float box:
+ * the two tests of face_contains in the other order, with the same result. */
+static inline int hot_contains(const face_hot *fh, const face_geom *fg, int32_t f, int periodic, double W, double s,
+                               double t, double *b1, double *b2) {
+    if (periodic) return face_contains(&fg[f], periodic, W, s, t, b1, b2);
+    const face_hot *h = &fh[f];
+    double ds = s - h->as, dt = t - h->at;
+    double u = h->e0 * ds + h->e1 * dt, v = h->e2 * ds + h->e3 * dt;
+    if (!(u >= -BARY_EPS && v >= -BARY_EPS && u + v <= 1.0 + BARY_EPS)) return 0;
+    if (!(s >= h->smin && s <= h->smax && t >= h->tmin && t <= h->tmax)) {
+        const face_geom *g = &fg[f];
+        if (!g->valid || t < g->tmin || t > g->tmax || s < g->smin || s > g->smax) return 0;
+    }
+    *b1 = u; *b2 = v;
+    return 1;
+}
+
 static void locator_free(locator *L) {
-    free(L->fg); free(L->cell_start); free(L->cell_faces);
+    free(L->fg); free(L->fh_mem); free(L->cen); free(L->cell_start); free(L->cell_faces);
     memset(L, 0, sizeof *L);
+}
+
+/* Sutherland-Hodgman: the part of polygon (xi, yi, n) where sg (coordinate axis - c) >= 0. */
+static int clip_half(const double *xi, const double *yi, int n, double *xo, double *yo, int axis, double c,
+                     double sg) {
+    int m = 0;
+    for (int k = 0; k < n; k++) {
+        int l = k + 1 < n ? k + 1 : 0;
+        double va = sg * ((axis ? yi[k] : xi[k]) - c), vb = sg * ((axis ? yi[l] : xi[l]) - c);
+        if (va >= 0) { xo[m] = xi[k]; yo[m] = yi[k]; m++; }
+        if ((va >= 0) != (vb >= 0)) {
+            double u = va / (va - vb);
+            xo[m] = axis ? xi[k] + u * (xi[l] - xi[k]) : c;
+            yo[m] = axis ? c : yi[k] + u * (yi[l] - yi[k]);
+            m++;
+        }
+    }
+    return m;
+}
+
+/* The entry of face g (vertices s, t) in cell (cx, cy): 0 when the face contains no point that
+ * locate can look up in that cell. The box must hold every point p of the cell that face_contains
+ * accepts. Such p is in the face's exact box, and (barycentrics >= -BARY_EPS, plus rounding) within
+ * eps <= 3e-9 ext + 2^-48 (|coordinates| + ext) of a point p' of the triangle; p' is then in the
+ * cell's rectangle expanded by eps, so p is in the box of (triangle clipped to the rectangle expanded
+ * by delta), expanded by delta, for any delta > eps: delta below is far larger, and the rectangle is
+ * widened by the rounding of cell_of too. (Periodic meshes: faces are tested at s + kW, so only t
+ * is bounded; so are faces far larger than the grid.) */
+static int cell_entry(const locator *L, const face_geom *g, const double vs[3], const double vt[3], int32_t cx,
+                      int32_t cy, uint32_t *q) {
+    const skv_mesh *m = L->m;
+    double W = m->width, H = m->height;
+    double slo = g->smin, shi = g->smax, tlo = g->tmin, thi = g->tmax;
+    double ext = MAX2(g->smax - g->smin, g->tmax - g->tmin);
+    if (!m->periodic && ext <= 4.0 * (W + H)) {
+        double dr = 1e-9 * (1.0 + W + H);
+        double delta = 1e-6 + 1e-8 * ext + 1e-12 * (fabs(g->smin) + fabs(g->smax) + fabs(g->tmin) + fabs(g->tmax));
+        double x0 = cx * L->gsize, x1 = (cx + 1) * L->gsize, y0 = cy * L->gsize, y1 = (cy + 1) * L->gsize;
+        if (cx == L->gw - 1) x1 = MAX2(x1, W);
+        if (cy == L->gh - 1) y1 = MAX2(y1, H);
+        x0 -= dr + delta; x1 += dr + delta; y0 -= dr + delta; y1 += dr + delta;
+        double ax[16], ay[16], bx[16], by[16];
+        int n = 3;
+        for (int k = 0; k < 3; k++) { ax[k] = vs[k]; ay[k] = vt[k]; }
+        n = clip_half(ax, ay, n, bx, by, 0, x0, 1.0);
+        n = clip_half(bx, by, n, ax, ay, 0, x1, -1.0);
+        n = clip_half(ax, ay, n, bx, by, 1, y0, 1.0);
+        n = clip_half(bx, by, n, ax, ay, 1, y1, -1.0);
+        if (n == 0) return 0;
+        double pxl = INFINITY, pxh = -INFINITY, pyl = INFINITY, pyh = -INFINITY;
+        for (int k = 0; k < n; k++) {
+            pxl = MIN2(pxl, ax[k]); pxh = MAX2(pxh, ax[k]);
+            pyl = MIN2(pyl, ay[k]); pyh = MAX2(pyh, ay[k]);
+        }
+        slo = MAX2(slo, pxl - delta); shi = MIN2(shi, pxh + delta);
+        tlo = MAX2(tlo, pyl - delta); thi = MIN2(thi, pyh + delta);
+        if (!(slo <= shi) || !(tlo <= thi)) return 0;
+    }
+    uint32_t s0 = 0, s1 = QMAX, t0 = qpos(tlo, L->inv_g, cy), t1 = qpos(thi, L->inv_g, cy);
+    if (!m->periodic) { s0 = qpos(slo, L->inv_g, cx); s1 = qpos(shi, L->inv_g, cx); }
+    if (s0 > s1 || t0 > t1) return 0;
+    *q = s0 | (t0 << 8) | ((uint32_t)(QMAX - s1) << 16) | ((uint32_t)(QMAX - t1) << 24);
+    return 1;
 }
 
 /* Visit the cells of face f (cell columns expanded by one to be safe at boundaries). mode 0:
@@ -258,6 +388,11 @@ static int64_t grid_face(locator *L, int32_t f, int mode, int32_t *fillpos) {
     double W = m->width, H = m->height;
     int64_t added = 0;
     if (!g->valid || g->tmax < 0 || g->tmin > H) return 0;
+    double vs[3], vt[3];
+    for (int k = 0; k < 3; k++) { /* valid: indices in range */
+        int32_t v = m->faces[3 * (size_t)f + k];
+        vs[k] = m->uv[2 * (size_t)v]; vt[k] = m->uv[2 * (size_t)v + 1];
+    }
     int32_t cy0 = cell_of(g->tmin, L->inv_g, L->gh), cy1 = cell_of(g->tmax, L->inv_g, L->gh);
     double lo[2], hi[2];
     int np = s_pieces(g, m->periodic, W, lo, hi);
@@ -287,13 +422,13 @@ static int64_t grid_face(locator *L, int32_t f, int mode, int32_t *fillpos) {
                 if (cx < 0) cx += L->gw;
                 if (cx >= L->gw) cx -= L->gw;
                 size_t cell = (size_t)cy * L->gw + cx;
+                uint32_t q;
+                if (!cell_entry(L, g, vs, vt, cx, cy, &q)) continue;
                 if (mode == 0) L->cell_start[cell + 1]++;
                 else {
                     struct cell_ent *e = &L->cell_faces[fillpos[cell]++];
                     e->f = f;
-                    e->tmin = f_down(g->tmin); e->tmax = f_up(g->tmax);
-                    if (m->periodic) { e->smin = -INFINITY; e->smax = INFINITY; }
-                    else { e->smin = f_down(g->smin); e->smax = f_up(g->smax); }
+                    e->q = q;
                 }
                 added++;
             }
@@ -302,16 +437,41 @@ static int64_t grid_face(locator *L, int32_t f, int mode, int32_t *fillpos) {
     return added;
 }
 
+static void centroid_seed(const skv_mesh *m, const face_geom *g, int32_t f, struct seed_pt *c) {
+    c->ps = c->pt = 0.0;
+    c->pix = -1;
+    if (!g->valid) return;
+    const int32_t *fv = m->faces + 3 * (size_t)f;
+    double W = m->width;
+    double ps = (m->uv[2 * (size_t)fv[0]] + m->uv[2 * (size_t)fv[1]] + m->uv[2 * (size_t)fv[2]]) / 3.0;
+    double pt = (m->uv[2 * (size_t)fv[0] + 1] + m->uv[2 * (size_t)fv[1] + 1] + m->uv[2 * (size_t)fv[2] + 1]) / 3.0;
+    if (m->periodic) { ps -= W * ffloor(ps / W); if (ps >= W || ps < 0) ps = 0; }
+    /* |ps|, |pt| <= COORD_MAX (a valid face): the casts are in range */
+    int64_t cx = (int64_t)ffloor(ps), cy = (int64_t)ffloor(pt);
+    if (cy < 0 || cy >= m->height) return;
+    if (m->periodic) { cx %= m->width; if (cx < 0) cx += m->width; }
+    else if (cx < 0 || cx >= m->width) return;
+    c->ps = ps; c->pt = pt;
+    c->pix = (int64_t)(m->height - 1 - cy) * m->width + cx;
+}
+
 static int locator_build(const skv_mesh *m, locator *L) {
     memset(L, 0, sizeof *L);
     L->m = m;
     size_t nf = m->nf > 0 ? (size_t)m->nf : 0;
     L->fg = (face_geom *)malloc((nf ? nf : 1) * sizeof(face_geom));
-    if (!L->fg) return SKV_ENOMEM;
+    if (!L->fg) { locator_free(L); return SKV_ENOMEM; }
     int64_t nvalid = 0;
+    L->fh_mem = malloc((nf ? nf : 1) * sizeof(face_hot) + 64);
+    if (!L->fh_mem) { locator_free(L); return SKV_ENOMEM; }
+    L->fh = (face_hot *)(((uintptr_t)L->fh_mem + 63) & ~(uintptr_t)63);
+    L->cen = (struct seed_pt *)malloc((nf ? nf : 1) * sizeof(struct seed_pt));
+    if (!L->cen) { locator_free(L); return SKV_ENOMEM; }
     for (size_t f = 0; f < nf; f++) {
         face_geom_build(m, (int32_t)f, &L->fg[f]);
+        face_hot_build(&L->fg[f], &L->fh[f]);
         nvalid += L->fg[f].valid;
+        centroid_seed(m, &L->fg[f], (int32_t)f, &L->cen[f]);
     }
     double area = (double)m->width * (double)m->height;
     double gsize = sqrt(area / (4.0 * (double)(nvalid > 0 ? nvalid : 1)));
@@ -319,7 +479,7 @@ static int locator_build(const skv_mesh *m, locator *L) {
     for (int attempt = 0; attempt < 40; attempt++) {
         double gw = fceil(m->width / gsize), gh = fceil(m->height / gsize);
         if (gw * gh > 4e6) { gsize *= 1.5; continue; }
-        L->gw = (int32_t)gw; L->gh = (int32_t)gh; L->inv_g = 1.0 / gsize;
+        L->gw = (int32_t)gw; L->gh = (int32_t)gh; L->inv_g = 1.0 / gsize; L->gsize = gsize;
         free(L->cell_start);
         L->cell_start = (int32_t *)calloc((size_t)L->gw * L->gh + 1, sizeof(int32_t));
         if (!L->cell_start) { locator_free(L); return SKV_ENOMEM; }
@@ -357,11 +517,13 @@ static int32_t locate(const locator *L, double s, double t, double *b1, double *
         return -1;
     }
     if (t < 0 || t >= m->height) return -1;
-    size_t cell = (size_t)cell_of(t, L->inv_g, L->gh) * L->gw + cell_of(s, L->inv_g, L->gw);
+    int32_t cy = cell_of(t, L->inv_g, L->gh), cx = cell_of(s, L->inv_g, L->gw);
+    size_t cell = (size_t)cy * L->gw + cx;
+    uint32_t qp = qpoint(qpos(s, L->inv_g, cx), qpos(t, L->inv_g, cy));
     const struct cell_ent *e = L->cell_faces + L->cell_start[cell], *end = L->cell_faces + L->cell_start[cell + 1];
     for (; e < end; e++) {
-        if (t < e->tmin || t > e->tmax || s < e->smin || s > e->smax) continue;
-        if (face_contains(&L->fg[e->f], m->periodic, W, s, t, b1, b2)) return e->f;
+        if (!qpass(qp, e->q)) continue;
+        if (hot_contains(L->fh, L->fg, e->f, m->periodic, W, s, t, b1, b2)) return e->f;
     }
     return -1;
 }
@@ -524,12 +686,12 @@ static int inside(ctx_t *c, double s, double t) {
     double b1, b2;
     if (!(t >= 0 && t < c->H)) return 0;
     if (!c->periodic && (s < 0 || s >= c->W)) return 0;
-    if (c->cache_face >= 0) {
-        double ss = s;
-        if (c->periodic) { ss -= c->W * ffloor(ss / c->W); if (ss >= c->W || ss < 0) ss = 0; }
-        if (face_contains(&c->L->fg[c->cache_face], c->periodic, c->W, ss, t, &b1, &b2)) return 1;
-    }
-    int32_t f = locate(c->L, s, t, &b1, &b2);
+    const locator *L = c->L;
+    double ss = s;
+    if (c->periodic) { ss -= c->W * ffloor(ss / c->W); if (ss >= c->W || ss < 0) ss = 0; }
+    if (c->cache_face >= 0 && hot_contains(L->fh, L->fg, c->cache_face, c->periodic, c->W, ss, t, &b1, &b2))
+        return 1;
+    int32_t f = locate(L, s, t, &b1, &b2);
     if (f >= 0) c->cache_face = f;
     return f >= 0;
 }
@@ -700,6 +862,10 @@ static inline void row_range(const ctx_t *c, double xl, double xr, int64_t *s0, 
 }
 
 
+/* 16 bytes 0xFF then 16 bytes 0: from mark_window + 16 - n, the mask of the first n bytes of 16. */
+static const uint8_t mark_window[32] = {0xFF, 0xFF, 0xFF, 0xFF, 0xFF, 0xFF, 0xFF, 0xFF,
+                                        0xFF, 0xFF, 0xFF, 0xFF, 0xFF, 0xFF, 0xFF, 0xFF};
+
 /* Steps 4-5: B within f_density/2 of PQ; PQ drawn with width 2 rw and depth `depth`. */
 static void draw_capsule(ctx_t *c, double ps, double pt, double qs, double qt, double rw, double rd,
                          double depth) {
@@ -735,8 +901,20 @@ static void draw_capsule(ctx_t *c, double ps, double pt, double qs, double qt, d
             uint8_t *row = mark + (size_t)(c->H - 1 - ty) * (size_t)W;
             int64_t a = c->periodic ? wrap_i(s0, W) : s0, n = s1 - s0 + 1;
             int64_t n1 = MIN2(n, W - a);
-            if (n1 <= 16) { for (int64_t k = 0; k < n1; k++) row[a + k] = 1; }
-            else memset(row + a, 1, (size_t)n1);
+            if (n1 <= 16 && a + 16 <= W) {
+                /* bytes [a, a + n1) set to 1, the rest of the 16 rewritten as they were: two 8-byte
+                 * words, no loop (the same bytes as the loop below; the window stays in the row) */
+                const uint8_t *mk = mark_window + 16 - n1;
+                uint64_t m0, m1, v0, v1, ones = UINT64_C(0x0101010101010101);
+                memcpy(&m0, mk, 8); memcpy(&m1, mk + 8, 8);
+                memcpy(&v0, row + a, 8); memcpy(&v1, row + a + 8, 8);
+                v0 = (v0 & ~m0) | (m0 & ones); v1 = (v1 & ~m1) | (m1 & ones);
+                memcpy(row + a, &v0, 8); memcpy(row + a + 8, &v1, 8);
+            } else if (n1 <= 16) {
+                for (int64_t k = 0; k < n1; k++) row[a + k] = 1;
+            } else {
+                memset(row + a, 1, (size_t)n1);
+            }
             if (n > n1) memset(row, 1, (size_t)(n - n1));
         }
     }
@@ -766,8 +944,8 @@ static void draw_capsule(ctx_t *c, double ps, double pt, double qs, double qt, d
                 if (cov > 1.0) cov = 1.0;
                 double v = 1.0 - depth * cov;
                 if (v < 0) v = 0;
-                float fv = (float)v;
-                if (fv < img[pix]) img[pix] = fv;
+                float fv = (float)v, old = img[pix];
+                img[pix] = fv < old ? fv : old; /* branch-free min: img may hold another field */
             }
         }
     }
@@ -889,8 +1067,9 @@ static void furrow(ctx_t *c, double ps, double pt, int32_t cur) {
     furrow_half(c, ps, pt, -1.0, cur);
 }
 
+/* (img is checked by the callers: skv_rasterize* accept NULL, meaning "draw into h0") */
 static int field_ok(const skv_params *params, const skv_field *field) {
-    return field && field->dir && field->img && field->ids && field->mark && (!params->compensate || field->mag) &&
+    return field && field->dir && field->ids && field->mark && (!params->compensate || field->mag) &&
            (field->seeds_cap <= 0 || field->seeds) && (field->segs_cap <= 0 || field->segs);
 }
 
@@ -917,14 +1096,10 @@ static void draw_field_loc(const locator *Lp, const int32_t *faceid, const uint8
         perm_init(&pm, (uint64_t)mesh->nf, field->seed ^ UINT64_C(0xA0761D6478BD642F));
         for (int64_t k = 0; k < mesh->nf && nid < id_max; k++) {
             int32_t f = params->order == SKV_ORDER_SHUFFLED ? (int32_t)perm_apply(&pm, (uint64_t)k) : (int32_t)k;
-            const face_geom *g = &L.fg[f];
-            if (!g->valid) continue;
-            const int32_t *fv = mesh->faces + 3 * (size_t)f;
-            double ps = (mesh->uv[2 * (size_t)fv[0]] + mesh->uv[2 * (size_t)fv[1]] + mesh->uv[2 * (size_t)fv[2]]) / 3.0;
-            double pt = (mesh->uv[2 * (size_t)fv[0] + 1] + mesh->uv[2 * (size_t)fv[1] + 1] + mesh->uv[2 * (size_t)fv[2] + 1]) / 3.0;
-            if (c.periodic) { ps -= c.W * ffloor(ps / c.W); if (ps >= c.W || ps < 0) ps = 0; }
-            int64_t pix = cell_pixel(&c, (int64_t)ffloor(ps), (int64_t)ffloor(pt));
+            const struct seed_pt *sp = &L.cen[f]; /* precomputed: invalid face or off the image: -1 */
+            int64_t pix = sp->pix;
             if (pix < 0) continue;
+            double ps = sp->ps, pt = sp->pt;
             stats->seeds_tested++;
             if (field->mark[pix]) continue;
             if (!has_direction(&c, ps, pt)) continue;
@@ -959,7 +1134,7 @@ static void draw_field_loc(const locator *Lp, const int32_t *faceid, const uint8
 
 int skv_draw_field(const skv_mesh *mesh, const int32_t *faceid, const skv_params *params,
                    const skv_field *field, skv_stats *stats) {
-    if (!mesh_ok(mesh) || !faceid || !params || !stats || !field_ok(params, field)) return SKV_EINVAL;
+    if (!mesh_ok(mesh) || !faceid || !params || !stats || !field_ok(params, field) || !field->img) return SKV_EINVAL;
     locator L;
     int rc = locator_build(mesh, &L);
     if (rc) return rc;
@@ -972,18 +1147,33 @@ typedef struct {
     const locator *L;
     const int32_t *faceid;
     const skv_params *params;
-    const skv_field *fd;
+    skv_field fd;           /* the caller's, with img redirected to h0 when it is NULL */
     skv_stats *st;
-    const uint8_t *outside;
+    uint8_t *outside;
+    int build_outside;      /* 1: derive outside from faceid in this field's initialisation pass */
+    int init_img;           /* 0: fd.img is h0 (the caller's img was NULL), drawn into as it is */
     size_t n;
 } field_task;
 
 static void field_task_run(void *p) {
     field_task *t = (field_task *)p;
-    for (size_t i = 0; i < t->n; i++) t->fd->img[i] = 1.0f;
-    memset(t->fd->ids, 0, t->n * sizeof(int32_t));
-    memcpy(t->fd->mark, t->outside, t->n);
-    draw_field_loc(t->L, t->faceid, t->outside, t->params, t->fd, t->st);
+    size_t n = t->n;
+    float *img = t->fd.img;
+    uint8_t *mark = t->fd.mark, *outside = t->outside;
+    if (t->init_img)
+        for (size_t i = 0; i < n; i++) img[i] = 1.0f;
+    memset(t->fd.ids, 0, n * sizeof(int32_t));
+    if (t->build_outside) {
+        const int32_t *faceid = t->faceid;
+        for (size_t i = 0; i < n; i++) {
+            uint8_t o = (uint8_t)(faceid[i] < 0);
+            outside[i] = o;
+            mark[i] = o;
+        }
+    } else {
+        memcpy(mark, outside, n);
+    }
+    draw_field_loc(t->L, t->faceid, outside, t->params, &t->fd, t->st);
 }
 
 int skv_rasterize_loc(const skv_locator *loc, const skv_params *params, int32_t *faceid, int compute_faceid,
@@ -999,37 +1189,47 @@ int skv_rasterize_loc(const skv_locator *loc, const skv_params *params, int32_t 
     /* B starts TRUE outside the mesh (no furrow can start there), so the seed loop only reads B */
     uint8_t *outside = nfields > 0 ? (uint8_t *)malloc(n ? n : 1) : NULL;
     if (nfields > 0 && !outside) return SKV_ENOMEM;
-    for (size_t i = 0; i < n && outside; i++) outside[i] = (uint8_t)(faceid[i] < 0);
     if (nfields == 0 || fields[0].img != h0)
         for (size_t i = 0; i < n; i++) h0[i] = 1.0f;
     field_task t[2];
     for (int k = 0; k < nfields; k++) {
-        t[k].L = &loc->L; t[k].faceid = faceid; t[k].params = params; t[k].fd = &fields[k];
-        t[k].st = &stats[k]; t[k].outside = outside; t[k].n = n;
+        t[k].L = &loc->L; t[k].faceid = faceid; t[k].params = params; t[k].fd = fields[k];
+        t[k].st = &stats[k]; t[k].outside = outside; t[k].n = n; t[k].build_outside = k == 0;
+        /* img NULL: the field is min-drawn straight into h0 (what the min-merge of its own image would
+         * give, bit for bit: the minimum does not depend on the order, and drawing never reads img) */
+        t[k].init_img = fields[k].img != NULL;
+        if (!fields[k].img) t[k].fd.img = h0;
     }
     /* the fields run in parallel only when they share no buffer */
-    int separate = nfields == 2 && fields[0].ids != fields[1].ids && fields[0].mark != fields[1].mark &&
-                   fields[0].img != fields[1].img && (fields[0].seeds != fields[1].seeds || !fields[0].seeds) &&
+    int separate = nfields == 2 && fields[0].img && fields[1].img && fields[0].ids != fields[1].ids &&
+                   fields[0].mark != fields[1].mark && fields[0].img != fields[1].img &&
+                   (fields[0].seeds != fields[1].seeds || !fields[0].seeds) &&
                    (fields[0].segs != fields[1].segs || !fields[0].segs);
     if (nfields == 2 && separate && threads > 1) {
+        for (size_t i = 0; i < n; i++) outside[i] = (uint8_t)(faceid[i] < 0);
+        t[0].build_outside = 0;
         run_pair(field_task_run, &t[0], &t[1], threads);
         if (fields[0].img != h0) skv_min_merge(h0, fields[0].img, n);
         skv_min_merge(h0, fields[1].img, n);
     } else {
         for (int k = 0; k < nfields; k++) {
             field_task_run(&t[k]);
-            if (fields[k].img != h0) skv_min_merge(h0, fields[k].img, n);
+            if (fields[k].img && fields[k].img != h0) skv_min_merge(h0, fields[k].img, n);
         }
     }
     if (nfields > 0) {
-        int64_t cov = 0, in = 0;
-        for (size_t i = 0; i < n; i++) {
-            int m = !outside[i];
-            in += m;
-            cov += m & (h0[i] < 1.0f);
+        /* furrows are drawn only inside the mesh, so h0 is exactly 1 outside it: the lowered mesh
+         * texels are the texels below 1 (two plain loops the compiler vectorises, in blocks) */
+        int64_t cov = 0, out = 0;
+        for (size_t i0 = 0; i0 < n; i0 += 4096) {
+            size_t i1 = MIN2(n, i0 + 4096);
+            int32_t cb = 0, ob = 0;
+            for (size_t i = i0; i < i1; i++) cb += h0[i] < 1.0f;
+            for (size_t i = i0; i < i1; i++) ob += outside[i];
+            cov += cb; out += ob;
         }
         stats[0].covered = cov;
-        stats[0].inside = in;
+        stats[0].inside = (int64_t)n - out;
     }
     free(outside);
     return SKV_OK;

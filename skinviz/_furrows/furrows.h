@@ -130,8 +130,10 @@ int skv_draw_field(const skv_mesh *mesh, const int32_t *faceid, const skv_params
  * computes the face-id image first when compute_faceid (else faceid is read), then, per field,
  * initialises fields[k].img to 1, zeroes fields[k].ids, sets .mark (B) to TRUE exactly outside
  * the mesh (faceid < 0: no furrow starts there) and FALSE inside, draws, and min-merges the image
- * into h0 (fields[0].img may BE h0; later fields' images must not). Buffers may be shared between
- * fields (ids, mark, and img for k > 0). stats: nfields entries. */
+ * into h0 (fields[0].img may BE h0; later fields' images must not). fields[k].img may be NULL: that
+ * field is then min-drawn straight into h0 (the same h0, with no image of its own; such fields are
+ * drawn one after the other). Buffers may be shared between fields (ids, mark, and img for k > 0).
+ * stats: nfields entries. */
 int skv_rasterize(const skv_mesh *mesh, const skv_params *params, int32_t *faceid, int compute_faceid,
                   const skv_field *fields, int nfields, float *h0, skv_stats *stats);
 

@@ -220,7 +220,7 @@ static PyObject *py_rasterize(PyObject *self, PyObject *args) {
         fd[k].dir = (const double *)take(&s, dir, 'f', 8, 0, 2 * (Py_ssize_t)m.nv, "dir", 0, &err);
         fd[k].mag = (const double *)take(&s, mag, 'f', 8, 0, (Py_ssize_t)m.nv, "mag", 1, &err);
         fd[k].face_scale = (const double *)take(&s, fsc, 'f', 8, 0, (Py_ssize_t)m.nf, "face_scale", 1, &err);
-        fd[k].img = (float *)take(&s, img, 'f', 4, 1, n, "img", 0, &err);
+        fd[k].img = (float *)take(&s, img, 'f', 4, 1, n, "img", 1, &err); /* None: drawn into h0 */
         fd[k].ids = (int32_t *)take(&s, ids, 'i', 4, 1, n, "ids", 0, &err);
         fd[k].mark = (uint8_t *)take(&s, mark, 'u', 1, 1, n, "mark", 0, &err);
         if (!err && seeds != Py_None) {
