@@ -516,6 +516,23 @@ class WrinkleGenerator:
         self._work: dict = {}
         self._bufs: dict = {}
 
+    def retarget(self, tex: TextureMesh) -> bool:
+        """Switch to ``tex`` (new fields after an edit); the next call must be :meth:`generate`.
+
+        When ``tex`` has the same texel geometry as the current mesh (the same uv, faces, normals
+        and grid: only the fields changed, as when the user drags a vector), the mesh's precompute
+        is kept, which is most of a cold generate's cost. Returns whether it was kept.
+        """
+        new = prepare_mesh(tex)
+        old = self._prep
+        same = (new.width, new.height, new.periodic) == (old.width, old.height, old.periodic) and all(
+            a.shape == b.shape and np.array_equal(a, b)
+            for a, b in ((new.uv, old.uv), (new.faces, old.faces), (new.normals, old.normals)))
+        if same:
+            new = dataclasses.replace(new, _cache=old._cache)  # locator, face ids, unperturbed normals
+        self.tex, self._prep, self.maps = tex, new, None
+        return same
+
     def _buf(self, name: str, shape: tuple, dtype=np.float32) -> np.ndarray | None:
         if not self.reuse_buffers:
             return None

@@ -466,3 +466,28 @@ def test_two_threads_give_the_same_result():
     assert a.stats["fields"] == b.stats["fields"]
     with pytest.raises(ValueError, match="threads"):
         rasterize_furrows(tex, p, threads=3)
+
+
+def test_retarget_keeps_the_mesh_precompute_when_only_the_fields_change():
+    import dataclasses
+
+    from skinviz.fields import constraint_from_tangent
+    from skinviz.furrows import WrinkleGenerator
+    from skinviz.pipeline import Pipeline
+    from skinviz.project import load_preset
+
+    p = load_preset("arm")
+    p = dataclasses.replace(p, projection=p.projection.replace(resolution=128))
+    pipe = Pipeline(p)
+    g = WrinkleGenerator(pipe.texture())
+    g.generate(p.furrows)
+    loc = g.prepared.locator()
+    c = p.constraints[0]
+    edited = p.replace(constraints=(constraint_from_tangent(pipe.mesh, c.vertex, (0, 1.5, 0), c.d2),) + p.constraints[1:])
+    tex2 = Pipeline(edited).texture()
+    assert g.retarget(tex2) and g.prepared.locator() is loc and g.maps is None
+    a = g.generate(p.furrows).height0.copy()
+    b = WrinkleGenerator(tex2).generate(p.furrows).height0
+    assert np.array_equal(a, b)  # same result as a fresh generator
+    other = Pipeline(p.replace(projection=p.projection.replace(resolution=160))).texture()
+    assert not g.retarget(other) and g.prepared.locator() is not loc

@@ -266,7 +266,12 @@ class GenerateWorker(QObject):
             maps = gen.update(project.furrows)
             remade = before is not None and maps.height0 is before.height0
         else:
-            gen = WrinkleGenerator(project_mesh(mesh, fields, proj))
+            tex = project_mesh(mesh, fields, proj)
+            if cached is not None and cached[1] == proj:
+                gen = cached[2]
+                gen.retarget(tex)  # only the fields changed: the mesh's precompute is kept
+            else:
+                gen = WrinkleGenerator(tex)
             maps = gen.generate(project.furrows)
             gens[stage] = (fields, proj, gen)
         t3 = time.perf_counter()
