@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import json
 import sys
+import tempfile
 import time
 
 import numpy as np
@@ -43,7 +44,7 @@ def run(resolution: int = 1024, big: int = 4096, moves: int = 12) -> dict:
 
     p = open_target("hand")
     p = p.replace(projection=p.projection.replace(resolution=resolution))
-    s = Session(p, autosave_dir="/tmp/skinviz-measure-autosave")
+    s = Session(p, autosave_dir=tempfile.mkdtemp(prefix="skinviz-measure-"))
     w = MainWindow(s, autosave_ms=0, size=(1100, 800))
     w.show()
     applied: list = []
