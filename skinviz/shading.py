@@ -27,6 +27,10 @@ Models
 
     with ``u = L``, ``v = V`` and ``z`` the normal (the model is isotropic, so no tangent is needed).
     The colour is eq. 4.16, ``c = I_ambient D + I_light * (pi f_r) * cos(theta)``.
+    Since ``u.v - u_z v_z = L.V - (N.L)(N.V)``, ``f_r`` depends on ``N`` only through
+    ``p = (N.L)(N.V)`` once ``L.V`` is fixed (:func:`lafortune_brdf_products`); the renderer's
+    orthographic path looks ``f_r`` up in :func:`lafortune_table` (exact up to linear
+    interpolation between nodes uniform in ``p``).
 ``brdf2``: a second physically based skin preset, **not measured data of a second subject** (the
     thesis's BRDF2 is a second Cornell subject whose coefficients are not public). It is the
     Kelemen/Szirmay-Kalos specular model with the skin parameters that d'Eon and Luebke publish in
@@ -76,6 +80,10 @@ __all__ = [
     "skin_diffuse_color",
     "shade_blinn",
     "lafortune_brdf",
+    "lafortune_brdf_products",
+    "LAFORTUNE_TABLE_SIZE",
+    "LafortuneTable",
+    "lafortune_table",
     "shade_lafortune",
     "load_lafortune",
     "default_lafortune",
@@ -350,6 +358,37 @@ def default_lafortune() -> LafortuneBRDF:
     return _default_lafortune
 
 
+def lafortune_brdf_products(l_dot_v: Any, uz_vz: Any, brdf: LafortuneBRDF | None = None) -> np.ndarray:
+    """``f_r`` of an isotropic Lafortune BRDF as a function of the two products it depends on.
+
+    With ``u = L``, ``v = V`` and ``z = N`` (all unit), ``u.v - u_z v_z = L.V - (N.L)(N.V)``, so::
+
+        f_r = D/pi + sum_i max(0, Cxy_i (l_dot_v - uz_vz) + Cz_i uz_vz) ^ n_i
+
+    depends on the normal only through ``uz_vz = (N.L)(N.V)``, and every lobe's argument is an
+    affine function of it. :func:`lafortune_brdf` is this function of ``L.V`` and ``(N.L)(N.V)``;
+    :func:`lafortune_table` tabulates it for a fixed ``L.V``.
+
+    Parameters
+    ----------
+    l_dot_v, uz_vz : array_like (...)
+        ``L.V`` and ``(N.L)(N.V)``; they broadcast against each other.
+
+    Returns
+    -------
+    (..., 3) float64
+    """
+    brdf = default_lafortune() if brdf is None else brdf
+    uz_vz = np.asarray(uz_vz, dtype=np.float64)[..., None]
+    uxy_vxy = np.asarray(l_dot_v, dtype=np.float64)[..., None] - uz_vz
+    shape = np.broadcast_shapes(uz_vz.shape, uxy_vxy.shape)[:-1] + (3,)
+    f = np.broadcast_to(brdf.diffuse_albedo / math.pi, shape).copy()
+    for i in range(brdf.lobe_count):
+        base = np.maximum(brdf.cxy[i] * uxy_vxy + brdf.cz[i] * uz_vz, 0.0)
+        f += np.where(base > 0.0, np.power(base, brdf.n[i]), 0.0)
+    return f
+
+
 def lafortune_brdf(N: Any, L: Any, V: Any, brdf: LafortuneBRDF | None = None) -> np.ndarray:
     """The BRDF value ``f_r(u = L, v = V)`` in the local frame of ``N`` (pbrt's convention).
 
@@ -358,15 +397,82 @@ def lafortune_brdf(N: Any, L: Any, V: Any, brdf: LafortuneBRDF | None = None) ->
     (..., 3) float64
         ``D/pi + sum_i max(0, Cxy_i (L.V - (N.L)(N.V)) + Cz_i (N.L)(N.V))^n_i`` per channel.
     """
-    brdf = default_lafortune() if brdf is None else brdf
     N, L, V = _vec(N), _vec(L), _vec(V)
-    uz_vz = (_dot(N, L) * _dot(N, V))[..., None]
-    uxy_vxy = _dot(L, V)[..., None] - uz_vz
-    f = np.broadcast_to(brdf.diffuse_albedo / math.pi, uz_vz.shape[:-1] + (3,)).copy()
-    for i in range(brdf.lobe_count):
-        base = np.maximum(brdf.cxy[i] * uxy_vxy + brdf.cz[i] * uz_vz, 0.0)
-        f += np.where(base > 0.0, np.power(base, brdf.n[i]), 0.0)
-    return f
+    return lafortune_brdf_products(_dot(L, V), _dot(N, L) * _dot(N, V), brdf)
+
+
+#: Entries of :func:`lafortune_table` (the renderer's lookup texture is this wide).
+LAFORTUNE_TABLE_SIZE = 2048
+
+
+@dataclass(frozen=True, eq=False)
+class LafortuneTable:
+    """``f_r`` of a Lafortune BRDF for one fixed ``L.V``, sampled in ``p = (N.L)(N.V)``.
+
+    ``values[k] = lafortune_brdf_products(l_dot_v, p0 + k / (size - 1), brdf)`` for
+    ``k = 0 .. size - 1``: the nodes are uniform in ``p`` over ``[p0, p0 + 1]``, which is the whole
+    range of ``p`` for unit vectors (see :func:`lafortune_table`). Uniform in ``p`` means uniform in
+    every lobe's argument (an affine function of ``p``), so a sharp lobe (``n = 64``) is sampled
+    as finely as a broad one: ``size - 1`` steps over a lobe-argument interval of length
+    ``|Cz_i - Cxy_i|`` (at most about 2 for the skin fit).
+
+    Attributes
+    ----------
+    l_dot_v : float
+    p0 : float
+        ``(l_dot_v - 1) / 2``.
+    values : (size, 3) float64
+    """
+
+    l_dot_v: float
+    p0: float
+    values: np.ndarray
+
+    @property
+    def size(self) -> int:
+        return int(self.values.shape[0])
+
+    def lookup(self, uz_vz: Any) -> np.ndarray:
+        """Linear interpolation between the nodes (clamped to the table's range), the lookup of
+        ``lafortune.glsl``: ``x = clamp(p - p0, 0, 1) (size - 1)``, ``k = min(floor(x), size - 2)``,
+        ``mix(values[k], values[k + 1], x - k)``. (The shader gets the same from the GPU's linear
+        filter, node ``k`` being the centre of texel ``k``.) Returns ``(..., 3)``."""
+        last = self.size - 1
+        x = np.clip(np.asarray(uz_vz, dtype=np.float64) - self.p0, 0.0, 1.0) * last
+        k = np.minimum(np.floor(x), last - 1).astype(np.int64)
+        w = (x - k)[..., None]
+        return self.values[k] * (1.0 - w) + self.values[k + 1] * w
+
+
+def lafortune_table(
+    l_dot_v: float, brdf: LafortuneBRDF | None = None, size: int = LAFORTUNE_TABLE_SIZE
+) -> LafortuneTable:
+    """Tabulate ``f_r`` of ``brdf`` for a fixed ``L.V`` as a function of ``p = (N.L)(N.V)``.
+
+    This is what the renderer's BRDF1 shader looks up instead of evaluating the lobes' ``pow``
+    whenever ``L`` and ``V`` are the same for every fragment: a parallel light (its direction is a
+    uniform) and an orthographic camera (``V = (0, 0, 1)`` in view space), so ``L.V = L_z`` is
+    constant over the frame. Then, by :func:`lafortune_brdf_products`, ``f_r`` is a function of
+    the one scalar ``p`` that the shader computes per fragment, and the lookup is exact up to the
+    linear interpolation between nodes (no approximation of the model itself).
+
+    The range of ``p`` is ``[(L.V - 1) / 2, (L.V + 1) / 2]`` for unit ``N``, ``L``, ``V``:
+    ``(N.L)(N.V) = N^T S N`` with ``S = (L V^T + V L^T) / 2``, whose eigenvalues are
+    ``(L.V +- 1) / 2`` and 0. Its width is always 1, so node spacing is ``1 / (size - 1)``.
+
+    Interpolation error: at most ``max|f_r''| / (8 (size - 1)^2)``; for the bundled skin fit at
+    2048 entries that is below 0.05/255 in the final colour for every ``L.V`` (tests/test_shading.py
+    measures it), far inside the renderer's pixel tolerance.
+    """
+    size = int(size)
+    if size < 2:
+        raise ValueError(f"size = {size} must be at least 2")
+    c = float(np.clip(l_dot_v, -1.0, 1.0))
+    p0 = 0.5 * (c - 1.0)
+    p = p0 + np.arange(size, dtype=np.float64) / (size - 1)
+    values = lafortune_brdf_products(c, p, brdf)
+    values.setflags(write=False)
+    return LafortuneTable(l_dot_v=c, p0=p0, values=values)
 
 
 def shade_lafortune(

@@ -328,6 +328,101 @@ def test_wrinkles_cylinder_matches_numpy_across_the_seam(cylinder_renderer, ligh
     assert err.max() <= P99_TOL, f"seam error {err.max() * 255:.1f}/255"
 
 
+SHARP_LAFORTUNE = sh.LafortuneBRDF(
+    diffuse_albedo=(0.3, 0.2, 0.1), cxy=[[-1.0] * 3, [-0.5] * 3], cz=[[1.0] * 3, [0.4] * 3], n=[[64.0] * 3, [4.0] * 3]
+)
+
+
+@pytest.mark.parametrize("brdf", [None, SHARP_LAFORTUNE], ids=["skin", "sharp n=64"])
+@pytest.mark.parametrize("which", ["quad", "cylinder"])
+def test_brdf1_table_path_matches_the_analytic_path(quad_renderer, cylinder_renderer, which, brdf):
+    """Orthographic BRDF1 looks f_r up in a table of (N.L)(N.V); it draws what the analytic lobes
+    draw (within the reference tolerance, and in fact within one grey level), for lights in front,
+    to the side and behind, with the skin fit and with a sharp (n = 64) lobe; and the table path
+    matches the NumPy reference on its own."""
+    r = quad_renderer if which == "quad" else cylinder_renderer
+    b = sh.default_lafortune() if brdf is None else brdf
+    shading = ShadingParams(lighting="brdf1")
+    r.set_brdf(b)
+    try:
+        r.set_mode("wrinkles")
+        r.set_shading(shading)
+        for light, view in [((0.0, 0.0, 1.0), (0.0, 0.0)), ((0.3, 0.5, 0.81), (25.0, -15.0)),
+                            ((0.9, 0.0, 0.3), (0.0, 0.0)), ((-0.93, 0.1, -0.35), (25.0, -15.0))]:
+            r.set_light(light)
+            r.set_view(view)
+            r.actors.set_lafortune_lut(True)
+            table = r.render()
+            assert r.actors.lafortune_table_in_use
+            assert r.actors.lafortune_table.l_dot_v == pytest.approx(light[2] / np.linalg.norm(light))
+            r.actors.set_lafortune_lut(False)
+            analytic = r.render()
+            assert not r.actors.lafortune_table_in_use
+            cam = Camera(r)
+            mask, p = hit_plane(cam) if which == "quad" else hit_cylinder(cam)
+            valid = inside(mask)
+            compare(table, analytic.astype(float) / 255, valid, f"{which} table vs analytic {light}")
+            assert np.abs(table.astype(int) - analytic.astype(int)).max() <= 1
+            if which == "quad":
+                u, v = quad_uv(p[..., 0], p[..., 1])
+                n_obj = sample_repeat(r.scene.normal_map, u, v)
+                L = np.array(light) / np.linalg.norm(light)
+                ref = reference(cam.to_view(n_obj), mask, L, cam.view_vector(p), shading, brdf1=b)
+                compare(table, ref, valid, f"quad table vs numpy {light}")
+    finally:
+        r.actors.set_lafortune_lut(True)
+        r.set_brdf(sh.default_lafortune())
+
+
+def test_brdf1_table_follows_the_camera_projection(quad_renderer):
+    """Perspective takes the analytic path (the table is exact only for V = (0, 0, 1)), also when
+    the projection is set on the camera directly, as the desktop app does; switching back and
+    forth reuses both compiled variants."""
+    r = quad_renderer
+    r.set_mode("wrinkles")
+    r.set_shading(ShadingParams(lighting="brdf1"))
+    r.set_light((0.3, 0.5, 0.81))
+    r.set_view((10.0, 5.0), parallel=False)
+    persp = r.render()
+    assert not r.actors.lafortune_table_in_use
+    r.actors.set_lafortune_lut(False)
+    try:
+        assert np.array_equal(r.render(), persp)  # the same program: the analytic one
+    finally:
+        r.actors.set_lafortune_lut(True)
+    r.set_view((10.0, 5.0), parallel=True)
+    ortho = r.render()
+    assert r.actors.lafortune_table_in_use
+    cam = r.renderer.GetActiveCamera()
+    cam.SetParallelProjection(False)  # behind SkinRenderer's back
+    try:
+        direct = r.render()
+        assert not r.actors.lafortune_table_in_use
+        r.actors.set_lafortune_lut(False)
+        assert np.array_equal(r.render(), direct)
+    finally:
+        r.actors.set_lafortune_lut(True)
+        cam.SetParallelProjection(True)
+    assert np.array_equal(r.render(), ortho)
+
+
+def test_brdf1_table_is_rebuilt_for_a_new_light_or_brdf(quad_renderer):
+    r = quad_renderer
+    r.set_light((0.0, 0.6, 0.8))
+    t = r.actors.lafortune_table
+    assert t.l_dot_v == pytest.approx(0.8)
+    r.set_view((30.0, 0.0))  # turning the camera keeps L.V (both are in view space)
+    assert r.actors.lafortune_table is t
+    r.set_brdf(SHARP_LAFORTUNE)
+    try:
+        assert r.actors.lafortune_table is not t
+        np.testing.assert_allclose(
+            r.actors.lafortune_table.values, sh.lafortune_table(0.8, SHARP_LAFORTUNE).values
+        )
+    finally:
+        r.set_brdf(sh.default_lafortune())
+
+
 def test_brdf2_fresnel_and_beckmann_at_grazing_light(quad_renderer):
     """The skin preset's highlight is faint; a strong, rough custom preset with the light behind
     and to the side makes the Fresnel and Beckmann terms visible in the comparison."""

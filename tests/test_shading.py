@@ -155,6 +155,63 @@ def test_lafortune_lobe_hand_computed():
     np.testing.assert_allclose(sh.lafortune_brdf(Z, Z, Z, b2), [0.3 / math.pi] * 3)
 
 
+SHARP = sh.LafortuneBRDF(
+    diffuse_albedo=(0.3, 0.2, 0.1), cxy=[[-1.0] * 3, [-0.5] * 3], cz=[[1.0] * 3, [0.4] * 3], n=[[64.0] * 3, [4.0] * 3]
+)
+
+
+def _lit_normals(L, count=40000, seed=0):
+    rng = np.random.default_rng(seed)
+    N = rng.normal(size=(count, 3))
+    N /= np.linalg.norm(N, axis=1, keepdims=True)
+    return N[N @ L > 0]
+
+
+def test_lafortune_depends_on_the_normal_only_through_the_products():
+    rng = np.random.default_rng(1)
+    N, L, V = (v / np.linalg.norm(v, axis=1, keepdims=True) for v in rng.normal(size=(3, 500, 3)))
+    want = sh.lafortune_brdf(N, L, V)
+    got = sh.lafortune_brdf_products(np.sum(L * V, axis=1), np.sum(N * L, axis=1) * np.sum(N * V, axis=1))
+    np.testing.assert_array_equal(got, want)
+
+
+@pytest.mark.parametrize("l_dot_v", [-1.0, -0.6, 0.0, 0.35, 0.81, 1.0])
+def test_lafortune_table_covers_the_range_and_is_exact_at_the_nodes(l_dot_v):
+    t = sh.lafortune_table(l_dot_v)
+    assert t.size == sh.LAFORTUNE_TABLE_SIZE and t.p0 == pytest.approx((l_dot_v - 1) / 2)
+    # (N.L)(N.V) of unit vectors lies in [p0, p0 + 1]
+    c = l_dot_v
+    L = np.array([math.sqrt(1 - c * c), 0.0, c])
+    N = _lit_normals(L)
+    p = (N @ L) * N[:, 2]
+    assert p.min() >= t.p0 - 1e-12 and p.max() <= t.p0 + 1 + 1e-12
+    nodes = t.p0 + np.arange(t.size) / (t.size - 1)
+    np.testing.assert_allclose(t.lookup(nodes), sh.lafortune_brdf_products(c, nodes), rtol=1e-12, atol=1e-15)
+
+
+@pytest.mark.parametrize("brdf", [None, SHARP], ids=["skin", "sharp n=64"])
+def test_lafortune_table_interpolation_error_is_far_below_a_grey_level(brdf):
+    """The table of the renderer's orthographic path against the analytic model, in the final colour
+    c = 0.3 D + 0.7 pi f_r max(0, N.L), over random lit normals and the whole range of L.V."""
+    b = sh.default_lafortune() if brdf is None else brdf
+    worst = 0.0
+    for c in np.linspace(-1.0, 1.0, 41):
+        t = sh.lafortune_table(c, b)
+        L = np.array([math.sqrt(max(0.0, 1 - c * c)), 0.0, c])
+        N = _lit_normals(L, count=20000, seed=int(100 * (c + 1)))
+        uz = N @ L
+        ref = sh.shade_lafortune(N, L, Z, b)
+        got = sh.I_AMBIENT * b.diffuse_albedo + sh.I_LIGHT * sh.LIGHT_SCALE * t.lookup(uz * N[:, 2]) * uz[:, None]
+        worst = max(worst, float(np.abs(np.clip(got, 0, 1) - np.clip(ref, 0, 1)).max()))
+    # measured: 0.05/255 (skin), 0.11/255 (sharp)
+    assert worst < 0.25 / 255, f"{worst * 255:.3f}/255"
+
+
+def test_lafortune_table_rejects_a_single_node():
+    with pytest.raises(ValueError, match="size"):
+        sh.lafortune_table(1.0, size=1)
+
+
 def test_load_lafortune_bundled_file_and_round_trip(tmp_path):
     b = sh.default_lafortune()
     assert b.lobe_count == 3

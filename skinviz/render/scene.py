@@ -15,10 +15,28 @@ Three layers, so that the desktop application can reuse the middle one inside a 
 Shading
 -------
 Each lighting model is a GLSL function ``vec3 skinShade(vec3 N, vec3 L, vec3 V)`` in a file of its
-own (``blinn.glsl``, ``lafortune.glsl``, ``kelemen.glsl``), inserted at ``//VTK::Light::Dec``; the
-display mode's body (``wrinkles.glsl``, ``overview.glsl``, ``height.glsl``) replaces
-``//VTK::Light::Impl``. The maths is that of :mod:`skinviz.shading`, whose functions are the
-reference the tests compare pixels with. Material and light are uniforms.
+own (``blinn.glsl``, ``lafortune.glsl``, ``kelemen.glsl``), inserted after ``//VTK::TCoord::Dec``
+(after VTK's sampler declarations, so that a model may read a texture); the display mode's body
+(``wrinkles.glsl``, ``overview.glsl``, ``height.glsl``) replaces ``//VTK::Light::Impl``. The maths
+is that of :mod:`skinviz.shading`, whose functions are the reference the tests compare pixels with.
+Material and light are uniforms.
+
+BRDF1 (Lafortune) has two paths in the one shader. With the default orthographic camera the light
+and view vectors are the same for every fragment (``L`` = the light uniform, ``V = (0, 0, 1)``, both
+in view space), so ``L.V`` is constant and ``f_r(L, V)`` depends on the normal only through
+``p = (N.L)(N.V)``, each lobe's argument ``Cxy (L.V - p) + Cz p`` being affine in ``p``.
+:class:`SkinActors` tabulates ``f_r`` as a function of ``p`` over its whole range
+``[(L.V - 1)/2, (L.V + 1)/2]`` (:func:`skinviz.shading.lafortune_table`, the NumPy reference
+maths, :data:`~skinviz.shading.LAFORTUNE_TABLE_SIZE` nodes uniform in ``p``, i.e. in every lobe's
+argument) into a float texture whenever the light or the BRDF changes, and the shader replaces
+the lobes' 9 scalar ``pow`` by one linearly filtered texel lookup: exact up to the interpolation
+between nodes. With a perspective camera ``V`` varies per fragment and the shader evaluates the
+lobes analytically. Both paths are in ``lafortune.glsl``, chosen by a ``#define``: before each frame
+(the renderer's ``StartEvent``) :class:`SkinActors` looks at the active camera, so a projection
+set on the camera directly (the desktop app does) is followed too; each variant compiles once
+(VTK caches programs by source). A branch on a uniform would keep one program, but llvmpipe
+(Mesa 22) executes both sides of such a branch, which costs more than the ``pow`` it would save.
+``lafortune_lut=False`` (or :meth:`SkinActors.set_lafortune_lut`) forces the analytic path.
 
 Wrinkles mode samples the normal map per fragment (bilinear, REPEAT wrap, so texture coordinates of
 cylindrical seam triangles may exceed 1), rotates it with the model (VTK's ``normalMatrix``, the
@@ -96,13 +114,16 @@ def load_glsl(name: str) -> str:
 _LOBES_MARKER = "// @SKIN_LAFORTUNE_LOBES@"
 
 
-def lafortune_glsl(lobes: int) -> str:
-    """``lafortune.glsl`` with its lobe sum unrolled for ``lobes`` lobes (uniforms lafCxy<i>, ...)."""
+def lafortune_glsl(lobes: int, table: bool = False) -> str:
+    """``lafortune.glsl`` with its lobe sum unrolled for ``lobes`` lobes (uniforms lafCxy<i>, ...);
+    ``table``: compile the table path instead (``#define SKIN_LAFORTUNE_TABLE``, see the file)."""
     text = load_glsl("lafortune")
+    if table:
+        text = "#define SKIN_LAFORTUNE_TABLE\n" + text
     if _LOBES_MARKER not in text:
         raise ShaderError(f"lafortune.glsl lacks the marker {_LOBES_MARKER!r}")
     lines = "\n".join(
-        f"    f += pow(max(lafCxy{i} * uxyvxy + lafCz{i} * uzvz, vec3(0.0)), lafN{i});" for i in range(lobes)
+        f"      f += pow(max(lafCxy{i} * uxyvxy + lafCz{i} * uzvz, vec3(0.0)), lafN{i});" for i in range(lobes)
     )
     return text.replace(_LOBES_MARKER, lines or "// no lobes")
 
@@ -240,6 +261,18 @@ def _float_texture(arr: np.ndarray, *, mipmap: bool) -> vtkTexture:
     return tex
 
 
+def _table_texture(table: np.ndarray) -> vtkTexture:
+    """A W x 1 RGBA32F texture of a (W, 3) table: linear filtering, clamped to the edge."""
+    tex = vtkTexture()
+    tex.SetColorModeToDirectScalars()
+    tex.InterpolateOn()
+    tex.RepeatOff()
+    tex.EdgeClampOn()
+    tex.SetMipmap(False)
+    tex.SetInputData(_float_image(np.asarray(table, np.float32)[None]))
+    return tex
+
+
 def _set_texture_image(tex: vtkTexture, arr: np.ndarray) -> None:
     tex.SetInputData(_float_image(arr))
     tex.Modified()
@@ -283,6 +316,11 @@ class SkinActors:
     mipmap : bool
         Mipmapped (trilinear) sampling of the normal map and height field. Off by default: the
         thesis samples one texel per point, and the reference tests assume bilinear sampling.
+    lafortune_lut : bool
+        BRDF1 with an orthographic camera: look ``f_r`` up in a table of ``(N.L)(N.V)``, recomputed
+        when the light or the BRDF changes, instead of evaluating the lobes' ``pow`` per fragment
+        (the same values up to the table's linear interpolation, below 0.1/255 for the skin fit;
+        see the module docs). A perspective camera always takes the analytic path.
     overview_shading : 'skin' or 'vtk'
         Overview mode in the skin shader (the thesis's Blinn with eq. 5.7) or in VTK's own lighting
         with the same material (ambient 0.3 r, diffuse 0.7 r, specular 0.7 r_specular, power n).
@@ -304,6 +342,7 @@ class SkinActors:
         own_light: bool = True,
         mipmap: bool = False,
         overview_shading: str = "skin",
+        lafortune_lut: bool = True,
         vertex_size: float = 3.0,
         glyph_width: float = 2.0,
     ) -> None:
@@ -320,6 +359,11 @@ class SkinActors:
         self.only_edited = bool(only_edited)
         self.mode = "wrinkles"
         self._lafortune_lobes = -1
+        self.lafortune_lut = bool(lafortune_lut)
+        self.lafortune_table: _sh.LafortuneTable | None = None
+        self._table_brdf: _sh.LafortuneBRDF | None = None
+        self._lafortune_variant: tuple[int, bool] | None = None  # (lobes, table) in the shader
+        self._start_tag: int | None = None
         self._vertex_size = float(vertex_size)
         self._glyph_width = float(glyph_width)
 
@@ -339,6 +383,8 @@ class SkinActors:
         self.set_light(self.light)
         self.set_shading(shading)
         self.set_mode(mode)
+        # The BRDF1 variant follows the camera's projection, checked before every frame.
+        self._start_tag = plotter.renderer.AddObserver("StartEvent", self._on_render_start)
 
     # -- construction -------------------------------------------------------------------------
 
@@ -358,9 +404,12 @@ class SkinActors:
         self.height_texture = _float_texture(hf, mipmap=self._mipmap)
 
         self.actors: dict[str, vtkActor] = {}
+        self.lafortune_texture = _table_texture(np.zeros((2, 3), np.float32))
         for lighting, glsl in _LIGHTING_GLSL.items():
             a = self._shader_actor(pd, glsl, "wrinkles")
             a.GetProperty().SetTexture("normalmap", self.normal_texture)
+            if glsl == "lafortune":
+                a.GetProperty().SetTexture("lafTable", self.lafortune_texture)
             self.actors[f"wrinkles_{lighting}"] = a
         self.actors["overview"] = self._shader_actor(pd, "blinn", "overview")
         a = self._shader_actor(pd, None, "height")
@@ -406,7 +455,8 @@ class SkinActors:
         a = _plain_actor(pd)
         a.GetProperty().SetInterpolationToPhong()
         if model == "lafortune":
-            code: str | None = lafortune_glsl(self.brdf1.lobe_count)
+            self._lafortune_variant = (self.brdf1.lobe_count, self._want_table())
+            code: str | None = lafortune_glsl(*self._lafortune_variant)
             self._lafortune_lobes = self.brdf1.lobe_count
         else:
             code = None if model is None else load_glsl(model)
@@ -416,7 +466,8 @@ class SkinActors:
     @staticmethod
     def _add_replacements(sp: Any, model_code: str | None, body: str) -> None:
         if model_code is not None:
-            sp.AddFragmentShaderReplacement("//VTK::Light::Dec", True, "//VTK::Light::Dec\n" + model_code, False)
+            # After the sampler declarations (TCoord::Dec), so that the model may read textures.
+            sp.AddFragmentShaderReplacement("//VTK::TCoord::Dec", True, "//VTK::TCoord::Dec\n" + model_code, False)
         sp.AddFragmentShaderReplacement("//VTK::Light::Impl", True, load_glsl(body), False)
         # Without this VTK multiplies the colour by the texture a second time.
         sp.AddFragmentShaderReplacement("//VTK::TCoord::Impl", True, "", False)
@@ -512,11 +563,10 @@ class SkinActors:
         sp = actor.GetShaderProperty()
         if b.lobe_count != self._lafortune_lobes:
             # The lobes are unrolled in the GLSL: a file with another number of lobes recompiles.
-            sp.ClearAllFragmentShaderReplacements()
-            self._add_replacements(sp, lafortune_glsl(b.lobe_count), "wrinkles")
             sp.GetFragmentCustomUniforms().RemoveAllUniforms()
             self._set_uniforms(actor, {"skinLightDir": self.light})
             self._lafortune_lobes = b.lobe_count
+            self._sync_lafortune_variant()
         d = tuple(float(x) for x in b.diffuse_albedo)
         values: dict[str, Any] = {"skinAmbient": d, "skinDiffuse": d, "skinLightScale": float(_sh.LIGHT_SCALE)}
         for i in range(b.lobe_count):
@@ -524,6 +574,7 @@ class SkinActors:
             values[f"lafCz{i}"] = tuple(float(x) for x in b.cz[i])
             values[f"lafN{i}"] = tuple(float(x) for x in b.n[i])
         self._set_uniforms(actor, values)
+        self._update_lafortune_table(force=True)
         k = self.brdf2
         a = tuple(float(x) for x in k.albedo)
         self._set_uniforms(
@@ -542,8 +593,57 @@ class SkinActors:
         self.light = _unit(light, "light")
         for name in ("wrinkles_blinn", "wrinkles_brdf1", "wrinkles_brdf2", "overview"):
             self._set_uniforms(self.actors[name], {"skinLightDir": self.light})
+        self._update_lafortune_table()
         if self._vtk_light is not None:
             self._vtk_light.SetPosition(*self.light)
+
+    def set_lafortune_lut(self, enabled: bool) -> None:
+        """BRDF1 under an orthographic camera: table lookup (True, the default) or the analytic
+        lobes (False). A perspective camera always takes the analytic path."""
+        self.lafortune_lut = bool(enabled)
+        self._update_lafortune_table()
+        self._sync_lafortune_variant()
+
+    @property
+    def lafortune_table_in_use(self) -> bool:
+        """Whether BRDF1's shader is (or, at the next frame, will be) the table variant."""
+        return bool(self._lafortune_variant and self._lafortune_variant[1])
+
+    def _want_table(self) -> bool:
+        if not self.lafortune_lut or self.brdf1.lobe_count == 0:  # no lobes: nothing to save
+            return False
+        return bool(self.plotter.renderer.GetActiveCamera().GetParallelProjection())
+
+    def _sync_lafortune_variant(self) -> None:
+        """Put the BRDF1 shader variant for the current camera, lobes and setting in place (a
+        change of replacements only; VTK's shader cache holds each compiled variant)."""
+        want = (self.brdf1.lobe_count, self._want_table())
+        if want == self._lafortune_variant:
+            return
+        sp = self.actors["wrinkles_brdf1"].GetShaderProperty()
+        sp.ClearAllFragmentShaderReplacements()
+        self._add_replacements(sp, lafortune_glsl(*want), "wrinkles")
+        self._lafortune_variant = want
+
+    def _on_render_start(self, *_: Any) -> None:
+        self._sync_lafortune_variant()
+
+    def _update_lafortune_table(self, force: bool = False) -> None:
+        """Re-tabulate ``f_r`` of BRDF1 for the current light and BRDF if either changed
+        (``L.V = light_z``: the light is in view space and the orthographic view vector is
+        ``(0, 0, 1)``, so turning the camera changes nothing), and set the table's uniforms."""
+        if not self.lafortune_lut or self.brdf1.lobe_count == 0:
+            return
+        t = self.lafortune_table
+        if force or t is None or t.l_dot_v != self.light[2] or self._table_brdf is not self.brdf1:
+            t = _sh.lafortune_table(self.light[2], self.brdf1)
+            _set_texture_image(self.lafortune_texture, t.values.astype(np.float32)[None])
+            self.lafortune_table, self._table_brdf = t, self.brdf1
+        w = float(t.size)
+        self._set_uniforms(
+            self.actors["wrinkles_brdf1"],
+            {"lafTableP0": float(t.p0), "lafTableScale": (w - 1.0) / w, "lafTableOffset": 0.5 / w},
+        )
 
     def set_only_edited(self, only_edited: bool) -> None:
         """Edit vectors mode: show only the edited direction vectors (sec. 5.1 (4))."""
@@ -585,6 +685,9 @@ class SkinActors:
         """Take the actors (and the light, if owned) out of the plotter."""
         for actor in self.actors.values():
             self.plotter.remove_actor(actor, reset_camera=False, render=False)
+        if self._start_tag is not None:
+            self.plotter.renderer.RemoveObserver(self._start_tag)
+            self._start_tag = None
         if self._vtk_light is not None:
             self.plotter.renderer.RemoveLight(self._vtk_light)
             self._vtk_light = None
@@ -621,7 +724,7 @@ class SkinRenderer:
         :meth:`close`).
     **actor_options
         Passed to :class:`SkinActors` (mode, shading, light, only_edited, brdf1, brdf2, mipmap,
-        overview_shading, vertex_size, glyph_width).
+        overview_shading, lafortune_lut, vertex_size, glyph_width).
 
     Examples
     --------
