@@ -335,54 +335,74 @@ static int clip_half(const double *xi, const double *yi, int n, double *xo, doub
     return m;
 }
 
-/* The entry of face g (vertices s, t) in cell (cx, cy): 0 when the face contains no point that
- * locate can look up in that cell. The box must hold every point p of the cell that face_contains
- * accepts. Such p is in the face's exact box, and (barycentrics >= -BARY_EPS, plus rounding) within
- * eps <= 3e-9 ext + 2^-48 (|coordinates| + ext) of a point p' of the triangle; p' is then in the
- * cell's rectangle expanded by eps, so p is in the box of (triangle clipped to the rectangle expanded
- * by delta), expanded by delta, for any delta > eps: delta below is far larger, and the rectangle is
- * widened by the rounding of cell_of too. (Periodic meshes: faces are tested at s + kW, so only t
- * is bounded; so are faces far larger than the grid.) */
-static int cell_entry(const locator *L, const face_geom *g, const double vs[3], const double vt[3], int32_t cx,
-                      int32_t cy, uint32_t *q) {
-    const skv_mesh *m = L->m;
-    double W = m->width, H = m->height;
-    double slo = g->smin, shi = g->smax, tlo = g->tmin, thi = g->tmax;
-    double ext = MAX2(g->smax - g->smin, g->tmax - g->tmin);
-    if (!m->periodic && ext <= 4.0 * (W + H)) {
-        double dr = 1e-9 * (1.0 + W + H);
-        double delta = 1e-6 + 1e-8 * ext + 1e-12 * (fabs(g->smin) + fabs(g->smax) + fabs(g->tmin) + fabs(g->tmax));
-        double x0 = cx * L->gsize, x1 = (cx + 1) * L->gsize, y0 = cy * L->gsize, y1 = (cy + 1) * L->gsize;
-        if (cx == L->gw - 1) x1 = MAX2(x1, W);
-        if (cy == L->gh - 1) y1 = MAX2(y1, H);
-        x0 -= dr + delta; x1 += dr + delta; y0 -= dr + delta; y1 += dr + delta;
-        double ax[16], ay[16], bx[16], by[16];
-        int n = 3;
-        for (int k = 0; k < 3; k++) { ax[k] = vs[k]; ay[k] = vt[k]; }
-        n = clip_half(ax, ay, n, bx, by, 0, x0, 1.0);
-        n = clip_half(bx, by, n, ax, ay, 0, x1, -1.0);
-        n = clip_half(ax, ay, n, bx, by, 1, y0, 1.0);
-        n = clip_half(bx, by, n, ax, ay, 1, y1, -1.0);
-        if (n == 0) return 0;
-        double pxl = INFINITY, pxh = -INFINITY, pyl = INFINITY, pyh = -INFINITY;
-        for (int k = 0; k < n; k++) {
-            pxl = MIN2(pxl, ax[k]); pxh = MAX2(pxh, ax[k]);
-            pyl = MIN2(pyl, ay[k]); pyh = MAX2(pyh, ay[k]);
-        }
-        slo = MAX2(slo, pxl - delta); shi = MIN2(shi, pxh + delta);
-        tlo = MAX2(tlo, pyl - delta); thi = MIN2(thi, pyh + delta);
-        if (!(slo <= shi) || !(tlo <= thi)) return 0;
-    }
+/* Quantized entry box (see struct cell_ent) of the real box [slo, shi] x [tlo, thi] in cell
+ * (cx, cy); periodic: the whole s-range of the cell. 0 when empty. */
+static inline int ent_code(const locator *L, int periodic, double slo, double shi, double tlo, double thi,
+                           int32_t cx, int32_t cy, uint32_t *q) {
     uint32_t s0 = 0, s1 = QMAX, t0 = qpos(tlo, L->inv_g, cy), t1 = qpos(thi, L->inv_g, cy);
-    if (!m->periodic) { s0 = qpos(slo, L->inv_g, cx); s1 = qpos(shi, L->inv_g, cx); }
+    if (!periodic) { s0 = qpos(slo, L->inv_g, cx); s1 = qpos(shi, L->inv_g, cx); }
     if (s0 > s1 || t0 > t1) return 0;
     *q = s0 | (t0 << 8) | ((uint32_t)(QMAX - s1) << 16) | ((uint32_t)(QMAX - t1) << 24);
     return 1;
 }
 
-/* Visit the cells of face f (cell columns expanded by one to be safe at boundaries). mode 0:
- * count, 1: fill. */
-static int64_t grid_face(locator *L, int32_t f, int mode, int32_t *fillpos) {
+/* Entries recorded while counting (one clipping pass instead of two): per entry its cell and code,
+ * in ascending face order; fstart[f] is where face f's entries begin. Bounded by TMP_MAX_ENTRIES:
+ * past it (failed) the remaining faces are only counted and the grid is filled by a second pass. */
+#ifndef TMP_MAX_ENTRIES
+#define TMP_MAX_ENTRIES ((size_t)1 << 23)
+#endif
+struct tmp_ent { int32_t cell; uint32_t q; };
+struct grid_tmp {
+    struct tmp_ent *e;
+    size_t n, cap;
+    int32_t *fstart; /* nf + 1 */
+    int failed;
+};
+
+static int tmp_reserve(struct grid_tmp *t, uint64_t more) {
+    if (t->n + more <= t->cap) return 1;
+    if (more > TMP_MAX_ENTRIES || t->n + more > TMP_MAX_ENTRIES) return 0;
+    size_t cap = t->cap ? 2 * t->cap : 4096;
+    if (cap < t->n + more) cap = t->n + (size_t)more;
+    if (cap > TMP_MAX_ENTRIES) cap = TMP_MAX_ENTRIES;
+    struct tmp_ent *e = (struct tmp_ent *)realloc(t->e, cap * sizeof *e);
+    if (!e) return 0;
+    t->e = e; t->cap = cap;
+    return 1;
+}
+
+enum { GRID_COUNT = 0, GRID_FILL = 1, GRID_RECORD = 2 };
+
+static inline void grid_put(locator *L, int mode, int32_t *fillpos, struct grid_tmp *tmp, size_t cell, int32_t f,
+                            uint32_t q) {
+    if (mode == GRID_FILL) {
+        struct cell_ent *e = &L->cell_faces[fillpos[cell]++];
+        e->f = f;
+        e->q = q;
+        return;
+    }
+    L->cell_start[cell + 1]++;
+    if (mode == GRID_RECORD) {
+        struct tmp_ent *t = &tmp->e[tmp->n++];
+        t->cell = (int32_t)cell;
+        t->q = q;
+    }
+}
+
+/* Visit the cells of face f and give each cell whose entry is not empty that entry. The entry of
+ * face g in cell (cx, cy) must hold every point p of the cell that face_contains accepts. Such p is
+ * in the face's exact box, and (barycentrics >= -BARY_EPS, plus rounding) within eps <= 3e-9 ext +
+ * 2^-48 (|coordinates| + ext) of a point p' of the triangle; p' is then in the cell's rectangle
+ * expanded by eps, so p is in the box of (triangle clipped to the rectangle expanded by delta),
+ * expanded by delta, for any delta > eps: delta below is far larger, and the rectangle is widened by
+ * the rounding of cell_of too. The triangle is clipped to a column's strip once, and that polygon
+ * to each row's strip (the same operations, in the same order, as clipping it to each cell).
+ * (Periodic meshes: faces are tested at s + kW, so only t is bounded; so are faces far larger than
+ * the grid.) Cell columns of periodic faces are expanded by one to be safe at boundaries. mode
+ * GRID_COUNT: count, GRID_FILL: fill, GRID_RECORD: count and record into tmp (GRID_COUNT, and
+ * tmp->failed set, when tmp cannot hold the face's cells). */
+static int64_t grid_face(locator *L, int32_t f, int mode, int32_t *fillpos, struct grid_tmp *tmp) {
     const skv_mesh *m = L->m;
     const face_geom *g = &L->fg[f];
     double W = m->width, H = m->height;
@@ -415,21 +435,70 @@ static int64_t grid_face(locator *L, int32_t f, int mode, int32_t *fillpos) {
         for (int p = 0; p < ncol; p++) total += (int64_t)cols[p][1] - cols[p][0] + 1;
         if (m->periodic && total >= L->gw) { cols[0][0] = 0; cols[0][1] = L->gw - 1; ncol = 1; }
     }
+    if (mode == GRID_RECORD) {
+        uint64_t ncells = 0;
+        for (int p = 0; p < ncol; p++) ncells += (uint64_t)((int64_t)cols[p][1] - cols[p][0] + 1);
+        ncells *= (uint64_t)((int64_t)cy1 - cy0 + 1);
+        if (!tmp_reserve(tmp, ncells)) { tmp->failed = 1; mode = GRID_COUNT; }
+    }
+    double ext = MAX2(g->smax - g->smin, g->tmax - g->tmin);
+    if (!m->periodic && ext <= 4.0 * (W + H)) {
+        /* not periodic: one column range, inside [0, gw) */
+        double dr = 1e-9 * (1.0 + W + H);
+        double delta = 1e-6 + 1e-8 * ext + 1e-12 * (fabs(g->smin) + fabs(g->smax) + fabs(g->tmin) + fabs(g->tmax));
+        double grow = dr + delta;
+        for (int32_t cx = cols[0][0]; cx <= cols[0][1]; cx++) {
+            double x0 = cx * L->gsize, x1 = (cx + 1) * L->gsize;
+            if (cx == L->gw - 1) x1 = MAX2(x1, W);
+            x0 -= grow; x1 += grow;
+            /* A clip that keeps every vertex (none strictly outside its line) returns the polygon
+             * unchanged, so it is skipped. The vertices the first clip of a pair adds lie on its
+             * line, inside the second's (x0 < x1, y0 < y1): the second is tested on the bounds of
+             * the vertices before the first. */
+            double ax[16], ay[16], bx[16], by[16], px[16], py[16], qx[16], qy[16];
+            const double *cxv = vs, *cyv = vt;
+            int nc = 3;
+            if (!(g->smin >= x0)) { nc = clip_half(cxv, cyv, nc, bx, by, 0, x0, 1.0); cxv = bx; cyv = by; }
+            if (!(g->smax <= x1)) { nc = clip_half(cxv, cyv, nc, px, py, 0, x1, -1.0); cxv = px; cyv = py; }
+            if (nc == 0) continue;
+            double cyl = INFINITY, cyh = -INFINITY;
+            for (int k = 0; k < nc; k++) { cyl = MIN2(cyl, cyv[k]); cyh = MAX2(cyh, cyv[k]); }
+            for (int32_t cy = cy0; cy <= cy1; cy++) {
+                double y0 = cy * L->gsize, y1 = (cy + 1) * L->gsize;
+                if (cy == L->gh - 1) y1 = MAX2(y1, H);
+                y0 -= grow; y1 += grow;
+                /* every vertex below y0 or above y1 (> y0): clipping leaves nothing */
+                if (cyh < y0 || cyl > y1) continue;
+                const double *rx = cxv, *ry = cyv;
+                int n = nc;
+                if (!(cyl >= y0)) { n = clip_half(rx, ry, n, ax, ay, 1, y0, 1.0); rx = ax; ry = ay; }
+                if (!(cyh <= y1)) { n = clip_half(rx, ry, n, qx, qy, 1, y1, -1.0); rx = qx; ry = qy; }
+                if (n == 0) continue;
+                double pxl = INFINITY, pxh = -INFINITY, pyl = INFINITY, pyh = -INFINITY;
+                for (int k = 0; k < n; k++) {
+                    pxl = MIN2(pxl, rx[k]); pxh = MAX2(pxh, rx[k]);
+                    pyl = MIN2(pyl, ry[k]); pyh = MAX2(pyh, ry[k]);
+                }
+                double slo = MAX2(g->smin, pxl - delta), shi = MIN2(g->smax, pxh + delta);
+                double tlo = MAX2(g->tmin, pyl - delta), thi = MIN2(g->tmax, pyh + delta);
+                if (!(slo <= shi) || !(tlo <= thi)) continue;
+                uint32_t q;
+                if (!ent_code(L, 0, slo, shi, tlo, thi, cx, cy, &q)) continue;
+                grid_put(L, mode, fillpos, tmp, (size_t)cy * L->gw + cx, f, q);
+                added++;
+            }
+        }
+        return added;
+    }
     for (int32_t cy = cy0; cy <= cy1; cy++) {
         for (int p = 0; p < ncol; p++) {
             for (int32_t c = cols[p][0]; c <= cols[p][1]; c++) {
                 int32_t cx = c;
                 if (cx < 0) cx += L->gw;
                 if (cx >= L->gw) cx -= L->gw;
-                size_t cell = (size_t)cy * L->gw + cx;
                 uint32_t q;
-                if (!cell_entry(L, g, vs, vt, cx, cy, &q)) continue;
-                if (mode == 0) L->cell_start[cell + 1]++;
-                else {
-                    struct cell_ent *e = &L->cell_faces[fillpos[cell]++];
-                    e->f = f;
-                    e->q = q;
-                }
+                if (!ent_code(L, m->periodic, g->smin, g->smax, g->tmin, g->tmax, cx, cy, &q)) continue;
+                grid_put(L, mode, fillpos, tmp, (size_t)cy * L->gw + cx, f, q);
                 added++;
             }
         }
@@ -476,31 +545,53 @@ static int locator_build(const skv_mesh *m, locator *L) {
     double area = (double)m->width * (double)m->height;
     double gsize = sqrt(area / (4.0 * (double)(nvalid > 0 ? nvalid : 1)));
     if (gsize < 1.0) gsize = 1.0;
+    struct grid_tmp tmp = {NULL, 0, 0, NULL, 0};
+    tmp.fstart = (int32_t *)malloc((nf + 1) * sizeof(int32_t));
+    if (!tmp.fstart) { locator_free(L); return SKV_ENOMEM; }
     for (int attempt = 0; attempt < 40; attempt++) {
         double gw = fceil(m->width / gsize), gh = fceil(m->height / gsize);
         if (gw * gh > 4e6) { gsize *= 1.5; continue; }
         L->gw = (int32_t)gw; L->gh = (int32_t)gh; L->inv_g = 1.0 / gsize; L->gsize = gsize;
         free(L->cell_start);
         L->cell_start = (int32_t *)calloc((size_t)L->gw * L->gh + 1, sizeof(int32_t));
-        if (!L->cell_start) { locator_free(L); return SKV_ENOMEM; }
-        /* count (int32 per cell, but stop early if the total explodes) */
+        if (!L->cell_start) { free(tmp.e); free(tmp.fstart); locator_free(L); return SKV_ENOMEM; }
+        /* count (int32 per cell, but stop early if the total explodes), recording the entries */
         int64_t total = 0;
         int overflow = 0;
+        tmp.n = 0;
+        tmp.failed = 0;
         for (size_t f = 0; f < nf && !overflow; f++) {
-            total += grid_face(L, (int32_t)f, 0, NULL);
+            tmp.fstart[f] = (int32_t)tmp.n;
+            total += grid_face(L, (int32_t)f, tmp.failed ? GRID_COUNT : GRID_RECORD, NULL, &tmp);
             if (total > MAX_GRID_ENTRIES) overflow = 1;
         }
         if (overflow) { gsize *= 2.0; continue; }
+        tmp.fstart[nf] = (int32_t)tmp.n;
         for (size_t c = 1; c <= (size_t)L->gw * L->gh; c++) L->cell_start[c] += L->cell_start[c - 1];
         total = L->cell_start[(size_t)L->gw * L->gh];
         L->cell_faces = (struct cell_ent *)malloc((size_t)(total ? total : 1) * sizeof(struct cell_ent));
         int32_t *pos = (int32_t *)malloc(((size_t)L->gw * L->gh + 1) * sizeof(int32_t));
-        if (!L->cell_faces || !pos) { free(pos); locator_free(L); return SKV_ENOMEM; }
+        if (!L->cell_faces || !pos) { free(pos); free(tmp.e); free(tmp.fstart); locator_free(L); return SKV_ENOMEM; }
         memcpy(pos, L->cell_start, ((size_t)L->gw * L->gh + 1) * sizeof(int32_t));
-        for (size_t f = nf; f-- > 0;) grid_face(L, (int32_t)f, 1, pos);
+        /* each cell lists its faces in descending order */
+        if (!tmp.failed) {
+            for (size_t f = nf; f-- > 0;) {
+                for (int32_t i = tmp.fstart[f]; i < tmp.fstart[f + 1]; i++) {
+                    struct cell_ent *e = &L->cell_faces[pos[tmp.e[i].cell]++];
+                    e->f = (int32_t)f;
+                    e->q = tmp.e[i].q;
+                }
+            }
+        } else {
+            for (size_t f = nf; f-- > 0;) grid_face(L, (int32_t)f, GRID_FILL, pos, NULL);
+        }
         free(pos);
+        free(tmp.e);
+        free(tmp.fstart);
         return SKV_OK;
     }
+    free(tmp.e);
+    free(tmp.fstart);
     locator_free(L);
     return SKV_ENOMEM;
 }
