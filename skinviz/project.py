@@ -220,6 +220,21 @@ def atomic_write_bytes(path: str | Path, data: bytes) -> None:
         os.fsync(dfd)
     finally:
         os.close(dfd)
+    _remove_stale_temporaries(folder, path.name)
+
+
+def _remove_stale_temporaries(folder: Path, name: str, age_s: float = 600.0) -> None:
+    """Remove temporaries of ``name`` left by saves that were killed mid-write (older than
+    ``age_s``, so that a save running in another process at this moment is never touched)."""
+    import time
+
+    now = time.time()
+    for tmp in folder.glob(f".{name}.*.tmp"):
+        try:
+            if now - tmp.stat().st_mtime > age_s:
+                tmp.unlink()
+        except OSError:
+            pass
 
 
 def preset_path(name: str) -> Path:

@@ -126,3 +126,11 @@ def test_a_process_killed_while_saving_never_corrupts_the_previous_file(tmp_path
         assert len(p.constraints) == 3000
         json.loads(path.read_text())
     assert kills == 6
+    # temporaries of killed saves are cleaned up by a later save once they are old
+    stale = tmp_path / ".p.json.dead.tmp"
+    stale.write_text("half a document")
+    os.utime(stale, (time.time() - 3600, time.time() - 3600))
+    fresh = tmp_path / ".p.json.busy.tmp"
+    fresh.write_text("another process is writing this one")
+    save_project(load_project(path), path)
+    assert not stale.exists() and fresh.exists()
