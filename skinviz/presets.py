@@ -41,38 +41,33 @@ def _rot(v: np.ndarray, axis: np.ndarray, deg: float) -> np.ndarray:
     return v * math.cos(a) + np.cross(axis, v) * math.sin(a) + axis * axis.dot(v) * (1 - math.cos(a))
 
 
-def _hand(mesh: Mesh):
-    cand = np.flatnonzero(mesh.N[:, 2] > 0.6)
+def _crossing_edits(mesh: Mesh, facing: np.ndarray, threshold: float, count: int, long_axis: np.ndarray,
+                    zones) -> list:
+    """``count`` vertices spread over the skin facing ``facing``; at each, two vectors at
+    +-angle from ``long_axis`` about ``facing``, angle and magnitude from the first of ``zones``
+    ``(test(vertex position), angle_deg, magnitude)`` whose test holds."""
+    cand = np.flatnonzero(mesh.N @ facing > threshold)
     out = []
-    for v in farthest_points(mesh.V, cand, 21):
-        y = mesh.V[v, 1]
-        if y < 25:  # wrist: transverse, deep
-            ang, mag = 62.0, 1.3
-        elif y > 115:  # fingers: across the finger, fine
-            ang, mag = 70.0, 0.7
-        else:  # back of the hand
-            ang, mag = 40.0, 1.0
-        axis = np.array([0.0, 1.0, 0.0])
-        z = np.array([0.0, 0.0, 1.0])
-        out.append((v, _rot(axis, z, ang) * mag, _rot(axis, z, -ang) * mag))
+    for v in farthest_points(mesh.V, cand, count):
+        ang, mag = next((a, m) for test, a, m in zones if test(mesh.V[v]))
+        out.append((v, _rot(long_axis, facing, ang) * mag, _rot(long_axis, facing, -ang) * mag))
     return out
+
+
+def _hand(mesh: Mesh):
+    return _crossing_edits(mesh, np.array([0.0, 0.0, 1.0]), 0.6, 21, np.array([0.0, 1.0, 0.0]), [
+        (lambda p: p[1] < 25, 62.0, 1.3),   # wrist: transverse, deep
+        (lambda p: p[1] > 115, 70.0, 0.7),  # fingers: across the finger, fine
+        (lambda p: True, 40.0, 1.0),        # back of the hand
+    ])
 
 
 def _foot(mesh: Mesh):
-    cand = np.flatnonzero(mesh.N[:, 1] > 0.5)
-    out = []
-    for v in farthest_points(mesh.V, cand, 29):
-        z = mesh.V[v, 2]
-        if z < -70:  # front of the ankle
-            ang, mag = 65.0, 1.2
-        elif z > 40:  # toes
-            ang, mag = 60.0, 0.7
-        else:
-            ang, mag = 45.0, 1.0
-        axis = np.array([0.0, 0.0, 1.0])
-        up = np.array([0.0, 1.0, 0.0])
-        out.append((v, _rot(axis, up, ang) * mag, _rot(axis, up, -ang) * mag))
-    return out
+    return _crossing_edits(mesh, np.array([0.0, 1.0, 0.0]), 0.5, 29, np.array([0.0, 0.0, 1.0]), [
+        (lambda p: p[2] < -70, 65.0, 1.2),  # front of the ankle
+        (lambda p: p[2] > 40, 60.0, 0.7),   # toes
+        (lambda p: True, 45.0, 1.0),
+    ])
 
 
 def _arm(mesh: Mesh):
