@@ -4,7 +4,7 @@ Images are written as they are indexed, row 0 at the top (largest ``t``). Format
 
 * height: 16-bit grey PNG (``round(clip(h, 0, 1) * 65535)``), 32-bit float EXR (exact), optionally
   32-bit float TIFF (exact);
-* normal maps: 16-bit RGB PNG of ``(n + 1) / 2`` (see :mod:`skinviz.normalmap` for the tangent-space
+* normal maps: 16-bit RGB PNG of ``(n + 1) / 2`` (see :mod:`skinviz.wrinkles.normalmap` for the tangent-space
   convention), optionally 16-bit RGB TIFF; the float values themselves go to EXR on request.
 """
 from __future__ import annotations
@@ -176,7 +176,7 @@ def generate_outputs(
         The report written to ``report.json``: parameters, grid, timings, furrow count, coverage,
         memory estimate and the files written.
     """
-    from .furrows import WrinkleGenerator, estimate_bytes
+    from skinviz.wrinkles.furrows import WrinkleGenerator, estimate_bytes
 
     fmts = [f.lower().lstrip(".") for f in formats]
     if tiff and "tif" not in fmts:

@@ -153,7 +153,7 @@ class ProjectionParams(_Validated):
 
 
 # --- Furrows (sec. 3.3, functions 5.1-5.6) -----------------------------------------------------
-# Owned by the rasterizer stage (skinviz.furrows); extended there.
+# Owned by the rasterizer stage (skinviz.wrinkles.furrows); extended there.
 
 
 ANGLE_DISTRIBUTIONS = ("uniform", "uniform_full", "normal", "sign")

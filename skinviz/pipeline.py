@@ -7,11 +7,11 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from .fields import DirectionFields, FieldInterpolator
-from .mesh import Mesh
-from .project import Project
-from .projection import project_mesh
-from .texture import TextureMesh
+from skinviz.geometry.fields import DirectionFields, FieldInterpolator
+from skinviz.geometry.mesh import Mesh
+from skinviz.project import Project
+from skinviz.geometry.projection import project_mesh
+from skinviz.geometry.texture import TextureMesh
 
 
 @dataclass
@@ -25,7 +25,7 @@ class Pipeline:
         self._check_constraints()
 
     def _check_constraints(self) -> None:
-        from .fields import check_constraints
+        from skinviz.geometry.fields import check_constraints
 
         check_constraints(self.mesh, self.project.constraints)
 
@@ -58,8 +58,8 @@ def object_space_normals(tex: TextureMesh, normal_tex, prepared=None):
     """
     import numpy as np
 
-    from . import _furrows
-    from .furrows import prepare_mesh
+    from skinviz.wrinkles import _furrows
+    from skinviz.wrinkles.furrows import prepare_mesh
 
     prep = prepared if prepared is not None else prepare_mesh(tex)
     n = np.asarray(normal_tex, dtype=np.float32)
@@ -96,7 +96,7 @@ def make_scene(mesh, constraints, fields: DirectionFields, tex: TextureMesh, *, 
     """
     import numpy as np
 
-    from .render.scene import SkinScene
+    from skinviz.render.scene import SkinScene
 
     vm = tex.vertex_map
     edited = np.zeros(mesh.n_vertices, dtype=bool)
@@ -112,7 +112,7 @@ def make_scene(mesh, constraints, fields: DirectionFields, tex: TextureMesh, *, 
 
 def render_state(project: Project, *, need_wrinkles: bool = True) -> dict:
     """Fields, texture, wrinkle maps and the renderer's scene for a project."""
-    from .furrows import WrinkleGenerator
+    from skinviz.wrinkles.furrows import WrinkleGenerator
 
     pipe = Pipeline(project)
     f = pipe.fields()

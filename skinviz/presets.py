@@ -16,10 +16,10 @@ from pathlib import Path
 
 import numpy as np
 
-from .fields import constraint_from_tangent
-from .mesh import Mesh, load_part
-from .params import FurrowParams, ProjectionParams, ShadingParams
-from .project import Project, preset_path, save_project
+from skinviz.geometry.fields import constraint_from_tangent
+from skinviz.geometry.mesh import Mesh, load_part
+from skinviz.params import FurrowParams, ProjectionParams, ShadingParams
+from skinviz.project import Project, preset_path, save_project
 
 
 def farthest_points(V: np.ndarray, candidates: np.ndarray, k: int) -> list[int]:

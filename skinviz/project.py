@@ -35,9 +35,9 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
-from .fields import Constraint
-from .mesh import PARTS, Mesh, load_mesh, load_part
-from .params import FurrowParams, InterpolationParams, ParameterError, ProjectionParams, ShadingParams
+from skinviz.geometry.fields import Constraint
+from skinviz.geometry.mesh import PARTS, Mesh, load_mesh, load_part
+from skinviz.params import FurrowParams, InterpolationParams, ParameterError, ProjectionParams, ShadingParams
 
 FORMAT = "skinviz-project"
 VERSION = 1
@@ -254,7 +254,7 @@ def open_target(target: str | Path) -> Project:
     A part with a preset gives the preset; another bundled part gives a project with default
     parameters and no edits; a mesh file gives the same for that mesh.
     """
-    from .mesh import MESH_SUFFIXES
+    from skinviz.geometry.mesh import MESH_SUFFIXES
 
     t = str(target)
     if t in PRESETS:

@@ -51,11 +51,11 @@ from typing import Any, Callable, Hashable, Iterable, Sequence
 
 import numpy as np
 
-from .fields import Constraint, DirectionFields, constraint_from_tangent
-from .mesh import MeshError
-from .params import MAGNITUDE_RANGE, WEIGHT_RANGE, ParameterError
-from .pipeline import Pipeline
-from .project import Project, ProjectError, atomic_write_bytes, load_project, open_target, save_project
+from skinviz.geometry.fields import Constraint, DirectionFields, constraint_from_tangent
+from skinviz.geometry.mesh import MeshError
+from skinviz.params import MAGNITUDE_RANGE, WEIGHT_RANGE, ParameterError
+from skinviz.pipeline import Pipeline
+from skinviz.project import Project, ProjectError, atomic_write_bytes, load_project, open_target, save_project
 
 __all__ = [
     "SECTIONS",

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from skinviz.texture import TextureMesh
+from skinviz.geometry.texture import TextureMesh
 
 
 def grid_mesh(width: int, height: int, d1=(1.0, 0.0), d2=(0.0, 1.0), *, n: int = 1, x0: float = 0.0,

@@ -1,9 +1,9 @@
 import numpy as np
 import pytest
 
-from skinviz.fields import (Constraint, FieldInterpolator, constraint_from_tangent, initial_fields,
+from skinviz.geometry.fields import (Constraint, FieldInterpolator, constraint_from_tangent, initial_fields,
                             interpolate_fields)
-from skinviz.mesh import load_part, make_mesh
+from skinviz.geometry.mesh import load_part, make_mesh
 from skinviz.params import InterpolationParams, ParameterError
 
 from _meshes import grid_mesh

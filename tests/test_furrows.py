@@ -7,8 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from skinviz import _furrows
-from skinviz.furrows import (
+from skinviz.wrinkles import _furrows
+from skinviz.wrinkles.furrows import (
     MemoryLimitError,
     WrinkleGenerator,
     apply_noise,
@@ -19,7 +19,7 @@ from skinviz.furrows import (
     rasterize_furrows,
 )
 from skinviz.params import FurrowParams, ParameterError
-from skinviz.texture import TextureMesh
+from skinviz.geometry.texture import TextureMesh
 
 from _synth import grid_mesh
 
@@ -471,8 +471,8 @@ def test_two_threads_give_the_same_result():
 def test_retarget_keeps_the_mesh_precompute_when_only_the_fields_change():
     import dataclasses
 
-    from skinviz.fields import constraint_from_tangent
-    from skinviz.furrows import WrinkleGenerator
+    from skinviz.geometry.fields import constraint_from_tangent
+    from skinviz.wrinkles.furrows import WrinkleGenerator
     from skinviz.pipeline import Pipeline
     from skinviz.project import load_preset
 

@@ -69,7 +69,7 @@ def test_generate_outputs_writes_files_and_report(tmp_path):
     assert {"generate", "furrows", "normal_map", "write"} <= set(on_disk["timings_s"])
     for name in on_disk["files"].values():
         assert (tmp_path / name).is_file()
-    from skinviz.furrows import WrinkleGenerator
+    from skinviz.wrinkles.furrows import WrinkleGenerator
 
     maps = WrinkleGenerator(tex).generate(params)
     np.testing.assert_array_equal(read_image(tmp_path / "height.exr"), maps.height)

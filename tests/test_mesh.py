@@ -4,7 +4,7 @@ import warnings
 import numpy as np
 import pytest
 
-from skinviz.mesh import (PARTS, MeshError, MeshWarning, load_mesh, load_part, make_mesh, read_mesh_arrays,
+from skinviz.geometry.mesh import (PARTS, MeshError, MeshWarning, load_mesh, load_part, make_mesh, read_mesh_arrays,
                           vertex_normals)
 
 QUAD_V = np.array([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0], [0.5, 0.5, 1.0]], dtype=float)

@@ -6,7 +6,7 @@ import math
 import numpy as np
 import pytest
 
-from skinviz.metrics import (
+from skinviz.analysis.metrics import (
     cell_shape,
     closed_cells,
     pattern_metrics,
@@ -247,7 +247,7 @@ def _seg(ps, pt, qs, qt, sid, end):
 
 
 def test_segment_topology_counts_ts_crossings_and_ends():
-    from skinviz.metrics import segment_topology
+    from skinviz.analysis.metrics import segment_topology
 
     segs = np.array([
         _seg(10, 50, 90, 50, 1, 3),        # furrow 1: a horizontal line, one half, free end at (90, 50)
@@ -273,7 +273,7 @@ def test_segment_topology_counts_ts_crossings_and_ends():
 
 
 def test_segment_topology_periodic_seam_and_touches():
-    from skinviz.metrics import segment_topology
+    from skinviz.analysis.metrics import segment_topology
 
     # furrow 2 crosses furrow 1 across the seam of a 40-texel-wide periodic grid
     segs = np.array([_seg(35, 20, 45, 20, 1, 3), _seg(38, 10, 42, 30, 2, 3)], dtype=float)
@@ -298,8 +298,8 @@ def _meeting_mesh():
 
 
 def test_generated_pattern_has_t_junctions_and_no_same_field_crossings():
-    from skinviz.furrows import rasterize_furrows
-    from skinviz.metrics import measure_furrows, segment_capacity, thesis_claims
+    from skinviz.wrinkles.furrows import rasterize_furrows
+    from skinviz.analysis.metrics import measure_furrows, segment_capacity, thesis_claims
     from skinviz.params import FurrowParams
 
     tex = _meeting_mesh()
@@ -334,7 +334,7 @@ def _claim_dict(**kw):
 def test_thesis_claims_on_synthetic_metrics():
     import json
 
-    from skinviz.metrics import format_claims, thesis_claims
+    from skinviz.analysis.metrics import format_claims, thesis_claims
 
     c = thesis_claims(_claim_dict())
     assert c["all"] is True
@@ -366,7 +366,7 @@ def test_thesis_claims_on_synthetic_metrics():
 def test_cli_metrics_of_a_part(capsys):
     import json
 
-    from skinviz.sweep_cli import main
+    from skinviz.cli.sweep import main
 
     assert main(["metrics", "hand", "--resolution", "128", "--set", "scale=1.5", "--json"]) == 0
     res = json.loads(capsys.readouterr().out)

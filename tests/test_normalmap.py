@@ -6,8 +6,8 @@ import dataclasses
 import numpy as np
 import pytest
 
-from skinviz.furrows import prepare_mesh
-from skinviz.normalmap import (
+from skinviz.wrinkles.furrows import prepare_mesh
+from skinviz.wrinkles.normalmap import (
     base_normals,
     bump_factors,
     decode_normals,

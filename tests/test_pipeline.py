@@ -2,9 +2,9 @@ import dataclasses
 
 import numpy as np
 
-from skinviz import _furrows
-from skinviz.furrows import prepare_mesh
-from skinviz.normalmap import base_normals
+from skinviz.wrinkles import _furrows
+from skinviz.wrinkles.furrows import prepare_mesh
+from skinviz.wrinkles.normalmap import base_normals
 from skinviz.pipeline import Pipeline, object_space_normals
 from skinviz.project import load_preset
 

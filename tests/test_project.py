@@ -8,7 +8,7 @@ import time
 
 import pytest
 
-from skinviz.fields import Constraint
+from skinviz.geometry.fields import Constraint
 from skinviz.params import FurrowParams, InterpolationParams, ProjectionParams, ShadingParams
 from skinviz.project import (Project, ProjectError, dumps_project, load_preset, load_project, open_target,
                              save_project)
@@ -38,7 +38,7 @@ def test_round_trip_is_exact(tmp_path):
 def test_mesh_path_relative_to_the_project(tmp_path):
     import shutil
 
-    from skinviz.mesh import part_path
+    from skinviz.geometry.mesh import part_path
 
     (tmp_path / "meshes").mkdir()
     shutil.copy(part_path("arm"), tmp_path / "meshes" / "mine.ply")
@@ -103,7 +103,7 @@ def test_a_process_killed_while_saving_never_corrupts_the_previous_file(tmp_path
     path = tmp_path / "p.json"
     script = textwrap.dedent(f"""
         import sys
-        from skinviz.fields import Constraint
+        from skinviz.geometry.fields import Constraint
         from skinviz.project import Project, save_project
         i = 0
         while True:

@@ -4,7 +4,7 @@ How the reference is built: for every pixel centre, a ray from the camera that V
 focal point, view-up and parallel scale read back from it) hits the *analytic* surface (a plane or
 a cylinder); the hit point gives the texture coordinates, the normal map is sampled there the way
 OpenGL samples it (bilinear, REPEAT), rotated to view space with VTK's view matrix, and shaded by
-skinviz.shading. So the tests check the GLSL's maths, the texture layout (row 0 = top, t up), the
+skinviz.render.shading. So the tests check the GLSL's maths, the texture layout (row 0 = top, t up), the
 REPEAT wrap at a cylindrical seam, the normal matrix and the camera placement all at once.
 
 Tolerance (stated here and in the report): over the pixels at least 2 pixels inside the
@@ -27,7 +27,7 @@ import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 from scipy import ndimage  # noqa: E402
 
-from skinviz import shading as sh  # noqa: E402
+from skinviz.render import shading as sh  # noqa: E402
 from skinviz.params import ShadingParams  # noqa: E402
 
 pytest.importorskip("vtk")
@@ -726,7 +726,7 @@ def test_render_image_takes_a_lafortune_file(tmp_path):
 
 
 def test_benchmark_smoke():
-    from skinviz.render import bench
+    from skinviz.bench import render as bench
 
     rows = bench.bench_render(size=(64, 48), frames=2, warmup=1, texture_size=64, verbose=False)
     assert [r.case for r in rows] == [c[0] for c in bench.CASES]

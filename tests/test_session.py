@@ -5,7 +5,7 @@ import sys
 import numpy as np
 import pytest
 
-from skinviz.mesh import MeshError
+from skinviz.geometry.mesh import MeshError
 from skinviz.params import ParameterError
 from skinviz.project import Project, ProjectError, load_project, open_target
 from skinviz.session import Session, find_recovery, list_recoveries
@@ -180,7 +180,7 @@ def test_solve_fields_is_thread_safe(session):
 def test_project_of_a_mesh_path(tmp_path):
     import shutil
 
-    from skinviz.mesh import part_path
+    from skinviz.geometry.mesh import part_path
 
     mesh = tmp_path / "m" / "hand.ply"
     mesh.parent.mkdir()

@@ -1,4 +1,4 @@
-"""The NumPy reference of the skin colour models (skinviz.shading) against hand-computed values,
+"""The NumPy reference of the skin colour models (skinviz.render.shading) against hand-computed values,
 Table 5.1 / eq. 5.7, and the sanity figures of data/brdf/README.md."""
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ import sys
 import numpy as np
 import pytest
 
-from skinviz import shading as sh
+from skinviz.render import shading as sh
 from skinviz.params import ParameterError, ShadingParams
 
 Z = np.array([0.0, 0.0, 1.0])
@@ -313,7 +313,7 @@ def test_shade_dispatches_on_lighting():
 
 def test_importing_skinviz_and_shading_does_not_import_vtk():
     code = (
-        "import sys, skinviz, skinviz.params, skinviz.shading, skinviz.render;"
+        "import sys, skinviz, skinviz.params, skinviz.render.shading, skinviz.render;"
         "bad = [m for m in sys.modules if m.startswith(('vtk', 'pyvista'))];"
         "assert not bad, bad"
     )

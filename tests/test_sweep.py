@@ -133,7 +133,7 @@ def test_run_point_writes_a_complete_folder(tmp_path):
     assert rec["metrics"]["topology_exact"] == 1
     assert rec["metrics"]["crossings_1"] == 0 and rec["metrics"]["crossings_2"] == 0
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".tmp")]
-    from skinviz.metrics import read_height_image
+    from skinviz.analysis.metrics import read_height_image
 
     h = read_height_image(tmp_path / "pt" / "height.png")
     assert h.shape == (64, 64) and h.max() == 1.0 and h.min() < 1.0
@@ -182,7 +182,7 @@ seed = {start = 0, stop = 11}
 def test_killed_midway_then_resumed_does_every_point_once(tmp_path):
     sweep_file = write(tmp_path, KILL_SWEEP)
     out = tmp_path / "out"
-    cmd = [sys.executable, "-m", "skinviz.sweep_cli", "sweep", str(sweep_file), "-o", str(out),
+    cmd = [sys.executable, "-m", "skinviz.cli.sweep", "sweep", str(sweep_file), "-o", str(out),
            "--workers", "1", "--no-progress"]
     log = open(tmp_path / "stderr.txt", "wb")
     proc = subprocess.Popen(cmd, start_new_session=True, stdout=subprocess.DEVNULL, stderr=log)
@@ -268,7 +268,7 @@ def test_lock_keeps_two_runs_apart(tmp_path):
 
 
 def test_cli_list_and_metrics(tmp_path, capsys):
-    from skinviz.sweep_cli import main
+    from skinviz.cli.sweep import main
 
     assert main(["sweep", str(write(tmp_path, TINY)), "-o", str(tmp_path / "o"), "--list"]) == 0
     assert capsys.readouterr().out.count("--") == 4

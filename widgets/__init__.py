@@ -31,6 +31,6 @@ def add_app_parser(subparsers: Any) -> argparse.ArgumentParser:
 
 def cmd_app(args: argparse.Namespace) -> int:
     """Run ``skinviz app`` (imports Qt now)."""
-    from .app import cmd_app as run
+    from skinviz.widgets.app import cmd_app as run
 
     return run(args)

@@ -29,8 +29,8 @@ from PySide6.QtWidgets import (QApplication, QFileDialog, QHBoxLayout, QMainWind
 
 from skinviz.session import LOAD_ERRORS, RecoveryInfo, Session, SessionEvent, find_recovery
 
-from .panel import ControlPanel
-from .worker import GenerateWorker, JobResult
+from skinviz.widgets.panel import ControlPanel
+from skinviz.widgets.worker import GenerateWorker, JobResult
 
 __all__ = ["MainWindow", "main", "add_app_parser", "cmd_app", "FULL_DELAY_MS", "AUTOSAVE_MS"]
 
@@ -66,7 +66,7 @@ class MainWindow(QMainWindow):
         import pyvista  # noqa: F401  (first import on the GUI thread: it is not thread-safe)
         from pyvistaqt import QtInteractor
 
-        from .view import SkinView
+        from skinviz.widgets.view import SkinView
 
         self.session = session if session is not None else Session()
         self.live = True
@@ -378,7 +378,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 def _parser() -> argparse.ArgumentParser:
-    from . import add_app_parser as _add
+    from skinviz.widgets import add_app_parser as _add
 
     p = argparse.ArgumentParser(prog="skinviz")
     sub = p.add_subparsers(dest="command")
@@ -389,7 +389,7 @@ def _parser() -> argparse.ArgumentParser:
 def add_app_parser(subparsers: Any) -> argparse.ArgumentParser:
     """Register ``app`` on the ``skinviz`` command's subparsers (the same as
     :func:`skinviz.widgets.add_app_parser`, which does not import Qt)."""
-    from . import add_app_parser as _add
+    from skinviz.widgets import add_app_parser as _add
 
     return _add(subparsers)
 

@@ -38,9 +38,9 @@ def run(resolution: int = 1024, big: int = 4096, moves: int = 12) -> dict:
     from skinviz.project import open_target
     from skinviz.session import Session
 
-    from .app import MainWindow
-    from .interaction import world_to_display
-    from .worker import preview_resolution
+    from skinviz.widgets.app import MainWindow
+    from skinviz.widgets.interaction import world_to_display
+    from skinviz.widgets.worker import preview_resolution
 
     p = open_target("hand")
     p = p.replace(projection=p.projection.replace(resolution=resolution))

@@ -21,7 +21,7 @@ from PySide6.QtCore import Qt, Signal
 from PySide6.QtWidgets import (QButtonGroup, QCheckBox, QComboBox, QDoubleSpinBox, QFormLayout, QGroupBox,
                                QHBoxLayout, QLabel, QPushButton, QRadioButton, QSlider, QVBoxLayout, QWidget)
 
-from skinviz.mesh import PARTS
+from skinviz.geometry.mesh import PARTS
 from skinviz.params import INTERPOLATION_METHODS, WEIGHT_RANGE
 from skinviz.session import Session, SessionEvent
 

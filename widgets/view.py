@@ -15,15 +15,15 @@ import pyvista as pv
 from PySide6.QtCore import QTimer
 from vtkmodules.vtkRenderingCore import vtkActor, vtkCellPicker, vtkPolyDataMapper
 
-from skinviz.fields import DirectionFields
+from skinviz.geometry.fields import DirectionFields
 from skinviz.pipeline import build_scene
-from skinviz.projection import project_mesh
+from skinviz.geometry.projection import project_mesh
 from skinviz.render.scene import EDIT_D1_COLOR, EDIT_D2_COLOR, SkinActors
 from skinviz.session import Session, SessionEvent
 
-from .interaction import (TIP_RADIUS_PX, SkinInteractorStyle, display_ray, light_from_display, pick_vertex,
+from skinviz.widgets.interaction import (TIP_RADIUS_PX, SkinInteractorStyle, display_ray, light_from_display, pick_vertex,
                           ray_plane, tip_vector, world_to_display)
-from .worker import JobResult
+from skinviz.widgets.worker import JobResult
 
 __all__ = ["SkinView", "SELECTED_COLOR"]
 

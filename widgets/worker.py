@@ -33,13 +33,13 @@ from typing import Any, Callable
 import numpy as np
 from PySide6.QtCore import QObject, Signal
 
-from skinviz.fields import DirectionFields
-from skinviz.furrows import WrinkleGenerator
-from skinviz.mesh import Mesh
+from skinviz.geometry.fields import DirectionFields
+from skinviz.wrinkles.furrows import WrinkleGenerator
+from skinviz.geometry.mesh import Mesh
 from skinviz.params import ProjectionParams
 from skinviz.pipeline import object_space_normals
 from skinviz.project import Project
-from skinviz.projection import project_mesh
+from skinviz.geometry.projection import project_mesh
 
 __all__ = ["STAGES", "JobRequest", "JobResult", "GenerateWorker", "preview_resolution", "preview_projection"]
 

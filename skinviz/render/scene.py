@@ -18,7 +18,7 @@ Each lighting model is a GLSL function ``vec3 skinShade(vec3 N, vec3 L, vec3 V)`
 own (``blinn.glsl``, ``lafortune.glsl``, ``kelemen.glsl``), inserted after ``//VTK::TCoord::Dec``
 (after VTK's sampler declarations, so that a model may read a texture); the display mode's body
 (``wrinkles.glsl``, ``overview.glsl``, ``height.glsl``) replaces ``//VTK::Light::Impl``. The maths
-is that of :mod:`skinviz.shading`, whose functions are the reference the tests compare pixels with.
+is that of :mod:`skinviz.render.shading`, whose functions are the reference the tests compare pixels with.
 Material and light are uniforms.
 
 BRDF1 (Lafortune) has two paths in the one shader. With the default orthographic camera the light
@@ -26,8 +26,8 @@ and view vectors are the same for every fragment (``L`` = the light uniform, ``V
 in view space), so ``L.V`` is constant and ``f_r(L, V)`` depends on the normal only through
 ``p = (N.L)(N.V)``, each lobe's argument ``Cxy (L.V - p) + Cz p`` being affine in ``p``.
 :class:`SkinActors` tabulates ``f_r`` as a function of ``p`` over its whole range
-``[(L.V - 1)/2, (L.V + 1)/2]`` (:func:`skinviz.shading.lafortune_table`, the NumPy reference
-maths, :data:`~skinviz.shading.LAFORTUNE_TABLE_SIZE` nodes uniform in ``p``, i.e. in every lobe's
+``[(L.V - 1)/2, (L.V + 1)/2]`` (:func:`skinviz.render.shading.lafortune_table`, the NumPy reference
+maths, :data:`~skinviz.render.shading.LAFORTUNE_TABLE_SIZE` nodes uniform in ``p``, i.e. in every lobe's
 argument) into a float texture whenever the light or the BRDF changes, and the shader replaces
 the lobes' 9 scalar ``pow`` by one linearly filtered texel lookup: exact up to the interpolation
 between nodes. With a perspective camera ``V`` varies per fragment and the shader evaluates the
@@ -58,7 +58,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from skinviz import shading as _sh
+from skinviz.render import shading as _sh
 from skinviz.params import ShadingParams
 from skinviz.render import _configure_headless
 

@@ -14,7 +14,7 @@ mkdir -p "$out"
 trap 'rm -rf "$out"' EXIT
 "$cc" -std=c99 -O1 -g -fno-omit-frame-pointer -Wall -Wextra \
   -fsanitize=address,undefined,float-cast-overflow -fno-sanitize-recover=all \
-  -I"$root/skinviz/_furrows" "$root/skinviz/_furrows/furrows.c" "$here/fuzz_furrows.c" -lm -o "$out/fuzz_furrows"
+  -I"$root/skinviz/wrinkles/_furrows" "$root/skinviz/wrinkles/_furrows/furrows.c" "$here/fuzz_furrows.c" -lm -o "$out/fuzz_furrows"
 ASAN_OPTIONS="detect_leaks=1:abort_on_error=0:halt_on_error=1" \
 UBSAN_OPTIONS="print_stacktrace=1:halt_on_error=1" \
   timeout --kill-after=5 $((secs + 90)) "$out/fuzz_furrows" "$secs" "$seed"

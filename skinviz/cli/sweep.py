@@ -1,6 +1,6 @@
 """The ``skinviz sweep`` and ``skinviz metrics`` subcommands (registered by :mod:`skinviz.cli`).
 
-Standalone: ``python -m skinviz.sweep_cli sweep FILE -o DIR`` / ``... metrics IMAGE|PART``.
+Standalone: ``python -m skinviz.cli.sweep sweep FILE -o DIR`` / ``... metrics IMAGE|PART``.
 """
 from __future__ import annotations
 
@@ -54,7 +54,7 @@ def add_metrics_parser(subparsers) -> argparse.ArgumentParser:
 
 
 def cmd_sweep(args) -> int:
-    from .sweep import SweepError, expand_points, load_sweep, run_sweep, write_reports
+    from skinviz.sweep import SweepError, expand_points, load_sweep, run_sweep, write_reports
 
     try:
         sweep = load_sweep(args.sweep_file)
@@ -91,12 +91,12 @@ def _is_image(target: str) -> bool:
 def generated_metrics(project, **kwargs):
     """Generate ``project``'s noise-free pattern and measure it with the rasterizer's per-field data.
 
-    Returns ``(metrics, stats)``: :func:`skinviz.metrics.measure_furrows`'s dict and the
-    rasterizer's statistics. Keyword arguments go to :func:`~skinviz.metrics.pattern_metrics`.
+    Returns ``(metrics, stats)``: :func:`skinviz.analysis.metrics.measure_furrows`'s dict and the
+    rasterizer's statistics. Keyword arguments go to :func:`~skinviz.analysis.metrics.pattern_metrics`.
     """
-    from .furrows import prepare_mesh, rasterize_furrows
-    from .metrics import measure_furrows, segment_capacity
-    from .pipeline import Pipeline
+    from skinviz.wrinkles.furrows import prepare_mesh, rasterize_furrows
+    from skinviz.analysis.metrics import measure_furrows, segment_capacity
+    from skinviz.pipeline import Pipeline
 
     pipe = Pipeline(project)
     tex = pipe.texture()
@@ -109,7 +109,7 @@ def generated_metrics(project, **kwargs):
 
 
 def cmd_metrics(args) -> int:
-    from .metrics import format_claims, pattern_metrics, read_height_image, thesis_claims
+    from skinviz.analysis.metrics import format_claims, pattern_metrics, read_height_image, thesis_claims
 
     thr: float | str = args.threshold
     try:
@@ -131,10 +131,10 @@ def cmd_metrics(args) -> int:
     else:
         import dataclasses
 
-        from .cli import apply_settings
-        from .mesh import MeshError
-        from .params import ParameterError
-        from .project import ProjectError, open_target
+        from skinviz.cli import apply_settings
+        from skinviz.geometry.mesh import MeshError
+        from skinviz.params import ParameterError
+        from skinviz.project import ProjectError, open_target
 
         try:
             project = open_target(args.target)

@@ -5,7 +5,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .texture import TextureMesh
+from skinviz.geometry.texture import TextureMesh
 
 
 def plot_fields(tex: TextureMesh, path: str | Path, *, edited_vertices=(), spacing: float = 10.0,

@@ -25,9 +25,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from . import _furrows
-from .params import FurrowParams
-from .texture import TextureMesh
+from skinviz.wrinkles import _furrows
+from skinviz.params import FurrowParams
+from skinviz.geometry.texture import TextureMesh
 
 
 def bump_factors(params: FurrowParams | float, texel_size: float = 1.0) -> tuple[float, float]:
@@ -41,7 +41,7 @@ def bump_factors(params: FurrowParams | float, texel_size: float = 1.0) -> tuple
 
 
 def _prep(tex):
-    from .furrows import _Prepared, prepare_mesh
+    from skinviz.wrinkles.furrows import _Prepared, prepare_mesh
 
     return tex if isinstance(tex, _Prepared) else prepare_mesh(tex)
 
@@ -101,7 +101,7 @@ def normal_maps(
             raise ValueError(f"out array has shape {a.shape} and dtype {a.dtype}; expected {(H, W, 3)} float32")
     ow = (ow0 if ow0 is not None else np.empty((H, W, 3), dtype=np.float32)) if world else None
     ot = (ot0 if ot0 is not None else np.empty((H, W, 3), dtype=np.float32)) if tangent else None
-    from .furrows import default_threads
+    from skinviz.wrinkles.furrows import default_threads
 
     nthreads = default_threads(W, H) if threads is None else int(threads)
     _furrows.perturb_normals(W, H, prep.periodic, fid, base, hc, ks, kt, ow, ot, nthreads)

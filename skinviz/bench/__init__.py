@@ -53,11 +53,11 @@ def print_table(title: str, rows: list[Row]) -> None:
 def bench_geometry(quick: bool = False) -> list[Row]:
     import igl
 
-    from .fields import FieldInterpolator, constraint_from_tangent
-    from .mesh import load_part, make_mesh
-    from .params import InterpolationParams, ProjectionParams
-    from .project import load_preset
-    from .projection import project_mesh
+    from skinviz.geometry.fields import FieldInterpolator, constraint_from_tangent
+    from skinviz.geometry.mesh import load_part, make_mesh
+    from skinviz.params import InterpolationParams, ProjectionParams
+    from skinviz.project import load_preset
+    from skinviz.geometry.projection import project_mesh
 
     rep = 5 if quick else 30
     preset = load_preset("hand")
@@ -181,7 +181,7 @@ def _vtk_cylinder_map_ms(mesh, rep):
 
 def bench_rendering(quick: bool = False) -> list[Row]:
     """Frame times of Wrinkles mode per lighting model beside Overview in plain VTK shading."""
-    from .render.bench import bench_render
+    from skinviz.bench.render import bench_render
 
     res = bench_render(frames=15 if quick else 60, verbose=False)
     base = res[0].ms
@@ -192,14 +192,14 @@ def bench_rendering(quick: bool = False) -> list[Row]:
 
 def bench_sweeps(quick: bool = False) -> list[Row]:
     """16-point sweep at 512 with 1 and 2 local workers, and the per-point overhead."""
-    from .sweep import bench_sweep
+    from skinviz.sweep import bench_sweep
 
     bench_sweep(quick=quick, print_table=True)
     return []
 
 
 def bench_wrinkles(quick: bool = False) -> list[Row]:
-    from .bench_furrows import bench_furrows
+    from skinviz.bench.furrows import bench_furrows
 
     return bench_furrows(quick=quick)
 

@@ -20,7 +20,7 @@ from typing import Callable
 
 import numpy as np
 
-from .bench import Row, print_table
+from skinviz.bench import Row, print_table
 
 THESIS_512_MS = 8000.0
 
@@ -43,8 +43,8 @@ def median_cpu_ms(fn: Callable[[], object], repeat: int, warmup: int = 1) -> tup
 
 def hand_texture(resolution: int):
     """The hand preset's TextureMesh and FurrowParams at ``resolution`` texels (square grid)."""
-    from .pipeline import Pipeline
-    from .project import load_preset
+    from skinviz.pipeline import Pipeline
+    from skinviz.project import load_preset
 
     pr = load_preset("hand")
     pr = dataclasses.replace(pr, projection=pr.projection.replace(resolution=int(resolution)))
@@ -53,7 +53,7 @@ def hand_texture(resolution: int):
 
 def field_on_grid(tex, which: int = 1) -> np.ndarray:
     """(H, W, 2) the field interpolated at texel centres (0 outside the mesh), row 0 at the top."""
-    from .furrows import prepare_mesh
+    from skinviz.wrinkles.furrows import prepare_mesh
 
     prep = prepare_mesh(tex)
     fid = prep.faceid()
@@ -114,7 +114,7 @@ def vtk_streamlines_runner(tex, spacing: float) -> tuple[Callable[[], int], int]
 def bench_furrows(quick: bool = False, resolutions: tuple[int, ...] = (512, 4096),
                   tex_factory: Callable[[int], tuple] = hand_texture) -> list[Row]:
     """Time generate / remake at each resolution and the VTK peer at 512; return the table rows."""
-    from .furrows import WrinkleGenerator
+    from skinviz.wrinkles.furrows import WrinkleGenerator
 
     rows: list[Row] = []
     rep_small, rep_big = (5, 1) if quick else (21, 5)

@@ -38,8 +38,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .mesh import Mesh
-from .params import MAGNITUDE_RANGE, WEIGHT_RANGE, InterpolationParams, ParameterError, check_range
+from skinviz.geometry.mesh import Mesh
+from skinviz.params import MAGNITUDE_RANGE, WEIGHT_RANGE, InterpolationParams, ParameterError, check_range
 
 _EPS = 1e-12
 

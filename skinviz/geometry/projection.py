@@ -34,10 +34,10 @@ import warnings
 
 import numpy as np
 
-from .fields import DirectionFields
-from .mesh import Mesh, MeshError
-from .params import ProjectionParams
-from .texture import TextureMesh
+from skinviz.geometry.fields import DirectionFields
+from skinviz.geometry.mesh import Mesh, MeshError
+from skinviz.params import ProjectionParams
+from skinviz.geometry.texture import TextureMesh
 
 
 class ProjectionWarning(UserWarning):
@@ -218,7 +218,7 @@ def _cylindrical(mesh, fields, params):
 def _lscm(mesh, fields, params):
     import igl
 
-    from .fields import vertex_components
+    from skinviz.geometry.fields import vertex_components
 
     comps = vertex_components(mesh)
     if comps.max() > 0:

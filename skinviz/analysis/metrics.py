@@ -17,7 +17,7 @@ The claims of sec. 2 / 6 (Figure 6.4) and the numbers that test them:
    to skeletons. :func:`thesis_claims` states with numbers whether each claim holds.
 
 Everything here is scipy.ndimage + numpy (no scikit-image). Conventions are those of
-:mod:`skinviz.texture`: image row 0 at the top, ``s`` right and ``t`` **up**, so a direction
+:mod:`skinviz.geometry.texture`: image row 0 at the top, ``s`` right and ``t`` **up**, so a direction
 ``(ds, dt)`` points towards increasing column and *decreasing* row.
 
 Definitions
@@ -659,7 +659,7 @@ def segment_topology(segments: np.ndarray, shape: tuple[int, int], *, periodic: 
     Parameters
     ----------
     segments : (k, 6) float
-        :attr:`skinviz.furrows.FurrowResult.segments` of one field, rows ``(Ps, Pt, Qs, Qt, +-id,
+        :attr:`skinviz.wrinkles.furrows.FurrowResult.segments` of one field, rows ``(Ps, Pt, Qs, Qt, +-id,
         end)`` in drawing order (texel units, ``t`` up), all of them (not truncated).
     shape : (H, W)
         The texture grid.
@@ -668,7 +668,7 @@ def segment_topology(segments: np.ndarray, shape: tuple[int, int], *, periodic: 
     valid : (H, W) bool, optional
         Only features at texels here are counted (default everywhere).
     ids : (H, W) int, optional
-        The field's centre-line furrow ids (:attr:`~skinviz.furrows.FurrowResult.ids`): adds
+        The field's centre-line furrow ids (:attr:`~skinviz.wrinkles.furrows.FurrowResult.ids`): adds
         ``touches``.
     t_tol : float
         An intersection within this many texels of the end of a half that ended on another
@@ -820,7 +820,7 @@ def pattern_metrics(
         :func:`segment_topology`), and look like junctions.
     segments : pair of (k, 6) float or None, optional
         The rasterizer's complete per-field segment records
-        (:attr:`~skinviz.furrows.FurrowResult.segments`; ``None`` for a field whose records were
+        (:attr:`~skinviz.wrinkles.furrows.FurrowResult.segments`; ``None`` for a field whose records were
         truncated): the ``_1`` / ``_2`` junction counts become the exact topology of the centre
         lines (:func:`segment_topology`; also ``self_crossings_k``, ``border_ends_k`` and, with
         ``ids``, ``touches_k``), and ``topology_exact`` is 1 (0 when they come from skeletons).
@@ -987,14 +987,14 @@ def measure_furrows(tex: Any, res: Any, *, field_images: tuple[np.ndarray, np.nd
                     **kwargs: Any) -> dict[str, float | int]:
     """:func:`pattern_metrics` of a generated pattern, with the rasterizer's per-field data.
 
-    ``res`` is a :class:`~skinviz.furrows.FurrowResult` of ``rasterize_furrows(prep, params,
+    ``res`` is a :class:`~skinviz.wrinkles.furrows.FurrowResult` of ``rasterize_furrows(prep, params,
     keep_fields=True, record_segments=segment_capacity(W, H))``: its per-field images give the
     masks (``< 1``), its segment records (when complete) and centre-line ids the exact per-field
     topology. ``field_images`` are the fields interpolated over the texels (computed when not
     given); other keyword arguments go to :func:`pattern_metrics`.
     """
     if field_images is None:
-        from .sweep import interpolate_texels
+        from skinviz.sweep import interpolate_texels
 
         field_images = (interpolate_texels(tex, res.faceid, tex.d1), interpolate_texels(tex, res.faceid, tex.d2))
     fields = res.fields

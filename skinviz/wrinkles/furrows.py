@@ -2,7 +2,7 @@
 
 Three layers (see DESIGN.md): the C core (``skinviz/_furrows/furrows.c``) knows nothing of Python;
 the shim (``module.c``) checks buffers and releases the GIL; this module validates the
-:class:`~skinviz.texture.TextureMesh`, converts its arrays once, allocates every buffer (so the
+:class:`~skinviz.geometry.texture.TextureMesh`, converts its arrays once, allocates every buffer (so the
 memory guard can count them), and raises errors that quote bad shapes.
 
 Reading of the thesis (see ALGORITHM-NOTES.md): the image starts at 1 (skin surface); a furrow is
@@ -29,9 +29,9 @@ from typing import Any
 
 import numpy as np
 
-from . import _furrows
-from .params import FurrowParams, ParameterError
-from .texture import TextureMesh
+from skinviz.wrinkles import _furrows
+from skinviz.params import FurrowParams, ParameterError
+from skinviz.geometry.texture import TextureMesh
 
 MAX_SIDE = 8192
 
@@ -315,7 +315,7 @@ def rasterize_furrows(
     Parameters
     ----------
     tex : TextureMesh
-        The projected mesh and fields (texel units); see :mod:`skinviz.texture`.
+        The projected mesh and fields (texel units); see :mod:`skinviz.geometry.texture`.
     params : FurrowParams
         Functions 5.1-5.6 and their options.
     fields : tuple of int
@@ -486,7 +486,7 @@ class WrinkleMaps:
 
     @property
     def tangent_normal(self) -> np.ndarray:
-        """(H, W, 3) float32 tangent-space normal map (see :mod:`skinviz.normalmap`)."""
+        """(H, W, 3) float32 tangent-space normal map (see :mod:`skinviz.wrinkles.normalmap`)."""
         if callable(self._tangent):
             self._tangent = self._tangent()
         return self._tangent
@@ -547,7 +547,7 @@ class WrinkleGenerator:
 
     def generate(self, params: FurrowParams, *, fields: tuple[int, ...] = (1, 2)) -> WrinkleMaps:
         """Steps 1-9 and the normal maps."""
-        from .normalmap import normal_maps
+        from skinviz.wrinkles.normalmap import normal_maps
 
         prep = self._prep
         check_memory(prep.width, prep.height, normal_maps=2)
@@ -578,7 +578,7 @@ class WrinkleGenerator:
 
     def remake(self, params: FurrowParams) -> WrinkleMaps:
         """Step 9 and the normal maps again on the cached noise-free height (only noise/bump changed)."""
-        from .normalmap import normal_maps
+        from skinviz.wrinkles.normalmap import normal_maps
 
         if self.maps is None:
             raise RuntimeError("remake needs a generate first")
@@ -604,7 +604,7 @@ class WrinkleGenerator:
         return self.maps
 
     def _tangent_maker(self, h: np.ndarray, params: FurrowParams):
-        from .normalmap import normal_maps
+        from skinviz.wrinkles.normalmap import normal_maps
 
         prep, th = self._prep, self.threads
         H, W = prep.height, prep.width

@@ -14,10 +14,10 @@ import time
 from pathlib import Path
 from typing import Any
 
-from . import __version__
-from .mesh import PARTS, MeshError
-from .params import ParameterError
-from .project import PRESETS, Project, ProjectError, open_target
+from skinviz import __version__
+from skinviz.geometry.mesh import PARTS, MeshError
+from skinviz.params import ParameterError
+from skinviz.project import PRESETS, Project, ProjectError, open_target
 
 SECTIONS = ("projection", "interpolation", "furrows", "shading")
 
@@ -80,8 +80,8 @@ def _load(args) -> Project:
 def cmd_info(args) -> int:
     import numpy as np
 
-    from .pipeline import Pipeline
-    from .projection import distortion_summary
+    from skinviz.pipeline import Pipeline
+    from skinviz.geometry.projection import distortion_summary
 
     project = _load(args)
     pipe = Pipeline(project)
@@ -92,7 +92,7 @@ def cmd_info(args) -> int:
     tex = pipe.texture(f)
     t2 = time.perf_counter()
     lo, hi = m.V.min(axis=0), m.V.max(axis=0)
-    from .mesh import count_nonmanifold_edges
+    from skinviz.geometry.mesh import count_nonmanifold_edges
 
     info = {
         "mesh": project.mesh_label,
@@ -131,8 +131,8 @@ def _stats(x) -> dict[str, float]:
 
 
 def cmd_fields(args) -> int:
-    from .pipeline import Pipeline
-    from .plots import plot_fields
+    from skinviz.pipeline import Pipeline
+    from skinviz.analysis.plots import plot_fields
 
     project = _load(args)
     pipe = Pipeline(project)
@@ -146,7 +146,7 @@ def cmd_fields(args) -> int:
 
 
 def cmd_params(args) -> int:
-    from . import params as P
+    from skinviz import params as P
 
     for section, cls in (("projection", P.ProjectionParams), ("interpolation", P.InterpolationParams),
                          ("furrows", P.FurrowParams), ("shading", P.ShadingParams)):
@@ -160,7 +160,7 @@ def cmd_params(args) -> int:
 
 
 def cmd_save(args) -> int:
-    from .project import save_project
+    from skinviz.project import save_project
 
     project = _load(args)
     save_project(project, args.output)
@@ -181,7 +181,7 @@ def _pair(text: str, what: str, kind=float, n: int = 2):
 
 def cmd_render(args) -> int:
     """Generate the wrinkles of a project and render one view of it off-screen."""
-    from .render.scene import save_screenshot
+    from skinviz.render.scene import save_screenshot
 
     project = _load(args)
     if args.lighting:
@@ -192,7 +192,7 @@ def cmd_render(args) -> int:
     light = _pair(args.light, "--light", float, 3)
     view = _pair(args.view, "--view", float)
     t0 = time.perf_counter()
-    from .pipeline import render_state
+    from skinviz.pipeline import render_state
 
     state = render_state(project, need_wrinkles=args.mode in ("wrinkles", "height"))
     t1 = time.perf_counter()
@@ -206,8 +206,8 @@ def cmd_render(args) -> int:
 
 def cmd_generate(args) -> int:
     """Generate the height field and normal maps and write them with a JSON report."""
-    from .imageio import generate_outputs
-    from .pipeline import Pipeline
+    from skinviz.imageio import generate_outputs
+    from skinviz.pipeline import Pipeline
 
     project = _load(args)
     t0 = time.perf_counter()
@@ -222,7 +222,7 @@ def cmd_generate(args) -> int:
                                      "edited_vertices": len(project.constraints),
                                      "geometry_seconds": t1 - t0})
     if args.save_project:
-        from .project import save_project
+        from skinviz.project import save_project
 
         save_project(project, Path(args.output) / "project.json")
     files = report.get("files", [])
@@ -232,7 +232,7 @@ def cmd_generate(args) -> int:
 
 
 def cmd_bench(args) -> int:
-    from .bench import run_bench
+    from skinviz.bench import run_bench
 
     run_bench(quick=args.quick, only=args.only)
     return 0
@@ -300,12 +300,12 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--resolution", type=int, help="texels along the longer side of the texture (64 to 8192)")
     sp.add_argument("--seed", type=int, help="random seed of the wrinkle pattern")
 
-    from .sweep_cli import add_metrics_parser, add_sweep_parser
+    from skinviz.cli.sweep import add_metrics_parser, add_sweep_parser
 
     add_sweep_parser(sub)
     add_metrics_parser(sub)
 
-    from .widgets import add_app_parser  # imports Qt only when the command runs
+    from skinviz.widgets import add_app_parser  # imports Qt only when the command runs
 
     add_app_parser(sub)
 

@@ -24,12 +24,12 @@ The sweep file (TOML)
     size = [320, 240]
     view = [0, 0]                      # azimuth, elevation (degrees)
 
-    [metrics]                          # keyword arguments of skinviz.metrics.pattern_metrics
+    [metrics]                          # keyword arguments of skinviz.analysis.metrics.pattern_metrics
     threshold = 0.999
 
 Outputs: ``height`` (16-bit PNG of the height field with noise, row 0 = top), ``height0`` (without
-noise), ``normal`` (16-bit PNG, tangent-space normal map, see :mod:`skinviz.normalmap`), ``metrics``
-(:func:`skinviz.metrics.measure_furrows`: :func:`~skinviz.metrics.pattern_metrics` of the
+noise), ``normal`` (16-bit PNG, tangent-space normal map, see :mod:`skinviz.wrinkles.normalmap`), ``metrics``
+(:func:`skinviz.analysis.metrics.measure_furrows`: :func:`~skinviz.analysis.metrics.pattern_metrics` of the
 noise-free height, with the rasterizer's per-field images as masks, its segment records and
 centre-line ids for the exact per-field junction counts, the fields interpolated over the texels,
 the mesh's projection as region, and in ``units = "mm"`` the texel size), ``render:MODE`` (``overview``, ``edit``, ``height``, ``wrinkles``: a
@@ -87,8 +87,8 @@ from typing import Any, Callable, Iterable
 
 import numpy as np
 
-from .params import ParameterError
-from .project import Project, ProjectError, atomic_write_bytes, open_target
+from skinviz.params import ParameterError
+from skinviz.project import Project, ProjectError, atomic_write_bytes, open_target
 
 __all__ = [
     "SweepError",
@@ -269,7 +269,7 @@ def parse_sweep(doc: dict[str, Any], *, base_dir: str = ".", source: str = "swee
     if metrics:
         import inspect
 
-        from .metrics import pattern_metrics
+        from skinviz.analysis.metrics import pattern_metrics
 
         ok = set(inspect.signature(pattern_metrics).parameters) - {"height", "field1", "field2", "masks",
                                                                     "segments", "ids", "periodic",
@@ -335,7 +335,7 @@ def _value_text(v: Any) -> str:
 
 
 def _resolve(sweep: Sweep, values: dict[str, Any], cache: dict[str, Project]) -> Project:
-    from .cli import apply_settings
+    from skinviz.cli import apply_settings
 
     base = str(values.get("base", sweep.base))
     if base not in cache:
@@ -410,8 +410,8 @@ def _texture_key(doc: dict[str, Any]) -> str:
 
 def _texture_stage(project: Project, doc: dict[str, Any]):
     """(mesh, fields, tex, prepared, field images) for the project, cached per process (last one)."""
-    from .furrows import prepare_mesh
-    from .pipeline import Pipeline
+    from skinviz.wrinkles.furrows import prepare_mesh
+    from skinviz.pipeline import Pipeline
 
     key = _texture_key(doc)
     hit = _WORKER_CACHE.get("texture")
@@ -492,8 +492,8 @@ def _encode(img: np.ndarray, ext: str, bits: int) -> bytes:
 
 def _render(mode: str, project: Project, stage: dict, height: np.ndarray, normal: np.ndarray,
             faceid: np.ndarray, opts: dict[str, Any]) -> np.ndarray:
-    from .pipeline import make_scene
-    from .render import render_image
+    from skinviz.pipeline import make_scene
+    from skinviz.render import render_image
 
     scene = make_scene(stage["mesh"], project.constraints, stage["fields"], stage["tex"], normal=normal,
                        height=height, prepared=stage["prep"])
@@ -520,8 +520,8 @@ def compute_point(project_doc: dict[str, Any], base_dir: str | None, outputs: It
     """
     t0 = time.perf_counter()
     try:
-        from .furrows import apply_noise, rasterize_furrows
-        from .normalmap import encode_normals, normal_maps
+        from skinviz.wrinkles.furrows import apply_noise, rasterize_furrows
+        from skinviz.wrinkles.normalmap import encode_normals, normal_maps
 
         outputs = tuple(outputs)
         project = Project.from_dict(project_doc, source="point", base_dir=base_dir)
@@ -530,7 +530,7 @@ def compute_point(project_doc: dict[str, Any], base_dir: str | None, outputs: It
         tex, prep, fp = stage["tex"], stage["prep"], project.furrows
         want_metrics = "metrics" in outputs
         if want_metrics:
-            from .metrics import segment_capacity
+            from skinviz.analysis.metrics import segment_capacity
 
             res = rasterize_furrows(prep, fp, keep_fields=True,
                                     record_segments=segment_capacity(prep.width, prep.height))
@@ -552,7 +552,7 @@ def compute_point(project_doc: dict[str, Any], base_dir: str | None, outputs: It
         t3 = time.perf_counter()
         met: dict[str, Any] = {}
         if want_metrics:
-            from .metrics import measure_furrows
+            from skinviz.analysis.metrics import measure_furrows
 
             imgs = stage["images"]
             if "d1" not in imgs:
@@ -1123,7 +1123,9 @@ def _bench_sweep_file(resolution: int, n_points: int) -> Sweep:
 
 
 def _warm(seconds: float) -> int:
-    from . import furrows, metrics, pipeline  # noqa: F401  (imports paid once per worker)
+    from skinviz import pipeline  # noqa: F401  (imports paid once per worker)
+    from skinviz.analysis import metrics  # noqa: F401
+    from skinviz.wrinkles import furrows  # noqa: F401
 
     time.sleep(seconds)
     return os.getpid()
