@@ -139,23 +139,37 @@ def _json_default(o: Any):
     raise TypeError(f"not JSON serialisable: {type(o).__name__}")
 
 
-def generate_outputs(
-    tex,
-    params,
+def check_formats(formats: Iterable[str], tiff: bool = False) -> list[str]:
+    """The height-field formats asked for, normalised (``".EXR"`` -> ``"exr"``); refuses unknown ones."""
+    fmts = [f.lower().lstrip(".") for f in formats]
+    if tiff and "tif" not in fmts:
+        fmts.append("tif")
+    bad = [f for f in fmts if f not in HEIGHT_FORMATS]
+    if bad:
+        raise ValueError(f"formats {bad!r} not supported; choose from {', '.join(HEIGHT_FORMATS)}")
+    return fmts
+
+
+def write_maps(
+    maps,
+    grid: dict[str, Any],
     outdir: str | os.PathLike,
     *,
     formats: Iterable[str] = ("png", "exr"),
     tiff: bool = False,
-    generator=None,
     extra: dict[str, Any] | None = None,
     prefix: str = "",
 ) -> dict[str, Any]:
-    """Generate the maps of ``tex`` with ``params`` and write them and ``report.json`` to ``outdir``.
+    """Write a generate's maps and ``report.json`` to ``outdir`` (nothing is computed here but the
+    lazily made tangent-space normal map).
 
     Parameters
     ----------
-    tex : TextureMesh
-    params : FurrowParams
+    maps : WrinkleMaps
+        What :meth:`skinviz.pipeline.Pipeline.maps` (or a WrinkleGenerator) returned.
+    grid : dict
+        The texture grid, for the report: ``width``, ``height``, ``periodic``, ``texel_size``, and
+        ``threads``.
     outdir : path
         Created if missing.
     formats : iterable of {"png", "exr", "tif"}
@@ -163,8 +177,6 @@ def generate_outputs(
         ``tiff=True``, plus float EXR with ``"exr"``).
     tiff : bool
         Also write TIFFs (same as adding ``"tif"`` to ``formats``).
-    generator : WrinkleGenerator, optional
-        Reuse one (its caches), e.g. from the desktop app; else a new one is made for ``tex``.
     extra : dict, optional
         Merged into the report (e.g. the project path, the CLI's arguments).
     prefix : str
@@ -176,18 +188,12 @@ def generate_outputs(
         The report written to ``report.json``: parameters, grid, timings, furrow count, coverage,
         memory estimate and the files written.
     """
-    from skinviz.wrinkles.furrows import WrinkleGenerator, estimate_bytes
+    from skinviz.wrinkles.furrows import estimate_bytes
 
-    fmts = [f.lower().lstrip(".") for f in formats]
-    if tiff and "tif" not in fmts:
-        fmts.append("tif")
-    bad = [f for f in fmts if f not in HEIGHT_FORMATS]
-    if bad:
-        raise ValueError(f"formats {bad!r} not supported; choose from {', '.join(HEIGHT_FORMATS)}")
+    fmts = check_formats(formats, tiff)
+    params = maps.params
     out = Path(outdir)
     out.mkdir(parents=True, exist_ok=True)
-    gen = generator if generator is not None else WrinkleGenerator(tex)
-    maps = gen.generate(params)
     tw = time.perf_counter()
     files: dict[str, str] = {}
 
@@ -211,7 +217,7 @@ def generate_outputs(
     report: dict[str, Any] = {
         "format": "skinviz-generate-report",
         "version": 1,
-        "grid": {"width": W, "height": H, "periodic": bool(tex.periodic), "texel_size": float(tex.texel_size)},
+        "grid": {"width": W, "height": H, "periodic": bool(grid["periodic"]), "texel_size": float(grid["texel_size"])},
         "parameters": params.to_dict(),
         "furrows": maps.stats["furrows"],
         "segments": maps.stats["segments"],
@@ -220,7 +226,7 @@ def generate_outputs(
         "fields": maps.stats["fields"],
         "timings_s": {**maps.timings, "write": write_s},
         "memory_estimate_bytes": estimate_bytes(W, H, normal_maps=2),
-        "threads": gen.threads,
+        "threads": grid["threads"],
         "normal_map_convention": "texture frame (e_s, e_t, e_n) and tangent space T=dP/ds, B=N x T (OpenGL/Blender Y+),"
                                  " encoded (n+1)/2, row 0 = top",
         "files": files,

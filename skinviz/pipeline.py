@@ -1,125 +1,234 @@
-"""The stages chained for one project: mesh -> fields -> texture space (-> furrows, later stages).
+"""The one chain of stages for a project, each cached under a key of its inputs.
 
-A :class:`Pipeline` keeps each stage's result and the precomputation of the field interpolation,
-so that an edit re-runs only the stages after it (the desktop app and sweeps rely on this).
+::
+
+    mesh -> interpolator (precompute) -> fields -> texture (layout) -> prepared mesh
+         -> wrinkle maps (generator: generate or remake) -> object-space normal map -> scene arrays
+
+A :class:`Pipeline` owns every stage. Each stage's result is kept with the key it was computed
+from (the project's sections that feed it and the upstream results), so after an edit
+(:meth:`Pipeline.update`, or assigning :attr:`Pipeline.project`) only the stages after the edit
+run again: moving a vector re-solves the fields and the wrinkles but keeps the mesh, the
+interpolation precompute and the rasterizer's mesh precompute; changing only ``noise`` or ``bump``
+remakes the maps from the cached noise-free height field.
+
+Every front end goes through it: the command line (``info``, ``fields``, ``generate``, ``render``,
+``metrics``), the desktop app's background worker, sweeps and the benchmarks. The pipeline
+imports neither VTK nor Qt (the scene is plain arrays, :mod:`skinviz.render.arrays`).
+
+Thread safety: one pipeline is used by one thread at a time (the app's worker owns its own).
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from typing import Any, Callable
 
-from skinviz.geometry.fields import DirectionFields, FieldInterpolator
+import numpy as np
+
+from skinviz.geometry.fields import DirectionFields, FieldInterpolator, check_constraints
 from skinviz.geometry.mesh import Mesh
-from skinviz.project import Project
 from skinviz.geometry.projection import project_mesh
 from skinviz.geometry.texture import TextureMesh
+from skinviz.project import Project
+from skinviz.render.arrays import SkinScene, make_scene, object_space_normals
+from skinviz.wrinkles.furrows import PreparedMesh, WrinkleGenerator, WrinkleMaps, prepare_mesh
+
+__all__ = ["Pipeline", "STAGES"]
+
+#: The stages in data-flow order (what :meth:`Pipeline.update` reports as invalidated).
+STAGES = ("mesh", "interpolator", "fields", "texture", "prepared", "maps", "object_normals", "scene")
 
 
-@dataclass
+def _mesh_key(p: Project) -> tuple:
+    return (p.part, None if p.mesh_path is None else str(p.resolved_mesh_path()))
+
+
 class Pipeline:
-    project: Project
-    mesh: Mesh = field(init=False)
-    _interp: FieldInterpolator | None = field(default=None, init=False, repr=False)
+    """Every stage of one project, computed on demand and cached.
 
-    def __post_init__(self) -> None:
-        self.mesh = self.project.load_mesh()
-        self._check_constraints()
+    Parameters
+    ----------
+    project : Project
+    mesh : Mesh, optional
+        The project's mesh when the caller already has it (else loaded from the project).
+    reuse_buffers : bool
+        Let the wrinkle generator overwrite its output arrays on the next generate (an interactive
+        session wants that; copy what you keep). See :class:`~skinviz.wrinkles.furrows.WrinkleGenerator`.
+    threads : int, optional
+        Threads of the C core (1 or 2; default by grid size).
 
-    def _check_constraints(self) -> None:
-        from skinviz.geometry.fields import check_constraints
+    Raises
+    ------
+    MeshError, ParameterError
+        When the mesh cannot be loaded or an edited vertex is out of range (before anything runs).
+    """
 
-        check_constraints(self.mesh, self.project.constraints)
+    def __init__(self, project: Project, *, mesh: Mesh | None = None, reuse_buffers: bool = True,
+                 threads: int | None = None) -> None:
+        self._project = project
+        self.reuse_buffers = reuse_buffers
+        self.threads = threads
+        self._cache: dict[str, tuple[Any, Any]] = {}
+        self._given_fields: DirectionFields | None = None
+        self._generator: WrinkleGenerator | None = None
+        if mesh is not None:
+            self._cache["mesh"] = (_mesh_key(project), mesh)
+        check_constraints(self.mesh, project.constraints)
 
-    def interpolator(self) -> FieldInterpolator:
-        if self._interp is None or self._interp.params != self.project.interpolation:
-            self._interp = FieldInterpolator(self.mesh, self.project.interpolation)
-        return self._interp
+    # -- inputs ---------------------------------------------------------------------------------
+    @property
+    def project(self) -> Project:
+        return self._project
 
-    def fields(self) -> DirectionFields:
-        return self.interpolator().solve(self.project.constraints)
+    @project.setter
+    def project(self, project: Project) -> None:
+        self.update(project)
+
+    def update(self, project: Project, *, fields: DirectionFields | None = None) -> tuple[str, ...]:
+        """Switch to ``project`` (an edit of the current one); returns the stages it invalidates.
+
+        ``fields``: use these fields instead of interpolating them (the app's worker gets them from
+        the session, which solves them once for the view and the wrinkles). Nothing is computed
+        here; the stages run when next asked for.
+        """
+        old = self._project
+        if _mesh_key(project) != _mesh_key(old):
+            self._generator = None
+        self._project = project
+        self._given_fields = fields
+        if project.constraints != old.constraints or "mesh" not in self._cache or \
+                self._cache["mesh"][0] != _mesh_key(project):
+            check_constraints(self.mesh, project.constraints)
+        return tuple(s for s in STAGES if s in self._cache and self._cache[s][0] != self._key(s))
 
     def release(self) -> None:
         """Drop the interpolation precompute (libigl's factorisation); rebuilt when next needed."""
-        self._interp = None
+        self._cache.pop("interpolator", None)
+
+    # -- stage keys ------------------------------------------------------------------------------
+    def _key(self, stage: str) -> Any:
+        p = self._project
+        if stage == "mesh":
+            return _mesh_key(p)
+        if stage == "interpolator":
+            return (_mesh_key(p), p.interpolation)
+        if stage == "fields":
+            if self._given_fields is not None:
+                return ("given", id(self._given_fields))
+            return (_mesh_key(p), p.interpolation, p.constraints)
+        if stage == "texture":
+            return (self._key("fields"), p.projection)
+        if stage in ("prepared", "object_normals", "scene"):
+            return (self._key("texture"), p.furrows) if stage != "prepared" else self._key("texture")
+        if stage == "maps":
+            return (self._key("texture"), p.furrows)
+        raise KeyError(stage)
+
+    def _stage(self, stage: str, make: Callable[[], Any], key: Any = None) -> Any:
+        key = self._key(stage) if key is None else key
+        hit = self._cache.get(stage)
+        if hit is not None and hit[0] == key:
+            return hit[1]
+        value = make()
+        self._cache[stage] = (key, value)
+        return value
+
+    # -- stages ---------------------------------------------------------------------------------
+    @property
+    def mesh(self) -> Mesh:
+        """The validated triangle mesh (libigl normals)."""
+        return self._stage("mesh", self._project.load_mesh)
+
+    def interpolator(self) -> FieldInterpolator:
+        """The field interpolation's precompute for the project's method."""
+        return self._stage("interpolator", lambda: FieldInterpolator(self.mesh, self._project.interpolation))
+
+    def fields(self) -> DirectionFields:
+        """Both direction fields at every vertex (eq. 3.1 or the chosen method)."""
+        if self._given_fields is not None:
+            given = self._given_fields
+            return self._stage("fields", lambda: given)
+        return self._stage("fields", lambda: self.interpolator().solve(self._project.constraints))
 
     def texture(self, fields: DirectionFields | None = None) -> TextureMesh:
-        return project_mesh(self.mesh, fields if fields is not None else self.fields(), self.project.projection)
+        """The texture layout with the fields mapped into it (sec. 3.2).
+
+        ``fields``: project these instead of the pipeline's own (not cached).
+        """
+        if fields is not None and fields is not self.fields():
+            return project_mesh(self.mesh, fields, self._project.projection)
+        return self._stage("texture", lambda: project_mesh(self.mesh, self.fields(), self._project.projection))
+
+    def prepared(self) -> PreparedMesh:
+        """The texture mesh converted once for the C core (its point-location precompute cached)."""
+        return self._stage("prepared", lambda: self.generator().prepared)
+
+    def generator(self) -> WrinkleGenerator:
+        """The wrinkle generator of the current texture (kept across field edits: its mesh
+        precompute survives when only the fields changed)."""
+        tex = self.texture()
+        gen = self._generator
+        if gen is None:
+            gen = self._generator = WrinkleGenerator(tex, reuse_buffers=self.reuse_buffers, threads=self.threads)
+        elif gen.tex is not tex:
+            if gen.tex.width == tex.width and gen.tex.height == tex.height:
+                gen.retarget(tex)
+            else:
+                gen = self._generator = WrinkleGenerator(tex, reuse_buffers=self.reuse_buffers, threads=self.threads)
+            self._cache.pop("maps", None)
+        return gen
+
+    def maps(self, *, keep_fields: bool = False, record_segments: int = 0) -> WrinkleMaps:
+        """Height field, noise and normal maps (sec. 3.3 and 4.1): generated, or remade when only
+        ``noise`` or ``bump`` changed since the last generate of this texture.
+
+        ``keep_fields`` / ``record_segments`` also keep the rasterizer's per-field data
+        (:attr:`WrinkleMaps.furrows`, what the pattern metrics read); the maps are the same.
+        """
+        gen = self.generator()
+        params = self._project.furrows
+        key = self._key("maps")
+        hit = self._cache.get("maps")
+        if hit is not None and hit[0] == key and _has(hit[1], keep_fields, record_segments):
+            return hit[1]
+        if keep_fields or record_segments or gen.maps is None or not _has(gen.maps, keep_fields, record_segments):
+            maps = gen.generate(params, keep_fields=keep_fields, record_segments=record_segments)
+        else:
+            maps = gen.update(params)
+        self._cache["maps"] = (key, maps)
+        return maps
+
+    def object_normals(self) -> np.ndarray:
+        """(H, W, 3) float32 perturbed normal map in object space (what the renderer samples)."""
+        maps = self.maps()
+        return self._stage("object_normals", lambda: object_space_normals(self.texture(), maps.normal,
+                                                                          self.prepared()),
+                           key=(self._key("maps"), id(maps), id(maps.normal)))
+
+    def grid(self) -> dict[str, Any]:
+        """The texture grid in a report's words: width, height, periodic, texel size, threads."""
+        tex = self.texture()
+        return {"width": int(tex.width), "height": int(tex.height), "periodic": bool(tex.periodic),
+                "texel_size": float(tex.texel_size), "threads": self.generator().threads}
+
+    def scene(self, *, wrinkles: bool = True) -> SkinScene:
+        """The renderer's arrays; ``wrinkles=False``: without maps (Overview and Edit vectors modes)."""
+        p = self._project
+        if not wrinkles:
+            return make_scene(self.mesh, p.constraints, self.fields(), self.texture())
+        maps = self.maps()
+        return make_scene(self.mesh, p.constraints, self.fields(), self.texture(), height=maps.height,
+                          object_normal=self.object_normals())
 
 
-# --- wrinkles and rendering -------------------------------------------------------------------
-
-
-def object_space_normals(tex: TextureMesh, normal_tex, prepared=None):
-    """(H, W, 3) float32 normal map in object space from one in the texture frame.
-
-    Each texel's vector ``(a, b, c)`` in ``(e_s, e_t, e_n)`` becomes ``a e_s + b e_t + c e_n``, with
-    the texture frames of ``tex.frames`` interpolated over the projected triangles (exact for
-    planar mappings, whose frame is constant). Texels outside the mesh get the zero vector, which
-    the renderer reads as "use the vertex normal".
-    """
-    import numpy as np
-
-    from skinviz.wrinkles import _furrows
-    from skinviz.wrinkles.furrows import prepare_mesh
-
-    prep = prepared if prepared is not None else prepare_mesh(tex)
-    n = np.asarray(normal_tex, dtype=np.float32)
-    fid = prep.faceid()
-    fr = tex.frames
-    if np.all(fr == fr[:1]):  # one frame everywhere
-        out = n @ fr[0].astype(np.float32)
-    else:
-        out = np.zeros_like(n)
-        tmp = np.empty_like(n)
-        for k in range(3):
-            rows = np.ascontiguousarray(fr[:, k, :], dtype=prep.normals.dtype)
-            _furrows.base_normals(*prep.mesh_args(), fid, rows, tmp)
-            out += n[..., k : k + 1] * tmp
-        out /= np.maximum(np.linalg.norm(out, axis=2, keepdims=True), 1e-12)
-    out[fid < 0] = 0.0
-    return np.ascontiguousarray(out, dtype=np.float32)
-
-
-def build_scene(pipe: "Pipeline", fields: DirectionFields, tex: TextureMesh, maps=None, *, prepared=None):
-    """The renderer's :class:`~skinviz.render.scene.SkinScene` for a pipeline's current state."""
-    return make_scene(pipe.mesh, pipe.project.constraints, fields, tex,
-                      normal=None if maps is None else maps.normal, height=None if maps is None else maps.height,
-                      prepared=prepared)
-
-
-def make_scene(mesh, constraints, fields: DirectionFields, tex: TextureMesh, *, normal=None, height=None,
-               prepared=None):
-    """A :class:`~skinviz.render.scene.SkinScene` from the stages' arrays.
-
-    ``normal`` is the (H, W, 3) normal map in the texture frame (as the rasterizer writes it); it is
-    turned into object space here. The scene's vertices are the texture-space vertices (seam
-    duplicates included), its glyphs the mesh's vertices with both fields.
-    """
-    import numpy as np
-
-    from skinviz.render.scene import SkinScene
-
-    vm = tex.vertex_map
-    edited = np.zeros(mesh.n_vertices, dtype=bool)
-    edited[[c.vertex for c in constraints]] = True
-    return SkinScene(
-        points=mesh.V[vm], faces=tex.faces.astype(np.int64), normals=mesh.N[vm],
-        tcoords=tex.uv / np.array([tex.width, tex.height], dtype=np.float64),
-        normal_map=None if normal is None else object_space_normals(tex, normal, prepared), height=height,
-        glyph_points=mesh.V, glyph_d1=fields.d1, glyph_d2=fields.d2, edited=edited,
-        glyph_scale=1.5 * mesh.mean_edge_length(),
-    )
-
-
-def render_state(project: Project, *, need_wrinkles: bool = True) -> dict:
-    """Fields, texture, wrinkle maps and the renderer's scene for a project."""
-    from skinviz.wrinkles.furrows import WrinkleGenerator
-
-    pipe = Pipeline(project)
-    f = pipe.fields()
-    tex = pipe.texture(f)
-    maps = gen = None
-    if need_wrinkles:
-        gen = WrinkleGenerator(tex)
-        maps = gen.generate(project.furrows)
-    scene = build_scene(pipe, f, tex, maps, prepared=gen.prepared if gen else None)
-    return {"pipeline": pipe, "fields": f, "texture": tex, "maps": maps, "scene": scene}
+def _has(maps: WrinkleMaps, keep_fields: bool, record_segments: int) -> bool:
+    """Whether ``maps`` carries the per-field data asked for."""
+    if not (keep_fields or record_segments):
+        return True
+    res = maps.furrows
+    if res is None:
+        return False
+    if keep_fields and res.fields[0] is None and res.fields[1] is None:
+        return False
+    if record_segments and all(s is None for s in res.segments):
+        return False
+    return True

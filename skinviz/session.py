@@ -291,6 +291,15 @@ class Session:
         """The interpolated fields of the current project."""
         return self.solve_fields(self.project)
 
+    def scene(self):
+        """The renderer's arrays of the current project without wrinkle maps (what the 3D view
+        builds its actors from; the maps arrive from the background worker)."""
+        fields = self.fields()
+        with self._lock:
+            pipe = self.pipeline
+            pipe.update(self.project, fields=fields)
+            return pipe.scene(wrinkles=False)
+
     def release_caches(self) -> None:
         """Drop the interpolator and the cached fields (rebuilt on the next use): a closed window
         calls this so that native solver state does not outlive it."""

@@ -7,7 +7,8 @@ import numpy as np
 import pytest
 
 from skinviz.imageio import (
-    generate_outputs,
+    check_formats,
+    write_maps,
     quantize16,
     read_image,
     write_height,
@@ -61,7 +62,12 @@ def test_bad_shapes_and_formats(tmp_path):
 def test_generate_outputs_writes_files_and_report(tmp_path):
     tex = grid_mesh(64, 48, d1=(0.9, 0.2), d2=(-0.2, 0.9), n=4)
     params = FurrowParams(seed=3, noise=0.1)
-    report = generate_outputs(tex, params, tmp_path, formats=("png", "exr"), tiff=True)
+    from skinviz.wrinkles.furrows import WrinkleGenerator
+
+    gen = WrinkleGenerator(tex, reuse_buffers=False)
+    grid = {"width": tex.width, "height": tex.height, "periodic": tex.periodic, "texel_size": tex.texel_size,
+            "threads": gen.threads}
+    report = write_maps(gen.generate(params), grid, tmp_path, formats=("png", "exr"), tiff=True)
     on_disk = json.loads((tmp_path / "report.json").read_text())
     assert on_disk["furrows"] == report["furrows"] > 0
     assert 0 < on_disk["coverage"] <= 1
@@ -69,8 +75,6 @@ def test_generate_outputs_writes_files_and_report(tmp_path):
     assert {"generate", "furrows", "normal_map", "write"} <= set(on_disk["timings_s"])
     for name in on_disk["files"].values():
         assert (tmp_path / name).is_file()
-    from skinviz.wrinkles.furrows import WrinkleGenerator
-
     maps = WrinkleGenerator(tex).generate(params)
     np.testing.assert_array_equal(read_image(tmp_path / "height.exr"), maps.height)
     np.testing.assert_array_equal(read_image(tmp_path / "height_noise_free.exr"), maps.height0)
@@ -80,4 +84,4 @@ def test_generate_outputs_writes_files_and_report(tmp_path):
     np.testing.assert_array_equal(read_image(tmp_path / "normal_tangent.png"),
                                   quantize16((maps.tangent_normal.astype(np.float64) + 1) / 2))
     with pytest.raises(ValueError, match="jpg"):
-        generate_outputs(tex, params, tmp_path, formats=("jpg",))
+        check_formats(("jpg",))

@@ -5,7 +5,8 @@ import numpy as np
 from skinviz.wrinkles import _furrows
 from skinviz.wrinkles.furrows import prepare_mesh
 from skinviz.wrinkles.normalmap import base_normals
-from skinviz.pipeline import Pipeline, object_space_normals
+from skinviz.pipeline import Pipeline
+from skinviz.render.arrays import object_space_normals
 from skinviz.project import load_preset
 
 
@@ -45,13 +46,11 @@ def test_cylindrical_frames_rotate_the_normals_back_about_the_axis():
 
 
 def test_render_scene_from_the_pipeline():
-    from skinviz.pipeline import render_state
-
     p = load_preset("arm")
     p = dataclasses.replace(p, projection=p.projection.replace(resolution=128))
-    st = render_state(p)
-    sc, tex = st["scene"], st["texture"]
+    pipe = Pipeline(p)
+    sc, tex = pipe.scene(), pipe.texture()
     assert sc.points.shape == (tex.uv.shape[0], 3) and sc.faces.shape == tex.faces.shape
     assert sc.tcoords[:, 0].max() > 1.0  # seam triangles wrap past u = 1 (textures REPEAT)
     assert sc.normal_map.shape == (tex.height, tex.width, 3) and sc.height.shape == (tex.height, tex.width)
-    assert sc.edited.sum() == len(p.constraints) and sc.glyph_d1.shape == (st["pipeline"].mesh.n_vertices, 3)
+    assert sc.edited.sum() == len(p.constraints) and sc.glyph_d1.shape == (pipe.mesh.n_vertices, 3)

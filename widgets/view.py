@@ -7,7 +7,6 @@ The view reads the :class:`~skinviz.session.Session` and writes to it only throu
 """
 from __future__ import annotations
 
-import types
 from typing import Any, Callable
 
 import numpy as np
@@ -16,8 +15,6 @@ from PySide6.QtCore import QTimer
 from vtkmodules.vtkRenderingCore import vtkActor, vtkCellPicker, vtkPolyDataMapper
 
 from skinviz.geometry.fields import DirectionFields
-from skinviz.pipeline import build_scene
-from skinviz.geometry.projection import project_mesh
 from skinviz.render.scene import EDIT_D1_COLOR, EDIT_D2_COLOR, SkinActors
 from skinviz.session import Session, SessionEvent
 
@@ -102,9 +99,8 @@ class SkinView:
             self.actors.remove()
             self.actors = None
         fields = s.fields()
-        tex = project_mesh(s.mesh, fields, s.project.projection)
-        scene = build_scene(types.SimpleNamespace(mesh=s.mesh, project=s.project), fields, tex)
-        self.vertex_map = np.asarray(tex.vertex_map)
+        scene = s.scene()
+        self.vertex_map = np.asarray(s.pipeline.texture().vertex_map)
         self.actors = SkinActors(self.plotter, scene, mode=s.mode, shading=s.project.shading, light=s.light,
                                  only_edited=s.only_edited)
         self.fields = fields

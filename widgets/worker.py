@@ -34,12 +34,10 @@ import numpy as np
 from PySide6.QtCore import QObject, Signal
 
 from skinviz.geometry.fields import DirectionFields
-from skinviz.wrinkles.furrows import WrinkleGenerator
 from skinviz.geometry.mesh import Mesh
 from skinviz.params import ProjectionParams
-from skinviz.pipeline import object_space_normals
+from skinviz.pipeline import Pipeline
 from skinviz.project import Project
-from skinviz.geometry.projection import project_mesh
 
 __all__ = ["STAGES", "JobRequest", "JobResult", "GenerateWorker", "preview_resolution", "preview_projection"]
 
@@ -159,7 +157,7 @@ class GenerateWorker(QObject):
         self.make_images = make_images
         self._mesh = mesh
         self._solve = solve_fields
-        self._generators: dict[str, tuple[DirectionFields, ProjectionParams, WrinkleGenerator]] = {}
+        self._generators: dict[str, Pipeline] = {}  # one pipeline per stage ("preview", "full")
         self._thread = threading.Thread(target=self._run, name="skinviz-generate", daemon=True)
         self._thread.start()
 
@@ -250,33 +248,27 @@ class GenerateWorker(QObject):
                 if idle and not self._stop:
                     self.busyChanged.emit(False)
 
-    def _compute(self, req: JobRequest, stage: str, mesh: Mesh, solve: Callable, gens: dict) -> JobResult:
+    def _compute(self, req: JobRequest, stage: str, mesh: Mesh, solve: Callable, pipes: dict) -> JobResult:
         t0 = time.perf_counter()
         project = req.project
         fields = solve(project)
         t1 = time.perf_counter()
         if stage == "fields":
             return JobResult(req, stage, fields, timings={"fields": t1 - t0}, finished=time.perf_counter())
-        proj = preview_projection(project.projection) if stage == "preview" else project.projection
-        cached = gens.get(stage)
-        remade = False
-        if cached is not None and cached[0] is fields and cached[1] == proj:
-            gen = cached[2]
-            before = gen.maps
-            maps = gen.update(project.furrows)
-            remade = before is not None and maps.height0 is before.height0
-        else:
-            tex = project_mesh(mesh, fields, proj)
-            if cached is not None and cached[1] == proj:
-                gen = cached[2]
-                gen.retarget(tex)  # only the fields changed: the mesh's precompute is kept
-            else:
-                gen = WrinkleGenerator(tex)
-            maps = gen.generate(project.furrows)
-            gens[stage] = (fields, proj, gen)
+        if stage == "preview":
+            project = project.replace(projection=preview_projection(project.projection))
+        pipe = pipes.get(stage)
+        if pipe is None:
+            pipe = pipes[stage] = Pipeline(project, mesh=mesh)
+        pipe.update(project, fields=fields)
+        # the pipeline keeps the texture and the rasterizer's mesh precompute when only the fields
+        # changed, and remakes (noise and normal map only) when only noise or bump did
+        before = pipe.generator().maps
+        maps = pipe.maps()
+        remade = before is not None and maps.height0 is before.height0
         t3 = time.perf_counter()
-        tex = gen.tex
-        normal = object_space_normals(tex, maps.normal, gen.prepared)
+        tex = pipe.texture()
+        normal = pipe.object_normals()
         height = np.array(maps.height, dtype=np.float32)  # a copy: the generator reuses its buffers
         t4 = time.perf_counter()
         nimg = himg = None

@@ -977,6 +977,14 @@ def pattern_metrics(
     return out
 
 
+def field_texel_images(tex: Any, prepared: Any = None) -> tuple[np.ndarray, np.ndarray]:
+    """Both fields of ``tex`` interpolated at every texel centre: two (H, W, 2) float64 images."""
+    from skinviz.wrinkles.furrows import interpolate_vertex_values, prepare_mesh
+
+    prep = prepared if prepared is not None else prepare_mesh(tex)
+    return interpolate_vertex_values(prep, tex.d1), interpolate_vertex_values(prep, tex.d2)
+
+
 def segment_capacity(width: int, height: int) -> int:
     """Segment records to ask the rasterizer for (``record_segments``) so that a pattern's are
     all kept: one per 8 texels (a dense 1024 pattern has about one per 70), at most 2**21."""
@@ -984,19 +992,18 @@ def segment_capacity(width: int, height: int) -> int:
 
 
 def measure_furrows(tex: Any, res: Any, *, field_images: tuple[np.ndarray, np.ndarray] | None = None,
-                    **kwargs: Any) -> dict[str, float | int]:
+                    prepared: Any = None, **kwargs: Any) -> dict[str, float | int]:
     """:func:`pattern_metrics` of a generated pattern, with the rasterizer's per-field data.
 
     ``res`` is a :class:`~skinviz.wrinkles.furrows.FurrowResult` of ``rasterize_furrows(prep, params,
     keep_fields=True, record_segments=segment_capacity(W, H))``: its per-field images give the
     masks (``< 1``), its segment records (when complete) and centre-line ids the exact per-field
     topology. ``field_images`` are the fields interpolated over the texels (computed when not
-    given); other keyword arguments go to :func:`pattern_metrics`.
+    given, with ``prepared``, the texture's :class:`~skinviz.wrinkles.furrows.PreparedMesh`);
+    other keyword arguments go to :func:`pattern_metrics`.
     """
     if field_images is None:
-        from skinviz.sweep import interpolate_texels
-
-        field_images = (interpolate_texels(tex, res.faceid, tex.d1), interpolate_texels(tex, res.faceid, tex.d2))
+        field_images = field_texel_images(tex, prepared)
     fields = res.fields
     masks = tuple(f < 1.0 for f in fields) if fields[0] is not None and fields[1] is not None else None
     segs: list[np.ndarray | None] = [None, None]

@@ -43,14 +43,14 @@ def hand_scene(mesh_path: str | None = None, *, texture_size: int = 1024, bump: 
     ``mesh_path`` with default parameters) with its wrinkles generated at ``texture_size``."""
     import dataclasses
 
-    from skinviz.pipeline import render_state
+    from skinviz.pipeline import Pipeline
     from skinviz.project import Project, load_preset
 
     project = load_preset("hand") if mesh_path is None else Project(part=None, mesh_path=str(mesh_path))
     project = dataclasses.replace(
         project, projection=project.projection.replace(resolution=int(texture_size)),
         furrows=project.furrows.replace(bump=bump))
-    return render_state(project)["scene"]
+    return Pipeline(project).scene()
 
 
 CASES = (

@@ -192,11 +192,11 @@ def cmd_render(args) -> int:
     light = _pair(args.light, "--light", float, 3)
     view = _pair(args.view, "--view", float)
     t0 = time.perf_counter()
-    from skinviz.pipeline import render_state
+    from skinviz.pipeline import Pipeline
 
-    state = render_state(project, need_wrinkles=args.mode in ("wrinkles", "height"))
+    scene = Pipeline(project).scene(wrinkles=args.mode in ("wrinkles", "height"))
     t1 = time.perf_counter()
-    save_screenshot(args.output, state["scene"], mode=args.mode, shading=project.shading, size=size, light=light,
+    save_screenshot(args.output, scene, mode=args.mode, shading=project.shading, size=size, light=light,
                     view=view, parallel=not args.perspective, only_edited=args.only_edited, zoom=args.zoom)
     t2 = time.perf_counter()
     print(f"wrote {args.output} ({size[0]}x{size[1]}, {args.mode}, {project.shading.lighting};"
@@ -206,17 +206,17 @@ def cmd_render(args) -> int:
 
 def cmd_generate(args) -> int:
     """Generate the height field and normal maps and write them with a JSON report."""
-    from skinviz.imageio import generate_outputs
+    from skinviz.imageio import check_formats, write_maps
     from skinviz.pipeline import Pipeline
 
     project = _load(args)
+    formats = check_formats([f.strip() for f in args.formats.split(",") if f.strip()], args.tiff)
     t0 = time.perf_counter()
     pipe = Pipeline(project)
     tex = pipe.texture()
     t1 = time.perf_counter()
-    formats = [f.strip() for f in args.formats.split(",") if f.strip()]
-    report = generate_outputs(tex, project.furrows, args.output, formats=formats, tiff=args.tiff,
-                              extra={"target": str(args.target), "mesh": project.mesh_label,
+    report = write_maps(pipe.maps(), pipe.grid(), args.output, formats=formats, tiff=args.tiff,
+                        extra={"target": str(args.target), "mesh": project.mesh_label,
                                      "projection": project.projection.to_dict(),
                                      "interpolation": project.interpolation.to_dict(),
                                      "edited_vertices": len(project.constraints),

@@ -94,18 +94,15 @@ def generated_metrics(project, **kwargs):
     Returns ``(metrics, stats)``: :func:`skinviz.analysis.metrics.measure_furrows`'s dict and the
     rasterizer's statistics. Keyword arguments go to :func:`~skinviz.analysis.metrics.pattern_metrics`.
     """
-    from skinviz.wrinkles.furrows import prepare_mesh, rasterize_furrows
     from skinviz.analysis.metrics import measure_furrows, segment_capacity
     from skinviz.pipeline import Pipeline
 
-    pipe = Pipeline(project)
+    pipe = Pipeline(project, reuse_buffers=False)
     tex = pipe.texture()
-    prep = prepare_mesh(tex)
-    fp = project.furrows
-    res = rasterize_furrows(prep, fp, keep_fields=True, record_segments=segment_capacity(prep.width, prep.height))
-    if fp.units == "mm":
+    res = pipe.maps(keep_fields=True, record_segments=segment_capacity(tex.width, tex.height)).furrows
+    if project.furrows.units == "mm":
         kwargs["texel_size_mm"] = tex.texel_size
-    return measure_furrows(tex, res, **kwargs), res.stats
+    return measure_furrows(tex, res, prepared=pipe.prepared(), **kwargs), res.stats
 
 
 def cmd_metrics(args) -> int:

@@ -53,7 +53,6 @@ from __future__ import annotations
 import importlib.resources
 import math
 import os
-from dataclasses import dataclass
 from typing import Any, Sequence
 
 import numpy as np
@@ -61,6 +60,7 @@ import numpy as np
 from skinviz.render import shading as _sh
 from skinviz.params import ShadingParams
 from skinviz.render import _configure_headless
+from skinviz.render.arrays import SkinScene, _as
 
 _configure_headless()
 
@@ -126,95 +126,6 @@ def lafortune_glsl(lobes: int, table: bool = False) -> str:
         f"      f += pow(max(lafCxy{i} * uxyvxy + lafCz{i} * uzvz, vec3(0.0)), lafN{i});" for i in range(lobes)
     )
     return text.replace(_LOBES_MARKER, lines or "// no lobes")
-
-
-# --- The scene -------------------------------------------------------------------------------
-
-
-def _as(a: Any, dtype: Any, shape: tuple[int | None, ...], what: str) -> np.ndarray:
-    arr = np.ascontiguousarray(np.asarray(a), dtype=dtype)
-    if arr.ndim != len(shape) or any(s is not None and s != d for s, d in zip(shape, arr.shape)):
-        want = "(" + ", ".join("N" if s is None else str(s) for s in shape) + ")"
-        raise ValueError(f"SkinScene.{what} must have shape {want}, got {np.shape(a)}")
-    if dtype is not np.bool_ and arr.dtype.kind == "f" and not np.all(np.isfinite(arr)):
-        raise ValueError(f"SkinScene.{what} contains NaN or infinity")
-    return arr
-
-
-@dataclass(eq=False)
-class SkinScene:
-    """Everything the renderer draws, as plain arrays.
-
-    Attributes
-    ----------
-    points : (V, 3) float64
-        Object-space vertex positions (texture-space vertices: seam duplicates included).
-    faces : (F, 3) int64
-        Triangles indexing ``points``.
-    normals : (V, 3) float64
-        Unit vertex normals, object space (Overview mode; fallback where the normal map is empty).
-    tcoords : (V, 2) float64
-        Texture coordinates in texture units, ``u = s / width``, ``v = t / height`` with ``t`` up:
-        ``v = 1`` is the top of the images (row 0). ``u`` may exceed 1 (or be negative) on the
-        seam triangles of a cylindrical mapping: textures wrap (REPEAT).
-    normal_map : (H, W, 3) float32 or None
-        Unit normals in **object space**, ``xyz`` stored as they are (no packing: the texture is
-        float), row 0 = top = largest ``t``. Texels with a zero vector mean "no normal" and fall back
-        to the interpolated vertex normal. ``None``: Wrinkles mode shows the vertex normals.
-    height : (H', W') float32 or None
-        Height field in [0, 1] (1 = skin surface), row 0 = top. ``None``: a white surface.
-    glyph_points : (K, 3) float64 or None
-        Where the direction vectors of Edit vectors mode start (usually the vertices).
-    glyph_d1, glyph_d2 : (K, 3) float64 or None
-        Field 1 (red) and field 2 (green) as 3D vectors of magnitude 0 to 2.
-    edited : (K,) bool or None
-        Which vectors the user edited (``only_edited`` shows just those). ``None``: none.
-    glyph_scale : float or None
-        Model length of a vector of magnitude 1. ``None``: 3 % of the bounding-box diagonal.
-    """
-
-    points: np.ndarray
-    faces: np.ndarray
-    normals: np.ndarray
-    tcoords: np.ndarray
-    normal_map: np.ndarray | None = None
-    height: np.ndarray | None = None
-    glyph_points: np.ndarray | None = None
-    glyph_d1: np.ndarray | None = None
-    glyph_d2: np.ndarray | None = None
-    edited: np.ndarray | None = None
-    glyph_scale: float | None = None
-
-    def __post_init__(self) -> None:
-        self.points = _as(self.points, np.float64, (None, 3), "points")
-        nv = self.points.shape[0]
-        self.faces = _as(self.faces, np.int64, (None, 3), "faces")
-        if self.faces.size and (self.faces.min() < 0 or self.faces.max() >= nv):
-            raise ValueError(f"SkinScene.faces index outside [0, {nv}) (range {self.faces.min()}..{self.faces.max()})")
-        self.normals = _as(self.normals, np.float64, (nv, 3), "normals")
-        self.tcoords = _as(self.tcoords, np.float64, (nv, 2), "tcoords")
-        if self.normal_map is not None:
-            self.normal_map = _as(self.normal_map, np.float32, (None, None, 3), "normal_map")
-        if self.height is not None:
-            self.height = _as(self.height, np.float32, (None, None), "height")
-        if self.glyph_points is not None:
-            self.glyph_points = _as(self.glyph_points, np.float64, (None, 3), "glyph_points")
-            k = self.glyph_points.shape[0]
-            for name in ("glyph_d1", "glyph_d2"):
-                v = getattr(self, name)
-                if v is not None:
-                    setattr(self, name, _as(v, np.float64, (k, 3), name))
-            if self.edited is not None:
-                self.edited = _as(self.edited, np.bool_, (k,), "edited")
-        if self.glyph_scale is not None and not (math.isfinite(self.glyph_scale) and self.glyph_scale > 0):
-            raise ValueError(f"SkinScene.glyph_scale = {self.glyph_scale!r} must be a positive number")
-
-    @property
-    def diagonal(self) -> float:
-        """Length of the bounding-box diagonal of ``points``."""
-        if not len(self.points):
-            return 1.0
-        return float(np.linalg.norm(self.points.max(axis=0) - self.points.min(axis=0))) or 1.0
 
 
 # --- VTK helpers -------------------------------------------------------------------------------

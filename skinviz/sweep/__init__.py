@@ -404,57 +404,17 @@ def expand_points(sweep: Sweep) -> list[Point]:
 _WORKER_CACHE: dict[str, Any] = {}
 
 
-def _texture_key(doc: dict[str, Any]) -> str:
-    return _canonical({k: doc.get(k) for k in ("mesh", "projection", "interpolation", "constraints")})
-
-
-def _texture_stage(project: Project, doc: dict[str, Any]):
-    """(mesh, fields, tex, prepared, field images) for the project, cached per process (last one)."""
-    from skinviz.wrinkles.furrows import prepare_mesh
+def _pipeline(project: Project):
+    """This worker's pipeline, switched to ``project`` (the stages a point shares with the previous
+    one, such as the mesh, fields and texture of a furrow-parameter sweep, are kept)."""
     from skinviz.pipeline import Pipeline
 
-    key = _texture_key(doc)
-    hit = _WORKER_CACHE.get("texture")
-    if hit is not None and hit[0] == key:
-        return hit[1]
-    pipe = Pipeline(project)
-    fields = pipe.fields()
-    tex = pipe.texture(fields)
-    prep = prepare_mesh(tex)
-    prep.precompute()
-    stage = {"mesh": pipe.mesh, "fields": fields, "tex": tex, "prep": prep, "images": {}}
-    _WORKER_CACHE["texture"] = (key, stage)
-    return stage
-
-
-def interpolate_texels(tex, faceid: np.ndarray, values: np.ndarray) -> np.ndarray:
-    """Per-vertex ``values`` (Vt, k) interpolated barycentrically at every texel centre.
-
-    ``faceid`` (H, W) gives the containing face (-1: outside, where the result is 0). On periodic
-    grids the texel's ``s`` is shifted by one period when the face lies across the seam.
-    """
-    H, W = faceid.shape
-    vals = np.asarray(values, dtype=np.float64)
-    out = np.zeros((H, W, vals.shape[1]), dtype=np.float64)
-    rr, cc = np.nonzero(faceid >= 0)
-    if rr.size == 0:
-        return out
-    f = faceid[rr, cc]
-    tri = np.asarray(tex.faces)[f]
-    p = np.asarray(tex.uv)[tri]  # (n, 3, 2)
-    s = cc + 0.5
-    t = H - rr - 0.5
-    if tex.periodic:
-        s = np.where(s < p[:, :, 0].min(axis=1) - 1e-9, s + W, s)
-    e1, e2 = p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]
-    q0, q1 = s - p[:, 0, 0], t - p[:, 0, 1]
-    det = e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0]
-    det = np.where(np.abs(det) < 1e-300, 1e-300, det)
-    b1 = (q0 * e2[:, 1] - q1 * e2[:, 0]) / det
-    b2 = (e1[:, 0] * q1 - e1[:, 1] * q0) / det
-    b0 = 1.0 - b1 - b2
-    out[rr, cc] = b0[:, None] * vals[tri[:, 0]] + b1[:, None] * vals[tri[:, 1]] + b2[:, None] * vals[tri[:, 2]]
-    return out
+    pipe = _WORKER_CACHE.get("pipeline")
+    if pipe is None:
+        pipe = _WORKER_CACHE["pipeline"] = Pipeline(project)
+    else:
+        pipe.update(project)
+    return pipe
 
 
 def _png16(img: np.ndarray) -> bytes:
@@ -490,13 +450,7 @@ def _encode(img: np.ndarray, ext: str, bits: int) -> bytes:
         os.unlink(path)
 
 
-def _render(mode: str, project: Project, stage: dict, height: np.ndarray, normal: np.ndarray,
-            faceid: np.ndarray, opts: dict[str, Any]) -> np.ndarray:
-    from skinviz.pipeline import make_scene
-    from skinviz.render import render_image
-
-    scene = make_scene(stage["mesh"], project.constraints, stage["fields"], stage["tex"], normal=normal,
-                       height=height, prepared=stage["prep"])
+def _render_options(mode: str, project: Project, opts: dict[str, Any]) -> dict[str, Any]:
     kw: dict[str, Any] = {"mode": mode, "shading": project.shading}
     for k in ("size", "light", "view", "background"):
         if k in opts:
@@ -504,7 +458,7 @@ def _render(mode: str, project: Project, stage: dict, height: np.ndarray, normal
     for k in ("parallel", "only_edited", "zoom"):
         if k in opts:
             kw[k] = opts[k]
-    return render_image(scene, **kw)
+    return kw
 
 
 def compute_point(project_doc: dict[str, Any], base_dir: str | None, outputs: Iterable[str],
@@ -520,55 +474,51 @@ def compute_point(project_doc: dict[str, Any], base_dir: str | None, outputs: It
     """
     t0 = time.perf_counter()
     try:
-        from skinviz.wrinkles.furrows import apply_noise, rasterize_furrows
-        from skinviz.wrinkles.normalmap import encode_normals, normal_maps
+        from skinviz.wrinkles.normalmap import encode_normals
 
         outputs = tuple(outputs)
         project = Project.from_dict(project_doc, source="point", base_dir=base_dir)
-        stage = _texture_stage(project, project_doc)
+        pipe = _pipeline(project)
+        tex = pipe.texture()
         t1 = time.perf_counter()
-        tex, prep, fp = stage["tex"], stage["prep"], project.furrows
+        fp = project.furrows
         want_metrics = "metrics" in outputs
         if want_metrics:
             from skinviz.analysis.metrics import segment_capacity
 
-            res = rasterize_furrows(prep, fp, keep_fields=True,
-                                    record_segments=segment_capacity(prep.width, prep.height))
+            maps = pipe.maps(keep_fields=True, record_segments=segment_capacity(tex.width, tex.height))
         else:
-            res = rasterize_furrows(prep, fp)
-        h = apply_noise(res.height0, fp.noise, fp.seed, res.faceid)
+            maps = pipe.maps()
+        res, h = maps.furrows, maps.height
         t2 = time.perf_counter()
         renders = [o.split(":", 1)[1] for o in outputs if o.startswith("render:")]
         files: dict[str, bytes] = {}
-        nw = nt = None
-        if "normal" in outputs or renders:
-            nw, nt = normal_maps(prep, h, fp, faceid=res.faceid, tangent="normal" in outputs, world=bool(renders))
         if "height" in outputs:
             files["height.png"] = _png16(h)
         if "height0" in outputs:
-            files["height0.png"] = _png16(res.height0)
+            files["height0.png"] = _png16(maps.height0)
         if "normal" in outputs:
-            files["normal.png"] = _png16(encode_normals(nt))
+            files["normal.png"] = _png16(encode_normals(maps.tangent_normal))
         t3 = time.perf_counter()
         met: dict[str, Any] = {}
         if want_metrics:
-            from skinviz.analysis.metrics import measure_furrows
+            from skinviz.analysis.metrics import field_texel_images, measure_furrows
 
-            imgs = stage["images"]
-            if "d1" not in imgs:
-                imgs["d1"] = interpolate_texels(tex, res.faceid, tex.d1)
-                imgs["d2"] = interpolate_texels(tex, res.faceid, tex.d2)
             # per-field masks for orientation and spacing; the exact per-field topology from the
             # rasterizer's segment records and centre-line ids
-            met = measure_furrows(tex, res, field_images=(imgs["d1"], imgs["d2"]),
+            met = measure_furrows(tex, res, field_images=field_texel_images(tex, pipe.prepared()),
                                   texel_size_mm=tex.texel_size if fp.units == "mm" else None, **(metrics or {}))
         t4 = time.perf_counter()
-        for mode in renders:
-            img = _render(mode, project, stage, h, nw, res.faceid, render or {})
-            files[f"render_{mode}.png"] = _encode(img, "png", 8)
+        if renders:
+            from skinviz.render import render_image
+
+            scene = pipe.scene()
+            for mode in renders:
+                files[f"render_{mode}.png"] = _encode(render_image(scene, **_render_options(mode, project,
+                                                                                            render or {})), "png", 8)
         t5 = time.perf_counter()
-        stats = {"furrows": res.stats["furrows"], "segments": res.stats["segments"],
-                 "raster_coverage": res.stats["coverage"], "width": tex.width, "height": tex.height,
+        stats = {"furrows": maps.stats["furrows"], "segments": maps.stats["segments"],
+                 "raster_coverage": maps.stats["coverage"], "width": tex.width, "height": tex.height,
                  "texel_size": tex.texel_size}
         timings = {"texture": t1 - t0, "furrows": t2 - t1, "images": t3 - t2, "metrics": t4 - t3,
                    "render": t5 - t4, "total": t5 - t0}

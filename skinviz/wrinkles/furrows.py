@@ -68,7 +68,7 @@ def _as(name: str, a: Any, dtype: Any, shape: tuple[int | None, ...]) -> np.ndar
 
 
 @dataclass(frozen=True, eq=False)
-class _Prepared:
+class PreparedMesh:
     """The TextureMesh's arrays converted once for the C core."""
 
     uv: np.ndarray
@@ -118,7 +118,7 @@ class _Prepared:
         self.base_normals()
 
 
-def prepare_mesh(tex: TextureMesh) -> _Prepared:
+def prepare_mesh(tex: TextureMesh) -> PreparedMesh:
     """Validate ``tex`` and convert its arrays once (float64 / int32, C-contiguous)."""
     width, height = int(tex.width), int(tex.height)
     if width < 1 or height < 1:
@@ -146,7 +146,36 @@ def prepare_mesh(tex: TextureMesh) -> _Prepared:
     normals = _as("normals", tex.normals, np.float64, (nv, 3))
     face_scale = _as("face_scale", tex.face_scale, np.float64, (nf,))
     texel = float(tex.texel_size)
-    return _Prepared(uv, faces, (d1, d2), (m1, m2), normals, face_scale, width, height, bool(tex.periodic), texel)
+    return PreparedMesh(uv, faces, (d1, d2), (m1, m2), normals, face_scale, width, height, bool(tex.periodic), texel)
+
+
+def interpolate_vertex_values(prep: PreparedMesh, values: np.ndarray, *, unit: bool = False,
+                              out: np.ndarray | None = None) -> np.ndarray:
+    """Per-vertex ``values`` (Vt, k) interpolated barycentrically at every texel centre.
+
+    The face of each texel is the prepared mesh's face-id image (painter's order; periodic grids
+    wrap). Texels outside the mesh get 0. With ``unit`` (k = 3) the vectors are normalised and
+    the outside is (0, 0, 1), as the unperturbed normal map of sec. 4.1 (then float32, else
+    float64). This is the one texel interpolation of the package (the C core's).
+
+    Returns
+    -------
+    (H, W, k) float64, or float32 with ``unit`` (``out`` when given).
+    """
+    vals = np.ascontiguousarray(values, dtype=np.float64)
+    if vals.ndim != 2 or vals.shape[0] != prep.uv.shape[0] or not 1 <= vals.shape[1] <= 16:
+        raise ValueError(f"values have shape {vals.shape}; expected ({prep.uv.shape[0]}, k) with 1 <= k <= 16")
+    k = vals.shape[1]
+    H, W = prep.height, prep.width
+    if unit:
+        if k != 3:
+            raise ValueError(f"unit interpolation needs 3-vectors; values have shape {vals.shape}")
+        out = np.empty((H, W, 3), dtype=np.float32) if out is None else out
+        _furrows.base_normals(*prep.mesh_args(), prep.faceid(), vals, out)
+        return out
+    out = np.empty((H, W, k), dtype=np.float64) if out is None else out
+    _furrows.interpolate_vertices(*prep.mesh_args(), prep.faceid(), vals, k, out)
+    return out
 
 
 # ----------------------------------------------------------------------------- memory -------
@@ -291,14 +320,14 @@ class FurrowResult:
     stats: dict
 
 
-def face_id_image(tex: TextureMesh | _Prepared) -> np.ndarray:
+def face_id_image(tex: TextureMesh | PreparedMesh) -> np.ndarray:
     """(H, W) int32 painter's-order face id of each texel centre (-1: outside every triangle)."""
-    prep = tex if isinstance(tex, _Prepared) else prepare_mesh(tex)
+    prep = tex if isinstance(tex, PreparedMesh) else prepare_mesh(tex)
     return prep.faceid().copy()
 
 
 def rasterize_furrows(
-    tex: TextureMesh | _Prepared,
+    tex: TextureMesh | PreparedMesh,
     params: FurrowParams,
     *,
     fields: tuple[int, ...] = (1, 2),
@@ -345,7 +374,7 @@ def rasterize_furrows(
     bad = [f for f in fields if f not in (1, 2)]
     if bad or not fields:
         raise ValueError(f"fields = {fields!r}; expected a non-empty subset of (1, 2)")
-    prep = tex if isinstance(tex, _Prepared) else prepare_mesh(tex)
+    prep = tex if isinstance(tex, PreparedMesh) else prepare_mesh(tex)
     H, W = prep.height, prep.width
     check_memory(W, H, normal_maps=0, keep_fields=keep_fields, record_seeds=record_seeds)
     record_segments = int(record_segments)
@@ -483,6 +512,9 @@ class WrinkleMaps:
     stats: dict
     params: FurrowParams
     timings: dict = field(default_factory=dict)
+    #: The rasterizer's full output (per-field images, ids, B, segment records) when the generate
+    #: was asked to keep it (``keep_fields`` / ``record_segments``: what the pattern metrics read).
+    furrows: FurrowResult | None = None
 
     @property
     def tangent_normal(self) -> np.ndarray:
@@ -542,11 +574,16 @@ class WrinkleGenerator:
         return a
 
     @property
-    def prepared(self) -> _Prepared:
+    def prepared(self) -> PreparedMesh:
         return self._prep
 
-    def generate(self, params: FurrowParams, *, fields: tuple[int, ...] = (1, 2)) -> WrinkleMaps:
-        """Steps 1-9 and the normal maps."""
+    def generate(self, params: FurrowParams, *, fields: tuple[int, ...] = (1, 2), keep_fields: bool = False,
+                 record_segments: int = 0) -> WrinkleMaps:
+        """Steps 1-9 and the normal maps.
+
+        ``keep_fields`` and ``record_segments`` (see :func:`rasterize_furrows`) keep the rasterizer's
+        per-field data in :attr:`WrinkleMaps.furrows`; the height field is the same bit for bit.
+        """
         from skinviz.wrinkles.normalmap import normal_maps
 
         prep = self._prep
@@ -561,7 +598,8 @@ class WrinkleGenerator:
         prev = self.maps.height0 if self.maps is not None else None
         name = "h0b" if prev is not None and prev is self._bufs.get("h0a") else "h0a"
         th = self.threads
-        res = rasterize_furrows(prep, params, fields=fields, out=self._buf(name, (H, W)), work=work, threads=th)
+        res = rasterize_furrows(prep, params, fields=fields, out=self._buf(name, (H, W)), work=work, threads=th,
+                                keep_fields=keep_fields, record_segments=record_segments)
         t1 = time.perf_counter()
         h = apply_noise(res.height0, params.noise, params.seed, res.faceid, out=self._buf("h", (H, W)), threads=th)
         t2 = time.perf_counter()
@@ -572,7 +610,8 @@ class WrinkleGenerator:
                    "generate": t3 - t0}
         stats = dict(res.stats)
         stats["timings"] = timings
-        self.maps = WrinkleMaps(h, res.height0, nw, nt, res.faceid, stats, params, timings)
+        self.maps = WrinkleMaps(h, res.height0, nw, nt, res.faceid, stats, params, timings,
+                                res if (keep_fields or record_segments) else None)
         self._fields = fields
         return self.maps
 
@@ -600,7 +639,8 @@ class WrinkleGenerator:
         timings = {"noise": t1 - t0, "normal_map": t2 - t1, "remake": t2 - t0}
         stats = dict(self.maps.stats)
         stats["timings"] = {**self.maps.stats["timings"], "remake": timings}
-        self.maps = WrinkleMaps(h, self.maps.height0, nw, nt, self.maps.faceid, stats, params, timings)
+        self.maps = WrinkleMaps(h, self.maps.height0, nw, nt, self.maps.faceid, stats, params, timings,
+                                self.maps.furrows)
         return self.maps
 
     def _tangent_maker(self, h: np.ndarray, params: FurrowParams):

@@ -41,9 +41,9 @@ def bump_factors(params: FurrowParams | float, texel_size: float = 1.0) -> tuple
 
 
 def _prep(tex):
-    from skinviz.wrinkles.furrows import _Prepared, prepare_mesh
+    from skinviz.wrinkles.furrows import PreparedMesh, prepare_mesh
 
-    return tex if isinstance(tex, _Prepared) else prepare_mesh(tex)
+    return tex if isinstance(tex, PreparedMesh) else prepare_mesh(tex)
 
 
 def normal_maps(

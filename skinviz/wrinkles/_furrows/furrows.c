@@ -1378,8 +1378,11 @@ static inline void normalize3(double v[3], double fx, double fy, double fz) {
     v[0] /= l; v[1] /= l; v[2] /= l;
 }
 
-int skv_base_normals(const skv_mesh *mesh, const int32_t *faceid, const double *normals, float *out_base) {
-    if (!mesh_ok(mesh) || !faceid || !out_base || (mesh->nv > 0 && !normals)) return SKV_EINVAL;
+int skv_interpolate_vertices(const skv_mesh *mesh, const int32_t *faceid, const double *values, int32_t k,
+                             int32_t unit, float *out_f, double *out_d) {
+    if (!mesh_ok(mesh) || !faceid || (!out_f && !out_d) || k < 1 || k > 16 || (unit && k != 3) ||
+        (mesh->nv > 0 && !values))
+        return SKV_EINVAL;
     int32_t W = mesh->width, H = mesh->height;
     double Wd = W;
     face_geom g;
@@ -1388,23 +1391,31 @@ int skv_base_normals(const skv_mesh *mesh, const int32_t *faceid, const double *
         for (int32_t j = 0; j < W; j++) {
             size_t pix = (size_t)i * W + j;
             int32_t f = faceid[pix];
-            double n[3] = {0.0, 0.0, 1.0};
+            double v[16] = {0.0};
+            if (unit) v[2] = 1.0; /* outside: (0, 0, 1) for unit normals, 0 otherwise */
             if (f >= 0 && f < mesh->nf) {
                 if (f != gface) { face_geom_build(mesh, f, &g); gface = f; }
                 double b1 = 0, b2 = 0;
                 if (g.valid && face_contains(&g, mesh->periodic, Wd, j + 0.5, H - i - 0.5, &b1, &b2)) {
                     const int32_t *fv = mesh->faces + 3 * (size_t)f;
                     double b[3] = {1.0 - b1 - b2, b1, b2};
-                    n[2] = 0.0;
-                    for (int k = 0; k < 3; k++)
-                        for (int a = 0; a < 3; a++) n[a] += b[k] * normals[3 * (size_t)fv[k] + a];
-                    normalize3(n, 0.0, 0.0, 1.0);
+                    if (unit) v[2] = 0.0;
+                    for (int c = 0; c < 3; c++)
+                        for (int32_t a = 0; a < k; a++) v[a] += b[c] * values[(size_t)k * fv[c] + a];
+                    if (unit) normalize3(v, 0.0, 0.0, 1.0);
                 }
             }
-            out_base[3 * pix] = (float)n[0]; out_base[3 * pix + 1] = (float)n[1]; out_base[3 * pix + 2] = (float)n[2];
+            for (int32_t a = 0; a < k; a++) {
+                if (out_f) out_f[(size_t)k * pix + a] = (float)v[a];
+                else out_d[(size_t)k * pix + a] = v[a];
+            }
         }
     }
     return SKV_OK;
+}
+
+int skv_base_normals(const skv_mesh *mesh, const int32_t *faceid, const double *normals, float *out_base) {
+    return skv_interpolate_vertices(mesh, faceid, normals, 3, 1, out_base, NULL);
 }
 
 static inline float rnorm3f(float x, float y, float z) {

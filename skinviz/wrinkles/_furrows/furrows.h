@@ -161,6 +161,13 @@ int skv_rasterize_loc(const skv_locator *loc, const skv_params *params, int32_t 
  * out_base: n x 3 float32. */
 int skv_base_normals(const skv_mesh *mesh, const int32_t *faceid, const double *normals, float *out_base);
 
+/* Per-vertex values (nv x k float64, 1 <= k <= 16) interpolated barycentrically at every texel
+ * centre of the face in `faceid` (H x W); texels outside every face get 0. With `unit` (k = 3) the
+ * result is normalised and the outside is (0, 0, 1): that is skv_base_normals. Writes H x W x k
+ * into out_f (float32) or, when out_f is NULL, out_d (float64). */
+int skv_interpolate_vertices(const skv_mesh *mesh, const int32_t *faceid, const double *values, int32_t k,
+                             int32_t unit, float *out_f, double *out_d);
+
 /* Sec. 4.1, second half: eq. 4.10 with the forward differences of eq. 4.11: dh/ds from the texel to
  * the right, dh/dt from the texel ABOVE (the previous row: t is up); 0 at the image edge, wrapped in
  * s when periodic. k_s, k_t multiply the differences (k_bump, or k_bump times a unit factor).

@@ -321,6 +321,31 @@ static PyObject *py_apply_noise(PyObject *self, PyObject *args) {
     Py_RETURN_NONE;
 }
 
+static PyObject *py_interpolate_vertices(PyObject *self, PyObject *args) {
+    (void)self;
+    PyObject *uv, *faces, *faceid, *values, *out;
+    int width, height, periodic, k;
+    if (!PyArg_ParseTuple(args, "OOiipOOiO", &uv, &faces, &width, &height, &periodic, &faceid, &values, &k, &out))
+        return NULL;
+    if (k < 1 || k > 16) { PyErr_Format(PyExc_ValueError, "interpolate_vertices: k = %d; expected 1 to 16", k); return NULL; }
+    bufset s = {.n = 0};
+    int err = 0;
+    skv_mesh m;
+    parse_mesh(uv, faces, width, height, periodic, &s, &m, &err);
+    Py_ssize_t n = (Py_ssize_t)width * height;
+    const int32_t *fid = (const int32_t *)take(&s, faceid, 'i', 4, 0, n, "faceid", 0, &err);
+    const double *val = (const double *)take(&s, values, 'f', 8, 0, (Py_ssize_t)k * m.nv, "values", 0, &err);
+    double *po = (double *)take(&s, out, 'f', 8, 1, (Py_ssize_t)k * n, "out", 0, &err);
+    if (err) { release_all(&s); return NULL; }
+    int rc;
+    Py_BEGIN_ALLOW_THREADS
+    rc = skv_interpolate_vertices(&m, fid, val, k, 0, NULL, po);
+    Py_END_ALLOW_THREADS
+    release_all(&s);
+    if (raise_rc(rc)) return NULL;
+    Py_RETURN_NONE;
+}
+
 static PyObject *py_base_normals(PyObject *self, PyObject *args) {
     (void)self;
     PyObject *uv, *faces, *faceid, *normals, *out;
@@ -387,6 +412,8 @@ static PyMethodDef methods[] = {
      "steps 1-8 of thesis sec. 3.3; fields = ((dir, mag, face_scale, seed, img, ids, mark, seeds), ...)."},
     {"min_merge", py_min_merge, METH_VARARGS, "min_merge(h, img): h = min(h, img) in place."},
     {"apply_noise", py_apply_noise, METH_VARARGS, "apply_noise(h0, out, faceid, k_noise, seed, threads=1): step 9."},
+    {"interpolate_vertices", py_interpolate_vertices, METH_VARARGS,
+     "interpolate_vertices(uv, faces, W, H, periodic, faceid, values, k, out): per-vertex values at texel centres"},
     {"base_normals", py_base_normals, METH_VARARGS,
      "base_normals(uv, faces, width, height, periodic, faceid, normals, out): unperturbed n(s, t), sec. 4.1."},
     {"perturb_normals", py_perturb_normals, METH_VARARGS,
