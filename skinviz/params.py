@@ -17,6 +17,25 @@ class ParameterError(ValueError):
     """A parameter outside its documented range, or of the wrong kind."""
 
 
+# --- Enumerations shared by every front end ----------------------------------------------------
+# Each enumeration and range is defined once, here or beside its parameter class below: the CLI's
+# choices, the desktop panel's widgets and the sweep validation read them.
+
+#: Display modes of sec. 5.1 (3), with the panel's labels.
+DISPLAY_MODES = ("overview", "edit", "height", "wrinkles")
+DISPLAY_MODE_LABELS = {"overview": "Overview", "edit": "Edit vectors", "height": "Height field",
+                       "wrinkles": "Wrinkles"}
+#: The parameter sections of a project (``--set section.name=value``, sweep axes, the panel).
+PROJECT_SECTIONS = ("projection", "interpolation", "furrows", "shading")
+#: Grid resolutions offered by the desktop panel (any 64..8192 is valid elsewhere).
+RESOLUTIONS = (256, 512, 1024, 2048, 4096)
+
+
+def param_range(cls: type, name: str) -> tuple[float, float]:
+    """The documented range ``(lo, hi)`` of parameter ``name`` of ``cls`` (what sliders show)."""
+    return cls._ranges[name]  # type: ignore[attr-defined]
+
+
 def check_range(owner: str, name: str, value: Any, lo: float, hi: float, *, integer: bool = False) -> None:
     """Raise :class:`ParameterError` unless ``lo <= value <= hi`` (and finite; integral if asked)."""
     kind = "an integer" if integer else "a number"
@@ -71,6 +90,8 @@ WEIGHT_RANGE = (0.0, 10.0)
 MAGNITUDE_RANGE = (0.0, 2.0)
 
 INTERPOLATION_METHODS = ("inverse_distance", "geodesic_heat", "geodesic_exact", "harmonic")
+INTERPOLATION_LABELS = {"inverse_distance": "Inverse distance (thesis)", "geodesic_heat": "Geodesic (heat)",
+                        "geodesic_exact": "Geodesic (exact)", "harmonic": "Harmonic"}
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -276,6 +297,8 @@ class FurrowParams(_Validated):
 # --- Shading (sec. 4.2, 5.3) ------------------------------------------------------------------
 
 LIGHTING_MODELS = ("blinn", "brdf1", "brdf2")
+#: The panel's labels of the lighting models, in the thesis's order (sec. 5.1 (8)).
+LIGHTING_LABELS = {"brdf1": "BRDF1", "brdf2": "BRDF2", "blinn": "Use parameters below (Blinn)"}
 
 
 @dataclass(frozen=True, kw_only=True)

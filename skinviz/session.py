@@ -53,7 +53,7 @@ import numpy as np
 
 from skinviz.geometry.fields import Constraint, DirectionFields, constraint_from_tangent
 from skinviz.geometry.mesh import MeshError
-from skinviz.params import MAGNITUDE_RANGE, WEIGHT_RANGE, ParameterError
+from skinviz.params import DISPLAY_MODES, MAGNITUDE_RANGE, PROJECT_SECTIONS, WEIGHT_RANGE, ParameterError
 from skinviz.pipeline import Pipeline
 from skinviz.project import Project, ProjectError, atomic_write_bytes, load_project, open_target, save_project
 
@@ -72,8 +72,8 @@ __all__ = [
 SECTIONS = ("mesh", "constraints", "interpolation", "projection", "furrows", "shading", "selection", "view",
             "file")
 #: Display modes of sec. 5.1 (3) (the same names as :data:`skinviz.render.scene.MODES`).
-MODES = ("overview", "edit", "height", "wrinkles")
-_PROJECT_SECTIONS = ("constraints", "interpolation", "projection", "furrows", "shading")
+MODES = DISPLAY_MODES
+_PROJECT_SECTIONS = ("constraints", *PROJECT_SECTIONS)
 AUTOSAVE_FORMAT = "skinviz-autosave"
 #: Errors of reading a mesh or a project; the session is unchanged when one is raised.
 LOAD_ERRORS = (ProjectError, MeshError, ParameterError, OSError)

@@ -321,15 +321,15 @@ def test_physical_units_set_the_spacing_on_the_surface():
     tex = grid_mesh(200, 200, d1=(1.0, 0.0), n=4, texel_size=0.02)  # 0.02 mm per texel
     p = FurrowParams(**STRAIGHT, units="mm", spacing_mm=0.4)
     cp = core_params(p, tex.texel_size)
-    np.testing.assert_allclose(cp[13], 0.4 / 0.02 / 7.0)  # len_scale: f_density(1) = 20 texels
-    np.testing.assert_allclose(cp[15] * 0.25, 50.0 / 200.0)  # f_depth(1) = depth_um / relief_um
+    np.testing.assert_allclose(cp["len_scale"], 0.4 / 0.02 / 7.0)  # f_density(1) = 20 texels
+    np.testing.assert_allclose(cp["depth_scale"] * 0.25, 50.0 / 200.0)  # f_depth(1) = depth_um / relief_um
     r = rasterize_furrows(tex, p, fields=(1,), keep_fields=True)
     rows = np.unique(np.nonzero(r.ids[0])[0])
     gaps = np.diff(rows)
     assert gaps.min() >= 10 - 1 and np.median(gaps) <= 20 + 1
     np.testing.assert_allclose(r.height0.min(), 1.0 - 50.0 / 200.0, atol=1e-6)
     wide = core_params(p.replace(width_mm=0.1), tex.texel_size)
-    np.testing.assert_allclose(wide[14] * (wide[6] + wide[7]), 0.1 / 0.02)
+    np.testing.assert_allclose(wide["width_scale"] * (wide["width0"] + wide["width1"]), 0.1 / 0.02)
 
 
 def test_periodic_strip_furrows_cross_the_seam():
@@ -417,6 +417,24 @@ def test_shim_checks_buffers():
     with pytest.raises((TypeError, ValueError)):
         _furrows.rasterize(object(), np.empty((8, 8), np.int32), False, core_params(FurrowParams()),
                            np.empty((8, 8), np.float32), ())
+
+
+def test_python_enums_and_parameter_record_agree_with_the_c_core():
+    from skinviz.params import ANGLE_DISTRIBUTIONS, PROFILES, SEED_ORDERS
+    from skinviz.wrinkles.furrows import PARAMS_DTYPE
+
+    for prefix, names in (("ANGLE_", ANGLE_DISTRIBUTIONS), ("ORDER_", SEED_ORDERS), ("PROFILE_", PROFILES)):
+        for i, name in enumerate(names):  # Python sends the index; the C enum must have that value
+            assert getattr(_furrows, prefix + name.upper()) == i, (prefix, name)
+    c_names = {n for n in dir(_furrows) if n.startswith(("ANGLE_", "ORDER_", "PROFILE_"))}
+    assert len(c_names) == len(ANGLE_DISTRIBUTIONS) + len(SEED_ORDERS) + len(PROFILES)
+    assert PARAMS_DTYPE.itemsize == _furrows.PARAMS_SIZE
+    assert set(PARAMS_DTYPE.names) == set(_furrows.PARAMS_LAYOUT)
+    for name, (offset, size) in _furrows.PARAMS_LAYOUT.items():
+        assert PARAMS_DTYPE.fields[name][1] == offset and PARAMS_DTYPE.fields[name][0].itemsize == size, name
+    with pytest.raises(ValueError, match="bytes"):
+        _furrows.rasterize(object(), np.empty((8, 8), np.int32), False, np.zeros(3),
+                           np.empty((8, 8), np.float32), (None,))
 
 
 def test_furrow_params_validate():

@@ -22,19 +22,18 @@ from PySide6.QtWidgets import (QButtonGroup, QCheckBox, QComboBox, QDoubleSpinBo
                                QHBoxLayout, QLabel, QPushButton, QRadioButton, QSlider, QVBoxLayout, QWidget)
 
 from skinviz.geometry.mesh import PARTS
-from skinviz.params import INTERPOLATION_METHODS, WEIGHT_RANGE
+from skinviz import params as P
+from skinviz.params import INTERPOLATION_METHODS, WEIGHT_RANGE, FurrowParams, ShadingParams, param_range
 from skinviz.session import Session, SessionEvent
 
 __all__ = ["FloatControl", "ControlPanel", "DISPLAY_MODES", "LIGHTINGS", "RESOLUTIONS"]
 
 #: (mode, label) of sec. 5.1 (3).
-DISPLAY_MODES = (("overview", "Overview"), ("edit", "Edit vectors"), ("height", "Height field"),
-                 ("wrinkles", "Wrinkles"))
+DISPLAY_MODES = tuple((m, P.DISPLAY_MODE_LABELS[m]) for m in P.DISPLAY_MODES)
 #: (lighting, label) of sec. 5.1 (8).
-LIGHTINGS = (("brdf1", "BRDF1"), ("brdf2", "BRDF2"), ("blinn", "Use parameters below (Blinn)"))
-RESOLUTIONS = (256, 512, 1024, 2048, 4096)
-_METHOD_LABELS = {"inverse_distance": "Inverse distance (thesis)", "geodesic_heat": "Geodesic (heat)",
-                  "geodesic_exact": "Geodesic (exact)", "harmonic": "Harmonic"}
+LIGHTINGS = tuple(P.LIGHTING_LABELS.items())
+RESOLUTIONS = P.RESOLUTIONS
+_METHOD_LABELS = P.INTERPOLATION_LABELS
 
 
 class FloatControl(QWidget):
@@ -185,9 +184,9 @@ class ControlPanel(QWidget):
         # (7) wrinkles
         box = QGroupBox("Wrinkles")
         form = QFormLayout(box)
-        self.scale = FloatControl(0.5, 2.0, s.furrows.scale)
-        self.noise = FloatControl(0.0, 1.0, s.furrows.noise)
-        self.bump = FloatControl(0.0, 1.0, s.furrows.bump)
+        self.scale = FloatControl(*param_range(FurrowParams, "scale"), s.furrows.scale)
+        self.noise = FloatControl(*param_range(FurrowParams, "noise"), s.furrows.noise)
+        self.bump = FloatControl(*param_range(FurrowParams, "bump"), s.furrows.bump)
         self._bind(self.scale, lambda v: self.session.set_furrows(scale=v, group=("furrows", "scale")))
         self._bind(self.noise, lambda v: self.session.set_furrows(noise=v, group=("furrows", "noise")))
         self._bind(self.bump, lambda v: self.session.set_furrows(bump=v, group=("furrows", "bump")))
@@ -220,10 +219,11 @@ class ControlPanel(QWidget):
             self.lighting_buttons[lighting] = b
             form.addRow(b)
         self.lighting_group.idClicked.connect(lambda k: self.session.set_shading(lighting=LIGHTINGS[k][0]))
-        self.melanin = FloatControl(0.0, 1.0, s.shading.melanin)
-        self.blood = FloatControl(0.0, 1.0, s.shading.blood)
-        self.specular = FloatControl(0.0, 1.0, s.shading.specular)
-        self.shininess = FloatControl(0.0, 128.0, s.shading.shininess, decimals=1, steps=1280)
+        self.melanin = FloatControl(*param_range(ShadingParams, "melanin"), s.shading.melanin)
+        self.blood = FloatControl(*param_range(ShadingParams, "blood"), s.shading.blood)
+        self.specular = FloatControl(*param_range(ShadingParams, "specular"), s.shading.specular)
+        self.shininess = FloatControl(*param_range(ShadingParams, "shininess"), s.shading.shininess, decimals=1,
+                                      steps=1280)
         for name in ("melanin", "blood", "specular", "shininess"):
             self._bind(getattr(self, name), _shading_setter(self.session, name))
             form.addRow(name.capitalize(), getattr(self, name))

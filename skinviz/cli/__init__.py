@@ -16,10 +16,10 @@ from typing import Any
 
 from skinviz import __version__
 from skinviz.geometry.mesh import PARTS, MeshError
-from skinviz.params import ParameterError
+from skinviz.params import DISPLAY_MODES, LIGHTING_MODELS, PROJECT_SECTIONS, ParameterError
 from skinviz.project import PRESETS, Project, ProjectError, open_target
 
-SECTIONS = ("projection", "interpolation", "furrows", "shading")
+SECTIONS = PROJECT_SECTIONS
 
 TARGET_HELP = (f"a bundled part ({', '.join(PARTS)}; {', '.join(PRESETS)} open their preset projects),"
                " a project file (.json) or a mesh file (.obj .off .ply .stl .vtk .vtp)")
@@ -288,9 +288,9 @@ def build_parser() -> argparse.ArgumentParser:
     sp = add("render", cmd_render, "generate the wrinkles and render an image off-screen (no display needed)")
     target(sp)
     sp.add_argument("-o", "--output", required=True, type=Path, help="image to write (.png, .tif, .exr, .jpg)")
-    sp.add_argument("--mode", default="wrinkles", choices=("wrinkles", "overview", "edit", "height"),
+    sp.add_argument("--mode", default="wrinkles", choices=DISPLAY_MODES,
                     help="display mode of thesis sec. 5.1 (default wrinkles)")
-    sp.add_argument("--lighting", choices=("blinn", "brdf1", "brdf2"), help="skin material (default: the project's)")
+    sp.add_argument("--lighting", choices=LIGHTING_MODELS, help="skin material (default: the project's)")
     sp.add_argument("--size", default="1024x768", help="image size WxH (default 1024x768)")
     sp.add_argument("--light", default="0,0,1", help="direction towards the light, view space (default 0,0,1)")
     sp.add_argument("--view", default="0,0", help="azimuth,elevation of the camera in degrees (default 0,0)")

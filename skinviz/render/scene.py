@@ -58,7 +58,7 @@ from typing import Any, Sequence
 import numpy as np
 
 from skinviz.render import shading as _sh
-from skinviz.params import ShadingParams
+from skinviz.params import DISPLAY_MODES, ShadingParams
 from skinviz.render import _configure_headless
 from skinviz.render.arrays import SkinScene, _as
 
@@ -91,7 +91,7 @@ __all__ = [
 ]
 
 #: Display modes of sec. 5.1 (3).
-MODES = ("overview", "edit", "height", "wrinkles")
+MODES = DISPLAY_MODES
 
 _LIGHTING_GLSL = {"blinn": "blinn", "brdf1": "lafortune", "brdf2": "kelemen"}
 

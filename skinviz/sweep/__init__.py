@@ -87,7 +87,7 @@ from typing import Any, Callable, Iterable
 
 import numpy as np
 
-from skinviz.params import ParameterError
+from skinviz.params import DISPLAY_MODES, PROJECT_SECTIONS, ParameterError
 from skinviz.project import Project, ProjectError, atomic_write_bytes, open_target
 
 __all__ = [
@@ -108,9 +108,9 @@ __all__ = [
 ]
 
 OUTPUT_KINDS = ("height", "height0", "normal", "metrics")
-RENDER_MODES = ("overview", "edit", "height", "wrinkles")
+RENDER_MODES = DISPLAY_MODES
 SHEET_LIMIT = 400
-_SECTIONS = ("projection", "interpolation", "furrows", "shading")
+_SECTIONS = PROJECT_SECTIONS
 _NAME_OK = re.compile(r"[^A-Za-z0-9.=+,_-]+")
 
 

@@ -30,7 +30,7 @@ from typing import Any
 import numpy as np
 
 from skinviz.wrinkles import _furrows
-from skinviz.params import FurrowParams, ParameterError
+from skinviz.params import ANGLE_DISTRIBUTIONS, PROFILES, SEED_ORDERS, FurrowParams, ParameterError
 from skinviz.geometry.texture import TextureMesh
 
 MAX_SIDE = 8192
@@ -45,9 +45,19 @@ def default_threads(width: int, height: int) -> int:
     two fields run in parallel; at 512 that takes a generate of the hand from about 12 to 8 ms)."""
     return 2 if int(width) * int(height) >= THREADS_MIN_TEXELS and (os.cpu_count() or 1) >= 2 else 1
 
-_ANGLE = {"uniform": 0, "uniform_full": 1, "normal": 2, "sign": 3}
-_ORDER = {"raster": 0, "shuffled": 1}
-_PROFILE = {"flat": 0, "v": 1, "round": 2}
+#: The C core's enum value of each name is its index in the parameter's choices
+#: (``SKV_ANGLE_*``, ``SKV_ORDER_*``, ``SKV_PROFILE_*`` in furrows.h; a test checks they agree).
+_ANGLE = {name: i for i, name in enumerate(ANGLE_DISTRIBUTIONS)}
+_ORDER = {name: i for i, name in enumerate(SEED_ORDERS)}
+_PROFILE = {name: i for i, name in enumerate(PROFILES)}
+
+#: One ``skv_params`` record (furrows.h) as NumPy lays it out: the C struct's doubles, then its
+#: int32s, aligned as a C compiler aligns them (a test checks the offsets against ``offsetof``).
+PARAMS_DTYPE = np.dtype([(n, np.float64) for n in (
+    "angle0", "angle1", "length0", "length1", "density0", "density1", "width0", "width1",
+    "depth0", "depth1", "depth2", "limit0", "limit1", "len_scale", "width_scale", "depth_scale", "min_width")]
+    + [(n, np.int32) for n in ("angle_dist", "order", "profile", "compensate", "centroids", "pixels",
+                                "max_segments")], align=True)
 
 #: Parameters that a remake (noise and normal map only) may change without a generate.
 REMAKE_PARAMS = frozenset({"noise", "bump"})
@@ -235,8 +245,9 @@ def check_memory(width: int, height: int, **kw: Any) -> int:
 
 # ----------------------------------------------------------------------------- parameters ---
 
-def core_params(params: FurrowParams, texel_size: float = 1.0) -> tuple:
-    """The C core's parameter tuple (functions 5.1-5.6 with unit conversion folded in)."""
+def core_params(params: FurrowParams, texel_size: float = 1.0) -> np.ndarray:
+    """The C core's ``skv_params`` record (functions 5.1-5.6 with unit conversion folded in):
+    a 0-d array of :data:`PARAMS_DTYPE`."""
     p = params
     w0, w1 = p.width0, p.width1
     if p.units == "px":
@@ -258,14 +269,15 @@ def core_params(params: FurrowParams, texel_size: float = 1.0) -> tuple:
         if dref <= 0:
             raise ParameterError(f"FurrowParams.depth0 + depth1 + depth2 = {dref!r} must be > 0 in units='mm'")
         depth_scale = (p.depth_um / p.relief_um) / dref
-    return (
-        float(p.angle0), float(p.angle1), float(p.length0), float(p.length1),
-        float(p.density0), float(p.density1), float(w0), float(w1),
-        float(p.depth0), float(p.depth1), float(p.depth2), float(p.limit0), float(p.limit1),
-        float(len_scale), float(width_scale), float(depth_scale), float(p.min_width),
-        _ANGLE[p.angle_dist], _ORDER[p.order], _PROFILE[p.profile], int(p.compensate),
-        int(p.centroids), int(p.pixels), int(p.max_segments),
-    )
+    rec = np.zeros((), dtype=PARAMS_DTYPE)
+    for name in ("angle0", "angle1", "length0", "length1", "density0", "density1", "depth0", "depth1", "depth2",
+                 "limit0", "limit1", "min_width", "max_segments"):
+        rec[name] = getattr(p, name)
+    rec["width0"], rec["width1"] = w0, w1
+    rec["len_scale"], rec["width_scale"], rec["depth_scale"] = len_scale, width_scale, depth_scale
+    rec["angle_dist"], rec["order"], rec["profile"] = _ANGLE[p.angle_dist], _ORDER[p.order], _PROFILE[p.profile]
+    rec["compensate"], rec["centroids"], rec["pixels"] = int(p.compensate), int(p.centroids), int(p.pixels)
+    return rec
 
 
 _MASK64 = (1 << 64) - 1

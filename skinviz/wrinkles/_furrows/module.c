@@ -4,6 +4,7 @@
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
 #include <string.h>
+#include <stddef.h>
 #include "furrows.h"
 
 /* Kind: 'f' float, 'i' signed int, 'u' unsigned int. */
@@ -181,24 +182,33 @@ static PyObject *py_locator_face_ids(PyObject *self, PyObject *args) {
     Py_RETURN_NONE;
 }
 
-/* rasterize(locator, faceid, compute_faceid, params, h0, fields, threads)
+/* rasterize(locator, faceid, compute_faceid, params, h0, fields, threads); params: a buffer of
+ * exactly sizeof(skv_params) bytes holding one skv_params (a NumPy record of PARAMS_DTYPE)
  * fields: tuple of 1 or 2 tuples (dir, mag|None, face_scale|None, seed, img, ids, mark, seeds|None,
  * segs|None). */
 static PyObject *py_rasterize(PyObject *self, PyObject *args) {
     (void)self;
     PyObject *cap, *faceid, *h0, *flist;
     int compute, threads = 1;
+    PyObject *prec;
     skv_params p;
     memset(&p, 0, sizeof p);
-    if (!PyArg_ParseTuple(args, "OOp(dddddddddddddddddiiiiiii)OO|i", &cap, &faceid, &compute, &p.angle0, &p.angle1, &p.length0, &p.length1, &p.density0,
-                          &p.density1, &p.width0, &p.width1, &p.depth0, &p.depth1, &p.depth2, &p.limit0,
-                          &p.limit1, &p.len_scale, &p.width_scale, &p.depth_scale, &p.min_width, &p.angle_dist,
-                          &p.order, &p.profile, &p.compensate, &p.centroids, &p.pixels, &p.max_segments, &h0,
-                          &flist, &threads))
+    if (!PyArg_ParseTuple(args, "OOpOOO|i", &cap, &faceid, &compute, &prec, &h0, &flist, &threads))
         return NULL;
     if (!PyTuple_Check(flist) || PyTuple_GET_SIZE(flist) < 1 || PyTuple_GET_SIZE(flist) > 2) {
         PyErr_SetString(PyExc_TypeError, "fields: expected a tuple of 1 or 2 field tuples");
         return NULL;
+    }
+    {   /* the parameters: one record laid out as skv_params (skinviz.wrinkles.furrows.PARAMS_DTYPE) */
+        Py_buffer pb;
+        if (PyObject_GetBuffer(prec, &pb, PyBUF_C_CONTIGUOUS) < 0) return NULL;
+        if (pb.len != (Py_ssize_t)sizeof p) {
+            PyErr_Format(PyExc_ValueError, "params: record of %zd bytes; expected %zu (skv_params)", pb.len, sizeof p);
+            PyBuffer_Release(&pb);
+            return NULL;
+        }
+        memcpy(&p, pb.buf, sizeof p);
+        PyBuffer_Release(&pb);
     }
     int nfields = (int)PyTuple_GET_SIZE(flist);
     skv_locator *loc = get_loc(cap);
@@ -424,4 +434,47 @@ static PyMethodDef methods[] = {
 
 static struct PyModuleDef moduledef = {PyModuleDef_HEAD_INIT, "_furrows", "skinviz C furrow rasterizer", -1, methods, NULL, NULL, NULL, NULL};
 
-PyMODINIT_FUNC PyInit__furrows(void) { return PyModule_Create(&moduledef); }
+/* The layout of skv_params (name -> (offset, size)): the Python record type is checked against it. */
+static PyObject *params_layout(void) {
+    PyObject *d = PyDict_New();
+    if (!d) return NULL;
+#define SKV_FIELD(name)                                                                                   \
+    do {                                                                                                  \
+        PyObject *v = Py_BuildValue("(nn)", (Py_ssize_t)offsetof(skv_params, name),                       \
+                                    (Py_ssize_t)sizeof(((skv_params *)0)->name));                         \
+        if (!v || PyDict_SetItemString(d, #name, v) < 0) { Py_XDECREF(v); Py_DECREF(d); return NULL; }   \
+        Py_DECREF(v);                                                                                     \
+    } while (0)
+    SKV_FIELD(angle0); SKV_FIELD(angle1); SKV_FIELD(length0); SKV_FIELD(length1);
+    SKV_FIELD(density0); SKV_FIELD(density1); SKV_FIELD(width0); SKV_FIELD(width1);
+    SKV_FIELD(depth0); SKV_FIELD(depth1); SKV_FIELD(depth2); SKV_FIELD(limit0); SKV_FIELD(limit1);
+    SKV_FIELD(len_scale); SKV_FIELD(width_scale); SKV_FIELD(depth_scale); SKV_FIELD(min_width);
+    SKV_FIELD(angle_dist); SKV_FIELD(order); SKV_FIELD(profile); SKV_FIELD(compensate);
+    SKV_FIELD(centroids); SKV_FIELD(pixels); SKV_FIELD(max_segments);
+#undef SKV_FIELD
+    return d;
+}
+
+PyMODINIT_FUNC PyInit__furrows(void) {
+    PyObject *m = PyModule_Create(&moduledef);
+    if (!m) return NULL;
+    /* the C enums, so that Python's names can be checked against them (tests/test_furrows.py) */
+    PyObject *layout = params_layout();
+    int bad = !layout || PyModule_AddObjectRef(m, "PARAMS_LAYOUT", layout) < 0;
+    Py_XDECREF(layout);
+    if (bad ||
+        PyModule_AddIntConstant(m, "PARAMS_SIZE", (long)sizeof(skv_params)) < 0 ||
+        PyModule_AddIntConstant(m, "ANGLE_UNIFORM", SKV_ANGLE_UNIFORM) < 0 ||
+        PyModule_AddIntConstant(m, "ANGLE_UNIFORM_FULL", SKV_ANGLE_UNIFORM_FULL) < 0 ||
+        PyModule_AddIntConstant(m, "ANGLE_NORMAL", SKV_ANGLE_NORMAL) < 0 ||
+        PyModule_AddIntConstant(m, "ANGLE_SIGN", SKV_ANGLE_SIGN) < 0 ||
+        PyModule_AddIntConstant(m, "ORDER_RASTER", SKV_ORDER_RASTER) < 0 ||
+        PyModule_AddIntConstant(m, "ORDER_SHUFFLED", SKV_ORDER_SHUFFLED) < 0 ||
+        PyModule_AddIntConstant(m, "PROFILE_FLAT", SKV_PROFILE_FLAT) < 0 ||
+        PyModule_AddIntConstant(m, "PROFILE_V", SKV_PROFILE_V) < 0 ||
+        PyModule_AddIntConstant(m, "PROFILE_ROUND", SKV_PROFILE_ROUND) < 0) {
+        Py_DECREF(m);
+        return NULL;
+    }
+    return m;
+}
