@@ -30,7 +30,7 @@ from skinviz.geometry.projection import project_mesh
 from skinviz.geometry.texture import TextureMesh
 from skinviz.project import Project
 from skinviz.render.arrays import SkinScene, make_scene, object_space_normals
-from skinviz.wrinkles.furrows import PreparedMesh, WrinkleGenerator, WrinkleMaps, prepare_mesh
+from skinviz.wrinkles.furrows import CancelToken, PreparedMesh, WrinkleGenerator, WrinkleMaps
 
 __all__ = ["Pipeline", "STAGES"]
 
@@ -177,12 +177,15 @@ class Pipeline:
             self._cache.pop("maps", None)
         return gen
 
-    def maps(self, *, keep_fields: bool = False, record_segments: int = 0) -> WrinkleMaps:
+    def maps(self, *, keep_fields: bool = False, record_segments: int = 0,
+             cancel: CancelToken | None = None) -> WrinkleMaps:
         """Height field, noise and normal maps (sec. 3.3 and 4.1): generated, or remade when only
         ``noise`` or ``bump`` changed since the last generate of this texture.
 
         ``keep_fields`` / ``record_segments`` also keep the rasterizer's per-field data
         (:attr:`WrinkleMaps.furrows`, what the pattern metrics read); the maps are the same.
+        ``cancel`` stops a generate from another thread (:class:`~skinviz.wrinkles.furrows.GenerateCancelled`;
+        the stage then keeps its previous result).
         """
         gen = self.generator()
         params = self._project.furrows
@@ -191,7 +194,7 @@ class Pipeline:
         if hit is not None and hit[0] == key and _has(hit[1], keep_fields, record_segments):
             return hit[1]
         if keep_fields or record_segments or gen.maps is None or not _has(gen.maps, keep_fields, record_segments):
-            maps = gen.generate(params, keep_fields=keep_fields, record_segments=record_segments)
+            maps = gen.generate(params, keep_fields=keep_fields, record_segments=record_segments, cancel=cancel)
         else:
             maps = gen.update(params)
         self._cache["maps"] = (key, maps)

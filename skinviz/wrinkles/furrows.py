@@ -22,7 +22,9 @@ outputs. The noise is a counter-based hash of (seed, pixel), so changing ``noise
 from __future__ import annotations
 
 import dataclasses
+import math
 import os
+import threading
 import time
 from dataclasses import dataclass, field
 from typing import Any
@@ -65,6 +67,61 @@ REMAKE_PARAMS = frozenset({"noise", "bump"})
 
 class MemoryLimitError(MemoryError):
     """A grid that needs more memory than is available (the message states how much)."""
+
+
+class GenerateCancelled(InterruptedError):
+    """A generate was stopped by its :class:`CancelToken` (or Ctrl-C); its outputs are discarded."""
+
+
+class CancelToken:
+    """A flag that stops a running generate from another thread (the app's Cancel, a sweep's
+    timeout): the C core polls it before every seed and every segment, so a set token stops the
+    rasterizer within about a millisecond. One token may serve many generates; :meth:`reset` it
+    before reuse."""
+
+    def __init__(self) -> None:
+        self._flag = np.zeros(1, dtype=np.int32)
+
+    def cancel(self) -> None:
+        self._flag[0] = 1
+
+    def reset(self) -> None:
+        self._flag[0] = 0
+
+    @property
+    def cancelled(self) -> bool:
+        return bool(self._flag[0])
+
+
+def _run_cancellable(call, token: CancelToken):
+    """Run ``call`` (a C call that polls ``token``); on the main thread it runs in a helper thread
+    so that Ctrl-C (KeyboardInterrupt, which Python delivers only to the main thread, and only
+    between bytecodes) sets the token and the call stops at once instead of at its end."""
+    try:
+        if threading.current_thread() is not threading.main_thread():
+            return call()
+        box: dict[str, Any] = {}
+
+        def run() -> None:
+            try:
+                box["value"] = call()
+            except BaseException as exc:  # noqa: BLE001 - handed to the caller below
+                box["error"] = exc
+
+        t = threading.Thread(target=run, name="skinviz-furrows", daemon=True)
+        t.start()
+        try:
+            while t.is_alive():
+                t.join(0.05)
+        except KeyboardInterrupt:
+            token.cancel()
+            t.join()
+            raise
+        if "error" in box:
+            raise box["error"]
+        return box["value"]
+    except InterruptedError as exc:
+        raise GenerateCancelled("the generate was cancelled; nothing was written") from exc
 
 
 # ----------------------------------------------------------------------------- validation ---
@@ -191,17 +248,24 @@ def interpolate_vertex_values(prep: PreparedMesh, values: np.ndarray, *, unit: b
 # ----------------------------------------------------------------------------- memory -------
 
 def estimate_bytes(width: int, height: int, *, normal_maps: int = 2, keep_fields: bool = False,
-                   record_seeds: bool = False) -> int:
-    """Peak bytes a generate needs on a ``height x width`` grid.
+                   record_seeds: bool = False, threads: int = 2, generates: int = 2) -> int:
+    """Peak bytes a generate needs on a ``height x width`` grid (what :class:`WrinkleGenerator`
+    holds after ``generates`` generates; measured within 10 % by ``tests/test_furrows.py``).
 
-    Outputs: the noise-free and the noisy height (float32 each), ``normal_maps`` normal maps
-    (3 float32 each). Scratch: face ids (int32), one field image (float32), the furrow ids (int32)
-    and B (uint8), reused by both fields; optional per-field images and seed records.
+    Per texel: the noise-free height (float32; a generator alternates two such buffers, so that a
+    remake can tell its result from a generate's), the noisy height (float32), ``normal_maps``
+    normal maps and the cached unperturbed normal map (3 float32 each), the face ids (int32), one
+    field image (float32), the furrow ids (int32), B and the outside mask (uint8 each); with two
+    threads a second set of ids and B. Optional: per-field images, ids and B (``keep_fields``) and
+    the seed records. The point-location grid and the mesh are not counted (a few MiB).
     """
     n = int(width) * int(height)
-    total = n * (4 + 4) + normal_maps * n * 12 + n * (4 + 4 + 4 + 1)
+    per = 4 * (2 if generates > 1 else 1) + 4 + 12 * int(normal_maps) + 12 + 4 + 4 + 4 + 1 + 1
+    if threads > 1:
+        per += 4 + 1
     if keep_fields:
-        total += n * (4 + 4) * 2
+        per += (4 + 4 + 1) * 2
+    total = n * per
     if record_seeds:
         total += 2 * _seed_cap(n) * 16
     return total
@@ -211,16 +275,67 @@ def _seed_cap(n: int) -> int:
     return max(16, n // 2)
 
 
-def _available_bytes() -> int | None:
+def _cgroup_bytes_left() -> int | None:
+    """Memory the process's cgroup (v2, else v1) may still allocate, or None if unlimited/unknown."""
     try:
-        import psutil  # type: ignore[import-not-found]
-
-        return int(psutil.virtual_memory().available)
-    except Exception:  # pragma: no cover - psutil is a test dependency here
-        try:
-            return int(os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE"))
-        except (ValueError, OSError, AttributeError):
+        rel = ""
+        with open("/proc/self/cgroup") as fh:
+            for line in fh:
+                parts = line.strip().split(":", 2)
+                if len(parts) == 3 and parts[0] == "0":
+                    rel = parts[2]
+        for base in (f"/sys/fs/cgroup{rel}", "/sys/fs/cgroup"):
+            try:
+                with open(f"{base}/memory.max") as fh:
+                    lim = fh.read().strip()
+                with open(f"{base}/memory.current") as fh:
+                    cur = int(fh.read().strip())
+            except OSError:
+                continue
+            if lim != "max":
+                return max(0, int(lim) - cur)
             return None
+        with open("/sys/fs/cgroup/memory/memory.limit_in_bytes") as fh:
+            lim1 = int(fh.read().strip())
+        with open("/sys/fs/cgroup/memory/memory.usage_in_bytes") as fh:
+            cur1 = int(fh.read().strip())
+        return max(0, lim1 - cur1) if lim1 < (1 << 60) else None
+    except (OSError, ValueError):
+        return None
+
+
+def _rlimit_bytes_left() -> int | None:
+    """Address space the process's RLIMIT_AS / RLIMIT_DATA still allow, or None if unlimited."""
+    try:
+        import resource
+
+        left = None
+        for which in (resource.RLIMIT_AS, resource.RLIMIT_DATA):
+            soft, _ = resource.getrlimit(which)
+            if soft != resource.RLIM_INFINITY:
+                with open("/proc/self/statm") as fh:
+                    vm = int(fh.read().split()[0]) * os.sysconf("SC_PAGE_SIZE")
+                left = max(0, soft - vm) if left is None else min(left, max(0, soft - vm))
+        return left
+    except (OSError, ValueError, ImportError, AttributeError):
+        return None
+
+
+def _available_bytes() -> int | None:
+    """Bytes a generate may allocate: free memory, within the rlimits and the cgroup's limit."""
+    try:
+        import psutil
+
+        avail: int | None = int(psutil.virtual_memory().available)
+    except Exception:  # pragma: no cover - psutil is a declared dependency
+        try:
+            avail = int(os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE"))
+        except (ValueError, OSError, AttributeError):
+            avail = None
+    for left in (_rlimit_bytes_left(), _cgroup_bytes_left()):
+        if left is not None:
+            avail = left if avail is None else min(avail, left)
+    return avail
 
 
 def check_memory(width: int, height: int, **kw: Any) -> int:
@@ -269,6 +384,7 @@ def core_params(params: FurrowParams, texel_size: float = 1.0) -> np.ndarray:
         if dref <= 0:
             raise ParameterError(f"FurrowParams.depth0 + depth1 + depth2 = {dref!r} must be > 0 in units='mm'")
         depth_scale = (p.depth_um / p.relief_um) / dref
+    _check_work(p, len_scale, width_scale, w0, w1)
     rec = np.zeros((), dtype=PARAMS_DTYPE)
     for name in ("angle0", "angle1", "length0", "length1", "density0", "density1", "depth0", "depth1", "depth2",
                  "limit0", "limit1", "min_width", "max_segments"):
@@ -278,6 +394,36 @@ def core_params(params: FurrowParams, texel_size: float = 1.0) -> np.ndarray:
     rec["angle_dist"], rec["order"], rec["profile"] = _ANGLE[p.angle_dist], _ORDER[p.order], _PROFILE[p.profile]
     rec["compensate"], rec["centroids"], rec["pixels"] = int(p.compensate), int(p.centroids), int(p.pixels)
     return rec
+
+
+#: Work limits (texels): a step must advance at least MIN_STEP unless N_limit ends every furrow
+#: within FEW_STEPS steps, and a furrow may be at most MAX_WIDTH_RATIO times wider than the
+#: exclusion width f_density (at least one texel). Beyond them a generate with in-range
+#: parameters runs for minutes to hours (zero-length steps: every texel seeds a furrow of N_limit
+#: steps; a width far above the density: every furrow paints a huge area).
+MIN_STEP = 0.5
+FEW_STEPS = 8
+MAX_WIDTH_RATIO = 16.0
+
+
+def _check_work(p: FurrowParams, len_scale: float, width_scale: float, w0: float, w1: float) -> None:
+    """Refuse parameters whose work would explode, naming the limit (functions are linear in |d|,
+    so their extremes over |d| in [0, 2] are at the ends)."""
+    for x in (0.0, 2.0):
+        length = len_scale * (p.length0 + p.length1 * x)
+        steps = min(p.max_segments, max(0.0, math.floor(p.limit0 + p.limit1 * x)) + 1)
+        if length < MIN_STEP and steps > FEW_STEPS:
+            raise ParameterError(
+                f"f_length(|d| = {x:g}) = {length:.3g} texels with up to {steps:.0f} steps per furrow (N_limit): a"
+                f" step must advance at least {MIN_STEP} texel (or N_limit allow at most {FEW_STEPS} steps), else"
+                " the generate runs for minutes; raise length0/length1 (or scale), or lower limit0/limit1")
+        width = max(p.min_width, width_scale * (w0 + w1 * x))
+        density = max(1.0, width_scale * (p.density0 + p.density1 * x))
+        if width > MAX_WIDTH_RATIO * density:
+            raise ParameterError(
+                f"f_width(|d| = {x:g}) = {width:.3g} texels is more than {MAX_WIDTH_RATIO:g} times the exclusion"
+                f" width f_density = {density:.3g}: every furrow would paint over the next ones and the generate"
+                " would run for minutes; lower width0/width1 (min_width) or raise density0/density1")
 
 
 _MASK64 = (1 << 64) - 1
@@ -350,6 +496,7 @@ def rasterize_furrows(
     out: np.ndarray | None = None,
     work: dict | None = None,
     threads: int | None = None,
+    cancel: CancelToken | None = None,
 ) -> FurrowResult:
     """Generate the noise-free wrinkle height field (thesis sec. 3.3, steps 1-8).
 
@@ -376,6 +523,9 @@ def rasterize_furrows(
     faceid : (H, W) int32, optional
         A face-id image to use instead of the mesh's own (the default, computed once per prepared
         mesh and cached with the point-location grid).
+    cancel : CancelToken, optional
+        Stops the rasterizer (raising :class:`GenerateCancelled`) when set from another thread;
+        Ctrl-C on the main thread does the same.
 
     Returns
     -------
@@ -450,7 +600,10 @@ def rasterize_furrows(
             prep.d[k - 1], prep.m[k - 1] if params.compensate else None,
             prep.face_scale if params.compensate else None, field_seed(params.seed, k), img, fids, fmark, seeds, segs,
         ))
-    st_list = _furrows.rasterize(prep.locator(), fid, compute, cp, h0, tuple(args), nthreads)
+    token = cancel if cancel is not None else CancelToken()
+    loc = prep.locator()
+    st_list = _run_cancellable(lambda: _furrows.rasterize(loc, fid, compute, cp, h0, tuple(args), nthreads,
+                                                          token._flag), token)
     covered, n_inside = st_list[0].pop("covered"), st_list[0].pop("inside")
     for st in st_list[1:]:
         st.pop("covered"), st.pop("inside")
@@ -590,7 +743,7 @@ class WrinkleGenerator:
         return self._prep
 
     def generate(self, params: FurrowParams, *, fields: tuple[int, ...] = (1, 2), keep_fields: bool = False,
-                 record_segments: int = 0) -> WrinkleMaps:
+                 record_segments: int = 0, cancel: CancelToken | None = None) -> WrinkleMaps:
         """Steps 1-9 and the normal maps.
 
         ``keep_fields`` and ``record_segments`` (see :func:`rasterize_furrows`) keep the rasterizer's
@@ -611,7 +764,7 @@ class WrinkleGenerator:
         name = "h0b" if prev is not None and prev is self._bufs.get("h0a") else "h0a"
         th = self.threads
         res = rasterize_furrows(prep, params, fields=fields, out=self._buf(name, (H, W)), work=work, threads=th,
-                                keep_fields=keep_fields, record_segments=record_segments)
+                                keep_fields=keep_fields, record_segments=record_segments, cancel=cancel)
         t1 = time.perf_counter()
         h = apply_noise(res.height0, params.noise, params.seed, res.faceid, out=self._buf("h", (H, W)), threads=th)
         t2 = time.perf_counter()

@@ -148,6 +148,11 @@ int main(int argc, char **argv) {
         fd[0].dir = d1; fd[0].mag = m1; fd[0].face_scale = rnd() % 2 ? fsc : NULL; fd[0].seed = rnd();
         fd[0].img = h0; fd[0].ids = ids; fd[0].mark = mark;
         fd[0].seeds = scap ? seeds : NULL; fd[0].seeds_cap = scap; fd[0].segs = gcap ? segs : NULL; fd[0].segs_cap = gcap;
+        /* a cancel flag, sometimes already set (the run must stop cleanly with SKV_ECANCELED) */
+        static volatile int32_t cancel_flag;
+        int with_cancel = rnd() % 4 == 0;
+        cancel_flag = with_cancel && rnd() % 2;
+        fd[0].cancel = with_cancel ? &cancel_flag : NULL;
         fd[1] = fd[0];
         fd[1].dir = d2; fd[1].seed = rnd(); fd[1].img = img;
         if (rnd() % 2) { fd[1].ids = ids2; fd[1].mark = mark2; }
@@ -168,6 +173,7 @@ int main(int argc, char **argv) {
                 skv_locator_free(loc);
             }
         }
+        if (rc == SKV_ECANCELED && cancel_flag && nfields > 0) rc = SKV_OK; /* stopped as asked */
         if (rc != SKV_OK) { fprintf(stderr, "skv_rasterize rc %d\n", rc); return 1; }
         for (int k = 0; k < nfields; k++) { furrows += st[k].furrows; segments += st[k].segments; }
         for (size_t i = 0; i < n; i++) {

@@ -1071,6 +1071,7 @@ static void furrow_half(ctx_t *c, double ps, double pt, double sign, int32_t cur
     int64_t nseg = 0;
     int64_t maxseg = p->max_segments > 0 ? p->max_segments : 1;
     for (;;) {
+        if (c->fd->cancel && *c->fd->cancel) { c->st->cancelled = 1; return; }
         double b1, b2;
         int32_t f = locate(c->L, ps, pt, &b1, &b2);
         if (f < 0) { c->st->end_border++; return; }
@@ -1188,6 +1189,7 @@ static void draw_field_loc(const locator *Lp, const int32_t *faceid, const uint8
         for (int64_t k = 0; k < mesh->nf && nid < id_max; k++) {
             int32_t f = params->order == SKV_ORDER_SHUFFLED ? (int32_t)perm_apply(&pm, (uint64_t)k) : (int32_t)k;
             const struct seed_pt *sp = &L.cen[f]; /* precomputed: invalid face or off the image: -1 */
+            if (field->cancel && *field->cancel) { stats->cancelled = 1; return; }
             int64_t pix = sp->pix;
             if (pix < 0) continue;
             double ps = sp->ps, pt = sp->pt;
@@ -1202,6 +1204,7 @@ static void draw_field_loc(const locator *Lp, const int32_t *faceid, const uint8
         int shuffled = params->order == SKV_ORDER_SHUFFLED;
         if (shuffled) perm_init(&pm, (uint64_t)npix, field->seed ^ UINT64_C(0xE7037ED1A0B428DB));
         for (size_t k = 0; k < npix && nid < id_max; k++) {
+            if (field->cancel && *field->cancel) { stats->cancelled = 1; return; }
             size_t pix;
             if (shuffled) {
                 pix = (size_t)perm_apply(&pm, k);
@@ -1323,6 +1326,8 @@ int skv_rasterize_loc(const skv_locator *loc, const skv_params *params, int32_t 
         stats[0].inside = (int64_t)n - out;
     }
     free(outside);
+    for (int k = 0; k < nfields; k++)
+        if (stats[k].cancelled) return SKV_ECANCELED;
     return SKV_OK;
 }
 

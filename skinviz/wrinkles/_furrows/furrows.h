@@ -18,12 +18,13 @@
 #include <stddef.h>
 #include <stdint.h>
 
-#define SKV_ABI_VERSION 2
+#define SKV_ABI_VERSION 3
 
 /* Error codes (negative). */
 #define SKV_OK 0
 #define SKV_ENOMEM (-1)
 #define SKV_EINVAL (-2)
+#define SKV_ECANCELED (-3) /* the caller's cancel flag was set: the outputs are incomplete */
 
 /* Largest grid side the core accepts (the Python layer refuses more than 8192). */
 #define SKV_MAX_SIDE 65536
@@ -87,6 +88,7 @@ typedef struct skv_stats {
     int64_t seeds_tested;  /* seed points tested against B */
     int64_t covered;       /* skv_rasterize*, stats[0] only: mesh texels lowered (h0 < 1) after step 8 */
     int64_t inside;        /* skv_rasterize*, stats[0] only: mesh texels (faceid >= 0) */
+    int64_t cancelled;     /* 1: stopped by the field's cancel flag */
 } skv_stats;
 
 /* One field's inputs and work buffers, all caller-owned (n = width*height).
@@ -116,6 +118,10 @@ typedef struct skv_field {
     int64_t seeds_cap;
     double *segs;
     int64_t segs_cap;
+    /* Optional cancel flag (NULL: none), polled before every seed and every segment (a segment costs
+     * microseconds, so a set flag stops the field within about a millisecond): when it reads
+     * non-zero the field stops drawing and skv_rasterize* return SKV_ECANCELED. */
+    const volatile int32_t *cancel;
 } skv_field;
 
 /* Face-id image by painter's order (-1 where no triangle contains the pixel centre). */

@@ -7,10 +7,15 @@
 #include <stddef.h>
 #include "furrows.h"
 
-/* Kind: 'f' float, 'i' signed int, 'u' unsigned int. */
+/* Kind: 'f' float, 'i' signed int, 'u' unsigned int; 0 for anything else, including a byte order
+ * other than the machine's (a big-endian array on a little-endian machine must not be read as native). */
+static int host_little(void) { const uint16_t one = 1; return *(const uint8_t *)&one == 1; }
+
 static int format_kind(const char *fmt) {
     if (!fmt) return 'u'; /* plain bytes */
-    while (*fmt == '@' || *fmt == '=' || *fmt == '<' || *fmt == '>' || *fmt == '!') fmt++;
+    for (; *fmt == '@' || *fmt == '=' || *fmt == '<' || *fmt == '>' || *fmt == '!'; fmt++) {
+        if ((*fmt == '<' && !host_little()) || ((*fmt == '>' || *fmt == '!') && host_little())) return 0;
+    }
     switch (*fmt) {
     case 'f': case 'd': return 'f';
     case 'b': case 'h': case 'i': case 'l': case 'q': case 'n': return 'i';
@@ -65,6 +70,7 @@ static void *take(bufset *s, PyObject *obj, int kind, Py_ssize_t itemsize, int w
 
 static int raise_rc(int rc) {
     if (rc == SKV_ENOMEM) { PyErr_NoMemory(); return -1; }
+    if (rc == SKV_ECANCELED) { PyErr_SetString(PyExc_InterruptedError, "furrow generation cancelled"); return -1; }
     if (rc != SKV_OK) { PyErr_Format(PyExc_ValueError, "furrow core rejected its arguments (code %d)", rc); return -1; }
     return 0;
 }
@@ -121,7 +127,7 @@ static PyObject *py_face_ids(PyObject *self, PyObject *args) {
 }
 
 static PyObject *stats_dict(const skv_stats *st) {
-    return Py_BuildValue("{s:L,s:L,s:L,s:L,s:L,s:L,s:L,s:L,s:L}", "furrows", (long long)st->furrows, "segments",
+    return Py_BuildValue("{s:L,s:L,s:L,s:L,s:L,s:L,s:L,s:L,s:L}" /* (cancelled runs raise) */, "furrows", (long long)st->furrows, "segments",
                          (long long)st->segments, "end_furrow", (long long)st->end_furrow, "end_border",
                          (long long)st->end_border, "end_limit", (long long)st->end_limit, "end_nodir",
                          (long long)st->end_nodir, "seeds_tested", (long long)st->seeds_tested, "covered",
@@ -190,10 +196,10 @@ static PyObject *py_rasterize(PyObject *self, PyObject *args) {
     (void)self;
     PyObject *cap, *faceid, *h0, *flist;
     int compute, threads = 1;
-    PyObject *prec;
+    PyObject *prec, *cancel = Py_None;
     skv_params p;
     memset(&p, 0, sizeof p);
-    if (!PyArg_ParseTuple(args, "OOpOOO|i", &cap, &faceid, &compute, &prec, &h0, &flist, &threads))
+    if (!PyArg_ParseTuple(args, "OOpOOO|iO", &cap, &faceid, &compute, &prec, &h0, &flist, &threads, &cancel))
         return NULL;
     if (!PyTuple_Check(flist) || PyTuple_GET_SIZE(flist) < 1 || PyTuple_GET_SIZE(flist) > 2) {
         PyErr_SetString(PyExc_TypeError, "fields: expected a tuple of 1 or 2 field tuples");
@@ -219,6 +225,8 @@ static PyObject *py_rasterize(PyObject *self, PyObject *args) {
     Py_ssize_t n = (Py_ssize_t)m.width * m.height;
     int32_t *fid = (int32_t *)take(&s, faceid, 'i', 4, compute, n, "faceid", 0, &err);
     float *ph0 = (float *)take(&s, h0, 'f', 4, 1, n, "h0", 0, &err);
+    /* cancel: None or a writable int32 buffer of one element that another thread may set */
+    const volatile int32_t *pcancel = (const volatile int32_t *)take(&s, cancel, 'i', 4, 1, 1, "cancel", 1, &err);
     skv_field fd[2];
     memset(fd, 0, sizeof fd);
     for (int k = 0; k < nfields && !err; k++) {
@@ -227,6 +235,7 @@ static PyObject *py_rasterize(PyObject *self, PyObject *args) {
         if (!PyArg_ParseTuple(PyTuple_GET_ITEM(flist, k), "OOOKOOOOO", &dir, &mag, &fsc, &seed, &img, &ids, &mark,
                               &seeds, &segs)) { err = 1; break; }
         fd[k].seed = (uint64_t)seed;
+        fd[k].cancel = pcancel;
         fd[k].dir = (const double *)take(&s, dir, 'f', 8, 0, 2 * (Py_ssize_t)m.nv, "dir", 0, &err);
         fd[k].mag = (const double *)take(&s, mag, 'f', 8, 0, (Py_ssize_t)m.nv, "mag", 1, &err);
         fd[k].face_scale = (const double *)take(&s, fsc, 'f', 8, 0, (Py_ssize_t)m.nf, "face_scale", 1, &err);
