@@ -17,10 +17,12 @@ from typing import Any, Iterable
 
 import numpy as np
 
+from skinviz.errors import SkinvizError
+
 HEIGHT_FORMATS = ("png", "exr", "tif")
 
 
-class ImageIOError(OSError):
+class ImageIOError(SkinvizError, OSError):
     """OpenImageIO could not write or read a file (its own message is included)."""
 
 

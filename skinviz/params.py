@@ -12,8 +12,10 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
+from skinviz.errors import SkinvizError
 
-class ParameterError(ValueError):
+
+class ParameterError(SkinvizError, ValueError):
     """A parameter outside its documented range, or of the wrong kind."""
 
 

@@ -38,13 +38,14 @@ from typing import Any
 from skinviz.geometry.fields import Constraint
 from skinviz.geometry.mesh import PARTS, Mesh, load_mesh, load_part
 from skinviz.params import FurrowParams, InterpolationParams, ParameterError, ProjectionParams, ShadingParams
+from skinviz.errors import SkinvizError
 
 FORMAT = "skinviz-project"
 VERSION = 1
 PRESETS = ("hand", "foot", "arm")
 
 
-class ProjectError(ValueError):
+class ProjectError(SkinvizError, ValueError):
     """A project file that cannot be read, with what was wrong and what to do."""
 
 

@@ -138,7 +138,7 @@ def test_face_index_past_the_vertex_count_is_an_error(tmp_path):
     with pytest.raises(MeshError, match="indexes past the 3 vertices"):
         load_mesh(p)
     p.write_text("v 0 0 0\nv 1 0 0\nv 1 1 0\nf 0 1 2\n")  # OBJ indices start at 1
-    with pytest.raises(MeshError, match="indexes past"):
+    with pytest.raises(MeshError, match=r"bad.obj:4: face index 0 is invalid: OBJ indices start at 1"):
         load_mesh(p)
 
 

@@ -11,13 +11,15 @@ import argparse
 import dataclasses
 import json
 import time
+import warnings
 from pathlib import Path
 from typing import Any
 
 from skinviz import __version__
-from skinviz.geometry.mesh import PARTS, MeshError
+from skinviz.errors import SkinvizError
+from skinviz.geometry.mesh import PARTS
 from skinviz.params import ParameterError
-from skinviz.project import PRESETS, Project, ProjectError, open_target
+from skinviz.project import PRESETS, Project, open_target
 
 SECTIONS = ("projection", "interpolation", "furrows", "shading")
 
@@ -316,19 +318,68 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Run one command; the exit code is 0 on success, 2 for an error the user caused (a bad file,
+    option or parameter: one line on stderr, ``skinviz: error: ...``), 1 for a bug (traceback)."""
     parser = build_parser()
     args = parser.parse_args(argv)
     if not getattr(args, "func", None):
         parser.print_help()
         return 2
+    with warnings.catch_warnings():
+        if argv is None:  # the real command line (tests calling main(argv) keep their warning filters)
+            warnings.showwarning = _show_warning
+        return _run(args)
+
+
+def _run(args) -> int:
     try:
         return int(args.func(args) or 0)
-    except (MeshError, ProjectError, ParameterError) as exc:
-        print(f"skinviz: error: {exc}", file=sys.stderr)
-        return 2
-    except MemoryError as exc:
-        print(f"skinviz: error: {exc}", file=sys.stderr)
-        return 2
+    except BrokenPipeError:  # `skinviz params | head`: the reader left; nothing to say to anyone
+        return _quiet_broken_pipe()
+    except (SkinvizError, OSError, MemoryError) as exc:  # OSError: the user's paths; MemoryError: their sizes
+        return _user_error(exc)
+    except KeyboardInterrupt:
+        print("skinviz: interrupted", file=sys.stderr)
+        return 130
+
+
+def _show_warning(message, category, filename, lineno, file=None, line=None) -> None:
+    """skinviz's own warnings as ``skinviz: warning: <message>`` (they name their input); others as
+    Python shows them."""
+    stream = file if file is not None else sys.stderr
+    if (category.__module__ or "").startswith("skinviz"):
+        text = f"skinviz: warning: {message}\n"
+    else:
+        text = warnings.formatwarning(message, category, filename, lineno, line)
+    try:
+        stream.write(text)
+    except (OSError, ValueError):
+        pass
+
+
+def _user_error(exc: BaseException) -> int:
+    """Print ``skinviz: error: <message>`` (never an empty message) and give exit code 2."""
+    from skinviz.errors import error_message
+
+    try:
+        sys.stdout.flush()
+    except (OSError, ValueError):
+        pass
+    print(f"skinviz: error: {error_message(exc)}", file=sys.stderr)
+    return 2
+
+
+def _quiet_broken_pipe() -> int:
+    """Exit quietly when stdout's reader has gone: point stdout at /dev/null so that the
+    interpreter's final flush does not raise again, and give 141 (128 + SIGPIPE, as a C tool
+    killed by the signal would)."""
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        os.close(devnull)
+    except (OSError, ValueError):
+        pass
+    return 141
 
 
 if __name__ == "__main__":  # pragma: no cover

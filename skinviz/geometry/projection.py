@@ -30,10 +30,10 @@ per surface length, relative to the nominal scale): ``area_distortion = sigma1 s
 from __future__ import annotations
 
 import math
-import warnings
 
 import numpy as np
 
+from skinviz.errors import warn_user
 from skinviz.geometry.fields import DirectionFields
 from skinviz.geometry.mesh import Mesh, MeshError
 from skinviz.params import ProjectionParams
@@ -180,8 +180,8 @@ def _cylindrical(mesh, fields, params):
     r = np.hypot(P[:, 0], P[:, 2])
     on_axis = r < 1e-9 * max(1.0, float(np.abs(P).max()))
     if on_axis.any():
-        warnings.warn(f"{int(on_axis.sum())} vertices lie on the cylinder's axis; their angle s is arbitrary",
-                      ProjectionWarning, stacklevel=3)
+        warn_user(f"{mesh.name}: {int(on_axis.sum())} vertices lie on the cylinder's axis; their angle s is"
+                  " arbitrary", ProjectionWarning)
     s = np.mod(np.arctan2(P[:, 0], P[:, 2]), 2 * math.pi)  # eq. 3.2: acos(p_z/r), or 2 pi - that for p_x <= 0
     t = P[:, 1]
     R = float(r[~on_axis].mean()) if (~on_axis).any() else 1.0
@@ -224,13 +224,18 @@ def _lscm(mesh, fields, params):
     if comps.max() > 0:
         raise MeshError(f"{mesh.name}: the lscm mapping needs one connected piece; this mesh has {comps.max() + 1}."
                         " Use planar or cylindrical projection, or split the mesh")
+    _check_lscm_manifold(mesh)
     loop = np.asarray(igl.boundary_loop(mesh.F), dtype=np.int64)
     if loop.size < 3:
         raise MeshError(f"{mesh.name}: the lscm mapping needs a mesh with a boundary (a cut); this one is closed."
                         " Use planar or cylindrical projection")
     b = np.array([loop[0], loop[loop.size // 2]], dtype=np.int64)
     bc = np.array([[0.0, 0.0], [1.0, 0.0]])
-    uv = np.asarray(igl.lscm(mesh.V, mesh.F, b, bc)[0], dtype=np.float64)
+    try:
+        uv = np.asarray(igl.lscm(mesh.V, mesh.F, b, bc)[0], dtype=np.float64)
+    except RuntimeError as exc:  # libigl's solver gives no reason; the checks above catch the known ones
+        raise MeshError(f"{mesh.name}: the lscm mapping failed on this mesh ({exc}); use planar or cylindrical"
+                        " projection") from None
     if not np.isfinite(uv).all():
         raise MeshError(f"{mesh.name}: the lscm solve failed (non-finite result); use planar or cylindrical projection")
     F = mesh.F
@@ -252,6 +257,25 @@ def _lscm(mesh, fields, params):
     return dict(st=uv, faces=F, vmap=np.arange(mesh.n_vertices), frames=frames, period=None,
                 d1=_map_vectors(Jv, fields.d1), d2=_map_vectors(Jv, fields.d2),
                 normals=np.einsum("vij,vj->vi", frames, mesh.N), facing=np.ones(F.shape[0]))
+
+
+def _check_lscm_manifold(mesh: Mesh) -> None:
+    """Refuse meshes that libigl's lscm cannot map: non-manifold edges or vertices (a "bowtie":
+    two fans of triangles that share only a vertex)."""
+    import igl
+
+    from skinviz.geometry.mesh import count_nonmanifold_edges
+
+    nm_edges = count_nonmanifold_edges(mesh.F)
+    if nm_edges:
+        raise MeshError(f"{mesh.name}: the lscm mapping needs a manifold mesh; {nm_edges} edges are shared by more"
+                        " than two triangles. Use planar or cylindrical projection, or repair the mesh")
+    ok = np.asarray(igl.is_vertex_manifold(mesh.F), dtype=bool).ravel()
+    if not ok.all():
+        v = int(np.flatnonzero(~ok)[0])
+        raise MeshError(f"{mesh.name}: the lscm mapping needs a manifold mesh; {int((~ok).sum())} vertices join"
+                        f" surface pieces that share only that vertex (first: vertex {v}, a 'bowtie'). Use planar"
+                        " or cylindrical projection, or repair the mesh")
 
 
 def _vertex_average(mesh: Mesh, X: np.ndarray) -> np.ndarray:

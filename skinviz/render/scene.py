@@ -78,6 +78,7 @@ from vtkmodules.vtkRenderingCore import (  # noqa: E402
 )
 
 import vtkmodules.vtkRenderingOpenGL2  # noqa: E402,F401  (registers the OpenGL implementations)
+from skinviz.errors import SkinvizError  # noqa: E402
 
 __all__ = [
     "MODES",
@@ -102,7 +103,7 @@ EDIT_D1_COLOR = (1.0, 0.0, 0.0)
 EDIT_D2_COLOR = (0.0, 1.0, 0.0)
 
 
-class ShaderError(RuntimeError):
+class ShaderError(SkinvizError, RuntimeError):
     """VTK reported an error while rendering (a GLSL compile or link error, among others)."""
 
 

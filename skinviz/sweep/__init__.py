@@ -89,6 +89,7 @@ import numpy as np
 
 from skinviz.params import ParameterError
 from skinviz.project import Project, ProjectError, atomic_write_bytes, open_target
+from skinviz.errors import SkinvizError
 
 __all__ = [
     "SweepError",
@@ -114,7 +115,7 @@ _SECTIONS = ("projection", "interpolation", "furrows", "shading")
 _NAME_OK = re.compile(r"[^A-Za-z0-9.=+,_-]+")
 
 
-class SweepError(ValueError):
+class SweepError(SkinvizError, ValueError):
     """A malformed sweep file or sweep folder (the message says what and where)."""
 
 

@@ -32,6 +32,7 @@ import numpy as np
 from skinviz.wrinkles import _furrows
 from skinviz.params import FurrowParams, ParameterError
 from skinviz.geometry.texture import TextureMesh
+from skinviz.errors import SkinvizError
 
 MAX_SIDE = 8192
 
@@ -53,7 +54,7 @@ _PROFILE = {"flat": 0, "v": 1, "round": 2}
 REMAKE_PARAMS = frozenset({"noise", "bump"})
 
 
-class MemoryLimitError(MemoryError):
+class MemoryLimitError(SkinvizError, MemoryError):
     """A grid that needs more memory than is available (the message states how much)."""
 
 
