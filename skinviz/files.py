@@ -18,12 +18,12 @@ from skinviz.errors import SkinvizError
 
 __all__ = ["check_readable", "read_input_file", "kind_of_file"]
 
-_KINDS = ((stat.S_ISDIR, "a folder"), (stat.S_ISFIFO, "a FIFO (named pipe)"), (stat.S_ISCHR, "a character device"),
+_KINDS = ((stat.S_ISDIR, "a folder"), (stat.S_ISFIFO, "a named pipe"), (stat.S_ISCHR, "a character device"),
           (stat.S_ISBLK, "a block device"), (stat.S_ISSOCK, "a socket"))
 
 
 def kind_of_file(mode: int) -> str:
-    """``'a folder'``, ``'a FIFO (named pipe)'`` ... for an ``st_mode`` (``'a regular file'``)."""
+    """``'a folder'``, ``'a named pipe'`` ... for an ``st_mode`` (``'a regular file'``)."""
     for test, words in _KINDS:
         if test(mode):
             return words
@@ -34,7 +34,7 @@ def _stat_error(path: Path, exc: OSError, what: str, error: type[SkinvizError]) 
     if exc.errno == errno.ENOENT:
         if os.path.islink(path):
             return error(f"{path}: the symbolic link points to {os.readlink(path)!r}, which does not exist")
-        return error(f"{path}: no such file; check the {what}'s name and folder")
+        return error(f"{path}: no such {what}; check the name and the folder")
     if exc.errno == errno.ELOOP:
         return error(f"{path}: symbolic link loop (the link points back to itself); fix or remove the link")
     if exc.errno in (errno.EACCES, errno.EPERM):
@@ -115,6 +115,6 @@ def _read_all(fd: int, path: Path, what: str, error: type[SkinvizError], limit: 
 
 
 def _too_big(path: Path, what: str, limit: int, size: int | None) -> str:
-    size_words = f"is {size / 2**20:.1f} MiB, " if size is not None else "is "
+    size_words = f"{size / 2**20:.1f} MiB, " if size is not None else ""
     return (f"{path}: {size_words}larger than the {limit / 2**20:g} MiB a {what} may have; give the right file"
             " (a device such as /dev/zero or an endless pipe is not one)")

@@ -142,7 +142,8 @@ class ProjectionParams(_Validated):
         super().__post_init__()
         for name in ("axis", "center"):
             v = getattr(self, name)
-            if len(v) != 3 or not all(isinstance(c, (int, float)) and math.isfinite(c) for c in v):
+            if (not isinstance(v, (tuple, list)) or len(v) != 3
+                    or not all(isinstance(c, (int, float)) and not isinstance(c, bool) and math.isfinite(c) for c in v)):
                 raise ParameterError(f"ProjectionParams.{name} = {v!r} must be three finite numbers")
             object.__setattr__(self, name, tuple(float(c) for c in v))
         if math.hypot(*self.axis) < 1e-12:

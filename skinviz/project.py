@@ -35,6 +35,7 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
+from skinviz.files import kind_of_file, read_input_file
 from skinviz.geometry.fields import Constraint
 from skinviz.geometry.mesh import PARTS, Mesh, load_mesh, load_part
 from skinviz.params import FurrowParams, InterpolationParams, ParameterError, ProjectionParams, ShadingParams
@@ -119,9 +120,7 @@ class Project:
         if extra:
             raise ProjectError(f"{source}: unknown sections {', '.join(extra)}")
         try:
-            mesh = doc.get("mesh", {})
-            if not isinstance(mesh, dict) or set(mesh) not in ({"part"}, {"path"}):
-                raise ProjectError(f"{source}: 'mesh' must be {{\"part\": NAME}} or {{\"path\": FILE}}, got {mesh!r}")
+            mesh = _mesh_section(doc.get("mesh", {}), source)
             cons = doc.get("constraints", [])
             if not isinstance(cons, list):
                 raise ProjectError(f"{source}: 'constraints' must be a list")
@@ -129,6 +128,10 @@ class Project:
             for k, c in enumerate(cons):
                 if not isinstance(c, dict) or not {"vertex", "d1", "d2"} <= set(c) <= {"vertex", "d1", "d2", "weight"}:
                     raise ProjectError(f"{source}: constraint {k} must have vertex, d1, d2 and optionally weight: {c!r}")
+                for name in ("d1", "d2"):
+                    if not isinstance(c[name], list):
+                        raise ProjectError(f"{source}: constraint {k}: {name!r} must be a list of three numbers,"
+                                           f" got {_short(c[name])}")
                 constraints.append(Constraint(vertex=c["vertex"], d1=tuple(c["d1"]), d2=tuple(c["d2"]),
                                               weight=c.get("weight", 1.0)))
             return cls(
@@ -145,6 +148,45 @@ class Project:
             raise ProjectError(f"{source}: malformed value ({exc})") from exc
 
 
+def _short(value: Any, limit: int = 60) -> str:
+    """``repr(value)`` cut to ``limit`` characters, for messages about huge or deep values."""
+    try:
+        text = repr(value)
+    except RecursionError:
+        text = f"a deeply nested {type(value).__name__}"
+    return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
+def _mesh_section(mesh: Any, source: str) -> dict[str, str]:
+    """The ``mesh`` section checked: ``{"part": NAME}`` or ``{"path": FILE}`` with a non-empty string."""
+    if not isinstance(mesh, dict) or set(mesh) not in ({"part"}, {"path"}):
+        raise ProjectError(f"{source}: 'mesh' must be {{\"part\": NAME}} or {{\"path\": FILE}}, got {_short(mesh)}")
+    (key, value), = mesh.items()
+    if not isinstance(value, str) or not value.strip():
+        raise ProjectError(f"{source}: mesh.{key} must be a non-empty string (a {'part name' if key == 'part' else 'file name'}),"
+                           f" got {_short(value)}")
+    return mesh
+
+
+def _check_field_type(cls, name: str, value: Any, source: str, section: str) -> None:
+    """Refuse a value whose JSON type cannot be the field's (the classes check ranges and choices)."""
+    default = next(f.default for f in dataclasses.fields(cls) if f.name == name)
+    if isinstance(default, tuple):
+        ok = isinstance(value, list)
+        want = f"a list of {len(default)} numbers"
+    elif isinstance(default, bool):
+        ok = isinstance(value, bool) or isinstance(value, str)  # the classes read "true"/"false" too
+        want = "true or false"
+    elif isinstance(default, str):
+        ok, want = isinstance(value, str), "a string"
+    elif isinstance(default, (int, float)):
+        ok, want = isinstance(value, (int, float)) and not isinstance(value, bool), "a number"
+    else:
+        return
+    if not ok:
+        raise ProjectError(f"{source}: {section}.{name} must be {want}, got {_short(value)}")
+
+
 def _params_dict(p) -> dict[str, Any]:
     return {k: list(v) if isinstance(v, tuple) else v for k, v in dataclasses.asdict(p).items()}
 
@@ -156,24 +198,36 @@ def _params_from(cls, d: Any, source: str, section: str):
     extra = sorted(set(d) - set(names))
     if extra:
         raise ProjectError(f"{source}: unknown {section} parameters {', '.join(extra)}; known: {', '.join(sorted(names))}")
+    for k, v in d.items():
+        _check_field_type(cls, k, v, source, section)
     vals = {k: tuple(v) if isinstance(v, list) else v for k, v in d.items()}
     return cls(**vals)
 
 
+#: Largest project file read (a project with 100,000 edited vertices is about 15 MB).
+MAX_PROJECT_BYTES = 64 * 2**20
+
+
 def load_project(path: str | Path) -> Project:
-    """Read a project file; :class:`ProjectError` says what is wrong with a bad one."""
+    """Read a project file; :class:`ProjectError` says what is wrong with a bad one.
+
+    At most :data:`MAX_PROJECT_BYTES` are read (a link to ``/dev/zero`` or a pipe is refused at
+    that size, not read until memory runs out); FIFOs and devices are read, folders refused.
+    """
     path = Path(path)
+    data = read_input_file(path, what="project file", error=ProjectError, limit=MAX_PROJECT_BYTES,
+                           regular_only=False)
     try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise ProjectError(f"{path}: no such project file") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ProjectError(f"{path}: cannot read the project file ({exc})") from exc
+        text = data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise ProjectError(f"{path}: not a project file: byte {exc.start} is not UTF-8 text") from None
     try:
         doc = json.loads(text)
     except json.JSONDecodeError as exc:
         raise ProjectError(f"{path}: corrupt project file, not valid JSON (line {exc.lineno}, column {exc.colno}:"
                            f" {exc.msg})") from exc
+    except RecursionError:
+        raise ProjectError(f"{path}: corrupt project file: its JSON is nested too deeply to be a project") from None
     return Project.from_dict(doc, source=str(path), base_dir=str(path.resolve().parent))
 
 
@@ -183,18 +237,115 @@ def dumps_project(project: Project) -> str:
     return re.sub(r"\[\s+([^\[\]{}]*?)\s+\]", lambda m: "[" + re.sub(r"\s*\n\s*", " ", m.group(1)) + "]", text) + "\n"
 
 
-def save_project(project: Project, path: str | Path) -> Path:
-    """Write ``project`` to ``path`` atomically (temporary file, fsync, rename, fsync folder)."""
+def save_project(project: Project, path: str | Path, *, check: bool = True) -> Path:
+    """Write ``project`` to ``path`` atomically (temporary file, fsync, rename, fsync folder).
+
+    A relative mesh path is rewritten relative to the new file's folder when the project came from
+    another folder (``base_dir``), so that the file opens where it is written. With ``check`` (the
+    default), :func:`check_project` first verifies that the mesh loads and that every edited
+    vertex exists: a project that would not open is refused and nothing is written. A symbolic
+    link at ``path`` is kept and its target written; a folder is refused.
+    """
     path = Path(path)
+    target = _write_target(path)
+    project = _rebase_mesh_path(project, target.parent)
+    if check:  # the mesh as the written file will find it (its folder may not exist yet: no "x/..")
+        seen = project if project.mesh_path is None else project.replace(
+            mesh_path=os.path.abspath(os.path.join(target.parent, project.mesh_path)))
+        check_project(seen)
     data = dumps_project(project).encode("utf-8")
     atomic_write_bytes(path, data)
     return path
 
 
+def _write_target(path: Path) -> Path:
+    """The file that saving to ``path`` replaces (a symbolic link's target), or :class:`ProjectError`
+    when ``path`` is a folder or another kind of file that cannot be replaced."""
+    real = Path(os.path.realpath(path))
+    try:
+        mode = os.stat(real).st_mode
+    except OSError:
+        return real
+    if not stat.S_ISREG(mode):
+        hint = f"; give a file name, e.g. {path / 'project.json'}" if stat.S_ISDIR(mode) else ""
+        raise ProjectError(f"{path}: cannot save a project onto {kind_of_file(mode)}{hint}")
+    return real
+
+
+def _rebase_mesh_path(project: Project, folder: Path) -> Project:
+    """``project`` with a relative ``mesh_path`` made relative to ``folder`` (from ``base_dir``)."""
+    if project.mesh_path is None or Path(project.mesh_path).is_absolute() or project.base_dir is None:
+        return project
+    if Path(project.base_dir).resolve() == folder.resolve():
+        return project
+    mesh = Path(project.base_dir) / project.mesh_path
+    try:
+        rel = os.path.relpath(os.path.abspath(mesh), folder)
+    except ValueError:  # another drive (Windows): keep it absolute
+        rel = os.path.abspath(mesh)
+    return project.replace(mesh_path=rel)
+
+
+def check_project(project: Project) -> Mesh:
+    """The project's mesh, after checking that it loads and that every edited vertex is in it.
+
+    Raises
+    ------
+    ProjectError
+        The mesh file is missing or bad, an edited vertex is past the mesh's vertex count or
+        edited twice.
+    """
+    from skinviz.geometry.mesh import MeshError
+
+    try:
+        mesh = _cached_mesh(project)
+    except MeshError as exc:
+        raise ProjectError(f"the project's mesh cannot be loaded: {exc}") from None
+    from skinviz.geometry.fields import check_constraints
+
+    try:
+        check_constraints(mesh, project.constraints)
+    except ParameterError as exc:
+        raise ProjectError(f"an edited vector does not fit the mesh {project.mesh_label}: {exc}") from None
+    return mesh
+
+
+_MESH_CACHE: dict[tuple, Mesh] = {}
+
+
+def _cached_mesh(project: Project) -> Mesh:
+    """``project.load_mesh()``, kept for the last few (file, size, mtime): saving in a loop (the app,
+    presets) checks the mesh once."""
+    if project.part is not None:
+        key: tuple = ("part", project.part)
+    else:
+        p = project.resolved_mesh_path()
+        try:
+            st = os.stat(p)
+            key = ("path", os.path.realpath(p), st.st_size, st.st_mtime_ns)
+        except OSError:
+            return project.load_mesh()  # raises the reader's message
+    mesh = _MESH_CACHE.get(key)
+    if mesh is None:
+        import warnings
+
+        with warnings.catch_warnings():  # a repaired mesh warns when it is opened, not when it is saved
+            warnings.simplefilter("ignore")
+            mesh = project.load_mesh()
+        if len(_MESH_CACHE) >= 4:
+            _MESH_CACHE.pop(next(iter(_MESH_CACHE)))
+        _MESH_CACHE[key] = mesh
+    return mesh
+
+
 def atomic_write_bytes(path: str | Path, data: bytes) -> None:
-    """Replace ``path`` with ``data`` so that readers see the old or the new content, never a mix."""
-    path = Path(path)
-    folder = path.resolve().parent
+    """Replace ``path`` with ``data`` so that readers see the old or the new content, never a mix.
+
+    A symbolic link at ``path`` stays a link: its target is replaced, with the temporary file made
+    next to the target (a rename cannot cross file systems).
+    """
+    path = Path(os.path.realpath(path))
+    folder = path.parent
     folder.mkdir(parents=True, exist_ok=True)
     try:
         mode = stat.S_IMODE(os.stat(path).st_mode)
@@ -253,7 +404,10 @@ def open_target(target: str | Path) -> Project:
     """A project from a command-line target: a preset or part name, a project file, or a mesh file.
 
     A part with a preset gives the preset; another bundled part gives a project with default
-    parameters and no edits; a mesh file gives the same for that mesh.
+    parameters and no edits; a mesh file (by its suffix, or for a symbolic link its target's) gives
+    the same for that mesh, whose path is kept as given, made absolute but not resolved. A file
+    with no suffix (``/dev/fd/63`` of a shell's ``<(...)``) is read as a project; a file with
+    another suffix only when its text starts with ``{``, else the error lists the suffixes.
     """
     from skinviz.geometry.mesh import MESH_SUFFIXES
 
@@ -263,11 +417,27 @@ def open_target(target: str | Path) -> Project:
     if t in PARTS:
         return Project(part=t)
     p = Path(t)
-    if p.suffix.lower() in MESH_SUFFIXES:
-        return Project(part=None, mesh_path=str(p.resolve()))
-    if p.suffix.lower() == ".json" or p.exists():
+    suffix = p.suffix.lower()
+    if suffix in MESH_SUFFIXES or (suffix != ".json" and p.is_symlink()
+                                   and Path(os.path.realpath(p)).suffix.lower() in MESH_SUFFIXES):
+        return Project(part=None, mesh_path=os.path.abspath(p))
+    if suffix == ".json" or (p.exists() and (not suffix or _looks_like_json(p))):
         return load_project(p)
+    if p.exists() or p.is_symlink():
+        raise ProjectError(f"{t}: unsupported file type {suffix!r}: give a project file (.json) or a mesh file"
+                           f" ({', '.join(MESH_SUFFIXES)})")
     raise ProjectError(
         f"{t!r} is neither a bundled part ({', '.join(PARTS)}), a project file (.json) nor a mesh file"
         f" ({', '.join(MESH_SUFFIXES)})"
     )
+
+
+def _looks_like_json(path: Path) -> bool:
+    """Whether a regular file's first non-blank byte is ``{`` (a project saved under another name)."""
+    try:
+        if not stat.S_ISREG(os.stat(path).st_mode):
+            return False
+        with open(path, "rb") as fh:
+            return fh.read(4096).lstrip()[:1] == b"{"
+    except OSError:
+        return False

@@ -509,6 +509,7 @@ class Session:
                 project = project.replace(mesh_path=rel)
             except ValueError:
                 pass
+        project = project.replace(base_dir=str(path.parent))  # mesh_path is relative to the new file now
         save_project(project, path)
         old_file = autosave_file(self.autosave_dir, self.path)
         changed = {"file"}

@@ -167,7 +167,7 @@ def test_truncated_binary_ply_and_bad_stl_and_unknown_files(tmp_path):
         load_mesh(s)
     with pytest.raises(MeshError, match="unsupported mesh format"):
         load_mesh(tmp_path / "m.xyz")
-    with pytest.raises(MeshError, match="no such file"):
+    with pytest.raises(MeshError, match="no such mesh file"):
         load_mesh(tmp_path / "missing.ply")
     o = tmp_path / "m.off"
     o.write_text("OFF\n5 2 0\n0 0 0\n")

@@ -149,7 +149,9 @@ def _read_off(data: bytes, path: Path):
             raise MeshError(f"{path}: face {k} is not a count and integer indices: {' '.join(ln)!r} (do the header's"
                             f" counts, {nv} vertices and {nf} faces, match the data?)") from None
         if cnt < 3 or len(poly) < cnt:
-            raise MeshError(f"{path}: face {k} is malformed: {' '.join(ln)!r}")
+            raise MeshError(f"{path}: face {k} is malformed: {' '.join(ln)!r} (a face is a count of at least 3 and"
+                            f" that many indices; do the header's counts, {nv} vertices and {nf} faces, match the"
+                            " data?)")
         polys.append(poly)
     return V, _fan(polys)
 
@@ -214,7 +216,7 @@ def _ply_vertices(name_rows: list[str], cols, path: Path) -> np.ndarray:
 
 def _ply_ascii(body: bytes, elements, path: Path, counts: str):
     toks = body.decode("ascii", errors="replace").split()
-    pos, V, F = 0, None, None
+    pos, V, F, face_rows = 0, None, None, None
     for name, count, props in elements:
         rows = []
         for k in range(count):
@@ -238,18 +240,24 @@ def _ply_ascii(body: bytes, elements, path: Path, counts: str):
         if name == "vertex":
             V = _ply_vertices([p[0] for p in props], list(zip(*rows)) if rows else [[]] * len(props), path)
         elif name == "face":
-            F = _ply_faces([r[[p[1] for p in props].index("list")] for r in rows] if props else [], path)
+            lists = [k for k, p in enumerate(props) if p[1] == "list"]
+            if not lists:
+                raise MeshError(f"{path}: PLY face element has no list property (its vertex indices)")
+            face_rows = [r[lists[0]] for r in rows]
     if pos < len(toks):
         raise MeshError(f"{path}: {len(toks) - pos} values are left after the elements the header declares"
                         f" ({counts}): the counts do not match the data")
+    if face_rows is not None:
+        F = _ply_faces(face_rows, path, counts)
     return V, F
 
 
-def _ply_faces(polys: list, path: Path) -> np.ndarray:
+def _ply_faces(polys: list, path: Path, counts: str) -> np.ndarray:
     out = []
     for k, p in enumerate(polys):
         if len(p) < 3:
-            raise MeshError(f"{path}: PLY face {k} has {len(p)} vertices; a face needs at least 3")
+            raise MeshError(f"{path}: PLY face {k} has {len(p)} vertices; a face needs at least 3 (do the header's"
+                            f" counts, {counts}, match the data?)")
         if any(x != int(x) for x in p):
             raise MeshError(f"{path}: PLY face {k} has indices that are not integers: {p}")
         out.append([int(x) for x in p])
@@ -321,7 +329,8 @@ def _ply_binary_lists(body, off, count, props, order, path, name="face", counts=
         if off > len(body):
             raise early
         if row is None or len(row) < 3:
-            raise MeshError(f"{path}: PLY face with fewer than 3 vertices")
+            raise MeshError(f"{path}: PLY face with fewer than 3 vertices (do the header's counts, {counts},"
+                            " match the data?)")
         polys.append(row)
     return _fan(polys), off
 
@@ -341,6 +350,9 @@ def _read_stl(data: bytes, path: Path):
     nums = re.findall(r"^\s*vertex\s+(\S+)\s+(\S+)\s+(\S+)", text, flags=re.M)
     if len(nums) % 3:
         raise MeshError(f"{path}: ASCII STL has {len(nums)} vertices, not a multiple of 3 (truncated?)")
+    facets = len(re.findall(r"^\s*facet\b", text, flags=re.M))
+    if facets > len(re.findall(r"^\s*endfacet\b", text, flags=re.M)):
+        raise MeshError(f"{path}: ASCII STL ends inside facet {facets} (no 'endfacet'): the file is truncated")
     try:
         P = np.array(nums, dtype=np.float64).reshape(-1, 3)
     except ValueError:
@@ -378,7 +390,8 @@ def _read_vtk(data: bytes, path: Path):
     reader.Update()
     poly = reader.GetOutput()
     if poly is None or poly.GetPoints() is None or poly.GetNumberOfPolys() == 0:
-        raise MeshError(f"{path}: VTK could not read any polygons from this file")
+        raise MeshError(f"{path}: VTK could not read any polygons from this file; is it a complete VTK"
+                        " PolyData file?")
     tri = vtkTriangleFilter()
     tri.SetInputData(poly)
     tri.PassVertsOff()

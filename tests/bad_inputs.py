@@ -1,0 +1,288 @@
+"""The bad-input corpus: one line a case, run through the real ``skinviz`` command by
+``test_bad_inputs.py``.
+
+Each case is ``case(id, files, command, message)``:
+
+``id``
+    Short and unique: ``<input kind>-<what is wrong>``.
+``files``
+    ``{name: content}`` made in an empty folder before the command runs; ``content`` is text,
+    bytes, or one of the builders below (``FOLDER``, ``FIFO``, ``link(target)``, ``unreadable(text)``,
+    ``sparse(nbytes)``, ``ply(...)``, ``stl_binary(...)``).
+``command``
+    The arguments after ``skinviz``, split like a shell does (run in that folder).
+``message``
+    A regular expression that stderr must contain (``re.search``).
+
+Every case must exit with ``code`` (2 unless given), print no traceback and leave the folder as it
+was made: no output file, no temporary. To add a case, add a line; a new kind of input may need a
+new builder here (a function of the file's path).
+"""
+from __future__ import annotations
+
+import json
+import os
+import struct
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable
+
+# --- builders ---------------------------------------------------------------------------------
+
+Builder = Callable[[Path], None]
+
+
+def FOLDER(path: Path) -> None:
+    path.mkdir()
+
+
+def FIFO(path: Path) -> None:
+    os.mkfifo(path)
+
+
+def link(target: str) -> Builder:
+    """A symbolic link to ``target`` (relative to the link's folder; need not exist)."""
+    return lambda path: os.symlink(target, path)
+
+
+def unreadable(text: str) -> Builder:
+    def make(path: Path) -> None:
+        path.write_text(text)
+        os.chmod(path, 0)
+    return make
+
+
+def sparse(nbytes: int) -> Builder:
+    """A file of ``nbytes`` zero bytes that takes no disk space."""
+    def make(path: Path) -> None:
+        with open(path, "wb") as fh:
+            fh.truncate(nbytes)
+    return make
+
+
+TRI_V = [(0.0, 0.0, 0.0), (1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (1.0, 1.0, 0.5)]
+TRI_F = [(0, 1, 2), (1, 3, 2)]
+
+
+def ply(*, binary: bool = False, V=TRI_V, F=TRI_F, nv: int | None = None, nf: int | None = None,
+        vtype: str = "float", big_endian: bool = False, cut: int = 0) -> Builder:
+    """A PLY file of ``V``, ``F`` whose header may claim ``nv`` vertices and ``nf`` faces instead;
+    ``cut`` bytes are removed from the end."""
+    def make(path: Path) -> None:
+        fmt = "ascii" if not binary else "binary_big_endian" if big_endian else "binary_little_endian"
+        head = ["ply", f"format {fmt} 1.0", f"element vertex {len(V) if nv is None else nv}",
+                f"property {vtype} x", f"property {vtype} y", f"property {vtype} z",
+                f"element face {len(F) if nf is None else nf}", "property list uchar int vertex_indices",
+                "end_header"]
+        out = bytearray(("\n".join(head) + "\n").encode())
+        o, c = (">" if big_endian else "<"), ("d" if vtype == "double" else "f")
+        for v in V:
+            out += struct.pack(f"{o}3{c}", *v) if binary else ("%r %r %r\n" % tuple(v)).encode()
+        for f in F:
+            out += struct.pack(f"{o}B{len(f)}i", len(f), *f) if binary else (f"{len(f)} " + " ".join(map(str, f)) + "\n").encode()
+        path.write_bytes(bytes(out[: len(out) - cut]))
+    return make
+
+
+def stl_binary(*, V=TRI_V, F=TRI_F, n: int | None = None, cut: int = 0) -> Builder:
+    """A binary STL of the triangles ``V[F]`` whose header may claim ``n`` triangles."""
+    def make(path: Path) -> None:
+        out = bytearray(b"\0" * 80 + struct.pack("<I", len(F) if n is None else n))
+        for f in F:
+            out += struct.pack("<12fH", 0, 0, 0, *(c for i in f for c in V[i]), 0)
+        path.write_bytes(bytes(out[: len(out) - cut]))
+    return make
+
+
+def project(**sections: Any) -> str:
+    """A project document: format, version 1 and ``mesh: {"part": "hand"}`` unless given."""
+    doc = {"format": "skinviz-project", "version": 1, "mesh": {"part": "hand"}, **sections}
+    return json.dumps(doc)
+
+
+# --- literal files ----------------------------------------------------------------------------
+
+OBJ = "v 0 0 0\nv 1 0 0\nv 0 1 0\nv 1 1 0.5\nf 1 2 3\nf 2 4 3\n"
+OFF = "OFF\n4 2 0\n0 0 0\n1 0 0\n0 1 0\n1 1 0.5\n3 0 1 2\n3 1 3 2\n"
+STL = ("solid t\n" + "".join(
+    " facet normal 0 0 1\n  outer loop\n" + "".join(f"   vertex {x} {y} {z}\n" for x, y, z in (TRI_V[i] for i in f))
+    + "  endloop\n endfacet\n" for f in TRI_F) + "endsolid t\n")
+VTK = ("# vtk DataFile Version 3.0\nt\nASCII\nDATASET POLYDATA\nPOINTS 4 double\n0 0 0 1 0 0 0 1 0 1 1 0.5\n"
+       "POLYGONS 2 8\n3 0 1 2\n3 1 3 2\n")
+VTP = ('<?xml version="1.0"?>\n<VTKFile type="PolyData" version="0.1" byte_order="LittleEndian">\n'
+       '<PolyData><Piece NumberOfPoints="4" NumberOfPolys="2">\n'
+       '<Points><DataArray type="Float64" NumberOfComponents="3" format="ascii">0 0 0 1 0 0 0 1 0 1 1 0.5'
+       '</DataArray></Points>\n<Polys><DataArray type="Int64" Name="connectivity" format="ascii">0 1 2 1 3 2'
+       '</DataArray>\n<DataArray type="Int64" Name="offsets" format="ascii">3 6</DataArray></Polys>\n'
+       '</Piece></PolyData></VTKFile>\n')
+BOWTIE = "v 0 0 0\nv 1 0 0\nv 0 1 0\nv -1 0 0\nv 0 -1 0\nf 1 2 3\nf 1 4 5\n"
+DEEP = "[" * 200_000 + "]" * 200_000
+
+# --- the cases --------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Case:
+    id: str
+    files: dict[str, Any]
+    command: str
+    message: str
+    code: int = 2
+    needs: tuple[str, ...] = field(default=())  # "non-root": permission bits must bind
+
+
+def case(id: str, files: dict[str, Any], command: str, message: str, code: int = 2, needs: tuple[str, ...] = ()) -> Case:
+    return Case(id, files, command, message, code, needs)
+
+
+NOT_ROOT = ("non-root",)
+
+CASES = [
+    # -- OBJ
+    case("obj-empty", {"m.obj": ""}, "info m.obj", r"m\.obj: the file is empty"),
+    case("obj-index-0", {"m.obj": OBJ.replace("f 1 2 3", "f 0 1 2")}, "info m.obj", r"m\.obj:5: face index 0 is invalid: OBJ indices start at 1"),
+    case("obj-index-past", {"m.obj": OBJ.replace("f 1 2 3", "f 1 2 9")}, "info m.obj", r"m\.obj:5: face index 9 indexes past the 4 vertices"),
+    case("obj-negative-past-first", {"m.obj": OBJ.replace("f 1 2 3", "f -1 -2 -9")}, "info m.obj", r"m\.obj:5: face index -9 counts back past the first vertex"),
+    case("obj-nan", {"m.obj": OBJ.replace("v 1 0 0", "v nan 0 0")}, "info m.obj", r"NaN or Inf coordinates \(first: vertex 1"),
+    case("obj-1e200", {"m.obj": OBJ.replace("v 1 0 0", "v 1e200 0 0")}, "info m.obj", r"vertex 1 = \[1e\+200, 0\.0, 0\.0\] is out of range"),
+    case("obj-not-numbers", {"m.obj": OBJ.replace("v 1 0 0", "v 1 zero 0")}, "info m.obj", r"m\.obj:2: vertex coordinates are not numbers"),
+    case("obj-truncated", {"m.obj": OBJ[:30]}, "info m.obj", r"m\.obj:\d: vertex needs 3 coordinates"),
+    case("obj-face-not-integers", {"m.obj": OBJ.replace("f 1 2 3", "f 1 2.5 3")}, "info m.obj", r"m\.obj:5: face indices are not integers"),
+    case("obj-all-zero-area", {"m.obj": "v 0 0 0\nv 1 0 0\nv 2 0 0\nf 1 2 3\n"}, "info m.obj", r"every triangle has zero area"),
+    case("obj-folder", {"m.obj": FOLDER}, "info m.obj", r"m\.obj: not a regular file \(a folder\)"),
+    case("obj-fifo", {"m.obj": FIFO}, "info m.obj", r"m\.obj: not a regular file \(a named pipe\)"),
+    case("obj-unreadable", {"m.obj": unreadable(OBJ)}, "info m.obj", r"m\.obj: permission denied", needs=NOT_ROOT),
+    case("obj-symlink-loop", {"m.obj": link("m.obj")}, "info m.obj", r"m\.obj: symbolic link loop"),
+    case("obj-dangling-link", {"m.obj": link("gone.obj")}, "info m.obj", r"m\.obj: the symbolic link points to 'gone\.obj', which does not exist"),
+    case("obj-missing", {}, "info m.obj", r"m\.obj: no such mesh file"),
+    # -- OFF
+    case("off-empty", {"m.off": "\n\n"}, "info m.off", r"m\.off: the file is empty"),
+    case("off-no-header", {"m.off": OFF[4:]}, "info m.off", r"m\.off: not an OFF file"),
+    case("off-no-counts", {"m.off": "OFF\n"}, "info m.off", r"m\.off: the OFF header needs the vertex and face counts"),
+    case("off-counts-too-big", {"m.off": OFF.replace("4 2 0", "9 2 0")}, "info m.off", r"header promises 9 vertices and 2 faces but the file has 6 data lines"),
+    case("off-counts-too-small", {"m.off": OFF.replace("4 2 0", "3 2 0")}, "info m.off", r"m\.off: face 0 is malformed: '1 1 0\.5'.*3 vertices and 2 faces, match"),
+    case("off-index-past", {"m.off": OFF.replace("3 1 3 2", "3 1 7 2")}, "info m.off", r"face 1 = \[1, 7, 2\] indexes past the 4 vertices"),
+    case("off-nan", {"m.off": OFF.replace("1 0 0\n", "1 nan 0\n")}, "info m.off", r"NaN or Inf coordinates"),
+    case("off-1e200", {"m.off": OFF.replace("1 0 0\n", "1 1e200 0\n")}, "info m.off", r"out of range: coordinates must be within"),
+    case("off-truncated", {"m.off": OFF[:-12]}, "info m.off", r"header promises 4 vertices and 2 faces"),
+    # -- PLY, ASCII
+    case("ply-ascii-empty", {"m.ply": ""}, "info m.ply", r"m\.ply: the file is empty"),
+    case("ply-ascii-not-ply", {"m.ply": "hello\n"}, "info m.ply", r"not a PLY file"),
+    case("ply-ascii-format", {"m.ply": "ply\nformat bogus 1.0\nend_header\n"}, "info m.ply", r"unsupported PLY format 'bogus'"),
+    case("ply-ascii-vertex-count-too-big", {"m.ply": ply(nv=6)}, "info m.ply", r"PLY data ends early in element 'face'.*vertex 6, face 2"),
+    case("ply-ascii-vertex-count-too-small", {"m.ply": ply(nv=3)}, "info m.ply", r"left after the elements the header declares \(vertex 3, face 2\)|vertex 3, face 2"),
+    case("ply-ascii-face-count-too-big", {"m.ply": ply(nf=5)}, "info m.ply", r"ends early in element 'face' \(row 2 of 5\)"),
+    case("ply-ascii-face-count-too-small", {"m.ply": ply(nf=1)}, "info m.ply", r"4 values are left after the elements the header declares \(vertex 4, face 1\)"),
+    case("ply-ascii-truncated", {"m.ply": ply(cut=8)}, "info m.ply", r"PLY data ends early"),
+    case("ply-ascii-index-past", {"m.ply": ply(F=[(0, 1, 2), (1, 3, 9)])}, "info m.ply", r"face 1 = \[1, 3, 9\] indexes past the 4 vertices"),
+    case("ply-ascii-nan", {"m.ply": ply(V=[(0, 0, 0), (float("nan"), 0, 0), (0, 1, 0), (1, 1, 0.5)])}, "info m.ply", r"NaN or Inf"),
+    case("ply-ascii-1e200", {"m.ply": ply(V=[(0, 0, 0), (1e200, 0, 0), (0, 1, 0), (1, 1, 0.5)])}, "info m.ply", r"is out of range"),
+    case("ply-ascii-no-xyz", {"m.ply": "ply\nformat ascii 1.0\nelement vertex 1\nproperty float a\nelement face 0\nproperty list uchar int vertex_indices\nend_header\n0\n"}, "info m.ply", r"PLY vertex element lacks x, y, z"),
+    # -- PLY, binary
+    case("ply-binary-truncated", {"m.ply": ply(binary=True, cut=10)}, "info m.ply", r"PLY data ends early in element 'face'"),
+    case("ply-binary-vertex-count-too-big", {"m.ply": ply(binary=True, nv=7)}, "info m.ply", r"PLY data ends early in element 'vertex'.*vertex 7, face 2"),
+    case("ply-binary-vertex-count-too-small", {"m.ply": ply(binary=True, nv=3)}, "info m.ply", r"vertex 3, face 2"),
+    case("ply-binary-face-count-too-big", {"m.ply": ply(binary=True, nf=3)}, "info m.ply", r"ends early in element 'face'.*vertex 4, face 3"),
+    case("ply-binary-face-count-too-small", {"m.ply": ply(binary=True, nf=1)}, "info m.ply", r"13 bytes are left after the elements the header declares \(vertex 4, face 1\)"),
+    case("ply-binary-index-past", {"m.ply": ply(binary=True, F=[(0, 1, 2), (1, 3, -4)])}, "info m.ply", r"face 1 = \[1, 3, -4\] indexes past the 4 vertices"),
+    case("ply-binary-nan", {"m.ply": ply(binary=True, V=[(0, 0, 0), (float("nan"), 0, 0), (0, 1, 0), (1, 1, 0.5)])}, "info m.ply", r"NaN or Inf"),
+    case("ply-binary-1e200", {"m.ply": ply(binary=True, vtype="double", V=[(0, 0, 0), (1e200, 0, 0), (0, 1, 0), (1, 1, 0.5)])}, "info m.ply", r"is out of range"),
+    case("ply-big-endian-truncated", {"m.ply": ply(binary=True, big_endian=True, cut=3)}, "info m.ply", r"PLY data ends early"),
+    case("ply-unknown-type", {"m.ply": "ply\nformat ascii 1.0\nelement vertex 1\nproperty quad x\nend_header\n"}, "info m.ply", r"unknown PLY type 'quad'"),
+    case("ply-folder", {"m.ply": FOLDER}, "info m.ply", r"m\.ply: not a regular file \(a folder\)"),
+    # -- STL
+    case("stl-ascii-empty", {"m.stl": ""}, "info m.stl", r"m\.stl: the file is empty"),
+    case("stl-ascii-truncated", {"m.stl": STL[: STL.index("endloop")]}, "info m.stl", r"m\.stl: ASCII STL ends inside facet 1 \(no 'endfacet'\): the file is truncated"),
+    case("stl-ascii-cut-mid-vertex", {"m.stl": STL[: STL.rindex("vertex") - 3]}, "info m.stl", r"not a multiple of 3"),
+    case("stl-ascii-nan", {"m.stl": STL.replace("vertex 1.0 0.0 0.0", "vertex nan 0.0 0.0", 1)}, "info m.stl", r"NaN or Inf"),
+    case("stl-ascii-1e200", {"m.stl": STL.replace("vertex 1.0 0.0 0.0", "vertex 1e200 0.0 0.0")}, "info m.stl", r"is out of range"),
+    case("stl-ascii-not-a-number", {"m.stl": STL.replace("vertex 1.0 0.0 0.0", "vertex 1.0 x 0.0", 1)}, "info m.stl", r"ASCII STL vertex coordinate 'x' is not a number"),
+    case("stl-binary-truncated", {"m.stl": stl_binary(cut=7)}, "info m.stl", r"neither a binary STL \(a binary STL of 2 triangles has 184 bytes, this file 177\)"),
+    case("stl-binary-wrong-count", {"m.stl": stl_binary(n=3)}, "info m.stl", r"a binary STL of 3 triangles has 234 bytes, this file 184"),
+    case("stl-binary-no-triangles", {"m.stl": stl_binary(F=[])}, "info m.stl", r"the mesh is empty"),
+    case("stl-binary-nan", {"m.stl": stl_binary(V=[(0, 0, 0), (float("nan"), 0, 0), (0, 1, 0), (1, 1, 0.5)])}, "info m.stl", r"NaN or Inf"),
+    case("stl-fifo", {"m.stl": FIFO}, "info m.stl", r"m\.stl: not a regular file \(a named pipe\)"),
+    # -- VTK legacy and XML
+    case("vtk-empty", {"m.vtk": ""}, "info m.vtk", r"m\.vtk: the file is empty"),
+    case("vtk-garbage", {"m.vtk": "hello\n"}, "info m.vtk", r"VTK could not read any polygons"),
+    case("vtk-truncated", {"m.vtk": VTK[:-14]}, "info m.vtk", r"VTK could not read any polygons|vertex|empty"),
+    case("vtk-nan", {"m.vtk": VTK.replace("0 0 0 1 0 0", "0 0 0 nan 0 0")}, "info m.vtk", r"NaN or Inf"),
+    case("vtk-1e200", {"m.vtk": VTK.replace("0 0 0 1 0 0", "0 0 0 1e200 0 0")}, "info m.vtk", r"is out of range"),
+    case("vtk-index-past", {"m.vtk": VTK.replace("3 1 3 2", "3 1 7 2")}, "info m.vtk", r"VTK could not read|indexes past"),
+    case("vtk-folder", {"m.vtk": FOLDER}, "info m.vtk", r"not a regular file \(a folder\)"),
+    case("vtp-garbage", {"m.vtp": "<VTKFile"}, "info m.vtp", r"VTK could not read any polygons"),
+    case("vtp-truncated", {"m.vtp": VTP[:200]}, "info m.vtp", r"VTK could not read any polygons"),
+    case("vtp-nan", {"m.vtp": VTP.replace("0 0 0 1 0 0", "0 0 0 nan 0 0")}, "info m.vtp", r"NaN or Inf|VTK could not read"),
+    case("vtp-symlink-loop", {"m.vtp": link("m.vtp")}, "info m.vtp", r"symbolic link loop"),
+    case("vtp-fifo", {"m.vtp": FIFO}, "info m.vtp", r"not a regular file \(a named pipe\)"),
+    # -- file types
+    case("unknown-suffix", {"m.xyz": "1 2 3\n"}, "info m.xyz", r"m\.xyz: unsupported file type '\.xyz': give a project file \(\.json\) or a mesh file \(\.obj, \.off"),
+    case("unknown-suffix-obj-text", {"m.txt": OBJ}, "info m.txt", r"unsupported file type '\.txt'"),
+    case("link-without-suffix", {"m": OBJ, "l": link("m")}, "info l", r"corrupt project file|not valid JSON"),
+    # -- project files
+    case("project-bad-json", {"p.json": '{"format": "skinviz-project",'}, "info p.json", r"p\.json: corrupt project file, not valid JSON \(line 1"),
+    case("project-empty", {"p.json": ""}, "info p.json", r"p\.json: corrupt project file"),
+    case("project-not-object", {"p.json": "[1, 2]"}, "info p.json", r"not a JSON object"),
+    case("project-not-utf8", {"p.json": b'{"format": "\xff"}'}, "info p.json", r"byte 12 is not UTF-8"),
+    case("project-other-format", {"p.json": '{"format": "other", "version": 1}'}, "info p.json", r"not a skinviz project \(format is 'other'"),
+    case("project-newer-version", {"p.json": project(version=7)}, "info p.json", r"newer skinviz \(project version 7.*Upgrade"),
+    case("project-version-string", {"p.json": project(version="1")}, "info p.json", r"no valid version number \('1'\)"),
+    case("project-mesh-path-number", {"p.json": project(mesh={"path": 5})}, "info p.json", r"mesh\.path must be a non-empty string \(a file name\), got 5"),
+    case("project-mesh-part-list", {"p.json": project(mesh={"part": ["hand"]})}, "info p.json", r"mesh\.part must be a non-empty string"),
+    case("project-mesh-both", {"p.json": project(mesh={"part": "hand", "path": "m.obj"})}, "info p.json", r"'mesh' must be \{\"part\": NAME\} or"),
+    case("project-unknown-part", {"p.json": project(mesh={"part": "elbow"})}, "info p.json", r"unknown body part 'elbow'"),
+    case("project-missing-mesh", {"p.json": project(mesh={"path": "nope.ply"})}, "info p.json", r"nope\.ply: no such mesh file"),
+    case("project-bad-mesh", {"p.json": project(mesh={"path": "m.obj"}), "m.obj": OBJ.replace("f 1 2 3", "f 0 1 2")}, "info p.json", r"m\.obj:5: face index 0"),
+    case("project-axis-number", {"p.json": project(projection={"axis": 5})}, "info p.json", r"projection\.axis must be a list of 3 numbers, got 5"),
+    case("project-scale-string", {"p.json": project(furrows={"scale": "big"})}, "info p.json", r"furrows\.scale must be a number, got 'big'"),
+    case("project-kind-number", {"p.json": project(projection={"kind": 3})}, "info p.json", r"projection\.kind must be a string, got 3"),
+    case("project-scale-out-of-range", {"p.json": project(furrows={"scale": 9})}, "info p.json", r"FurrowParams\.scale = 9 is out of range \[0\.5, 2\.0\]"),
+    case("project-section-not-object", {"p.json": project(shading=[1])}, "info p.json", r"section 'shading' must be an object, got list"),
+    case("project-unknown-field", {"p.json": project(furrows={"scael": 1})}, "info p.json", r"unknown furrows parameters scael; known:"),
+    case("project-unknown-section", {"p.json": project(extra=1)}, "info p.json", r"unknown sections extra"),
+    case("project-constraints-not-list", {"p.json": project(constraints={"vertex": 1})}, "info p.json", r"'constraints' must be a list"),
+    case("project-constraint-fields", {"p.json": project(constraints=[{"vertex": 1}])}, "info p.json", r"constraint 0 must have vertex, d1, d2"),
+    case("project-constraint-d1-number", {"p.json": project(constraints=[{"vertex": 1, "d1": 1, "d2": [0, 1, 0]}])}, "info p.json", r"constraint 0: 'd1' must be a list of three numbers, got 1"),
+    case("project-vertex-past", {"p.json": project(constraints=[{"vertex": 999999, "d1": [1, 0, 0], "d2": [0, 1, 0]}])}, "info p.json", r"Constraint\.vertex = 999999 is past the mesh's 6609 vertices"),
+    case("project-vertex-negative", {"p.json": project(constraints=[{"vertex": -1, "d1": [1, 0, 0], "d2": [0, 1, 0]}])}, "info p.json", r"Constraint\.vertex = -1 must be a non-negative integer"),
+    case("project-deep-nesting", {"p.json": DEEP}, "info p.json", r"p\.json: corrupt project file: its JSON is nested too deeply"),
+    case("project-dev-zero", {"p.json": link("/dev/zero")}, "info p.json", r"p\.json: larger than the 64 MiB a project file may have"),
+    case("project-huge", {"p.json": sparse(65 * 2**20)}, "info p.json", r"p\.json: 65\.0 MiB, larger than the 64 MiB"),
+    case("project-folder", {"p.json": FOLDER}, "info p.json", r"p\.json: not a regular file \(a folder\); give a project file"),
+    case("project-symlink-loop", {"p.json": link("p.json")}, "info p.json", r"p\.json: symbolic link loop"),
+    case("project-unreadable", {"p.json": unreadable(project())}, "info p.json", r"p\.json: permission denied", needs=NOT_ROOT),
+    case("project-missing", {}, "info p.json", r"p\.json: no such project file"),
+    case("target-unknown", {}, "info elbow", r"'elbow' is neither a bundled part"),
+    # -- --set
+    case("set-unknown-name", {}, "info hand --set bogus=1", r"--set 'bogus=1': no parameter named 'bogus'"),
+    case("set-unknown-section", {}, "info hand --set foo.scale=1", r"unknown section 'foo'"),
+    case("set-unknown-field", {}, "info hand --set furrows.bogus=1", r"FurrowParams has no parameter bogus"),
+    case("set-no-equals", {}, "info hand --set scale", r"expected name=value"),
+    case("set-out-of-range", {}, "info hand --set scale=7", r"FurrowParams\.scale = 7 is out of range \[0\.5, 2\.0\]"),
+    case("set-nan", {}, "info hand --set scale=NaN", r"FurrowParams\.scale = nan is out of range"),
+    case("set-nan-lowercase", {}, "info hand --set scale=nan", r"FurrowParams\.scale = 'nan' is not a number"),
+    case("set-infinity", {}, "info hand --set noise=Infinity", r"FurrowParams\.noise = inf is out of range"),
+    case("set-wrong-type", {}, "info hand --set scale=big", r"FurrowParams\.scale = 'big' is not a number"),
+    case("set-int-not-integer", {}, "info hand --set seed=1.5", r"FurrowParams\.seed = 1\.5 is not an integer"),
+    case("set-axis-number", {}, "info hand --set axis=1", r"ProjectionParams\.axis = 1 must be three finite numbers"),
+    case("set-axis-zero", {}, "info hand --set axis=0,0,0", r"axis = \(0\.0, 0\.0, 0\.0\) is the zero vector"),
+    case("set-bool", {}, "info hand --set square=maybe", r"ProjectionParams\.square = 'maybe' must be true or false"),
+    case("set-choice", {}, "info hand --set kind=sphere", r"ProjectionParams\.kind = 'sphere' is not one of planar, cylindrical, lscm"),
+    case("set-lscm-bowtie", {"m.obj": BOWTIE}, "info m.obj --set projection.kind=lscm", r"the lscm mapping needs a manifold mesh.*bowtie"),
+    case("set-lscm-closed", {"m.obj": "v 0 0 0\nv 1 0 0\nv 0 1 0\nv 0 0 1\nf 1 3 2\nf 1 2 4\nf 2 3 4\nf 3 1 4\n"}, "info m.obj --set projection.kind=lscm", r"lscm mapping needs a mesh with a boundary"),
+    # -- --resolution
+    case("resolution-huge", {}, "fields hand -o f.png --resolution 100000", r"ProjectionParams\.resolution = 100000 is out of range \[64, 8192\]"),
+    case("resolution-zero", {}, "fields hand -o f.png --resolution 0", r"resolution = 0 is out of range"),
+    case("resolution-negative", {}, "fields hand -o f.png --resolution -5", r"resolution = -5 is out of range"),
+    case("resolution-not-int", {}, "fields hand -o f.png --resolution big", r"argument --resolution: invalid int value: 'big'"),
+    case("set-resolution-huge", {}, "info hand --set resolution=1e9", r"resolution = 1000000000\.0 is out of range"),
+    # -- fields and save write nothing on a bad input
+    case("fields-bad-mesh", {"m.ply": ply(nf=9)}, "fields m.ply -o f.png", r"PLY data ends early"),
+    case("fields-bad-set", {}, "fields hand -o f.png --set spacing=3", r"no parameter named 'spacing'"),
+    case("save-missing-mesh", {}, "save no-such.ply -o p.json", r"the project's mesh cannot be loaded: .*no-such\.ply: no such mesh file"),
+    case("save-bad-mesh", {"m.obj": OBJ.replace("f 1 2 3", "f 1 2 9")}, "save m.obj -o p.json", r"face index 9 indexes past the 4 vertices"),
+    case("save-vertex-past", {"q.json": project(constraints=[{"vertex": 999999, "d1": [1, 0, 0], "d2": [0, 1, 0]}])}, "save q.json -o p.json", r"vertex = 999999 is past the mesh's 6609 vertices"),
+    case("save-onto-folder", {"d": FOLDER}, "save hand -o d", r"d: cannot save a project onto a folder; give a file name, e.g\. d/project\.json"),
+    case("save-onto-fifo", {"p.json": FIFO}, "save hand -o p.json", r"p\.json: cannot save a project onto a named pipe"),
+    case("save-bad-set", {}, "save hand -o p.json --set scale=0", r"FurrowParams\.scale = 0 is out of range"),
+]
