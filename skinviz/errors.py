@@ -55,9 +55,10 @@ def error_message(exc: BaseException) -> str:
         return what
     text = str(exc).strip()
     if not text:
-        text = f"{type(exc).__name__} {exc!r}" if repr(exc) != f"{type(exc).__name__}()" else type(exc).__name__
         if isinstance(exc, MemoryError):
-            text = "out of memory: lower the resolution or close other programs"
+            return "out of memory: lower the resolution or close other programs"
+        args = [a for a in exc.args if a not in ("", None)]
+        text = type(exc).__name__ + (f" {args!r}" if args else "")
     return text
 
 

@@ -224,8 +224,9 @@ def load_project(path: str | Path) -> Project:
     try:
         doc = json.loads(text)
     except json.JSONDecodeError as exc:
+        hint = "" if path.suffix.lower() == ".json" else "; a mesh file must be named with its format's suffix"
         raise ProjectError(f"{path}: corrupt project file, not valid JSON (line {exc.lineno}, column {exc.colno}:"
-                           f" {exc.msg})") from exc
+                           f" {exc.msg}){hint}") from exc
     except RecursionError:
         raise ProjectError(f"{path}: corrupt project file: its JSON is nested too deeply to be a project") from None
     return Project.from_dict(doc, source=str(path), base_dir=str(path.resolve().parent))

@@ -215,3 +215,98 @@ def test_vertex_normals_are_angle_weighted():
     expect = np.pi / 4 * n1 + a2 * n2
     expect /= np.linalg.norm(expect)
     assert np.allclose(vertex_normals(V, F)[0], expect)
+
+
+# --- bad inputs: each test is a bug that was fixed (issue 12) -----------------------------------
+
+def test_obj_index_0_and_relative_indices(tmp_path):
+    p = tmp_path / "m.obj"
+    p.write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nf -3 -2 -1\n")  # relative: the last three vertices read
+    V, F = read_mesh_arrays(p)
+    assert F.tolist() == [[0, 1, 2]]
+    p.write_text("v 0 0 0\nv 1 0 0\nf -3 -2 -1\nv 0 1 0\n")
+    with pytest.raises(MeshError, match=r"m.obj:3: face index -3 counts back past the first vertex \(only 2"):
+        read_mesh_arrays(p)
+    p.write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 0\n")
+    with pytest.raises(MeshError, match=r"face index 0 is invalid") as info:
+        read_mesh_arrays(p)
+    assert "1099511627776" not in str(info.value)
+
+
+def test_folders_fifos_loops_and_dangling_links_are_named(tmp_path):
+    import os
+
+    (tmp_path / "d.obj").mkdir()
+    with pytest.raises(MeshError, match=r"d.obj: not a regular file \(a folder\)"):
+        load_mesh(tmp_path / "d.obj")
+    os.mkfifo(tmp_path / "f.ply")  # refused without opening: never blocks
+    with pytest.raises(MeshError, match=r"f.ply: not a regular file \(a named pipe\)"):
+        load_mesh(tmp_path / "f.ply")
+    os.symlink("loop.stl", tmp_path / "loop.stl")
+    with pytest.raises(MeshError, match="symbolic link loop"):
+        load_mesh(tmp_path / "loop.stl")
+    os.symlink("gone.off", tmp_path / "l.off")
+    with pytest.raises(MeshError, match="points to 'gone.off', which does not exist"):
+        load_mesh(tmp_path / "l.off")
+
+
+def test_unreadable_mesh_file_says_permission_denied(tmp_path, monkeypatch):
+    import errno
+    import os
+
+    import skinviz.files
+
+    p = tmp_path / "m.obj"
+    write_obj(p, QUAD_V, POLYS)
+
+    def denied(path, flags, *a):
+        raise PermissionError(errno.EACCES, "Permission denied", str(path))
+
+    monkeypatch.setattr(skinviz.files.os, "open", denied)  # chmod 0 does not stop root
+    with pytest.raises(MeshError, match=r"m.obj: permission denied; check the permissions"):
+        load_mesh(p)
+    monkeypatch.undo()
+    assert os.access(p, os.R_OK) and load_mesh(p).n_faces == 6
+
+
+def test_symlinked_mesh_uses_the_links_suffix(tmp_path):
+    import os
+
+    from skinviz.project import open_target
+
+    target = tmp_path / "blob"
+    write_ply(target, QUAD_V, POLYS, True)
+    os.symlink(target, tmp_path / "m.ply")
+    assert load_mesh(tmp_path / "m.ply").n_faces == 6
+    p = open_target(tmp_path / "m.ply")
+    assert p.mesh_path == str(tmp_path / "m.ply") and p.load_mesh().n_faces == 6
+
+
+def test_ply_count_mismatches_are_reported(tmp_path):
+    p = tmp_path / "m.ply"
+    for binary in (False, True):
+        write_ply(p, QUAD_V, POLYS, binary)
+        good = p.read_bytes()
+        for old, new, match in [(b"element vertex 5", b"element vertex 9", "ends early"),
+                                (b"element face 5", b"element face 7", "ends early in element 'face'"),
+                                (b"element face 5", b"element face 4", "left after the elements the header declares")]:
+            p.write_bytes(good.replace(old, new))
+            with pytest.raises(MeshError, match=match):
+                read_mesh_arrays(p)
+
+
+def test_huge_and_tiny_coordinates_are_out_of_range_not_zero_area():
+    with pytest.raises(MeshError, match=r"vertex 1 = \[1e\+200, 0.0, 0.0\] is out of range"):
+        make_mesh([[0, 0, 0], [1e200, 0, 0], [0, 1e200, 0]], [[0, 1, 2]])
+    with pytest.raises(MeshError, match="too small to compute with"):
+        make_mesh([[0, 0, 0], [1e-200, 0, 0], [0, 1e-200, 0]], [[0, 1, 2]])
+    with np.errstate(all="raise"):  # and no overflow on the way for large but valid meshes
+        assert make_mesh(QUAD_V * 1e25, fan(POLYS)).n_faces == 6
+
+
+def test_mesh_warnings_point_at_the_caller_not_at_skinviz(tmp_path):
+    p = tmp_path / "m.obj"
+    write_obj(p, np.vstack([QUAD_V, [[9.0, 9.0, 9.0]]]), POLYS)  # one unreferenced vertex
+    with pytest.warns(MeshWarning, match="dropped 1 unreferenced") as rec:
+        load_mesh(p)
+    assert rec[0].filename == __file__

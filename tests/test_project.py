@@ -134,3 +134,109 @@ def test_a_process_killed_while_saving_never_corrupts_the_previous_file(tmp_path
     fresh.write_text("another process is writing this one")
     save_project(load_project(path), path)
     assert not stale.exists() and fresh.exists()
+
+
+# --- bad inputs: each test is a bug that was fixed (issue 12) -----------------------------------
+
+def _doc(**sections):
+    return json.dumps({"format": "skinviz-project", "version": 1, "mesh": {"part": "hand"}, **sections})
+
+
+@pytest.mark.parametrize("sections,match", [
+    ({"mesh": {"path": 5}}, r"mesh.path must be a non-empty string \(a file name\), got 5"),
+    ({"mesh": {"path": ""}}, r"mesh.path must be a non-empty string"),
+    ({"mesh": {"part": None}}, r"mesh.part must be a non-empty string \(a part name\), got None"),
+    ({"projection": {"axis": 5}}, r"projection.axis must be a list of 3 numbers, got 5"),
+    ({"projection": {"resolution": "512"}}, r"projection.resolution must be a number, got '512'"),
+    ({"interpolation": {"method": ["harmonic"]}}, r"interpolation.method must be a string"),
+    ({"constraints": [{"vertex": 1, "d1": "up", "d2": [0, 1, 0]}]}, r"constraint 0: 'd1' must be a list"),
+])
+def test_wrong_types_name_the_field(tmp_path, sections, match):
+    p = tmp_path / "p.json"
+    p.write_text(_doc(**sections))
+    with pytest.raises(ProjectError, match=match):
+        load_project(p)
+
+
+def test_deep_nesting_huge_files_and_dev_zero_are_refused(tmp_path, monkeypatch):
+    import skinviz.project
+
+    p = tmp_path / "deep.json"
+    p.write_text("[" * 200_000 + "]" * 200_000)
+    with pytest.raises(ProjectError, match="nested too deeply"):
+        load_project(p)
+    monkeypatch.setattr(skinviz.project, "MAX_PROJECT_BYTES", 1000)
+    big = tmp_path / "big.json"
+    big.write_text(_doc(constraints=[]) + " " * 2000)
+    with pytest.raises(ProjectError, match=r"big.json: 0.0 MiB, larger than the 0.000953674 MiB a project file"):
+        load_project(big)
+    os.symlink("/dev/zero", tmp_path / "zero.json")  # no size known: read no more than the limit
+    with pytest.raises(ProjectError, match=r"zero.json: larger than the .* MiB a project file may have") as info:
+        load_project(tmp_path / "zero.json")
+    assert str(info.value).strip()
+
+
+def test_a_pipe_is_still_read_as_a_project(tmp_path):
+    import threading
+
+    fifo = tmp_path / "p"
+    os.mkfifo(fifo)
+    writer = threading.Thread(target=lambda: fifo.write_text(_doc()))
+    writer.start()
+    assert open_target(fifo).part == "hand"  # as from a shell's <(...)
+    writer.join()
+
+
+def test_unknown_suffix_is_not_parsed_as_a_project(tmp_path):
+    m = tmp_path / "m.xyz"
+    m.write_text("1 2 3\n")
+    with pytest.raises(ProjectError, match=r"unsupported file type '.xyz': give a project file \(.json\) or a mesh"):
+        open_target(m)
+    q = tmp_path / "q.project"
+    q.write_text(_doc())
+    assert open_target(q).part == "hand"  # a project under another name still opens
+
+
+def test_saving_onto_a_symlink_writes_its_target_and_keeps_the_link(tmp_path):
+    real, links = tmp_path / "real", tmp_path / "links"
+    real.mkdir()
+    links.mkdir()
+    save_project(sample_project(), real / "p.json")
+    os.chmod(real / "p.json", 0o640)
+    os.symlink(real / "p.json", links / "p.json")
+    save_project(sample_project().replace(part="hand", projection=ProjectionParams()), links / "p.json")
+    assert (links / "p.json").is_symlink() and os.readlink(links / "p.json") == str(real / "p.json")
+    assert load_project(real / "p.json").part == "hand" and (os.stat(real / "p.json").st_mode & 0o777) == 0o640
+    assert sorted(x.name for x in links.iterdir()) == ["p.json"]  # the temporary was made beside the target
+    assert sorted(x.name for x in real.iterdir()) == ["p.json"]
+
+
+def test_saving_onto_a_folder_or_a_project_that_would_not_open_writes_nothing(tmp_path):
+    with pytest.raises(ProjectError, match=r"cannot save a project onto a folder; give a file name"):
+        save_project(sample_project(), tmp_path)
+    out = tmp_path / "p.json"
+    with pytest.raises(ProjectError, match=r"mesh cannot be loaded: .*no-such.ply: no such mesh file"):
+        save_project(Project(part=None, mesh_path=str(tmp_path / "no-such.ply")), out)
+    far = Project(part="arm", constraints=(Constraint(vertex=2938, d1=(1.0, 0, 0), d2=(0, 1.0, 0)),))
+    with pytest.raises(ProjectError, match=r"Constraint.vertex = 2938 is past the mesh's 2938 vertices"):
+        save_project(far, out)
+    assert list(tmp_path.iterdir()) == []
+    save_project(far, out, check=False)  # the caller's choice
+    assert out.exists()
+
+
+def test_saving_into_another_folder_keeps_the_relative_mesh_reachable(tmp_path):
+    import shutil
+
+    from skinviz.geometry.mesh import part_path
+
+    (tmp_path / "a" / "meshes").mkdir(parents=True)
+    shutil.copy(part_path("arm"), tmp_path / "a" / "meshes" / "mine.ply")
+    save_project(Project(part=None, mesh_path="meshes/mine.ply"), tmp_path / "a" / "p.json")
+    p = load_project(tmp_path / "a" / "p.json")
+    save_project(p, tmp_path / "b" / "q.json")
+    q = load_project(tmp_path / "b" / "q.json")
+    assert q.mesh_path == os.path.join("..", "a", "meshes", "mine.ply")
+    assert q.load_mesh().n_vertices == 2938
+    save_project(q, tmp_path / "b" / "q.json")  # same folder: unchanged
+    assert load_project(tmp_path / "b" / "q.json").mesh_path == q.mesh_path

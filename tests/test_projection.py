@@ -181,3 +181,14 @@ def test_vertices_on_the_cylinder_axis_warn():
         warnings.simplefilter("always")
         project_mesh(m, initial_fields(m), ProjectionParams(kind="cylindrical", axis=(0, 1, 0)))
     assert any("axis" in str(x.message) for x in w)
+
+
+def test_lscm_refuses_bowtie_and_non_manifold_meshes_clearly():
+    bowtie = make_mesh([[0, 0, 0], [1, 0, 0], [0, 1, 0], [-1, 0, 0], [0, -1, 0]], [[0, 1, 2], [0, 3, 4]], name="bow")
+    with pytest.raises(MeshError, match=r"bow: the lscm mapping needs a manifold mesh.*vertex 0, a 'bowtie'"):
+        project_mesh(bowtie, initial_fields(bowtie), ProjectionParams(kind="lscm"))
+    with pytest.warns(UserWarning, match="non-manifold"):
+        fin = make_mesh([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1]], [[0, 1, 2], [1, 0, 3], [0, 1, 4]],
+                        name="fin")
+    with pytest.raises(MeshError, match=r"fin: the lscm mapping needs a manifold mesh; 1 edges are shared"):
+        project_mesh(fin, initial_fields(fin), ProjectionParams(kind="lscm"))

@@ -159,9 +159,9 @@ def make_mesh(V, F, name: str = "mesh", *, area_tol: float = 1e-12) -> Mesh:
     return Mesh(V=V, F=F, N=vertex_normals(V, F), name=name)
 
 
-#: Largest coordinate magnitude accepted: squares of coordinate differences (areas, the heat
+#: Largest coordinate magnitude accepted: products of up to four coordinates (squared areas, the heat
 #: method's time step) must stay far from float64's overflow at about 1.8e308.
-COORDINATE_LIMIT = 1e100
+COORDINATE_LIMIT = 1e30
 
 
 def _check_coordinate_range(V: np.ndarray, name: str) -> None:

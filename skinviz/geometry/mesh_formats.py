@@ -234,8 +234,8 @@ def _ply_ascii(body: bytes, elements, path: Path, counts: str):
                 raise MeshError(f"{path}: PLY data ends early in element {name!r} (row {k} of {count}): the header's"
                                 f" counts ({counts}) promise more data than the file has") from None
             except ValueError:
-                raise MeshError(f"{path}: PLY element {name!r} row {k}: {toks[pos]!r} is not a number of the kind the"
-                                f" header declares (do its counts, {counts}, match the data?)") from None
+                raise MeshError(f"{path}: PLY element {name!r} row {k}: cannot read {toks[pos]!r} as the header's"
+                                f" property types say (do its counts, {counts}, match the data?)") from None
             rows.append(row)
         if name == "vertex":
             V = _ply_vertices([p[0] for p in props], list(zip(*rows)) if rows else [[]] * len(props), path)
