@@ -34,6 +34,7 @@ import numpy as np
 from skinviz.wrinkles import _furrows
 from skinviz.params import ANGLE_DISTRIBUTIONS, PROFILES, SEED_ORDERS, FurrowParams, ParameterError
 from skinviz.geometry.texture import TextureMesh
+from skinviz.errors import SkinvizError
 
 MAX_SIDE = 8192
 
@@ -65,11 +66,11 @@ PARAMS_DTYPE = np.dtype([(n, np.float64) for n in (
 REMAKE_PARAMS = frozenset({"noise", "bump"})
 
 
-class MemoryLimitError(MemoryError):
+class MemoryLimitError(SkinvizError, MemoryError):
     """A grid that needs more memory than is available (the message states how much)."""
 
 
-class GenerateCancelled(InterruptedError):
+class GenerateCancelled(SkinvizError, InterruptedError):
     """A generate was stopped by its :class:`CancelToken` (or Ctrl-C); its outputs are discarded."""
 
 
