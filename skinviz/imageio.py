@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import json
 import os
+import tempfile
 import time
 from pathlib import Path
 from typing import Any, Iterable
@@ -30,23 +31,23 @@ def _oiio():
     return oiio
 
 
-def write_image(path: str | os.PathLike, pixels: np.ndarray, dtype: str = "uint16") -> Path:
-    """Write an (H, W) or (H, W, C) array. ``dtype``: ``uint16`` (values in [0, 1] are scaled to
-    0..65535 and rounded), ``uint8``, ``float`` (32-bit) or ``half``."""
+def _pixels(pixels: np.ndarray, dtype: str):
+    """``(data, OpenImageIO format)`` of an (H, W) or (H, W, C) array for ``dtype``: ``uint16`` /
+    ``uint8`` scale values in [0, 1] to the integer range and round (an array already of that
+    integer type is kept as it is), ``float`` (32-bit) and ``half`` convert."""
     oiio = _oiio()
-    path = Path(path)
     a = np.asarray(pixels)
     if a.ndim == 2:
         a = a[:, :, None]
     if a.ndim != 3 or a.shape[2] not in (1, 2, 3, 4) or a.shape[0] < 1 or a.shape[1] < 1:
         raise ValueError(f"image array has shape {np.shape(pixels)}; expected (H, W) or (H, W, 1..4)")
-    h, w, c = a.shape
-    if dtype == "uint16":
-        data = np.round(np.clip(np.nan_to_num(a.astype(np.float64), nan=0.0), 0.0, 1.0) * 65535.0).astype(np.uint16)
-        fmt = oiio.UINT16
-    elif dtype == "uint8":
-        data = np.round(np.clip(np.nan_to_num(a.astype(np.float64), nan=0.0), 0.0, 1.0) * 255.0).astype(np.uint8)
-        fmt = oiio.UINT8
+    if dtype in ("uint16", "uint8"):
+        int_type, top = (np.uint16, 65535.0) if dtype == "uint16" else (np.uint8, 255.0)
+        if a.dtype == int_type:
+            data = a
+        else:
+            data = np.round(np.clip(np.nan_to_num(a.astype(np.float64), nan=0.0), 0.0, 1.0) * top).astype(int_type)
+        fmt = oiio.UINT16 if dtype == "uint16" else oiio.UINT8
     elif dtype == "float":
         data = np.ascontiguousarray(a, dtype=np.float32)
         fmt = oiio.FLOAT
@@ -55,6 +56,18 @@ def write_image(path: str | os.PathLike, pixels: np.ndarray, dtype: str = "uint1
         fmt = oiio.HALF
     else:
         raise ValueError(f"dtype = {dtype!r}; expected uint16, uint8, float or half")
+    return np.ascontiguousarray(data), fmt
+
+
+def write_image(path: str | os.PathLike, pixels: np.ndarray, dtype: str = "uint16") -> Path:
+    """Write an (H, W) or (H, W, C) array (format from the extension). ``dtype``: ``uint16``
+    (values in [0, 1] are scaled to 0..65535 and rounded), ``uint8``, ``float`` (32-bit) or
+    ``half``; an array already of the integer ``dtype`` is written as it is. This and
+    :func:`encode_image` are skinviz's only image writers."""
+    oiio = _oiio()
+    path = Path(path)
+    data, fmt = _pixels(pixels, dtype)
+    h, w, c = data.shape
     path.parent.mkdir(parents=True, exist_ok=True)
     out = oiio.ImageOutput.create(str(path))
     if out is None:
@@ -62,11 +75,24 @@ def write_image(path: str | os.PathLike, pixels: np.ndarray, dtype: str = "uint1
     spec = oiio.ImageSpec(w, h, c, fmt)
     if not out.open(str(path), spec):
         raise ImageIOError(f"OpenImageIO cannot open {path} for writing: {out.geterror()}")
-    ok = out.write_image(np.ascontiguousarray(data))
+    ok = out.write_image(data)
     out.close()
     if not ok:
         raise ImageIOError(f"OpenImageIO failed writing {path}: {out.geterror()}")
     return path
+
+
+def encode_image(pixels: np.ndarray, ext: str = "png", dtype: str = "uint16") -> bytes:
+    """The bytes of the file :func:`write_image` would write with extension ``ext`` (``png``,
+    ``exr``, ``tif``, ...), for sending over the wire (sweep workers) instead of writing here."""
+    ext = ext.lstrip(".")
+    fd, tmp = tempfile.mkstemp(suffix=f".{ext}")
+    os.close(fd)
+    try:
+        write_image(tmp, pixels, dtype)
+        return Path(tmp).read_bytes()
+    finally:
+        os.unlink(tmp)
 
 
 def read_image(path: str | os.PathLike, dtype: str | None = None) -> np.ndarray:

@@ -30,7 +30,7 @@ from skinviz.geometry.projection import project_mesh
 from skinviz.geometry.texture import TextureMesh
 from skinviz.project import Project
 from skinviz.render.arrays import SkinScene, make_scene, object_space_normals
-from skinviz.wrinkles.furrows import PreparedMesh, WrinkleGenerator, WrinkleMaps, prepare_mesh
+from skinviz.wrinkles.furrows import PreparedMesh, WrinkleGenerator, WrinkleMaps
 
 __all__ = ["Pipeline", "STAGES"]
 

@@ -38,14 +38,13 @@ crashed session back. The folder is ``$SKINVIZ_AUTOSAVE_DIR`` or ``~/.cache/skin
 """
 from __future__ import annotations
 
-import dataclasses
 import hashlib
 import json
 import math
 import os
 import threading
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable, Hashable, Iterable, Sequence
 
@@ -55,7 +54,7 @@ from skinviz.geometry.fields import Constraint, DirectionFields, constraint_from
 from skinviz.geometry.mesh import MeshError
 from skinviz.params import DISPLAY_MODES, MAGNITUDE_RANGE, PROJECT_SECTIONS, WEIGHT_RANGE, ParameterError
 from skinviz.pipeline import Pipeline
-from skinviz.project import Project, ProjectError, atomic_write_bytes, load_project, open_target, save_project
+from skinviz.project import Project, ProjectError, atomic_write_bytes, open_target, save_project
 
 __all__ = [
     "SECTIONS",
@@ -71,7 +70,7 @@ __all__ = [
 #: Sections of a :class:`SessionEvent` (see the module docs).
 SECTIONS = ("mesh", "constraints", "interpolation", "projection", "furrows", "shading", "selection", "view",
             "file")
-#: Display modes of sec. 5.1 (3) (the same names as :data:`skinviz.render.scene.MODES`).
+#: Display modes of sec. 5.1 (3) (the same names as :data:`skinviz.render.actors.MODES`).
 MODES = DISPLAY_MODES
 _PROJECT_SECTIONS = ("constraints", *PROJECT_SECTIONS)
 AUTOSAVE_FORMAT = "skinviz-autosave"

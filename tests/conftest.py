@@ -1,7 +1,6 @@
 import os
 
 import pytest
-
 from _meshes import grid_mesh
 
 os.environ.setdefault("PYVISTA_OFF_SCREEN", "true")

@@ -13,7 +13,7 @@ pytest.importorskip("pyvistaqt")
 if not os.environ.get("DISPLAY"):
     pytest.skip("needs an X server (pytest-xvfb starts Xvfb)", allow_module_level=True)
 
-from skinviz.project import load_project, open_target, save_project  # noqa: E402
+from skinviz.project import load_project, open_target  # noqa: E402
 from skinviz.session import Session  # noqa: E402
 
 RES = 256

@@ -1,12 +1,16 @@
 import numpy as np
 import pytest
+from _meshes import grid_mesh
 
-from skinviz.geometry.fields import (Constraint, FieldInterpolator, constraint_from_tangent, initial_fields,
-                            interpolate_fields)
+from skinviz.geometry.fields import (
+    Constraint,
+    FieldInterpolator,
+    constraint_from_tangent,
+    initial_fields,
+    interpolate_fields,
+)
 from skinviz.geometry.mesh import load_part, make_mesh
 from skinviz.params import InterpolationParams, ParameterError
-
-from _meshes import grid_mesh
 
 
 def tilted_triangle_mesh():

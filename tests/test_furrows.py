@@ -6,7 +6,10 @@ import math
 
 import numpy as np
 import pytest
+from _synth import grid_mesh
 
+from skinviz.geometry.texture import TextureMesh
+from skinviz.params import FurrowParams, ParameterError
 from skinviz.wrinkles import _furrows
 from skinviz.wrinkles.furrows import (
     MemoryLimitError,
@@ -18,10 +21,6 @@ from skinviz.wrinkles.furrows import (
     face_id_image,
     rasterize_furrows,
 )
-from skinviz.params import FurrowParams, ParameterError
-from skinviz.geometry.texture import TextureMesh
-
-from _synth import grid_mesh
 
 STRAIGHT = dict(angle0=0.0, angle1=0.0)
 
@@ -490,9 +489,9 @@ def test_retarget_keeps_the_mesh_precompute_when_only_the_fields_change():
     import dataclasses
 
     from skinviz.geometry.fields import constraint_from_tangent
-    from skinviz.wrinkles.furrows import WrinkleGenerator
     from skinviz.pipeline import Pipeline
     from skinviz.project import load_preset
+    from skinviz.wrinkles.furrows import WrinkleGenerator
 
     p = load_preset("arm")
     p = dataclasses.replace(p, projection=p.projection.replace(resolution=128))

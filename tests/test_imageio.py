@@ -5,19 +5,18 @@ import json
 
 import numpy as np
 import pytest
+from _synth import grid_mesh
 
 from skinviz.imageio import (
     check_formats,
-    write_maps,
     quantize16,
     read_image,
     write_height,
     write_image,
+    write_maps,
     write_normals,
 )
 from skinviz.params import FurrowParams
-
-from _synth import grid_mesh
 
 
 def test_height_png_is_16_bit_and_reads_back_exactly(tmp_path):

@@ -4,8 +4,16 @@ import warnings
 import numpy as np
 import pytest
 
-from skinviz.geometry.mesh import (PARTS, MeshError, MeshWarning, load_mesh, load_part, make_mesh, read_mesh_arrays,
-                          vertex_normals)
+from skinviz.geometry.mesh import (
+    PARTS,
+    MeshError,
+    MeshWarning,
+    load_mesh,
+    load_part,
+    make_mesh,
+    read_mesh_arrays,
+    vertex_normals,
+)
 
 QUAD_V = np.array([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0], [0.5, 0.5, 1.0]], dtype=float)
 # a square pyramid without its base: four triangles around the apex, plus the base as one quad

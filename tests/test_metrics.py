@@ -298,9 +298,9 @@ def _meeting_mesh():
 
 
 def test_generated_pattern_has_t_junctions_and_no_same_field_crossings():
-    from skinviz.wrinkles.furrows import rasterize_furrows
     from skinviz.analysis.metrics import measure_furrows, segment_capacity, thesis_claims
     from skinviz.params import FurrowParams
+    from skinviz.wrinkles.furrows import rasterize_furrows
 
     tex = _meeting_mesh()
     params = FurrowParams(angle0=1.0, angle1=0.0, seed=5)

@@ -5,7 +5,9 @@ import dataclasses
 
 import numpy as np
 import pytest
+from _synth import grid_mesh
 
+from skinviz.params import FurrowParams
 from skinviz.wrinkles.furrows import prepare_mesh
 from skinviz.wrinkles.normalmap import (
     base_normals,
@@ -15,9 +17,6 @@ from skinviz.wrinkles.normalmap import (
     normal_maps,
     perturb_normals,
 )
-from skinviz.params import FurrowParams
-
-from _synth import grid_mesh
 
 
 def _st(H, W):

@@ -2,12 +2,12 @@ import dataclasses
 
 import numpy as np
 
+from skinviz.pipeline import Pipeline
+from skinviz.project import load_preset
+from skinviz.render.arrays import object_space_normals
 from skinviz.wrinkles import _furrows
 from skinviz.wrinkles.furrows import prepare_mesh
 from skinviz.wrinkles.normalmap import base_normals
-from skinviz.pipeline import Pipeline
-from skinviz.render.arrays import object_space_normals
-from skinviz.project import load_preset
 
 
 def smooth_object_normals(tex, prep, mesh):

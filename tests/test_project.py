@@ -10,8 +10,7 @@ import pytest
 
 from skinviz.geometry.fields import Constraint
 from skinviz.params import FurrowParams, InterpolationParams, ProjectionParams, ShadingParams
-from skinviz.project import (Project, ProjectError, dumps_project, load_preset, load_project, open_target,
-                             save_project)
+from skinviz.project import Project, ProjectError, dumps_project, load_preset, load_project, open_target, save_project
 
 
 def sample_project():

@@ -3,14 +3,19 @@ import warnings
 
 import numpy as np
 import pytest
+from _meshes import grid_mesh
 
 from skinviz.geometry.fields import DirectionFields, initial_fields
 from skinviz.geometry.mesh import MeshError, load_part, make_mesh
+from skinviz.geometry.projection import (
+    cylinder_frame,
+    face_jacobians,
+    face_singular_values,
+    jacobian_singular_values,
+    planar_frame,
+    project_mesh,
+)
 from skinviz.params import ProjectionParams
-from skinviz.geometry.projection import (cylinder_frame, face_jacobians, face_singular_values, jacobian_singular_values,
-                                planar_frame, project_mesh)
-
-from _meshes import grid_mesh
 
 
 def fields_of(m, d1, d2):

@@ -27,13 +27,13 @@ import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 from scipy import ndimage  # noqa: E402
 
-from skinviz.render import shading as sh  # noqa: E402
 from skinviz.params import ShadingParams  # noqa: E402
+from skinviz.render import shading as sh  # noqa: E402
 
 pytest.importorskip("vtk")
 pytest.importorskip("pyvista")
 
-from skinviz.render import scene as rs  # noqa: E402
+from skinviz import render as rs  # noqa: E402
 
 MEAN_TOL = 1.0 / 255
 P99_TOL = 2.5 / 255
@@ -537,7 +537,9 @@ def test_glsl_compile_error_raises_instead_of_rendering_black(monkeypatch):
         text = real(name)
         return text + "\n  this is not GLSL;\n" if name == "wrinkles" else text
 
-    monkeypatch.setattr(rs, "load_glsl", broken)
+    from skinviz.render import actors
+
+    monkeypatch.setattr(actors, "load_glsl", broken)  # the name SkinActors reads its shaders through
     with rs.SkinRenderer(quad_scene(quad_normal_map()), size=(32, 24)) as r:
         with pytest.raises(rs.ShaderError, match="(?i)shader|compile|error"):
             r.render()

@@ -10,8 +10,8 @@ import sys
 import numpy as np
 import pytest
 
-from skinviz.render import shading as sh
 from skinviz.params import ParameterError, ShadingParams
+from skinviz.render import shading as sh
 
 Z = np.array([0.0, 0.0, 1.0])
 

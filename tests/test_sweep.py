@@ -258,7 +258,7 @@ def test_dask_local_cluster_gives_identical_results(tmp_path):
 
 
 def test_lock_keeps_two_runs_apart(tmp_path):
-    from skinviz.sweep import _Lock
+    from skinviz.sweep.store import _Lock
 
     out = tmp_path / "out"
     out.mkdir()
@@ -272,12 +272,12 @@ def test_cli_list_and_metrics(tmp_path, capsys):
 
     assert main(["sweep", str(write(tmp_path, TINY)), "-o", str(tmp_path / "o"), "--list"]) == 0
     assert capsys.readouterr().out.count("--") == 4
-    from skinviz.sweep import _png16
+    from skinviz.imageio import encode_image
 
     img = np.ones((40, 40))
     img[20, :] = 0.5
     img[:, 20] = 0.5
-    (tmp_path / "h.png").write_bytes(_png16(img))
+    (tmp_path / "h.png").write_bytes(encode_image(img, "png", "uint16"))
     assert main(["metrics", str(tmp_path / "h.png"), "--json"]) == 0
     res = json.loads(capsys.readouterr().out)
     assert res["crossings"] == 1 and res["endpoints"] == 0 and res["coverage"] == pytest.approx(79 / 1600)
@@ -290,7 +290,7 @@ def test_render_output(tmp_path):
     rep = run_sweep(s, tmp_path / "o", workers=1, progress=False, reports=False)
     assert rep.done == 1, (tmp_path / "o" / "failed").iterdir() and [
         p.read_text() for p in (tmp_path / "o" / "failed").iterdir()]
-    from skinviz.sweep import _read_image
+    from skinviz.sweep.reports import _read_image
 
     (folder,) = [p for p in (tmp_path / "o" / "points").iterdir()]
     img = _read_image(folder / "render_wrinkles.png")

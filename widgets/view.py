@@ -15,7 +15,7 @@ from PySide6.QtCore import QTimer
 from vtkmodules.vtkRenderingCore import vtkActor, vtkCellPicker, vtkPolyDataMapper
 
 from skinviz.geometry.fields import DirectionFields
-from skinviz.render.scene import EDIT_D1_COLOR, EDIT_D2_COLOR, SkinActors
+from skinviz.render.actors import EDIT_D1_COLOR, EDIT_D2_COLOR, SkinActors
 from skinviz.session import Session, SessionEvent
 
 from skinviz.widgets.interaction import (TIP_RADIUS_PX, SkinInteractorStyle, display_ray, light_from_display, pick_vertex,

@@ -55,9 +55,9 @@ def bench_geometry(quick: bool = False) -> list[Row]:
 
     from skinviz.geometry.fields import FieldInterpolator, constraint_from_tangent
     from skinviz.geometry.mesh import load_part, make_mesh
+    from skinviz.geometry.projection import project_mesh
     from skinviz.params import InterpolationParams, ProjectionParams
     from skinviz.project import load_preset
-    from skinviz.geometry.projection import project_mesh
 
     rep = 5 if quick else 30
     preset = load_preset("hand")
@@ -192,7 +192,7 @@ def bench_rendering(quick: bool = False) -> list[Row]:
 
 def bench_sweeps(quick: bool = False) -> list[Row]:
     """16-point sweep at 512 with 1 and 2 local workers, and the per-point overhead."""
-    from skinviz.sweep import bench_sweep
+    from skinviz.bench.sweep import bench_sweep
 
     bench_sweep(quick=quick, print_table=True)
     return []

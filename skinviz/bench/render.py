@@ -16,8 +16,6 @@ import time
 from dataclasses import dataclass
 from typing import Sequence
 
-import numpy as np
-
 from skinviz.params import ShadingParams
 
 __all__ = ["RenderBenchRow", "hand_scene", "bench_render", "format_table", "main"]
@@ -39,7 +37,7 @@ class RenderBenchRow:
 
 
 def hand_scene(mesh_path: str | None = None, *, texture_size: int = 1024, bump: float = 0.6):
-    """The benchmark's :class:`~skinviz.render.scene.SkinScene`: the hand preset (or the mesh at
+    """The benchmark's :class:`~skinviz.render.arrays.SkinScene`: the hand preset (or the mesh at
     ``mesh_path`` with default parameters) with its wrinkles generated at ``texture_size``."""
     import dataclasses
 
@@ -72,7 +70,7 @@ def bench_render(
     verbose: bool = True,
 ) -> list[RenderBenchRow]:
     """Time every case of :data:`CASES`; print the table if ``verbose``; return the rows."""
-    from skinviz.render.scene import SkinRenderer
+    from skinviz.render.renderer import SkinRenderer
 
     scene = hand_scene(mesh_path, texture_size=texture_size)
     times: dict[str, list[float]] = {c[0]: [] for c in CASES}

@@ -80,8 +80,8 @@ def _load(args) -> Project:
 def cmd_info(args) -> int:
     import numpy as np
 
-    from skinviz.pipeline import Pipeline
     from skinviz.geometry.projection import distortion_summary
+    from skinviz.pipeline import Pipeline
 
     project = _load(args)
     pipe = Pipeline(project)
@@ -131,8 +131,8 @@ def _stats(x) -> dict[str, float]:
 
 
 def cmd_fields(args) -> int:
-    from skinviz.pipeline import Pipeline
     from skinviz.analysis.plots import plot_fields
+    from skinviz.pipeline import Pipeline
 
     project = _load(args)
     pipe = Pipeline(project)
@@ -181,7 +181,7 @@ def _pair(text: str, what: str, kind=float, n: int = 2):
 
 def cmd_render(args) -> int:
     """Generate the wrinkles of a project and render one view of it off-screen."""
-    from skinviz.render.scene import save_screenshot
+    from skinviz.render.renderer import save_screenshot
 
     project = _load(args)
     if args.lighting:

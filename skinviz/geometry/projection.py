@@ -36,8 +36,8 @@ import numpy as np
 
 from skinviz.geometry.fields import DirectionFields
 from skinviz.geometry.mesh import Mesh, MeshError
-from skinviz.params import ProjectionParams
 from skinviz.geometry.texture import TextureMesh
+from skinviz.params import ProjectionParams
 
 
 class ProjectionWarning(UserWarning):

@@ -4,7 +4,11 @@ Importing this package prepares headless rendering before VTK is imported: with 
 no ``WAYLAND_DISPLAY``) it sets ``VTK_DEFAULT_OPENGL_WINDOW=vtkEGLRenderWindow`` and
 ``PYVISTA_OFF_SCREEN=true`` unless they are set already, so the command line renders on a machine
 with no X server (Mesa llvmpipe through EGL). VTK itself is imported lazily, on first use of
-:class:`SkinRenderer` and friends (``skinviz.render.scene``).
+:class:`SkinRenderer` and friends.
+
+Modules, in the order of the data flow: ``arrays`` (the VTK-free :class:`SkinScene`), ``shading``
+(the NumPy references of the shading maths), ``glsl`` (GLSL assembly, VTK-free), ``actors`` (the
+VTK actors of the display modes), ``renderer`` (off-screen rendering and screenshots).
 """
 from __future__ import annotations
 
@@ -20,23 +24,29 @@ def _configure_headless() -> None:
 
 _configure_headless()
 
-_SCENE_NAMES = (
-    "MODES",
-    "ShaderError",
-    "SkinScene",
-    "SkinActors",
-    "SkinRenderer",
-    "render_image",
-    "save_screenshot",
-    "load_glsl",
-)
+#: The public names, and the module that holds each (imported on first use: VTK is heavy).
+_LAZY = {
+    "MODES": "actors",
+    "EDIT_MESH_COLOR": "actors",
+    "EDIT_VERTEX_COLOR": "actors",
+    "EDIT_D1_COLOR": "actors",
+    "EDIT_D2_COLOR": "actors",
+    "SkinActors": "actors",
+    "ShaderError": "glsl",
+    "load_glsl": "glsl",
+    "lafortune_glsl": "glsl",
+    "SkinScene": "arrays",
+    "SkinRenderer": "renderer",
+    "render_image": "renderer",
+    "save_screenshot": "renderer",
+}
 
-__all__ = list(_SCENE_NAMES)
+__all__ = list(_LAZY)
 
 
 def __getattr__(name: str) -> Any:
-    if name in _SCENE_NAMES:
-        from skinviz.render import scene
+    if name in _LAZY:
+        import importlib
 
-        return getattr(scene, name)
+        return getattr(importlib.import_module(f"skinviz.render.{_LAZY[name]}"), name)
     raise AttributeError(f"module 'skinviz.render' has no attribute {name!r}")

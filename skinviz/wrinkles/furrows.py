@@ -29,9 +29,9 @@ from typing import Any
 
 import numpy as np
 
-from skinviz.wrinkles import _furrows
-from skinviz.params import ANGLE_DISTRIBUTIONS, PROFILES, SEED_ORDERS, FurrowParams, ParameterError
 from skinviz.geometry.texture import TextureMesh
+from skinviz.params import ANGLE_DISTRIBUTIONS, PROFILES, SEED_ORDERS, FurrowParams, ParameterError
+from skinviz.wrinkles import _furrows
 
 MAX_SIDE = 8192
 

@@ -25,9 +25,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from skinviz.wrinkles import _furrows
-from skinviz.params import FurrowParams
 from skinviz.geometry.texture import TextureMesh
+from skinviz.params import FurrowParams
+from skinviz.wrinkles import _furrows
 
 
 def bump_factors(params: FurrowParams | float, texel_size: float = 1.0) -> tuple[float, float]:

@@ -1,0 +1,125 @@
+"""Closed cells between furrows: labelling, convex hulls, lattice-point counts and the diamond /
+triangle shape classification."""
+from __future__ import annotations
+
+import numpy as np
+from scipy import ndimage as ndi
+
+from skinviz.analysis.metrics.skeleton import _FOUR
+
+# ----------------------------------------------------------------------------------- cells ---
+
+def closed_cells(mask: np.ndarray, region: np.ndarray | None = None, *, min_cell_px: int = 4
+                 ) -> tuple[np.ndarray, int]:
+    """Label image of the closed cells (4-connected non-furrow components away from every border).
+
+    Returns
+    -------
+    labels : (H, W) int32
+        0 outside any closed cell, 1..n the cells.
+    n : int
+    """
+    mask = np.asarray(mask, dtype=bool)
+    region = np.ones(mask.shape, dtype=bool) if region is None else np.asarray(region, dtype=bool)
+    free = region & ~mask
+    lab, n = ndi.label(free, structure=_FOUR)
+    if n == 0:
+        return lab.astype(np.int32), 0
+    open_ = np.zeros(n + 1, dtype=bool)
+    for edge in (lab[0], lab[-1], lab[:, 0], lab[:, -1]):
+        open_[edge] = True
+    outside = ~region
+    if outside.any():
+        open_[lab[ndi.binary_dilation(outside, structure=_FOUR)]] = True
+    sizes = np.bincount(lab.ravel(), minlength=n + 1)
+    keep = ~open_ & (sizes >= min_cell_px)
+    keep[0] = False
+    new = np.zeros(n + 1, dtype=np.int32)
+    new[keep] = np.arange(1, int(keep.sum()) + 1, dtype=np.int32)
+    return new[lab], int(keep.sum())
+
+
+def _hull(points: np.ndarray) -> np.ndarray:
+    """Convex hull (counter-clockwise, no collinear points) of distinct points, Andrew's monotone chain."""
+    pts = np.asarray(points)  # distinct points (pixel centres)
+    if len(pts) < 3:
+        return pts
+    pts = pts[np.lexsort((pts[:, 1], pts[:, 0]))]
+
+    def half(ps):
+        h: list = []
+        for p in ps:
+            while len(h) >= 2 and ((h[-1][0] - h[-2][0]) * (p[1] - h[-2][1])
+                                   - (h[-1][1] - h[-2][1]) * (p[0] - h[-2][0])) <= 0:
+                h.pop()
+            h.append(p)
+        return h
+
+    lower = half(pts)
+    upper = half(pts[::-1])
+    return np.array(lower[:-1] + upper[:-1], dtype=np.float64)
+
+
+def _lattice_count(hull: np.ndarray) -> float:
+    """Pixel centres inside or on a convex lattice polygon (Pick: A + B/2 + 1)."""
+    n = len(hull)
+    if n == 0:
+        return 0.0
+    if n < 3:
+        d = np.abs(np.diff(hull, axis=0)).astype(np.int64)
+        return float(1 + (np.gcd(d[:, 0], d[:, 1]).sum() if len(d) else 0))
+    x, y = hull[:, 0], hull[:, 1]
+    area = 0.5 * abs(float(np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1))))
+    d = np.abs(np.roll(hull, -1, axis=0) - hull).astype(np.int64)
+    b = float(np.gcd(d[:, 0], d[:, 1]).sum())
+    return area + b / 2 + 1
+
+
+def cell_shape(hull: np.ndarray) -> tuple[float, float, float]:
+    """``(hull area, largest inscribed quadrilateral / hull, largest inscribed triangle / hull)``.
+
+    ``hull`` is a convex polygon (n, 2) in counter-clockwise order. The largest quadrilateral with
+    corners among the hull's vertices has a diagonal (i, k) and the farthest vertex on each side of
+    it, so it is ``max_ik (max_j S(i,j,k)+ + max_j S(i,j,k)-)`` over signed triangle areas S.
+    """
+    n = len(hull)
+    if n < 3:
+        return 0.0, 0.0, 0.0
+    x, y = hull[:, 0], hull[:, 1]
+    area = 0.5 * float(np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1)))
+    if area <= 0:
+        return 0.0, 0.0, 0.0
+    # S[i, j, k] = signed area of triangle (i, j, k)
+    dx = x[None, :] - x[:, None]
+    dy = y[None, :] - y[:, None]
+    S = 0.5 * (dx[:, :, None] * dy[:, None, :] - dy[:, :, None] * dx[:, None, :])
+    tri = float(np.abs(S).max())
+    quad = float((np.clip(S, 0, None).max(axis=1) + np.clip(-S, 0, None).max(axis=1)).max())
+    return area, quad / area, tri / area
+
+
+def _simplify(hull: np.ndarray, max_vertices: int) -> np.ndarray:
+    """Visvalingam: drop the vertex of smallest ear area until ``max_vertices`` remain."""
+    h = hull
+    while len(h) > max_vertices:
+        a, b = np.roll(h, 1, axis=0), np.roll(h, -1, axis=0)
+        ear = np.abs((h[:, 0] - a[:, 0]) * (b[:, 1] - a[:, 1]) - (h[:, 1] - a[:, 1]) * (b[:, 0] - a[:, 0]))
+        h = np.delete(h, int(np.argmin(ear)), axis=0)
+    return h
+
+
+def _cell_stats(labels: np.ndarray, n: int, *, solidity_min: float, quad_min: float, tri_max: float
+                ) -> tuple[np.ndarray, np.ndarray]:
+    """Per cell: area in texels and whether it is diamond-shaped."""
+    areas = np.bincount(labels.ravel(), minlength=n + 1)[1:].astype(np.float64)
+    diamond = np.zeros(n, dtype=bool)
+    for k, sl in enumerate(ndi.find_objects(labels)):
+        if sl is None:
+            continue
+        rr, cc = np.nonzero(labels[sl] == k + 1)
+        hull = _hull(np.stack([cc + sl[1].start, -(rr + sl[0].start)], 1).astype(np.float64))
+        if len(hull) < 3 or areas[k] / _lattice_count(hull) < solidity_min:
+            continue
+        _, q, t = cell_shape(_simplify(hull, 24))
+        diamond[k] = q >= quad_min and t <= tri_max
+    return areas, diamond

@@ -1,0 +1,264 @@
+"""Furrow masks and their skeletons: thresholding (fixed or Otsu), topology-preserving thinning,
+spur pruning, and junction classification (endpoints, T-junctions, crossings)."""
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+from scipy import ndimage as ndi
+
+_EIGHT = np.ones((3, 3), dtype=bool)
+_FOUR = ndi.generate_binary_structure(2, 1)
+# bit k of the neighbourhood code is neighbour P(k+2) of Zhang-Suen: N, NE, E, SE, S, SW, W, NW
+_CODE_KERNEL = np.array([[128, 1, 2], [64, 0, 4], [32, 16, 8]], dtype=np.int32)
+
+
+def _neighbour_bits(code: int) -> list[int]:
+    return [(code >> k) & 1 for k in range(8)]
+
+
+def _build_luts() -> tuple[list[np.ndarray], np.ndarray]:
+    """Deletion tables of the four directional sub-iterations, and the crossing numbers."""
+    dels = [np.zeros(256, dtype=bool) for _ in range(4)]
+    crossing = np.zeros(256, dtype=np.int8)
+    for code in range(256):
+        p = _neighbour_bits(code)  # N, NE, E, SE, S, SW, W, NW
+        crossing[code] = sum(1 for k in range(8) if p[k] == 0 and p[(k + 1) % 8] == 1)
+        # Yokoi's 8-connectivity number over E, NE, N, NW, W, SW, S, SE
+        x = [p[2], p[1], p[0], p[7], p[6], p[5], p[4], p[3]]
+        xb = [1 - v for v in x] + [1 - x[0], 1 - x[1]]
+        n8 = sum(xb[k] - xb[k] * xb[k + 1] * xb[k + 2] for k in (0, 2, 4, 6))
+        deletable = n8 == 1 and sum(p) >= 2  # simple and not an end point
+        for d, bit in enumerate((0, 4, 2, 6)):  # north, south, east, west border points
+            dels[d][code] = deletable and p[bit] == 0
+    return dels, crossing
+
+
+_DELETE, _CROSSING = _build_luts()
+
+
+_SHIFTS = ((-1, 0, 1), (-1, 1, 2), (0, 1, 4), (1, 1, 8), (1, 0, 16), (1, -1, 32), (0, -1, 64), (-1, -1, 128))
+
+
+def _codes(mask: np.ndarray) -> np.ndarray:
+    """(H, W) uint8 neighbourhood code (bits as in ``_CODE_KERNEL``; outside the image is 0)."""
+    m = np.pad(np.asarray(mask, dtype=np.uint8), 1)
+    H, W = m.shape[0] - 2, m.shape[1] - 2
+    code = np.zeros((H, W), dtype=np.uint8)
+    for dr, dc, bit in _SHIFTS:
+        code |= m[1 + dr:1 + dr + H, 1 + dc:1 + dc + W] * np.uint8(bit)
+    return code
+
+
+def _disk(r: float) -> np.ndarray:
+    n = int(math.ceil(r))
+    y, x = np.mgrid[-n:n + 1, -n:n + 1]
+    return x * x + y * y <= r * r + 1e-9
+
+
+# --------------------------------------------------------------------------------- masks ---
+
+def furrow_mask(height: np.ndarray, threshold: float | str = 0.999,
+                region: np.ndarray | None = None) -> np.ndarray:
+    """(H, W) bool: texels of ``height`` below ``threshold`` (a number or ``"otsu"``), inside ``region``."""
+    h = np.asarray(height, dtype=np.float64)
+    if isinstance(threshold, str):
+        if threshold != "otsu":
+            raise ValueError(f"threshold = {threshold!r}; expected a number or 'otsu'")
+        vals = h[region] if region is not None else h.ravel()
+        threshold = _otsu(vals)
+    m = h < float(threshold)
+    if region is not None:
+        m &= region
+    return m
+
+
+def _otsu(values: np.ndarray, bins: int = 256) -> float:
+    values = values[np.isfinite(values)]
+    if values.size == 0 or values.min() == values.max():
+        return float(values.max()) if values.size else 1.0
+    hist, edges = np.histogram(values, bins=bins)
+    centres = 0.5 * (edges[:-1] + edges[1:])
+    w0 = np.cumsum(hist)
+    w1 = w0[-1] - w0
+    m0 = np.cumsum(hist * centres)
+    mu0 = m0 / np.maximum(w0, 1)
+    mu1 = (m0[-1] - m0) / np.maximum(w1, 1)
+    between = w0 * w1 * (mu0 - mu1) ** 2
+    return float(edges[int(np.argmax(between[:-1])) + 1])
+
+
+# ------------------------------------------------------------------------------ skeleton ---
+
+def skeletonize(mask: np.ndarray, *, max_iter: int = 1000) -> np.ndarray:
+    """Thin a boolean image to 8-connected one-pixel centre lines, preserving its topology.
+
+    Directional parallel thinning (Rosenfeld 1975): four sub-iterations delete, all at once, the
+    north / south / east / west border pixels that are 8-simple (Yokoi's connectivity number 1) and
+    not end points, until nothing changes. Unlike Zhang-Suen it never erases two-pixel-thick
+    diagonal lines.
+
+    Parameters
+    ----------
+    mask : (H, W) bool
+    max_iter : int
+        Cap on the pairs of sub-iterations (each removes one layer of boundary pixels).
+
+    Returns
+    -------
+    (H, W) bool
+    """
+    sk = np.ascontiguousarray(mask, dtype=bool).copy()
+    for _ in range(max_iter):
+        changed = False
+        for lut in _DELETE:
+            rm = sk & lut[_codes(sk)]
+            if rm.any():
+                sk &= ~rm
+                changed = True
+        if not changed:
+            break
+    return sk
+
+
+def skeleton_length(skeleton: np.ndarray) -> float:
+    """Length in texels of 8-connected centre lines: 4-neighbour links count 1, diagonal links
+    (not already joined through a 4-neighbour) count sqrt(2)."""
+    sk = np.asarray(skeleton, dtype=bool)
+    horiz = np.count_nonzero(sk[:, :-1] & sk[:, 1:])
+    vert = np.count_nonzero(sk[:-1, :] & sk[1:, :])
+    a, b, c, d = sk[:-1, :-1], sk[:-1, 1:], sk[1:, :-1], sk[1:, 1:]
+    diag = np.count_nonzero(a & d & ~b & ~c) + np.count_nonzero(b & c & ~a & ~d)
+    return float(horiz + vert + math.sqrt(2.0) * diag)
+
+
+def _crossing_numbers(sk: np.ndarray) -> np.ndarray:
+    cn = _CROSSING[_codes(sk)]
+    cn[~sk] = 0
+    return cn
+
+
+def _junction_zones(sk: np.ndarray, merge_px: float) -> tuple[np.ndarray, np.ndarray]:
+    """Merged junction zones (bool) and their labels (8-connected).
+
+    Junction candidates are merged along the skeleton, not across the background: a branch of at
+    most ``merge_px`` pixels between candidates (without a free end) joins them, as thinning turns a
+    wide crossing into two 3-way points linked by a short branch; in a dense pattern, neighbouring
+    junctions a few texels apart across a cell stay apart.
+    """
+    cn = _crossing_numbers(sk)
+    nbrs = ndi.correlate(sk.astype(np.int8), _EIGHT.astype(np.int8), mode="constant") - sk
+    zone = (cn >= 3) | (sk & (nbrs >= 3))
+    if zone.any() and merge_px > 0:
+        branches = sk & ~zone
+        blab, nb = ndi.label(branches, structure=_EIGHT)
+        if nb:
+            sizes = np.bincount(blab.ravel(), minlength=nb + 1)
+            touches = np.zeros(nb + 1, dtype=bool)
+            touches[blab[branches & ndi.binary_dilation(zone, structure=_EIGHT)]] = True
+            free = np.zeros(nb + 1, dtype=bool)
+            free[blab[branches & (cn == 1)]] = True
+            short = touches & ~free & (sizes <= merge_px)
+            short[0] = False
+            zone = zone | short[blab]
+    lab, _ = ndi.label(zone, structure=_EIGHT)
+    return zone, lab
+
+
+def _prune(sk: np.ndarray, prune_px: float, merge_px: float) -> np.ndarray:
+    """Remove free branches of at most ``prune_px`` pixels that hang off a junction."""
+    if prune_px <= 0:
+        return sk
+    sk = sk.copy()
+    for _ in range(3):
+        zone, lab = _junction_zones(sk, merge_px)
+        if not zone.any():
+            return sk
+        branches = sk & ~zone
+        blab, nb = ndi.label(branches, structure=_EIGHT)
+        if nb == 0:
+            return sk
+        cn = _crossing_numbers(sk)
+        ends = (cn == 1) & branches
+        sizes = np.bincount(blab.ravel(), minlength=nb + 1)
+        has_end = np.zeros(nb + 1, dtype=bool)
+        has_end[blab[ends]] = True
+        touching = np.zeros(nb + 1, dtype=bool)
+        near = ndi.binary_dilation(zone, structure=_EIGHT)
+        touching[blab[near & branches]] = True
+        spur = has_end & touching & (sizes <= prune_px)
+        spur[0] = False
+        if not spur.any():
+            return sk
+        sk &= ~spur[blab]
+        sk = skeletonize(sk)
+    return sk
+
+
+def junctions(skeleton: np.ndarray, *, merge_px: float = 2.0, valid: np.ndarray | None = None
+              ) -> dict[str, Any]:
+    """Endpoints and junctions of an 8-connected skeleton.
+
+    Parameters
+    ----------
+    skeleton : (H, W) bool
+        One-pixel-wide centre lines (see :func:`skeletonize`).
+    merge_px : float
+        Junction candidates linked by a skeleton branch of at most this many pixels are one junction.
+    valid : (H, W) bool, optional
+        Only features with a pixel here are counted (default: everywhere).
+
+    Returns
+    -------
+    dict
+        ``endpoints``, ``t_junctions``, ``crossings``, ``junctions_other`` (ints); ``endpoint_rc``
+        (k, 2) and ``junction_rc`` (m, 2) int rows/cols and ``junction_degree`` (m,) of the counted
+        features; ``zone`` (H, W) bool, the merged junction zones.
+    """
+    sk = np.asarray(skeleton, dtype=bool)
+    valid = np.ones(sk.shape, dtype=bool) if valid is None else np.asarray(valid, dtype=bool)
+    cn = _crossing_numbers(sk)
+    ends = (cn == 1) & valid
+    zone, lab = _junction_zones(sk, merge_px)
+    big = np.iinfo(np.int32).max
+    near_hi = ndi.grey_dilation(lab, footprint=_EIGHT)
+    near_lo = ndi.grey_erosion(np.where(lab > 0, lab, big).astype(np.int32), footprint=_EIGHT)
+    branches = sk & ~zone
+    blab, nb = ndi.label(branches, structure=_EIGHT)
+    n_j = int(lab.max())
+    degree = np.zeros(n_j + 1, dtype=np.int64)
+    adj = branches & (near_hi > 0)
+    if nb and adj.any():
+        pairs = np.concatenate([np.stack([near_hi[adj], blab[adj]], 1),
+                                np.stack([near_lo[adj], blab[adj]], 1)])
+        pairs = np.unique(pairs[pairs[:, 0] != big], axis=0)
+        # a branch of one or two pixels that touches a single junction is a bridge inside it (the
+        # two 3-way points of a thinned crossing) or a thinning speck, not a branch
+        sizes = np.bincount(blab.ravel(), minlength=nb + 1)
+        n_adj = np.bincount(pairs[:, 1], minlength=nb + 1)
+        keep = ~((sizes[pairs[:, 1]] <= 2) & (n_adj[pairs[:, 1]] == 1))
+        np.add.at(degree, pairs[keep, 0], 1)
+    # a junction is counted when it and its neighbourhood lie inside `valid` (a branch cut off by
+    # the border would lower its degree)
+    counted = np.zeros(n_j + 1, dtype=bool)
+    counted[lab[zone & sk]] = True
+    counted[near_hi[~valid]] = False
+    counted[lab[~valid]] = False
+    counted[0] = False
+    counted &= degree >= 3  # a thick spot on a line (degree 2) is no junction
+    ids = np.flatnonzero(counted)
+    centres = ndi.center_of_mass(np.ones(sk.shape), lab, ids) if ids.size else []
+    deg = degree[ids]
+    # endpoints inside a junction zone are thinning artefacts, not free ends
+    ends &= ~zone
+    return {
+        "endpoints": int(np.count_nonzero(ends)),
+        "t_junctions": int(np.count_nonzero(deg == 3)),
+        "crossings": int(np.count_nonzero(deg == 4)),
+        "junctions_other": int(np.count_nonzero(deg >= 5)),
+        "endpoint_rc": np.argwhere(ends),
+        "junction_rc": np.round(np.asarray(centres, dtype=np.float64).reshape(-1, 2)).astype(np.int64),
+        "junction_degree": deg,
+        "zone": zone,
+    }

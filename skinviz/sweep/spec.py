@@ -1,0 +1,185 @@
+"""The sweep file: TOML loading and validation into a :class:`Sweep` (the format is in
+:mod:`skinviz.sweep`'s docstring)."""
+from __future__ import annotations
+
+import math
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from skinviz.params import DISPLAY_MODES, PROJECT_SECTIONS
+
+OUTPUT_KINDS = ("height", "height0", "normal", "metrics")
+RENDER_MODES = DISPLAY_MODES
+_SECTIONS = PROJECT_SECTIONS
+
+
+class SweepError(ValueError):
+    """A malformed sweep file or sweep folder (the message says what and where)."""
+
+
+# ------------------------------------------------------------------------------ sweep file ---
+
+@dataclass(frozen=True)
+class Sweep:
+    """A parsed sweep file.
+
+    Attributes
+    ----------
+    base : str
+        Target of :func:`skinviz.project.open_target` (relative paths resolved against ``base_dir``).
+    settings : tuple of str
+        Fixed ``name=value`` overrides.
+    axes : dict of str to tuple
+        Axis name -> its values (grid) or a sampler spec ``{"low":, "high":, ...}`` (random).
+    outputs : tuple of str
+    sampling : 'grid' or 'random'
+    samples, seed : int
+        Random sampling only.
+    render, metrics : dict
+        Options of the render and metric outputs.
+    base_dir : str
+        Folder of the sweep file.
+    """
+
+    base: str = "hand"
+    settings: tuple[str, ...] = ()
+    axes: dict[str, Any] = field(default_factory=dict)
+    outputs: tuple[str, ...] = ("height", "metrics")
+    sampling: str = "grid"
+    samples: int = 0
+    seed: int = 0
+    render: dict[str, Any] = field(default_factory=dict)
+    metrics: dict[str, Any] = field(default_factory=dict)
+    base_dir: str = "."
+
+
+def load_sweep(path: str | os.PathLike[str]) -> Sweep:
+    """Read and validate a sweep file (TOML)."""
+    import tomllib
+
+    path = Path(path)
+    try:
+        doc = tomllib.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise SweepError(f"{path}: no such sweep file") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise SweepError(f"{path}: not valid TOML ({exc})") from exc
+    return parse_sweep(doc, base_dir=str(path.resolve().parent), source=str(path))
+
+
+def _round(x: float) -> float:
+    return float(f"{x:.12g}")
+
+
+def _axis_values(name: str, spec: Any, source: str, sampling: str) -> Any:
+    where = f"{source}: axis {name!r}"
+    if isinstance(spec, list):
+        if not spec:
+            raise SweepError(f"{where} has no values")
+        return tuple(tuple(v) if isinstance(v, list) else v for v in spec)
+    if not isinstance(spec, dict):
+        if isinstance(spec, (int, float, str, bool)):
+            return (spec,)
+        raise SweepError(f"{where}: expected a list, a range {{start, stop, step}}, {{linspace = [a, b, n]}} or"
+                         f" {{low, high}}; got {spec!r}")
+    keys = set(spec)
+    if "linspace" in keys or keys == {"start", "stop", "num"}:
+        if "linspace" in keys:
+            if keys != {"linspace"} or not isinstance(spec["linspace"], list) or len(spec["linspace"]) != 3:
+                raise SweepError(f"{where}: linspace must be [start, stop, count]")
+            a, b, n = spec["linspace"]
+        else:
+            a, b, n = spec["start"], spec["stop"], spec["num"]
+        if not isinstance(n, int) or n < 1:
+            raise SweepError(f"{where}: linspace count must be a positive integer, got {n!r}")
+        return tuple(_round(v) for v in np.linspace(float(a), float(b), n))
+    if keys <= {"start", "stop", "step"} and {"start", "stop"} <= keys:
+        a, b, st = spec["start"], spec["stop"], spec.get("step", 1)
+        if not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in (a, b, st)) or st == 0:
+            raise SweepError(f"{where}: range needs numeric start, stop and a non-zero step; got {spec!r}")
+        if (b - a) / st < 0:
+            raise SweepError(f"{where}: range from {a} to {b} by {st} is empty")
+        n = int(math.floor((b - a) / st + 1e-9)) + 1
+        if n > 1_000_000:
+            raise SweepError(f"{where}: range has {n} values; too many")
+        if all(isinstance(v, int) for v in (a, b, st)):
+            return tuple(a + k * st for k in range(n))
+        return tuple(_round(a + k * st) for k in range(n))
+    if {"low", "high"} <= keys <= {"low", "high", "log", "integer"}:
+        if sampling != "random":
+            raise SweepError(f"{where}: {{low, high}} is a distribution; it needs sampling = \"random\"")
+        lo, hi = spec["low"], spec["high"]
+        if not (isinstance(lo, (int, float)) and isinstance(hi, (int, float)) and lo <= hi):
+            raise SweepError(f"{where}: needs numbers low <= high, got {spec!r}")
+        if spec.get("log") and lo <= 0:
+            raise SweepError(f"{where}: log sampling needs low > 0")
+        return {"low": lo, "high": hi, "log": bool(spec.get("log", False)), "integer": bool(spec.get("integer", False))}
+    raise SweepError(f"{where}: unknown form {spec!r}; expected a list, {{start, stop, step}}, {{linspace = [a, b, n]}}"
+                     f" or {{low, high}}")
+
+
+def parse_sweep(doc: dict[str, Any], *, base_dir: str = ".", source: str = "sweep") -> Sweep:
+    """A :class:`Sweep` from the TOML document ``doc`` (see the module docstring)."""
+    known = {"base", "set", "outputs", "sampling", "samples", "seed", "axes", "render", "metrics"}
+    extra = sorted(set(doc) - known)
+    if extra:
+        raise SweepError(f"{source}: unknown keys {', '.join(extra)}; known: {', '.join(sorted(known))}")
+    base = doc.get("base", "hand")
+    if not isinstance(base, str):
+        raise SweepError(f"{source}: base must be a string (part, preset, project or mesh file)")
+    settings = doc.get("set", [])
+    if isinstance(settings, str):
+        settings = [settings]
+    if not isinstance(settings, list) or not all(isinstance(s, str) and "=" in s for s in settings):
+        raise SweepError(f"{source}: set must be a list of \"name=value\" strings")
+    outputs = doc.get("outputs", ["height", "metrics"])
+    if isinstance(outputs, str):
+        outputs = [outputs]
+    for o in outputs:
+        if o in OUTPUT_KINDS:
+            continue
+        if isinstance(o, str) and o.startswith("render:") and o.split(":", 1)[1] in RENDER_MODES:
+            continue
+        raise SweepError(f"{source}: unknown output {o!r}; outputs are {', '.join(OUTPUT_KINDS)} and"
+                         f" render:MODE with MODE one of {', '.join(RENDER_MODES)}")
+    sampling = doc.get("sampling", "grid")
+    if sampling not in ("grid", "random"):
+        raise SweepError(f"{source}: sampling = {sampling!r}; expected \"grid\" or \"random\"")
+    samples = doc.get("samples", 0)
+    seed = doc.get("seed", 0)
+    if sampling == "random" and (not isinstance(samples, int) or samples < 1):
+        raise SweepError(f"{source}: random sampling needs samples = a positive integer")
+    if not isinstance(seed, int):
+        raise SweepError(f"{source}: seed must be an integer")
+    axes_doc = doc.get("axes", {})
+    if not isinstance(axes_doc, dict):
+        raise SweepError(f"{source}: [axes] must be a table")
+    flat: dict[str, Any] = {}
+    for k, v in axes_doc.items():  # `furrows.scale = [...]` unquoted is a TOML sub-table
+        if k in _SECTIONS and isinstance(v, dict):
+            flat.update({f"{k}.{kk}": vv for kk, vv in v.items()})
+        else:
+            flat[str(k)] = v
+    axes = {k: _axis_values(k, v, source, sampling) for k, v in flat.items()}
+    render = doc.get("render", {})
+    metrics = doc.get("metrics", {})
+    if not isinstance(render, dict) or not isinstance(metrics, dict):
+        raise SweepError(f"{source}: [render] and [metrics] must be tables")
+    if metrics:
+        import inspect
+
+        from skinviz.analysis.metrics import pattern_metrics
+
+        ok = set(inspect.signature(pattern_metrics).parameters) - {"height", "field1", "field2", "masks",
+                                                                    "segments", "ids", "periodic",
+                                                                    "region", "texel_size_mm"}
+        bad = sorted(set(metrics) - ok)
+        if bad:
+            raise SweepError(f"{source}: unknown [metrics] options {', '.join(bad)}; known: {', '.join(sorted(ok))}")
+    return Sweep(base=base, settings=tuple(settings), axes=axes, outputs=tuple(dict.fromkeys(outputs)),
+                 sampling=sampling, samples=int(samples), seed=int(seed), render=dict(render),
+                 metrics=dict(metrics), base_dir=base_dir)
