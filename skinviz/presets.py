@@ -82,7 +82,8 @@ def _arm(mesh: Mesh):
             ax = np.array([0.0, 1.0, 0.0])
             mag = 0.8 if y < -30 else 1.2 if y > 30 else 1.0
             a = math.radians(30.0)
-            out.append((v, (circ * math.cos(a) + ax * math.sin(a)) * mag, (circ * math.cos(a) - ax * math.sin(a)) * mag))
+            out.append((v, (circ * math.cos(a) + ax * math.sin(a)) * mag,
+                        (circ * math.cos(a) - ax * math.sin(a)) * mag))
     return out
 
 

@@ -39,7 +39,8 @@ def grid_mesh(width: int, height: int, d1=(1.0, 0.0), d2=(0.0, 1.0), *, n: int =
     nf = len(faces)
     return TextureMesh(
         uv=uv, faces=faces, vertex_map=np.arange(nv), face_map=np.arange(nf), d1=f1, d2=f2,
-        m1=np.linalg.norm(f1, axis=1), m2=np.linalg.norm(f2, axis=1), normals=nrm, frames=np.tile(np.eye(3), (nv, 1, 1)), width=width,
+        m1=np.linalg.norm(f1, axis=1), m2=np.linalg.norm(f2, axis=1), normals=nrm,
+        frames=np.tile(np.eye(3), (nv, 1, 1)), width=width,
         height=height, texel_size=texel_size, periodic=periodic, face_scale=np.ones(nf),
         area_distortion=np.ones(nf), angle_distortion=np.ones(nf),
     )

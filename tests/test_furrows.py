@@ -500,7 +500,8 @@ def test_retarget_keeps_the_mesh_precompute_when_only_the_fields_change():
     g.generate(p.furrows)
     loc = g.prepared.locator()
     c = p.constraints[0]
-    edited = p.replace(constraints=(constraint_from_tangent(pipe.mesh, c.vertex, (0, 1.5, 0), c.d2),) + p.constraints[1:])
+    moved = constraint_from_tangent(pipe.mesh, c.vertex, (0, 1.5, 0), c.d2)
+    edited = p.replace(constraints=(moved,) + p.constraints[1:])
     tex2 = Pipeline(edited).texture()
     assert g.retarget(tex2) and g.prepared.locator() is loc and g.maps is None
     a = g.generate(p.furrows).height0.copy()

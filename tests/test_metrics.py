@@ -354,7 +354,7 @@ def test_thesis_claims_on_synthetic_metrics():
     # thresholds are parameters
     assert thesis_claims(_claim_dict(diamond_fraction=0.45), min_diamond_fraction=0.4)["diamonds"]["holds"] is True
     # without per-field values: the merged orientation, and claim 3 unknown
-    merged = {k: v for k, v in _claim_dict().items() if not k[-2:] in ("_1", "_2")}
+    merged = {k: v for k, v in _claim_dict().items() if k[-2:] not in ("_1", "_2")}
     c = thesis_claims(merged)
     assert c["orientation"]["source"] == "merged image" and c["orientation"]["holds"] is False
     assert c["t_junctions"]["holds"] is None and c["all"] is False

@@ -171,7 +171,7 @@ class Camera:
         right, up, back = self.R  # view x, y, z in world coordinates
         j = (np.arange(self.w) + 0.5) / self.w * 2 - 1
         i = 1 - (np.arange(self.h) + 0.5) / self.h * 2
-        J, I = np.meshgrid(j, i)
+        J, I = np.meshgrid(j, i)  # noqa: E741  (column and row index grids)
         aspect = self.w / self.h
         if self.parallel:
             dist = np.linalg.norm(self.eye - self.fp)

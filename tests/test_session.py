@@ -28,7 +28,8 @@ def events(session):
 def test_importing_the_session_pulls_in_neither_qt_nor_vtk():
     import subprocess
 
-    code = "import skinviz.session, sys; print(any(m.split('.')[0] in ('PySide6', 'vtk', 'vtkmodules', 'pyvista') for m in sys.modules))"
+    code = ("import skinviz.session, sys;"
+            " print(any(m.split('.')[0] in ('PySide6', 'vtk', 'vtkmodules', 'pyvista') for m in sys.modules))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     assert out.strip() == "False"
 

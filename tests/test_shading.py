@@ -146,7 +146,8 @@ def test_lafortune_is_isotropic_and_reciprocal():
 
 
 def test_lafortune_lobe_hand_computed():
-    b = sh.LafortuneBRDF(diffuse_albedo=[0.0, 0.0, 0.0], cxy=[[-1.0, -1.0, -1.0]], cz=[[1.0, 0.5, 2.0]], n=[[2.0, 1.0, 3.0]])
+    b = sh.LafortuneBRDF(diffuse_albedo=[0.0, 0.0, 0.0], cxy=[[-1.0, -1.0, -1.0]], cz=[[1.0, 0.5, 2.0]],
+                         n=[[2.0, 1.0, 3.0]])
     L, V = _dir(60.0), _dir(60.0, 180.0)  # u.v - uz vz = -0.75, uz vz = 0.25
     base = np.array([0.75 + 0.25, 0.75 + 0.125, 0.75 + 0.5])
     np.testing.assert_allclose(sh.lafortune_brdf(Z, L, V, b), base ** np.array([2.0, 1.0, 3.0]))

@@ -125,7 +125,8 @@ def bench_geometry(quick: bool = False) -> list[Row]:
     f = idw.solve(cons)
     ours = median_ms(lambda: project_mesh(hand, f, preset.projection), rep)
     peer = _vtk_plane_map_ms(hand, rep)
-    rows.append(Row("planar projection of the hand with both fields", ours, 5.0, "vtkTextureMapToPlane (tcoords only)", peer))
+    rows.append(Row("planar projection of the hand with both fields", ours, 5.0,
+                    "vtkTextureMapToPlane (tcoords only)", peer))
     arm = load_part("arm")
     fa = FieldInterpolator(arm).solve([])
     pp = ProjectionParams(kind="cylindrical", axis=(0, 1, 0))

@@ -126,10 +126,10 @@ def bench_furrows(quick: bool = False, resolutions: tuple[int, ...] = (512, 4096
         gen.generate(params)
         cold = 1e3 * (time.perf_counter() - t)
         seeds = iter(range(1, 10**6))
-        gen_ms, gen_cpu = median_cpu_ms(lambda: gen.generate(params.replace(seed=next(seeds))), rep)
+        gen_ms, gen_cpu = median_cpu_ms(lambda: gen.generate(params.replace(seed=next(seeds))), rep)  # noqa: B023 (called now)
         maps = gen.generate(params)
         remake_ms, remake_cpu = median_cpu_ms(
-            lambda: gen.remake(params.replace(noise=0.1 + 0.01 * (next(seeds) % 50))), rep)
+            lambda: gen.remake(params.replace(noise=0.1 + 0.01 * (next(seeds) % 50))), rep)  # noqa: B023
         gen.remake(params)
         label = (f"hand {res}x{res}: generate (2 fields + noise + normal map), {maps.stats['furrows']} furrows,"
                  f" {gen.threads} thread(s), cpu {gen_cpu:.1f} ms")
@@ -144,7 +144,7 @@ def bench_furrows(quick: bool = False, resolutions: tuple[int, ...] = (512, 4096
             g2 = WrinkleGenerator(tex)  # the default: both fields in parallel on 2 cores
             if g2.threads > 1:
                 g2.generate(params)
-                two_ms, two_cpu = median_cpu_ms(lambda: g2.generate(params.replace(seed=next(seeds))), rep)
+                two_ms, two_cpu = median_cpu_ms(lambda: g2.generate(params.replace(seed=next(seeds))), rep)  # noqa: B023
                 rows.append(Row(f"hand 512: generate, default {g2.threads} threads, cpu {two_cpu:.1f} ms", two_ms, None,
                                 "VTK EvenlySpacedStreamlines2D, 1 field", vtk_ms))
         else:

@@ -84,7 +84,7 @@ def bench_render(
                 r.set_shading(ShadingParams(lighting=lighting))
             r.set_mode(mode)
 
-        for case, mode, lighting in CASES:  # compile every shader, warm the caches
+        for _case, mode, lighting in CASES:  # compile every shader, warm the caches
             setup(mode, lighting)
             for _ in range(warmup):
                 r.draw()

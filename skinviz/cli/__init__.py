@@ -12,57 +12,17 @@ import dataclasses
 import json
 import time
 from pathlib import Path
-from typing import Any
 
 from skinviz import __version__
 from skinviz.geometry.mesh import PARTS, MeshError
 from skinviz.params import DISPLAY_MODES, LIGHTING_MODELS, PROJECT_SECTIONS, ParameterError
 from skinviz.project import PRESETS, Project, ProjectError, open_target
+from skinviz.settings import apply_settings, key_in, parse_value  # noqa: F401  (public here too)
 
 SECTIONS = PROJECT_SECTIONS
 
 TARGET_HELP = (f"a bundled part ({', '.join(PARTS)}; {', '.join(PRESETS)} open their preset projects),"
                " a project file (.json) or a mesh file (.obj .off .ply .stl .vtk .vtp)")
-
-
-def parse_value(text: str) -> Any:
-    """``1.5`` -> float, ``true`` -> bool, ``0,1,0`` -> tuple, anything else -> str."""
-    if "," in text:
-        return tuple(parse_value(t) for t in text.split(","))
-    try:
-        return json.loads(text)
-    except json.JSONDecodeError:
-        return text
-
-
-def apply_settings(project: Project, settings: list[str]) -> Project:
-    """Apply ``name=value`` settings; ``name`` is ``section.field`` or a field name unique to one
-    section (``scale``, ``resolution``, ``method``, ``melanin`` ...)."""
-    changes: dict[str, dict[str, Any]] = {s: {} for s in SECTIONS}
-    for item in settings:
-        if "=" not in item:
-            raise ParameterError(f"--set {item!r}: expected name=value, e.g. --set scale=1.2")
-        name, value = item.split("=", 1)
-        name = name.strip()
-        if "." in name:
-            section, key = name.split(".", 1)
-            if section not in SECTIONS:
-                raise ParameterError(f"--set {item!r}: unknown section {section!r}; sections: {', '.join(SECTIONS)}")
-        else:
-            owners = [s for s in SECTIONS if key_in(getattr(project, s), name)]
-            if not owners:
-                raise ParameterError(f"--set {item!r}: no parameter named {name!r}; see `skinviz params`")
-            if len(owners) > 1:
-                raise ParameterError(f"--set {item!r}: {name!r} is ambiguous; write one of "
-                                     + ", ".join(f"{s}.{name}" for s in owners))
-            section, key = owners[0], name
-        changes[section][key] = parse_value(value.strip())
-    updated = {s: getattr(project, s).replace(**c) for s, c in changes.items() if c}
-    return dataclasses.replace(project, **updated)
-
-
-def key_in(params, name: str) -> bool:
-    return name in {f.name for f in dataclasses.fields(params)}
 
 
 def _load(args) -> Project:
@@ -281,7 +241,8 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("-o", "--output", required=True, type=Path, metavar="DIR", help="output folder")
     sp.add_argument("--resolution", type=int, help="texels along the longer side (64 to 8192)")
     sp.add_argument("--seed", type=int, help="random seed of the wrinkle pattern")
-    sp.add_argument("--formats", default="png,exr", help="height formats: png (16-bit), exr (float), tif (default png,exr)")
+    sp.add_argument("--formats", default="png,exr",
+                    help="height formats: png (16-bit), exr (float), tif (default png,exr)")
     sp.add_argument("--tiff", action="store_true", help="also write TIFFs")
     sp.add_argument("--save-project", action="store_true", help="also write the project used, as project.json")
 

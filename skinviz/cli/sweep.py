@@ -64,7 +64,7 @@ def cmd_sweep(args) -> int:
             return 0
         if args.report_only:
             files = write_reports(args.output, None, sweep)
-            for k, v in files.items():
+            for _k, v in files.items():
                 print(f"wrote {v}")
             return 0
         rep = run_sweep(sweep, args.output, workers=args.workers, scheduler=args.scheduler,
@@ -128,15 +128,16 @@ def cmd_metrics(args) -> int:
     else:
         import dataclasses
 
-        from skinviz.cli import apply_settings
         from skinviz.geometry.mesh import MeshError
         from skinviz.params import ParameterError
         from skinviz.project import ProjectError, open_target
+        from skinviz.settings import apply_settings
 
         try:
             project = open_target(args.target)
             if args.resolution is not None:
-                project = dataclasses.replace(project, projection=project.projection.replace(resolution=args.resolution))
+                projection = project.projection.replace(resolution=args.resolution)
+                project = dataclasses.replace(project, projection=projection)
             if args.seed is not None:
                 project = dataclasses.replace(project, furrows=project.furrows.replace(seed=args.seed))
             project = apply_settings(project, args.set or [])

@@ -66,7 +66,8 @@ class Constraint:
             try:
                 t = tuple(float(c) for c in v)
             except (TypeError, ValueError):
-                raise ParameterError(f"Constraint.{name} at vertex {self.vertex} = {v!r} must be three numbers") from None
+                raise ParameterError(
+                    f"Constraint.{name} at vertex {self.vertex} = {v!r} must be three numbers") from None
             if len(t) != 3 or not all(math.isfinite(c) for c in t):
                 raise ParameterError(f"Constraint.{name} at vertex {self.vertex} = {v!r} must be three finite numbers")
             check_range(f"Constraint(vertex={self.vertex})", f"|{name}|", math.hypot(*t), *MAGNITUDE_RANGE)

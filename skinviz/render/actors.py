@@ -529,7 +529,8 @@ class SkinActors:
 
     def set_normal_map(self, normal_map: np.ndarray | None) -> None:
         """New normal map ((H, W, 3) float32, object space, row 0 at the top); same actors."""
-        self.scene.normal_map = None if normal_map is None else _as(normal_map, np.float32, (None, None, 3), "normal_map")
+        self.scene.normal_map = (None if normal_map is None
+                                 else _as(normal_map, np.float32, (None, None, 3), "normal_map"))
         nm = self.scene.normal_map if self.scene.normal_map is not None else np.zeros((1, 1, 3), np.float32)
         _set_texture_image(self.normal_texture, nm)
 

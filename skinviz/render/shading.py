@@ -1,4 +1,6 @@
-"""Skin colour models of Bando (2001) sec. 4.2 and 5.3, as a NumPy reference.
+"""Over 500 lines because it is one module of NumPy reference maths, each function the reference of a GLSL file that the render tests compare pixels with.
+
+Skin colour models of Bando (2001) sec. 4.2 and 5.3, as a NumPy reference.
 
 These functions are the specification of the GLSL in ``skinviz/render/*.glsl``: the renderer's
 tests draw a mesh with the shaders and compare the pixels with these functions evaluated on the

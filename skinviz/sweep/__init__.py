@@ -32,8 +32,8 @@ noise), ``normal`` (16-bit PNG, tangent-space normal map, see :mod:`skinviz.wrin
 (:func:`skinviz.analysis.metrics.measure_furrows`: :func:`~skinviz.analysis.metrics.pattern_metrics` of the
 noise-free height, with the rasterizer's per-field images as masks, its segment records and
 centre-line ids for the exact per-field junction counts, the fields interpolated over the texels,
-the mesh's projection as region, and in ``units = "mm"`` the texel size), ``render:MODE`` (``overview``, ``edit``, ``height``, ``wrinkles``: a
-PNG rendered off-screen with VTK).
+the mesh's projection as region, and in ``units = "mm"`` the texel size), ``render:MODE``
+(``overview``, ``edit``, ``height``, ``wrinkles``: a PNG rendered off-screen with VTK).
 
 Results on disk
 ---------------
@@ -57,8 +57,9 @@ mean per value).
 
 Execution
 ---------
-Points are computed by :func:`compute_point` (:mod:`skinviz.sweep.compute`) in worker processes, which return the encoded files
-as bytes; the coordinating process writes them, so a Dask cluster needs no shared file system.
+Points are computed by :func:`compute_point` (:mod:`skinviz.sweep.compute`) in worker processes,
+which return the encoded files as bytes; the coordinating process writes them, so a Dask cluster
+needs no shared file system.
 Both paths are one loop over a ``concurrent.futures.Executor`` (:mod:`skinviz.sweep.executors`):
 locally a ``ProcessPoolExecutor`` with the *spawn* start method (default: ``os.cpu_count()``
 workers; a worker that dies fails only its point), with ``scheduler=ADDRESS`` the executor of a
@@ -75,8 +76,6 @@ Modules
 plots). The benchmark is :func:`skinviz.bench.sweep.bench_sweep`.
 """
 from __future__ import annotations
-
-from typing import Any
 
 from skinviz.sweep.compute import compute_point
 from skinviz.sweep.executors import SweepReport, run_point, run_sweep
@@ -98,17 +97,8 @@ __all__ = [
     "run_sweep",
     "collect_results",
     "write_reports",
-    "bench_sweep",
     "OUTPUT_KINDS",
     "RENDER_MODES",
     "PLOT_METRICS",
     "SHEET_LIMIT",
 ]
-
-
-def __getattr__(name: str) -> Any:
-    if name == "bench_sweep":  # moved to skinviz.bench.sweep; kept importable from here
-        from skinviz.bench.sweep import bench_sweep
-
-        return bench_sweep
-    raise AttributeError(f"module 'skinviz.sweep' has no attribute {name!r}")

@@ -102,7 +102,7 @@ def run_points(open_executor: ExecutorFactory, tasks: list[tuple[Point, tuple]],
         inflight: dict[Any, tuple[Point, tuple]] = {}
         broken = False
 
-        def settle(f, task) -> None:
+        def settle(f, task, isolate: bool = isolate) -> None:
             nonlocal broken
             try:
                 res = f.result()

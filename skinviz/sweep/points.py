@@ -14,6 +14,7 @@ from typing import Any
 
 from skinviz.params import ParameterError
 from skinviz.project import Project, ProjectError, open_target
+from skinviz.settings import apply_settings
 from skinviz.sweep.spec import Sweep, _round
 
 _NAME_OK = re.compile(r"[^A-Za-z0-9.=+,_-]+")
@@ -70,8 +71,6 @@ def _value_text(v: Any) -> str:
 
 
 def _resolve(sweep: Sweep, values: dict[str, Any], cache: dict[str, Project]) -> Project:
-    from skinviz.cli import apply_settings
-
     base = str(values.get("base", sweep.base))
     if base not in cache:
         target = base
@@ -126,7 +125,8 @@ def expand_points(sweep: Sweep) -> list[Point]:
         except (ParameterError, ProjectError, ValueError, TypeError) as exc:
             pid = point_id({"base": values.get("base", sweep.base), "settings": list(sweep.settings),
                             "values": {k: _value_text(v) for k, v in values.items()}}, extra)
-            points.setdefault(pid, Point(values, pid, f"{_label(values)}--{pid}", None, None, f"{type(exc).__name__}: {exc}"))
+            points.setdefault(pid, Point(values, pid, f"{_label(values)}--{pid}", None, None,
+                                         f"{type(exc).__name__}: {exc}"))
             continue
         doc = _project_doc(project)
         pid = point_id(doc, extra)

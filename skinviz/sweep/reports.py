@@ -120,7 +120,10 @@ def write_reports(out_dir: str | os.PathLike[str], points: list[Point] | None = 
     df.to_parquet(buf, index=False)
     atomic_write_bytes(out / "results.parquet", buf.getvalue())
     files["parquet"] = out / "results.parquet"
-    axes = list(sweep.axes) if sweep is not None else list(json.loads((out / "sweep.json").read_text())["sweep"]["axes"])
+    if sweep is not None:
+        axes = list(sweep.axes)
+    else:
+        axes = list(json.loads((out / "sweep.json").read_text())["sweep"]["axes"])
     outputs = list(sweep.outputs) if sweep is not None else []
     sheet = _contact_sheet(out, df, axes, outputs)
     if sheet is not None:

@@ -28,6 +28,7 @@ import numpy as np
 from skinviz.geometry.texture import TextureMesh
 from skinviz.params import FurrowParams
 from skinviz.wrinkles import _furrows
+from skinviz.wrinkles.prepared import PreparedMesh, default_threads, prepare_mesh
 
 
 def bump_factors(params: FurrowParams | float, texel_size: float = 1.0) -> tuple[float, float]:
@@ -41,8 +42,6 @@ def bump_factors(params: FurrowParams | float, texel_size: float = 1.0) -> tuple
 
 
 def _prep(tex):
-    from skinviz.wrinkles.furrows import PreparedMesh, prepare_mesh
-
     return tex if isinstance(tex, PreparedMesh) else prepare_mesh(tex)
 
 
@@ -101,8 +100,6 @@ def normal_maps(
             raise ValueError(f"out array has shape {a.shape} and dtype {a.dtype}; expected {(H, W, 3)} float32")
     ow = (ow0 if ow0 is not None else np.empty((H, W, 3), dtype=np.float32)) if world else None
     ot = (ot0 if ot0 is not None else np.empty((H, W, 3), dtype=np.float32)) if tangent else None
-    from skinviz.wrinkles.furrows import default_threads
-
     nthreads = default_threads(W, H) if threads is None else int(threads)
     _furrows.perturb_normals(W, H, prep.periodic, fid, base, hc, ks, kt, ow, ot, nthreads)
     return ow, ot

@@ -70,7 +70,8 @@ def _segment_crossings(segs: np.ndarray, W: int, periodic: bool, *, t_tol: float
         u = (w[:, 0] * db[:, 1] - w[:, 1] * db[:, 0]) / den
         v = (w[:, 0] * da[:, 1] - w[:, 1] * da[:, 0]) / den
     eps = 1e-9
-    hit = (np.abs(den) > 1e-12 * np.maximum(L[a] * L[b], 1e-300)) & (u > eps) & (u < 1 - eps) & (v > eps) & (v < 1 - eps)
+    hit = ((np.abs(den) > 1e-12 * np.maximum(L[a] * L[b], 1e-300))
+           & (u > eps) & (u < 1 - eps) & (v > eps) & (v < 1 - eps))
     end = segs[:, 5]
     tee = ((end[a] == _END_FURROW) & ((1 - u) * L[a] <= t_tol)) | ((end[b] == _END_FURROW) & ((1 - v) * L[b] <= t_tol))
     keep = hit & ~tee

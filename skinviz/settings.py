@@ -1,0 +1,53 @@
+"""``name=value`` overrides of a project (the command line's ``--set``, a sweep's ``set`` and axes):
+parsing the value and finding the parameter's section. Front-end free, so that sweeps need not
+import the command line."""
+from __future__ import annotations
+
+import dataclasses
+import json
+from typing import Any
+
+from skinviz.params import PROJECT_SECTIONS, ParameterError
+from skinviz.project import Project
+
+SECTIONS = PROJECT_SECTIONS
+
+
+def parse_value(text: str) -> Any:
+    """``1.5`` -> float, ``true`` -> bool, ``0,1,0`` -> tuple, anything else -> str."""
+    if "," in text:
+        return tuple(parse_value(t) for t in text.split(","))
+    try:
+        return json.loads(text)
+    except json.JSONDecodeError:
+        return text
+
+
+def apply_settings(project: Project, settings: list[str]) -> Project:
+    """Apply ``name=value`` settings; ``name`` is ``section.field`` or a field name unique to one
+    section (``scale``, ``resolution``, ``method``, ``melanin`` ...)."""
+    changes: dict[str, dict[str, Any]] = {s: {} for s in SECTIONS}
+    for item in settings:
+        if "=" not in item:
+            raise ParameterError(f"--set {item!r}: expected name=value, e.g. --set scale=1.2")
+        name, value = item.split("=", 1)
+        name = name.strip()
+        if "." in name:
+            section, key = name.split(".", 1)
+            if section not in SECTIONS:
+                raise ParameterError(f"--set {item!r}: unknown section {section!r}; sections: {', '.join(SECTIONS)}")
+        else:
+            owners = [s for s in SECTIONS if key_in(getattr(project, s), name)]
+            if not owners:
+                raise ParameterError(f"--set {item!r}: no parameter named {name!r}; see `skinviz params`")
+            if len(owners) > 1:
+                raise ParameterError(f"--set {item!r}: {name!r} is ambiguous; write one of "
+                                     + ", ".join(f"{s}.{name}" for s in owners))
+            section, key = owners[0], name
+        changes[section][key] = parse_value(value.strip())
+    updated = {s: getattr(project, s).replace(**c) for s, c in changes.items() if c}
+    return dataclasses.replace(project, **updated)
+
+
+def key_in(params, name: str) -> bool:
+    return name in {f.name for f in dataclasses.fields(params)}
