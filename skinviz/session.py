@@ -1,5 +1,7 @@
 """The editing model of the desktop application (thesis sec. 5.1), with no Qt and no VTK.
 
+Over 500 lines because it is one class, :class:`Session`, with its undo history and autosave.
+
 A :class:`Session` holds the current :class:`~skinviz.project.Project` (immutable: every edit makes
 a new one), the :class:`~skinviz.pipeline.Pipeline` of its mesh, the selected vertex, the undo and
 redo stacks (of project snapshots), the dirty flag, the view state of the panel (display mode,

@@ -1,4 +1,5 @@
-"""Over 500 lines because it is one module of NumPy reference maths, each function the reference of a GLSL file that the render tests compare pixels with.
+"""Over 500 lines because it is one module of NumPy reference maths, each function the reference
+of a GLSL file that the render tests compare pixels with.
 
 Skin colour models of Bando (2001) sec. 4.2 and 5.3, as a NumPy reference.
 
