@@ -164,7 +164,8 @@ class ProjectionParams(_Validated):
         for name in ("axis", "center"):
             v = getattr(self, name)
             if (not isinstance(v, (tuple, list)) or len(v) != 3
-                    or not all(isinstance(c, (int, float)) and not isinstance(c, bool) and math.isfinite(c) for c in v)):
+                    or not all(isinstance(c, (int, float)) and not isinstance(c, bool) and math.isfinite(c)
+                               for c in v)):
                 raise ParameterError(f"ProjectionParams.{name} = {v!r} must be three finite numbers")
             object.__setattr__(self, name, tuple(float(c) for c in v))
         if math.hypot(*self.axis) < 1e-12:

@@ -35,11 +35,11 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
+from skinviz.errors import SkinvizError
 from skinviz.files import kind_of_file, read_input_file
 from skinviz.geometry.fields import Constraint
 from skinviz.geometry.mesh import PARTS, Mesh, load_mesh, load_part
 from skinviz.params import FurrowParams, InterpolationParams, ParameterError, ProjectionParams, ShadingParams
-from skinviz.errors import SkinvizError
 
 FORMAT = "skinviz-project"
 VERSION = 1

@@ -1,5 +1,7 @@
 """The editing model of the desktop application (thesis sec. 5.1), with no Qt and no VTK.
 
+Over 500 lines because it is one class, :class:`Session`, with its undo history and autosave.
+
 A :class:`Session` holds the current :class:`~skinviz.project.Project` (immutable: every edit makes
 a new one), the :class:`~skinviz.pipeline.Pipeline` of its mesh, the selected vertex, the undo and
 redo stacks (of project snapshots), the dirty flag, the view state of the panel (display mode,
@@ -38,14 +40,13 @@ crashed session back. The folder is ``$SKINVIZ_AUTOSAVE_DIR`` or ``~/.cache/skin
 """
 from __future__ import annotations
 
-import dataclasses
 import hashlib
 import json
 import math
 import os
 import threading
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable, Hashable, Iterable, Sequence
 
@@ -55,7 +56,7 @@ from skinviz.geometry.fields import Constraint, DirectionFields, constraint_from
 from skinviz.geometry.mesh import MeshError
 from skinviz.params import DISPLAY_MODES, MAGNITUDE_RANGE, PROJECT_SECTIONS, WEIGHT_RANGE, ParameterError
 from skinviz.pipeline import Pipeline
-from skinviz.project import Project, ProjectError, atomic_write_bytes, load_project, open_target, save_project
+from skinviz.project import Project, ProjectError, atomic_write_bytes, open_target, save_project
 
 __all__ = [
     "SECTIONS",
@@ -71,7 +72,7 @@ __all__ = [
 #: Sections of a :class:`SessionEvent` (see the module docs).
 SECTIONS = ("mesh", "constraints", "interpolation", "projection", "furrows", "shading", "selection", "view",
             "file")
-#: Display modes of sec. 5.1 (3) (the same names as :data:`skinviz.render.scene.MODES`).
+#: Display modes of sec. 5.1 (3) (the same names as :data:`skinviz.render.actors.MODES`).
 MODES = DISPLAY_MODES
 _PROJECT_SECTIONS = ("constraints", *PROJECT_SECTIONS)
 AUTOSAVE_FORMAT = "skinviz-autosave"

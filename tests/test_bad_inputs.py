@@ -16,7 +16,6 @@ from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import pytest
-
 from bad_inputs import CASES, Case
 
 IDS = [c.id for c in CASES]

@@ -10,12 +10,18 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
 from _synth import grid_mesh
+
 from skinviz.params import FurrowParams, ParameterError
 from skinviz.wrinkles import _furrows
-from skinviz.wrinkles.furrows import (CancelToken, GenerateCancelled, MemoryLimitError, WrinkleGenerator,
-                                      check_memory, rasterize_furrows)
+from skinviz.wrinkles.furrows import (
+    CancelToken,
+    GenerateCancelled,
+    MemoryLimitError,
+    WrinkleGenerator,
+    check_memory,
+    rasterize_furrows,
+)
 
 HERE = Path(__file__).parent
 SLOW = FurrowParams(min_width=12.0, scale=2.0)  # legal, but wide strokes: a long generate

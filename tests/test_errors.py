@@ -14,7 +14,7 @@ def test_every_user_facing_error_class_has_the_one_base_and_keeps_its_old_one():
     from skinviz.imageio import ImageIOError
     from skinviz.params import ParameterError
     from skinviz.project import ProjectError
-    from skinviz.render.scene import ShaderError
+    from skinviz.render.glsl import ShaderError
     from skinviz.sweep import SweepError
     from skinviz.wrinkles.furrows import MemoryLimitError
 

@@ -100,7 +100,7 @@ class JobResult:
 
 
 def _image(arr: np.ndarray) -> Any:
-    """A ``vtkImageData`` in the texture layout of :mod:`skinviz.render.scene` (rows flipped so
+    """A ``vtkImageData`` in the texture layout of :mod:`skinviz.render.actors` (rows flipped so
     that row 0 is the top; three channels padded to RGBA32F; scalars named ``texels``).
 
     Built without a VTK deep copy: VTK's Python wrappers hold the GIL while they copy, which

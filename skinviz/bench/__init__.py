@@ -55,9 +55,9 @@ def bench_geometry(quick: bool = False) -> list[Row]:
 
     from skinviz.geometry.fields import FieldInterpolator, constraint_from_tangent
     from skinviz.geometry.mesh import load_part, make_mesh
+    from skinviz.geometry.projection import project_mesh
     from skinviz.params import InterpolationParams, ProjectionParams
     from skinviz.project import load_preset
-    from skinviz.geometry.projection import project_mesh
 
     rep = 5 if quick else 30
     preset = load_preset("hand")
@@ -125,7 +125,8 @@ def bench_geometry(quick: bool = False) -> list[Row]:
     f = idw.solve(cons)
     ours = median_ms(lambda: project_mesh(hand, f, preset.projection), rep)
     peer = _vtk_plane_map_ms(hand, rep)
-    rows.append(Row("planar projection of the hand with both fields", ours, 5.0, "vtkTextureMapToPlane (tcoords only)", peer))
+    rows.append(Row("planar projection of the hand with both fields", ours, 5.0,
+                    "vtkTextureMapToPlane (tcoords only)", peer))
     arm = load_part("arm")
     fa = FieldInterpolator(arm).solve([])
     pp = ProjectionParams(kind="cylindrical", axis=(0, 1, 0))
@@ -192,7 +193,7 @@ def bench_rendering(quick: bool = False) -> list[Row]:
 
 def bench_sweeps(quick: bool = False) -> list[Row]:
     """16-point sweep at 512 with 1 and 2 local workers, and the per-point overhead."""
-    from skinviz.sweep import bench_sweep
+    from skinviz.bench.sweep import bench_sweep
 
     bench_sweep(quick=quick, print_table=True)
     return []

@@ -16,7 +16,8 @@ from pathlib import Path
 
 import numpy as np
 
-from skinviz.errors import SkinvizError, warn_user
+from skinviz.errors import warn_user
+from skinviz.geometry.mesh_formats import MESH_SUFFIXES, MeshError  # noqa: F401  (defined with the readers)
 
 #: Bundled body parts: name -> (file in skinviz.data/meshes, description).
 PARTS = {
@@ -27,11 +28,6 @@ PARTS = {
     "head": ("head.ply", "head, Y up, +Z face forward, y=0 at the neck cut"),
 }
 
-MESH_SUFFIXES = (".obj", ".off", ".ply", ".stl", ".vtk", ".vtp")
-
-
-class MeshError(SkinvizError, ValueError):
-    """A mesh file or array that cannot be used, with what was wrong."""
 
 
 class MeshWarning(UserWarning):

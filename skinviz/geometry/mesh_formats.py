@@ -15,10 +15,16 @@ from pathlib import Path
 
 import numpy as np
 
+from skinviz.errors import SkinvizError
 from skinviz.files import check_readable, read_input_file
-from skinviz.geometry.mesh import MESH_SUFFIXES, MeshError
 
-__all__ = ["mesh_suffix", "read_mesh_file"]
+__all__ = ["MESH_SUFFIXES", "MeshError", "mesh_suffix", "read_mesh_file"]
+
+MESH_SUFFIXES = (".obj", ".off", ".ply", ".stl", ".vtk", ".vtp")
+
+
+class MeshError(SkinvizError, ValueError):
+    """A mesh file or array that cannot be used, with what was wrong."""
 
 
 def mesh_suffix(path: str | Path) -> str:
@@ -222,14 +228,17 @@ def _ply_ascii(body: bytes, elements, path: Path, counts: str):
         for k in range(count):
             row = []
             try:
-                for pname, kind, ctype, itype in props:
+                for _pname, kind, _ctype, _itype in props:
                     if kind == "list":
-                        n = int(toks[pos]); pos += 1
+                        n = int(toks[pos])
+                        pos += 1
                         if n < 0 or pos + n > len(toks):
                             raise IndexError
-                        row.append([float(t) for t in toks[pos : pos + n]]); pos += n
+                        row.append([float(t) for t in toks[pos : pos + n]])
+                        pos += n
                     else:
-                        row.append(float(toks[pos])); pos += 1
+                        row.append(float(toks[pos]))
+                        pos += 1
             except IndexError:
                 raise MeshError(f"{path}: PLY data ends early in element {name!r} (row {k} of {count}): the header's"
                                 f" counts ({counts}) promise more data than the file has") from None
@@ -297,7 +306,7 @@ def _ply_binary_lists(body, off, count, props, order, path, name="face", counts=
     """Parse an element with a list property (faces); a fast path when all lists have one length."""
     if len(props) == 1:
         _, _, ctype, itype = props[0]
-        csize, isize = np.dtype(ctype).itemsize, np.dtype(itype).itemsize
+        csize = np.dtype(ctype).itemsize
         if count > 0 and off + csize <= len(body):
             n = int(np.frombuffer(body, dtype=order + ctype, count=1, offset=off)[0])
             dt = np.dtype([("n", order + ctype), ("i", order + itype, (n,))])
@@ -312,7 +321,7 @@ def _ply_binary_lists(body, off, count, props, order, path, name="face", counts=
     polys = []
     for _ in range(count):
         row = None
-        for pname, kind, ctype, itype in props:
+        for _pname, kind, ctype, itype in props:
             if kind == "list":
                 if off + np.dtype(ctype).itemsize > len(body):
                     raise early

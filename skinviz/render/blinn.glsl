@@ -5,7 +5,7 @@
 //   cos(theta) = max(0, L.N), cos(gamma) = max(0, H.N), H = (L+V)/|L+V|,
 //   no specular term where L.N <= 0.
 //
-// Uniforms (set by skinviz.render.scene, declared by VTK):
+// Uniforms (set by skinviz.render.actors, declared by VTK):
 //   vec3 skinAmbient (r_ambient = r_diffuse, eq. 5.7), vec3 skinDiffuse (r_diffuse),
 //   float skinSpecular (r_specular), float skinShininess (n),
 //   float skinIAmbient (0.3), float skinILight (0.7).
