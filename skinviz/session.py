@@ -212,8 +212,9 @@ class Session:
         self.path = path
         self.selected: int | None = None
         self.dirty = False
-        self._undo: list[tuple[Project, int | None]] = []
-        self._redo: list[tuple[Project, int | None]] = []
+        # (project before, selection before, name of the edit): the name says what undo undoes
+        self._undo: list[tuple[Project, int | None, str]] = []
+        self._redo: list[tuple[Project, int | None, str]] = []
         self._group: Hashable | None = None
         self._fields_cache: tuple[Any, DirectionFields] | None = None
         self._autosaved_project: Project | None = project
@@ -248,6 +249,16 @@ class Session:
         return bool(self._redo)
 
     @property
+    def undo_name(self) -> str | None:
+        """What :meth:`undo` would undo, in words ("move vector at vertex 1546"); ``None``: nothing."""
+        return self._undo[-1][2] if self._undo else None
+
+    @property
+    def redo_name(self) -> str | None:
+        """What :meth:`redo` would redo, in words; ``None``: nothing."""
+        return self._redo[-1][2] if self._redo else None
+
+    @property
     def title(self) -> str:
         """``name.json*`` (a star when dirty) or ``untitled (hand)``."""
         name = self.path.name if self.path is not None else f"untitled ({self.project.mesh_label})"
@@ -261,16 +272,18 @@ class Session:
                 return c
         return None
 
-    def vectors(self, vertex: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+    def vectors(self, vertex: int | None = None, *,
+                fields: DirectionFields | None = None) -> tuple[np.ndarray, np.ndarray]:
         """The two vectors ``(d1, d2)`` at ``vertex`` (default: the selected one): its edit or the
-        interpolated field."""
+        interpolated field (``fields`` when given: a GUI passes the fields on screen, so that it
+        never waits for a slow interpolation)."""
         v = self.selected if vertex is None else vertex
         if v is None:
             raise ParameterError("no vertex is selected")
         c = self.constraint(v)
         if c is not None:
             return np.array(c.d1), np.array(c.d2)
-        f = self.fields()
+        f = fields if fields is not None else self.fields()
         return f.d1[v].copy(), f.d2[v].copy()
 
     def solve_fields(self, project: Project) -> DirectionFields:
@@ -287,14 +300,27 @@ class Session:
             self._fields_cache = (key, f)
             return f
 
+    def cached_fields(self, project: Project | None = None) -> DirectionFields | None:
+        """The fields of ``project`` (default: the current one) if already solved, else ``None``;
+        never waits for a solve in progress."""
+        project = self.project if project is None else project
+        if not self._lock.acquire(blocking=False):
+            return None
+        try:
+            cache = self._fields_cache
+            return cache[1] if cache is not None and cache[0] == (project.interpolation, project.constraints) else None
+        finally:
+            self._lock.release()
+
     def fields(self) -> DirectionFields:
         """The interpolated fields of the current project."""
         return self.solve_fields(self.project)
 
-    def scene(self):
+    def scene(self, fields: DirectionFields | None = None):
         """The renderer's arrays of the current project without wrinkle maps (what the 3D view
-        builds its actors from; the maps arrive from the background worker)."""
-        fields = self.fields()
+        builds its actors from; the maps arrive from the background worker). ``fields``: show
+        these glyphs instead of solving the current fields here."""
+        fields = self.fields() if fields is None else fields
         with self._lock:
             pipe = self.pipeline
             pipe.update(self.project, fields=fields)
@@ -309,7 +335,7 @@ class Session:
 
     # -- edits ----------------------------------------------------------------------------------
     def _commit(self, new: Project, action: str, group: Hashable | None = None,
-                selected: int | None | str = "keep") -> bool:
+                selected: int | None | str = "keep", name: str | None = None) -> bool:
         old = self.project
         sections = changed_sections(old, new)
         sel = self.selected if selected == "keep" else selected
@@ -319,7 +345,7 @@ class Session:
             return False
         if sections - {"selection"}:
             if group is None or group != self._group:
-                self._undo.append((old, self.selected))
+                self._undo.append((old, self.selected, name or action.replace("_", " ")))
                 del self._undo[: max(0, len(self._undo) - self.max_undo)]
             self._group = group
             self._redo.clear()
@@ -354,7 +380,7 @@ class Session:
         return tuple(cons)
 
     def set_vectors(self, vertex: int, d1: Sequence[float], d2: Sequence[float], *,
-                    group: Hashable | None = None) -> Constraint:
+                    group: Hashable | None = None, name: str | None = None) -> Constraint:
         """Edit both vectors at ``vertex``: projected onto its tangent plane, magnitudes clamped to
         0..2, the weight kept (1 for a new edit). The vertex becomes the selected one."""
         vertex = int(vertex)
@@ -364,17 +390,21 @@ class Session:
         c = constraint_from_tangent(self.mesh, vertex, d1, d2, weight)
         c = Constraint(vertex, tuple(_clamp(c.d1)), tuple(_clamp(c.d2)), weight)
         self._commit(self.project.replace(constraints=self._with_constraint(c, vertex)), "set_vectors",
-                     group=group, selected=vertex)
+                     group=group, selected=vertex, name=name or f"edit vectors at vertex {vertex}")
         return c
 
-    def set_vector(self, vertex: int, which: int, d: Sequence[float], *, group: Hashable | None = None) -> Constraint:
-        """Edit one vector (``which`` 1 or 2) at ``vertex``, keeping the other."""
+    def set_vector(self, vertex: int, which: int, d: Sequence[float], *, group: Hashable | None = None,
+                   fields: DirectionFields | None = None, name: str | None = None) -> Constraint:
+        """Edit one vector (``which`` 1 or 2) at ``vertex``, keeping the other (``fields``: see
+        :meth:`vectors`)."""
         if which not in (1, 2):
             raise ParameterError(f"which = {which!r} must be 1 or 2")
-        d1, d2 = self.vectors(vertex)
-        return self.set_vectors(vertex, d if which == 1 else d1, d if which == 2 else d2, group=group)
+        d1, d2 = self.vectors(vertex, fields=fields)
+        return self.set_vectors(vertex, d if which == 1 else d1, d if which == 2 else d2, group=group,
+                                name=name or f"move vector at vertex {int(vertex)}")
 
-    def set_weight(self, weight: float, vertex: int | None = None, *, group: Hashable | None = None) -> None:
+    def set_weight(self, weight: float, vertex: int | None = None, *, group: Hashable | None = None,
+                   fields: DirectionFields | None = None) -> None:
         """Weight lambda (0 to 10) of ``vertex`` (default: the selected one); an unedited vertex
         becomes edited with its current interpolated vectors."""
         v = self.selected if vertex is None else int(vertex)
@@ -387,21 +417,25 @@ class Session:
         if old is not None:
             c = Constraint(v, old.d1, old.d2, float(weight))
         else:
-            d1, d2 = self.vectors(v)
+            d1, d2 = self.vectors(v, fields=fields)
             c = constraint_from_tangent(self.mesh, v, _clamp(d1), _clamp(d2), float(weight))
         self._commit(self.project.replace(constraints=self._with_constraint(c, v)), "set_weight",
-                     group=group if group is not None else ("weight", v), selected=v)
+                     group=group if group is not None else ("weight", v), selected=v,
+                     name=f"weight at vertex {v}")
 
     def remove_constraint(self, vertex: int | None = None) -> None:
         """Forget the edit at ``vertex`` (default: the selected one)."""
         v = self.selected if vertex is None else int(vertex)
         if v is None or self.constraint(v) is None:
             return
-        self._commit(self.project.replace(constraints=self._with_constraint(None, v)), "remove_constraint")
+        self._commit(self.project.replace(constraints=self._with_constraint(None, v)), "remove_constraint",
+                     name=f"remove the edit at vertex {v}")
 
     def initialize(self) -> None:
         """INITIALIZE (sec. 5.1 (4)): drop every edit, back to the initial fields."""
-        self._commit(self.project.replace(constraints=()), "initialize")
+        n = len(self.project.constraints)
+        self._commit(self.project.replace(constraints=()), "initialize",
+                     name=f"initialize (removes {n} edit{'s' if n != 1 else ''})")
 
     def interpolate(self) -> DirectionFields:
         """INTERPOLATE (sec. 5.1 (4)): the fields of the current edits (no change to the project).
@@ -415,7 +449,9 @@ class Session:
         if section not in ("projection", "interpolation", "furrows", "shading"):
             raise ParameterError(f"section {section!r} is not one of projection, interpolation, furrows, shading")
         params = getattr(self.project, section).replace(**changes)
-        self._commit(self.project.replace(**{section: params}), f"set_{section}", group=group)
+        what = ", ".join(sorted(changes))
+        self._commit(self.project.replace(**{section: params}), f"set_{section}", group=group,
+                     name=f"{section} {what}".strip())
 
     def set_furrows(self, *, group: Hashable | None = None, **changes: Any) -> None:
         self.set_params("furrows", group=group, **changes)
@@ -461,8 +497,8 @@ class Session:
     def _step(self, src: list, dst: list, action: str) -> bool:
         if not src:
             return False
-        project, sel = src.pop()
-        dst.append((self.project, self.selected))
+        project, sel, name = src.pop()
+        dst.append((self.project, self.selected, name))
         sections = changed_sections(self.project, project)
         if sel != self.selected:
             sections.add("selection")

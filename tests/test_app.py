@@ -23,6 +23,8 @@ RES = 256
 def window(qtbot, tmp_path, monkeypatch):
     from skinviz.widgets.app import MainWindow
 
+    monkeypatch.setenv("SKINVIZ_SETTINGS", str(tmp_path / "settings.ini"))  # never the user's settings
+
     p = open_target("hand")
     p = p.replace(projection=p.projection.replace(resolution=RES))
     session = Session(p, autosave_dir=tmp_path / "autosave")
@@ -143,7 +145,7 @@ def test_pick_a_vertex_and_drag_its_vector(window, qtbot):
     e = e - (e @ n) * n
     e /= np.linalg.norm(e)
     target = 1.2 * e  # magnitude 1.2 along e, on the tangent plane
-    gx, gy, _ = world_to_display(window.plotter.renderer, s.mesh.V[v] + view.glyph_scale * target)
+    gx, gy, _ = world_to_display(window.plotter.renderer, s.mesh.V[v] + view.handle_scale * target)
     ev = count_events(s)
     iren._mouse_left_button_press(int(round(tx)), int(round(ty)))
     assert view.style.dragging == 1
@@ -154,7 +156,7 @@ def test_pick_a_vertex_and_drag_its_vector(window, qtbot):
     assert c is not None
     d1 = np.array(c.d1)
     assert abs(d1 @ n) < 1e-9  # on the tangent plane
-    px = view.glyph_scale / (window.plotter.renderer.GetActiveCamera().GetParallelScale() * 2 / 660)
+    px = view.handle_scale / (window.plotter.renderer.GetActiveCamera().GetParallelScale() * 2 / 660)
     tol = 1.5 / px  # one and a half pixels, in units of the vector
     np.testing.assert_allclose(d1, target, atol=max(tol, 0.02))
     assert all("constraints" in e for e in ev)

@@ -22,7 +22,7 @@ def add_app_parser(subparsers: Any) -> argparse.ArgumentParser:
                     help="a bundled part or preset (default hand), a project file (.json) or a mesh file")
     sp.add_argument("--autosave-dir", default=None,
                     help="folder of the recovery files (default $SKINVIZ_AUTOSAVE_DIR or ~/.cache/skinviz)")
-    sp.add_argument("--size", default="1280x860", help="window size WxH (default 1280x860)")
+    sp.add_argument("--size", default=None, help="window size WxH (default: the last run's, else 1280x720)")
     sp.add_argument("--screenshot", default=None,
                     help="write a screenshot of the window once the wrinkles are shown, then quit")
     sp.set_defaults(func=cmd_app)

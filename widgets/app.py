@@ -1,7 +1,15 @@
 """The main window of the desktop application (thesis sec. 5.1) and ``skinviz app``.
 
 Layout: the 3D view (a pyvistaqt ``QtInteractor``) on the left, the :class:`ControlPanel` on the
-right, a File menu (Open, Save, Save as, Recover, Quit) and an Edit menu (Undo, Redo).
+right; menus File (Open, Open recent, Save, Save as, Export maps, Recover, Screenshot, Quit), Edit
+(Undo and Redo, named after the edit), View (the display modes on keys 1-4, wrinkles under the
+vectors, reset view and light) and Help (mouse and keys, About). The status bar keeps its message
+until the next one; a job running longer than :data:`BUSY_DELAY_MS` shows a progress bar with a
+Cancel button and the busy cursor.
+
+Settings (:func:`make_settings`, ``QSettings`` of organisation and application "skinviz", or the
+INI file named by ``$SKINVIZ_SETTINGS``): window geometry, the panel's tab, recent files, and per
+project file its view state (display mode, camera, light), which is not part of the project format.
 
 Flow: the panel and the mouse change the :class:`~skinviz.session.Session`; its events reach the
 panel, the view and :meth:`MainWindow.on_event`, which asks the :class:`GenerateWorker` for new
@@ -16,28 +24,72 @@ next start, and quitting with unsaved changes asks whether to save.
 from __future__ import annotations
 
 import argparse
+import json
 import os
+import threading
 import sys
 import time
 from pathlib import Path
 from typing import Any, Sequence
 
-from PySide6.QtCore import Qt, QTimer, Signal
-from PySide6.QtGui import QAction, QCloseEvent, QKeySequence
-from PySide6.QtWidgets import (QApplication, QFileDialog, QHBoxLayout, QMainWindow, QMessageBox, QScrollArea,
-                               QWidget)
+from PySide6.QtCore import QSettings, Qt, QTimer, Signal
+from PySide6.QtGui import QAction, QActionGroup, QCloseEvent, QKeySequence
+from PySide6.QtWidgets import (QApplication, QFileDialog, QHBoxLayout, QLabel, QMainWindow, QMessageBox,
+                               QProgressBar, QPushButton, QScrollArea, QWidget)
+
+from skinviz import params as P
 
 from skinviz.session import LOAD_ERRORS, RecoveryInfo, Session, SessionEvent, find_recovery
 
 from skinviz.widgets.panel import ControlPanel
 from skinviz.widgets.worker import GenerateWorker, JobResult
 
-__all__ = ["MainWindow", "main", "add_app_parser", "cmd_app", "FULL_DELAY_MS", "AUTOSAVE_MS"]
+__all__ = ["MainWindow", "main", "add_app_parser", "cmd_app", "make_settings", "FULL_DELAY_MS", "AUTOSAVE_MS",
+           "BUSY_DELAY_MS", "MAX_RECENT", "HELP_TEXT"]
 
 #: Quiet time after the last edit before the full resolution is generated.
 FULL_DELAY_MS = 400
 #: Autosave period.
 AUTOSAVE_MS = 20_000
+#: A job running longer than this shows the progress bar and the busy cursor.
+BUSY_DELAY_MS = 300
+#: Entries of File > Open recent.
+MAX_RECENT = 8
+#: Default window size.
+DEFAULT_SIZE = (1280, 720)
+
+HELP_TEXT = """<h3>Mouse</h3>
+<table>
+<tr><td>Left drag</td><td>rotate the mesh</td></tr>
+<tr><td>Right drag</td><td>move the light (towards the mouse on a hemisphere over the view)</td></tr>
+<tr><td>Wheel</td><td>zoom about the point under the cursor</td></tr>
+<tr><td>Middle drag</td><td>pan</td></tr>
+<tr><td>Left click (Edit vectors)</td><td>select the vertex under the mouse</td></tr>
+<tr><td>Left drag on a tip (Edit vectors)</td><td>move that vector's tip on the tangent plane (magnitude 0 to 2)</td></tr>
+</table>
+<h3>Keys (in the 3D view, Edit vectors mode, a vertex selected)</h3>
+<table>
+<tr><td>Up / Down</td><td>nudge d1 (red) / d2 (green)</td></tr>
+<tr><td>Left / Right</td><td>rotate it in the tangent plane by 5 degrees (Shift: 1 degree)</td></tr>
+<tr><td>+ / -</td><td>its magnitude by 0.05 (0 to 2)</td></tr>
+</table>
+<p>One held key is one undo step. VTK's own keys (w, s, e, ...) are off.</p>
+<h3>Window</h3>
+<table>
+<tr><td>1 2 3 4</td><td>Overview, Edit vectors, Height field, Wrinkles</td></tr>
+<tr><td>O</td><td>wrinkles under the vectors in Edit vectors mode</td></tr>
+<tr><td>Ctrl+Z / Ctrl+Shift+Z</td><td>undo / redo</td></tr>
+<tr><td>Ctrl+O, Ctrl+S, Ctrl+Shift+S</td><td>open, save, save as</td></tr>
+</table>"""
+
+
+def make_settings() -> QSettings:
+    """The application's settings: the INI file ``$SKINVIZ_SETTINGS`` when set (tests), else the
+    user's ``QSettings("skinviz", "skinviz")``."""
+    path = os.environ.get("SKINVIZ_SETTINGS")
+    if path:
+        return QSettings(path, QSettings.Format.IniFormat)
+    return QSettings("skinviz", "skinviz")
 
 _REGEN = frozenset({"constraints", "interpolation", "furrows", "projection", "mesh"})
 #: Session actions that arrive many times during one drag of a vector or a slider.
@@ -59,9 +111,11 @@ class MainWindow(QMainWindow):
 
     resultApplied = Signal(object)  # JobResult, after it is on screen
     errorShown = Signal(str)
+    exportDone = Signal(object, str)  # (report dict or None, error message)
 
     def __init__(self, session: Session | None = None, *, autosave_ms: int = AUTOSAVE_MS,
-                 size: tuple[int, int] = (1280, 860), parent: QWidget | None = None) -> None:
+                 size: tuple[int, int] | None = None, settings: QSettings | None = None,
+                 parent: QWidget | None = None) -> None:
         super().__init__(parent)
         import pyvista  # noqa: F401  (first import on the GUI thread: it is not thread-safe)
         from pyvistaqt import QtInteractor
@@ -73,6 +127,9 @@ class MainWindow(QMainWindow):
         self.error_box: QMessageBox | None = None
         self.latencies: list[float] = []
         self._closing = False
+        self.settings = settings if settings is not None else make_settings()
+        self._busy_cursor = False
+        self._exporting: threading.Thread | None = None
 
         central = QWidget()
         lay = QHBoxLayout(central)
@@ -88,13 +145,45 @@ class MainWindow(QMainWindow):
         scroll.setMinimumWidth(self.panel.sizeHint().width() + 24)
         scroll.setHorizontalScrollBarPolicy(Qt.ScrollBarPolicy.ScrollBarAlwaysOff)
         lay.addWidget(scroll)
+        self.scroll = scroll
         self.setCentralWidget(central)
-        self.resize(*size)
+        self.plotter.interactor.setMinimumSize(320, 240)
+        geometry = self.settings.value("window/geometry")
+        if size is not None:
+            self.resize(*size)
+        elif geometry is None or not self.restoreGeometry(geometry):
+            self.resize(*DEFAULT_SIZE)
+        try:
+            self.panel.tabs.setCurrentIndex(int(self.settings.value("panel/tab", 0)))
+        except (TypeError, ValueError):
+            pass
+
+        # status bar: message, then (while a long job runs) progress and Cancel
+        sb = self.statusBar()
+        self.progress_label = QLabel("")
+        self.progress_bar = QProgressBar()
+        self.progress_bar.setRange(0, 100)
+        self.progress_bar.setMaximumWidth(180)
+        self.cancel_button = QPushButton("Cancel")
+        self.cancel_button.setToolTip("Stop the running interpolation or generate (its result is dropped)")
+        self.cancel_button.clicked.connect(self.cancel)
+        for w in (self.progress_label, self.progress_bar, self.cancel_button):
+            sb.addPermanentWidget(w)
+            w.hide()
+        self._busy_timer = QTimer(self)
+        self._busy_timer.setSingleShot(True)
+        self._busy_timer.setInterval(BUSY_DELAY_MS)
+        self._busy_timer.timeout.connect(self._show_busy)
 
         self.view = SkinView(self.plotter, self.session, on_drag_end=self.request_full)
+        self.panel.fields_provider = lambda: self.view.fields
         self.worker = GenerateWorker(self.session.mesh, self.session.solve_fields, parent=self)
         self.worker.resultReady.connect(self._on_result)
         self.worker.failed.connect(self._on_failed)
+        self.worker.busyChanged.connect(self._on_busy)
+        self.worker.progress.connect(self._on_progress)
+        self.worker.cancelled.connect(self._on_cancelled)
+        self.exportDone.connect(self._on_exported)
 
         self._full_timer = QTimer(self)
         self._full_timer.setSingleShot(True)
@@ -115,9 +204,11 @@ class MainWindow(QMainWindow):
         p.quitRequested.connect(self.close)
         p.editFinished.connect(self.request_full)
         p.liveChanged.connect(self._set_live)
+        p.overlayChanged.connect(self.set_overlay)
         self._build_menus()
         self._unsubscribe = self.session.subscribe(self.on_event)
         self._update_title()
+        self._restore_view()
         self.generate()
 
     # -- menus --------------------------------------------------------------------------------
@@ -132,21 +223,127 @@ class MainWindow(QMainWindow):
 
         m = self.menuBar().addMenu("&File")
         self.open_action = action(m, "&Open...", self.open_dialog, QKeySequence.StandardKey.Open)
+        self.recent_menu = m.addMenu("Open &recent")
         self.save_action = action(m, "&Save", self.save, QKeySequence.StandardKey.Save)
         self.save_as_action = action(m, "Save &as...", self.save_as_dialog, QKeySequence.StandardKey.SaveAs)
-        self.recover_action = action(m, "&Recover autosave...", self.recover_dialog)
+        self.recover_action = action(m, "Recover auto&save...", self.recover_dialog)
         m.addSeparator()
+        self.export_action = action(m, "&Export height and normal maps...", self.export_dialog)
         self.screenshot_action = action(m, "Save screens&hot...", self.screenshot_dialog)
         m.addSeparator()
         action(m, "&Quit", self.close, QKeySequence.StandardKey.Quit)
         m = self.menuBar().addMenu("&Edit")
         self.undo_action = action(m, "&Undo", self.undo, QKeySequence.StandardKey.Undo)
         self.redo_action = action(m, "&Redo", self.redo, QKeySequence.StandardKey.Redo)
+        m = self.menuBar().addMenu("&View")
+        self.mode_actions: dict[str, QAction] = {}
+        group = QActionGroup(self)
+        for k, mode in enumerate(P.DISPLAY_MODES):
+            a = action(m, P.DISPLAY_MODE_LABELS[mode], lambda _=False, mode=mode: self.session.set_mode(mode),
+                       str(k + 1))
+            a.setCheckable(True)
+            group.addAction(a)
+            self.mode_actions[mode] = a
+        m.addSeparator()
+        self.overlay_action = action(m, "&Wrinkles under the vectors", lambda on: self.set_overlay(on), "O")
+        self.overlay_action.setCheckable(True)
+        m.addSeparator()
+        action(m, "Reset &view", self.reset_view)
+        action(m, "Reset &light", self.reset_light)
+        m = self.menuBar().addMenu("&Help")
+        action(m, "&Mouse and keys", self.show_help, QKeySequence.StandardKey.HelpContents)
+        action(m, "&About skinviz", self.show_about)
+        self.help_box: QMessageBox | None = None
+        self._update_recent_menu()
         self._update_actions()
 
     def _update_actions(self) -> None:
-        self.undo_action.setEnabled(self.session.can_undo)
-        self.redo_action.setEnabled(self.session.can_redo)
+        s = self.session
+        self.undo_action.setEnabled(s.can_undo)
+        self.redo_action.setEnabled(s.can_redo)
+        self.undo_action.setText(f"&Undo {s.undo_name}" if s.can_undo else "&Undo")
+        self.redo_action.setText(f"&Redo {s.redo_name}" if s.can_redo else "&Redo")
+        a = self.mode_actions.get(s.mode)
+        if a is not None and not a.isChecked():
+            a.setChecked(True)
+
+    def set_overlay(self, on: bool) -> None:
+        """Wrinkles under the vectors in Edit vectors mode (View menu, panel, key O)."""
+        on = bool(on)
+        self.view.set_overlay(on)
+        for w in (self.overlay_action, self.panel.overlay):
+            w.blockSignals(True)
+            w.setChecked(on)
+            w.blockSignals(False)
+
+    def show_help(self) -> QMessageBox:
+        box = QMessageBox(QMessageBox.Icon.Information, "Mouse and keys", HELP_TEXT, QMessageBox.StandardButton.Ok,
+                          self)
+        box.setTextFormat(Qt.TextFormat.RichText)
+        box.setWindowModality(Qt.WindowModality.NonModal)
+        box.open()
+        self.help_box = box
+        return box
+
+    def show_about(self) -> QMessageBox:
+        from skinviz import __version__ as version
+
+        box = QMessageBox(QMessageBox.Icon.Information, "About skinviz",
+                          f"<b>skinviz</b> {version}<br>Wrinkles of human skin synthesized along direction fields "
+                          "edited on a 3D body part, after Bando, Kuratate and Nishita (2002)."
+                          "<br>Python, C, VTK and Qt.", QMessageBox.StandardButton.Ok, self)
+        box.setWindowModality(Qt.WindowModality.NonModal)
+        box.open()
+        self.help_box = box
+        return box
+
+    # -- settings -----------------------------------------------------------------------------
+    def recent_files(self) -> list[str]:
+        v = self.settings.value("recent", [])
+        if isinstance(v, str):
+            v = [v]
+        return [str(x) for x in (v or []) if x]
+
+    def _add_recent(self, path: str | os.PathLike[str]) -> None:
+        p = str(Path(path).resolve())
+        files = [p] + [f for f in self.recent_files() if f != p]
+        self.settings.setValue("recent", files[:MAX_RECENT])
+        self._update_recent_menu()
+
+    def _update_recent_menu(self) -> None:
+        m = self.recent_menu
+        m.clear()
+        files = self.recent_files()
+        for k, f in enumerate(files):
+            a = QAction(f"&{k + 1} {Path(f).name}", self)
+            a.setToolTip(f)
+            a.triggered.connect(lambda _=False, f=f: self.open_path(f))
+            m.addAction(a)
+        m.setEnabled(bool(files))
+
+    @staticmethod
+    def _view_key(path: str | os.PathLike[str]) -> str:
+        return "views/" + str(Path(path).resolve()).replace("/", "|")
+
+    def _store_view(self) -> None:
+        if self.session.path is not None:
+            self.settings.setValue(self._view_key(self.session.path), json.dumps(self.view.view_state()))
+
+    def _restore_view(self) -> bool:
+        if self.session.path is None:
+            return False
+        raw = self.settings.value(self._view_key(self.session.path))
+        if not raw:
+            return False
+        try:
+            state = json.loads(str(raw))
+        except ValueError:
+            return False
+        if isinstance(state, dict):
+            self.view.set_view_state(state)
+            self.set_overlay(self.view.overlay)
+            return True
+        return False
 
     def _update_title(self) -> None:
         self.setWindowTitle(f"{self.session.title} - skinviz")
@@ -159,6 +356,9 @@ class MainWindow(QMainWindow):
         self._update_actions()
         if ev.sections & {"file", "mesh"} or ev.action in ("undo", "redo"):
             self._update_title()
+        if ev.action == "initialize":
+            self.show_status(f"Initialized: every edit removed ({self.session.undo_name}; Edit > Undo brings"
+                             " them back)")
         if not ev.sections & _REGEN:
             return
         if "mesh" in ev or "projection" in ev:
@@ -182,6 +382,52 @@ class MainWindow(QMainWindow):
         if self.live:
             self.worker.submit(self.session.project, ("full",))
 
+    def show_status(self, message: str) -> None:
+        """A status bar message that stays until the next one."""
+        self.statusBar().showMessage(message)
+
+    def cancel(self) -> None:
+        """Cancel the running job: its result is dropped and its remaining stages are skipped (the
+        C core cannot stop a generate in progress yet, so its thread finishes that step unseen)."""
+        self._full_timer.stop()
+        if self.worker.cancel() is not None:
+            self.show_status("Cancelled: the view shows the last finished result")
+        self._hide_busy()
+
+    def _on_busy(self, busy: bool) -> None:
+        if busy:
+            if not self._busy_timer.isActive() and not self.progress_bar.isVisible():
+                self._busy_timer.start()
+        else:
+            self._hide_busy()
+
+    def _show_busy(self) -> None:
+        if not self.worker.busy:
+            return
+        for w in (self.progress_label, self.progress_bar, self.cancel_button):
+            w.show()
+        if not self._busy_cursor:
+            QApplication.setOverrideCursor(Qt.CursorShape.BusyCursor)
+            self._busy_cursor = True
+
+    def _hide_busy(self) -> None:
+        self._busy_timer.stop()
+        for w in (self.progress_label, self.progress_bar, self.cancel_button):
+            w.hide()
+        if self._busy_cursor:
+            QApplication.restoreOverrideCursor()
+            self._busy_cursor = False
+
+    def _on_progress(self, request: Any, text: str, fraction: float) -> None:
+        if request.generation != self.worker.generation:
+            return
+        self.progress_label.setText(text)
+        self.progress_bar.setValue(int(round(100 * fraction)))
+
+    def _on_cancelled(self, request: Any) -> None:
+        if not self.worker.busy:
+            self._hide_busy()
+
     def generate(self) -> None:
         """GENERATE (and REMAKE: the worker remakes when only noise/bump changed)."""
         self._full_timer.stop()
@@ -201,12 +447,16 @@ class MainWindow(QMainWindow):
             return  # a newer edit is on its way; do not flash an older full-resolution state
         self.view.apply_result(r)
         self.latencies.append(time.perf_counter() - r.request.submitted)
-        self.statusBar().showMessage(
-            f"{r.stage}: {r.width} x {r.height} in {1000 * r.timings.get('total', 0.0):.0f} ms"
-            + (" (remake)" if r.remade else ""), 5000)
+        if r.stage == "full" and r.width:
+            self.panel.set_grid(r.request.project.projection.resolution, r.width, r.height)
+        what = {"fields": "Interpolated", "preview": "Preview", "full": "Remade" if r.remade else "Generated"}[r.stage]
+        size = f" {r.width} x {r.height}" if r.width else ""
+        self.show_status(f"{what}{size} in {r.timings.get('total', 0.0):.2f} s")
         self.resultApplied.emit(r)
 
     def _on_failed(self, request: Any, message: str) -> None:
+        if not self.worker.busy:
+            self._hide_busy()
         if not self._closing:
             self.show_error("Generation failed", message)
 
@@ -245,15 +495,25 @@ class MainWindow(QMainWindow):
 
     def read_part(self, part: str) -> bool:
         """READ: the selected body part (asks about unsaved changes first)."""
-        if not self.maybe_save():
+        from skinviz.widgets.panel import FILE_ENTRY
+
+        if part == FILE_ENTRY:
+            self.panel.refresh()
             return False
-        return self._load("Cannot read the body part", self.session.read_part, part)
+        ok = self.maybe_save() and self._load("Cannot read the body part", self.session.read_part, part)
+        self.panel.refresh()  # the Body part box shows what is loaded, also when the Read did not happen
+        return bool(ok)
 
     def open_path(self, path: str | os.PathLike[str]) -> bool:
         """Open a project or mesh file (a dialog on errors; nothing changes)."""
         if not self.maybe_save():
             return False
-        return self._load("Cannot open", self.session.open, path)
+        ok = self._load("Cannot open", self.session.open, path)
+        if ok and self.session.path is not None:
+            self._add_recent(self.session.path)
+            self._restore_view()
+        self.panel.refresh()
+        return ok
 
     def open_dialog(self) -> None:
         path, _ = QFileDialog.getOpenFileName(self, "Open project or mesh", "",
@@ -268,18 +528,68 @@ class MainWindow(QMainWindow):
         return self.save_as_path(self.session.path)
 
     def save_as_path(self, path: str | os.PathLike[str]) -> bool:
+        """Save to ``path`` (".json" added when it has no extension) and remember its view."""
+        path = Path(path)
+        if path.suffix.lower() != ".json":
+            path = path.with_name(path.name + ".json")
         try:
             self.session.save_as(path)
         except (OSError, ValueError) as exc:
             self.show_error("Cannot save", str(exc))
             return False
-        self.statusBar().showMessage(f"Saved {path}", 5000)
+        self._store_view()
+        self._add_recent(path)
+        self.show_status(f"Saved {path}")
         return True
 
-    def save_as_dialog(self) -> bool:
+    def ask_save_path(self) -> str:  # pragma: no cover - interactive (tests replace this)
         path, _ = QFileDialog.getSaveFileName(self, "Save project", str(self.session.path or "project.json"),
                                               "skinviz projects (*.json)")
+        return path
+
+    def save_as_dialog(self) -> bool:
+        path = self.ask_save_path()
         return self.save_as_path(path) if path else False
+
+    # -- export -------------------------------------------------------------------------------
+    def export_maps(self, outdir: str | os.PathLike[str]) -> threading.Thread:
+        """Write the height and normal maps of the current project at its resolution to
+        ``outdir`` (``skinviz.imageio.write_maps``) on a background thread; :attr:`exportDone`
+        tells when it is done."""
+        from skinviz.imageio import write_maps
+        from skinviz.pipeline import Pipeline
+
+        project, mesh, solve = self.session.project, self.session.mesh, self.session.solve_fields
+
+        def run() -> None:
+            try:
+                pipe = Pipeline(project, mesh=mesh)
+                pipe.update(project, fields=solve(project))
+                report = write_maps(pipe.maps(), pipe.grid(), outdir)
+            except Exception as exc:  # noqa: BLE001 - shown in a dialog
+                self.exportDone.emit(None, f"{type(exc).__name__}: {exc}")
+                return
+            self.exportDone.emit(report, str(outdir))
+
+        t = threading.Thread(target=run, name="skinviz-export", daemon=True)
+        self._exporting = t
+        self.show_status(f"Exporting the maps to {outdir} ...")
+        t.start()
+        return t
+
+    def _on_exported(self, report: Any, message: str) -> None:
+        self._exporting = None
+        if self._closing:
+            return
+        if report is None:
+            self.show_error("Cannot export the maps", message)
+        else:
+            self.show_status(f"Exported the height and normal maps to {message}")
+
+    def export_dialog(self) -> None:
+        outdir = QFileDialog.getExistingDirectory(self, "Export the maps to a folder")
+        if outdir:
+            self.export_maps(outdir)
 
     def recover_dialog(self) -> None:
         info = find_recovery(self.session.path, self.session.autosave_dir)
@@ -356,6 +666,11 @@ class MainWindow(QMainWindow):
             event.ignore()
             return
         self._closing = True
+        self.settings.setValue("window/geometry", self.saveGeometry())
+        self.settings.setValue("panel/tab", self.panel.tabs.currentIndex())
+        self._store_view()
+        self.settings.sync()
+        self._hide_busy()
         self._full_timer.stop()
         self._autosave_timer.stop()
         self.worker.stop()
@@ -408,11 +723,13 @@ def cmd_app(args: argparse.Namespace) -> int:
     session = Session(project, path=path, autosave_dir=args.autosave_dir)
     shot = Path(args.screenshot) if args.screenshot else None
     try:
-        w, h = (int(v) for v in str(args.size).lower().split("x"))
+        w, h = (int(v) for v in str(args.size or "1280x720").lower().split("x"))
     except ValueError:
         raise SystemExit(f"skinviz app: --size {args.size!r}: expected WxH, e.g. 1280x860") from None
     app = QApplication.instance() or QApplication(sys.argv[:1])
-    win = MainWindow(session, size=(w, h))
+    app.setOrganizationName("skinviz")
+    app.setApplicationName("skinviz")
+    win = MainWindow(session, size=(w, h) if args.size else None)
     win.show()
     if shot is not None:
 

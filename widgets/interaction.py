@@ -8,6 +8,7 @@
   triangle; a left press on the tip handle of one of the selected vertex's vectors drags it: the
   mouse ray is intersected with the vertex's tangent plane and the vector runs from the vertex to
   that point, its magnitude clamped to 0..2.
+* The wheel zooms about the point under the cursor (:func:`zoom_at`), not the view's centre.
 
 The geometry helpers are plain functions of arrays, testable without a window. The style is a
 ``vtkInteractorStyleTrackballCamera`` whose press/move/release events are observed *on the style*:
@@ -33,6 +34,8 @@ __all__ = [
     "tip_vector",
     "light_from_display",
     "pick_vertex",
+    "zoom_at",
+    "WHEEL_ZOOM",
     "SkinInteractorStyle",
 ]
 
@@ -40,6 +43,8 @@ __all__ = [
 CLICK_SLOP = 3
 #: A press within this many pixels of a tip handle grabs it.
 TIP_RADIUS_PX = 12.0
+#: Zoom factor of one wheel click.
+WHEEL_ZOOM = 1.2
 
 
 def world_to_display(renderer: Any, point: Sequence[float]) -> tuple[float, float, float]:
@@ -100,6 +105,29 @@ def light_from_display(x: float, y: float, width: int, height: int) -> tuple[flo
     return (u, v, math.sqrt(1.0 - q))
 
 
+def zoom_at(renderer: Any, x: float, y: float, factor: float) -> None:
+    """Zoom by ``factor`` (> 1: closer) keeping the point under display ``(x, y)`` (on the focal
+    plane) where it is on screen."""
+    cam = renderer.GetActiveCamera()
+
+    def under_cursor() -> np.ndarray:
+        _, _, z = world_to_display(renderer, cam.GetFocalPoint())
+        renderer.SetDisplayPoint(float(x), float(y), z)
+        renderer.DisplayToWorld()
+        w = np.array(renderer.GetWorldPoint(), dtype=np.float64)
+        return w[:3] / (w[3] if abs(w[3]) > 1e-300 else 1.0)
+
+    before = under_cursor()
+    if cam.GetParallelProjection():
+        cam.SetParallelScale(cam.GetParallelScale() / float(factor))
+    else:
+        cam.Dolly(float(factor))
+    shift = before - under_cursor()
+    cam.SetFocalPoint(*(np.asarray(cam.GetFocalPoint()) + shift))
+    cam.SetPosition(*(np.asarray(cam.GetPosition()) + shift))
+    renderer.ResetCameraClippingRange()
+
+
 def pick_vertex(renderer: Any, actor: Any, x: float, y: float, faces: np.ndarray, points: np.ndarray,
                 vertex_map: np.ndarray | None = None, picker: vtkCellPicker | None = None) -> int | None:
     """The mesh vertex under display ``(x, y)``: pick a triangle of ``actor``, then take its corner
@@ -145,12 +173,24 @@ class SkinInteractorStyle(vtkInteractorStyleTrackballCamera):
                                ("LeftButtonReleaseEvent", self._left_release),
                                ("RightButtonPressEvent", self._right_press),
                                ("RightButtonReleaseEvent", self._right_release),
-                               ("MouseMoveEvent", self._move)):
+                               ("MouseMoveEvent", self._move),
+                               ("MouseWheelForwardEvent", lambda *_: self._wheel(WHEEL_ZOOM)),
+                               ("MouseWheelBackwardEvent", lambda *_: self._wheel(1.0 / WHEEL_ZOOM))):
             self.AddObserver(event, handler)
 
     def _pos(self) -> tuple[int, int]:
         x, y = self.GetInteractor().GetEventPosition()
         return int(x), int(y)
+
+    def _wheel(self, factor: float) -> None:
+        iren = self.GetInteractor()
+        x, y = self._pos()
+        self.FindPokedRenderer(x, y)
+        ren = self.GetCurrentRenderer()
+        if ren is None:
+            return
+        zoom_at(ren, x, y, factor)
+        iren.Render()
 
     def _left_press(self, *_: Any) -> None:
         x, y = self._pos()

@@ -12,6 +12,10 @@ change; the moves of one slider make one undo step, sealed on release). Actions 
 window (Read, which may fail and shows a dialog; Generate; Quit ...) are Qt signals of the panel.
 The panel refreshes itself from the session's events with its own signals blocked, so a refresh
 never writes back.
+
+Layout for a 1280 x 720 screen: (1)-(3) always shown; (4)+(6), (7) and (8) on the tabs
+"Vectors", "Wrinkles" and "Skin"; (5) Quit at the bottom. Every control has a tooltip with the
+thesis's name and its range or choices (read from :mod:`skinviz.params`).
 """
 from __future__ import annotations
 
@@ -19,14 +23,22 @@ from typing import Any, Callable
 
 from PySide6.QtCore import Qt, Signal
 from PySide6.QtWidgets import (QButtonGroup, QCheckBox, QComboBox, QDoubleSpinBox, QFormLayout, QGroupBox,
-                               QHBoxLayout, QLabel, QPushButton, QRadioButton, QSlider, QVBoxLayout, QWidget)
+                               QHBoxLayout, QLabel, QPushButton, QRadioButton, QSlider, QTabWidget, QVBoxLayout,
+                               QWidget)
 
 from skinviz.geometry.mesh import PARTS
 from skinviz import params as P
 from skinviz.params import INTERPOLATION_METHODS, WEIGHT_RANGE, FurrowParams, ShadingParams, param_range
 from skinviz.session import Session, SessionEvent
 
-__all__ = ["FloatControl", "ControlPanel", "DISPLAY_MODES", "LIGHTINGS", "RESOLUTIONS"]
+__all__ = ["FloatControl", "ControlPanel", "DISPLAY_MODES", "LIGHTINGS", "RESOLUTIONS", "FILE_ENTRY"]
+
+#: The Body part box's entry while a mesh file (not a bundled part) is loaded.
+FILE_ENTRY = "(file)"
+
+
+def _range_tip(name: str, what: str, lo: float, hi: float) -> str:
+    return f"<b>{name}</b> ({what})<br>Range {lo:g} to {hi:g}."
 
 #: (mode, label) of sec. 5.1 (3).
 DISPLAY_MODES = tuple((m, P.DISPLAY_MODE_LABELS[m]) for m in P.DISPLAY_MODES)
@@ -66,6 +78,11 @@ class FloatControl(QWidget):
         self.slider.sliderReleased.connect(self.editingFinished)
         self.spin.valueChanged.connect(self._from_spin)
         self.spin.editingFinished.connect(self.editingFinished)
+
+    def setToolTip(self, tip: str) -> None:  # noqa: N802 - Qt's name
+        super().setToolTip(tip)
+        self.slider.setToolTip(tip)
+        self.spin.setToolTip(tip)
 
     def value(self) -> float:
         return float(self.spin.value())
@@ -110,19 +127,27 @@ class ControlPanel(QWidget):
     remakeRequested = Signal()            # (7)
     editFinished = Signal()               # a slider released: time for full resolution
     liveChanged = Signal(bool)
+    overlayChanged = Signal(bool)         # wrinkles under the vectors in Edit vectors mode
 
     def __init__(self, session: Session, parent: QWidget | None = None) -> None:
         super().__init__(parent)
         self.session = session
+        self.fields_provider: Callable[[], Any] = lambda: None  # the fields on screen (the window's view)
+        self.grid: tuple[int, int, int] | None = None  # (resolution, width, height) of the shown maps
         s = session.project
         root = QVBoxLayout(self)
+        root.setContentsMargins(4, 4, 4, 4)
+        root.setSpacing(4)
 
         # (1) body part
         box = QGroupBox("Body part")
         lay = QHBoxLayout(box)
         self.part = QComboBox()
         self.part.addItems(list(PARTS))
+        self.part.setToolTip("<b>Body part</b> (sec. 5.1 (1)): the bundled mesh that Read loads, with its preset."
+                             f"<br>Choices: {', '.join(PARTS)}; {FILE_ENTRY} while a mesh file is open.")
         self.read_button = QPushButton("Read")
+        self.read_button.setToolTip("<b>Read</b> (sec. 5.1 (1)): load the selected body part (asks to save first).")
         self.read_button.clicked.connect(lambda: self.readRequested.emit(self.part.currentText()))
         lay.addWidget(self.part, 1)
         lay.addWidget(self.read_button)
@@ -133,6 +158,9 @@ class ControlPanel(QWidget):
         lay = QHBoxLayout(box)
         self.reset_view_button = QPushButton("Reset view")
         self.reset_light_button = QPushButton("Reset light")
+        self.reset_view_button.setToolTip("<b>Reset view</b> (sec. 5.1 (2)): the initial camera, the mesh framed.")
+        self.reset_light_button.setToolTip("<b>Reset light</b> (sec. 5.1 (2)): the light from the viewer, (0, 0, 1)."
+                                           "<br>Right-drag in the view moves the light.")
         self.reset_view_button.clicked.connect(self.resetViewRequested)
         self.reset_light_button.clicked.connect(self.resetLightRequested)
         lay.addWidget(self.reset_view_button)
@@ -146,43 +174,68 @@ class ControlPanel(QWidget):
         self.mode_buttons: dict[str, QRadioButton] = {}
         for k, (mode, label) in enumerate(DISPLAY_MODES):
             b = QRadioButton(label)
+            b.setToolTip(f"<b>Display: {label}</b> (sec. 5.1 (3)). Shortcut {k + 1}.<br>Modes: "
+                         + ", ".join(P.DISPLAY_MODE_LABELS[m] for m in P.DISPLAY_MODES) + ".")
             self.mode_group.addButton(b, k)
             self.mode_buttons[mode] = b
             lay.addWidget(b)
+        self.overlay = QCheckBox("Wrinkles under the vectors")
+        self.overlay.setToolTip("Edit vectors mode over the wrinkles instead of the white mesh, to watch the "
+                                "live preview while editing (not in the thesis). Shortcut O.")
+        self.overlay.toggled.connect(self.overlayChanged)
+        lay.addWidget(self.overlay)
         self.mode_group.idClicked.connect(lambda k: self.session.set_mode(DISPLAY_MODES[k][0]))
         root.addWidget(box)
 
+        self.tabs = QTabWidget()
+        self.tabs.setDocumentMode(True)
+        root.addWidget(self.tabs)
+
         # (4) direction vectors, (6) weight
-        box = QGroupBox("Direction vectors")
+        box = QWidget()
         form = QFormLayout(box)
         self.only_edited = QCheckBox("Only edited")
+        self.only_edited.setToolTip("<b>Only edited</b> (sec. 5.1 (4)): show the vectors of edited vertices only.")
         self.only_edited.toggled.connect(self.session.set_only_edited)
         form.addRow(self.only_edited)
         self.method = QComboBox()
         for m in INTERPOLATION_METHODS:
             self.method.addItem(_METHOD_LABELS.get(m, m), m)
+        self.method.setToolTip("<b>Interpolation method</b> of the direction fields (sec. 3.1; beyond the thesis"
+                               " but its inverse distance).<br>Choices: "
+                               + ", ".join(_METHOD_LABELS.get(m, m) for m in INTERPOLATION_METHODS)
+                               + ".<br>Geodesic (exact) takes seconds on the bundled parts; it runs in the background.")
         self.method.currentIndexChanged.connect(
             lambda i: self.session.set_interpolation(method=self.method.itemData(i)))
         form.addRow("Method", self.method)
         row = QHBoxLayout()
         self.initialize_button = QPushButton("Initialize")
         self.interpolate_button = QPushButton("Interpolate")
+        self.initialize_button.setToolTip("<b>Initialize</b> (sec. 5.1 (4)): remove every edit, back to the initial "
+                                          "fields (Edit > Undo brings them back).")
+        self.interpolate_button.setToolTip("<b>Interpolate</b> (sec. 5.1 (4)): interpolate the fields from the edits"
+                                           " (and the wrinkles, with Live preview).")
         self.initialize_button.clicked.connect(self.session.initialize)
         self.interpolate_button.clicked.connect(self.interpolateRequested)
         row.addWidget(self.initialize_button)
         row.addWidget(self.interpolate_button)
         form.addRow(row)
         self.weight = FloatControl(*WEIGHT_RANGE, 1.0, decimals=2)
+        self.weight.setToolTip(_range_tip("Weight λ", "sec. 5.1 (6), of the selected vertex's edit", *WEIGHT_RANGE))
         self.weight.valueChanged.connect(self._weight_changed)
         self.weight.editingFinished.connect(self._finished)
         self.weight_label = QLabel("Weight")
         form.addRow(self.weight_label, self.weight)
         self.selected_label = QLabel("")
         form.addRow(self.selected_label)
-        root.addWidget(box)
+        keys = QLabel("Keys in the view: Up/Down pick d1/d2, Left/Right rotate,\n+/- magnitude "
+                      f"({P.MAGNITUDE_RANGE[0]:g} to {P.MAGNITUDE_RANGE[1]:g}).")
+        keys.setWordWrap(True)
+        form.addRow(keys)
+        self.tabs.addTab(box, "Vectors")
 
         # (7) wrinkles
-        box = QGroupBox("Wrinkles")
+        box = QWidget()
         form = QFormLayout(box)
         self.scale = FloatControl(*param_range(FurrowParams, "scale"), s.furrows.scale)
         self.noise = FloatControl(*param_range(FurrowParams, "noise"), s.furrows.noise)
@@ -190,31 +243,47 @@ class ControlPanel(QWidget):
         self._bind(self.scale, lambda v: self.session.set_furrows(scale=v, group=("furrows", "scale")))
         self._bind(self.noise, lambda v: self.session.set_furrows(noise=v, group=("furrows", "noise")))
         self._bind(self.bump, lambda v: self.session.set_furrows(bump=v, group=("furrows", "bump")))
+        self.scale.setToolTip(_range_tip("Scale", "k_scale, sec. 5.1 (7), eq. 5.2-5.4: furrow width and depth",
+                                         *param_range(FurrowParams, "scale")))
+        self.noise.setToolTip(_range_tip("Noise", "k_noise, sec. 5.1 (7): irregularity of the furrows",
+                                         *param_range(FurrowParams, "noise")))
+        self.bump.setToolTip(_range_tip("Bump", "k_bump, sec. 5.1 (7), eq. 4.10: strength of the normal map",
+                                        *param_range(FurrowParams, "bump")))
         self.generate_button = QPushButton("Generate")
         self.remake_button = QPushButton("Remake")
         self.generate_button.clicked.connect(self.generateRequested)
         self.remake_button.clicked.connect(self.remakeRequested)
+        self.generate_button.setToolTip("<b>Generate</b> (sec. 5.1 (7)): new wrinkles from the fields and the scale.")
+        self.remake_button.setToolTip("<b>Remake</b> (sec. 5.1 (7)): the same furrows with new noise and bump "
+                                      "(fast).")
         form.addRow("Scale", self.scale)
         form.addRow(self.generate_button)
         form.addRow("Noise", self.noise)
         form.addRow("Bump", self.bump)
         form.addRow(self.remake_button)
         self.resolution = QComboBox()
+        self.resolution.setToolTip("<b>Resolution</b> of the wrinkle texture (beyond the thesis): the grid's texels,"
+                                   " width x height.<br>Choices along the longer side: "
+                                   + ", ".join(str(r) for r in RESOLUTIONS) + ".")
         self.resolution.currentIndexChanged.connect(self._resolution_changed)
         form.addRow("Resolution", self.resolution)
         self.live = QCheckBox("Live preview")
         self.live.setChecked(True)
+        self.live.setToolTip("<b>Live preview</b> (beyond the thesis): interpolate and generate on every edit, "
+                             "at a low resolution while dragging.")
         self.live.toggled.connect(self.liveChanged)
         form.addRow(self.live)
-        root.addWidget(box)
+        self.tabs.addTab(box, "Wrinkles")
 
         # (8) skin material
-        box = QGroupBox("Skin material")
+        box = QWidget()
         form = QFormLayout(box)
         self.lighting_group = QButtonGroup(self)
         self.lighting_buttons: dict[str, QRadioButton] = {}
         for k, (lighting, label) in enumerate(LIGHTINGS):
             b = QRadioButton(label)
+            b.setToolTip(f"<b>Skin material: {label}</b> (sec. 5.1 (8)).<br>Choices: "
+                         + ", ".join(P.LIGHTING_LABELS.values()) + ".")
             self.lighting_group.addButton(b, k)
             self.lighting_buttons[lighting] = b
             form.addRow(b)
@@ -227,10 +296,16 @@ class ControlPanel(QWidget):
         for name in ("melanin", "blood", "specular", "shininess"):
             self._bind(getattr(self, name), _shading_setter(self.session, name))
             form.addRow(name.capitalize(), getattr(self, name))
-        root.addWidget(box)
+            getattr(self, name).setToolTip(_range_tip(name.capitalize(), "sec. 5.1 (8), with Use parameters below",
+                                                      *param_range(ShadingParams, name)))
+        self.tabs.addTab(box, "Skin")
+        for i, tip in enumerate(("(4) direction vectors and (6) the weight", "(7) wrinkles",
+                                 "(8) skin material")):
+            self.tabs.setTabToolTip(i, f"Sec. 5.1 {tip}")
 
         # (5) quit
         self.quit_button = QPushButton("Quit")
+        self.quit_button.setToolTip("<b>Quit</b> (sec. 5.1 (5)): close the window (asks to save unsaved changes).")
         self.quit_button.clicked.connect(self.quitRequested)
         root.addWidget(self.quit_button)
         root.addStretch(1)
@@ -248,7 +323,24 @@ class ControlPanel(QWidget):
 
     def _weight_changed(self, v: float) -> None:
         if self.session.selected is not None:
-            self.session.set_weight(v)
+            self.session.set_weight(v, fields=self.fields_provider())
+
+    def set_grid(self, resolution: int, width: int, height: int) -> None:
+        """The grid of the maps on screen (the Resolution box shows real grid sizes)."""
+        g = (int(resolution), int(width), int(height))
+        if g != self.grid:
+            self.grid = g
+            self.refresh()
+
+    def grid_label(self, r: int) -> str:
+        """``"460 x 512"``: the grid at resolution ``r`` (scaled from the shown one's aspect)."""
+        g = self.grid
+        if g is None or g[0] <= 0:
+            return f"{r} x {r}"
+        res, w, h = g
+        if r == res:
+            return f"{w} x {h}"
+        return f"{max(1, round(w * r / res))} x {max(1, round(h * r / res))}"
 
     def _resolution_changed(self, i: int) -> None:
         r = self.resolution.itemData(i)
@@ -264,19 +356,27 @@ class ControlPanel(QWidget):
         s = self.session
         p = s.project
         widgets = [self.part, self.mode_group, self.only_edited, self.method, self.resolution, self.lighting_group,
+                   self.overlay,
                    *self.mode_buttons.values(), *self.lighting_buttons.values()]
         for w in widgets:
             w.blockSignals(True)
         try:
-            if p.part is not None:
+            k = self.part.findText(FILE_ENTRY)
+            if p.part is not None and p.part in PARTS:
+                if k >= 0:
+                    self.part.removeItem(k)
                 self.part.setCurrentText(p.part)
+            else:
+                if k < 0:
+                    self.part.addItem(FILE_ENTRY)
+                self.part.setCurrentText(FILE_ENTRY)
             self.mode_buttons[s.mode].setChecked(True)
             self.only_edited.setChecked(s.only_edited)
             self.method.setCurrentIndex(max(0, self.method.findData(p.interpolation.method)))
             self.resolution.clear()
             res = sorted(set(RESOLUTIONS) | {p.projection.resolution})
             for r in res:
-                self.resolution.addItem(f"{r} x {r}", r)
+                self.resolution.addItem(self.grid_label(r), r)
             self.resolution.setCurrentIndex(res.index(p.projection.resolution))
             self.lighting_buttons[p.shading.lighting].setChecked(True)
         finally:

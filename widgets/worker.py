@@ -8,7 +8,13 @@ vector only the newest state is computed. A request runs a list of stages:
 ``preview``  fields, texture space and wrinkles at :func:`preview_resolution`;
 ``full``     the same at the project's resolution (GENERATE; REMAKE when only noise/bump changed).
 
-Between stages the thread checks for a newer request and abandons the rest of the old one. Each
+Between stages (and between the steps of a stage: interpolation, wrinkles, normals) the thread
+checks for a newer request or a :meth:`GenerateWorker.cancel` and abandons the rest of the old one.
+It reports each step by :attr:`GenerateWorker.progress` so that the window can show a progress bar.
+
+Cancel: the C core has no cancel flag yet, so a step in progress (an interpolation solve, a
+wrinkle generate) runs to its end on this thread; cancel drops its result and skips the
+remaining steps and stages. The GUI is free at once either way. Each
 finished stage is sent to the GUI thread through the Qt signal :attr:`GenerateWorker.resultReady`
 (a queued connection, since the receiver lives on the GUI thread) as a :class:`JobResult` whose
 normal map and height field are already converted to ``vtkImageData`` here, so that the GUI
@@ -39,7 +45,7 @@ from skinviz.params import ProjectionParams
 from skinviz.pipeline import Pipeline
 from skinviz.project import Project
 
-__all__ = ["STAGES", "JobRequest", "JobResult", "GenerateWorker", "preview_resolution", "preview_projection"]
+__all__ = ["STAGES", "STEPS", "Cancelled", "JobRequest", "JobResult", "GenerateWorker", "preview_resolution", "preview_projection"]
 
 STAGES = ("fields", "preview", "full")
 #: Largest and smallest preview resolution. The hand's wrinkles take about 0.05 s at 256 and
@@ -127,6 +133,29 @@ def _image(arr: np.ndarray) -> Any:
     return img
 
 
+def display_height(height: np.ndarray) -> np.ndarray:
+    """The height field as the Height field mode shows it: stretched so that the deepest furrows
+    (the 0.5th percentile) are black and the skin surface white. The raw field is often within
+    0.8..1, which shows as pale grey lines on white."""
+    h = np.asarray(height, dtype=np.float32)
+    if h.size == 0:
+        return h
+    lo = float(np.percentile(h[::4, ::4], 0.5))
+    hi = float(h.max())
+    if not hi - lo > 1e-6:
+        return h
+    return np.clip((h - lo) / (hi - lo), 0.0, 1.0)
+
+
+class Cancelled(Exception):
+    """The running request was cancelled or replaced (raised between steps, never escapes)."""
+
+
+#: Steps of the stages, as reported by :attr:`GenerateWorker.progress`.
+STEPS = {"fields": ("interpolating",), "preview": ("interpolating", "wrinkles", "normals"),
+         "full": ("interpolating", "wrinkles", "normals")}
+
+
 class GenerateWorker(QObject):
     """The background thread of the desktop app (see the module docs).
 
@@ -144,6 +173,9 @@ class GenerateWorker(QObject):
     resultReady = Signal(object)  # JobResult
     failed = Signal(object, str)  # JobRequest, message
     busyChanged = Signal(bool)
+    #: (request, text such as "full 1/3: wrinkles", fraction done 0..1) at the start of each step
+    progress = Signal(object, str, float)
+    cancelled = Signal(object)  # JobRequest
 
     def __init__(self, mesh: Mesh, solve_fields: Callable[[Project], DirectionFields], *,
                  make_images: bool = True, parent: QObject | None = None) -> None:
@@ -151,6 +183,7 @@ class GenerateWorker(QObject):
         self._cond = threading.Condition()
         self._pending: JobRequest | None = None
         self._running: JobRequest | None = None
+        self._cancel_token = -1
         self._stop = False
         self._token = 0
         self.generation = 0
@@ -184,6 +217,23 @@ class GenerateWorker(QObject):
             self._pending = req
             self._cond.notify()
         return req
+
+    def cancel(self) -> JobRequest | None:
+        """Drop the pending request and stop the running one at its next step (its result is
+        never sent); returns the request cancelled, if any. See the module docs."""
+        with self._cond:
+            self._pending = None
+            req = self._running
+            if req is not None:
+                self._cancel_token = req.token
+            self._cond.notify_all()
+        return req
+
+    def _check(self, req: JobRequest) -> None:
+        with self._cond:
+            if (self._stop or self._pending is not None or req.generation != self.generation
+                    or self._cancel_token == req.token):
+                raise Cancelled
 
     def is_stale(self, request: JobRequest) -> bool:
         """Whether a newer request was submitted after ``request`` (or the mesh changed)."""
@@ -227,14 +277,18 @@ class GenerateWorker(QObject):
                 mesh, solve, gens = self._mesh, self._solve, self._generators
             self.busyChanged.emit(True)
             try:
+                n = sum(len(STEPS[st]) for st in req.stages)
+                self._step_of = [req, 0, n]
                 for stage in req.stages:
-                    with self._cond:
-                        if self._stop or self._pending is not None or req.generation != self.generation:
-                            break
+                    self._check(req)
                     result = self._compute(req, stage, mesh, solve, gens)
-                    if self._stop:
-                        break
+                    self._check(req)
                     self.resultReady.emit(result)
+            except Cancelled:
+                with self._cond:
+                    was_cancelled = self._cancel_token == req.token
+                if was_cancelled and not self._stop:
+                    self.cancelled.emit(req)
             except Exception as exc:  # noqa: BLE001 - reported to the GUI, never lost
                 msg = f"{type(exc).__name__}: {exc}"
                 if not isinstance(exc, (ValueError, MemoryError)):
@@ -248,9 +302,16 @@ class GenerateWorker(QObject):
                 if idle and not self._stop:
                     self.busyChanged.emit(False)
 
+    def _report(self, req: JobRequest, stage: str, step: str) -> None:
+        self._check(req)
+        st = self._step_of
+        k = st[1] = st[1] + 1
+        self.progress.emit(req, f"{stage} {k}/{st[2]}: {step}", (k - 1) / max(1, st[2]))
+
     def _compute(self, req: JobRequest, stage: str, mesh: Mesh, solve: Callable, pipes: dict) -> JobResult:
         t0 = time.perf_counter()
         project = req.project
+        self._report(req, stage, "interpolating the fields")
         fields = solve(project)
         t1 = time.perf_counter()
         if stage == "fields":
@@ -260,20 +321,26 @@ class GenerateWorker(QObject):
         pipe = pipes.get(stage)
         if pipe is None:
             pipe = pipes[stage] = Pipeline(project, mesh=mesh)
+        self._report(req, stage, "wrinkles")
         pipe.update(project, fields=fields)
         # the pipeline keeps the texture and the rasterizer's mesh precompute when only the fields
-        # changed, and remakes (noise and normal map only) when only noise or bump did
-        before = pipe.generator().maps
+        # changed, and remakes (noise and normal map only) when only noise or bump did. Whether it
+        # remade is told by the inputs (the generator reuses its buffers: identity says nothing)
+        key = (fields, project.projection, project.furrows.replace(noise=0.0, bump=0.0))
+        last = getattr(pipe, "_skinviz_generated", None)
         maps = pipe.maps()
-        remade = before is not None and maps.height0 is before.height0
+        remade = (last is not None and last[0] is key[0] and last[1:3] == key[1:]
+                  and last[3] != project.furrows)
+        pipe._skinviz_generated = (*key, project.furrows)
         t3 = time.perf_counter()
+        self._report(req, stage, "normals")
         tex = pipe.texture()
         normal = pipe.object_normals()
         height = np.array(maps.height, dtype=np.float32)  # a copy: the generator reuses its buffers
         t4 = time.perf_counter()
         nimg = himg = None
         if self.make_images:
-            nimg, himg = _image(normal), _image(height)
+            nimg, himg = _image(normal), _image(display_height(height))
         t5 = time.perf_counter()
         return JobResult(
             req, stage, fields, width=tex.width, height=tex.height, normal_map=normal, height_map=height,
