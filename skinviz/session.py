@@ -200,6 +200,10 @@ class Session:
         self.max_undo = int(max_undo)
         self._observers: list[Callable[[SessionEvent], None]] = []
         self._lock = threading.RLock()
+        self._solve_lock = threading.Lock()
+        #: An executor for the exact geodesic distances (see ``FieldInterpolator.executor``): the
+        #: desktop app sets a process pool, so that the solve does not hold the GUI's GIL.
+        self.solve_executor: Any = None
         self._set_state(project, Pipeline(project), Path(path) if path is not None else None)
         # view state: not saved in the project, not undoable
         self.mode: str = "wrinkles"
@@ -289,15 +293,23 @@ class Session:
     def solve_fields(self, project: Project) -> DirectionFields:
         """The interpolated fields of ``project`` (this session's mesh); thread-safe, cached."""
         key = (project.interpolation, project.constraints)
-        with self._lock:
-            cache = self._fields_cache
-            if cache is not None and cache[0] == key:
-                return cache[1]
-            pipe = self.pipeline
-            if pipe.project.interpolation != project.interpolation:
-                pipe.project = pipe.project.replace(interpolation=project.interpolation)
-            f = pipe.interpolator().solve(project.constraints)
-            self._fields_cache = (key, f)
+        # one solve at a time (_solve_lock); the state lock is not held during the solve, so
+        # that the GUI thread (scene(), cached_fields()) never waits for a slow one
+        with self._solve_lock:
+            with self._lock:
+                cache = self._fields_cache
+                if cache is not None and cache[0] == key:
+                    return cache[1]
+                pipe = self.pipeline
+                if pipe.project.interpolation != project.interpolation:
+                    pipe.project = pipe.project.replace(interpolation=project.interpolation)
+                interpolator = pipe.interpolator()
+                if self.solve_executor is not None and project.interpolation.method == "geodesic_exact":
+                    interpolator.executor = self.solve_executor
+            f = interpolator.solve(project.constraints)
+            with self._lock:
+                if self.pipeline is pipe:
+                    self._fields_cache = (key, f)
             return f
 
     def cached_fields(self, project: Project | None = None) -> DirectionFields | None:
@@ -329,7 +341,7 @@ class Session:
     def release_caches(self) -> None:
         """Drop the interpolator and the cached fields (rebuilt on the next use): a closed window
         calls this so that native solver state does not outlive it."""
-        with self._lock:
+        with self._solve_lock, self._lock:
             self._fields_cache = None
             self.pipeline.release()
 

@@ -42,7 +42,7 @@ from skinviz import params as P
 from skinviz.session import LOAD_ERRORS, RecoveryInfo, Session, SessionEvent, find_recovery
 
 from skinviz.widgets.panel import ControlPanel
-from skinviz.widgets.worker import GenerateWorker, JobResult
+from skinviz.widgets.worker import GenerateWorker, JobResult, LazyProcessPool
 
 __all__ = ["MainWindow", "main", "add_app_parser", "cmd_app", "make_settings", "FULL_DELAY_MS", "AUTOSAVE_MS",
            "BUSY_DELAY_MS", "MAX_RECENT", "HELP_TEXT"]
@@ -177,6 +177,8 @@ class MainWindow(QMainWindow):
 
         self.view = SkinView(self.plotter, self.session, on_drag_end=self.request_full)
         self.panel.fields_provider = lambda: self.view.fields
+        self.solve_pool = LazyProcessPool()
+        self.session.solve_executor = self.solve_pool  # exact geodesics in other processes (GIL)
         self.worker = GenerateWorker(self.session.mesh, self.session.solve_fields, parent=self)
         self.worker.resultReady.connect(self._on_result)
         self.worker.failed.connect(self._on_failed)
@@ -673,7 +675,9 @@ class MainWindow(QMainWindow):
         self._hide_busy()
         self._full_timer.stop()
         self._autosave_timer.stop()
+        self.solve_pool.shutdown()
         self.worker.stop()
+        self.session.solve_executor = None
         self._unsubscribe()
         self.panel.close_session()
         self.view.close()

@@ -45,7 +45,7 @@ from skinviz.params import ProjectionParams
 from skinviz.pipeline import Pipeline
 from skinviz.project import Project
 
-__all__ = ["STAGES", "STEPS", "Cancelled", "JobRequest", "JobResult", "GenerateWorker", "preview_resolution", "preview_projection"]
+__all__ = ["STAGES", "STEPS", "Cancelled", "LazyProcessPool", "display_height", "JobRequest", "JobResult", "GenerateWorker", "preview_resolution", "preview_projection"]
 
 STAGES = ("fields", "preview", "full")
 #: Largest and smallest preview resolution. The hand's wrinkles take about 0.05 s at 256 and
@@ -145,6 +145,43 @@ def display_height(height: np.ndarray) -> np.ndarray:
     if not hi - lo > 1e-6:
         return h
     return np.clip((h - lo) / (hi - lo), 0.0, 1.0)
+
+
+class LazyProcessPool:
+    """A process pool (``spawn``: no fork of a process with Qt and VTK threads) started on the
+    first :meth:`map`; the session's ``solve_executor`` for the exact geodesic distances, which
+    hold the GIL for over a second each and would freeze the GUI thread if run in this process."""
+
+    def __init__(self, workers: int | None = None) -> None:
+        import os
+
+        self.workers = int(workers or max(1, min(2, os.cpu_count() or 1)))
+        self._pool: Any = None
+        self._lock = threading.Lock()
+
+    def map(self, fn: Callable, *iterables: Any) -> Any:
+        import multiprocessing
+        from concurrent.futures import ProcessPoolExecutor
+
+        with self._lock:
+            if self._pool is None:
+                self._pool = ProcessPoolExecutor(self.workers, mp_context=multiprocessing.get_context("spawn"))
+            pool = self._pool
+        return pool.map(fn, *iterables)
+
+    def shutdown(self) -> None:
+        """Stop the processes now (a distance in progress is abandoned)."""
+        with self._lock:
+            pool, self._pool = self._pool, None
+        if pool is None:
+            return
+        procs = list((getattr(pool, "_processes", None) or {}).values())
+        pool.shutdown(wait=False, cancel_futures=True)
+        for p in procs:
+            if p.is_alive():
+                p.terminate()
+        for p in procs:
+            p.join(5)
 
 
 class Cancelled(Exception):

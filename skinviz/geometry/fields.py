@@ -96,6 +96,19 @@ def tangent_project(d: np.ndarray, N: np.ndarray) -> np.ndarray:
     return d - np.einsum("ij,ij->i", d, N)[:, None] * N
 
 
+def exact_geodesic_raw(V: np.ndarray, F: np.ndarray, v: int) -> np.ndarray:
+    """libigl's exact geodesic distance from vertex ``v`` to every vertex (a plain function of
+    arrays, so that a process pool can run it)."""
+    import igl
+
+    vt = np.arange(V.shape[0], dtype=np.int64)
+    return np.asarray(
+        igl.exact_geodesic(V, F, np.array([int(v)], dtype=np.int64), np.zeros(0, dtype=np.int64), vt,
+                           np.zeros(0, dtype=np.int64)),
+        dtype=np.float64,
+    ).ravel()
+
+
 def initial_fields(mesh: Mesh) -> DirectionFields:
     """The thesis's initial fields: ``d1 = P_n (0,1,0)``, ``d2 = d1 x n`` (Figure 3.3)."""
     y = np.broadcast_to(np.array([0.0, 1.0, 0.0]), mesh.V.shape)
@@ -134,6 +147,10 @@ class FieldInterpolator:
         self.mesh = mesh
         self.params = params
         self._dist: dict[int, np.ndarray] = {}
+        #: For ``geodesic_exact``: an executor (``concurrent.futures``, e.g. a process pool) whose
+        #: ``map`` computes :func:`exact_geodesic_raw`. libigl's exact geodesic holds the GIL for
+        #: over a second per source, so a GUI runs it in other processes (``None``: here).
+        self.executor = None
         self._centred = None
         self._sqnorm = None
         self._inv = None
@@ -174,6 +191,12 @@ class FieldInterpolator:
             d = np.sqrt(d2, out=d2)
             for j, v in enumerate(missing):
                 self._dist[v] = d[:, j]
+        elif missing and self.params.method == "geodesic_exact" and self.executor is not None:
+            m = self.mesh
+            n = len(missing)
+            raw = list(self.executor.map(exact_geodesic_raw, [m.V] * n, [m.F] * n, missing))
+            for v, d in zip(missing, raw):
+                self._dist[v] = self._finish_distance(d, v)
         else:
             for v in missing:
                 self._dist[v] = self._geodesic_from(v)
@@ -188,12 +211,10 @@ class FieldInterpolator:
         if self.params.method == "geodesic_heat":
             d = np.asarray(igl.heat_geodesics_solve(self._heat, np.array([v], dtype=np.int64)), dtype=np.float64)
         else:
-            vt = np.arange(m.n_vertices, dtype=np.int64)
-            d = np.asarray(
-                igl.exact_geodesic(m.V, m.F, np.array([v], dtype=np.int64), np.zeros(0, dtype=np.int64), vt,
-                                   np.zeros(0, dtype=np.int64)),
-                dtype=np.float64,
-            ).ravel()
+            d = exact_geodesic_raw(m.V, m.F, v)
+        return self._finish_distance(d, v)
+
+    def _finish_distance(self, d: np.ndarray, v: int) -> np.ndarray:
         d = np.where(np.isfinite(d), np.maximum(d, 0.0), np.inf)
         d[self._components != self._components[v]] = np.inf  # other pieces of the mesh: no influence
         d[v] = 0.0
