@@ -350,3 +350,313 @@ def test_app_without_a_display_says_what_to_do():
     r = subprocess.run([sys.executable, "-m", "skinviz", "app", "hand"], env=env, capture_output=True, text=True,
                        timeout=120)
     assert r.returncode == 1 and "no display" in r.stderr and "xvfb-run" in r.stderr
+
+
+# --- issue 13: editing at the default zoom, feedback, files, layout, consistency ----------------
+
+
+def activate(qtbot, window):
+    """Window shortcuts need the active window (Xvfb has no window manager to give it)."""
+    window.activateWindow()
+    window.raise_()
+    qtbot.waitUntil(window.isActiveWindow, timeout=5000)
+
+
+def select_front(window):
+    from skinviz.widgets.interaction import world_to_display
+
+    s = window.session
+    s.set_mode("edit")
+    v = front_vertex(s)
+    x, y, _ = world_to_display(window.plotter.renderer, s.mesh.V[v])
+    window.plotter.iren._mouse_left_button_click(int(round(x)), int(round(y)))
+    assert s.selected == v
+    return v
+
+
+def test_grab_a_handle_at_the_default_zoom(window, qtbot):
+    """At the initial camera the tips stand HANDLE_PX pixels off the vertex, in colour, and a press
+    a few pixels off a tip grabs it."""
+    from skinviz.widgets.interaction import TIP_RADIUS_PX, world_to_display
+    from skinviz.widgets.view import HANDLE_PX, TIP_COLORS
+
+    s, view = window.session, window.view
+    v = select_front(window)
+    ren = window.plotter.renderer
+    px, py, _ = world_to_display(ren, s.mesh.V[v])
+    t1, t2 = view.tips()
+    (x1, y1, _), (x2, y2, _) = world_to_display(ren, t1), world_to_display(ren, t2)
+    m1 = np.linalg.norm(view.selected_vectors()[0])
+    # the glyphs alone would be a few pixels long here; the handle is HANDLE_PX per unit
+    assert np.hypot(x1 - px, y1 - py) >= 0.9 * HANDLE_PX * m1 > 20
+    # the tip is drawn in its colour (not white on the white mesh)
+    view.render_now()
+    img = window.plotter.screenshot(return_img=True)
+    h = img.shape[0]
+    patch = img[h - 1 - int(round(y1)) - 2: h - int(round(y1)) + 2, int(round(x1)) - 2: int(round(x1)) + 3, :3]
+    want = 255 * np.array(TIP_COLORS[0])
+    assert np.min(np.abs(patch.reshape(-1, 3).astype(float) - want).sum(axis=1)) < 90
+    # grab 5 pixels off the tip (within TIP_RADIUS_PX) and drag it 30 pixels sideways
+    assert TIP_RADIUS_PX > 5
+    before = np.array(view.selected_vectors()[0])
+    iren = window.plotter.iren
+    iren._mouse_left_button_press(int(round(x1 + 4)), int(round(y1 + 3)))
+    assert view.style.dragging == 1
+    iren._mouse_move(int(round(x1 + 30)), int(round(y1)))
+    iren._mouse_left_button_release()
+    after = np.array(s.constraint(v).d1)
+    assert np.linalg.norm(after - before) > 0.2
+    x1b, y1b, _ = world_to_display(ren, view.tips()[0])
+    assert abs(x1b - (x1 + 30)) < 2.0  # the tip followed the mouse
+    assert window.undo_action.text() == f"&Undo move vector at vertex {v}"
+
+
+def test_wheel_zooms_to_the_cursor(window, qtbot):
+    from skinviz.widgets.interaction import display_ray
+
+    ren = window.plotter.renderer
+    cam = ren.GetActiveCamera()
+    w, h = window.plotter.render_window.GetSize()
+    x, y = w // 4, h // 3
+    before = display_ray(ren, x, y)[0][:2]
+    scale = cam.GetParallelScale()
+    iren = window.plotter.iren.interactor
+    iren.SetEventInformation(x, y)
+    iren.MouseWheelForwardEvent()
+    assert cam.GetParallelScale() < scale
+    np.testing.assert_allclose(display_ray(ren, x, y)[0][:2], before, atol=1e-6 * scale)
+
+
+def test_keyboard_nudge_and_undo(window, qtbot):
+    from PySide6.QtCore import QEvent, Qt
+    from PySide6.QtGui import QKeyEvent
+    from PySide6.QtWidgets import QApplication
+
+    from skinviz.widgets.view import NUDGE_DEG, NUDGE_MAG
+
+    s, view = window.session, window.view
+    v = select_front(window)
+    widget = window.plotter.interactor
+    d0 = np.array(view.selected_vectors()[0])
+    n_undo = len(s._undo)
+    # one held key: a press, three auto-repeats, a release: one undo step
+    for auto in (False, True, True, True):
+        QApplication.sendEvent(widget, QKeyEvent(QEvent.Type.KeyPress, Qt.Key.Key_Left, Qt.KeyboardModifier.NoModifier,
+                                                 "", auto))
+    QApplication.sendEvent(widget, QKeyEvent(QEvent.Type.KeyRelease, Qt.Key.Key_Left, Qt.KeyboardModifier.NoModifier))
+    d1 = np.array(s.constraint(v).d1)
+    cosang = d0 @ d1 / (np.linalg.norm(d0) * np.linalg.norm(d1))
+    assert np.degrees(np.arccos(np.clip(cosang, -1, 1))) == pytest.approx(4 * NUDGE_DEG, abs=0.5)
+    assert np.linalg.norm(d1) == pytest.approx(np.linalg.norm(d0), rel=1e-3)
+    assert len(s._undo) == n_undo + 1
+    assert s.undo_name == f"rotate vector d1 at vertex {v}"
+    # d2 magnitude with +; clamped to 2
+    qtbot.keyClick(widget, Qt.Key.Key_Down)
+    m2 = np.linalg.norm(view.selected_vectors()[1])
+    qtbot.keyClick(widget, Qt.Key.Key_Plus)
+    assert np.linalg.norm(s.constraint(v).d2) == pytest.approx(min(2.0, m2 + NUDGE_MAG), abs=1e-6)
+    for _ in range(50):
+        qtbot.keyClick(widget, Qt.Key.Key_Plus)
+    assert np.linalg.norm(s.constraint(v).d2) <= 2.0
+    # VTK's own keys do nothing (w would switch to wireframe)
+    qtbot.keyClick(widget, Qt.Key.Key_W)
+    assert view.actors.actors["edit_mesh"].GetProperty().GetRepresentation() == 2  # surface
+    # undo back to before the nudges
+    while len(s._undo) > n_undo:
+        s.undo()
+    assert s.constraint(v) is None
+    np.testing.assert_allclose(view.selected_vectors()[0], d0)
+
+
+def test_long_job_shows_progress_and_cancels(window, qtbot):
+    from PySide6.QtCore import Qt
+    from PySide6.QtWidgets import QApplication
+
+    s = window.session
+    wait_current(qtbot, window)
+    before = window.view.last_result
+    window.panel.live.setChecked(False)
+    s.set_projection(resolution=2048)
+    s.set_furrows(seed=7)
+    window.generate()
+    qtbot.waitUntil(lambda: window.progress_bar.isVisible(), timeout=5000)
+    assert window.cancel_button.isVisible() and window.progress_label.text()
+    assert QApplication.overrideCursor() is not None
+    assert QApplication.overrideCursor().shape() == Qt.CursorShape.BusyCursor
+    qtbot.waitUntil(lambda: "full" in window.progress_label.text(), timeout=20000)
+    qtbot.mouseClick(window.cancel_button, Qt.MouseButton.LeftButton)
+    assert not window.progress_bar.isVisible() and QApplication.overrideCursor() is None
+    assert window.statusBar().currentMessage().startswith("Cancelled")
+    assert window.worker.wait_idle(120)
+    qtbot.wait(200)
+    r = window.view.last_result
+    assert r is before or r.stage != "full" or r.request.project != s.project  # no full result of the cancelled job
+    # the message stays (no timeout)
+    qtbot.wait(300)
+    assert window.statusBar().currentMessage().startswith("Cancelled")
+
+
+def test_scale_change_is_a_generate_not_a_remake(window, qtbot):
+    window.panel.scale.spin.setValue(1.4)
+    wait_current(qtbot, window)
+    assert window.statusBar().currentMessage().startswith("Generated")
+    window.panel.noise.spin.setValue(0.7)
+    wait_current(qtbot, window)
+    assert window.statusBar().currentMessage().startswith("Remade")
+
+
+def test_save_as_adds_json_and_ctrl_s_saves(window, qtbot, tmp_path, monkeypatch):
+    monkeypatch.setattr(window, "ask_save_path", lambda: str(tmp_path / "name"))
+    window.save_as_action.trigger()
+    assert (tmp_path / "name.json").exists() and not (tmp_path / "name").exists()
+    assert window.windowTitle().startswith("name.json")
+    assert load_project(tmp_path / "name.json") == window.session.project
+
+    def no_dialog():
+        raise AssertionError("Save asked for a name")
+
+    monkeypatch.setattr(window, "ask_save_path", no_dialog)
+    window.session.set_furrows(noise=0.25)
+    activate(qtbot, window)
+    qtbot.keyClick(window.plotter.interactor, "s", pytest.importorskip("PySide6.QtCore").Qt.KeyboardModifier.ControlModifier)
+    assert not window.session.dirty
+    assert load_project(tmp_path / "name.json").furrows.noise == pytest.approx(0.25)
+    assert str((tmp_path / "name.json").resolve()) in window.recent_files()
+
+
+def test_reopen_restores_the_view(window, qtbot, tmp_path):
+    from skinviz.widgets.app import MainWindow
+    from skinviz.widgets.interaction import zoom_at
+
+    s = window.session
+    window.resize(700, 500)  # within Xvfb's 800 x 600 screen: restoreGeometry keeps windows on screen
+    s.set_mode("height")
+    s.set_light((0.3, 0.2, 0.9))
+    zoom_at(window.plotter.renderer, 100, 120, 2.0)
+    cam = window.plotter.renderer.GetActiveCamera()
+    state = (cam.GetParallelScale(), cam.GetFocalPoint())
+    assert window.save_as_path(tmp_path / "viewed.json")
+    window.close()
+    s2 = Session(open_target("arm"), autosave_dir=tmp_path / "autosave2")
+    w2 = MainWindow(s2, autosave_ms=0)  # the size of the last run
+    qtbot.addWidget(w2)
+    w2.show()
+    qtbot.waitExposed(w2)
+    assert w2.recent_menu.actions() and "viewed.json" in w2.recent_menu.actions()[0].text()
+    w2.recent_menu.actions()[0].trigger()
+    assert w2.session.path == (tmp_path / "viewed.json").resolve()
+    assert w2.session.mode == "height" and w2.mode_actions["height"].isChecked()
+    np.testing.assert_allclose(w2.session.light, np.array((0.3, 0.2, 0.9)) / np.linalg.norm((0.3, 0.2, 0.9)))
+    cam2 = w2.plotter.renderer.GetActiveCamera()
+    assert cam2.GetParallelScale() == pytest.approx(state[0])
+    np.testing.assert_allclose(cam2.GetFocalPoint(), state[1])
+    assert (w2.width(), w2.height()) == (700, 500)  # the window's size remembered
+    w2.close()
+
+
+def test_window_fits_1280x720(window, qtbot):
+    from PySide6.QtWidgets import QApplication
+
+    hint = window.minimumSizeHint()
+    assert hint.width() <= 1280 and hint.height() <= 720
+    window.resize(1280, 720)
+    qtbot.waitUntil(lambda: window.width() == 1280, timeout=2000)
+    QApplication.processEvents()
+    assert window.scroll.verticalScrollBar().maximum() == 0  # every control visible, Quit included
+    for tab in range(window.panel.tabs.count()):
+        window.panel.tabs.setCurrentIndex(tab)
+        QApplication.processEvents()
+        assert window.scroll.verticalScrollBar().maximum() == 0
+
+
+def test_every_panel_control_has_a_tooltip(window):
+    from PySide6.QtWidgets import (QAbstractButton, QAbstractSlider, QAbstractSpinBox, QComboBox, QScrollBar,
+                                   QTabBar)
+
+    from skinviz.params import FurrowParams, param_range
+
+    controls = [w for cls in (QAbstractButton, QAbstractSlider, QAbstractSpinBox, QComboBox)
+                for w in window.panel.findChildren(cls)
+                if not isinstance(w.parent(), QTabBar) and not isinstance(w, QScrollBar)]  # Qt's inner parts
+    assert len(controls) > 30
+    missing = [f"{type(w).__name__} {getattr(w, 'text', lambda: '')()}" for w in controls if not w.toolTip()]
+    assert not missing
+    lo, hi = param_range(FurrowParams, "scale")
+    assert f"{lo:g} to {hi:g}" in window.panel.scale.spin.toolTip() and "k_scale" in window.panel.scale.toolTip()
+
+
+def test_view_menu_shortcuts_and_help(window, qtbot):
+    from PySide6.QtCore import Qt
+
+    activate(qtbot, window)
+    for k, mode in enumerate(("overview", "edit", "height", "wrinkles")):
+        qtbot.keyClick(window.plotter.interactor, str(k + 1))
+        assert window.session.mode == mode
+        assert window.mode_actions[mode].shortcut().toString() == str(k + 1)
+    box = window.show_help()
+    assert "Wheel" in box.text() and "Left / Right" in box.text()
+    box.close()
+    box = window.show_about()
+    assert "skinviz" in box.text()
+    box.close()
+    window.overlay_action.trigger()
+    window.session.set_mode("edit")
+    acts = window.view.actors.actors
+    assert acts["wrinkles_" + window.session.project.shading.lighting].GetVisibility()
+    assert not acts["edit_mesh"].GetVisibility() and window.panel.overlay.isChecked()
+    assert Qt  # noqa
+
+
+def test_body_part_box_initialize_and_resolution(window, qtbot, tmp_path, monkeypatch):
+    from PySide6.QtCore import Qt
+
+    from skinviz.widgets.panel import FILE_ENTRY
+
+    p = window.panel
+    s = window.session
+    # a cancelled Read leaves the box on what is loaded
+    s.set_furrows(noise=0.5)
+    monkeypatch.setattr(window, "ask_unsaved", lambda: "cancel")
+    p.part.setCurrentText("foot")
+    qtbot.mouseClick(p.read_button, Qt.MouseButton.LeftButton)
+    assert s.project.part == "hand" and p.part.currentText() == "hand"
+    monkeypatch.setattr(window, "ask_unsaved", lambda: "discard")
+    # a mesh file: "(file)"
+    mesh_file = tmp_path / "grid.obj"
+    s.mesh.save(mesh_file) if hasattr(s.mesh, "save") else _write_obj(mesh_file, s.mesh)
+    assert window.open_path(mesh_file)
+    assert p.part.currentText() == FILE_ENTRY
+    assert window.read_part("hand") and p.part.currentText() == "hand" and p.part.findText(FILE_ENTRY) < 0
+    # Initialize names its undo entry
+    wait_current(qtbot, window)
+    n = len(s.project.constraints)
+    assert n > 0
+    qtbot.mouseClick(p.initialize_button, Qt.MouseButton.LeftButton)
+    assert s.project.constraints == () and s.undo_name == f"initialize (removes {n} edits)"
+    assert window.undo_action.text() == f"&Undo initialize (removes {n} edits)"
+    assert "Undo" in window.statusBar().currentMessage()
+    window.undo_action.trigger()
+    assert len(s.project.constraints) == n
+    # the Resolution box shows the real grid
+    r = wait_current(qtbot, window)
+    assert p.resolution.currentText() == f"{r.width} x {r.height}"
+
+
+def _write_obj(path, mesh):
+    with open(path, "w") as f:
+        for v in mesh.V:
+            f.write(f"v {v[0]} {v[1]} {v[2]}\n")
+        for t in mesh.F:
+            f.write(f"f {t[0] + 1} {t[1] + 1} {t[2] + 1}\n")
+
+
+def test_export_maps(window, qtbot, tmp_path):
+    done = []
+    window.exportDone.connect(lambda report, msg: done.append((report, msg)))
+    window.export_maps(tmp_path / "maps")
+    qtbot.waitUntil(lambda: bool(done), timeout=60000)
+    report, msg = done[0]
+    assert report is not None, msg
+    files = {p.name for p in (tmp_path / "maps").iterdir()}
+    assert any("height" in f for f in files) and any("normal" in f for f in files)
+    assert window.statusBar().currentMessage().startswith("Exported")

@@ -366,9 +366,12 @@ class GenerateWorker(QObject):
         key = (fields, project.projection, project.furrows.replace(noise=0.0, bump=0.0))
         last = getattr(pipe, "_skinviz_generated", None)
         maps = pipe.maps()
-        remade = (last is not None and last[0] is key[0] and last[1:3] == key[1:]
-                  and last[3] != project.furrows)
-        pipe._skinviz_generated = (*key, project.furrows)
+        same_furrows = last is not None and last[0] is key[0] and last[1:3] == key[1:]
+        if same_furrows and last[3] == project.furrows:
+            remade = last[4]  # nothing changed: the same maps as last time
+        else:
+            remade = same_furrows
+        pipe._skinviz_generated = (*key, project.furrows, remade)
         t3 = time.perf_counter()
         self._report(req, stage, "normals")
         tex = pipe.texture()
