@@ -5,6 +5,7 @@
 #include <Python.h>
 #include <string.h>
 #include "furrows.h"
+#include "surface.h"
 
 /* Kind: 'f' float, 'i' signed int, 'u' unsigned int. */
 static int format_kind(const char *fmt) {
@@ -375,6 +376,218 @@ static PyObject *py_perturb_normals(PyObject *self, PyObject *args) {
     Py_RETURN_NONE;
 }
 
+/* ------------------------------------------------------------------ surface furrows ------ */
+
+#define SURF_NAME "skinviz._furrows.surface_mesh"
+static PyObject *Cancelled; /* _furrows.Cancelled: a run stopped by its cancel flag */
+
+static void surf_destructor(PyObject *cap) {
+    skv_surf_mesh *m = (skv_surf_mesh *)PyCapsule_GetPointer(cap, SURF_NAME);
+    if (m) skv_surf_mesh_free(m);
+    else PyErr_Clear();
+}
+
+static int raise_surf(int rc) {
+    switch (rc) {
+    case SKV_SURF_OK: return 0;
+    case SKV_SURF_ENOMEM: PyErr_NoMemory(); return -1;
+    case SKV_SURF_ECANCEL: PyErr_SetString(Cancelled, "surface furrows: cancelled"); return -1;
+    case SKV_SURF_ELIMIT:
+        PyErr_SetString(PyExc_ValueError, "surface furrow core refused the parameters: they exceed a work limit "
+                                          "(length <= 0 or tiny, density <= 0, width > density, too many seeds)");
+        return -1;
+    default: PyErr_Format(PyExc_ValueError, "surface furrow core rejected its arguments (code %d)", rc); return -1;
+    }
+}
+
+/* Item count of a C-contiguous buffer of (kind, itemsize), or -1 with an exception. */
+static Py_ssize_t buf_items(PyObject *obj, int kind, Py_ssize_t itemsize, const char *name) {
+    Py_buffer v;
+    if (PyObject_GetBuffer(obj, &v, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT) < 0) return -1;
+    Py_ssize_t n = v.len / itemsize;
+    int ok = v.itemsize == itemsize && format_kind(v.format) == kind;
+    PyBuffer_Release(&v);
+    if (!ok) {
+        PyErr_Format(PyExc_TypeError, "%s: expected items of kind '%c' and size %zd", name, kind, itemsize);
+        return -1;
+    }
+    return n;
+}
+
+static PyObject *py_surface_mesh(PyObject *self, PyObject *args) {
+    (void)self;
+    PyObject *V, *F;
+    if (!PyArg_ParseTuple(args, "OO", &V, &F)) return NULL;
+    Py_ssize_t nv3 = buf_items(V, 'f', 8, "V"), nf3 = buf_items(F, 'i', 4, "F");
+    if (nv3 < 0 || nf3 < 0) return NULL;
+    if (nv3 % 3 || nf3 % 3 || nv3 / 3 > INT32_MAX || nf3 / 3 > SKV_SURF_MAX_FACES) {
+        PyErr_SetString(PyExc_ValueError, "V must be (nv, 3) float64 and F (nf, 3) int32 within the core's limits");
+        return NULL;
+    }
+    bufset s = {.n = 0};
+    int err = 0;
+    const double *pv = (const double *)take(&s, V, 'f', 8, 0, nv3, "V", 0, &err);
+    const int32_t *pf = (const int32_t *)take(&s, F, 'i', 4, 0, nf3, "F", 0, &err);
+    if (err) { release_all(&s); return NULL; }
+    skv_surf_mesh *m = NULL;
+    int rc;
+    Py_BEGIN_ALLOW_THREADS
+    rc = skv_surf_mesh_new((int32_t)(nv3 / 3), (int32_t)(nf3 / 3), pv, pf, &m);
+    Py_END_ALLOW_THREADS
+    release_all(&s);
+    if (raise_surf(rc)) return NULL;
+    PyObject *cap = PyCapsule_New(m, SURF_NAME, surf_destructor);
+    if (!cap) skv_surf_mesh_free(m);
+    return cap;
+}
+
+static PyObject *py_surface_adjacency(PyObject *self, PyObject *args) {
+    (void)self;
+    PyObject *cap, *out;
+    if (!PyArg_ParseTuple(args, "OO", &cap, &out)) return NULL;
+    skv_surf_mesh *m = (skv_surf_mesh *)PyCapsule_GetPointer(cap, SURF_NAME);
+    if (!m) return NULL;
+    bufset s = {.n = 0};
+    int err = 0;
+    int32_t *po = (int32_t *)take(&s, out, 'i', 4, 1, 3 * (Py_ssize_t)skv_surf_mesh_faces(m), "out", 0, &err);
+    if (err) { release_all(&s); return NULL; }
+    int rc = skv_surf_mesh_adjacency(m, po);
+    release_all(&s);
+    if (raise_surf(rc)) return NULL;
+    Py_RETURN_NONE;
+}
+
+#define SURF_PARAMS_FMT "(ddddddddddddddiiii)"
+#define SURF_PARAMS_ARGS(p) &p.angle0, &p.angle1, &p.length0, &p.length1, &p.density0, &p.density1, &p.width0, \
+    &p.width1, &p.depth0, &p.depth1, &p.depth2, &p.limit0, &p.limit1, &p.seed_density, &p.angle_dist, &p.substeps, \
+    &p.centroids, &p.max_steps
+
+static skv_surf_mesh *surf_or_none(PyObject *cap, int *err) {
+    if (cap == Py_None) return NULL;
+    skv_surf_mesh *m = (skv_surf_mesh *)PyCapsule_GetPointer(cap, SURF_NAME);
+    if (!m) *err = 1;
+    return m;
+}
+
+static volatile int *cancel_ptr(bufset *s, PyObject *cancel, int *err) {
+    if (sizeof(int) != 4) { PyErr_SetString(PyExc_RuntimeError, "int is not 32-bit"); *err = 1; return NULL; }
+    return (volatile int *)take(s, cancel, 'i', 4, 1, 1, "cancel", 1, err);
+}
+
+/* surface_check(mesh|None, params) -> int: 0, or the core's refusal code. */
+static PyObject *py_surface_check(PyObject *self, PyObject *args) {
+    (void)self;
+    PyObject *cap;
+    skv_surf_params p;
+    memset(&p, 0, sizeof p);
+    if (!PyArg_ParseTuple(args, "O" SURF_PARAMS_FMT, &cap, SURF_PARAMS_ARGS(p))) return NULL;
+    int err = 0;
+    skv_surf_mesh *m = surf_or_none(cap, &err);
+    if (err) return NULL;
+    return PyLong_FromLong(skv_surf_check_params(m, &p));
+}
+
+static PyObject *ba(const void *p, Py_ssize_t n) { return PyByteArray_FromStringAndSize((const char *)p, n); }
+
+/* surface_trace(mesh, d, seed, params, cancel|None) -> dict of bytearrays + stats. */
+static PyObject *py_surface_trace(PyObject *self, PyObject *args) {
+    (void)self;
+    PyObject *cap, *d, *cancel;
+    unsigned long long seed;
+    skv_surf_params p;
+    memset(&p, 0, sizeof p);
+    if (!PyArg_ParseTuple(args, "OOK" SURF_PARAMS_FMT "O", &cap, &d, &seed, SURF_PARAMS_ARGS(p), &cancel)) return NULL;
+    skv_surf_mesh *m = (skv_surf_mesh *)PyCapsule_GetPointer(cap, SURF_NAME);
+    if (!m) return NULL;
+    bufset s = {.n = 0};
+    int err = 0;
+    const double *pd = (const double *)take(&s, d, 'f', 8, 0, 3 * (Py_ssize_t)skv_surf_mesh_vertices(m), "d", 0, &err);
+    volatile int *pc = cancel_ptr(&s, cancel, &err);
+    if (err) { release_all(&s); return NULL; }
+    skv_surf_furrows *r = NULL;
+    int rc;
+    Py_BEGIN_ALLOW_THREADS
+    rc = skv_surf_trace(m, pd, (uint64_t)seed, &p, pc, &r);
+    Py_END_ALLOW_THREADS
+    release_all(&s);
+    if (raise_surf(rc)) return NULL;
+    Py_ssize_t nf = (Py_ssize_t)r->n_furrows, np = (Py_ssize_t)r->n_points;
+    const skv_surf_stats *st = &r->stats;
+    PyObject *out = Py_BuildValue(
+        "{s:N,s:N,s:N,s:N,s:N,s:N,s:N,s:N,s:{s:L,s:L,s:L,s:L,s:L,s:L,s:L,s:L,s:L}}", "start",
+        ba(r->start, 8 * (nf + 1)), "ends", ba(r->ends, 8 * nf), "seed_point", ba(r->seed_point, 8 * nf), "face",
+        ba(r->face, 4 * np), "bary", ba(r->bary, 24 * np), "pos", ba(r->pos, 24 * np), "width", ba(r->width, 8 * np),
+        "depth", ba(r->depth, 8 * np), "stats", "furrows", (long long)st->furrows, "points", (long long)st->points,
+        "steps", (long long)st->steps, "end_limit", (long long)st->end_limit, "end_furrow", (long long)st->end_furrow,
+        "end_border", (long long)st->end_border, "end_nodir", (long long)st->end_nodir, "seeds_tested",
+        (long long)st->seeds_tested, "seeds_blocked", (long long)st->seeds_blocked);
+    skv_surf_furrows_free(r);
+    return out;
+}
+
+/* surface_rasterize(mesh, start, face, pos, width, depth, lay_face, lay_bary, footprint|None,
+ *                   footprint_scalar, profile, threads, cancel|None, out) */
+static PyObject *py_surface_rasterize(PyObject *self, PyObject *args) {
+    (void)self;
+    PyObject *cap, *start, *face, *pos, *width, *depth, *lface, *lbary, *fp, *cancel, *out;
+    double fps;
+    int profile, threads;
+    if (!PyArg_ParseTuple(args, "OOOOOOOOOdiiOO", &cap, &start, &face, &pos, &width, &depth, &lface, &lbary, &fp,
+                          &fps, &profile, &threads, &cancel, &out))
+        return NULL;
+    skv_surf_mesh *m = (skv_surf_mesh *)PyCapsule_GetPointer(cap, SURF_NAME);
+    if (!m) return NULL;
+    Py_ssize_t ns = buf_items(start, 'i', 8, "start"), np = buf_items(face, 'i', 4, "face");
+    Py_ssize_t n = buf_items(lface, 'i', 4, "layout face");
+    if (ns < 0 || np < 0 || n < 0) return NULL;
+    if (ns < 1) { PyErr_SetString(PyExc_ValueError, "start: expected n_furrows + 1 >= 1 items"); return NULL; }
+    bufset s = {.n = 0};
+    int err = 0;
+    skv_surf_records r = {ns - 1, np, NULL, NULL, NULL, NULL, NULL};
+    r.start = (const int64_t *)take(&s, start, 'i', 8, 0, ns, "start", 0, &err);
+    r.face = (const int32_t *)take(&s, face, 'i', 4, 0, np, "face", 0, &err);
+    r.pos = (const double *)take(&s, pos, 'f', 8, 0, 3 * np, "pos", 0, &err);
+    r.width = (const double *)take(&s, width, 'f', 8, 0, np, "width", 0, &err);
+    r.depth = (const double *)take(&s, depth, 'f', 8, 0, np, "depth", 0, &err);
+    skv_surf_layout lay = {n, NULL, NULL, NULL, fps};
+    lay.face = (const int32_t *)take(&s, lface, 'i', 4, 0, n, "layout face", 0, &err);
+    lay.bary = (const float *)take(&s, lbary, 'f', 4, 0, 3 * n, "layout bary", 0, &err);
+    lay.footprint = (const float *)take(&s, fp, 'f', 4, 0, n, "footprint", 1, &err);
+    volatile int *pc = cancel_ptr(&s, cancel, &err);
+    float *ph = (float *)take(&s, out, 'f', 4, 1, n, "out", 0, &err);
+    if (err) { release_all(&s); return NULL; }
+    int rc;
+    Py_BEGIN_ALLOW_THREADS
+    rc = skv_surf_rasterize(m, &r, &lay, profile, threads, pc, ph);
+    Py_END_ALLOW_THREADS
+    release_all(&s);
+    if (raise_surf(rc)) return NULL;
+    Py_RETURN_NONE;
+}
+
+/* surface_layout_bary(uv, faces, width, height, periodic, faceid, out) */
+static PyObject *py_surface_layout_bary(PyObject *self, PyObject *args) {
+    (void)self;
+    PyObject *uv, *faces, *faceid, *out;
+    int width, height, periodic;
+    if (!PyArg_ParseTuple(args, "OOiipOO", &uv, &faces, &width, &height, &periodic, &faceid, &out)) return NULL;
+    bufset s = {.n = 0};
+    int err = 0;
+    skv_mesh m;
+    parse_mesh(uv, faces, width, height, periodic, &s, &m, &err);
+    Py_ssize_t n = (Py_ssize_t)width * height;
+    const int32_t *fid = (const int32_t *)take(&s, faceid, 'i', 4, 0, n, "faceid", 0, &err);
+    float *po = (float *)take(&s, out, 'f', 4, 1, 3 * n, "out", 0, &err);
+    if (err) { release_all(&s); return NULL; }
+    int rc;
+    Py_BEGIN_ALLOW_THREADS
+    rc = skv_surf_layout_bary(m.nv, m.uv, m.nf, m.faces, width, height, periodic, fid, po);
+    Py_END_ALLOW_THREADS
+    release_all(&s);
+    if (raise_surf(rc)) return NULL;
+    Py_RETURN_NONE;
+}
+
 static PyMethodDef methods[] = {
     {"abi_version", py_abi_version, METH_NOARGS, "ABI version of the C core."},
     {"face_ids", py_face_ids, METH_VARARGS,
@@ -392,9 +605,29 @@ static PyMethodDef methods[] = {
     {"perturb_normals", py_perturb_normals, METH_VARARGS,
      "perturb_normals(width, height, periodic, faceid, base, h, k_s, k_t, out_world, out_tangent, threads=1): "
      "eq. 4.10."},
+    {"surface_mesh", py_surface_mesh, METH_VARARGS, "surface_mesh(V, F) -> capsule: adjacency and face frames."},
+    {"surface_adjacency", py_surface_adjacency, METH_VARARGS, "surface_adjacency(mesh, out): (nf, 3) int32."},
+    {"surface_check", py_surface_check, METH_VARARGS, "surface_check(mesh|None, params) -> core code (0: ok)."},
+    {"surface_trace", py_surface_trace, METH_VARARGS,
+     "surface_trace(mesh, d, seed, params, cancel|None) -> dict of record buffers and stats."},
+    {"surface_rasterize", py_surface_rasterize, METH_VARARGS,
+     "surface_rasterize(mesh, start, face, pos, width, depth, lay_face, lay_bary, footprint|None, footprint_scalar, "
+     "profile, threads, cancel|None, out)."},
+    {"surface_layout_bary", py_surface_layout_bary, METH_VARARGS,
+     "surface_layout_bary(uv, faces, width, height, periodic, faceid, out): texel-centre barycentrics."},
     {NULL, NULL, 0, NULL},
 };
 
 static struct PyModuleDef moduledef = {PyModuleDef_HEAD_INIT, "_furrows", "skinviz C furrow rasterizer", -1, methods, NULL, NULL, NULL, NULL};
 
-PyMODINIT_FUNC PyInit__furrows(void) { return PyModule_Create(&moduledef); }
+PyMODINIT_FUNC PyInit__furrows(void) {
+    PyObject *mod = PyModule_Create(&moduledef);
+    if (!mod) return NULL;
+    Cancelled = PyErr_NewException("skinviz.wrinkles._furrows.Cancelled", NULL, NULL);
+    if (!Cancelled || PyModule_AddObjectRef(mod, "Cancelled", Cancelled) < 0) {
+        Py_XDECREF(Cancelled);
+        Py_DECREF(mod);
+        return NULL;
+    }
+    return mod;
+}

@@ -1,0 +1,763 @@
+/* skinviz surface furrows: mesh precompute and the tracer (see surface.h). The rasteriser is in
+ * surface_raster.c (split to keep each file under about 500 lines).
+ *
+ * One furrow (sec. 3.3, on the surface): a point lives on a face as barycentric coordinates; the
+ * direction is the field interpolated over the face and projected into its plane, turned by a
+ * random angle of size f_angle; a step of f_length is walked in `substeps` sub-steps, the heading
+ * turning by 1/substeps of the step's turn before each (a curve of bounded curvature). A sub-step
+ * crosses edges by unfolding the heading over the shared edge. Each piece (a sub-step's part within
+ * one face) is tested against the field's earlier segments: where the furrow's band first touches
+ * another's (centre lines within the mean of the two widths) it ends there, so a meeting is always
+ * an endpoint. Its own segments within a few widths of arc length are not tested (both halves of
+ * a furrow share the arc-length parameter, +F half positive, -F half negative). */
+#include "surface_internal.h"
+
+#include <stdlib.h>
+#include <string.h>
+
+#define MAX_CROSSINGS 64  /* edge crossings per sub-step before giving up (a walk stuck at a vertex) */
+
+/* ------------------------------------------------------------------------------ mesh ------- */
+
+typedef struct { uint64_t key; int32_t face, edge; } edge_rec;
+
+static int cmp_edge(const void *pa, const void *pb) {
+    const edge_rec *a = pa, *b = pb;
+    if (a->key != b->key) return a->key < b->key ? -1 : 1;
+    if (a->face != b->face) return a->face < b->face ? -1 : 1;
+    return a->edge - b->edge;
+}
+
+void skv_surf_mesh_free(skv_surf_mesh *m) {
+    if (!m) return;
+    free(m->V); free(m->F); free(m->valid); free(m->nb); free(m->nbe); free(m->fr);
+    free(m->comp_start); free(m->comp_faces);
+    free(m);
+}
+
+static void face_frame(skv_surf_mesh *m, int32_t f) {
+    double *fr = m->fr + (size_t)f * FR_SIZE;
+    memset(fr, 0, sizeof(double) * FR_SIZE);
+    m->valid[f] = 0;
+    const int32_t *t = m->F + 3 * (size_t)f;
+    for (int k = 0; k < 3; k++)
+        if (t[k] < 0 || t[k] >= m->nv) return;
+    if (t[0] == t[1] || t[1] == t[2] || t[0] == t[2]) return;
+    const double *p[3] = {m->V + 3 * (size_t)t[0], m->V + 3 * (size_t)t[1], m->V + 3 * (size_t)t[2]};
+    for (int k = 0; k < 3; k++)
+        for (int c = 0; c < 3; c++)
+            if (!isfinite(p[k][c]) || fabs(p[k][c]) > 1e150) return;
+    double e1[3], e2[3], n[3];
+    sub3(e1, p[1], p[0]);
+    sub3(e2, p[2], p[0]);
+    cross3(n, e1, e2);
+    double a2 = sqrt(dot3(n, n)), scale = dot3(e1, e1) + dot3(e2, e2);
+    if (!(a2 > 1e-12 * scale) || !(a2 > 1e-280) || !isfinite(a2)) return;
+    for (int c = 0; c < 3; c++) {
+        fr[FR_N + c] = n[c] / a2;
+        fr[FR_C + c] = (p[0][c] + p[1][c] + p[2][c]) / 3.0;
+    }
+    double r = 0.0;
+    for (int k = 0; k < 3; k++) {
+        double d[3];
+        sub3(d, p[k], fr + FR_C);
+        double l = sqrt(dot3(d, d));
+        if (l > r) r = l;
+        double e[3], g[3];
+        sub3(e, p[(k + 2) % 3], p[(k + 1) % 3]);
+        cross3(g, fr + FR_N, e);
+        for (int c = 0; c < 3; c++) fr[FR_G + 3 * k + c] = g[c] / a2;
+    }
+    fr[FR_R] = r * (1.0 + 1e-9);
+    fr[FR_A] = 0.5 * a2;
+    m->valid[f] = 1;
+}
+
+int skv_surf_mesh_new(int32_t nv, int32_t nf, const double *V, const int32_t *F, skv_surf_mesh **out) {
+    if (!out) return SKV_SURF_EINVAL;
+    *out = NULL;
+    if (nv < 0 || nf < 0 || nf > SKV_SURF_MAX_FACES || (nv > 0 && !V) || (nf > 0 && !F)) return SKV_SURF_EINVAL;
+    skv_surf_mesh *m = calloc(1, sizeof *m);
+    if (!m) return SKV_SURF_ENOMEM;
+    m->nv = nv; m->nf = nf;
+    size_t snv = (size_t)nv, snf = (size_t)nf;
+    m->V = malloc(sizeof(double) * 3 * (snv ? snv : 1));
+    m->F = malloc(sizeof(int32_t) * 3 * (snf ? snf : 1));
+    m->valid = malloc(snf ? snf : 1);
+    m->nb = malloc(sizeof(int32_t) * 3 * (snf ? snf : 1));
+    m->nbe = malloc(3 * (snf ? snf : 1));
+    m->fr = malloc(sizeof(double) * FR_SIZE * (snf ? snf : 1));
+    m->comp_faces = malloc(sizeof(int32_t) * (snf ? snf : 1));
+    edge_rec *er = malloc(sizeof(edge_rec) * 3 * (snf ? snf : 1));
+    if (!m->V || !m->F || !m->valid || !m->nb || !m->nbe || !m->fr || !m->comp_faces || !er) {
+        free(er);
+        skv_surf_mesh_free(m);
+        return SKV_SURF_ENOMEM;
+    }
+    if (nv) memcpy(m->V, V, sizeof(double) * 3 * snv);
+    if (nf) memcpy(m->F, F, sizeof(int32_t) * 3 * snf);
+    double lo[3] = {INFINITY, INFINITY, INFINITY}, hi[3] = {-INFINITY, -INFINITY, -INFINITY};
+    size_t ne = 0;
+    for (int32_t f = 0; f < nf; f++) {
+        face_frame(m, f);
+        for (int k = 0; k < 3; k++) { m->nb[3 * (size_t)f + k] = -1; m->nbe[3 * (size_t)f + k] = 0; }
+        if (!m->valid[f]) continue;
+        const int32_t *t = m->F + 3 * (size_t)f;
+        for (int k = 0; k < 3; k++) {
+            const double *p = m->V + 3 * (size_t)t[k];
+            for (int c = 0; c < 3; c++) { if (p[c] < lo[c]) lo[c] = p[c]; if (p[c] > hi[c]) hi[c] = p[c]; }
+            uint32_t a = (uint32_t)t[(k + 1) % 3], b = (uint32_t)t[(k + 2) % 3];
+            if (a > b) { uint32_t s = a; a = b; b = s; }
+            er[ne].key = ((uint64_t)a << 32) | b;
+            er[ne].face = f;
+            er[ne].edge = k;
+            ne++;
+        }
+    }
+    qsort(er, ne, sizeof *er, cmp_edge);
+    for (size_t i = 0; i < ne;) {
+        size_t j = i + 1;
+        while (j < ne && er[j].key == er[i].key) j++;
+        if (j - i == 2 && er[i].face != er[i + 1].face) { /* manifold edge: exactly two faces */
+            m->nb[3 * (size_t)er[i].face + er[i].edge] = er[i + 1].face;
+            m->nbe[3 * (size_t)er[i].face + er[i].edge] = (int8_t)er[i + 1].edge;
+            m->nb[3 * (size_t)er[i + 1].face + er[i + 1].edge] = er[i].face;
+            m->nbe[3 * (size_t)er[i + 1].face + er[i + 1].edge] = (int8_t)er[i].edge;
+        }
+        i = j;
+    }
+    free(er);
+    m->diag = 0.0;
+    if (lo[0] <= hi[0]) {
+        double d[3] = {hi[0] - lo[0], hi[1] - lo[1], hi[2] - lo[2]};
+        m->diag = sqrt(dot3(d, d));
+    }
+    /* connected pieces, numbered by their lowest face; faces ascending within each piece */
+    int32_t *label = malloc(sizeof(int32_t) * (snf ? snf : 1));
+    int32_t *queue = malloc(sizeof(int32_t) * (snf ? snf : 1));
+    int32_t *count = NULL;
+    if (!label || !queue) { free(label); free(queue); skv_surf_mesh_free(m); return SKV_SURF_ENOMEM; }
+    for (int32_t f = 0; f < nf; f++) label[f] = -1;
+    int32_t nc = 0;
+    for (int32_t f = 0; f < nf; f++) {
+        if (!m->valid[f] || label[f] >= 0) continue;
+        int32_t qh = 0, qt = 0;
+        queue[qt++] = f;
+        label[f] = nc;
+        while (qh < qt) {
+            int32_t g = queue[qh++];
+            for (int k = 0; k < 3; k++) {
+                int32_t h = m->nb[3 * (size_t)g + k];
+                if (h >= 0 && label[h] < 0) { label[h] = nc; queue[qt++] = h; }
+            }
+        }
+        nc++;
+    }
+    m->ncomp = nc;
+    m->comp_start = calloc((size_t)nc + 1, sizeof(int32_t));
+    count = calloc((size_t)nc + 1, sizeof(int32_t));
+    if (!m->comp_start || !count) { free(label); free(queue); free(count); skv_surf_mesh_free(m); return SKV_SURF_ENOMEM; }
+    for (int32_t f = 0; f < nf; f++) if (label[f] >= 0) m->comp_start[label[f] + 1]++;
+    for (int32_t c = 0; c < nc; c++) m->comp_start[c + 1] += m->comp_start[c];
+    for (int32_t f = 0; f < nf; f++)
+        if (label[f] >= 0) m->comp_faces[m->comp_start[label[f]] + count[label[f]]++] = f;
+    free(label); free(queue); free(count);
+    *out = m;
+    return SKV_SURF_OK;
+}
+
+int32_t skv_surf_mesh_faces(const skv_surf_mesh *m) { return m ? m->nf : 0; }
+int32_t skv_surf_mesh_vertices(const skv_surf_mesh *m) { return m ? m->nv : 0; }
+
+int skv_surf_mesh_adjacency(const skv_surf_mesh *m, int32_t *out) {
+    if (!m || (!out && m->nf)) return SKV_SURF_EINVAL;
+    if (m->nf) memcpy(out, m->nb, sizeof(int32_t) * 3 * (size_t)m->nf);
+    return SKV_SURF_OK;
+}
+
+int face_search_init(face_search *s, int32_t nf) {
+    size_t n = nf > 0 ? (size_t)nf : 1;
+    s->stamp = calloc(n, sizeof(uint32_t));
+    s->queue = malloc(sizeof(int32_t) * n);
+    s->cur = 0;
+    if (!s->stamp || !s->queue) { face_search_free(s); return SKV_SURF_ENOMEM; }
+    return SKV_SURF_OK;
+}
+
+void face_search_free(face_search *s) {
+    free(s->stamp); free(s->queue);
+    s->stamp = NULL; s->queue = NULL;
+}
+
+int32_t gather_faces(const skv_surf_mesh *m, face_search *s, int32_t f0, const double c[3], double r) {
+    if (f0 < 0 || f0 >= m->nf) return 0;
+    if (++s->cur == 0) { /* stamp wrapped: clear */
+        memset(s->stamp, 0, sizeof(uint32_t) * (size_t)m->nf);
+        s->cur = 1;
+    }
+    int32_t qh = 0, qt = 0;
+    s->queue[qt++] = f0;
+    s->stamp[f0] = s->cur;
+    while (qh < qt) {
+        int32_t g = s->queue[qh++];
+        const int32_t *nb = m->nb + 3 * (size_t)g;
+        for (int k = 0; k < 3; k++) {
+            int32_t h = nb[k];
+            if (h < 0 || s->stamp[h] == s->cur) continue;
+            s->stamp[h] = s->cur;
+            const double *fr = m->fr + (size_t)h * FR_SIZE;
+            double d[3];
+            sub3(d, c, fr + FR_C);
+            double lim = r + fr[FR_R];
+            if (dot3(d, d) <= lim * lim) s->queue[qt++] = h;
+        }
+    }
+    return qt;
+}
+
+/* ------------------------------------------------------------------------- parameters ------ */
+
+static int all_finite(const skv_surf_params *p) {
+    const double v[] = {p->angle0, p->angle1, p->length0, p->length1, p->density0, p->density1, p->width0,
+                        p->width1, p->depth0, p->depth1, p->depth2, p->limit0, p->limit1, p->seed_density};
+    for (size_t i = 0; i < sizeof v / sizeof v[0]; i++)
+        if (!isfinite(v[i]) || fabs(v[i]) > 1e100) return 0;
+    return 1;
+}
+
+int skv_surf_check_params(const skv_surf_mesh *m, const skv_surf_params *p) {
+    if (!p || !all_finite(p)) return SKV_SURF_EINVAL;
+    if (p->substeps < 1 || p->substeps > 64 || p->max_steps < 1 || p->max_steps > 1000000 || p->seed_density < 0)
+        return SKV_SURF_EINVAL;
+    for (int e = 0; e <= 2; e += 2) { /* linear functions: their extremes on [0, 2] are at the ends */
+        double x = e, len = p->length0 + p->length1 * x, den = p->density0 + p->density1 * x;
+        double wid = p->width0 + p->width1 * x;
+        if (!(len > 0.0) || !(den > 0.0)) return SKV_SURF_ELIMIT;
+        if (wid > SKV_SURF_MAX_WIDTH_RATIO * den) return SKV_SURF_ELIMIT;
+        if (m && len < SKV_SURF_MIN_LENGTH_RATIO * m->diag) return SKV_SURF_ELIMIT;
+    }
+    if (m) {
+        double seeds = 0.0;
+        for (int32_t c = 0; c < m->ncomp; c++) {
+            double a = 0.0;
+            for (int32_t i = m->comp_start[c]; i < m->comp_start[c + 1]; i++) a += m->fr[(size_t)m->comp_faces[i] * FR_SIZE + FR_A];
+            seeds += ceil(p->seed_density * a);
+        }
+        if (!(seeds <= SKV_SURF_MAX_SEEDS)) return SKV_SURF_ELIMIT;
+    }
+    return SKV_SURF_OK;
+}
+
+/* ------------------------------------------------------------------------------ tracer ----- */
+
+static inline uint64_t rng_next(uint64_t *s) {
+    uint64_t z = (*s += 0x9E3779B97F4A7C15ull);
+    z = (z ^ (z >> 30)) * 0xBF58476D1CE4E5B9ull;
+    z = (z ^ (z >> 27)) * 0x94D049BB133111EBull;
+    return z ^ (z >> 31);
+}
+static inline double rng_unif(uint64_t *s) { return (double)(rng_next(s) >> 11) * (1.0 / 9007199254740992.0); }
+
+typedef struct seg_t {
+    double a[3], ab[3], abl2;
+    double hw, hd;       /* half width, half density */
+    double arc_lo, arc_hi;
+    int32_t furrow;
+} seg_t;
+
+typedef struct node_t { int32_t seg, next; } node_t;
+typedef struct raw_pt { double bary[3], pos[3], w, d; int32_t face; } raw_pt;
+typedef struct half_t { int64_t start, count; int32_t furrow, end; } half_t;
+
+typedef struct tracer {
+    const skv_surf_mesh *m;
+    const double *dir;
+    const skv_surf_params *p;
+    volatile int *cancel;
+    face_search fs;
+    int32_t *head;                       /* nf bucket heads */
+    node_t *nodes;                       /* bucket nodes: per-face linked lists of segments */
+    int64_t nnode, cnode;
+    seg_t *segs; int64_t nseg, cseg;
+    raw_pt *pts; int64_t npt, cpt;
+    half_t *halves; int64_t nhalf, chalf;
+    double hw_max, hd_max;
+    uint64_t rng_angle;
+    skv_surf_stats st;
+    int err;
+} tracer;
+
+#define GROW(ptr, n, cap, type)                                                              \
+    do {                                                                                     \
+        if ((n) >= (cap)) {                                                                  \
+            int64_t nc_ = (cap) ? 2 * (cap) : 1024;                                          \
+            type *np_ = realloc((ptr), sizeof(type) * (size_t)nc_);                          \
+            if (!np_) { t->err = SKV_SURF_ENOMEM; return -1; }                               \
+            (ptr) = np_; (cap) = nc_;                                                        \
+        }                                                                                    \
+    } while (0)
+
+static int add_point(tracer *t, int32_t f, const double b[3], double w, double d) {
+    GROW(t->pts, t->npt, t->cpt, raw_pt);
+    raw_pt *q = &t->pts[t->npt++];
+    const int32_t *tri = t->m->F + 3 * (size_t)f;
+    for (int c = 0; c < 3; c++) {
+        q->bary[c] = b[c];
+        q->pos[c] = 0.0;
+    }
+    for (int k = 0; k < 3; k++)
+        for (int c = 0; c < 3; c++) q->pos[c] += b[k] * t->m->V[3 * (size_t)tri[k] + c];
+    q->face = f; q->w = w; q->d = d;
+    return 0;
+}
+
+static int bucket_add(tracer *t, int32_t f, int32_t s) {
+    if (t->nnode >= INT32_MAX) { t->err = SKV_SURF_ENOMEM; return -1; }
+    GROW(t->nodes, t->nnode, t->cnode, node_t);
+    t->nodes[t->nnode].seg = s;
+    t->nodes[t->nnode].next = t->head[f];
+    t->head[f] = (int32_t)t->nnode++;
+    return 0;
+}
+
+static int add_seg(tracer *t, const double a[3], const double b[3], int32_t fa, int32_t fb, double hw, double hd,
+                   double arc0, double arc1, int32_t furrow) {
+    GROW(t->segs, t->nseg, t->cseg, seg_t);
+    if (t->nseg >= INT32_MAX) { t->err = SKV_SURF_ENOMEM; return -1; }
+    seg_t *s = &t->segs[t->nseg];
+    for (int c = 0; c < 3; c++) { s->a[c] = a[c]; s->ab[c] = b[c] - a[c]; }
+    s->abl2 = dot3(s->ab, s->ab);
+    s->hw = hw; s->hd = hd;
+    s->arc_lo = arc0 < arc1 ? arc0 : arc1;
+    s->arc_hi = arc0 < arc1 ? arc1 : arc0;
+    s->furrow = furrow;
+    int32_t id = (int32_t)t->nseg++;
+    if (hw > t->hw_max) t->hw_max = hw;
+    if (hd > t->hd_max) t->hd_max = hd;
+    if (bucket_add(t, fa, id)) return -1;
+    if (fb != fa && bucket_add(t, fb, id)) return -1;
+    return 0;
+}
+
+/* Distance between segments [p, p + u] and s (closest points, clamped; Ericson 5.1.9). */
+static double dist_seg_seg(const double p[3], const double u[3], double uu, const seg_t *s) {
+    double r[3];
+    sub3(r, p, s->a);
+    double vv = s->abl2, a = uu, e = vv, f = dot3(s->ab, r), sc, tc;
+    if (a <= 1e-300 && e <= 1e-300) return sqrt(dot3(r, r));
+    if (a <= 1e-300) {
+        sc = 0.0;
+        tc = f / e;
+    } else {
+        double c = dot3(u, r);
+        if (e <= 1e-300) {
+            tc = 0.0;
+            sc = -c / a;
+        } else {
+            double b = dot3(u, s->ab), den = a * e - b * b;
+            sc = den > 1e-14 * a * e ? (b * f - c * e) / den : 0.0;
+            sc = sc < 0 ? 0 : (sc > 1 ? 1 : sc);
+            tc = (b * sc + f) / e;
+            if (tc < 0) { tc = 0; sc = -c / a; }
+            else if (tc > 1) { tc = 1; sc = (b - c) / a; }
+        }
+        sc = sc < 0 ? 0 : (sc > 1 ? 1 : sc);
+    }
+    tc = tc < 0 ? 0 : (tc > 1 ? 1 : tc);
+    double d[3];
+    for (int k = 0; k < 3; k++) d[k] = p[k] + sc * u[k] - s->a[k] - tc * s->ab[k];
+    return sqrt(dot3(d, d));
+}
+
+/* First parameter in [0, 1] at which the piece [a, b] (in face f, arc a_lo..a_hi) comes within contact
+ * of an earlier segment of the field; > 1 when none. */
+static double first_contact(tracer *t, int32_t f, const double a[3], const double b[3], double arc_a, double arc_b,
+                            double hw, int32_t furrow, double excl, double eps) {
+    double u[3], mid[3];
+    sub3(u, b, a);
+    double uu = dot3(u, u), half = 0.5 * sqrt(uu);
+    for (int c = 0; c < 3; c++) mid[c] = a[c] + 0.5 * u[c];
+    double reach = half + hw + t->hw_max + eps;
+    int32_t nq = gather_faces(t->m, &t->fs, f, mid, reach);
+    double lo_arc = arc_a < arc_b ? arc_a : arc_b, hi_arc = arc_a < arc_b ? arc_b : arc_a;
+    double best = 2.0;
+    for (int32_t qi = 0; qi < nq; qi++) {
+        for (int32_t nd = t->head[t->fs.queue[qi]]; nd >= 0; nd = t->nodes[nd].next) {
+            const seg_t *s = &t->segs[t->nodes[nd].seg];
+            if (s->furrow == furrow) {
+                double gap = s->arc_lo > hi_arc ? s->arc_lo - hi_arc : (lo_arc > s->arc_hi ? lo_arc - s->arc_hi : 0.0);
+                if (gap < excl) continue;
+            }
+            double R = hw + s->hw;
+            if (R < eps) R = eps;
+            if (dist_seg_seg(a, u, uu, s) > R) continue;
+            /* d(t) is convex: bisect for the first t with d(t) <= R */
+            if (sqrt(dist2_point_seg(a, s->a, s->ab, s->abl2)) <= R) return 0.0;
+            double lo = 0.0, hi = 1.0;
+            double pb[3];
+            if (sqrt(dist2_point_seg(b, s->a, s->ab, s->abl2)) > R) { /* minimum inside: find it first */
+                double l = 0.0, h = 1.0;
+                for (int it = 0; it < 48; it++) {
+                    double m1 = l + (h - l) / 3, m2 = h - (h - l) / 3, p1[3], p2[3];
+                    for (int c = 0; c < 3; c++) { p1[c] = a[c] + m1 * u[c]; p2[c] = a[c] + m2 * u[c]; }
+                    if (dist2_point_seg(p1, s->a, s->ab, s->abl2) < dist2_point_seg(p2, s->a, s->ab, s->abl2)) h = m2;
+                    else l = m1;
+                }
+                hi = 0.5 * (l + h);
+                for (int c = 0; c < 3; c++) pb[c] = a[c] + hi * u[c];
+                if (sqrt(dist2_point_seg(pb, s->a, s->ab, s->abl2)) > R) continue; /* grazing within rounding */
+            }
+            if (lo >= best) continue;
+            for (int it = 0; it < 50; it++) {
+                double mdl = 0.5 * (lo + hi);
+                for (int c = 0; c < 3; c++) pb[c] = a[c] + mdl * u[c];
+                if (sqrt(dist2_point_seg(pb, s->a, s->ab, s->abl2)) <= R) hi = mdl;
+                else lo = mdl;
+            }
+            if (hi < best) best = hi;
+        }
+    }
+    return best;
+}
+
+/* Is a seed at p (face f) inside B (within half the density of an earlier segment)? */
+static int in_band(tracer *t, int32_t f, const double p[3]) {
+    int32_t nq = gather_faces(t->m, &t->fs, f, p, t->hd_max);
+    for (int32_t qi = 0; qi < nq; qi++)
+        for (int32_t nd = t->head[t->fs.queue[qi]]; nd >= 0; nd = t->nodes[nd].next) {
+            const seg_t *s = &t->segs[t->nodes[nd].seg];
+            if (dist2_point_seg(p, s->a, s->ab, s->abl2) <= s->hd * s->hd) return 1;
+        }
+    return 0;
+}
+
+/* The field at (f, b), projected into the face plane; returns |d| (0 when undefined). */
+static double field_at(const tracer *t, int32_t f, const double b[3], double d[3]) {
+    const int32_t *tri = t->m->F + 3 * (size_t)f;
+    const double *n = t->m->fr + (size_t)f * FR_SIZE + FR_N;
+    d[0] = d[1] = d[2] = 0.0;
+    for (int k = 0; k < 3; k++)
+        for (int c = 0; c < 3; c++) d[c] += b[k] * t->dir[3 * (size_t)tri[k] + c];
+    double dn = dot3(d, n);
+    for (int c = 0; c < 3; c++) d[c] -= dn * n[c];
+    double x = sqrt(dot3(d, d));
+    if (!isfinite(x) || x < 1e-12) return 0.0;
+    return x;
+}
+
+static double draw_angle(tracer *t, double a) {
+    double u = rng_unif(&t->rng_angle);
+    switch (t->p->angle_dist) {
+    case SKV_SURF_ANGLE_UNIFORM_FULL: return a * (2.0 * u - 1.0);
+    case SKV_SURF_ANGLE_NORMAL: {
+        double v = rng_unif(&t->rng_angle);
+        double g = sqrt(-2.0 * log(1.0 - u)) * cos(6.283185307179586 * v) * 0.5 * a;
+        return g > 3.141592653589793 ? 3.141592653589793 : (g < -3.141592653589793 ? -3.141592653589793 : g);
+    }
+    case SKV_SURF_ANGLE_SIGN: return u < 0.5 ? -a : a;
+    default: return a * (u - 0.5);
+    }
+}
+
+static inline void rotate_in_plane(double h[3], const double n[3], double phi) {
+    double nh[3], c = cos(phi), s = sin(phi);
+    cross3(nh, n, h);
+    for (int k = 0; k < 3; k++) h[k] = c * h[k] + s * nh[k];
+    double l = sqrt(dot3(h, h));
+    if (l > 0) for (int k = 0; k < 3; k++) h[k] /= l;
+}
+
+/* Cross edge k of face *f into its neighbour: barycentrics and heading carried over. */
+static int cross_edge(const skv_surf_mesh *m, int32_t *f, int k, double b[3], double h[3]) {
+    int32_t g = m->nb[3 * (size_t)*f + k];
+    if (g < 0) return 0;
+    const int32_t *tf = m->F + 3 * (size_t)*f, *tg = m->F + 3 * (size_t)g;
+    int ia = (k + 1) % 3, ib = (k + 2) % 3;
+    double wa = b[ia], wb = b[ib], sw = wa + wb;
+    if (!(sw > 0)) { wa = wb = 0.5; sw = 1.0; }
+    wa /= sw; wb /= sw;
+    const double *pa = m->V + 3 * (size_t)tf[ia], *pb = m->V + 3 * (size_t)tf[ib];
+    const double *pk = m->V + 3 * (size_t)tf[k];
+    int kg = m->nbe[3 * (size_t)*f + k];
+    const double *pg = m->V + 3 * (size_t)tg[kg];
+    double e[3], po[3], pn[3], dk[3], dg[3];
+    sub3(e, pb, pa);
+    double el = sqrt(dot3(e, e));
+    for (int c = 0; c < 3; c++) e[c] /= el;
+    cross3(po, m->fr + (size_t)*f * FR_SIZE + FR_N, e);
+    sub3(dk, pk, pa);
+    if (dot3(po, dk) > 0) for (int c = 0; c < 3; c++) po[c] = -po[c];
+    cross3(pn, m->fr + (size_t)g * FR_SIZE + FR_N, e);
+    sub3(dg, pg, pa);
+    if (dot3(pn, dg) < 0) for (int c = 0; c < 3; c++) pn[c] = -pn[c];
+    double he = dot3(h, e), hp = dot3(h, po);
+    if (hp < 1e-9) hp = 1e-9;
+    double l = 0.0;
+    for (int c = 0; c < 3; c++) { h[c] = he * e[c] + hp * pn[c]; l += h[c] * h[c]; }
+    l = sqrt(l);
+    for (int c = 0; c < 3; c++) h[c] /= l;
+    double nbary[3] = {0, 0, 0};
+    for (int j = 0; j < 3; j++) {
+        if (tg[j] == tf[ia]) nbary[j] = wa;
+        else if (tg[j] == tf[ib]) nbary[j] = wb;
+    }
+    memcpy(b, nbary, sizeof nbary);
+    *f = g;
+    return 1;
+}
+
+#define CHECK_CANCEL(t) do { if ((t)->cancel && *(t)->cancel) { (t)->err = SKV_SURF_ECANCEL; return -1; } } while (0)
+
+/* Trace one half from (f, b) along sign * field. Returns 0, or -1 on error/cancel (t->err). */
+static int trace_half(tracer *t, int32_t f, const double b0[3], double sign, int32_t furrow) {
+    const skv_surf_params *p = t->p;
+    const skv_surf_mesh *m = t->m;
+    half_t hr = {t->npt, 0, furrow, SKV_SURF_END_LIMIT};
+    double b[3] = {b0[0], b0[1], b0[2]}, h[3] = {0, 0, 0};
+    int have_h = 0;
+    int64_t nlim = INT64_MAX;
+    double arc = 0.0;
+    if (add_point(t, f, b, 0.0, 0.0)) return -1;
+    int end = SKV_SURF_END_LIMIT;
+    for (int32_t step = 0; step < p->max_steps; step++) {
+        CHECK_CANCEL(t);
+        double d[3], x = field_at(t, f, b, d);
+        if (x <= 0.0) { end = SKV_SURF_END_NODIR; break; }
+        double xc = x > 2.0 ? 2.0 : x;
+        double L = p->length0 + p->length1 * xc, w = p->width0 + p->width1 * xc;
+        double den = p->density0 + p->density1 * xc;
+        double dep = p->depth0 + p->depth1 * xc + p->depth2 * xc * xc;
+        double flim = floor(p->limit0 + p->limit1 * xc);
+        w = w > 0 ? w : 0.0;
+        dep = dep > 0 ? (dep < 1 ? dep : 1.0) : 0.0;
+        double hw = 0.5 * w, hd = 0.5 * (den > 0 ? den : 0.0);
+        t->pts[t->npt - 1].w = w; t->pts[t->npt - 1].d = dep;
+        const double *n = m->fr + (size_t)f * FR_SIZE + FR_N;
+        double tg[3];
+        for (int c = 0; c < 3; c++) tg[c] = sign * d[c] / x;
+        rotate_in_plane(tg, n, draw_angle(t, p->angle0 + p->angle1 * xc));
+        double delta = 0.0;
+        if (!have_h) { memcpy(h, tg, sizeof h); have_h = 1; }
+        else {
+            double hx[3];
+            cross3(hx, h, tg);
+            delta = atan2(dot3(n, hx), dot3(h, tg));
+        }
+        double sub = L / p->substeps, excl = 4.0 * (hw + t->hw_max) + 2.0 * sub, eps = 1e-6 * L;
+        t->st.steps++;
+        for (int32_t si = 0; si < p->substeps; si++) {
+            rotate_in_plane(h, m->fr + (size_t)f * FR_SIZE + FR_N, delta / p->substeps);
+            double rem = sub;
+            for (int cr = 0; rem > 0.0; cr++) {
+                if (cr >= MAX_CROSSINGS) { end = SKV_SURF_END_BORDER; goto done; }
+                const double *g = m->fr + (size_t)f * FR_SIZE + FR_G;
+                double db[3], texit = INFINITY;
+                int kexit = -1;
+                for (int k = 0; k < 3; k++) {
+                    db[k] = dot3(h, g + 3 * k);
+                    if (db[k] < 0) {
+                        double tk = (b[k] > 0 ? b[k] : 0.0) / -db[k];
+                        if (tk < texit) { texit = tk; kexit = k; }
+                    }
+                }
+                if (kexit < 0) { end = SKV_SURF_END_BORDER; goto done; }
+                double tm = texit < rem ? texit : rem, nbr[3], a3[3], e3[3];
+                for (int k = 0; k < 3; k++) { nbr[k] = b[k] + tm * db[k]; if (nbr[k] < 0) nbr[k] = 0; }
+                if (texit < rem) nbr[kexit] = 0.0;
+                double sn = nbr[0] + nbr[1] + nbr[2];
+                for (int k = 0; k < 3; k++) nbr[k] /= sn;
+                memcpy(a3, t->pts[t->npt - 1].pos, sizeof a3);
+                const int32_t *tri = m->F + 3 * (size_t)f;
+                for (int c = 0; c < 3; c++)
+                    e3[c] = nbr[0] * m->V[3 * (size_t)tri[0] + c] + nbr[1] * m->V[3 * (size_t)tri[1] + c] +
+                            nbr[2] * m->V[3 * (size_t)tri[2] + c];
+                double plen = sqrt((e3[0] - a3[0]) * (e3[0] - a3[0]) + (e3[1] - a3[1]) * (e3[1] - a3[1]) +
+                                   (e3[2] - a3[2]) * (e3[2] - a3[2]));
+                double arc2 = arc + sign * plen;
+                double tc = first_contact(t, f, a3, e3, arc, arc2, hw, furrow, excl, eps);
+                if (tc <= 1.0) {
+                    for (int k = 0; k < 3; k++) b[k] = b[k] + tc * (nbr[k] - b[k]);
+                    if (add_point(t, f, b, w, dep)) return -1;
+                    if (add_seg(t, a3, t->pts[t->npt - 1].pos, t->pts[t->npt - 2].face, f, hw, hd, arc,
+                                arc + sign * tc * plen, furrow)) return -1;
+                    end = SKV_SURF_END_FURROW;
+                    goto done;
+                }
+                memcpy(b, nbr, sizeof b);
+                int32_t f_prev = f, fa = t->pts[t->npt - 1].face;
+                int crossing = texit < rem;
+                if (crossing && !cross_edge(m, &f, kexit, b, h)) {
+                    if (add_point(t, f, b, w, dep)) return -1;
+                    if (add_seg(t, a3, e3, fa, f, hw, hd, arc, arc2, furrow)) return -1;
+                    end = SKV_SURF_END_BORDER;
+                    goto done;
+                }
+                if (add_point(t, f, b, w, dep)) return -1;
+                if (add_seg(t, a3, e3, fa, f_prev, hw, hd, arc, arc2, furrow)) return -1;
+                arc = arc2;
+                rem -= tm;
+                if (!crossing) break;
+            }
+        }
+        if (nlim <= 0) { end = SKV_SURF_END_LIMIT; break; }
+        int64_t fl = flim < -1e18 ? INT64_MIN / 2 : (flim > 1e18 ? INT64_MAX / 2 : (int64_t)flim);
+        nlim = (nlim < fl ? nlim : fl) - 1;
+        if (nlim < 0) { end = SKV_SURF_END_LIMIT; break; }
+        if (step + 1 == p->max_steps) end = SKV_SURF_END_LIMIT;
+    }
+done:
+    hr.count = t->npt - hr.start;
+    hr.end = end;
+    if (hr.count >= 2) t->pts[t->npt - 1].w = t->pts[t->npt - 2].w, t->pts[t->npt - 1].d = t->pts[t->npt - 2].d;
+    switch (end) {
+    case SKV_SURF_END_FURROW: t->st.end_furrow++; break;
+    case SKV_SURF_END_BORDER: t->st.end_border++; break;
+    case SKV_SURF_END_NODIR: t->st.end_nodir++; break;
+    default: t->st.end_limit++; break;
+    }
+    GROW(t->halves, t->nhalf, t->chalf, half_t);
+    t->halves[t->nhalf++] = hr;
+    return 0;
+}
+
+static int try_seed(tracer *t, int32_t f, const double b[3], int32_t *nfur) {
+    CHECK_CANCEL(t);
+    double p3[3] = {0, 0, 0}, d[3];
+    const int32_t *tri = t->m->F + 3 * (size_t)f;
+    for (int k = 0; k < 3; k++)
+        for (int c = 0; c < 3; c++) p3[c] += b[k] * t->m->V[3 * (size_t)tri[k] + c];
+    t->st.seeds_tested++;
+    if (field_at(t, f, b, d) <= 0.0) return 0;
+    if (in_band(t, f, p3)) { t->st.seeds_blocked++; return 0; }
+    int32_t id = (*nfur)++;
+    if (trace_half(t, f, b, 1.0, id)) return -1;
+    if (trace_half(t, f, b, -1.0, id)) return -1;
+    return 0;
+}
+
+static uint64_t mix_seed(uint64_t seed, uint64_t a, uint64_t b) {
+    uint64_t s = seed ^ (a * 0xD1B54A32D192ED03ull) ^ (b * 0xABC98388FB8FAC03ull);
+    rng_next(&s);
+    return s;
+}
+
+void skv_surf_furrows_free(skv_surf_furrows *f) {
+    if (!f) return;
+    free(f->start); free(f->ends); free(f->seed_point); free(f->face); free(f->bary); free(f->pos);
+    free(f->width); free(f->depth);
+    free(f);
+}
+
+/* The halves (+F, -F per furrow, in that order) joined into furrow records. */
+static int join_halves(const tracer *t, skv_surf_furrows **out) {
+    skv_surf_furrows *r = calloc(1, sizeof *r);
+    if (!r) return SKV_SURF_ENOMEM;
+    int64_t nf = t->nhalf / 2, np = 0;
+    for (int64_t k = 0; k < nf; k++) np += t->halves[2 * k].count + t->halves[2 * k + 1].count - 1;
+    r->n_furrows = nf; r->n_points = np;
+    size_t snf = (size_t)(nf ? nf : 1), snp = (size_t)(np ? np : 1);
+    r->start = malloc(sizeof(int64_t) * (snf + 1));
+    r->ends = malloc(sizeof(int32_t) * 2 * snf);
+    r->seed_point = malloc(sizeof(int64_t) * snf);
+    r->face = malloc(sizeof(int32_t) * snp);
+    r->bary = malloc(sizeof(double) * 3 * snp);
+    r->pos = malloc(sizeof(double) * 3 * snp);
+    r->width = malloc(sizeof(double) * snp);
+    r->depth = malloc(sizeof(double) * snp);
+    if (!r->start || !r->ends || !r->seed_point || !r->face || !r->bary || !r->pos || !r->width || !r->depth) {
+        skv_surf_furrows_free(r);
+        return SKV_SURF_ENOMEM;
+    }
+    int64_t o = 0;
+    for (int64_t k = 0; k < nf; k++) {
+        const half_t *hp = &t->halves[2 * k], *hm = &t->halves[2 * k + 1];
+        r->start[k] = o;
+        r->ends[2 * k] = hm->end;
+        r->ends[2 * k + 1] = hp->end;
+        r->seed_point[k] = hm->count - 1;
+        for (int64_t i = hm->count - 1; i >= 0; i--) { /* -F half reversed: segment j takes point j+1's step */
+            const raw_pt *q = &t->pts[hm->start + i];
+            const raw_pt *qs = &t->pts[hm->start + (i > 0 ? i - 1 : 0)];
+            if (i == 0) qs = &t->pts[hp->start]; /* the seed starts the +F half's first segment */
+            r->face[o] = q->face;
+            memcpy(r->bary + 3 * o, q->bary, sizeof q->bary);
+            memcpy(r->pos + 3 * o, q->pos, sizeof q->pos);
+            r->width[o] = qs->w; r->depth[o] = qs->d;
+            o++;
+        }
+        for (int64_t i = 1; i < hp->count; i++) {
+            const raw_pt *q = &t->pts[hp->start + i];
+            r->face[o] = q->face;
+            memcpy(r->bary + 3 * o, q->bary, sizeof q->bary);
+            memcpy(r->pos + 3 * o, q->pos, sizeof q->pos);
+            r->width[o] = q->w; r->depth[o] = q->d;
+            o++;
+        }
+    }
+    r->start[nf] = o;
+    r->stats = t->st;
+    r->stats.furrows = nf;
+    r->stats.points = np;
+    *out = r;
+    return SKV_SURF_OK;
+}
+
+static void tracer_free(tracer *t) {
+    face_search_free(&t->fs);
+    free(t->head); free(t->nodes); free(t->segs); free(t->pts); free(t->halves);
+}
+
+int skv_surf_trace(const skv_surf_mesh *m, const double *d, uint64_t seed, const skv_surf_params *p,
+                   volatile int *cancel, skv_surf_furrows **out) {
+    if (!out) return SKV_SURF_EINVAL;
+    *out = NULL;
+    if (!m || !p || (m->nv > 0 && !d)) return SKV_SURF_EINVAL;
+    int rc = skv_surf_check_params(m, p);
+    if (rc != SKV_SURF_OK) return rc;
+    tracer t;
+    memset(&t, 0, sizeof t);
+    t.m = m; t.dir = d; t.p = p; t.cancel = cancel;
+    size_t snf = m->nf > 0 ? (size_t)m->nf : 1;
+    int32_t maxc = 0;
+    for (int32_t c = 0; c < m->ncomp; c++)
+        if (m->comp_start[c + 1] - m->comp_start[c] > maxc) maxc = m->comp_start[c + 1] - m->comp_start[c];
+    double *cdf = malloc(sizeof(double) * (size_t)(maxc ? maxc : 1));
+    t.head = malloc(sizeof(int32_t) * snf);
+    if (!cdf || !t.head || face_search_init(&t.fs, m->nf) != SKV_SURF_OK) {
+        free(cdf); tracer_free(&t);
+        return SKV_SURF_ENOMEM;
+    }
+    for (size_t i = 0; i < snf; i++) t.head[i] = -1;
+    int32_t nfur = 0;
+    for (int32_t c = 0; c < m->ncomp && !t.err; c++) {
+        /* each connected piece has its own streams, keyed by the seed and the piece's size only, so
+         * a piece's pattern does not depend on what else is in the mesh */
+        const int32_t *faces = m->comp_faces + m->comp_start[c];
+        int32_t n = m->comp_start[c + 1] - m->comp_start[c];
+        t.rng_angle = mix_seed(seed, (uint64_t)n, 1);
+        uint64_t rng_seed = mix_seed(seed, (uint64_t)n, 2);
+        static const double third[3] = {1.0 / 3.0, 1.0 / 3.0, 1.0 / 3.0};
+        if (p->centroids)
+            for (int32_t i = 0; i < n && !t.err; i++)
+                if (try_seed(&t, faces[i], third, &nfur)) break;
+        double area = 0.0;
+        for (int32_t i = 0; i < n; i++) { area += m->fr[(size_t)faces[i] * FR_SIZE + FR_A]; cdf[i] = area; }
+        double ns = ceil(p->seed_density * area);
+        int64_t nseeds = ns > 0 && ns <= SKV_SURF_MAX_SEEDS ? (int64_t)ns : 0;
+        for (int64_t s = 0; s < nseeds && !t.err; s++) {
+            double u = rng_unif(&rng_seed) * area, r1 = rng_unif(&rng_seed), r2 = rng_unif(&rng_seed);
+            int32_t lo = 0, hi = n - 1;
+            while (lo < hi) {
+                int32_t mid = lo + (hi - lo) / 2;
+                if (cdf[mid] > u) hi = mid; else lo = mid + 1;
+            }
+            double sq = sqrt(r1), b[3] = {1.0 - sq, sq * (1.0 - r2), sq * r2};
+            if (try_seed(&t, faces[lo], b, &nfur)) break;
+        }
+    }
+    free(cdf);
+    if (t.err) { tracer_free(&t); return t.err; }
+    rc = join_halves(&t, out);
+    tracer_free(&t);
+    return rc;
+}

@@ -1,0 +1,152 @@
+/* skinviz surface furrows: thesis sec. 3.3 traced on the triangle mesh itself, in millimetres.
+ *
+ * Plain C99, no Python. Independent of any texture layout: furrows are polylines of points on the
+ * surface (face + barycentric coordinates + 3D position), traced once per field edit and then
+ * rasterised into any layout at any resolution (skv_surf_rasterize).
+ *
+ * Safety: every function validates its sizes and never reads or writes outside the buffers it is
+ * given; non-finite coordinates or vectors, out-of-range indices, zero-area faces are "no surface /
+ * no direction there". Determinism: every random choice comes from splitmix64 streams seeded from
+ * the caller's seed; equal inputs give bit-identical outputs. Cancel: the long-running functions
+ * poll a caller-owned flag (*cancel != 0) at least every few thousand elementary steps and then
+ * return SKV_SURF_ECANCEL, freeing what they allocated.
+ *
+ * Topology: two faces are neighbours across an edge used by exactly those two valid faces
+ * (manifold edge); any other edge (border, non-manifold, next to a degenerate face) is a border.
+ * Proximity (the occupancy buffer B, the meeting test, the rasteriser's reach) is searched over the
+ * faces reachable from the query's face through neighbours that come within the search radius, so
+ * it is along the surface: parts that touch through the air (two fingers, two sides of a thin
+ * plate) never see each other.
+ */
+#ifndef SKINVIZ_SURFACE_H
+#define SKINVIZ_SURFACE_H
+
+#include <stddef.h>
+#include <stdint.h>
+
+#define SKV_SURF_OK 0
+#define SKV_SURF_ENOMEM (-1)
+#define SKV_SURF_EINVAL (-2)   /* bad sizes, NULL buffers, non-finite parameters */
+#define SKV_SURF_ECANCEL (-3)  /* *cancel was set: stopped early, nothing returned */
+#define SKV_SURF_ELIMIT (-4)   /* parameters that would run for minutes (see skv_surf_check_params) */
+
+/* Largest counts the core accepts. */
+#define SKV_SURF_MAX_FACES 50000000
+#define SKV_SURF_MAX_SEEDS 20000000   /* random seeds per field */
+#define SKV_SURF_MAX_WIDTH_RATIO 1.0  /* f_width(x) <= ratio * f_density(x) for x in [0, 2] */
+#define SKV_SURF_MIN_LENGTH_RATIO 1e-4 /* f_length(x) >= ratio * (bounding-box diagonal) */
+
+enum { SKV_SURF_PROFILE_FLAT = 0, SKV_SURF_PROFILE_V = 1, SKV_SURF_PROFILE_ROUND = 2 };
+enum { SKV_SURF_ANGLE_UNIFORM = 0, SKV_SURF_ANGLE_UNIFORM_FULL = 1, SKV_SURF_ANGLE_NORMAL = 2,
+       SKV_SURF_ANGLE_SIGN = 3 };
+/* Why a furrow end ended. */
+enum { SKV_SURF_END_LIMIT = 0, SKV_SURF_END_FURROW = 1, SKV_SURF_END_BORDER = 2, SKV_SURF_END_NODIR = 3 };
+
+/* Parameters of one field, lengths in mesh units (mm for the bundled parts). With x = |d| clamped
+ * to [0, 2]:
+ *   f_angle(x)   = angle0 + angle1 x          radians, size of the random turn per step
+ *   f_length(x)  = length0 + length1 x        step length
+ *   f_density(x) = density0 + density1 x      width of the band marked in B
+ *   f_width(x)   = width0 + width1 x          furrow width (also the meeting distance)
+ *   f_depth(x)   = depth0 + depth1 x + depth2 x^2   (height units: drawn at 1 - f_depth)
+ *   f_limit(x)   = floor(limit0 + limit1 x)   N_limit (ALGORITHM-NOTES reading)
+ * seed_density: random seeds per unit area after the centroids (per connected piece: ceil(seed_density
+ * * piece area)). substeps: sub-steps per step (>= 1): the heading turns by 1/substeps of the step's
+ * turn before each, so a furrow is a curve of bounded curvature, not a polyline kinking per step. */
+typedef struct skv_surf_params {
+    double angle0, angle1;
+    double length0, length1;
+    double density0, density1;
+    double width0, width1;
+    double depth0, depth1, depth2;
+    double limit0, limit1;
+    double seed_density;
+    int32_t angle_dist;   /* SKV_SURF_ANGLE_* */
+    int32_t substeps;     /* 1 .. 64 */
+    int32_t centroids;    /* 1: seed at face centroids first (steps 2/6) */
+    int32_t max_steps;    /* hard cap on the steps of one furrow half (>= 1) */
+} skv_surf_params;
+
+/* The mesh with its precompute (adjacency, face frames, components); copies V and F. */
+typedef struct skv_surf_mesh skv_surf_mesh;
+
+/* V: nv x 3 float64; F: nf x 3 int32. */
+int skv_surf_mesh_new(int32_t nv, int32_t nf, const double *V, const int32_t *F, skv_surf_mesh **out);
+void skv_surf_mesh_free(skv_surf_mesh *m);
+int32_t skv_surf_mesh_faces(const skv_surf_mesh *m);
+int32_t skv_surf_mesh_vertices(const skv_surf_mesh *m);
+/* out: nf x 3 int32, the face across edge k (opposite vertex k), -1 for a border. */
+int skv_surf_mesh_adjacency(const skv_surf_mesh *m, int32_t *out);
+
+/* SKV_SURF_OK, or why p is refused: SKV_SURF_EINVAL (non-finite, substeps/max_steps out of range,
+ * negative seed density), SKV_SURF_ELIMIT (f_length <= 0 or below SKV_SURF_MIN_LENGTH_RATIO of the
+ * mesh's diagonal, f_density <= 0, f_width > SKV_SURF_MAX_WIDTH_RATIO f_density somewhere on
+ * [0, 2], or more than SKV_SURF_MAX_SEEDS random seeds). m may be NULL (then no size checks). */
+int skv_surf_check_params(const skv_surf_mesh *m, const skv_surf_params *p);
+
+typedef struct skv_surf_stats {
+    int64_t furrows, points, steps;
+    int64_t end_limit, end_furrow, end_border, end_nodir; /* per half */
+    int64_t seeds_tested, seeds_blocked;
+} skv_surf_stats;
+
+/* Furrow records, core-allocated (skv_surf_furrows_free). Furrow k has points start[k] ..
+ * start[k+1]-1, ordered from its end along -F through the seed to its end along +F; seg j (point
+ * j to j+1 of one furrow) lies in face face[j] or face[j+1] and has width[j], depth[j] (the last
+ * point repeats its segment's values). ends: n_furrows x 2 (SKV_SURF_END_* of the -F end, +F end).
+ * seed_point: index of the seed among the furrow's points (from start[k]). */
+typedef struct skv_surf_furrows {
+    int64_t n_furrows, n_points;
+    int64_t *start;      /* n_furrows + 1 */
+    int32_t *ends;       /* n_furrows x 2 */
+    int64_t *seed_point; /* n_furrows */
+    int32_t *face;       /* n_points */
+    double *bary;        /* n_points x 3 */
+    double *pos;         /* n_points x 3 */
+    double *width;       /* n_points */
+    double *depth;       /* n_points */
+    skv_surf_stats stats;
+} skv_surf_furrows;
+
+/* Trace one field (sec. 3.3 steps 2-3, or 6-7, on the surface). d: nv x 3 float64 per-vertex
+ * tangent vectors (magnitude 0..2). cancel may be NULL. On success *out is a new record set. */
+int skv_surf_trace(const skv_surf_mesh *m, const double *d, uint64_t seed, const skv_surf_params *p,
+                   volatile int *cancel, skv_surf_furrows **out);
+void skv_surf_furrows_free(skv_surf_furrows *f);
+
+/* Furrows to rasterise (both fields together: the height is the minimum over all, step 8).
+ * Arrays as in skv_surf_furrows; start has n_furrows + 1 entries, nondecreasing, <= n_points. */
+typedef struct skv_surf_records {
+    int64_t n_furrows, n_points;
+    const int64_t *start;
+    const int32_t *face;
+    const double *pos;
+    const double *width;
+    const double *depth;
+} skv_surf_records;
+
+/* A layout's raster: per texel the mesh face (-1 outside), the barycentric coordinates of the texel
+ * centre in it, and the side of the texel's footprint on the surface (mesh units); footprint NULL:
+ * footprint_scalar for every texel. */
+typedef struct skv_surf_layout {
+    int64_t n;
+    const int32_t *face;     /* n */
+    const float *bary;       /* n x 3 */
+    const float *footprint;  /* n, or NULL */
+    double footprint_scalar;
+} skv_surf_layout;
+
+/* height[i] = 1 - (max over furrows of the profile's depth averaged over texel i's footprint, across
+ * the furrow), clamped to [0, 1]; 1 outside the mesh. height: n float32, caller-owned. threads: 1 or 2
+ * (bands of texels; same result). */
+int skv_surf_rasterize(const skv_surf_mesh *m, const skv_surf_records *r, const skv_surf_layout *lay,
+                       int32_t profile, int threads, volatile int *cancel, float *height);
+
+/* Barycentric coordinates of texel centres in a 2D layout (texel conventions of furrows.h: row 0
+ * at the top, centre (j + 0.5, H - i - 0.5), s periodic with period W when periodic). uv: nuv x 2
+ * float64, faces: nf x 3 int32 (indexing uv), faceid: W*H int32 (face of faces, or -1), out:
+ * W*H x 3 float32 (0 where faceid is -1 or invalid). */
+int skv_surf_layout_bary(int32_t nuv, const double *uv, int32_t nf, const int32_t *faces, int32_t width,
+                         int32_t height, int32_t periodic, const int32_t *faceid, float *out);
+
+#endif

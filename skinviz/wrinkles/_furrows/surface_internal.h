@@ -1,0 +1,60 @@
+/* Internals shared by surface.c (mesh precompute, tracer) and surface_raster.c (rasteriser). */
+#ifndef SKINVIZ_SURFACE_INTERNAL_H
+#define SKINVIZ_SURFACE_INTERNAL_H
+
+#include "surface.h"
+
+#include <math.h>
+
+/* Per-face frame: normal (unit), centroid, bounding radius about the centroid, area, and the
+ * gradients of the three barycentric coordinates (g_k = n x (p_{k+2} - p_{k+1}) / 2A). */
+enum { FR_N = 0, FR_C = 3, FR_R = 6, FR_A = 7, FR_G = 8, FR_SIZE = 17 };
+
+struct skv_surf_mesh {
+    int32_t nv, nf;
+    double *V;        /* nv x 3 */
+    int32_t *F;       /* nf x 3 (as given) */
+    uint8_t *valid;   /* nf: indices in range, finite, non-degenerate */
+    int32_t *nb;      /* nf x 3: face across edge k (opposite corner k), -1 border */
+    int8_t *nbe;      /* nf x 3: that edge's index in the neighbour */
+    double *fr;       /* nf x FR_SIZE */
+    int32_t ncomp;    /* connected pieces (through nb) of valid faces */
+    int32_t *comp_start; /* ncomp + 1 offsets into comp_faces */
+    int32_t *comp_faces; /* valid faces, grouped by piece, ascending within a piece */
+    double diag;      /* bounding-box diagonal of the valid faces' vertices */
+};
+
+/* A breadth-first search over faces within a radius (see gather_faces). */
+typedef struct face_search {
+    uint32_t *stamp; /* nf */
+    uint32_t cur;
+    int32_t *queue;  /* nf */
+} face_search;
+
+int face_search_init(face_search *s, int32_t nf);
+void face_search_free(face_search *s);
+/* The faces reachable from f0 through neighbours whose bounding sphere comes within r of c
+ * (f0 always first); returns their count, listed in s->queue. */
+int32_t gather_faces(const skv_surf_mesh *m, face_search *s, int32_t f0, const double c[3], double r);
+
+static inline double dot3(const double a[3], const double b[3]) { return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]; }
+static inline void sub3(double o[3], const double a[3], const double b[3]) {
+    o[0] = a[0] - b[0]; o[1] = a[1] - b[1]; o[2] = a[2] - b[2];
+}
+static inline void cross3(double o[3], const double a[3], const double b[3]) {
+    o[0] = a[1] * b[2] - a[2] * b[1];
+    o[1] = a[2] * b[0] - a[0] * b[2];
+    o[2] = a[0] * b[1] - a[1] * b[0];
+}
+
+/* Squared distance from p to segment [a, a + ab] (abl2 = |ab|^2, may be 0). */
+static inline double dist2_point_seg(const double p[3], const double a[3], const double ab[3], double abl2) {
+    double ap[3];
+    sub3(ap, p, a);
+    double t = abl2 > 0.0 ? dot3(ap, ab) / abl2 : 0.0;
+    t = t < 0.0 ? 0.0 : (t > 1.0 ? 1.0 : t);
+    double d[3] = {ap[0] - t * ab[0], ap[1] - t * ab[1], ap[2] - t * ab[2]};
+    return dot3(d, d);
+}
+
+#endif

@@ -1,0 +1,362 @@
+"""Wrinkle furrows traced on the mesh surface in millimetres (issue 10, phase 1): public API.
+
+Three layers (DESIGN.md): the C core (``_furrows/surface.c``, ``surface_raster.c``) knows nothing of
+Python; the shim (``module.c``) checks buffers and drops the GIL; this module validates, converts
+once, and raises errors that name the bad parameter or shape.
+
+The trace sees only the surface: furrow records are points (face, barycentrics, 3D position) with
+a width and depth, the same for every texture layout and resolution. :func:`rasterize_surface_furrows`
+then draws them into any layout's raster (:func:`layout_raster` builds one from a
+:class:`~skinviz.geometry.texture.TextureMesh`: planar, cylindrical, LSCM).
+
+The thesis's functions 5.1-5.6 keep their shape in ``x = |d|`` (0 to 2), scaled to millimetres::
+
+    f_length(x)  = length_mm (4 + x) / 5             f_width(x) = width_mm x
+    f_density(x) = band_mm (1 + 6x) / 7              f_depth(x) = depth x^2
+    f_angle(x)   = angle (1 - 0.4x) / 0.6            f_limit(x) = floor(limit (30 - 10x) / 20)
+
+where ``band_mm = spacing_mm / SPACING_PER_BAND``: the B band is wider than the spacing it gives
+(ALGORITHM-NOTES: neighbours end up between half a band and a band apart); ``SPACING_PER_BAND`` is
+the measured ratio of the mean perpendicular distance between neighbouring furrows of one field to
+the band at ``|d| = 1`` (tests/test_surface.py measures it on a flat square). Defaults reproduce the
+thesis's look on the bundled hand at 512 texels (one thesis texel is 0.379 mm of skin there).
+
+Height convention: 1 = skin surface, a furrow lowers it to ``1 - depth`` (minimum over furrows and
+fields, step 8). Noise (step 9) is :func:`skinviz.wrinkles.furrows.apply_noise` on the result.
+"""
+from __future__ import annotations
+
+import math
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from skinviz.geometry.fields import DirectionFields
+from skinviz.geometry.mesh import Mesh
+from skinviz.geometry.texture import TextureMesh
+from skinviz.params import ParameterError, check_choice, check_range
+from skinviz.wrinkles import _furrows
+from skinviz.wrinkles.furrows import field_seed, prepare_mesh
+
+#: Mean spacing of neighbouring furrows over the width of the B band (flat square, straight furrows).
+SPACING_PER_BAND = 0.70
+#: Thesis texel of the bundled hand at 512 texels, in mm (ALGORITHM-NOTES).
+THESIS_TEXEL_MM = 0.379
+PROFILES = ("flat", "v", "round")
+ANGLE_DISTS = ("uniform", "uniform_full", "normal", "sign")
+#: The core's limits (surface.h), mirrored here so that refusals name them.
+MAX_SEEDS = 20_000_000
+MAX_WIDTH_RATIO = 1.0
+MIN_LENGTH_RATIO = 1e-4
+#: Footprints are capped at this many nominal texels (faces seen edge-on in a projection).
+MAX_FOOTPRINT_TEXELS = 4.0
+
+SurfaceCancelled = _furrows.Cancelled
+
+
+@dataclass(frozen=True, kw_only=True)
+class SurfaceFurrowParams:
+    """Parameters of the surface furrows, lengths in millimetres (values at ``|d| = 1``).
+
+    spacing_mm : mean perpendicular distance to the next furrow of the same field.
+    length_mm : step length f_length(1).   width_mm : furrow width f_width(1).
+    depth : f_depth(1) in height units (0 to 1).   angle : f_angle(1), radians (size of the turn).
+    limit : f_limit(1) (N_limit).   seed : random seed.   profile : flat, v or round.
+    angle_dist : how the turn of size ``a`` is drawn (uniform in [-a/2, a/2], ...; furrows.py).
+    substeps : sub-steps per step (the heading turns gradually: smooth curves).
+    seeds_per_cell : random seeds per band_mm^2 of area, after the face centroids.
+    centroids : seed at face centroids first (thesis steps 2/6).   max_steps : cap per furrow half.
+    """
+
+    spacing_mm: float = round(SPACING_PER_BAND * 7 * THESIS_TEXEL_MM, 3)
+    length_mm: float = round(5 * THESIS_TEXEL_MM, 3)
+    width_mm: float = THESIS_TEXEL_MM
+    depth: float = 0.25
+    angle: float = 0.6
+    limit: int = 20
+    seed: int = 0
+    profile: str = "flat"
+    angle_dist: str = "uniform"
+    substeps: int = 4
+    seeds_per_cell: float = 4.0
+    centroids: bool = True
+    max_steps: int = 100_000
+
+    def __post_init__(self) -> None:
+        owner = type(self).__name__
+        for name, lo, hi in (("spacing_mm", 1e-9, 1e9), ("length_mm", 1e-9, 1e9), ("width_mm", 0.0, 1e9),
+                             ("depth", 0.0, 1.0), ("angle", 0.0, math.pi), ("seeds_per_cell", 1e-3, 64.0)):
+            check_range(owner, name, getattr(self, name), lo, hi)
+        for name, lo, hi in (("limit", 1, 100_000), ("seed", 0, 2**63 - 1), ("substeps", 1, 64),
+                             ("max_steps", 1, 1_000_000)):
+            check_range(owner, name, getattr(self, name), lo, hi, integer=True)
+        check_choice(owner, "profile", self.profile, PROFILES)
+        check_choice(owner, "angle_dist", self.angle_dist, ANGLE_DISTS)
+        if not isinstance(self.centroids, bool):
+            raise ParameterError(f"{owner}.centroids = {self.centroids!r} must be true or false")
+        wmax = MAX_WIDTH_RATIO * self.band_mm * 13 / 14
+        if self.width_mm > wmax:
+            raise ParameterError(
+                f"{owner}.width_mm = {self.width_mm!r} is far above the spacing: the limit is f_width(2) <= "
+                f"f_density(2), i.e. width_mm <= {wmax:.4g} for spacing_mm = {self.spacing_mm!r}")
+
+    @property
+    def band_mm(self) -> float:
+        """f_density(1): width of the band marked in B."""
+        return self.spacing_mm / SPACING_PER_BAND
+
+    def core_params(self) -> tuple:
+        """The C core's parameter tuple (surface.h ``skv_surf_params``)."""
+        L, D, W = self.length_mm, self.band_mm, self.width_mm
+        a, lim = self.angle / 0.6, self.limit / 20.0
+        return (a * 1.0, a * -0.4, L * 4 / 5, L / 5, D / 7, D * 6 / 7, 0.0, W, 0.0, 0.0, self.depth,
+                lim * 30.0, lim * -10.0, self.seeds_per_cell / D**2, ANGLE_DISTS.index(self.angle_dist),
+                int(self.substeps), int(self.centroids), int(self.max_steps))
+
+    def scaled(self, factor: float) -> "SurfaceFurrowParams":
+        """The same parameters for a mesh whose lengths are multiplied by ``factor`` (units change)."""
+        import dataclasses
+
+        return dataclasses.replace(self, spacing_mm=self.spacing_mm * factor, length_mm=self.length_mm * factor,
+                                   width_mm=self.width_mm * factor)
+
+
+class CancelToken:
+    """A flag the core polls (every step): :meth:`set` from any thread stops a run within 100 ms."""
+
+    def __init__(self) -> None:
+        self.buffer = np.zeros(1, dtype=np.int32)
+
+    def set(self) -> None:
+        self.buffer[0] = 1
+
+    def clear(self) -> None:
+        self.buffer[0] = 0
+
+    @property
+    def is_set(self) -> bool:
+        return bool(self.buffer[0])
+
+
+@dataclass(frozen=True, eq=False)
+class SurfaceMesh:
+    """A mesh's C precompute for the surface method (adjacency, face frames): build once, trace often."""
+
+    V: np.ndarray     # (nV, 3) float64
+    F: np.ndarray     # (nF, 3) int32
+    capsule: Any = field(repr=False)
+
+    def adjacency(self) -> np.ndarray:
+        """(nF, 3) int32: the face across edge k (opposite corner k), -1 for border or non-manifold."""
+        out = np.empty(self.F.shape, dtype=np.int32)
+        _furrows.surface_adjacency(self.capsule, out)
+        return out
+
+
+def prepare_surface(mesh: Mesh | SurfaceMesh) -> SurfaceMesh:
+    """Validate ``mesh``'s arrays and build the C precompute (a :class:`SurfaceMesh` is returned as is)."""
+    if isinstance(mesh, SurfaceMesh):
+        return mesh
+    V = np.ascontiguousarray(mesh.V, dtype=np.float64)
+    F = np.asarray(mesh.F)
+    if V.ndim != 2 or V.shape[1] != 3 or F.ndim != 2 or F.shape[1] != 3:
+        raise ValueError(f"mesh.V has shape {V.shape} and mesh.F {F.shape}; expected (nV, 3) and (nF, 3)")
+    if F.size and (F.min() < -2**31 or F.max() >= 2**31):
+        raise ValueError("mesh.F has indices outside int32")
+    F = np.ascontiguousarray(F, dtype=np.int32)
+    return SurfaceMesh(V, F, _furrows.surface_mesh(V, F))
+
+
+@dataclass(frozen=True, eq=False)
+class SurfaceFurrows:
+    """Furrow records of one trace (both fields), independent of any layout.
+
+    field : (n,) int8, 1 or 2.   start : (n + 1,) int64 offsets: furrow k is points start[k]:start[k+1],
+    from its -F end through the seed to its +F end.   ends : (n, 2) int32, why each end ended
+    (0 N_limit, 1 another furrow, 2 border, 3 no direction).   seed_point : (n,) int64, the seed's
+    index within the furrow.   face : (P,) int32.   bary : (P, 3) float64.   pos : (P, 3) float64.
+    width, depth : (P,) float64, of the segment that starts at each point (mm, height units).
+    """
+
+    field: np.ndarray
+    start: np.ndarray
+    ends: np.ndarray
+    seed_point: np.ndarray
+    face: np.ndarray
+    bary: np.ndarray
+    pos: np.ndarray
+    width: np.ndarray
+    depth: np.ndarray
+    stats: dict
+    params: SurfaceFurrowParams
+    surface: SurfaceMesh = field(repr=False)
+
+    @property
+    def n_furrows(self) -> int:
+        return int(self.field.shape[0])
+
+    def points(self, k: int) -> np.ndarray:
+        """(m, 3) float64 positions of furrow ``k``."""
+        return self.pos[self.start[k]:self.start[k + 1]]
+
+
+def _check_fields(surf: SurfaceMesh, fields: DirectionFields) -> tuple[np.ndarray, np.ndarray]:
+    out = []
+    for name in ("d1", "d2"):
+        d = np.asarray(getattr(fields, name))
+        if d.shape != surf.V.shape:
+            raise ValueError(f"fields.{name} has shape {d.shape}; expected {surf.V.shape} (one vector per vertex)")
+        out.append(np.ascontiguousarray(d, dtype=np.float64))
+    return out[0], out[1]
+
+
+def check_surface_params(surf: SurfaceMesh, params: SurfaceFurrowParams) -> None:
+    """Refuse parameters that would make a trace run for minutes on this mesh, naming the limit."""
+    diag = float(np.linalg.norm(surf.V.max(axis=0) - surf.V.min(axis=0))) if surf.V.size else 0.0
+    lmin = params.length_mm * 4 / 5
+    if lmin < MIN_LENGTH_RATIO * diag:
+        raise ParameterError(
+            f"SurfaceFurrowParams.length_mm = {params.length_mm!r} is too short for this mesh: f_length(0) must be at "
+            f"least {MIN_LENGTH_RATIO:g} x the mesh's diagonal ({diag:.4g}), i.e. length_mm >= "
+            f"{MIN_LENGTH_RATIO * diag * 5 / 4:.4g} (mesh in other units? scale the lengths)")
+    a = np.linalg.norm(np.cross(surf.V[surf.F[:, 1]] - surf.V[surf.F[:, 0]],
+                                surf.V[surf.F[:, 2]] - surf.V[surf.F[:, 0]]), axis=1).sum() / 2 if surf.F.size else 0
+    seeds = params.seeds_per_cell / params.band_mm**2 * float(a)
+    if not seeds <= MAX_SEEDS:
+        raise ParameterError(
+            f"SurfaceFurrowParams.spacing_mm = {params.spacing_mm!r} is too fine for this mesh: it needs {seeds:.3g} "
+            f"seeds per field, above the limit of {MAX_SEEDS:g} (mesh in other units? scale the lengths)")
+    rc = _furrows.surface_check(surf.capsule, params.core_params())
+    if rc != 0:
+        raise ParameterError(f"SurfaceFurrowParams {params!r} refused by the core (code {rc})")
+
+
+def trace_surface_furrows(mesh: Mesh | SurfaceMesh, fields: DirectionFields, params: SurfaceFurrowParams, *,
+                          which: tuple[int, ...] = (1, 2), cancel: CancelToken | None = None,
+                          threads: int = 2) -> SurfaceFurrows:
+    """Trace the furrows of ``which`` fields on the surface (thesis sec. 3.3 steps 2-3 and 6-7).
+
+    Parameters
+    ----------
+    mesh : Mesh or SurfaceMesh
+        The surface (a :class:`SurfaceMesh` from :func:`prepare_surface` skips the precompute).
+    fields : DirectionFields
+        ``d1``, ``d2``: (nV, 3) float64 tangent vectors, magnitudes 0 to 2.
+    params : SurfaceFurrowParams
+    which : tuple of int
+        Fields to trace, a non-empty subset of (1, 2).
+    cancel : CancelToken, optional
+        Set from another thread to stop; the call then raises :class:`SurfaceCancelled`.
+    threads : int
+        1, or 2 to trace the two fields in parallel (the same records).
+
+    Returns
+    -------
+    SurfaceFurrows
+    """
+    if not isinstance(params, SurfaceFurrowParams):
+        raise TypeError(f"params must be a SurfaceFurrowParams, got {type(params).__name__}")
+    if not which or any(k not in (1, 2) for k in which) or len(set(which)) != len(which):
+        raise ValueError(f"which = {which!r}; expected a non-empty subset of (1, 2)")
+    surf = prepare_surface(mesh)
+    d = _check_fields(surf, fields)
+    check_surface_params(surf, params)
+    cp = params.core_params()
+    cbuf = cancel.buffer if cancel is not None else None
+    order = sorted(which)
+
+    def run(k: int) -> dict:
+        return _furrows.surface_trace(surf.capsule, d[k - 1], field_seed(params.seed, k), cp, cbuf)
+
+    if threads > 1 and len(order) > 1:
+        with ThreadPoolExecutor(max_workers=2) as ex:
+            raw = list(ex.map(run, order))
+    else:
+        raw = [run(k) for k in order]
+    parts: dict[str, list[np.ndarray]] = {k: [] for k in ("start", "ends", "seed_point", "face", "bary", "pos",
+                                                          "width", "depth", "field")}
+    offset = 0
+    for k, r in zip(order, raw):
+        start = np.frombuffer(r["start"], dtype=np.int64)
+        parts["start"].append(start[:-1] + offset)
+        parts["field"].append(np.full(start.size - 1, k, dtype=np.int8))
+        parts["ends"].append(np.frombuffer(r["ends"], dtype=np.int32).reshape(-1, 2))
+        parts["seed_point"].append(np.frombuffer(r["seed_point"], dtype=np.int64))
+        parts["face"].append(np.frombuffer(r["face"], dtype=np.int32))
+        parts["bary"].append(np.frombuffer(r["bary"], dtype=np.float64).reshape(-1, 3))
+        parts["pos"].append(np.frombuffer(r["pos"], dtype=np.float64).reshape(-1, 3))
+        parts["width"].append(np.frombuffer(r["width"], dtype=np.float64))
+        parts["depth"].append(np.frombuffer(r["depth"], dtype=np.float64))
+        offset += int(start[-1])
+    cat = {k: np.ascontiguousarray(np.concatenate(v)) for k, v in parts.items()}
+    cat["start"] = np.concatenate([cat["start"], np.array([offset], dtype=np.int64)])
+    stats = {str(k): r["stats"] for k, r in zip(order, raw)}
+    return SurfaceFurrows(stats=stats, params=params, surface=surf, **cat)
+
+
+@dataclass(frozen=True, eq=False)
+class LayoutRaster:
+    """Where each texel lies on the surface: face (H, W) int32 mesh face (-1 outside), bary (H, W, 3)
+    float32 barycentrics of the texel centre, footprint (H, W) float32 texel side on the surface (mm)."""
+
+    face: np.ndarray
+    bary: np.ndarray
+    footprint: np.ndarray
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return (int(self.face.shape[0]), int(self.face.shape[1]))
+
+
+def layout_raster(tex: TextureMesh) -> LayoutRaster:
+    """The raster of a projected layout (planar, cylindrical, LSCM) for :func:`rasterize_surface_furrows`.
+
+    Texture face ``k`` is mesh face ``tex.face_map[k]`` with the same corner order (the projections
+    reorder faces and duplicate seam vertices, but never permute corners), so its barycentrics are the
+    mesh face's. The footprint is ``texel_size / face_scale``: the texel's side on the surface, by the
+    mapping's mean length scale, capped at ``MAX_FOOTPRINT_TEXELS`` nominal texels (edge-on faces).
+    """
+    prep = prepare_mesh(tex)
+    fid = prep.faceid()
+    H, W = fid.shape
+    bary = np.empty((H, W, 3), dtype=np.float32)
+    _furrows.surface_layout_bary(prep.uv, prep.faces, W, H, prep.periodic, fid, bary)
+    inside = fid >= 0
+    face_map = np.asarray(tex.face_map, dtype=np.int64)
+    mesh_face = np.full((H, W), -1, dtype=np.int32)
+    mesh_face[inside] = face_map[fid[inside]]
+    scale = np.asarray(tex.face_scale, dtype=np.float64)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        fp_face = np.where(scale > 0, tex.texel_size / scale, np.inf)
+    fp_face = np.minimum(np.nan_to_num(fp_face, nan=np.inf), MAX_FOOTPRINT_TEXELS * tex.texel_size)
+    fp = np.zeros((H, W), dtype=np.float32)
+    fp[inside] = fp_face[fid[inside]]
+    return LayoutRaster(mesh_face, bary, fp)
+
+
+def rasterize_surface_furrows(furrows: SurfaceFurrows, layout: LayoutRaster, *, profile: str | None = None,
+                              threads: int = 2, cancel: CancelToken | None = None,
+                              out: np.ndarray | None = None) -> np.ndarray:
+    """Height field (H, W) float32 of ``furrows`` in ``layout``: 1 - (profile averaged over each texel's
+    footprint), minimum over all furrows (both fields); 1 outside the mesh.
+
+    ``profile`` overrides ``furrows.params.profile``. ``threads``: 1 or 2 (bands of texels, same result).
+    """
+    prof = furrows.params.profile if profile is None else profile
+    check_choice("rasterize_surface_furrows", "profile", prof, PROFILES)
+    H, W = layout.shape
+    face = np.ascontiguousarray(layout.face, dtype=np.int32)
+    bary = np.ascontiguousarray(layout.bary, dtype=np.float32)
+    fp = np.ascontiguousarray(layout.footprint, dtype=np.float32)
+    if bary.shape != (H, W, 3) or fp.shape != (H, W):
+        raise ValueError(f"layout bary {bary.shape} / footprint {fp.shape} do not match face {(H, W)}")
+    if out is None:
+        out = np.empty((H, W), dtype=np.float32)
+    elif out.shape != (H, W) or out.dtype != np.float32 or not out.flags.c_contiguous:
+        raise ValueError(f"out has shape {out.shape} and dtype {out.dtype}; expected C-contiguous {(H, W)} float32")
+    f = furrows
+    _furrows.surface_rasterize(f.surface.capsule, f.start, f.face, f.pos, f.width, f.depth, face, bary, fp, 0.0,
+                               PROFILES.index(prof), int(threads), cancel.buffer if cancel is not None else None, out)
+    return out
