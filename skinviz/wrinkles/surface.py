@@ -41,7 +41,7 @@ from skinviz.wrinkles import _furrows
 from skinviz.wrinkles.furrows import field_seed, prepare_mesh
 
 #: Mean spacing of neighbouring furrows over the width of the B band (flat square, straight furrows).
-SPACING_PER_BAND = 0.70
+SPACING_PER_BAND = 0.52
 #: Thesis texel of the bundled hand at 512 texels, in mm (ALGORITHM-NOTES).
 THESIS_TEXEL_MM = 0.379
 PROFILES = ("flat", "v", "round")

@@ -198,18 +198,20 @@ int32_t gather_faces(const skv_surf_mesh *m, face_search *s, int32_t f0, const d
     int32_t qh = 0, qt = 0;
     s->queue[qt++] = f0;
     s->stamp[f0] = s->cur;
+    double r2 = r * r;
     while (qh < qt) {
         int32_t g = s->queue[qh++];
         const int32_t *nb = m->nb + 3 * (size_t)g;
         for (int k = 0; k < 3; k++) {
             int32_t h = nb[k];
             if (h < 0 || s->stamp[h] == s->cur) continue;
+            /* enter h only where the ball around c reaches the shared edge: along the surface */
+            const double *e0;
+            double ev[3];
+            face_edge(m, g, k, &e0, ev);
+            if (dist2_point_seg(c, e0, ev, dot3(ev, ev)) > r2) continue;
             s->stamp[h] = s->cur;
-            const double *fr = m->fr + (size_t)h * FR_SIZE;
-            double d[3];
-            sub3(d, c, fr + FR_C);
-            double lim = r + fr[FR_R];
-            if (dot3(d, d) <= lim * lim) s->queue[qt++] = h;
+            s->queue[qt++] = h;
         }
     }
     return qt;
@@ -260,6 +262,7 @@ static inline double rng_unif(uint64_t *s) { return (double)(rng_next(s) >> 11) 
 
 typedef struct seg_t {
     double a[3], ab[3], abl2;
+    double mid[3], half; /* bounding sphere, for a cheap reject */
     double hw, hd;       /* half width, half density */
     double arc_lo, arc_hi;
     int32_t furrow;
@@ -327,6 +330,8 @@ static int add_seg(tracer *t, const double a[3], const double b[3], int32_t fa, 
     seg_t *s = &t->segs[t->nseg];
     for (int c = 0; c < 3; c++) { s->a[c] = a[c]; s->ab[c] = b[c] - a[c]; }
     s->abl2 = dot3(s->ab, s->ab);
+    for (int c = 0; c < 3; c++) s->mid[c] = a[c] + 0.5 * s->ab[c];
+    s->half = 0.5 * sqrt(s->abl2);
     s->hw = hw; s->hd = hd;
     s->arc_lo = arc0 < arc1 ? arc0 : arc1;
     s->arc_hi = arc0 < arc1 ? arc1 : arc0;
@@ -339,34 +344,8 @@ static int add_seg(tracer *t, const double a[3], const double b[3], int32_t fa, 
     return 0;
 }
 
-/* Distance between segments [p, p + u] and s (closest points, clamped; Ericson 5.1.9). */
-static double dist_seg_seg(const double p[3], const double u[3], double uu, const seg_t *s) {
-    double r[3];
-    sub3(r, p, s->a);
-    double vv = s->abl2, a = uu, e = vv, f = dot3(s->ab, r), sc, tc;
-    if (a <= 1e-300 && e <= 1e-300) return sqrt(dot3(r, r));
-    if (a <= 1e-300) {
-        sc = 0.0;
-        tc = f / e;
-    } else {
-        double c = dot3(u, r);
-        if (e <= 1e-300) {
-            tc = 0.0;
-            sc = -c / a;
-        } else {
-            double b = dot3(u, s->ab), den = a * e - b * b;
-            sc = den > 1e-14 * a * e ? (b * f - c * e) / den : 0.0;
-            sc = sc < 0 ? 0 : (sc > 1 ? 1 : sc);
-            tc = (b * sc + f) / e;
-            if (tc < 0) { tc = 0; sc = -c / a; }
-            else if (tc > 1) { tc = 1; sc = (b - c) / a; }
-        }
-        sc = sc < 0 ? 0 : (sc > 1 ? 1 : sc);
-    }
-    tc = tc < 0 ? 0 : (tc > 1 ? 1 : tc);
-    double d[3];
-    for (int k = 0; k < 3; k++) d[k] = p[k] + sc * u[k] - s->a[k] - tc * s->ab[k];
-    return sqrt(dot3(d, d));
+static inline double dist_seg_seg(const double p[3], const double u[3], double uu, const seg_t *s) {
+    return sqrt(dist2_seg_seg(p, u, uu, s->a, s->ab, s->abl2));
 }
 
 /* First parameter in [0, 1] at which the piece [a, b] (in face f, arc a_lo..a_hi) comes within contact
@@ -390,6 +369,9 @@ static double first_contact(tracer *t, int32_t f, const double a[3], const doubl
             }
             double R = hw + s->hw;
             if (R < eps) R = eps;
+            double dm[3], lim = R + half + s->half;
+            sub3(dm, mid, s->mid);
+            if (dot3(dm, dm) > lim * lim) continue;
             if (dist_seg_seg(a, u, uu, s) > R) continue;
             /* d(t) is convex: bisect for the first t with d(t) <= R */
             if (sqrt(dist2_point_seg(a, s->a, s->ab, s->abl2)) <= R) return 0.0;
@@ -422,6 +404,10 @@ static double first_contact(tracer *t, int32_t f, const double a[3], const doubl
 
 /* Is a seed at p (face f) inside B (within half the density of an earlier segment)? */
 static int in_band(tracer *t, int32_t f, const double p[3]) {
+    for (int32_t nd = t->head[f]; nd >= 0; nd = t->nodes[nd].next) { /* most hits are in the seed's own face */
+        const seg_t *s = &t->segs[t->nodes[nd].seg];
+        if (dist2_point_seg(p, s->a, s->ab, s->abl2) <= s->hd * s->hd) return 1;
+    }
     int32_t nq = gather_faces(t->m, &t->fs, f, p, t->hd_max);
     for (int32_t qi = 0; qi < nq; qi++)
         for (int32_t nd = t->head[t->fs.queue[qi]]; nd >= 0; nd = t->nodes[nd].next) {

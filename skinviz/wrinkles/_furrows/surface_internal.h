@@ -57,4 +57,41 @@ static inline double dist2_point_seg(const double p[3], const double a[3], const
     return dot3(d, d);
 }
 
+/* Squared distance between segments [p, p + u] and [q, q + v] (closest points, clamped). */
+static inline double dist2_seg_seg(const double p[3], const double u[3], double uu, const double q[3], const double v[3],
+                                   double vv) {
+    double r[3];
+    sub3(r, p, q);
+    double f = dot3(v, r), sc, tc;
+    if (uu <= 1e-300) {
+        sc = 0.0;
+        tc = vv > 1e-300 ? f / vv : 0.0;
+    } else {
+        double c = dot3(u, r);
+        if (vv <= 1e-300) {
+            tc = 0.0;
+            sc = -c / uu;
+        } else {
+            double b = dot3(u, v), den = uu * vv - b * b;
+            sc = den > 1e-14 * uu * vv ? (b * f - c * vv) / den : 0.0;
+            sc = sc < 0 ? 0 : (sc > 1 ? 1 : sc);
+            tc = (b * sc + f) / vv;
+            if (tc < 0) { tc = 0; sc = -c / uu; }
+            else if (tc > 1) { tc = 1; sc = (b - c) / uu; }
+        }
+        sc = sc < 0 ? 0 : (sc > 1 ? 1 : sc);
+    }
+    tc = tc < 0 ? 0 : (tc > 1 ? 1 : tc);
+    double d[3];
+    for (int k = 0; k < 3; k++) d[k] = p[k] + sc * u[k] - q[k] - tc * v[k];
+    return dot3(d, d);
+}
+
+/* Edge k of face f (opposite corner k) as a start point and a vector. */
+static inline void face_edge(const skv_surf_mesh *m, int32_t f, int k, const double **e0, double ev[3]) {
+    const int32_t *t = m->F + 3 * (size_t)f;
+    *e0 = m->V + 3 * (size_t)t[(k + 1) % 3];
+    sub3(ev, m->V + 3 * (size_t)t[(k + 2) % 3], *e0);
+}
+
 #endif

@@ -150,9 +150,7 @@ int skv_surf_rasterize(const skv_surf_mesh *m, const skv_surf_records *r, const 
     for (int64_t k = 0; k < ns; k++) {
         if ((k & 1023) == 0 && cancel && *cancel) { rc = SKV_SURF_ECANCEL; goto out; }
         const rseg *g = &segs[k];
-        double mid[3] = {g->a[0] + 0.5 * g->ab[0], g->a[1] + 0.5 * g->ab[1], g->a[2] + 0.5 * g->ab[2]};
-        double half = 0.5 * sqrt(g->abl2);
-        if (++fs.cur == 0) { memset(fs.stamp, 0, sizeof(uint32_t) * snf); fs.cur = 1; }
+            if (++fs.cur == 0) { memset(fs.stamp, 0, sizeof(uint32_t) * snf); fs.cur = 1; }
         int32_t qh = 0, qt = 0;
         for (int e = 0; e < 2; e++) {
             int32_t f = sface[2 * k + e];
@@ -173,15 +171,17 @@ int skv_surf_rasterize(const skv_surf_mesh *m, const skv_surf_records *r, const 
                 pairs[npair].seg = (int32_t)k;
                 npair++;
             }
+            /* cross into a neighbour only where the segment's reach covers the shared edge */
             for (int e = 0; e < 3; e++) {
                 int32_t h = m->nb[3 * (size_t)f + e];
                 if (h < 0 || fs.stamp[h] == fs.cur) continue;
+                const double *e0;
+                double ev[3];
+                face_edge(m, f, e, &e0, ev);
+                double reach = g->hw + 0.5 * (fpmax[h] > fpmax[f] ? fpmax[h] : fpmax[f]);
+                if (dist2_seg_seg(g->a, g->ab, g->abl2, e0, ev, dot3(ev, ev)) > reach * reach) continue;
                 fs.stamp[h] = fs.cur;
-                const double *fr = m->fr + (size_t)h * FR_SIZE;
-                double d[3];
-                sub3(d, mid, fr + FR_C);
-                double lim = half + g->hw + 0.5 * fpmax[h] + fr[FR_R];
-                if (dot3(d, d) <= lim * lim) fs.queue[qt++] = h;
+                fs.queue[qt++] = h;
             }
         }
     }

@@ -1,0 +1,330 @@
+"""Surface furrows (issue 10 phase 1): the trace on the mesh in mm and its rasteriser into layouts."""
+from __future__ import annotations
+
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from skinviz.geometry.fields import DirectionFields, initial_fields
+from skinviz.geometry.mesh import load_part, make_mesh
+from skinviz.geometry.projection import project_mesh
+from skinviz.params import ParameterError, ProjectionParams
+from skinviz.wrinkles import _furrows
+from skinviz.wrinkles.surface import (CancelToken, SurfaceCancelled, SurfaceFurrowParams, layout_raster,
+                                      prepare_surface, rasterize_surface_furrows, trace_surface_furrows)
+
+from _meshes import grid_mesh
+
+RECORD_FIELDS = ("field", "start", "ends", "seed_point", "face", "bary", "pos", "width", "depth")
+
+
+def same_records(a, b) -> bool:
+    return all(np.array_equal(getattr(a, k), getattr(b, k)) for k in RECORD_FIELDS)
+
+
+def constant_fields(n, d1, d2=(0.0, 0.0, 0.0)):
+    return DirectionFields(np.tile(np.asarray(d1, float), (n, 1)), np.tile(np.asarray(d2, float), (n, 1)))
+
+
+@pytest.fixture(scope="module")
+def hand():
+    m = load_part("hand")
+    return m, initial_fields(m), prepare_surface(m)
+
+
+@pytest.fixture(scope="module")
+def hand_furrows(hand):
+    m, fl, surf = hand
+    return trace_surface_furrows(surf, fl, SurfaceFurrowParams())
+
+
+def test_adjacency_treats_non_manifold_and_border_edges_as_borders():
+    V = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [1, 1, 0], [0.5, 0.5, 1], [0.5, -1, 0]], float)
+    F = np.array([[0, 1, 2], [1, 3, 2], [1, 2, 4], [0, 5, 1]], np.int32)  # edge (1, 2) has three faces
+    adj = prepare_surface(type("M", (), {"V": V, "F": F})()).adjacency()
+    assert adj[0].tolist() == [-1, -1, 3]          # edge (1, 2) non-manifold; (2, 0) border; (0, 1) -> face 3
+    assert adj[1].tolist() == [-1, -1, -1]
+    assert (adj[3] == 0).sum() == 1
+
+
+def test_records_do_not_depend_on_resolution_and_fine_map_matches_coarse(hand):
+    m, fl, surf = hand
+    p = SurfaceFurrowParams()
+    first = trace_surface_furrows(surf, fl, p)
+    heights = {}
+    for n in (512, 1024, 4096):
+        tex = project_mesh(m, fl, ProjectionParams(resolution=n, margin=n // 256))  # grids nest exactly
+        lay = layout_raster(tex)
+        fur = trace_surface_furrows(m, fl, p)  # from the Mesh again: a fresh precompute
+        assert same_records(fur, first)
+        heights[n] = (rasterize_surface_furrows(fur, lay), lay)
+        assert same_records(fur, first)  # rasterising does not touch the records
+    h4, _ = heights[4096]
+    h1, lay1 = heights[1024]
+    down = h4.reshape(1024, 4, 1024, 4).mean(axis=(1, 3))
+    inside = lay1.face >= 0
+    assert (h1[inside] < 0.999).mean() > 0.2  # there are furrows
+    r = np.corrcoef(down[inside], h1[inside])[0, 1]
+    assert r >= 0.95, r
+    # 512 too (its texel is the thesis's): still the same pattern, blurred
+    h5, lay5 = heights[512]
+    down5 = h1.reshape(512, 2, 512, 2).mean(axis=(1, 3))
+    assert np.corrcoef(down5[lay5.face >= 0], h5[lay5.face >= 0])[0, 1] >= 0.9
+
+
+def test_same_seed_same_records_other_seed_differs(hand, hand_furrows):
+    m, fl, surf = hand
+    again = trace_surface_furrows(surf, fl, SurfaceFurrowParams(), threads=1)
+    assert same_records(again, hand_furrows)
+    other = trace_surface_furrows(surf, fl, SurfaceFurrowParams(seed=1))
+    assert not same_records(other, hand_furrows)
+    assert abs(other.n_furrows - hand_furrows.n_furrows) < 0.1 * hand_furrows.n_furrows
+
+
+def test_records_are_consistent_points_on_their_faces(hand, hand_furrows):
+    m, fl, surf = hand
+    f = hand_furrows
+    assert f.n_furrows > 500 and set(np.unique(f.field)) == {1, 2}
+    assert np.allclose(f.bary.sum(axis=1), 1.0) and (f.bary >= -1e-12).all()
+    pos = np.einsum("pk,pkc->pc", f.bary, m.V[m.F[f.face]])
+    assert np.allclose(pos, f.pos, atol=1e-9)
+    assert (np.diff(f.start) >= 1).all() and f.start[-1] == len(f.face)
+    # smooth: the turn between consecutive segments stays small (no kink per step)
+    turns = []
+    for k in range(0, f.n_furrows, 7):
+        P = f.points(k)
+        d = np.diff(P, axis=0)
+        ln = np.linalg.norm(d, axis=1)
+        d = d[ln > 1e-3] / ln[ln > 1e-3, None]
+        if len(d) > 2:
+            turns.append(np.arccos(np.clip((d[1:] * d[:-1]).sum(1), -1, 1)))
+    turns = np.concatenate(turns)
+    assert np.quantile(turns, 0.99) < 0.35, np.quantile(turns, 0.99)
+
+
+def test_flat_square_gives_straight_parallel_furrows_at_spacing():
+    V, F = grid_mesh(161, 40.0)  # 0.25 mm cells, well below the band
+    m = make_mesh(V, F)
+    spacing = 2.0
+    p = SurfaceFurrowParams(angle=0.0, limit=10000, spacing_mm=spacing)
+    fur = trace_surface_furrows(m, constant_fields(len(V), (1.0, 0, 0)), p, which=(1,))
+    spans, rows = [], []
+    for k in range(fur.n_furrows):
+        P = fur.points(k)
+        spans.append(np.ptp(P[:, 1]))
+        rows.append((P[:, 0].min(), P[:, 0].max(), P[:, 1].mean()))
+    assert max(spans) < 1e-9  # straight, along x
+    rows = np.array(rows)
+    gaps = []
+    for x in np.linspace(8, 32, 7):  # spacing = perpendicular distance to the next furrow of the field
+        y = np.sort(rows[(rows[:, 0] <= x) & (rows[:, 1] >= x), 2])
+        y = y[(y > 4) & (y < 36)]
+        gaps += list(np.diff(y))
+    assert abs(np.mean(gaps) - spacing) <= 0.1 * spacing, np.mean(gaps)
+
+
+def cylinder(radius=20.0, height=60.0, nt=96, nh=40):
+    th = 2 * np.pi * np.arange(nt) / nt
+    ys = np.linspace(0, height, nh)
+    V = np.array([(radius * np.sin(a), y, radius * np.cos(a)) for y in ys for a in th])
+    F = []
+    for i in range(nh - 1):
+        for j in range(nt):
+            a, b = i * nt + j, i * nt + (j + 1) % nt
+            c, d = a + nt, b + nt
+            F += [(a, c, b), (b, c, d)]
+    return make_mesh(V, np.array(F))
+
+
+def test_cylinder_pattern_is_continuous_across_the_layout_seam():
+    m = cylinder()
+    ang = np.arctan2(m.V[:, 0], m.V[:, 2])
+    d1 = np.column_stack([np.cos(ang), np.zeros_like(ang), -np.sin(ang)])  # round the cylinder
+    fl = DirectionFields(np.ascontiguousarray(d1), np.zeros_like(d1))
+    fur = trace_surface_furrows(m, fl, SurfaceFurrowParams(), which=(1,))
+    # furrows cross s = 0 (x = 0, z > 0) without stopping there
+    P = fur.pos
+    s = np.mod(np.arctan2(P[:, 0], P[:, 2]), 2 * np.pi)
+    same = np.repeat(np.arange(fur.n_furrows), np.diff(fur.start))
+    jump = (np.abs(np.diff(s)) > np.pi) & (same[1:] == same[:-1])
+    assert jump.sum() >= 10
+    tex = project_mesh(m, fl, ProjectionParams(kind="cylindrical", axis=(0.0, 1.0, 0.0), resolution=512, margin=2))
+    lay = layout_raster(tex)
+    h = rasterize_surface_furrows(fur, lay)
+    rows = (lay.face[:, 0] >= 0) & (lay.face[:, -1] >= 0)
+    seam = np.corrcoef(h[rows, 0], h[rows, -1])[0, 1]
+    inner = np.corrcoef(h[rows, 1], h[rows, 2])[0, 1]
+    assert seam > 0.8 and seam > inner - 0.1, (seam, inner)
+
+
+def test_parallel_plates_half_a_millimetre_apart_are_independent():
+    V, F = grid_mesh(41, 20.0)
+    V2 = V + [0.0, 0.0, 0.5]
+    both = make_mesh(np.vstack([V, V2]), np.vstack([F, F + len(V)]))
+    n = len(V)
+    fl_both = constant_fields(2 * n, (1.0, 0.3, 0.0))
+    p = SurfaceFurrowParams()
+    fb = trace_surface_furrows(both, fl_both, p, which=(1,))
+    fa = trace_surface_furrows(make_mesh(V, F), constant_fields(n, (1.0, 0.3, 0.0)), p, which=(1,))
+    fc = trace_surface_furrows(make_mesh(V2, F), constant_fields(n, (1.0, 0.3, 0.0)), p, which=(1,))
+    na = fa.n_furrows
+    assert fb.n_furrows == na + fc.n_furrows
+    k = fb.start[na]
+    assert np.array_equal(fb.pos[:k], fa.pos) and np.array_equal(fb.face[:k], fa.face)
+    assert np.array_equal(fb.pos[k:], fc.pos) and np.array_equal(fb.face[k:] - len(F), fc.face)
+    assert np.array_equal(fb.ends[:na], fa.ends)
+
+
+def count_meetings(fur, field: int) -> tuple[int, int]:
+    """Same-field meetings (two furrows' bands touch or overlap) and touches (meetings where neither
+    furrow ends near the other: they brush and carry on)."""
+    from scipy.spatial import cKDTree
+
+    sel = np.flatnonzero(fur.field == field)
+    seg_a, seg_b, seg_w, seg_f = [], [], [], []
+    ends = {}
+    for k in sel:
+        P = fur.pos[fur.start[k]:fur.start[k + 1]]
+        w = fur.width[fur.start[k]:fur.start[k + 1] - 1]
+        if len(P) < 2:
+            continue
+        seg_a.append(P[:-1]); seg_b.append(P[1:]); seg_w.append(w); seg_f.append(np.full(len(P) - 1, k))
+        ends[k] = P[[0, -1]]
+    a, b, w, f = map(np.concatenate, (seg_a, seg_b, seg_w, seg_f))
+    mid = 0.5 * (a + b)
+    half = 0.5 * np.linalg.norm(b - a, axis=1)
+    pairs = cKDTree(mid).query_pairs(2 * w.max() + 2 * half.max(), output_type="ndarray")
+    pairs = pairs[f[pairs[:, 0]] != f[pairs[:, 1]]]
+    i, j = pairs[:, 0], pairs[:, 1]
+    t = np.linspace(0, 1, 21)
+    pts = a[i, None, :] + t[None, :, None] * (b[i] - a[i])[:, None, :]
+    ab = b[j] - a[j]
+    u = np.clip(((pts - a[j][:, None]) * ab[:, None]).sum(-1) / np.maximum((ab * ab).sum(-1), 1e-300)[:, None], 0, 1)
+    dist = np.linalg.norm(pts - (a[j][:, None] + u[..., None] * ab[:, None]), axis=-1).min(1)
+    R = 0.5 * (w[i] + w[j])
+    met = dist <= R * (1 + 1e-3) + 1e-9
+    meetings: dict[tuple[int, int], float] = {}
+    for fi, fj, r in zip(f[i][met], f[j][met], R[met]):
+        key = (min(fi, fj), max(fi, fj))
+        meetings[key] = max(meetings.get(key, 0.0), r)
+    def end_near(k, other, r):
+        m = f == other
+        for e in ends[k]:
+            ab_ = b[m] - a[m]
+            uu = np.clip(((e - a[m]) * ab_).sum(1) / np.maximum((ab_ * ab_).sum(1), 1e-300), 0, 1)
+            if np.linalg.norm(e - (a[m] + uu[:, None] * ab_), axis=1).min() <= r * 1.05 + 1e-6:
+                return True
+        return False
+    touches = sum(1 for (p, q), r in meetings.items() if not end_near(p, q, r) and not end_near(q, p, r))
+    return len(meetings), touches
+
+
+def test_meeting_counter_sees_a_crossing_as_a_touch():
+    class F:  # two straight furrows crossing in their middles
+        field = np.array([1, 1])
+        start = np.array([0, 3, 6])
+        pos = np.array([[-1, 0, 0], [0, 0, 0], [1, 0, 0], [0, -1, 0], [0, 0.01, 0], [0, 1, 0]], float)
+        width = np.full(6, 0.1)
+    assert count_meetings(F, 1) == (1, 1)
+
+
+def test_same_field_meetings_are_endpoints_not_touches(hand_furrows):
+    for field in (1, 2):
+        meetings, touches = count_meetings(hand_furrows, field)
+        assert meetings > 300
+        assert touches <= 0.02 * meetings, (field, meetings, touches)
+
+
+def test_hand_in_metres_gives_the_same_pattern(hand, hand_furrows):
+    m, fl, surf = hand
+    mm = type("M", (), {"V": m.V / 1000.0, "F": m.F})()
+    fur_m = trace_surface_furrows(mm, fl, SurfaceFurrowParams().scaled(1e-3))
+    assert fur_m.n_furrows == hand_furrows.n_furrows
+    assert np.array_equal(fur_m.start, hand_furrows.start) and np.array_equal(fur_m.face, hand_furrows.face)
+    assert np.allclose(fur_m.pos * 1000.0, hand_furrows.pos, rtol=0, atol=1e-6)
+    assert np.allclose(fur_m.width * 1000.0, hand_furrows.width, rtol=1e-9)
+
+
+def test_cancel_from_another_thread_stops_within_100_ms():
+    m = load_part("head")
+    fl = initial_fields(m)
+    surf = prepare_surface(m)
+    p = SurfaceFurrowParams(spacing_mm=0.25, width_mm=0.05, seeds_per_cell=16.0)
+    token = CancelToken()
+    result: dict = {}
+
+    def run():
+        try:
+            trace_surface_furrows(surf, fl, p, cancel=token)
+        except SurfaceCancelled:
+            result["stopped"] = time.perf_counter()
+    th = threading.Thread(target=run)
+    th.start()
+    time.sleep(0.3)
+    assert th.is_alive(), "the trace finished before it could be cancelled: make it longer"
+    t0 = time.perf_counter()
+    token.set()
+    th.join(5.0)
+    assert "stopped" in result
+    assert result["stopped"] - t0 < 0.1, result["stopped"] - t0
+
+
+def test_rasteriser_cancel_and_profiles(hand, hand_furrows):
+    m, fl, surf = hand
+    lay = layout_raster(project_mesh(m, fl, ProjectionParams(resolution=256)))
+    token = CancelToken()
+    token.set()
+    with pytest.raises(SurfaceCancelled):
+        rasterize_surface_furrows(hand_furrows, lay, cancel=token)
+    flat = rasterize_surface_furrows(hand_furrows, lay, profile="flat")
+    v = rasterize_surface_furrows(hand_furrows, lay, profile="v")
+    rnd = rasterize_surface_furrows(hand_furrows, lay, profile="round", threads=1)
+    # height: flat (deepest) <= round <= v, and they differ
+    assert (rnd >= flat - 1e-6).all() and (v >= rnd - 1e-6).all() and (v > flat + 1e-3).any()
+    assert np.array_equal(rasterize_surface_furrows(hand_furrows, lay, threads=1), flat)
+    assert (flat[lay.face < 0] == 1).all() and flat.min() >= 0.0
+
+
+def test_narrow_furrow_blurs_instead_of_vanishing():
+    V, F = grid_mesh(21, 10.0)
+    m = make_mesh(V, F)
+    p = SurfaceFurrowParams(angle=0.0, width_mm=0.02, limit=1000)
+    fur = trace_surface_furrows(m, constant_fields(len(V), (1.0, 0, 0)), p, which=(1,))
+    tex = project_mesh(m, constant_fields(len(V), (1.0, 0, 0), (0, 1.0, 0)), ProjectionParams(resolution=64))
+    h = rasterize_surface_furrows(fur, layout_raster(tex))
+    texel = tex.texel_size
+    expect = p.depth * p.width_mm / texel  # the furrow's depth spread over one texel
+    assert 1 - h.min() == pytest.approx(expect, rel=0.35)
+
+
+@pytest.mark.parametrize("kw, word", [
+    ({"length_mm": 0.0}, "length_mm"), ({"spacing_mm": 0.0}, "spacing_mm"), ({"width_mm": 5.0}, "width_mm"),
+    ({"depth": 1.5}, "depth"), ({"profile": "square"}, "profile"), ({"limit": 0}, "limit"),
+])
+def test_bad_parameters_are_refused_naming_them(kw, word):
+    with pytest.raises(ParameterError, match=word):
+        SurfaceFurrowParams(**kw)
+
+
+def test_parameters_that_would_run_for_minutes_are_refused(hand):
+    m, fl, surf = hand
+    with pytest.raises(ParameterError, match="limit"):
+        trace_surface_furrows(surf, fl, SurfaceFurrowParams(spacing_mm=0.002, width_mm=0.0))
+    with pytest.raises(ParameterError, match="diagonal"):
+        trace_surface_furrows(surf, fl, SurfaceFurrowParams(length_mm=1e-4))
+    # the core refuses on its own too (length 0, density 0, width above density)
+    base = list(SurfaceFurrowParams().core_params())
+    for idx, val in ((2, 0.0), (3, -1.0), (4, 0.0), (7, 100.0)):
+        bad = list(base)
+        bad[idx] = val
+        if idx == 3:
+            bad[2] = 0.0
+        if idx == 4:
+            bad[5] = 0.0
+        assert _furrows.surface_check(surf.capsule, tuple(bad)) == -4
+    assert _furrows.surface_check(surf.capsule, tuple(base)) == 0
+    bad = list(base)
+    bad[0] = float("nan")
+    assert _furrows.surface_check(None, tuple(bad)) == -2
