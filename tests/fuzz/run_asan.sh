@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # Build the furrow core with AddressSanitizer + UndefinedBehaviorSanitizer and fuzz it with random
-# meshes for a bounded time (default 30 s, at most 60). Usage: tests/fuzz/run_asan.sh [SECONDS] [SEED]
+# meshes for a bounded time (default 30 s, at most 60), split between the thesis rasterizer's driver
+# (fuzz_furrows.c) and the surface tracer/rasteriser's (fuzz_surface.c). Usage: tests/fuzz/run_asan.sh [SECONDS] [SEED]
 # Exit status 0: no finding. Uses $CC (default: gcc, else clang; either needs its sanitizer runtime).
 set -euo pipefail
 here="$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)"
@@ -15,6 +16,12 @@ trap 'rm -rf "$out"' EXIT
 "$cc" -std=c99 -O1 -g -fno-omit-frame-pointer -Wall -Wextra \
   -fsanitize=address,undefined,float-cast-overflow -fno-sanitize-recover=all \
   -I"$root/skinviz/wrinkles/_furrows" "$root/skinviz/wrinkles/_furrows/furrows.c" "$here/fuzz_furrows.c" -lm -o "$out/fuzz_furrows"
-ASAN_OPTIONS="detect_leaks=1:abort_on_error=0:halt_on_error=1" \
-UBSAN_OPTIONS="print_stacktrace=1:halt_on_error=1" \
-  timeout --kill-after=5 $((secs + 90)) "$out/fuzz_furrows" "$secs" "$seed"
+"$cc" -std=c99 -O1 -g -fno-omit-frame-pointer -Wall -Wextra -pthread \
+  -fsanitize=address,undefined,float-cast-overflow -fno-sanitize-recover=all \
+  -I"$root/skinviz/wrinkles/_furrows" "$root/skinviz/wrinkles/_furrows/surface.c" \
+  "$root/skinviz/wrinkles/_furrows/surface_raster.c" "$here/fuzz_surface.c" -lm -o "$out/fuzz_surface"
+half=$((secs / 2))
+export ASAN_OPTIONS="detect_leaks=1:abort_on_error=0:halt_on_error=1"
+export UBSAN_OPTIONS="print_stacktrace=1:halt_on_error=1"
+timeout --kill-after=5 $((half + 90)) "$out/fuzz_furrows" "$half" "$seed"
+timeout --kill-after=5 $((secs - half + 90)) "$out/fuzz_surface" "$((secs - half))" "$seed"

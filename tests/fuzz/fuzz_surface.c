@@ -1,0 +1,189 @@
+/* Random-input driver for the surface furrow core (surface.h), built with ASan + UBSan by run_asan.sh.
+ *
+ * Every iteration draws a random mesh (coordinates with NaN, +-Inf, zero, huge and tiny values;
+ * out-of-range, repeated and degenerate indices; non-manifold fans of one edge; tiny faces), random
+ * fields (NaN/Inf/zero/huge), random parameters (valid, weird or refused), and calls every entry
+ * point on buffers of exactly the documented size. Usage: fuzz_surface SECONDS [SEED]. Exit 0 = no
+ * finding. */
+#define _POSIX_C_SOURCE 200809L
+#include "surface.h"
+
+#include <math.h>
+#include <signal.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <time.h>
+#include <unistd.h>
+
+static void on_alarm(int sig) {
+    (void)sig;
+    static const char msg[] = "fuzz_surface: FINDING: one iteration ran far past the time budget (hang?)\n";
+    if (write(2, msg, sizeof msg - 1) < 0) { /* nothing more to do */ }
+    _exit(3);
+}
+
+static uint64_t rs;
+static uint64_t rnd(void) {
+    uint64_t z = (rs += 0x9E3779B97F4A7C15ull);
+    z = (z ^ (z >> 30)) * 0xBF58476D1CE4E5B9ull;
+    z = (z ^ (z >> 27)) * 0x94D049BB133111EBull;
+    return z ^ (z >> 31);
+}
+static double unif(void) { return (double)(rnd() >> 11) * (1.0 / 9007199254740992.0); }
+static int irange(int lo, int hi) { return lo + (int)(rnd() % (uint64_t)(hi - lo + 1)); }
+static double special(void) {
+    static const double v[] = {NAN, INFINITY, -INFINITY, 0.0, 1e300, -1e300, 1e-300, 1e12, -0.0, 4e18};
+    return v[rnd() % 10];
+}
+static double val(double lo, double hi, int pct) { return (int)(rnd() % 100) < pct ? special() : lo + (hi - lo) * unif(); }
+static void *xmalloc(size_t n) {
+    void *p = malloc(n ? n : 1);
+    if (!p) { fprintf(stderr, "out of memory\n"); exit(2); }
+    return p;
+}
+static double now(void) {
+    struct timespec ts;
+    clock_gettime(CLOCK_MONOTONIC, &ts);
+    return ts.tv_sec + 1e-9 * ts.tv_nsec;
+}
+
+#define FAIL(...) do { fprintf(stderr, "fuzz_surface: FINDING: " __VA_ARGS__); fputc('\n', stderr); return 1; } while (0)
+
+int main(int argc, char **argv) {
+    double seconds = argc > 1 ? atof(argv[1]) : 10.0;
+    rs = argc > 2 ? strtoull(argv[2], NULL, 10) : (uint64_t)time(NULL);
+    printf("fuzz_surface: %.0f s, seed %llu\n", seconds, (unsigned long long)rs);
+    double t_end = now() + seconds;
+    signal(SIGALRM, on_alarm);
+    alarm((unsigned)(seconds + 60));
+    long iters = 0, furrows = 0, points = 0;
+    while (now() < t_end) {
+        iters++;
+        int grid = rnd() % 2; /* a regular grid (long walks) or a random soup */
+        int gn = irange(2, 12), nv, nf;
+        int sp = irange(0, 20);
+        double scale = rnd() % 4 == 0 ? pow(10.0, irange(-8, 8)) : 10.0;
+        if (grid) { nv = gn * gn; nf = 2 * (gn - 1) * (gn - 1) + irange(0, 6); }
+        else { nv = irange(0, 50); nf = irange(0, 100); }
+        double *V = xmalloc(sizeof(double) * 3 * nv), *d = xmalloc(sizeof(double) * 3 * nv);
+        int32_t *F = xmalloc(sizeof(int32_t) * 3 * nf);
+        for (int i = 0; i < nv; i++) {
+            if (grid) {
+                V[3 * i] = scale * (i % gn); V[3 * i + 1] = scale * (i / gn); V[3 * i + 2] = scale * 0.3 * unif();
+                if ((int)(rnd() % 100) < sp) V[3 * i + rnd() % 3] = special();
+            } else
+                for (int c = 0; c < 3; c++) V[3 * i + c] = val(-scale, scale, sp);
+            if (rnd() % 10 == 0) for (int c = 0; c < 3; c++) V[3 * i + c] = i ? V[3 * i + c - 3] + 1e-13 * c : 0; /* tiny */
+            for (int c = 0; c < 3; c++) d[3 * i + c] = val(-2.5, 2.5, sp);
+        }
+        int k = 0;
+        if (grid)
+            for (int i = 0; i + 1 < gn && k + 2 <= nf; i++)
+                for (int j = 0; j + 1 < gn && k + 2 <= nf; j++) {
+                    int a = i * gn + j, b = a + 1, c = a + gn, e = c + 1;
+                    F[3 * k] = a; F[3 * k + 1] = b; F[3 * k + 2] = e; k++;
+                    F[3 * k] = a; F[3 * k + 1] = e; F[3 * k + 2] = c; k++;
+                }
+        for (; k < nf; k++) { /* random, degenerate, out of range, or a third face on an edge */
+            for (int c = 0; c < 3; c++) F[3 * k + c] = nv ? irange(0, nv - 1) : 0;
+            if (rnd() % 20 == 0) F[3 * k + rnd() % 3] = irange(-3, nv + 3);
+            if (rnd() % 10 == 0) F[3 * k + 2] = F[3 * k + 1];
+            if (k > 0 && rnd() % 4 == 0) { F[3 * k] = F[3 * (k - 1)]; F[3 * k + 1] = F[3 * (k - 1) + 1]; }
+        }
+        skv_surf_mesh *m = NULL;
+        int rc = skv_surf_mesh_new(nv, nf, V, F, &m);
+        if (rc != SKV_SURF_OK) FAIL("mesh_new rc %d", rc);
+        int32_t *adj = xmalloc(sizeof(int32_t) * 3 * nf);
+        if (skv_surf_mesh_adjacency(m, adj) != SKV_SURF_OK) FAIL("adjacency");
+        for (int i = 0; i < 3 * nf; i++) if (adj[i] < -1 || adj[i] >= nf) FAIL("bad neighbour %d", adj[i]);
+
+        skv_surf_params p;
+        int weird = rnd() % 3 == 0;
+        double L = scale * val(0.05, 1.5, 0);
+        p.angle0 = weird ? val(-10, 10, 20) : 1.0; p.angle1 = weird ? val(-10, 10, 20) : -0.4;
+        p.length0 = weird ? val(-L, 3 * L, 20) : 0.8 * L; p.length1 = weird ? val(-L, L, 20) : 0.2 * L;
+        p.density0 = weird ? val(-L, 3 * L, 20) : 0.2 * L; p.density1 = weird ? val(-L, 3 * L, 20) : 1.2 * L;
+        p.width0 = weird ? val(-L, L, 20) : 0.0; p.width1 = weird ? val(-L, L, 20) : 0.2 * L;
+        p.depth0 = val(-1, 1, weird ? 20 : 0); p.depth1 = val(-1, 1, weird ? 20 : 0); p.depth2 = val(-1, 1, weird ? 20 : 0);
+        p.limit0 = weird ? val(-50, 100, 20) : 30; p.limit1 = weird ? val(-50, 50, 20) : -10;
+        p.seed_density = weird ? val(-1, 4, 20) / (scale * scale) : 2.0 / (L * L);
+        p.angle_dist = irange(-1, 4); p.substeps = irange(0, 8); p.centroids = irange(0, 1);
+        p.max_steps = irange(0, 300);
+        /* keep each round small under the sanitizers: at most a few thousand seeds */
+        double area = scale * scale * nv * 4.0;
+        if (p.seed_density * area > 3000) p.seed_density = 3000 / area;
+        int chk = skv_surf_check_params(m, &p);
+        volatile int cancel = rnd() % 8 == 0;
+        skv_surf_furrows *fr = NULL;
+        rc = skv_surf_trace(m, d, rnd(), &p, rnd() % 2 ? &cancel : NULL, &fr);
+        if (chk != SKV_SURF_OK && rc != chk) FAIL("trace rc %d but check %d", rc, chk);
+        if (rc == SKV_SURF_OK) {
+            furrows += fr->n_furrows; points += fr->n_points;
+            if (fr->start[0] != 0 || fr->start[fr->n_furrows] != fr->n_points) FAIL("offsets");
+            for (int64_t i = 0; i < fr->n_points; i++) {
+                if (fr->face[i] < 0 || fr->face[i] >= nf) FAIL("face %d", fr->face[i]);
+                for (int c = 0; c < 3; c++) if (!isfinite(fr->pos[3 * i + c]) || !isfinite(fr->bary[3 * i + c])) FAIL("non-finite point");
+            }
+        } else if (rc != SKV_SURF_ECANCEL && rc != SKV_SURF_ELIMIT && rc != SKV_SURF_EINVAL) FAIL("trace rc %d", rc);
+
+        /* rasterise the records (or forged ones) into a random raster */
+        int64_t n = irange(0, 3000);
+        int32_t *lf = xmalloc(sizeof(int32_t) * n);
+        float *lb = xmalloc(sizeof(float) * 3 * n), *fp = xmalloc(sizeof(float) * n), *h = xmalloc(sizeof(float) * n);
+        for (int64_t i = 0; i < n; i++) {
+            lf[i] = nf ? irange(-2, nf + 1) : irange(-2, 2);
+            for (int c = 0; c < 3; c++) lb[3 * i + c] = (float)val(0, 1, sp);
+            fp[i] = (float)val(0, 2 * L, sp);
+        }
+        skv_surf_records rec;
+        int64_t *fstart = NULL;
+        int32_t *fface = NULL;
+        double *fpos = NULL, *fw = NULL, *fd = NULL;
+        if (rc == SKV_SURF_OK && rnd() % 2) {
+            rec = (skv_surf_records){fr->n_furrows, fr->n_points, fr->start, fr->face, fr->pos, fr->width, fr->depth};
+        } else { /* forged records: random points, faces out of range, NaN widths */
+            int64_t nfu = irange(0, 20), np = irange(0, 200);
+            fstart = xmalloc(sizeof(int64_t) * (nfu + 1));
+            fface = xmalloc(sizeof(int32_t) * np);
+            fpos = xmalloc(sizeof(double) * 3 * np); fw = xmalloc(sizeof(double) * np); fd = xmalloc(sizeof(double) * np);
+            for (int64_t i = 0; i <= nfu; i++) fstart[i] = nfu ? np * i / nfu : 0;
+            if (rnd() % 5 == 0 && nfu > 0) fstart[irange(0, (int)nfu)] = irange(-5, (int)np + 5);
+            for (int64_t i = 0; i < np; i++) {
+                fface[i] = irange(-2, nf + 1);
+                for (int c = 0; c < 3; c++) fpos[3 * i + c] = val(-scale, scale, sp);
+                fw[i] = val(0, L, sp); fd[i] = val(-0.5, 1.5, sp);
+            }
+            rec = (skv_surf_records){nfu, np, fstart, fface, fpos, fw, fd};
+        }
+        skv_surf_layout lay = {n, lf, lb, rnd() % 3 ? fp : NULL, val(0, L, sp)};
+        cancel = rnd() % 8 == 0;
+        rc = skv_surf_rasterize(m, &rec, &lay, irange(-1, 3), irange(0, 3), &cancel, h);
+        if (rc == SKV_SURF_OK)
+            for (int64_t i = 0; i < n; i++) if (!(h[i] >= 0.0f && h[i] <= 1.0f)) FAIL("height %g", h[i]);
+        if (rc != SKV_SURF_OK && rc != SKV_SURF_EINVAL && rc != SKV_SURF_ECANCEL) FAIL("rasterize rc %d", rc);
+
+        /* layout barycentrics over a random 2D layout */
+        int W = irange(1, 40), H = irange(1, 40);
+        double *uv = xmalloc(sizeof(double) * 2 * nv);
+        for (int i = 0; i < 2 * nv; i++) uv[i] = val(-5, 45, sp);
+        int32_t *fid = xmalloc(sizeof(int32_t) * W * H);
+        float *bo = xmalloc(sizeof(float) * 3 * W * H);
+        for (int i = 0; i < W * H; i++) fid[i] = irange(-2, nf + 1);
+        if (skv_surf_layout_bary(nv, uv, nf, F, W, H, irange(0, 1), fid, bo) != SKV_SURF_OK) FAIL("layout_bary");
+        for (int i = 0; i < 3 * W * H; i++) if (!(bo[i] >= 0.0f && bo[i] <= 1.0f)) FAIL("bary %g", bo[i]);
+        if (skv_surf_layout_bary(nv, uv, nf, F, 0, H, 0, fid, bo) != SKV_SURF_EINVAL) FAIL("width 0 accepted");
+        skv_surf_furrows *none = NULL;
+        if (skv_surf_trace(m, d, 1, NULL, NULL, &none) != SKV_SURF_EINVAL || none) FAIL("NULL params accepted");
+
+        free(uv); free(fid); free(bo);
+        free(fstart); free(fface); free(fpos); free(fw); free(fd);
+        free(lf); free(lb); free(fp); free(h);
+        if (fr) skv_surf_furrows_free(fr);
+        free(adj);
+        skv_surf_mesh_free(m);
+        free(V); free(d); free(F);
+    }
+    printf("fuzz_surface: %ld iterations, %ld furrows, %ld points, no finding\n", iters, furrows, points);
+    return 0;
+}
