@@ -2,7 +2,6 @@
  * surface_raster.c. This file is about 750 lines, over the usual 500: the precompute (adjacency,
  * face frames, pieces, searches) and the tracer share those structures; the precompute can move to
  * its own file when phase 2 adds to it.
- * surface_raster.c (split to keep each file under about 500 lines).
  *
  * One furrow (sec. 3.3, on the surface): a point lives on a face as barycentric coordinates; the
  * direction is the field interpolated over the face and projected into its plane, turned by a
