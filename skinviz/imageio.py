@@ -19,6 +19,7 @@ from typing import Any, Iterable
 import numpy as np
 
 from skinviz.errors import SkinvizError
+from skinviz.params import ParameterError
 
 HEIGHT_FORMATS = ("png", "exr", "tif")
 
@@ -174,7 +175,7 @@ def check_formats(formats: Iterable[str], tiff: bool = False) -> list[str]:
         fmts.append("tif")
     bad = [f for f in fmts if f not in HEIGHT_FORMATS]
     if bad:
-        raise ValueError(f"formats {bad!r} not supported; choose from {', '.join(HEIGHT_FORMATS)}")
+        raise ParameterError(f"formats {bad!r} not supported; choose from {', '.join(HEIGHT_FORMATS)}")
     return fmts
 
 

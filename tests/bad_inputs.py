@@ -285,4 +285,15 @@ CASES = [
     case("save-onto-folder", {"d": FOLDER}, "save hand -o d", r"d: cannot save a project onto a folder; give a file name, e.g\. d/project\.json"),
     case("save-onto-fifo", {"p.json": FIFO}, "save hand -o p.json", r"p\.json: cannot save a project onto a named pipe"),
     case("save-bad-set", {}, "save hand -o p.json --set scale=0", r"FurrowParams\.scale = 0 is out of range"),
+    # -- render and generate options are checked before any work
+    case("render-zoom-0", {}, "render hand -o z.png --zoom 0", r"--zoom = 0\.0: expected a number from 0\.01 to 100"),
+    case("render-zoom-nan", {}, "render hand -o z.png --zoom nan", r"--zoom = nan"),
+    case("render-view-nan", {}, "render hand -o z.png --view nan,nan", r"--view = nan,nan: azimuth and elevation must be finite"),
+    case("render-light-zero", {}, "render hand -o z.png --light 0,0,0", r"--light = 0,0,0: expected a non-zero direction"),
+    case("render-bad-suffix", {}, "render hand -o r.xyz", r"-o r\.xyz: unknown image type '\.xyz'"),
+    case("render-no-dir", {}, "render hand -o no/such/dir/r.png", r"the folder no/such/dir does not exist"),
+    case("render-onto-folder", {"d.png": FOLDER}, "render hand -o d.png", r"-o d\.png is a folder"),
+    case("generate-onto-file", {"out": "x"}, "generate hand -o out", r"-o out is a file, not a folder"),
+    case("generate-formats-bogus", {}, "generate hand -o out --formats bogus", r"formats \['bogus'\] not supported"),
+    case("generate-formats-empty", {}, "generate hand -o out --formats ,", r"--formats ',' names no format"),
 ]

@@ -141,6 +141,30 @@ def _pair(text: str, what: str, kind=float, n: int = 2):
     return vals
 
 
+IMAGE_OUTPUT_SUFFIXES = (".png", ".jpg", ".jpeg", ".tif", ".tiff", ".exr", ".bmp")
+
+
+def _check_render_options(args, light, view) -> None:
+    """Refuse what would give a black image or fail after the generate, before any work."""
+    import math
+
+    if not (math.isfinite(args.zoom) and 0.01 <= args.zoom <= 100.0):
+        raise ParameterError(f"--zoom = {args.zoom!r}: expected a number from 0.01 to 100")
+    if not all(math.isfinite(v) for v in view):
+        raise ParameterError(f"--view = {args.view}: azimuth and elevation must be finite numbers (degrees)")
+    if not all(math.isfinite(v) for v in light) or math.hypot(*light) < 1e-12:
+        raise ParameterError(f"--light = {args.light}: expected a non-zero direction x,y,z of finite numbers")
+    out = Path(args.output)
+    if out.suffix.lower() not in IMAGE_OUTPUT_SUFFIXES:
+        raise ParameterError(f"-o {args.output}: unknown image type {out.suffix or '(none)'!r}; use one of"
+                             f" {', '.join(IMAGE_OUTPUT_SUFFIXES)}")
+    if out.is_dir():
+        raise ParameterError(f"-o {args.output} is a folder; give an image file name such as shot.png")
+    parent = out.parent if str(out.parent) else Path(".")
+    if not parent.is_dir():
+        raise ParameterError(f"-o {args.output}: the folder {parent} does not exist; create it first")
+
+
 def cmd_render(args) -> int:
     """Generate the wrinkles of a project and render one view of it off-screen."""
     from skinviz.render.renderer import save_screenshot
@@ -153,6 +177,7 @@ def cmd_render(args) -> int:
         raise ParameterError(f"--size = {args.size}: width and height must be 16 to 8192 pixels")
     light = _pair(args.light, "--light", float, 3)
     view = _pair(args.view, "--view", float)
+    _check_render_options(args, light, view)
     t0 = time.perf_counter()
     from skinviz.pipeline import Pipeline
 
@@ -173,6 +198,11 @@ def cmd_generate(args) -> int:
 
     project = _load(args)
     formats = check_formats([f.strip() for f in args.formats.split(",") if f.strip()], args.tiff)
+    if not formats:
+        raise ParameterError(f"--formats {args.formats!r} names no format; give one or more of png, exr, tif")
+    out = Path(args.output)
+    if out.exists() and not out.is_dir():
+        raise ParameterError(f"-o {args.output} is a file, not a folder; give a folder for the maps")
     t0 = time.perf_counter()
     pipe = Pipeline(project)
     tex = pipe.texture()
