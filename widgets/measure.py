@@ -8,6 +8,10 @@ run under ``xvfb-run -a`` on a machine with no display).
 * GUI stall: the longest gap between the ticks of a 5 ms ``QTimer`` on the GUI thread while a
   4096 x 4096 generate runs in the worker, and separately the time the GUI thread spends showing
   its result (texture swap and upload, one render).
+* GUI stall during an exact-geodesic interpolation (``interpolation.method=geodesic_exact``): the
+  same timer while the worker solves the hand's fields by exact geodesics (their distances in the
+  window's process pool), until that result is on screen; and the time from the submit to the
+  progress bar showing.
 """
 from __future__ import annotations
 
@@ -155,6 +159,32 @@ def run(resolution: int = 1024, big: int = 4096, moves: int = 12) -> dict:
     gen_time = next(r for _, r in applied if r.stage == "full").timings["total"]
     during = [t for t in ticks if t < apply_time["full_start"]]
     gaps = np.diff([t0, *during])
+
+    # GUI stall during an exact-geodesic solve (back at the first resolution: the stall of the
+    # generate that follows is measured above)
+    w.view.apply_result = orig  # type: ignore[method-assign]
+    s.set_projection(resolution=resolution)
+    _pump(app, lambda: not w.worker.busy, timeout=300)
+    applied.clear()
+    ticks2: list[float] = []
+    timer2 = QTimer()
+    timer2.timeout.connect(lambda: ticks2.append(time.perf_counter()))
+    shown: list[float] = []
+    timer2.start(5)
+    t0 = time.perf_counter()
+    s.set_interpolation(method="geodesic_exact")
+    w.worker.submit(s.project, ("fields",))
+    def exact_done():
+        if not shown and w.progress_bar.isVisible():
+            shown.append(time.perf_counter())
+        return any(r.request.project == s.project for _, r in applied)
+    _pump(app, exact_done, timeout=600)
+    t_exact = time.perf_counter() - t0
+    timer2.stop()
+    t_applied = next(t for t, r in applied if r.request.project == s.project)
+    tk = np.array([t0, *[t for t in ticks2 if t < t_applied]])
+    gaps2 = np.diff(tk)
+    worst = int(np.argmax(gaps2))
     s.dirty = False
     w.close()
     return {
@@ -171,6 +201,11 @@ def run(resolution: int = 1024, big: int = 4096, moves: int = 12) -> dict:
         "gui_max_gap_during_generate_ms": 1000 * float(gaps.max()),
         "gui_rebuild_actors_for_new_resolution_ms": rebuild_ms,
         "gui_apply_full_result_ms": 1000 * apply_time["full"],
+        "exact_geodesic_solve_s": t_exact,
+        "gui_max_gap_during_exact_geodesic_ms": 1000 * float(gaps2.max()),
+        "exact_geodesic_worst_gap_at_s": float(tk[worst] - t0),
+        "exact_geodesic_gaps_over_30ms": int((gaps2 > 0.03).sum()),
+        "progress_shown_after_ms": 1000 * (shown[0] - t0) if shown else None,
     }
 
 

@@ -228,7 +228,7 @@ class ControlPanel(QWidget):
         form.addRow(self.weight_label, self.weight)
         self.selected_label = QLabel("")
         form.addRow(self.selected_label)
-        keys = QLabel("Keys in the view: Up/Down pick d1/d2, Left/Right rotate,\n+/- magnitude "
+        keys = QLabel("Keys in the view: Up/Down pick d1/d2, Left/Right rotate, +/- magnitude "
                       f"({P.MAGNITUDE_RANGE[0]:g} to {P.MAGNITUDE_RANGE[1]:g}).")
         keys.setWordWrap(True)
         form.addRow(keys)

@@ -153,20 +153,44 @@ class SkinView:
         self.last_result = None
         self.update_selection()
 
+    def view_axes(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(towards the viewer, up)`` of the initial view: the thesis's +z and +y, or for a
+        planar projection along another axis (the foot's +y) that axis, with up along the mesh's
+        longest extent across it."""
+        p = self.session.project.projection
+        z = np.array([0.0, 0.0, 1.0])
+        if p.kind != "planar":
+            return z, np.array([0.0, 1.0, 0.0])
+        a = np.asarray(p.axis, float)
+        a = a / np.linalg.norm(a)
+        if abs(a @ z) > 0.999:
+            return a, np.array([0.0, 1.0, 0.0])
+        pts = self.session.mesh.V - self.session.mesh.V.mean(axis=0)
+        flat = pts - np.outer(pts @ a, a)  # across the axis
+        _, _, vt = np.linalg.svd(flat[:: max(1, len(flat) // 4000)], full_matrices=False)
+        up = vt[0] - (vt[0] @ a) * a
+        up /= np.linalg.norm(up)
+        return a, up
+
     def reset_camera(self) -> None:
-        """The thesis's initial view: orthographic, looking along -z with +y up, the mesh framed."""
+        """The initial view: orthographic, looking along the projection's axis (the thesis's -z
+        with +y up for the hand; see :meth:`view_axes`), the mesh framed."""
         cam = self.plotter.renderer.GetActiveCamera()
+        toward, up = self.view_axes()
+        right = np.cross(up, toward)
         pts = self.session.mesh.V
         lo, hi = pts.min(axis=0), pts.max(axis=0)
         c = 0.5 * (lo + hi)
-        size = hi - lo
+        q = pts - c
+        ext = [float(np.ptp(q @ e)) for e in (right, up, toward)]
+        c = c + right * 0.5 * (max(q @ right) + min(q @ right)) + up * 0.5 * (max(q @ up) + min(q @ up))
         w, h = self.plotter.render_window.GetSize()
         aspect = (w / h) if h else 1.0
-        half = max(0.5 * size[1], 0.5 * size[0] / aspect, 1e-9) * 1.05
+        half = max(0.5 * ext[1], 0.5 * ext[0] / aspect, 1e-9) * 1.05
         cam.SetParallelProjection(True)
         cam.SetFocalPoint(*c)
-        cam.SetPosition(*(c + np.array([0.0, 0.0, float(size[2]) + 2 * half + 1.0])))
-        cam.SetViewUp(0.0, 1.0, 0.0)
+        cam.SetPosition(*(c + toward * (ext[2] + 2 * half + 1.0)))
+        cam.SetViewUp(*up)
         cam.SetParallelScale(half)
         self.plotter.renderer.ResetCameraClippingRange()
         self._watch_camera()
