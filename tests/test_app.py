@@ -660,3 +660,31 @@ def test_export_maps(window, qtbot, tmp_path):
     files = {p.name for p in (tmp_path / "maps").iterdir()}
     assert any("height" in f for f in files) and any("normal" in f for f in files)
     assert window.statusBar().currentMessage().startswith("Exported")
+
+
+def test_exact_geodesic_never_blocks_the_gui(window, qtbot):
+    """The exact geodesic method's slow solve runs in the window's process pool: while it runs the
+    GUI thread's timer keeps ticking and a keyboard nudge (which needs the selected vertex's
+    vectors) answers at once."""
+    from PySide6.QtCore import QTimer, Qt
+
+    s = window.session
+    v = select_front(window)
+    wait_current(qtbot, window)
+    p = window.panel
+    p.method.setCurrentIndex(p.method.findData("geodesic_exact"))
+    assert s.project.interpolation.method == "geodesic_exact"
+    qtbot.waitUntil(lambda: window.progress_bar.isVisible(), timeout=5000)
+    ticks = []
+    timer = QTimer()
+    timer.timeout.connect(lambda: ticks.append(time.perf_counter()))
+    timer.start(5)
+    t0 = time.perf_counter()
+    qtbot.keyClick(window.plotter.interactor, Qt.Key.Key_Left)
+    assert s.constraint(v) is not None and time.perf_counter() - t0 < 0.5
+    qtbot.wait(1500)
+    timer.stop()
+    assert window.worker.busy  # still solving
+    gaps = np.diff([t0, *ticks])
+    assert gaps.max() < 0.25, gaps.max()  # loose for a loaded CI machine; measure.py reports ~35 ms
+    window.cancel()

@@ -188,3 +188,21 @@ def test_zero_vectors_are_allowed_and_stay_finite(flat_grid):
     z = Constraint(vertex=12, d1=(0, 0, 0), d2=(0, 0, 0))
     f = interpolate_fields(flat_grid, [z])
     assert np.isfinite(f.d1).all() and np.allclose(f.d1, 0)
+
+
+def test_exact_geodesic_through_an_executor_gives_the_same_fields():
+    """``FieldInterpolator.executor`` (the app's process pool) computes the same distances."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    m = make_mesh(*grid_mesh(12), name="grid")
+    cons = [constraint_from_tangent(m, 3, (1, 0, 0), (0, 1, 0)),
+            constraint_from_tangent(m, 100, (0, 1, 0), (1, 0, 0))]
+    plain = FieldInterpolator(m, InterpolationParams(method="geodesic_exact"))
+    pooled = FieldInterpolator(m, InterpolationParams(method="geodesic_exact"))
+    with ThreadPoolExecutor(2) as ex:
+        pooled.executor = ex
+        fp = pooled.solve(cons)
+    fa = plain.solve(cons)
+    np.testing.assert_array_equal(pooled.distances([3, 100]), plain.distances([3, 100]))
+    np.testing.assert_allclose(fp.d1, fa.d1)
+    np.testing.assert_allclose(fp.d2, fa.d2)
