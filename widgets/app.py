@@ -389,8 +389,8 @@ class MainWindow(QMainWindow):
         self.statusBar().showMessage(message)
 
     def cancel(self) -> None:
-        """Cancel the running job: its result is dropped and its remaining stages are skipped (the
-        C core cannot stop a generate in progress yet, so its thread finishes that step unseen)."""
+        """Cancel the running job: a generate in progress stops within milliseconds, its result is
+        dropped and its remaining stages are skipped."""
         self._full_timer.stop()
         if self.worker.cancel() is not None:
             self.show_status("Cancelled: the view shows the last finished result")

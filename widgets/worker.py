@@ -12,9 +12,9 @@ Between stages (and between the steps of a stage: interpolation, wrinkles, norma
 checks for a newer request or a :meth:`GenerateWorker.cancel` and abandons the rest of the old one.
 It reports each step by :attr:`GenerateWorker.progress` so that the window can show a progress bar.
 
-Cancel: the C core has no cancel flag yet, so a step in progress (an interpolation solve, a
-wrinkle generate) runs to its end on this thread; cancel drops its result and skips the
-remaining steps and stages. The GUI is free at once either way. Each
+Cancel: a wrinkle generate in progress stops within milliseconds (the C core polls the worker's
+:class:`~skinviz.wrinkles.furrows.CancelToken`); an interpolation solve runs to its end; either way
+cancel drops the result and skips the remaining steps and stages, and the GUI is free at once. Each
 finished stage is sent to the GUI thread through the Qt signal :attr:`GenerateWorker.resultReady`
 (a queued connection, since the receiver lives on the GUI thread) as a :class:`JobResult` whose
 normal map and height field are already converted to ``vtkImageData`` here, so that the GUI
@@ -43,6 +43,7 @@ from skinviz.geometry.fields import DirectionFields
 from skinviz.geometry.mesh import Mesh
 from skinviz.params import ProjectionParams
 from skinviz.pipeline import Pipeline
+from skinviz.wrinkles.furrows import CancelToken, GenerateCancelled
 from skinviz.project import Project
 
 __all__ = ["STAGES", "STEPS", "Cancelled", "LazyProcessPool", "display_height", "JobRequest", "JobResult", "GenerateWorker", "preview_resolution", "preview_projection"]
@@ -221,6 +222,7 @@ class GenerateWorker(QObject):
         self._pending: JobRequest | None = None
         self._running: JobRequest | None = None
         self._cancel_token = -1
+        self._cancel_flag = CancelToken()  # set by cancel(), cleared when the next request starts
         self._stop = False
         self._token = 0
         self.generation = 0
@@ -263,6 +265,7 @@ class GenerateWorker(QObject):
             req = self._running
             if req is not None:
                 self._cancel_token = req.token
+                self._cancel_flag.cancel()
             self._cond.notify_all()
         return req
 
@@ -297,6 +300,7 @@ class GenerateWorker(QObject):
         with self._cond:
             self._stop = True
             self._pending = None
+            self._cancel_flag.cancel()
             self._cond.notify_all()
         self._thread.join(timeout)
         self._generators = {}
@@ -311,6 +315,7 @@ class GenerateWorker(QObject):
                     return
                 req, self._pending = self._pending, None
                 self._running = req
+                self._cancel_flag.reset()
                 mesh, solve, gens = self._mesh, self._solve, self._generators
             self.busyChanged.emit(True)
             try:
@@ -361,17 +366,13 @@ class GenerateWorker(QObject):
         self._report(req, stage, "wrinkles")
         pipe.update(project, fields=fields)
         # the pipeline keeps the texture and the rasterizer's mesh precompute when only the fields
-        # changed, and remakes (noise and normal map only) when only noise or bump did. Whether it
-        # remade is told by the inputs (the generator reuses its buffers: identity says nothing)
-        key = (fields, project.projection, project.furrows.replace(noise=0.0, bump=0.0))
-        last = getattr(pipe, "_skinviz_generated", None)
-        maps = pipe.maps()
-        same_furrows = last is not None and last[0] is key[0] and last[1:3] == key[1:]
-        if same_furrows and last[3] == project.furrows:
-            remade = last[4]  # nothing changed: the same maps as last time
-        else:
-            remade = same_furrows
-        pipe._skinviz_generated = (*key, project.furrows, remade)
+        # changed, and remakes (noise and normal map only) when only noise or bump did; the maps'
+        # timings say which of the two made them. A cancel sets the C core's flag: it stops at once
+        try:
+            maps = pipe.maps(cancel=self._cancel_flag)
+        except GenerateCancelled:
+            raise Cancelled from None
+        remade = "remake" in maps.timings
         t3 = time.perf_counter()
         self._report(req, stage, "normals")
         tex = pipe.texture()
