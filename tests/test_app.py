@@ -685,7 +685,7 @@ def test_exact_geodesic_never_blocks_the_gui(window, qtbot):
     """The exact geodesic method's slow solve runs in the window's process pool: while it runs the
     GUI thread's timer keeps ticking and a keyboard nudge (which needs the selected vertex's
     vectors) answers at once."""
-    from PySide6.QtCore import QTimer, Qt
+    from PySide6.QtCore import Qt, QTimer
 
     s = window.session
     v = select_front(window)
