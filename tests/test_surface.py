@@ -13,9 +13,9 @@ from skinviz.geometry.mesh import load_part, make_mesh
 from skinviz.geometry.projection import project_mesh
 from skinviz.params import ParameterError, ProjectionParams
 from skinviz.wrinkles import _furrows
+from skinviz.wrinkles.furrows import CancelToken, GenerateCancelled
 from skinviz.wrinkles.surface import (
-    CancelToken,
-    SurfaceCancelled,
+    SURF_PARAMS_DTYPE,
     SurfaceFurrowParams,
     layout_raster,
     prepare_surface,
@@ -267,14 +267,14 @@ def test_cancel_from_another_thread_stops_within_100_ms():
     def run():
         try:
             trace_surface_furrows(surf, fl, p, cancel=token)
-        except SurfaceCancelled:
+        except GenerateCancelled:
             result["stopped"] = time.perf_counter()
     th = threading.Thread(target=run)
     th.start()
     time.sleep(0.3)
     assert th.is_alive(), "the trace finished before it could be cancelled: make it longer"
     t0 = time.perf_counter()
-    token.set()
+    token.cancel()
     th.join(5.0)
     assert "stopped" in result
     assert result["stopped"] - t0 < 0.1, result["stopped"] - t0
@@ -284,8 +284,8 @@ def test_rasteriser_cancel_and_profiles(hand, hand_furrows):
     m, fl, surf = hand
     lay = layout_raster(project_mesh(m, fl, ProjectionParams(resolution=256)))
     token = CancelToken()
-    token.set()
-    with pytest.raises(SurfaceCancelled):
+    token.cancel()
+    with pytest.raises(GenerateCancelled):
         rasterize_surface_furrows(hand_furrows, lay, cancel=token)
     flat = rasterize_surface_furrows(hand_furrows, lay, profile="flat")
     v = rasterize_surface_furrows(hand_furrows, lay, profile="v")
@@ -324,16 +324,23 @@ def test_parameters_that_would_run_for_minutes_are_refused(hand):
     with pytest.raises(ParameterError, match="diagonal"):
         trace_surface_furrows(surf, fl, SurfaceFurrowParams(length_mm=1e-4))
     # the core refuses on its own too (length 0, density 0, width above density)
-    base = list(SurfaceFurrowParams().core_params())
-    for idx, val in ((2, 0.0), (3, -1.0), (4, 0.0), (7, 100.0)):
-        bad = list(base)
-        bad[idx] = val
-        if idx == 3:
-            bad[2] = 0.0
-        if idx == 4:
-            bad[5] = 0.0
-        assert _furrows.surface_check(surf.capsule, tuple(bad)) == -4
-    assert _furrows.surface_check(surf.capsule, tuple(base)) == 0
-    bad = list(base)
-    bad[0] = float("nan")
-    assert _furrows.surface_check(None, tuple(bad)) == -2
+    base = SurfaceFurrowParams().core_params()
+    for changes in ({"length0": 0.0}, {"length0": 0.0, "length1": -1.0}, {"density0": 0.0, "density1": 0.0},
+                    {"width1": 100.0}):
+        bad = base.copy()
+        for name, val in changes.items():
+            bad[name] = val
+        assert _furrows.surface_check(surf.capsule, bad) == -4
+    assert _furrows.surface_check(surf.capsule, base) == 0
+    bad = base.copy()
+    bad["angle0"] = float("nan")
+    assert _furrows.surface_check(None, bad) == -2
+
+
+def test_surface_parameter_record_agrees_with_the_c_core():
+    assert SURF_PARAMS_DTYPE.itemsize == _furrows.SURF_PARAMS_SIZE
+    assert set(SURF_PARAMS_DTYPE.names) == set(_furrows.SURF_PARAMS_LAYOUT)
+    for name, (offset, size) in _furrows.SURF_PARAMS_LAYOUT.items():
+        assert SURF_PARAMS_DTYPE.fields[name][1] == offset and SURF_PARAMS_DTYPE.fields[name][0].itemsize == size
+    with pytest.raises(ValueError, match="bytes"):
+        _furrows.surface_check(None, np.zeros(3))

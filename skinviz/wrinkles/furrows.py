@@ -69,7 +69,8 @@ class MemoryLimitError(SkinvizError, MemoryError):
 
 
 class GenerateCancelled(SkinvizError, InterruptedError):
-    """A generate was stopped by its :class:`CancelToken` (or Ctrl-C); its outputs are discarded."""
+    """A generate or a surface trace was stopped by its :class:`CancelToken` (or Ctrl-C); its
+    outputs are discarded."""
 
 
 class CancelToken:
@@ -79,20 +80,21 @@ class CancelToken:
     before reuse."""
 
     def __init__(self) -> None:
-        self._flag = np.zeros(1, dtype=np.int32)
+        #: The (1,) int32 buffer handed to the C core, which polls it.
+        self.flag = np.zeros(1, dtype=np.int32)
 
     def cancel(self) -> None:
-        self._flag[0] = 1
+        self.flag[0] = 1
 
     def reset(self) -> None:
-        self._flag[0] = 0
+        self.flag[0] = 0
 
     @property
     def cancelled(self) -> bool:
-        return bool(self._flag[0])
+        return bool(self.flag[0])
 
 
-def _run_cancellable(call, token: CancelToken):
+def run_cancellable(call, token: CancelToken):
     """Run ``call`` (a C call that polls ``token``); on the main thread it runs in a helper thread
     so that Ctrl-C (KeyboardInterrupt, which Python delivers only to the main thread, and only
     between bytecodes) sets the token and the call stops at once instead of at its end."""
@@ -119,7 +121,7 @@ def _run_cancellable(call, token: CancelToken):
         if "error" in box:
             raise box["error"]
         return box["value"]
-    except InterruptedError as exc:
+    except _furrows.Cancelled as exc:
         raise GenerateCancelled("the generate was cancelled; nothing was written") from exc
 
 
@@ -479,8 +481,8 @@ def rasterize_furrows(
         ))
     token = cancel if cancel is not None else CancelToken()
     loc = prep.locator()
-    st_list = _run_cancellable(lambda: _furrows.rasterize(loc, fid, compute, cp, h0, tuple(args), nthreads,
-                                                          token._flag), token)
+    st_list = run_cancellable(lambda: _furrows.rasterize(loc, fid, compute, cp, h0, tuple(args), nthreads,
+                                                          token.flag), token)
     covered, n_inside = st_list[0].pop("covered"), st_list[0].pop("inside")
     for st in st_list[1:]:
         st.pop("covered"), st.pop("inside")

@@ -36,25 +36,25 @@ import numpy as np
 from skinviz.geometry.fields import DirectionFields
 from skinviz.geometry.mesh import Mesh
 from skinviz.geometry.texture import TextureMesh
-from skinviz.params import ParameterError, check_choice, check_range
+from skinviz.params import ANGLE_DISTRIBUTIONS, PROFILES, ParameterError, check_choice, check_range
 from skinviz.wrinkles import _furrows
-from skinviz.wrinkles.furrows import field_seed, prepare_mesh
+from skinviz.wrinkles.furrows import CancelToken, field_seed, prepare_mesh, run_cancellable
 
 #: Mean spacing of neighbouring furrows over the width of the B band (flat square, straight furrows).
 SPACING_PER_BAND = 0.52
 #: Thesis texel of the bundled hand at 512 texels, in mm (ALGORITHM-NOTES).
 THESIS_TEXEL_MM = 0.379
-PROFILES = ("flat", "v", "round")
-ANGLE_DISTS = ("uniform", "uniform_full", "normal", "sign")
+#: One ``skv_surf_params`` record (surface.h) as NumPy lays it out (a test checks the offsets).
+SURF_PARAMS_DTYPE = np.dtype([(n, np.float64) for n in (
+    "angle0", "angle1", "length0", "length1", "density0", "density1", "width0", "width1", "depth0", "depth1",
+    "depth2", "limit0", "limit1", "seed_density")]
+    + [(n, np.int32) for n in ("angle_dist", "substeps", "centroids", "max_steps")], align=True)
 #: The core's limits (surface.h), mirrored here so that refusals name them.
 MAX_SEEDS = 20_000_000
 MAX_WIDTH_RATIO = 1.0
 MIN_LENGTH_RATIO = 1e-4
 #: Footprints are capped at this many nominal texels (faces seen edge-on in a projection).
 MAX_FOOTPRINT_TEXELS = 4.0
-
-SurfaceCancelled = _furrows.Cancelled
-
 
 @dataclass(frozen=True, kw_only=True)
 class SurfaceFurrowParams:
@@ -93,7 +93,7 @@ class SurfaceFurrowParams:
                              ("max_steps", 1, 1_000_000)):
             check_range(owner, name, getattr(self, name), lo, hi, integer=True)
         check_choice(owner, "profile", self.profile, PROFILES)
-        check_choice(owner, "angle_dist", self.angle_dist, ANGLE_DISTS)
+        check_choice(owner, "angle_dist", self.angle_dist, ANGLE_DISTRIBUTIONS)
         if not isinstance(self.centroids, bool):
             raise ParameterError(f"{owner}.centroids = {self.centroids!r} must be true or false")
         wmax = MAX_WIDTH_RATIO * self.band_mm * 13 / 14
@@ -107,13 +107,14 @@ class SurfaceFurrowParams:
         """f_density(1): width of the band marked in B."""
         return self.spacing_mm / SPACING_PER_BAND
 
-    def core_params(self) -> tuple:
-        """The C core's parameter tuple (surface.h ``skv_surf_params``)."""
+    def core_params(self) -> np.ndarray:
+        """The C core's ``skv_surf_params`` record (surface.h): a 0-d array of :data:`SURF_PARAMS_DTYPE`."""
         L, D, W = self.length_mm, self.band_mm, self.width_mm
         a, lim = self.angle / 0.6, self.limit / 20.0
-        return (a * 1.0, a * -0.4, L * 4 / 5, L / 5, D / 7, D * 6 / 7, 0.0, W, 0.0, 0.0, self.depth,
-                lim * 30.0, lim * -10.0, self.seeds_per_cell / D**2, ANGLE_DISTS.index(self.angle_dist),
-                int(self.substeps), int(self.centroids), int(self.max_steps))
+        values = (a * 1.0, a * -0.4, L * 4 / 5, L / 5, D / 7, D * 6 / 7, 0.0, W, 0.0, 0.0, self.depth,
+                  lim * 30.0, lim * -10.0, self.seeds_per_cell / D**2, ANGLE_DISTRIBUTIONS.index(self.angle_dist),
+                  int(self.substeps), int(self.centroids), int(self.max_steps))
+        return np.array(values, dtype=SURF_PARAMS_DTYPE)
 
     def scaled(self, factor: float) -> "SurfaceFurrowParams":
         """The same parameters for a mesh whose lengths are multiplied by ``factor`` (units change)."""
@@ -121,23 +122,6 @@ class SurfaceFurrowParams:
 
         return dataclasses.replace(self, spacing_mm=self.spacing_mm * factor, length_mm=self.length_mm * factor,
                                    width_mm=self.width_mm * factor)
-
-
-class CancelToken:
-    """A flag the core polls (every step): :meth:`set` from any thread stops a run within 100 ms."""
-
-    def __init__(self) -> None:
-        self.buffer = np.zeros(1, dtype=np.int32)
-
-    def set(self) -> None:
-        self.buffer[0] = 1
-
-    def clear(self) -> None:
-        self.buffer[0] = 0
-
-    @property
-    def is_set(self) -> bool:
-        return bool(self.buffer[0])
 
 
 @dataclass(frozen=True, eq=False)
@@ -248,7 +232,8 @@ def trace_surface_furrows(mesh: Mesh | SurfaceMesh, fields: DirectionFields, par
     which : tuple of int
         Fields to trace, a non-empty subset of (1, 2).
     cancel : CancelToken, optional
-        Set from another thread to stop; the call then raises :class:`SurfaceCancelled`.
+        Set from another thread to stop (Ctrl-C on the main thread does the same); the call then
+        raises :class:`~skinviz.wrinkles.furrows.GenerateCancelled`.
     threads : int
         1, or 2 to trace the two fields in parallel (the same records).
 
@@ -264,17 +249,19 @@ def trace_surface_furrows(mesh: Mesh | SurfaceMesh, fields: DirectionFields, par
     d = _check_fields(surf, fields)
     check_surface_params(surf, params)
     cp = params.core_params()
-    cbuf = cancel.buffer if cancel is not None else None
+    token = cancel if cancel is not None else CancelToken()
     order = sorted(which)
 
     def run(k: int) -> dict:
-        return _furrows.surface_trace(surf.capsule, d[k - 1], field_seed(params.seed, k), cp, cbuf)
+        return _furrows.surface_trace(surf.capsule, d[k - 1], field_seed(params.seed, k), cp, token.flag)
 
-    if threads > 1 and len(order) > 1:
-        with ThreadPoolExecutor(max_workers=2) as ex:
-            raw = list(ex.map(run, order))
-    else:
-        raw = [run(k) for k in order]
+    def run_all() -> list[dict]:
+        if threads > 1 and len(order) > 1:
+            with ThreadPoolExecutor(max_workers=2) as ex:
+                return list(ex.map(run, order))
+        return [run(k) for k in order]
+
+    raw = run_cancellable(run_all, token)
     parts: dict[str, list[np.ndarray]] = {k: [] for k in ("start", "ends", "seed_point", "face", "bary", "pos",
                                                           "width", "depth", "field")}
     offset = 0
@@ -357,6 +344,8 @@ def rasterize_surface_furrows(furrows: SurfaceFurrows, layout: LayoutRaster, *, 
     elif out.shape != (H, W) or out.dtype != np.float32 or not out.flags.c_contiguous:
         raise ValueError(f"out has shape {out.shape} and dtype {out.dtype}; expected C-contiguous {(H, W)} float32")
     f = furrows
-    _furrows.surface_rasterize(f.surface.capsule, f.start, f.face, f.pos, f.width, f.depth, face, bary, fp, 0.0,
-                               PROFILES.index(prof), int(threads), cancel.buffer if cancel is not None else None, out)
+    token = cancel if cancel is not None else CancelToken()
+    run_cancellable(lambda: _furrows.surface_rasterize(f.surface.capsule, f.start, f.face, f.pos, f.width, f.depth,
+                                                       face, bary, fp, 0.0, PROFILES.index(prof), int(threads),
+                                                       token.flag, out), token)
     return out

@@ -7,67 +7,9 @@
  * furrows.h on buffers allocated to exactly the size the API documents, so any out-of-bounds
  * access is caught by ASan. Usage: fuzz_furrows SECONDS [SEED]. Exit status 0 = no finding. */
 #define _POSIX_C_SOURCE 200809L
+#define FUZZ_NAME "fuzz_furrows"
 #include "furrows.h"
-
-#include <math.h>
-#include <signal.h>
-#include <stdio.h>
-#include <stdlib.h>
-#include <string.h>
-#include <time.h>
-#include <unistd.h>
-
-/* A run that overstays its time by far is a finding too (a hang or pathological slowness). */
-static void on_alarm(int sig) {
-    (void)sig;
-    static const char msg[] = "fuzz_furrows: FINDING: one iteration ran far past the time budget (hang?)\n";
-    if (write(2, msg, sizeof msg - 1) < 0) { /* nothing more to do */ }
-    _exit(3);
-}
-
-static uint64_t rs;
-static uint64_t rnd(void) {
-    rs += 0x9E3779B97F4A7C15ull;
-    uint64_t z = rs;
-    z = (z ^ (z >> 30)) * 0xBF58476D1CE4E5B9ull;
-    z = (z ^ (z >> 27)) * 0x94D049BB133111EBull;
-    return z ^ (z >> 31);
-}
-static double unif(void) { return (double)(rnd() >> 11) * (1.0 / 9007199254740992.0); }
-static int irange(int lo, int hi) { return lo + (int)(rnd() % (uint64_t)(hi - lo + 1)); }
-
-static double special(void) {
-    switch (rnd() % 10) {
-    case 0: return NAN;
-    case 1: return INFINITY;
-    case 2: return -INFINITY;
-    case 3: return 0.0;
-    case 4: return 1e300;
-    case 5: return -1e300;
-    case 6: return 1e-300;
-    case 7: return 1e12;
-    case 8: return -0.0;
-    default: return 4e18;
-    }
-}
-
-/* value: mostly in [lo, hi], sometimes special */
-static double val(double lo, double hi, int pct_special) {
-    if ((int)(rnd() % 100) < pct_special) return special();
-    return lo + (hi - lo) * unif();
-}
-
-static void *xmalloc(size_t n) {
-    void *p = malloc(n ? n : 1);
-    if (!p) { fprintf(stderr, "out of memory\n"); exit(2); }
-    return p;
-}
-
-static double now(void) {
-    struct timespec ts;
-    clock_gettime(CLOCK_MONOTONIC, &ts);
-    return ts.tv_sec + 1e-9 * ts.tv_nsec;
-}
+#include "fuzz_common.h"
 
 int main(int argc, char **argv) {
     double seconds = argc > 1 ? atof(argv[1]) : 10.0;

@@ -69,9 +69,26 @@ static void *take(bufset *s, PyObject *obj, int kind, Py_ssize_t itemsize, int w
     return v->buf;
 }
 
+static PyObject *Cancelled; /* _furrows.Cancelled: a run stopped by its cancel flag (both methods) */
+
+/* Copy a parameter record: `obj` must expose exactly `size` bytes (a NumPy record of the matching
+ * dtype, checked against the C layout by tests/test_furrows.py and tests/test_surface.py). */
+static int read_record(PyObject *obj, void *dst, size_t size, const char *name) {
+    Py_buffer pb;
+    if (PyObject_GetBuffer(obj, &pb, PyBUF_C_CONTIGUOUS) < 0) return -1;
+    if (pb.len != (Py_ssize_t)size) {
+        PyErr_Format(PyExc_ValueError, "%s: record of %zd bytes; expected %zu", name, pb.len, size);
+        PyBuffer_Release(&pb);
+        return -1;
+    }
+    memcpy(dst, pb.buf, size);
+    PyBuffer_Release(&pb);
+    return 0;
+}
+
 static int raise_rc(int rc) {
     if (rc == SKV_ENOMEM) { PyErr_NoMemory(); return -1; }
-    if (rc == SKV_ECANCELED) { PyErr_SetString(PyExc_InterruptedError, "furrow generation cancelled"); return -1; }
+    if (rc == SKV_ECANCELED) { PyErr_SetString(Cancelled, "furrow generation cancelled"); return -1; }
     if (rc != SKV_OK) { PyErr_Format(PyExc_ValueError, "furrow core rejected its arguments (code %d)", rc); return -1; }
     return 0;
 }
@@ -206,17 +223,8 @@ static PyObject *py_rasterize(PyObject *self, PyObject *args) {
         PyErr_SetString(PyExc_TypeError, "fields: expected a tuple of 1 or 2 field tuples");
         return NULL;
     }
-    {   /* the parameters: one record laid out as skv_params (skinviz.wrinkles.furrows.PARAMS_DTYPE) */
-        Py_buffer pb;
-        if (PyObject_GetBuffer(prec, &pb, PyBUF_C_CONTIGUOUS) < 0) return NULL;
-        if (pb.len != (Py_ssize_t)sizeof p) {
-            PyErr_Format(PyExc_ValueError, "params: record of %zd bytes; expected %zu (skv_params)", pb.len, sizeof p);
-            PyBuffer_Release(&pb);
-            return NULL;
-        }
-        memcpy(&p, pb.buf, sizeof p);
-        PyBuffer_Release(&pb);
-    }
+    /* the parameters: one record laid out as skv_params (skinviz.wrinkles.furrows.PARAMS_DTYPE) */
+    if (read_record(prec, &p, sizeof p, "params (skv_params)") < 0) return NULL;
     int nfields = (int)PyTuple_GET_SIZE(flist);
     skv_locator *loc = get_loc(cap);
     if (!loc) return NULL;
@@ -423,7 +431,6 @@ static PyObject *py_perturb_normals(PyObject *self, PyObject *args) {
 /* ------------------------------------------------------------------ surface furrows ------ */
 
 #define SURF_NAME "skinviz._furrows.surface_mesh"
-static PyObject *Cancelled; /* _furrows.Cancelled: a run stopped by its cancel flag */
 
 static void surf_destructor(PyObject *cap) {
     skv_surf_mesh *m = (skv_surf_mesh *)PyCapsule_GetPointer(cap, SURF_NAME);
@@ -501,10 +508,6 @@ static PyObject *py_surface_adjacency(PyObject *self, PyObject *args) {
     Py_RETURN_NONE;
 }
 
-#define SURF_PARAMS_FMT "(ddddddddddddddiiii)"
-#define SURF_PARAMS_ARGS(p) &p.angle0, &p.angle1, &p.length0, &p.length1, &p.density0, &p.density1, &p.width0, \
-    &p.width1, &p.depth0, &p.depth1, &p.depth2, &p.limit0, &p.limit1, &p.seed_density, &p.angle_dist, &p.substeps, \
-    &p.centroids, &p.max_steps
 
 static skv_surf_mesh *surf_or_none(PyObject *cap, int *err) {
     if (cap == Py_None) return NULL;
@@ -521,10 +524,10 @@ static volatile int *cancel_ptr(bufset *s, PyObject *cancel, int *err) {
 /* surface_check(mesh|None, params) -> int: 0, or the core's refusal code. */
 static PyObject *py_surface_check(PyObject *self, PyObject *args) {
     (void)self;
-    PyObject *cap;
+    PyObject *cap, *prec;
     skv_surf_params p;
-    memset(&p, 0, sizeof p);
-    if (!PyArg_ParseTuple(args, "O" SURF_PARAMS_FMT, &cap, SURF_PARAMS_ARGS(p))) return NULL;
+    if (!PyArg_ParseTuple(args, "OO", &cap, &prec)) return NULL;
+    if (read_record(prec, &p, sizeof p, "params (skv_surf_params)") < 0) return NULL;
     int err = 0;
     skv_surf_mesh *m = surf_or_none(cap, &err);
     if (err) return NULL;
@@ -536,11 +539,11 @@ static PyObject *ba(const void *p, Py_ssize_t n) { return PyByteArray_FromString
 /* surface_trace(mesh, d, seed, params, cancel|None) -> dict of bytearrays + stats. */
 static PyObject *py_surface_trace(PyObject *self, PyObject *args) {
     (void)self;
-    PyObject *cap, *d, *cancel;
+    PyObject *cap, *d, *prec, *cancel;
     unsigned long long seed;
     skv_surf_params p;
-    memset(&p, 0, sizeof p);
-    if (!PyArg_ParseTuple(args, "OOK" SURF_PARAMS_FMT "O", &cap, &d, &seed, SURF_PARAMS_ARGS(p), &cancel)) return NULL;
+    if (!PyArg_ParseTuple(args, "OOKOO", &cap, &d, &seed, &prec, &cancel)) return NULL;
+    if (read_record(prec, &p, sizeof p, "params (skv_surf_params)") < 0) return NULL;
     skv_surf_mesh *m = (skv_surf_mesh *)PyCapsule_GetPointer(cap, SURF_NAME);
     if (!m) return NULL;
     bufset s = {.n = 0};
@@ -666,26 +669,51 @@ static PyMethodDef methods[] = {
 
 static struct PyModuleDef moduledef = {PyModuleDef_HEAD_INIT, "_furrows", "skinviz C furrow rasterizer", -1, methods, NULL, NULL, NULL, NULL};
 
-/* The layout of skv_params (name -> (offset, size)): the Python record type is checked against it. */
+/* The layouts of the parameter records (name -> (offset, size)): the Python record types are
+ * checked against them. */
+static int layout_put(PyObject *d, const char *name, size_t offset, size_t size) {
+    PyObject *v = Py_BuildValue("(nn)", (Py_ssize_t)offset, (Py_ssize_t)size);
+    int rc = v ? PyDict_SetItemString(d, name, v) : -1;
+    Py_XDECREF(v);
+    return rc;
+}
+#define SKV_FIELD(type, name) \
+    if (layout_put(d, #name, offsetof(type, name), sizeof(((type *)0)->name)) < 0) goto fail
+
 static PyObject *params_layout(void) {
     PyObject *d = PyDict_New();
     if (!d) return NULL;
-#define SKV_FIELD(name)                                                                                   \
-    do {                                                                                                  \
-        PyObject *v = Py_BuildValue("(nn)", (Py_ssize_t)offsetof(skv_params, name),                       \
-                                    (Py_ssize_t)sizeof(((skv_params *)0)->name));                         \
-        if (!v || PyDict_SetItemString(d, #name, v) < 0) { Py_XDECREF(v); Py_DECREF(d); return NULL; }   \
-        Py_DECREF(v);                                                                                     \
-    } while (0)
-    SKV_FIELD(angle0); SKV_FIELD(angle1); SKV_FIELD(length0); SKV_FIELD(length1);
-    SKV_FIELD(density0); SKV_FIELD(density1); SKV_FIELD(width0); SKV_FIELD(width1);
-    SKV_FIELD(depth0); SKV_FIELD(depth1); SKV_FIELD(depth2); SKV_FIELD(limit0); SKV_FIELD(limit1);
-    SKV_FIELD(len_scale); SKV_FIELD(width_scale); SKV_FIELD(depth_scale); SKV_FIELD(min_width);
-    SKV_FIELD(angle_dist); SKV_FIELD(order); SKV_FIELD(profile); SKV_FIELD(compensate);
-    SKV_FIELD(centroids); SKV_FIELD(pixels); SKV_FIELD(max_segments);
-#undef SKV_FIELD
+    SKV_FIELD(skv_params, angle0); SKV_FIELD(skv_params, angle1); SKV_FIELD(skv_params, length0);
+    SKV_FIELD(skv_params, length1); SKV_FIELD(skv_params, density0); SKV_FIELD(skv_params, density1);
+    SKV_FIELD(skv_params, width0); SKV_FIELD(skv_params, width1); SKV_FIELD(skv_params, depth0);
+    SKV_FIELD(skv_params, depth1); SKV_FIELD(skv_params, depth2); SKV_FIELD(skv_params, limit0);
+    SKV_FIELD(skv_params, limit1); SKV_FIELD(skv_params, len_scale); SKV_FIELD(skv_params, width_scale);
+    SKV_FIELD(skv_params, depth_scale); SKV_FIELD(skv_params, min_width); SKV_FIELD(skv_params, angle_dist);
+    SKV_FIELD(skv_params, order); SKV_FIELD(skv_params, profile); SKV_FIELD(skv_params, compensate);
+    SKV_FIELD(skv_params, centroids); SKV_FIELD(skv_params, pixels); SKV_FIELD(skv_params, max_segments);
     return d;
+fail:
+    Py_DECREF(d);
+    return NULL;
 }
+
+static PyObject *surf_params_layout(void) {
+    PyObject *d = PyDict_New();
+    if (!d) return NULL;
+    SKV_FIELD(skv_surf_params, angle0); SKV_FIELD(skv_surf_params, angle1); SKV_FIELD(skv_surf_params, length0);
+    SKV_FIELD(skv_surf_params, length1); SKV_FIELD(skv_surf_params, density0);
+    SKV_FIELD(skv_surf_params, density1); SKV_FIELD(skv_surf_params, width0); SKV_FIELD(skv_surf_params, width1);
+    SKV_FIELD(skv_surf_params, depth0); SKV_FIELD(skv_surf_params, depth1); SKV_FIELD(skv_surf_params, depth2);
+    SKV_FIELD(skv_surf_params, limit0); SKV_FIELD(skv_surf_params, limit1);
+    SKV_FIELD(skv_surf_params, seed_density); SKV_FIELD(skv_surf_params, angle_dist);
+    SKV_FIELD(skv_surf_params, substeps); SKV_FIELD(skv_surf_params, centroids);
+    SKV_FIELD(skv_surf_params, max_steps);
+    return d;
+fail:
+    Py_DECREF(d);
+    return NULL;
+}
+#undef SKV_FIELD
 
 PyMODINIT_FUNC PyInit__furrows(void) {
     PyObject *m = PyModule_Create(&moduledef);
@@ -697,10 +725,13 @@ PyMODINIT_FUNC PyInit__furrows(void) {
         return NULL;
     }
     /* the C enums, so that Python's names can be checked against them (tests/test_furrows.py) */
-    PyObject *layout = params_layout();
-    int bad = !layout || PyModule_AddObjectRef(m, "PARAMS_LAYOUT", layout) < 0;
+    PyObject *layout = params_layout(), *surf_layout = surf_params_layout();
+    int bad = !layout || !surf_layout || PyModule_AddObjectRef(m, "PARAMS_LAYOUT", layout) < 0 ||
+              PyModule_AddObjectRef(m, "SURF_PARAMS_LAYOUT", surf_layout) < 0;
     Py_XDECREF(layout);
+    Py_XDECREF(surf_layout);
     if (bad ||
+        PyModule_AddIntConstant(m, "SURF_PARAMS_SIZE", (long)sizeof(skv_surf_params)) < 0 ||
         PyModule_AddIntConstant(m, "PARAMS_SIZE", (long)sizeof(skv_params)) < 0 ||
         PyModule_AddIntConstant(m, "ANGLE_UNIFORM", SKV_ANGLE_UNIFORM) < 0 ||
         PyModule_AddIntConstant(m, "ANGLE_UNIFORM_FULL", SKV_ANGLE_UNIFORM_FULL) < 0 ||

@@ -436,13 +436,13 @@ static double field_at(const tracer *t, int32_t f, const double b[3], double d[3
 static double draw_angle(tracer *t, double a) {
     double u = rng_unif(&t->rng_angle);
     switch (t->p->angle_dist) {
-    case SKV_SURF_ANGLE_UNIFORM_FULL: return a * (2.0 * u - 1.0);
-    case SKV_SURF_ANGLE_NORMAL: {
+    case SKV_ANGLE_UNIFORM_FULL: return a * (2.0 * u - 1.0);
+    case SKV_ANGLE_NORMAL: {
         double v = rng_unif(&t->rng_angle);
         double g = sqrt(-2.0 * log(1.0 - u)) * cos(6.283185307179586 * v) * 0.5 * a;
         return g > 3.141592653589793 ? 3.141592653589793 : (g < -3.141592653589793 ? -3.141592653589793 : g);
     }
-    case SKV_SURF_ANGLE_SIGN: return u < 0.5 ? -a : a;
+    case SKV_ANGLE_SIGN: return u < 0.5 ? -a : a;
     default: return a * (u - 0.5);
     }
 }

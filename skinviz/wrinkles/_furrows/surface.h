@@ -24,6 +24,8 @@
 #include <stddef.h>
 #include <stdint.h>
 
+#include "furrows.h" /* SKV_ANGLE_* */
+
 #define SKV_SURF_OK 0
 #define SKV_SURF_ENOMEM (-1)
 #define SKV_SURF_EINVAL (-2)   /* bad sizes, NULL buffers, non-finite parameters */
@@ -36,9 +38,8 @@
 #define SKV_SURF_MAX_WIDTH_RATIO 1.0  /* f_width(x) <= ratio * f_density(x) for x in [0, 2] */
 #define SKV_SURF_MIN_LENGTH_RATIO 1e-4 /* f_length(x) >= ratio * (bounding-box diagonal) */
 
-enum { SKV_SURF_PROFILE_FLAT = 0, SKV_SURF_PROFILE_V = 1, SKV_SURF_PROFILE_ROUND = 2 };
-enum { SKV_SURF_ANGLE_UNIFORM = 0, SKV_SURF_ANGLE_UNIFORM_FULL = 1, SKV_SURF_ANGLE_NORMAL = 2,
-       SKV_SURF_ANGLE_SIGN = 3 };
+/* Furrow profiles: SKV_PROFILE_* of furrows.h (the same cross-sections as the thesis method). */
+/* The random rotation's distributions are the thesis method's: SKV_ANGLE_* of furrows.h. */
 /* Why a furrow end ended. */
 enum { SKV_SURF_END_LIMIT = 0, SKV_SURF_END_FURROW = 1, SKV_SURF_END_BORDER = 2, SKV_SURF_END_NODIR = 3 };
 
@@ -61,7 +62,7 @@ typedef struct skv_surf_params {
     double depth0, depth1, depth2;
     double limit0, limit1;
     double seed_density;
-    int32_t angle_dist;   /* SKV_SURF_ANGLE_* */
+    int32_t angle_dist;   /* SKV_ANGLE_* (furrows.h) */
     int32_t substeps;     /* 1 .. 64 */
     int32_t centroids;    /* 1: seed at face centroids first (steps 2/6) */
     int32_t max_steps;    /* hard cap on the steps of one furrow half (>= 1) */

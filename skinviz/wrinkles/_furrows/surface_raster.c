@@ -19,8 +19,8 @@ typedef struct rseg { double a[3], ab[3], abl2, hw, depth; } rseg;
 static inline double profile_integral(int profile, double v, double h) {
     double s = v < 0 ? -1.0 : 1.0, m = fabs(v) < h ? fabs(v) : h;
     switch (profile) {
-    case SKV_SURF_PROFILE_V: return s * (m - m * m / (2.0 * h));
-    case SKV_SURF_PROFILE_ROUND: return s * (m - m * m * m / (3.0 * h * h));
+    case SKV_PROFILE_V: return s * (m - m * m / (2.0 * h));
+    case SKV_PROFILE_ROUND: return s * (m - m * m * m / (3.0 * h * h));
     default: return s * m;
     }
 }
@@ -29,8 +29,8 @@ static inline double profile_value(int profile, double u, double h) {
     if (u > h) return 0.0;
     double q = u / h;
     switch (profile) {
-    case SKV_SURF_PROFILE_V: return 1.0 - q;
-    case SKV_SURF_PROFILE_ROUND: return 1.0 - q * q;
+    case SKV_PROFILE_V: return 1.0 - q;
+    case SKV_PROFILE_ROUND: return 1.0 - q * q;
     default: return 1.0;
     }
 }
