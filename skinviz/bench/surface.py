@@ -20,7 +20,7 @@ CASES = (("hand", (512, 1024, 4096)), ("head", (2048,)))
 def bench_part(part: str, resolutions: tuple[int, ...], repeat: int = 5) -> list[dict]:
     """Rows of timings (ms) for ``part`` (a preset name, or a bundled part with the default project)."""
     from skinviz.pipeline import Pipeline
-    from skinviz.project import Project, load_preset
+    from skinviz.project import PRESETS, Project, load_preset
     from skinviz.wrinkles.furrows import prepare_mesh, rasterize_furrows
     from skinviz.wrinkles.surface import (
         SurfaceFurrowParams,
@@ -30,10 +30,7 @@ def bench_part(part: str, resolutions: tuple[int, ...], repeat: int = 5) -> list
         trace_surface_furrows,
     )
 
-    try:
-        pr = load_preset(part)
-    except Exception:  # noqa: BLE001 - a part without a preset: the default project
-        pr = Project(part=part)
+    pr = load_preset(part) if part in PRESETS else Project(part=part)
     rows = []
     pipe = Pipeline(pr)
     fields = pipe.fields()
@@ -43,7 +40,8 @@ def bench_part(part: str, resolutions: tuple[int, ...], repeat: int = 5) -> list
     fur = trace_surface_furrows(surf, fields, sp)
     for n in resolutions:
         proj = dataclasses.replace(pr.projection, resolution=int(n))
-        tex = pipe.__class__(dataclasses.replace(pr, projection=proj)).texture(fields)
+        pipe.update(dataclasses.replace(pr, projection=proj))
+        tex = pipe.texture()
         lay = layout_raster(tex)
         rw, rc = median_cpu_ms(lambda lay=lay: rasterize_surface_furrows(fur, lay), repeat)
         prep = prepare_mesh(tex)
