@@ -159,7 +159,7 @@ def test_memory_check_honours_the_address_space_rlimit():
 
 
 def test_memory_check_refuses_with_the_bytes_needed(monkeypatch):
-    import skinviz.wrinkles.furrows as fw
+    import skinviz.wrinkles.bounds as fw
 
     monkeypatch.setattr(fw, "_available_bytes", lambda: 1 << 20)
     with pytest.raises(MemoryLimitError, match="needs .* MiB"):

@@ -1,5 +1,8 @@
 """The main window of the desktop application (thesis sec. 5.1) and ``skinviz app``.
 
+Over 500 lines because it is one class, :class:`MainWindow`: the menus, the status bar with its
+progress and cancel, and the wiring of the session, panel, view and worker, which share its state.
+
 Layout: the 3D view (a pyvistaqt ``QtInteractor``) on the left, the :class:`ControlPanel` on the
 right; menus File (Open, Open recent, Save, Save as, Export maps, Recover, Screenshot, Quit), Edit
 (Undo and Redo, named after the edit), View (the display modes on keys 1-4, wrinkles under the

@@ -1,6 +1,9 @@
 """The 3D view: the renderer's :class:`~skinviz.render.actors.SkinActors` inside a pyvistaqt
 ``QtInteractor``, the selected vertex's vectors with their tip handles, and the mouse.
 
+A little over 500 lines because it is one class, :class:`SkinView`, whose handles, picking and
+camera share the actors' state.
+
 The view reads the :class:`~skinviz.session.Session` and writes to it only through its methods
 (select, set_vector, set_light, seal); the main window routes the session's events to
 :meth:`SkinView.on_event`.
