@@ -28,7 +28,7 @@ DISPLAY_MODES = ("overview", "edit", "height", "wrinkles")
 DISPLAY_MODE_LABELS = {"overview": "Overview", "edit": "Edit vectors", "height": "Height field",
                        "wrinkles": "Wrinkles"}
 #: The parameter sections of a project (``--set section.name=value``, sweep axes, the panel).
-PROJECT_SECTIONS = ("projection", "interpolation", "furrows", "shading")
+PROJECT_SECTIONS = ("mesh", "projection", "interpolation", "furrows", "shading")
 #: Grid resolutions offered by the desktop panel (any 64..8192 is valid elsewhere).
 RESOLUTIONS = (256, 512, 1024, 2048, 4096)
 
@@ -84,6 +84,42 @@ class _Validated:
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)  # type: ignore[call-overload]
+
+
+# --- Mesh units -------------------------------------------------------------------------------
+
+#: Length units of a mesh file and their size in millimetres (``unitless``: ``MeshParams.unit_mm``).
+MESH_UNITS = {"mm": 1.0, "cm": 10.0, "m": 1000.0, "in": 25.4, "unitless": None}
+
+
+@dataclass(frozen=True, kw_only=True)
+class MeshParams(_Validated):
+    """The mesh file's length units: every length skinviz reports or takes is in millimetres.
+
+    units
+        ``mm`` (the bundled parts), ``cm``, ``m``, ``in``, or ``unitless`` with ``unit_mm``.
+    unit_mm
+        Millimetres per model unit for ``unitless`` meshes (e.g. 180 for a hand normalised to
+        length 1 that is really 180 mm long); must stay 1 for the named units.
+    """
+
+    units: str = "mm"
+    unit_mm: float = 1.0
+
+    _ranges = {"unit_mm": (1e-6, 1e6)}
+    _choices = {"units": tuple(MESH_UNITS)}
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if self.units != "unitless" and self.unit_mm != 1.0:
+            raise ParameterError(f"MeshParams.unit_mm = {self.unit_mm!r} applies only to units = 'unitless' (units is"
+                                 f" {self.units!r}, whose size is {MESH_UNITS[self.units]} mm)")
+
+    @property
+    def mm_per_unit(self) -> float:
+        """Millimetres per model unit."""
+        size = MESH_UNITS[self.units]
+        return float(self.unit_mm if size is None else size)
 
 
 # --- Direction fields (sec. 3.1) -------------------------------------------------------------
@@ -185,6 +221,10 @@ ANGLE_DISTRIBUTIONS = ("uniform", "uniform_full", "normal", "sign")
 SEED_ORDERS = ("raster", "shuffled")
 PROFILES = ("flat", "v", "round")
 UNITS = ("px", "mm")
+#: Furrow methods: ``surface`` traces on the mesh in millimetres (the default); ``thesis`` is the
+#: thesis's 2D rasterizer in texture space (sec. 3.3 as written, bit-identical to earlier releases).
+FURROW_METHODS = ("surface", "thesis")
+FURROW_METHOD_LABELS = {"surface": "On the surface (mm)", "thesis": "In texture space (thesis)"}
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -225,6 +265,15 @@ class FurrowParams(_Validated):
         Seed stages: triangle centroids first (steps 2/6), then every pixel centre (steps 3/7).
     max_segments
         Safety cap on the segments of one half-furrow (N_limit already bounds it by f_limit + 1).
+    method
+        ``surface`` (default): the same functions traced on the mesh surface, lengths in
+        millimetres, independent of the texture layout and resolution
+        (:mod:`skinviz.wrinkles.surface`): in ``units='px'`` one "pixel" of the functions is
+        ``k_scale x 0.379 mm`` (a thesis texel on the bundled hand at 512), in ``units='mm'`` the
+        lengths are scaled so that the mean spacing of one field's furrows is
+        ``k_scale x spacing_mm``; ``order``, ``pixels`` and ``min_width`` do not apply (seeds are
+        face centroids, then area-uniform points; furrows thinner than a texel blur instead).
+        ``thesis``: the 2D rasterizer in texels, as the thesis wrote it.
     units
         ``px``: the thesis's pixel units (k_scale adapts them to the resolution). ``mm``: physical:
         the length functions are rescaled so that f_density(1) = ``spacing_mm`` on the surface
@@ -261,6 +310,7 @@ class FurrowParams(_Validated):
     centroids: bool = True
     pixels: bool = True
     max_segments: int = 10000
+    method: str = "surface"
     units: str = "px"
     spacing_mm: float = 1.0
     width_mm: float = 0.0
@@ -280,7 +330,8 @@ class FurrowParams(_Validated):
         "relief_um": (1.0, 100000.0),
     }
     _integers = frozenset({"seed", "max_segments"})
-    _choices = {"angle_dist": ANGLE_DISTRIBUTIONS, "order": SEED_ORDERS, "profile": PROFILES, "units": UNITS}
+    _choices = {"angle_dist": ANGLE_DISTRIBUTIONS, "order": SEED_ORDERS, "profile": PROFILES, "units": UNITS,
+                "method": FURROW_METHODS}
     _booleans = ("compensate", "centroids", "pixels")
 
     def __post_init__(self) -> None:

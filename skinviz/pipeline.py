@@ -31,6 +31,8 @@ from skinviz.geometry.texture import TextureMesh
 from skinviz.project import Project
 from skinviz.render.arrays import SkinScene, make_scene, object_space_normals
 from skinviz.wrinkles.furrows import CancelToken, PreparedMesh, WrinkleGenerator, WrinkleMaps
+from skinviz.wrinkles.surface import SurfaceMesh, prepare_surface
+from skinviz.wrinkles.surface_maps import SurfaceGenerator
 
 __all__ = ["Pipeline", "STAGES"]
 
@@ -39,7 +41,7 @@ STAGES = ("mesh", "interpolator", "fields", "texture", "prepared", "maps", "obje
 
 
 def _mesh_key(p: Project) -> tuple:
-    return (p.part, None if p.mesh_path is None else str(p.resolved_mesh_path()))
+    return (p.part, None if p.mesh_path is None else str(p.resolved_mesh_path()), p.mesh)
 
 
 class Pipeline:
@@ -162,11 +164,28 @@ class Pipeline:
         """The texture mesh converted once for the C core (its point-location precompute cached)."""
         return self._stage("prepared", lambda: self.generator().prepared)
 
-    def generator(self) -> WrinkleGenerator:
-        """The wrinkle generator of the current texture (kept across field edits: its mesh
-        precompute survives when only the fields changed)."""
+    def surface(self) -> SurfaceMesh:
+        """The surface method's mesh precompute (adjacency, face frames), kept while the mesh is."""
+        return self._stage("surface", lambda: prepare_surface(self.mesh), key=_mesh_key(self._project))
+
+    def generator(self) -> WrinkleGenerator | SurfaceGenerator:
+        """The wrinkle generator of the current texture and furrow method (kept across edits: the
+        thesis method's mesh precompute survives when only the fields changed; the surface method's
+        trace when only the layout or resolution did)."""
         tex = self.texture()
         gen = self._generator
+        if self._project.furrows.method == "surface":
+            fields = self.fields()
+            if not isinstance(gen, SurfaceGenerator):
+                gen = self._generator = SurfaceGenerator(self.surface(), tex, fields,
+                                                         reuse_buffers=self.reuse_buffers, threads=self.threads)
+                self._cache.pop("maps", None)
+            elif gen.tex is not tex or gen.fields is not fields:
+                gen.retarget(tex, fields)
+                self._cache.pop("maps", None)
+            return gen
+        if not isinstance(gen, WrinkleGenerator):
+            gen = None
         if gen is None:
             gen = self._generator = WrinkleGenerator(tex, reuse_buffers=self.reuse_buffers, threads=self.threads)
         elif gen.tex is not tex:

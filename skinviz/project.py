@@ -39,7 +39,14 @@ from skinviz.errors import SkinvizError
 from skinviz.files import kind_of_file, read_input_file
 from skinviz.geometry.fields import Constraint
 from skinviz.geometry.mesh import PARTS, Mesh, load_mesh, load_part
-from skinviz.params import FurrowParams, InterpolationParams, ParameterError, ProjectionParams, ShadingParams
+from skinviz.params import (
+    FurrowParams,
+    InterpolationParams,
+    MeshParams,
+    ParameterError,
+    ProjectionParams,
+    ShadingParams,
+)
 
 FORMAT = "skinviz-project"
 VERSION = 1
@@ -56,6 +63,7 @@ class Project:
 
     part: str | None = "hand"
     mesh_path: str | None = None
+    mesh: MeshParams = field(default_factory=MeshParams)
     projection: ProjectionParams = field(default_factory=ProjectionParams)
     interpolation: InterpolationParams = field(default_factory=InterpolationParams)
     furrows: FurrowParams = field(default_factory=FurrowParams)
@@ -69,6 +77,9 @@ class Project:
         if self.part is not None and self.part not in PARTS:
             raise ProjectError(f"unknown body part {self.part!r}; bundled parts are: {', '.join(PARTS)}")
         object.__setattr__(self, "constraints", tuple(self.constraints))
+        if self.part is not None and self.mesh != MeshParams():
+            raise ProjectError(f"the bundled part {self.part!r} is in millimetres; mesh units apply to mesh files only"
+                               f" (got mesh.units = {self.mesh.units!r})")
 
     @property
     def mesh_label(self) -> str:
@@ -79,7 +90,9 @@ class Project:
         return p if p.is_absolute() or self.base_dir is None else Path(self.base_dir) / p
 
     def load_mesh(self) -> Mesh:
-        return load_part(self.part) if self.part is not None else load_mesh(self.resolved_mesh_path())
+        if self.part is not None:
+            return load_part(self.part)
+        return load_mesh(self.resolved_mesh_path(), self.mesh.mm_per_unit)
 
     def replace(self, **changes: Any) -> "Project":
         return dataclasses.replace(self, **changes)
@@ -89,7 +102,9 @@ class Project:
         return {
             "format": FORMAT,
             "version": VERSION,
-            "mesh": {"part": self.part} if self.part is not None else {"path": self.mesh_path},
+            "mesh": {"part": self.part} if self.part is not None else
+                    {"path": self.mesh_path, **{k: v for k, v in _params_dict(self.mesh).items()
+                                                if v != getattr(MeshParams(), k)}},
             "projection": _params_dict(self.projection),
             "interpolation": _params_dict(self.interpolation),
             "furrows": _params_dict(self.furrows),
@@ -136,6 +151,8 @@ class Project:
                                               weight=c.get("weight", 1.0)))
             return cls(
                 part=mesh.get("part"), mesh_path=mesh.get("path"),
+                mesh=_params_from(MeshParams, {k: v for k, v in mesh.items() if k not in ("part", "path")}, source,
+                                  "mesh"),
                 projection=_params_from(ProjectionParams, doc.get("projection", {}), source, "projection"),
                 interpolation=_params_from(InterpolationParams, doc.get("interpolation", {}), source, "interpolation"),
                 furrows=_params_from(FurrowParams, doc.get("furrows", {}), source, "furrows"),
@@ -157,11 +174,15 @@ def _short(value: Any, limit: int = 60) -> str:
     return text if len(text) <= limit else text[: limit - 3] + "..."
 
 
-def _mesh_section(mesh: Any, source: str) -> dict[str, str]:
-    """The ``mesh`` section checked: ``{"part": NAME}`` or ``{"path": FILE}`` with a non-empty string."""
-    if not isinstance(mesh, dict) or set(mesh) not in ({"part"}, {"path"}):
-        raise ProjectError(f"{source}: 'mesh' must be {{\"part\": NAME}} or {{\"path\": FILE}}, got {_short(mesh)}")
-    (key, value), = mesh.items()
+def _mesh_section(mesh: Any, source: str) -> dict[str, Any]:
+    """The ``mesh`` section checked: ``{"part": NAME}`` or ``{"path": FILE}`` with a non-empty string
+    (a path may add ``units`` and ``unit_mm``, :class:`~skinviz.params.MeshParams`)."""
+    units = {"units", "unit_mm"}
+    if not isinstance(mesh, dict) or (set(mesh) != {"part"} and not ({"path"} <= set(mesh) <= {"path"} | units)):
+        raise ProjectError(f"{source}: 'mesh' must be {{\"part\": NAME}} or {{\"path\": FILE}} (with optional"
+                           f" \"units\" and \"unit_mm\"), got {_short(mesh)}")
+    key = "part" if "part" in mesh else "path"
+    value = mesh[key]
     if not isinstance(value, str) or not value.strip():
         raise ProjectError(f"{source}: mesh.{key} must be a non-empty string (a {'part name' if key == 'part' else 'file name'}),"
                            f" got {_short(value)}")

@@ -39,7 +39,7 @@ def test_fields_picture_has_red_and_green_vectors(tmp_path):
 
 
 def test_set_overrides_and_errors():
-    p = apply_settings(load_preset("hand"), ["scale=1.5", "projection.resolution=1024", "method=harmonic",
+    p = apply_settings(load_preset("hand"), ["scale=1.5", "projection.resolution=1024", "interpolation.method=harmonic",
                                              "axis=0,1,0"])
     assert p.furrows.scale == 1.5 and p.projection.resolution == 1024
     assert p.interpolation.method == "harmonic" and p.projection.axis == (0.0, 1.0, 0.0)

@@ -65,7 +65,7 @@ def test_a_bug_keeps_its_traceback(monkeypatch):
 def test_a_closed_pipe_exits_quietly():
     r = subprocess.run(f"{sys.executable} -m skinviz params | head -c 10", shell=True, capture_output=True,
                        text=True, timeout=60, executable="/bin/bash")
-    assert r.stdout == "[projecti" + "o" and r.stderr == ""
+    assert r.stdout == "[mesh]\n  u" and r.stderr == ""
     r = subprocess.run([sys.executable, "-c", "import sys, subprocess; p = subprocess.Popen([sys.executable, '-m',"
                         " 'skinviz', 'params'], stdout=subprocess.PIPE, stderr=subprocess.PIPE); p.stdout.close();"
                         " print(p.wait(), repr(p.stderr.read().decode()))"], capture_output=True, text=True,
@@ -75,7 +75,7 @@ def test_a_closed_pipe_exits_quietly():
 
 def test_skinviz_warnings_are_one_line_on_the_command_line(tmp_path):
     p = tmp_path / "m.obj"
-    p.write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nv 5 5 5\nf 1 2 3\n")  # vertex 4 unused
+    p.write_text("v 0 0 0\nv 20 0 0\nv 0 20 0\nv 50 50 50\nf 1 2 3\n")  # vertex 4 unused
     r = subprocess.run([sys.executable, "-m", "skinviz", "info", str(p)], capture_output=True, text=True,
                        timeout=60)
     assert r.returncode == 0

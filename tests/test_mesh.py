@@ -15,7 +15,8 @@ from skinviz.geometry.mesh import (
     vertex_normals,
 )
 
-QUAD_V = np.array([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0], [0.5, 0.5, 1.0]], dtype=float)
+# 20 mm across: a plausible body-part size in mm (smaller meshes warn about their units)
+QUAD_V = 20.0 * np.array([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0], [0.5, 0.5, 1.0]], dtype=float)
 # a square pyramid without its base: four triangles around the apex, plus the base as one quad
 POLYS = [[0, 1, 4], [1, 2, 4], [2, 3, 4], [3, 0, 4], [3, 2, 1, 0]]
 

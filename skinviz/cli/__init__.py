@@ -17,7 +17,7 @@ from pathlib import Path
 from skinviz import __version__
 from skinviz.errors import SkinvizError
 from skinviz.geometry.mesh import PARTS
-from skinviz.params import DISPLAY_MODES, LIGHTING_MODELS, PROJECT_SECTIONS, ParameterError
+from skinviz.params import DISPLAY_MODES, LIGHTING_MODELS, MESH_UNITS, PROJECT_SECTIONS, ParameterError
 from skinviz.project import PRESETS, Project, open_target
 from skinviz.settings import apply_settings, key_in, parse_value  # noqa: F401  (public here too)
 
@@ -29,6 +29,11 @@ TARGET_HELP = (f"a bundled part ({', '.join(PARTS)}; {', '.join(PRESETS)} open t
 
 def _load(args) -> Project:
     project = open_target(args.target)
+    if getattr(args, "units", None) is not None:
+        if project.part is not None:
+            raise ParameterError(f"--units {args.units}: the bundled part {project.part!r} is in millimetres; --units"
+                                 " applies to mesh files and projects that name one")
+        project = dataclasses.replace(project, mesh=project.mesh.replace(units=args.units))
     if getattr(args, "resolution", None) is not None:
         project = dataclasses.replace(project, projection=project.projection.replace(resolution=args.resolution))
     if getattr(args, "seed", None) is not None:
@@ -58,6 +63,8 @@ def cmd_info(args) -> int:
 
     info = {
         "mesh": project.mesh_label,
+        "mesh_units": project.mesh.units if project.mesh.units != "unitless" else
+        f"unitless ({project.mesh.unit_mm:g} mm per unit)",
         "vertices": m.n_vertices,
         "triangles": m.n_faces,
         "bounding_box": {"min": lo.round(3).tolist(), "max": hi.round(3).tolist()},
@@ -110,7 +117,7 @@ def cmd_fields(args) -> int:
 def cmd_params(args) -> int:
     from skinviz import params as P
 
-    for section, cls in (("projection", P.ProjectionParams), ("interpolation", P.InterpolationParams),
+    for section, cls in (("mesh", P.MeshParams), ("projection", P.ProjectionParams), ("interpolation", P.InterpolationParams),
                          ("furrows", P.FurrowParams), ("shading", P.ShadingParams)):
         print(f"[{section}]")
         inst = cls()
@@ -251,6 +258,9 @@ def build_parser() -> argparse.ArgumentParser:
         sp.add_argument("--set", action="append", metavar="NAME=VALUE",
                         help="override a parameter, e.g. scale=1.2 or projection.resolution=1024 (repeatable;"
                              " `skinviz params` lists them)")
+        sp.add_argument("--units", choices=tuple(MESH_UNITS),
+                        help="length units of the mesh file (default mm; unitless takes --set mesh.unit_mm=N);"
+                             " every length skinviz reports is in mm")
 
     sp = add("info", cmd_info, "print mesh, field and texture-space statistics")
     target(sp)

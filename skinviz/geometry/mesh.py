@@ -207,10 +207,47 @@ def load_part(name: str) -> Mesh:
     return make_mesh(*read_mesh_arrays(part_path(name)), name=name)
 
 
-def load_mesh(path: str | Path) -> Mesh:
-    """Load, validate and clean a mesh file (OBJ, OFF, PLY, STL, VTK, VTP)."""
+def load_mesh(path: str | Path, mm_per_unit: float = 1.0) -> Mesh:
+    """Load, validate and clean a mesh file (OBJ, OFF, PLY, STL, VTK, VTP).
+
+    ``mm_per_unit``: the file's length unit in millimetres; the mesh returned is in millimetres
+    (:class:`~skinviz.params.MeshParams`), and :func:`check_mesh_size` warns when its size is
+    implausible for a body part.
+    """
     path = Path(path)
-    return make_mesh(*read_mesh_arrays(path), name=path.name)
+    V, F = read_mesh_arrays(path)
+    if mm_per_unit != 1.0:
+        V = np.asarray(V, dtype=np.float64) * float(mm_per_unit)
+    mesh = make_mesh(V, F, name=path.name)
+    check_mesh_size(mesh, mm_per_unit)
+    return mesh
+
+
+#: Longest side (mm) of a plausible body-part mesh: a fingertip to a whole body.
+PLAUSIBLE_SIZE_MM = (10.0, 2500.0)
+#: Units offered when a mesh's size is implausible, with their size in mm.
+_UNIT_HINTS = (("m", 1000.0), ("cm", 10.0), ("in", 25.4), ("mm", 1.0))
+
+
+def check_mesh_size(mesh: Mesh, mm_per_unit: float = 1.0) -> str | None:
+    """Warn (:class:`MeshWarning`) when ``mesh`` (in mm) is implausibly small or large for a body
+    part in the units it was read in, naming the units that would make it plausible; returns the
+    warning's text (None when the size is plausible)."""
+    size = float(np.max(mesh.V.max(axis=0) - mesh.V.min(axis=0)))
+    lo, hi = PLAUSIBLE_SIZE_MM
+    if lo <= size <= hi or size <= 0:
+        return None
+    raw = size / mm_per_unit
+    fits = [(u, raw * f) for u, f in _UNIT_HINTS if lo <= raw * f <= hi and f != mm_per_unit]
+    # prefer the units that give a size nearest a forearm's (about 250 mm)
+    fits.sort(key=lambda uf: abs(np.log(uf[1] / 250.0)))
+    hint = (f"if its units are {fits[0][0]}, pass --units {fits[0][0]} (or --set mesh.units={fits[0][0]}): it is then"
+            f" {fits[0][1]:.4g} mm long" if fits else
+            "give its size with --units unitless --set mesh.unit_mm=N (millimetres per model unit)")
+    msg = (f"{mesh.name}: the mesh is {size:.4g} mm long as read, implausible for a body part"
+           f" ({lo:g} to {hi:g} mm); {hint}")
+    warn_user(msg, MeshWarning)
+    return msg
 
 
 def mesh_suffix(path: str | Path) -> str:

@@ -36,7 +36,7 @@ import numpy as np
 from skinviz.geometry.fields import DirectionFields
 from skinviz.geometry.mesh import Mesh
 from skinviz.geometry.texture import TextureMesh
-from skinviz.params import ANGLE_DISTRIBUTIONS, PROFILES, ParameterError, check_choice, check_range
+from skinviz.params import ANGLE_DISTRIBUTIONS, PROFILES, FurrowParams, ParameterError, check_choice, check_range
 from skinviz.wrinkles import _furrows
 from skinviz.wrinkles.furrows import CancelToken, field_seed, prepare_mesh, run_cancellable
 
@@ -49,6 +49,9 @@ SURF_PARAMS_DTYPE = np.dtype([(n, np.float64) for n in (
     "angle0", "angle1", "length0", "length1", "density0", "density1", "width0", "width1", "depth0", "depth1",
     "depth2", "limit0", "limit1", "seed_density")]
     + [(n, np.int32) for n in ("angle_dist", "substeps", "centroids", "max_steps")], align=True)
+#: The constants of functions 5.1-5.6 in the order of the core's record (lengths in mm).
+FUNCTION_NAMES = ("angle0", "angle1", "length0", "length1", "density0", "density1", "width0", "width1",
+                  "depth0", "depth1", "depth2", "limit0", "limit1")
 #: The core's limits (surface.h), mirrored here so that refusals name them.
 MAX_SEEDS = 20_000_000
 MAX_WIDTH_RATIO = 1.0
@@ -83,6 +86,7 @@ class SurfaceFurrowParams:
     seeds_per_cell: float = 4.0
     centroids: bool = True
     max_steps: int = 100_000
+    functions: tuple[float, ...] | None = None
 
     def __post_init__(self) -> None:
         owner = type(self).__name__
@@ -96,23 +100,55 @@ class SurfaceFurrowParams:
         check_choice(owner, "angle_dist", self.angle_dist, ANGLE_DISTRIBUTIONS)
         if not isinstance(self.centroids, bool):
             raise ParameterError(f"{owner}.centroids = {self.centroids!r} must be true or false")
+        if self.functions is not None:
+            self._check_functions(owner)
+            return
         wmax = MAX_WIDTH_RATIO * self.band_mm * 13 / 14
         if self.width_mm > wmax:
             raise ParameterError(
                 f"{owner}.width_mm = {self.width_mm!r} is far above the spacing: the limit is f_width(2) <= "
                 f"f_density(2), i.e. width_mm <= {wmax:.4g} for spacing_mm = {self.spacing_mm!r}")
 
+    def _check_functions(self, owner: str) -> None:
+        f = self.functions
+        if not isinstance(f, tuple) or len(f) != len(FUNCTION_NAMES):
+            raise ParameterError(f"{owner}.functions must be a tuple of {len(FUNCTION_NAMES)} numbers"
+                                 f" ({', '.join(FUNCTION_NAMES)})")
+        for name, v in zip(FUNCTION_NAMES, f):
+            check_range(owner, f"functions.{name}", v, -1e9, 1e9)
+        c = dict(zip(FUNCTION_NAMES, f))
+        for x in (0.0, 2.0):
+            density = c["density0"] + c["density1"] * x
+            width = c["width0"] + c["width1"] * x
+            if density <= 0:
+                raise ParameterError(f"{owner}: f_density(|d| = {x:g}) = {density:.4g} mm must be > 0 (the band of B)")
+            if width > MAX_WIDTH_RATIO * density:
+                raise ParameterError(
+                    f"{owner}: f_width(|d| = {x:g}) = {width:.4g} mm is above f_density = {density:.4g} mm: a furrow may"
+                    " be at most as wide as its band; lower the width (width0/width1, width_mm) or raise the spacing")
+
     @property
     def band_mm(self) -> float:
         """f_density(1): width of the band marked in B."""
+        if self.functions is not None:
+            return float(self.functions[4] + self.functions[5])
         return self.spacing_mm / SPACING_PER_BAND
+
+    @property
+    def min_length_mm(self) -> float:
+        """The shortest step, min f_length over |d| in [0, 2] (the functions are linear)."""
+        if self.functions is not None:
+            l0, l1 = self.functions[2], self.functions[3]
+            return float(min(l0, l0 + 2 * l1))
+        return self.length_mm * 4 / 5
 
     def core_params(self) -> np.ndarray:
         """The C core's ``skv_surf_params`` record (surface.h): a 0-d array of :data:`SURF_PARAMS_DTYPE`."""
         L, D, W = self.length_mm, self.band_mm, self.width_mm
         a, lim = self.angle / 0.6, self.limit / 20.0
-        values = (a * 1.0, a * -0.4, L * 4 / 5, L / 5, D / 7, D * 6 / 7, 0.0, W, 0.0, 0.0, self.depth,
-                  lim * 30.0, lim * -10.0, self.seeds_per_cell / D**2, ANGLE_DISTRIBUTIONS.index(self.angle_dist),
+        funcs = self.functions if self.functions is not None else (
+            a * 1.0, a * -0.4, L * 4 / 5, L / 5, D / 7, D * 6 / 7, 0.0, W, 0.0, 0.0, self.depth, lim * 30.0, lim * -10.0)
+        values = (*funcs, self.seeds_per_cell / D**2, ANGLE_DISTRIBUTIONS.index(self.angle_dist),
                   int(self.substeps), int(self.centroids), int(self.max_steps))
         return np.array(values, dtype=SURF_PARAMS_DTYPE)
 
@@ -120,8 +156,51 @@ class SurfaceFurrowParams:
         """The same parameters for a mesh whose lengths are multiplied by ``factor`` (units change)."""
         import dataclasses
 
+        funcs = None if self.functions is None else tuple(
+            v * factor if n.startswith(("length", "density", "width")) else v
+            for n, v in zip(FUNCTION_NAMES, self.functions))
         return dataclasses.replace(self, spacing_mm=self.spacing_mm * factor, length_mm=self.length_mm * factor,
-                                   width_mm=self.width_mm * factor)
+                                   width_mm=self.width_mm * factor, functions=funcs)
+
+    @classmethod
+    def from_furrows(cls, fp: FurrowParams) -> "SurfaceFurrowParams":
+        """The surface method's parameters for a project's :class:`~skinviz.params.FurrowParams`.
+
+        Functions 5.1-5.6 keep their constants; their lengths are in units of ``u`` mm: in
+        ``units='px'`` ``u = k_scale x THESIS_TEXEL_MM`` (the thesis's look on the bundled hand at
+        512, the same in mm at every resolution); in ``units='mm'`` ``u`` makes the mean spacing of
+        one field's furrows ``k_scale x spacing_mm`` (and f_width(1) ``k_scale x width_mm`` when that
+        is set, f_depth(1) ``depth_um / relief_um``). ``order``, ``pixels``, ``min_width`` and
+        ``compensate`` are the thesis rasterizer's and do not apply.
+        """
+        c = {n: float(getattr(fp, n)) for n in FUNCTION_NAMES}
+        dref = c["density0"] + c["density1"]
+        if fp.units == "px":
+            u = fp.scale * THESIS_TEXEL_MM
+        else:
+            u = fp.scale * fp.spacing_mm / (SPACING_PER_BAND * dref)
+        for n in ("length0", "length1", "density0", "density1", "width0", "width1"):
+            c[n] *= u
+        if fp.units == "mm":
+            if fp.width_mm > 0:
+                wref = c["width0"] + c["width1"]
+                if wref <= 0:
+                    raise ParameterError(f"FurrowParams.width0 + width1 = {wref!r} must be > 0 to set width_mm")
+                r = fp.width_mm * fp.scale / wref
+                c["width0"], c["width1"] = c["width0"] * r, c["width1"] * r
+            depth_ref = c["depth0"] + c["depth1"] + c["depth2"]
+            if depth_ref <= 0:
+                raise ParameterError(f"FurrowParams.depth0 + depth1 + depth2 = {depth_ref!r} must be > 0 in units='mm'")
+            k = (fp.depth_um / fp.relief_um) / depth_ref
+            for n in ("depth0", "depth1", "depth2"):
+                c[n] *= k
+        band = c["density0"] + c["density1"]
+        return cls(spacing_mm=SPACING_PER_BAND * band if band > 0 else 1.0,
+                   length_mm=max(c["length0"] + c["length1"], 1e-9),
+                   width_mm=max(c["width0"] + c["width1"], 0.0),
+                   depth=min(max(c["depth0"] + c["depth1"] + c["depth2"], 0.0), 1.0),
+                   seed=int(fp.seed), profile=fp.profile, angle_dist=fp.angle_dist, centroids=bool(fp.centroids),
+                   functions=tuple(c[n] for n in FUNCTION_NAMES))
 
 
 @dataclass(frozen=True, eq=False)
@@ -199,7 +278,7 @@ def _check_fields(surf: SurfaceMesh, fields: DirectionFields) -> tuple[np.ndarra
 def check_surface_params(surf: SurfaceMesh, params: SurfaceFurrowParams) -> None:
     """Refuse parameters that would make a trace run for minutes on this mesh, naming the limit."""
     diag = float(np.linalg.norm(surf.V.max(axis=0) - surf.V.min(axis=0))) if surf.V.size else 0.0
-    lmin = params.length_mm * 4 / 5
+    lmin = params.min_length_mm
     if lmin < MIN_LENGTH_RATIO * diag:
         raise ParameterError(
             f"SurfaceFurrowParams.length_mm = {params.length_mm!r} is too short for this mesh: f_length(0) must be at "

@@ -73,6 +73,7 @@ def _segment_crossings(segs: np.ndarray, W: int, periodic: bool, *, t_tol: float
     hit = ((np.abs(den) > 1e-12 * np.maximum(L[a] * L[b], 1e-300))
            & (u > eps) & (u < 1 - eps) & (v > eps) & (v < 1 - eps))
     end = segs[:, 5]
+    u, v = np.where(hit, u, 0.5), np.where(hit, v, 0.5)  # (parallel or zero-length pairs: no hit)
     tee = ((end[a] == _END_FURROW) & ((1 - u) * L[a] <= t_tol)) | ((end[b] == _END_FURROW) & ((1 - v) * L[b] <= t_tol))
     keep = hit & ~tee
     x = pa[keep] + u[keep, None] * da[keep]

@@ -1,0 +1,310 @@
+"""The surface method's maps: trace on the mesh once, rasterise into the project's layout.
+
+:class:`SurfaceGenerator` is the surface-method twin of
+:class:`~skinviz.wrinkles.furrows.WrinkleGenerator` (the same ``generate`` / ``update`` / ``remake``
+and the same :class:`~skinviz.wrinkles.furrows.WrinkleMaps`), so the pipeline, the app's worker,
+sweeps and exports take either. What differs:
+
+* The furrows are traced on the surface in millimetres (:func:`~skinviz.wrinkles.surface.trace_surface_furrows`)
+  from the project's :class:`~skinviz.params.FurrowParams` (:meth:`SurfaceFurrowParams.from_furrows`).
+  The trace is kept while the fields and the furrow parameters stay the same: a new resolution or
+  layout only rasterises again, and a preview at a coarse raster shows the very furrows of the final
+  image.
+* Bump: the height's relief is in millimetres, so ``k_bump`` multiplies true slopes. One unit of
+  height is ``THESIS_TEXEL_MM`` of relief in ``units='px'`` (the thesis's look at 512 on the hand)
+  and ``relief_um`` in ``units='mm'``; the slope per texel is that over the texel's size, so the
+  normal map looks the same at every resolution.
+* For the pattern metrics (``keep_fields`` / ``record_segments``) the per-field heights are the
+  furrows of one field rasterised alone, and the segment records are the traced polylines mapped
+  into the layout's texel coordinates, in the thesis rasterizer's row format; any positive
+  ``record_segments`` records all of them (their number does not grow with the texel count).
+"""
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from skinviz.geometry.fields import DirectionFields
+from skinviz.geometry.texture import TextureMesh
+from skinviz.params import FurrowParams
+from skinviz.wrinkles.bounds import CancelToken, check_memory
+from skinviz.wrinkles.furrows import REMAKE_PARAMS, FurrowResult, WrinkleMaps, _changed, apply_noise
+from skinviz.wrinkles.normalmap import normal_maps
+from skinviz.wrinkles.prepared import PreparedMesh, default_threads, prepare_mesh
+from skinviz.wrinkles.surface import (
+    FUNCTION_NAMES,
+    THESIS_TEXEL_MM,
+    LayoutRaster,
+    SurfaceFurrowParams,
+    SurfaceFurrows,
+    SurfaceMesh,
+    layout_raster,
+    rasterize_surface_furrows,
+    trace_surface_furrows,
+)
+
+__all__ = ["SurfaceGenerator", "surface_bump", "segment_records", "field_subset"]
+
+#: The thesis rasterizer's end codes (segments' last column) for the surface tracer's
+#: (0 N_limit, 1 another furrow, 2 border, 3 no direction) -> (3 N_limit, 1 furrow, 2 border, 3).
+_END_CODES = np.array([3, 1, 2, 3], dtype=np.float64)
+#: Segments longer in the layout than this many times the longest step are across a cut.
+MAX_SEGMENT_STRETCH = 8.0
+
+
+def surface_bump(params: FurrowParams, texel_size: float) -> float:
+    """``k_bump`` as the normal map's factor on per-texel height steps: relief per unit of height
+    (``THESIS_TEXEL_MM``, or ``relief_um`` in ``units='mm'``) over the texel's size in mm."""
+    relief_mm = params.relief_um / 1000.0 if params.units == "mm" else THESIS_TEXEL_MM
+    return float(params.bump) * relief_mm / float(texel_size)
+
+
+def field_subset(fur: SurfaceFurrows, k: int) -> SurfaceFurrows:
+    """The furrows of field ``k`` (1 or 2) alone, as their own :class:`SurfaceFurrows`."""
+    import dataclasses
+
+    sel = np.flatnonzero(fur.field == k)
+    lo, hi = fur.start[sel], fur.start[sel + 1]
+    counts = hi - lo
+    idx = np.repeat(lo - np.concatenate([[0], np.cumsum(counts)[:-1]]), counts) + np.arange(int(counts.sum()))
+    start = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
+    return dataclasses.replace(
+        fur, field=fur.field[sel], start=start, ends=fur.ends[sel], seed_point=fur.seed_point[sel],
+        face=np.ascontiguousarray(fur.face[idx]), bary=np.ascontiguousarray(fur.bary[idx]),
+        pos=np.ascontiguousarray(fur.pos[idx]), width=np.ascontiguousarray(fur.width[idx]),
+        depth=np.ascontiguousarray(fur.depth[idx]), stats={str(k): fur.stats.get(str(k), {})})
+
+
+def segment_records(fur: SurfaceFurrows, tex: TextureMesh, k: int, capacity: int,
+                    layout: LayoutRaster | None = None) -> np.ndarray:
+    """Field ``k``'s traced polylines as the thesis rasterizer's segment rows ``(Ps, Pt, Qs, Qt, +-id,
+    end)`` in ``tex``'s texel coordinates: each half drawn from the seed outwards, ``+id`` along F,
+    ``-id`` along -F, ``end`` on its last segment (at most ``capacity`` rows).
+
+    With ``layout``, only the segments seen in the image are kept: both ends on the surface point
+    that their texel shows (within 1.5 texel footprints), not hidden under another part of the mesh
+    where the layout overlaps itself (the palm under the back of the hand in a planar projection).
+    """
+    sub = field_subset(fur, k)
+    c = dict(zip(FUNCTION_NAMES, fur.params.core_params().item()))
+    step_mm = max(c["length0"], c["length0"] + 2 * c["length1"]) / max(1, fur.params.substeps) * 2.0
+    face_of = np.full(int(fur.surface.F.shape[0]), -1, dtype=np.int64)
+    face_of[np.asarray(tex.face_map, dtype=np.int64)] = np.arange(tex.face_map.shape[0])
+    tf = face_of[sub.face]
+    ok = tf >= 0
+    corners = tex.uv[tex.faces[np.where(ok, tf, 0)]]                    # (P, 3, 2)
+    st = np.einsum("pk,pkc->pc", sub.bary, corners)
+    st[~ok] = np.nan
+    if layout is not None:
+        H, W = layout.shape
+        col = np.floor(np.mod(st[:, 0], W) if tex.periodic else st[:, 0])
+        row = np.floor(H - st[:, 1])
+        inb = ok & (col >= 0) & (col < W) & (row >= 0) & (row < H)
+        r_, c_ = row[inb].astype(np.int64), col[inb].astype(np.int64)
+        seen = np.zeros(st.shape[0], dtype=bool)
+        lf = layout.face[r_, c_]
+        F, V = fur.surface.F, fur.surface.V
+        bary = layout.bary[r_, c_].astype(np.float64)
+        there = np.einsum("pk,pkc->pc", bary, V[F[np.maximum(lf, 0)]])
+        near = np.linalg.norm(there - sub.pos[inb], axis=1) <= 1.5 * layout.footprint[r_, c_] + 1e-9
+        seen[np.flatnonzero(inb)] = (lf >= 0) & near
+        st[~seen] = np.nan
+    rows = []
+    for j in range(sub.n_furrows):
+        a, b, s = int(sub.start[j]), int(sub.start[j + 1]), int(sub.start[j] + sub.seed_point[j])
+        fid = j + 1
+        for sign, idx, end in ((1, np.arange(s, b), sub.ends[j, 1]), (-1, np.arange(s, a - 1, -1), sub.ends[j, 0])):
+            if idx.size < 2:
+                continue
+            seg = np.empty((idx.size - 1, 6))
+            seg[:, 0:2], seg[:, 2:4] = st[idx[:-1]], st[idx[1:]]
+            seg[:, 4] = sign * fid
+            seg[:, 5] = 0.0
+            seg[-1, 5] = _END_CODES[int(end)] if 0 <= int(end) < 4 else 3.0
+            rows.append(seg)
+    out = np.concatenate(rows) if rows else np.empty((0, 6))
+    if tex.periodic:  # Q in the period of P (the two faces may lie on either side of the seam)
+        out[:, 2] += np.round((out[:, 0] - out[:, 2]) / tex.width) * tex.width
+    # a segment whose ends lie in two charts (a layout's cut) is no segment in texture space
+    seg_mm = np.hypot(out[:, 2] - out[:, 0], out[:, 3] - out[:, 1]) * tex.texel_size
+    keep = np.isfinite(out[:, :4]).all(axis=1) & (seg_mm <= MAX_SEGMENT_STRETCH * step_mm)
+    return out[keep][:capacity]
+
+
+class SurfaceGenerator:
+    """Generate / remake with the surface method for one mesh, its fields and a layout.
+
+    Parameters
+    ----------
+    surface : SurfaceMesh
+        The mesh's C precompute (:func:`~skinviz.wrinkles.surface.prepare_surface`).
+    tex : TextureMesh
+        The layout the maps are drawn in.
+    fields : DirectionFields
+        Both fields at every vertex of the mesh (in mm units: the mesh's own).
+    reuse_buffers, threads
+        As :class:`~skinviz.wrinkles.furrows.WrinkleGenerator`'s.
+    """
+
+    def __init__(self, surface: SurfaceMesh, tex: TextureMesh, fields: DirectionFields, *,
+                 reuse_buffers: bool = True, threads: int | None = None) -> None:
+        self.surface = surface
+        self.reuse_buffers = reuse_buffers
+        self._threads = threads
+        self.maps: WrinkleMaps | None = None
+        self._trace: tuple[DirectionFields, SurfaceFurrowParams, SurfaceFurrows] | None = None
+        self._set_tex(tex)
+        self.fields = fields
+
+    def _set_tex(self, tex: TextureMesh) -> None:
+        self.tex = tex
+        self._prep = prepare_mesh(tex)
+        self._layout: LayoutRaster | None = None
+        self.threads = default_threads(tex.width, tex.height) if self._threads is None else int(self._threads)
+
+    @property
+    def prepared(self) -> PreparedMesh:
+        return self._prep
+
+    def layout(self) -> LayoutRaster:
+        """Where each texel lies on the surface (built once per layout)."""
+        if self._layout is None:
+            self._layout = layout_raster(self.tex)
+        return self._layout
+
+    def retarget(self, tex: TextureMesh, fields: DirectionFields | None = None) -> bool:
+        """Switch to ``tex`` (and ``fields``); the trace is kept while fields and parameters are the
+        same, the layout raster while the texel geometry is. Returns whether the raster was kept."""
+        old, layout = self._prep, self._layout
+        new = prepare_mesh(tex)
+        same = (new.width, new.height, new.periodic) == (old.width, old.height, old.periodic) and all(
+            a.shape == b.shape and np.array_equal(a, b)
+            for a, b in ((new.uv, old.uv), (new.faces, old.faces), (new.normals, old.normals)))
+        self._set_tex(tex)
+        if same:
+            self._layout = layout
+        if fields is not None:
+            self.fields = fields
+        self.maps = None
+        return same
+
+    def trace(self, params: FurrowParams, cancel: CancelToken | None = None) -> SurfaceFurrows:
+        """The furrows on the surface for ``params`` (kept while fields and parameters stay the same)."""
+        sp = SurfaceFurrowParams.from_furrows(params)
+        hit = self._trace
+        if hit is not None and hit[0] is self.fields and hit[1] == sp:
+            return hit[2]
+        fur = trace_surface_furrows(self.surface, self.fields, sp, cancel=cancel, threads=min(2, self.threads))
+        self._trace = (self.fields, sp, fur)
+        return fur
+
+    def _buf(self, name: str, shape: tuple) -> np.ndarray | None:
+        if not self.reuse_buffers:
+            return None
+        bufs = self.__dict__.setdefault("_bufs", {})
+        a = bufs.get(name)
+        if a is None or a.shape != shape:
+            a = bufs[name] = np.empty(shape, dtype=np.float32)
+        return a
+
+    def generate(self, params: FurrowParams, *, fields: tuple[int, ...] = (1, 2), keep_fields: bool = False,
+                 record_segments: int = 0, cancel: CancelToken | None = None) -> WrinkleMaps:
+        """Trace (or reuse the trace), rasterise, noise (step 9) and normal maps."""
+        prep = self._prep
+        H, W = prep.height, prep.width
+        check_memory(W, H, normal_maps=2)
+        t0 = time.perf_counter()
+        fur = self.trace(params, cancel)
+        if tuple(sorted(fields)) != (1, 2):
+            fur = field_subset(fur, fields[0]) if len(fields) == 1 else fur
+        t1 = time.perf_counter()
+        lay = self.layout()
+        faceid = prep.faceid()
+        t2 = time.perf_counter()
+        prev = self.maps.height0 if self.maps is not None else None
+        name = "h0b" if prev is not None and prev is self.__dict__.get("_bufs", {}).get("h0a") else "h0a"
+        h0 = rasterize_surface_furrows(fur, lay, threads=self.threads, cancel=cancel, out=self._buf(name, (H, W)))
+        t3 = time.perf_counter()
+        h = apply_noise(h0, params.noise, params.seed, faceid, out=self._buf("h", (H, W)), threads=self.threads)
+        t4 = time.perf_counter()
+        k = surface_bump(params, self.tex.texel_size)
+        nw, _ = normal_maps(prep, h, k, tangent=False, out=(self._buf("nw", (H, W, 3)), None), threads=self.threads)
+        t5 = time.perf_counter()
+        inside = lay.face >= 0
+        n_inside = int(inside.sum())
+        per_field = {str(f): {"furrows": int(np.sum(fur.field == f)),
+                              "segments": int(np.sum(np.diff(fur.start)[fur.field == f] - 1).clip(0)),
+                              **fur.stats.get(str(f), {})} for f in sorted(set(fields))}
+        stats = {
+            "method": "surface",
+            "fields": per_field,
+            "furrows": int(fur.n_furrows),
+            "segments": int(sum(v["segments"] for v in per_field.values())),
+            "mesh_texels": n_inside,
+            "coverage": float(np.count_nonzero(h0[inside] < 1.0) / n_inside) if n_inside else 0.0,
+        }
+        timings = {"trace": t1 - t0, "layout": t2 - t1, "furrows": t3 - t2, "noise": t4 - t3, "normal_map": t5 - t4,
+                   "generate": t5 - t0}
+        stats["timings"] = timings
+        res = None
+        if keep_fields or record_segments:
+            res = self._field_result(fur, h0, faceid, params, stats, keep_fields, record_segments, cancel)
+        self.maps = WrinkleMaps(h, h0, nw, self._tangent_maker(h, k), faceid, stats, params, timings, res)
+        return self.maps
+
+    def _field_result(self, fur, h0, faceid, params, stats, keep_fields, record_segments, cancel) -> FurrowResult:
+        per = [None, None]
+        segs = [None, None]
+        for f in (1, 2):
+            if not np.any(fur.field == f):
+                continue
+            sub = field_subset(fur, f)
+            if keep_fields:
+                per[f - 1] = rasterize_surface_furrows(sub, self.layout(), threads=self.threads, cancel=cancel)
+            if record_segments:  # all of them: their number does not grow with the texels
+                segs[f - 1] = segment_records(fur, self.tex, f, stats["fields"][str(f)]["segments"], self.layout())
+        # the records are complete (never cut by a capacity): say so by their own count
+        rec_stats = {**stats, "fields": {f: {**v, "segments": len(segs[int(f) - 1]) if segs[int(f) - 1] is not None
+                                              else v["segments"]} for f, v in stats["fields"].items()}}
+        none2 = (None, None)
+        return FurrowResult(h0, faceid, tuple(per), none2, none2, none2, tuple(segs), rec_stats)  # type: ignore[arg-type]
+
+    def remake(self, params: FurrowParams) -> WrinkleMaps:
+        """Step 9 and the normal maps again on the kept noise-free height (only noise/bump changed)."""
+        if self.maps is None:
+            raise RuntimeError("remake needs a generate first")
+        changed = _changed(self.maps.params, params)
+        if changed - REMAKE_PARAMS:
+            raise ValueError(
+                f"remake reuses the height field, but {', '.join(sorted(changed - REMAKE_PARAMS))} changed; generate")
+        prep = self._prep
+        H, W = prep.height, prep.width
+        t0 = time.perf_counter()
+        h = apply_noise(self.maps.height0, params.noise, params.seed, self.maps.faceid, out=self._buf("h", (H, W)),
+                        threads=self.threads)
+        t1 = time.perf_counter()
+        k = surface_bump(params, self.tex.texel_size)
+        nw, _ = normal_maps(prep, h, k, tangent=False, out=(self._buf("nw", (H, W, 3)), None), threads=self.threads)
+        t2 = time.perf_counter()
+        timings = {"noise": t1 - t0, "normal_map": t2 - t1, "remake": t2 - t0}
+        stats = dict(self.maps.stats)
+        stats["timings"] = {**self.maps.stats["timings"], "remake": timings}
+        self.maps = WrinkleMaps(h, self.maps.height0, nw, self._tangent_maker(h, k), self.maps.faceid, stats, params,
+                                timings, self.maps.furrows)
+        return self.maps
+
+    def _tangent_maker(self, h: np.ndarray, k: float):
+        prep, th = self._prep, self.threads
+        H, W = prep.height, prep.width
+
+        def make() -> np.ndarray:
+            return normal_maps(prep, h, k, world=False, out=(None, self._buf("nt", (H, W, 3))), threads=th)[1]
+
+        return make
+
+    def update(self, params: FurrowParams) -> WrinkleMaps:
+        """Remake when only ``noise``/``bump`` changed since the last generate, else generate."""
+        if self.maps is not None and not (_changed(self.maps.params, params) - REMAKE_PARAMS):
+            return self.remake(params)
+        return self.generate(params)
