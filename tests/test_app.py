@@ -504,7 +504,7 @@ def test_cancel_stops_a_running_generate_at_once(window, qtbot):
     wait_current(qtbot, window)
     window.panel.live.setChecked(False)
     s.set_projection(resolution=4096)
-    s.set_furrows(seed=9, scale=2.0, min_width=16.0, density1=0.0)  # legal but slow: about 3 s at 4096
+    s.set_furrows(method="thesis", seed=9, scale=2.0, min_width=16.0, density1=0.0)  # legal but slow: ~3 s at 4096
     window.generate()
     qtbot.waitUntil(lambda: "full" in window.progress_label.text() and "wrinkles" in window.progress_label.text(),
                     timeout=30000)

@@ -117,7 +117,8 @@ def cmd_fields(args) -> int:
 def cmd_params(args) -> int:
     from skinviz import params as P
 
-    for section, cls in (("mesh", P.MeshParams), ("projection", P.ProjectionParams), ("interpolation", P.InterpolationParams),
+    for section, cls in (("mesh", P.MeshParams), ("projection", P.ProjectionParams),
+                         ("interpolation", P.InterpolationParams),
                          ("furrows", P.FurrowParams), ("shading", P.ShadingParams)):
         print(f"[{section}]")
         inst = cls()

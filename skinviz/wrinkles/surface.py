@@ -124,8 +124,8 @@ class SurfaceFurrowParams:
                 raise ParameterError(f"{owner}: f_density(|d| = {x:g}) = {density:.4g} mm must be > 0 (the band of B)")
             if width > MAX_WIDTH_RATIO * density:
                 raise ParameterError(
-                    f"{owner}: f_width(|d| = {x:g}) = {width:.4g} mm is above f_density = {density:.4g} mm: a furrow may"
-                    " be at most as wide as its band; lower the width (width0/width1, width_mm) or raise the spacing")
+                    f"{owner}: f_width(|d| = {x:g}) = {width:.4g} mm is above f_density = {density:.4g} mm: a furrow"
+                    " may be at most as wide as its band; lower the width (width0/width1, width_mm) or raise the spacing")
 
     @property
     def band_mm(self) -> float:
@@ -147,7 +147,8 @@ class SurfaceFurrowParams:
         L, D, W = self.length_mm, self.band_mm, self.width_mm
         a, lim = self.angle / 0.6, self.limit / 20.0
         funcs = self.functions if self.functions is not None else (
-            a * 1.0, a * -0.4, L * 4 / 5, L / 5, D / 7, D * 6 / 7, 0.0, W, 0.0, 0.0, self.depth, lim * 30.0, lim * -10.0)
+            a * 1.0, a * -0.4, L * 4 / 5, L / 5, D / 7, D * 6 / 7, 0.0, W, 0.0, 0.0, self.depth, lim * 30.0,
+            lim * -10.0)
         values = (*funcs, self.seeds_per_cell / D**2, ANGLE_DISTRIBUTIONS.index(self.angle_dist),
                   int(self.substeps), int(self.centroids), int(self.max_steps))
         return np.array(values, dtype=SURF_PARAMS_DTYPE)
