@@ -125,7 +125,7 @@ class SurfaceFurrowParams:
             if width > MAX_WIDTH_RATIO * density:
                 raise ParameterError(
                     f"{owner}: f_width(|d| = {x:g}) = {width:.4g} mm is above f_density = {density:.4g} mm: a furrow"
-                    " may be at most as wide as its band; lower the width (width0/width1, width_mm) or raise the spacing")
+                    " may be at most as wide as its band; lower width0/width1 (width_mm) or raise the spacing")
 
     @property
     def band_mm(self) -> float:
