@@ -707,3 +707,25 @@ def test_exact_geodesic_never_blocks_the_gui(window, qtbot):
     gaps = np.diff([t0, *ticks])
     assert gaps.max() < 0.25, gaps.max()  # loose for a loaded CI machine; measure.py reports ~35 ms
     window.cancel()
+
+
+def test_furrow_method_control_and_the_preview_shows_the_final_furrows(qtbot, window):
+    """The panel switches the furrow method; with the surface method the worker's preview and its
+    full-resolution pipeline trace the very same furrows (the preview is only a coarser raster)."""
+    wait_current(qtbot, window)
+    s = window.session
+    assert s.project.furrows.method == "surface"
+    combo = window.panel.furrow_method
+    combo.setCurrentIndex(combo.findData("thesis"))
+    assert s.project.furrows.method == "thesis"
+    combo.setCurrentIndex(combo.findData("surface"))
+    assert s.project.furrows.method == "surface" and combo.toolTip()
+    s.set_projection(resolution=1024)   # its preview is at 256
+    wait_current(qtbot, window, timeout=60000)
+    gens = window.worker._generators
+    assert {"preview", "full"} <= set(gens)
+    prev, full = gens["preview"].generator(), gens["full"].generator()
+    assert prev.tex.width < full.tex.width
+    a, b = prev.trace(s.project.furrows), full.trace(s.project.furrows)
+    for k in ("field", "start", "face", "bary", "pos", "width", "depth"):
+        assert np.array_equal(getattr(a, k), getattr(b, k)), k

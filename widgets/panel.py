@@ -28,7 +28,15 @@ from PySide6.QtWidgets import (QButtonGroup, QCheckBox, QComboBox, QDoubleSpinBo
 
 from skinviz.geometry.mesh import PARTS
 from skinviz import params as P
-from skinviz.params import INTERPOLATION_METHODS, WEIGHT_RANGE, FurrowParams, ShadingParams, param_range
+from skinviz.params import (
+    FURROW_METHOD_LABELS,
+    FURROW_METHODS,
+    INTERPOLATION_METHODS,
+    WEIGHT_RANGE,
+    FurrowParams,
+    ShadingParams,
+    param_range,
+)
 from skinviz.session import Session, SessionEvent
 
 __all__ = ["FloatControl", "ControlPanel", "DISPLAY_MODES", "LIGHTINGS", "RESOLUTIONS", "FILE_ENTRY"]
@@ -256,6 +264,16 @@ class ControlPanel(QWidget):
         self.generate_button.setToolTip("<b>Generate</b> (sec. 5.1 (7)): new wrinkles from the fields and the scale.")
         self.remake_button.setToolTip("<b>Remake</b> (sec. 5.1 (7)): the same furrows with new noise and bump "
                                       "(fast).")
+        self.furrow_method = QComboBox()
+        for m in FURROW_METHODS:
+            self.furrow_method.addItem(FURROW_METHOD_LABELS[m], m)
+        self.furrow_method.setToolTip(
+            "<b>Furrow method</b> (beyond the thesis): <i>On the surface</i> traces the furrows of sec. 3.3 on the"
+            " mesh in millimetres, the same pattern at every resolution and in the preview; <i>In texture space</i>"
+            " is the thesis's 2D rasterizer, whose furrows are sized in texels.")
+        self.furrow_method.currentIndexChanged.connect(
+            lambda i: self.session.set_furrows(method=self.furrow_method.itemData(i)))
+        form.addRow("Furrows", self.furrow_method)
         form.addRow("Scale", self.scale)
         form.addRow(self.generate_button)
         form.addRow("Noise", self.noise)
@@ -355,7 +373,8 @@ class ControlPanel(QWidget):
         """Show the session's state in every control, emitting nothing."""
         s = self.session
         p = s.project
-        widgets = [self.part, self.mode_group, self.only_edited, self.method, self.resolution, self.lighting_group,
+        widgets = [self.part, self.mode_group, self.only_edited, self.method, self.furrow_method, self.resolution,
+                   self.lighting_group,
                    self.overlay,
                    *self.mode_buttons.values(), *self.lighting_buttons.values()]
         for w in widgets:
@@ -373,6 +392,7 @@ class ControlPanel(QWidget):
             self.mode_buttons[s.mode].setChecked(True)
             self.only_edited.setChecked(s.only_edited)
             self.method.setCurrentIndex(max(0, self.method.findData(p.interpolation.method)))
+            self.furrow_method.setCurrentIndex(max(0, self.furrow_method.findData(p.furrows.method)))
             self.resolution.clear()
             res = sorted(set(RESOLUTIONS) | {p.projection.resolution})
             for r in res:
