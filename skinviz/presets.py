@@ -7,6 +7,12 @@ run on that part: crossing at roughly +-40 degrees about the long axis on the ba
 the top of the foot, turning more transverse (and deeper) towards the wrist and the ankle, finer
 on fingers and toes; on the forearm two helical directions about 30 degrees off the circumference.
 
+The forearm calibrations ``forearm-adult`` and ``forearm-child`` are the arm preset with the
+surface method in millimetres, its spacing chosen so that ``skinviz metrics`` measures the closed
+cells per mm^2 of real volar forearm skin (Trojahn et al., skin replicas: adults 1.0 +/- 0.7, children
+3.1 +/- 1.1 cells per mm^2) at the preset's resolution; :data:`CALIBRATIONS` holds the figures
+and ``tests/test_calibration.py`` measures them.
+
 Run ``python -m skinviz.presets`` to rewrite the files (deterministic).
 """
 from __future__ import annotations
@@ -19,7 +25,10 @@ import numpy as np
 from skinviz.geometry.fields import constraint_from_tangent
 from skinviz.geometry.mesh import Mesh, load_part
 from skinviz.params import FurrowParams, ProjectionParams, ShadingParams
-from skinviz.project import Project, preset_path, save_project
+from skinviz.project import PRESETS, Project, preset_path, save_project
+
+SPACING_ADULT = 0.75
+SPACING_CHILD = 0.42
 
 
 def farthest_points(V: np.ndarray, candidates: np.ndarray, k: int) -> list[int]:
@@ -87,7 +96,22 @@ def _arm(mesh: Mesh):
     return out
 
 
+#: Forearm skin calibrations: the spacing (mm, of one field's furrows), depth (um) and resolution
+#: that give the target closed-cell density (cells per mm^2, mean and tolerance) on the arm.
+CALIBRATIONS = {
+    "forearm-adult": {"spacing_mm": SPACING_ADULT, "depth_um": 50.0, "resolution": 2048, "cells_per_mm2": (1.0, 0.3)},
+    "forearm-child": {"spacing_mm": SPACING_CHILD, "depth_um": 30.0, "resolution": 4096, "cells_per_mm2": (3.1, 0.6)},
+}
+
+
 def make_preset(name: str) -> Project:
+    if name in CALIBRATIONS:
+        c = CALIBRATIONS[name]
+        arm = make_preset("arm")
+        return arm.replace(projection=arm.projection.replace(resolution=c["resolution"]),
+                           furrows=arm.furrows.replace(method="surface", units="mm", scale=1.0,
+                                                       spacing_mm=c["spacing_mm"], depth_um=c["depth_um"],
+                                                       relief_um=200.0))
     mesh = load_part(name)
     shading = ShadingParams(lighting="blinn", melanin=0.2, blood=0.5, specular=0.2, shininess=100.0)
     if name == "hand":
@@ -106,7 +130,7 @@ def make_preset(name: str) -> Project:
 
 
 def write_presets() -> list[Path]:
-    return [save_project(make_preset(n), preset_path(n)) for n in ("hand", "foot", "arm")]
+    return [save_project(make_preset(n), preset_path(n)) for n in PRESETS]
 
 
 if __name__ == "__main__":

@@ -50,7 +50,9 @@ from skinviz.params import (
 
 FORMAT = "skinviz-project"
 VERSION = 1
-PRESETS = ("hand", "foot", "arm")
+#: Bundled preset projects: one per part with a layout (named as the part), and the skin
+#: calibrations of the forearm (:mod:`skinviz.presets`).
+PRESETS = ("hand", "foot", "arm", "forearm-adult", "forearm-child")
 
 
 class ProjectError(SkinvizError, ValueError):
@@ -416,7 +418,7 @@ def preset_path(name: str) -> Path:
 
 
 def load_preset(name: str) -> Project:
-    """The bundled preset project of a part (hand, foot, arm)."""
+    """A bundled preset project (:data:`PRESETS`)."""
     if name not in PRESETS:
         raise ProjectError(f"no preset project for {name!r}; presets: {', '.join(PRESETS)}")
     return load_project(preset_path(name))

@@ -15,7 +15,7 @@ from skinviz.params import FurrowParams, MeshParams, ParameterError
 from skinviz.pipeline import Pipeline
 from skinviz.project import Project, ProjectError, load_preset, load_project, save_project
 from skinviz.wrinkles.furrows import prepare_mesh, rasterize_furrows
-from skinviz.wrinkles.surface import SurfaceFurrowParams
+from skinviz.wrinkles.surface import PATTERN_SPACING, SurfaceFurrowParams
 from skinviz.wrinkles.surface_maps import SurfaceGenerator, field_subset
 
 RECORDS = ("field", "start", "ends", "seed_point", "face", "bary", "pos", "width", "depth")
@@ -203,10 +203,11 @@ def test_surface_params_from_the_project():
     ref = SurfaceFurrowParams()
     assert sp.band_mm == pytest.approx(ref.band_mm, rel=1e-3)
     assert sp.length_mm == pytest.approx(ref.length_mm, rel=1e-3)
+    # the band's straight-furrow spacing is the pattern's measured spacing over PATTERN_SPACING
     mm = SurfaceFurrowParams.from_furrows(FurrowParams(units="mm", spacing_mm=0.8, scale=1.0))
-    assert mm.spacing_mm == pytest.approx(0.8)
+    assert mm.spacing_mm == pytest.approx(0.8 / PATTERN_SPACING)
     assert SurfaceFurrowParams.from_furrows(FurrowParams(units="mm", spacing_mm=0.8, scale=1.5)).spacing_mm == \
-        pytest.approx(1.2)
+        pytest.approx(1.2 / PATTERN_SPACING)
     w = SurfaceFurrowParams.from_furrows(FurrowParams(units="mm", spacing_mm=1.0, width_mm=0.1))
     assert w.width_mm == pytest.approx(0.1)
     with pytest.raises(ParameterError, match="f_width"):

@@ -23,7 +23,8 @@ from skinviz.settings import apply_settings, key_in, parse_value  # noqa: F401  
 
 SECTIONS = PROJECT_SECTIONS
 
-TARGET_HELP = (f"a bundled part ({', '.join(PARTS)}; {', '.join(PRESETS)} open their preset projects),"
+TARGET_HELP = (f"a bundled part ({', '.join(PARTS)}; {', '.join(p for p in PRESETS if p in PARTS)} open their"
+               f" preset projects), a preset ({', '.join(p for p in PRESETS if p not in PARTS)}),"
                " a project file (.json) or a mesh file (.obj .off .ply .stl .vtk .vtp)")
 
 

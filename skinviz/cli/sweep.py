@@ -100,7 +100,7 @@ def generated_metrics(project, **kwargs):
     pipe = Pipeline(project, reuse_buffers=False)
     tex = pipe.texture()
     res = pipe.maps(keep_fields=True, record_segments=segment_capacity(tex.width, tex.height)).furrows
-    if project.furrows.units == "mm":
+    if kwargs.get("texel_size_mm") is None:  # the mesh is in mm (its units converted on loading)
         kwargs["texel_size_mm"] = tex.texel_size
     return measure_furrows(tex, res, prepared=pipe.prepared(), **kwargs), res.stats
 

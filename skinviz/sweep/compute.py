@@ -58,7 +58,6 @@ def compute_point(project_doc: dict[str, Any], base_dir: str | None, outputs: It
         pipe = _pipeline(project)
         tex = pipe.texture()
         t1 = time.perf_counter()
-        fp = project.furrows
         want_metrics = "metrics" in outputs
         if want_metrics:
             from skinviz.analysis.metrics import segment_capacity
@@ -84,7 +83,7 @@ def compute_point(project_doc: dict[str, Any], base_dir: str | None, outputs: It
             # per-field masks for orientation and spacing; the exact per-field topology from the
             # rasterizer's segment records and centre-line ids
             met = measure_furrows(tex, res, field_images=field_texel_images(tex, pipe.prepared()),
-                                  texel_size_mm=tex.texel_size if fp.units == "mm" else None, **(metrics or {}))
+                                  texel_size_mm=tex.texel_size, **(metrics or {}))
         t4 = time.perf_counter()
         if renders:
             from skinviz.render import render_image

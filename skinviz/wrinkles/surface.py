@@ -42,6 +42,12 @@ from skinviz.wrinkles.furrows import CancelToken, field_seed, prepare_mesh, run_
 
 #: Mean spacing of neighbouring furrows over the width of the B band (flat square, straight furrows).
 SPACING_PER_BAND = 0.52
+#: Measured spacing of a pattern of two crossing fields over SPACING_PER_BAND's straight-furrow
+#: spacing: neighbours that end in T-junctions leave wider gaps. ``skinviz metrics`` (median
+#: perpendicular distance to the next furrow of the same field) on the arm preset at 4096 texels
+#: gives 1.09 mm for a band whose straight furrows lie 1.00 mm apart; ``FurrowParams.spacing_mm``
+#: (``units='mm'``) is the pattern's measured spacing, so its band is this much narrower.
+PATTERN_SPACING = 1.09
 #: Thesis texel of the bundled hand at 512 texels, in mm (ALGORITHM-NOTES).
 THESIS_TEXEL_MM = 0.379
 #: One ``skv_surf_params`` record (surface.h) as NumPy lays it out (a test checks the offsets).
@@ -170,7 +176,8 @@ class SurfaceFurrowParams:
         Functions 5.1-5.6 keep their constants; their lengths are in units of ``u`` mm: in
         ``units='px'`` ``u = k_scale x THESIS_TEXEL_MM`` (the thesis's look on the bundled hand at
         512, the same in mm at every resolution); in ``units='mm'`` ``u`` makes the mean spacing of
-        one field's furrows ``k_scale x spacing_mm`` (and f_width(1) ``k_scale x width_mm`` when that
+        one field's furrows, as ``skinviz metrics`` measures it on a pattern of two crossing
+        fields (:data:`PATTERN_SPACING`), is ``k_scale x spacing_mm`` (and f_width(1) ``k_scale x width_mm`` when that
         is set, f_depth(1) ``depth_um / relief_um``). ``order``, ``pixels``, ``min_width`` and
         ``compensate`` are the thesis rasterizer's and do not apply.
         """
@@ -179,7 +186,7 @@ class SurfaceFurrowParams:
         if fp.units == "px":
             u = fp.scale * THESIS_TEXEL_MM
         else:
-            u = fp.scale * fp.spacing_mm / (SPACING_PER_BAND * dref)
+            u = fp.scale * fp.spacing_mm / (SPACING_PER_BAND * PATTERN_SPACING * dref)
         for n in ("length0", "length1", "density0", "density1", "width0", "width1"):
             c[n] *= u
         if fp.units == "mm":

@@ -57,12 +57,18 @@ spacing_px, spacing_mm
     give no sample. With masks, ``spacing_px_1`` / ``_2`` use one field's centre lines.
 width_px
     Furrow area / centre-line length (:func:`skeleton_length`), the mean width.
+width_half_depth_px, width_half_depth_mm
+    The same at half depth: the area of the texels deeper than half the furrows' depth (the depth
+    is ``1 -`` the 10th percentile of the furrow texels' height) over the centre-line length.
 cells_count, cells_per_mm2, cell_area_*
     Closed cells are the 4-connected components of non-furrow texels of the region that touch
     neither the image edge nor the outside of the region, with at least ``min_cell_px`` texels.
     Areas are interior areas (furrows excluded), in texels (``_px``) and, given ``texel_size_mm``,
-    mm^2 (``_mm2``, at the nominal texel size: the mapping's distortion is not undone);
-    ``cells_per_mm2`` = closed cells / region area in mm^2.
+    mm^2 (``_mm2``, at the nominal texel size: the mapping's distortion is not undone).
+    ``cells_per_mm2`` = 1 / ``cell_area_shared_mean_mm2``, the mean area of a cell with the furrow
+    area shared out among the neighbouring cells (each furrow texel within a furrow width of a
+    closed cell goes to the nearest one: :func:`~skinviz.analysis.metrics.cells.shared_cell_areas`),
+    so it is the density of cells on the skin they tile, as skin replicas are measured.
 diamond_fraction
     A cell is *roughly diamond-shaped* when its convex hull (of the pixel centres) is filled by the
     cell to at least ``solidity_min`` (0.8: cell texels / texel centres in the hull, by Pick's
@@ -80,7 +86,7 @@ from typing import Any
 import numpy as np
 from scipy import ndimage as ndi
 
-from skinviz.analysis.metrics.cells import _cell_stats, cell_shape, closed_cells
+from skinviz.analysis.metrics.cells import _cell_stats, cell_shape, closed_cells, shared_cell_areas
 from skinviz.analysis.metrics.claims import format_claims, thesis_claims
 from skinviz.analysis.metrics.orientation import _axial_error, _check_field, _spacing_samples, structure_orientation
 from skinviz.analysis.metrics.skeleton import (
@@ -273,6 +279,13 @@ def pattern_metrics(
         res[f"spacing_px{suffix}"] = spacing
         res[f"spacing_mm{suffix}"] = spacing * mm
         res[f"width_px{suffix}"] = width
+        deep = img[m]
+        if deep.size and length > 0:
+            half = 1.0 - 0.5 * (1.0 - float(np.percentile(deep, 10)))
+            res[f"width_half_depth_px{suffix}"] = int(np.count_nonzero(m & (img < half))) / length
+        else:
+            res[f"width_half_depth_px{suffix}"] = 0.0
+        res[f"width_half_depth_mm{suffix}"] = res[f"width_half_depth_px{suffix}"] * mm
         if suffix == "":
             res["skeleton_px"] = n_sk0
         return res
@@ -302,10 +315,12 @@ def pattern_metrics(
 
     labels, n_cells = closed_cells(mask, region, min_cell_px=min_cell_px)
     areas, diamond = _cell_stats(labels, n_cells, solidity_min=solidity_min, quad_min=quad_min, tri_max=tri_max)
-    area_mm2 = n_region * mm * mm
+    shared = shared_cell_areas(labels, n_cells, mask, max(1.0, float(out.get("width_px", 1.0))))
+    shared_mm2 = _mean(shared) * mm * mm
     out.update({
         "cells_count": n_cells,
-        "cells_per_mm2": n_cells / area_mm2 if area_mm2 > 0 else math.nan,
+        "cells_per_mm2": 1.0 / shared_mm2 if shared_mm2 > 0 else math.nan,
+        "cell_area_shared_mean_mm2": shared_mm2,
         "cell_area_mean_px": _mean(areas),
         "cell_area_median_px": _pct(areas, 50),
         "cell_area_p10_px": _pct(areas, 10),

@@ -123,3 +123,20 @@ def _cell_stats(labels: np.ndarray, n: int, *, solidity_min: float, quad_min: fl
         _, q, t = cell_shape(_simplify(hull, 24))
         diamond[k] = q >= quad_min and t <= tri_max
     return areas, diamond
+
+
+def shared_cell_areas(labels: np.ndarray, n: int, mask: np.ndarray, max_dist: float) -> np.ndarray:
+    """Area (texels) of each closed cell with the furrow area shared out among its neighbours.
+
+    Every furrow texel within ``max_dist`` texels of a closed cell (the furrow's width: the
+    furrows between cells) goes to the nearest cell, so the cells tile the skin they enclose and
+    ``1 / mean area`` is the cell density of that skin (furrows included), not of the cells alone.
+
+    Returns (n,) int64 areas of cells 1..n.
+    """
+    if n == 0:
+        return np.zeros(0, dtype=np.int64)
+    dist, (ir, ic) = ndi.distance_transform_edt(labels == 0, return_indices=True)
+    near = labels[ir, ic]
+    take = (labels > 0) | (np.asarray(mask, dtype=bool) & (dist <= max_dist))
+    return np.bincount(near[take].ravel(), minlength=n + 1)[1:].astype(np.int64)
