@@ -134,7 +134,9 @@ def test_diamond_lattice(a1, a2, S):
     cell = (S - 2.0) ** 2 / sin_ab
     assert r["cell_area_median_px"] == pytest.approx(cell, rel=0.08)
     assert r["cells_count"] == pytest.approx(H * W * sin_ab / S ** 2, rel=0.35)
-    assert r["cells_per_mm2"] == pytest.approx(r["cells_count"] / (H * W * 0.01))
+    # the density of the lattice, furrows shared out among the cells: one cell per rhombus
+    assert r["cells_per_mm2"] == pytest.approx(sin_ab / (S ** 2 * 0.01), rel=0.05)
+    assert r["cell_area_shared_mean_mm2"] == pytest.approx(S ** 2 / sin_ab * 0.01, rel=0.05)
     assert r["diamond_fraction"] >= 0.95
     # claim 3 per field: furrows of one direction never cross each other
     for k in (1, 2):
