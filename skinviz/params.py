@@ -31,6 +31,9 @@ DISPLAY_MODE_LABELS = {"overview": "Overview", "edit": "Edit vectors", "height":
 PROJECT_SECTIONS = ("projection", "interpolation", "furrows", "shading")
 #: Grid resolutions offered by the desktop panel (any 64..8192 is valid elsewhere).
 RESOLUTIONS = (256, 512, 1024, 2048, 4096)
+#: Off-screen renders (``skinviz render``, a sweep's ``[render]``): image sides in pixels, camera zoom.
+RENDER_SIZE_RANGE = (16, 8192)
+RENDER_ZOOM_RANGE = (0.01, 100.0)
 
 
 def param_range(cls: type, name: str) -> tuple[float, float]:
@@ -71,6 +74,10 @@ class _Validated:
             check_range(owner, name, getattr(self, name), lo, hi, integer=name in self._integers)
         for name, choices in self._choices.items():
             check_choice(owner, name, getattr(self, name), choices)
+        for f in dataclasses.fields(self):  # type: ignore[arg-type]
+            v = getattr(self, f.name)  # through the parameter's type: scale = 1 is scale = 1.0
+            if f.type in ("float", float) and isinstance(v, int) and not isinstance(v, bool):
+                object.__setattr__(self, f.name, float(v))
 
     def replace(self, **changes: Any):
         """A copy with ``changes`` applied (validated); unknown names raise :class:`ParameterError`."""

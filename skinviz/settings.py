@@ -31,22 +31,31 @@ def apply_settings(project: Project, settings: list[str]) -> Project:
         if "=" not in item:
             raise ParameterError(f"--set {item!r}: expected name=value, e.g. --set scale=1.2")
         name, value = item.split("=", 1)
-        name = name.strip()
-        if "." in name:
-            section, key = name.split(".", 1)
-            if section not in SECTIONS:
-                raise ParameterError(f"--set {item!r}: unknown section {section!r}; sections: {', '.join(SECTIONS)}")
-        else:
-            owners = [s for s in SECTIONS if key_in(getattr(project, s), name)]
-            if not owners:
-                raise ParameterError(f"--set {item!r}: no parameter named {name!r}; see `skinviz params`")
-            if len(owners) > 1:
-                raise ParameterError(f"--set {item!r}: {name!r} is ambiguous; write one of "
-                                     + ", ".join(f"{s}.{name}" for s in owners))
-            section, key = owners[0], name
+        section, key = parameter_key(project, name, item)
         changes[section][key] = parse_value(value.strip())
     updated = {s: getattr(project, s).replace(**c) for s, c in changes.items() if c}
     return dataclasses.replace(project, **updated)
+
+
+def parameter_key(project: Project, name: str, item: str | None = None, what: str = "--set") -> tuple[str, str]:
+    """``(section, field)`` of the parameter ``name`` (``section.field`` or a field name unique to
+    one section); the :class:`ParameterError` if there is none reads ``<what> <item>: ...`` (``item``
+    defaults to ``name``). An unknown field of a named section is left to the section's ``replace``,
+    which lists the known ones."""
+    item = name if item is None else item
+    name = name.strip()
+    if "." in name:
+        section, key = name.split(".", 1)
+        if section not in SECTIONS:
+            raise ParameterError(f"{what} {item!r}: unknown section {section!r}; sections: {', '.join(SECTIONS)}")
+        return section, key
+    owners = [s for s in SECTIONS if key_in(getattr(project, s), name)]
+    if not owners:
+        raise ParameterError(f"{what} {item!r}: no parameter named {name!r}; see `skinviz params`")
+    if len(owners) > 1:
+        raise ParameterError(f"{what} {item!r}: {name!r} is ambiguous; write one of "
+                             + ", ".join(f"{s}.{name}" for s in owners))
+    return owners[0], name
 
 
 def key_in(params, name: str) -> bool:

@@ -17,7 +17,14 @@ from pathlib import Path
 from skinviz import __version__
 from skinviz.errors import SkinvizError
 from skinviz.geometry.mesh import PARTS
-from skinviz.params import DISPLAY_MODES, LIGHTING_MODELS, PROJECT_SECTIONS, ParameterError
+from skinviz.params import (
+    DISPLAY_MODES,
+    LIGHTING_MODELS,
+    PROJECT_SECTIONS,
+    RENDER_SIZE_RANGE,
+    RENDER_ZOOM_RANGE,
+    ParameterError,
+)
 from skinviz.project import PRESETS, Project, open_target
 from skinviz.settings import apply_settings, key_in, parse_value  # noqa: F401  (public here too)
 
@@ -148,8 +155,9 @@ def _check_render_options(args, light, view) -> None:
     """Refuse what would give a black image or fail after the generate, before any work."""
     import math
 
-    if not (math.isfinite(args.zoom) and 0.01 <= args.zoom <= 100.0):
-        raise ParameterError(f"--zoom = {args.zoom!r}: expected a number from 0.01 to 100")
+    lo, hi = RENDER_ZOOM_RANGE
+    if not (math.isfinite(args.zoom) and lo <= args.zoom <= hi):
+        raise ParameterError(f"--zoom = {args.zoom!r}: expected a number from {lo:g} to {hi:g}")
     if not all(math.isfinite(v) for v in view):
         raise ParameterError(f"--view = {args.view}: azimuth and elevation must be finite numbers (degrees)")
     if not all(math.isfinite(v) for v in light) or math.hypot(*light) < 1e-12:
@@ -173,8 +181,9 @@ def cmd_render(args) -> int:
     if args.lighting:
         project = dataclasses.replace(project, shading=project.shading.replace(lighting=args.lighting))
     size = _pair(args.size, "--size", int)
-    if not (16 <= size[0] <= 8192 and 16 <= size[1] <= 8192):
-        raise ParameterError(f"--size = {args.size}: width and height must be 16 to 8192 pixels")
+    lo, hi = RENDER_SIZE_RANGE
+    if not (lo <= size[0] <= hi and lo <= size[1] <= hi):
+        raise ParameterError(f"--size = {args.size}: width and height must be {lo} to {hi} pixels")
     light = _pair(args.light, "--light", float, 3)
     view = _pair(args.view, "--view", float)
     _check_render_options(args, light, view)

@@ -21,7 +21,17 @@ def add_sweep_parser(subparsers) -> argparse.ArgumentParser:
     sp.add_argument("--workers", type=int, help="local worker processes (default: the number of CPUs)")
     sp.add_argument("--scheduler", metavar="ADDRESS", help="run on this dask.distributed scheduler instead")
     sp.add_argument("--no-progress", action="store_true", help="no progress bar")
-    sp.add_argument("--no-retry-failed", action="store_true", help="do not re-run points that failed before")
+    again = sp.add_mutually_exclusive_group()
+    again.add_argument("--no-retry-failed", action="store_true",
+                       help="do not re-run points that failed before (they still count as failed)")
+    again.add_argument("--rerun-failed", action="store_true", help="run only the points that failed before")
+    sp.add_argument("--only", action="append", metavar="FILTER",
+                    help="run only the points with these values, e.g. --only scale=1.5 or"
+                         " --only furrows.scale=1.5,seed=2 (repeatable: any of them)")
+    sp.add_argument("--timeout", type=float, metavar="SECONDS",
+                    help="a point that takes longer fails ('timeout after N s') and the run goes on")
+    sp.add_argument("--max-points", type=int, metavar="N", default=None,
+                    help="run sweeps of up to N points (default 10000; larger ones are refused before any work)")
     sp.add_argument("--list", action="store_true", help="print the points (and invalid ones) and exit")
     sp.add_argument("--report-only", action="store_true",
                     help="only rewrite the table, contact sheet and plots from the finished points")
@@ -53,30 +63,79 @@ def add_metrics_parser(subparsers) -> argparse.ArgumentParser:
     return sp
 
 
-def cmd_sweep(args) -> int:
-    from skinviz.sweep import SweepError, expand_points, load_sweep, run_sweep, write_reports
+#: Exit code of a sweep that ran but in which some point failed (2 is a bad input, 1 a bug).
+EXIT_POINTS_FAILED = 3
 
+
+def _resume_command(args) -> str:
+    """The command line that resumes this run."""
+    import shlex
+
+    words = ["skinviz", "sweep", str(args.sweep_file), "-o", str(args.output)]
+    for flag, value in (("--workers", args.workers), ("--scheduler", args.scheduler), ("--timeout", args.timeout),
+                        ("--max-points", args.max_points)):
+        if value is not None:
+            words += [flag, f"{value:g}" if isinstance(value, float) else str(value)]
+    for f in args.only or []:
+        words += ["--only", f]
+    words += [flag for flag, on in (("--rerun-failed", args.rerun_failed),
+                                    ("--no-retry-failed", args.no_retry_failed)) if on]
+    return shlex.join(words)
+
+
+def cmd_sweep(args) -> int:
+    """Exit codes: 0 every selected point is done; 3 some point failed (now, or before and not
+    retried); 2 a bad sweep file, option, output folder or scheduler (nothing was run); 130 / 143
+    stopped by SIGINT / SIGTERM (finished points are kept; the same command resumes)."""
+    import signal
+
+    from skinviz.sweep import (
+        MAX_POINTS,
+        SweepError,
+        SweepInterrupted,
+        expand_points,
+        load_sweep,
+        run_sweep,
+        write_reports,
+    )
+
+    max_points = MAX_POINTS if args.max_points is None else args.max_points
     try:
         sweep = load_sweep(args.sweep_file)
         if args.list:
-            for p in expand_points(sweep):
+            pts = expand_points(sweep, max_points=max_points, strict=False)
+            for p in pts:
                 print(f"{p.name}  {json.dumps(p.values)}" + (f"  INVALID: {p.error}" if p.error else ""))
-            return 0
+            return 2 if any(p.error for p in pts) else 0
         if args.report_only:
             files = write_reports(args.output, None, sweep)
             for _k, v in files.items():
                 print(f"wrote {v}")
             return 0
         rep = run_sweep(sweep, args.output, workers=args.workers, scheduler=args.scheduler,
-                        progress=not args.no_progress, retry_failed=not args.no_retry_failed)
+                        progress=not args.no_progress, retry_failed=not args.no_retry_failed,
+                        rerun_failed=args.rerun_failed, only=args.only or (), max_points=max_points,
+                        timeout=args.timeout)
     except SweepError as exc:
         print(f"skinviz: error: {exc}", file=sys.stderr)
         return 2
-    print(f"{rep.points} points: {rep.done} done now, {rep.skipped} already done/skipped, {rep.failed} failed"
-          f" ({rep.elapsed_s:.1f} s) -> {rep.out_dir}")
+    except SweepInterrupted as exc:
+        print(f"skinviz: {exc}; resume with: {_resume_command(args)}", file=sys.stderr)
+        return 128 + int(exc.signum) if exc.signum in (signal.SIGINT, signal.SIGTERM) else 1
+    parts = [f"{rep.done} done now", f"{rep.skipped} done before", f"{rep.failed} failed"]
+    if rep.not_retried:
+        parts.append(f"{rep.not_retried} failed before and not retried")
+    if rep.pending:
+        parts.append(f"{rep.pending} not run (never failed)" if args.rerun_failed else f"{rep.pending} not run")
+    chosen = f"{rep.selected} of {rep.points} points" if rep.selected != rep.points else f"{rep.points} points"
+    print(f"{chosen}: {', '.join(parts)} ({rep.elapsed_s:.1f} s) -> {rep.out_dir}")
+    for name, error in list(rep.errors.items())[:3]:
+        print(f"failed: {name}: {error.splitlines()[0] if error else '?'}", file=sys.stderr)
+    if len(rep.errors) > 3:
+        print(f"... and {len(rep.errors) - 3} more; see {rep.out_dir / 'failed'}", file=sys.stderr)
     if "csv" in rep.files:
         print(f"table: {rep.files['csv']}")
-    return 1 if rep.failed else 0
+    return EXIT_POINTS_FAILED if rep.failed or rep.not_retried else 0
 
 
 #: Suffixes read as height images by ``skinviz metrics`` (anything else is a part or project).

@@ -78,8 +78,8 @@ plots). The benchmark is :func:`skinviz.bench.sweep.bench_sweep`.
 from __future__ import annotations
 
 from skinviz.sweep.compute import compute_point
-from skinviz.sweep.executors import SweepReport, run_point, run_sweep
-from skinviz.sweep.points import Point, expand_points, point_id
+from skinviz.sweep.executors import SweepInterrupted, SweepReport, run_point, run_sweep
+from skinviz.sweep.points import MAX_POINTS, Point, count_points, expand_points, point_id, select_points
 from skinviz.sweep.reports import PLOT_METRICS, SHEET_LIMIT, collect_results, write_reports
 from skinviz.sweep.spec import OUTPUT_KINDS, RENDER_MODES, Sweep, SweepError, load_sweep, parse_sweep
 
@@ -88,9 +88,13 @@ __all__ = [
     "Sweep",
     "Point",
     "SweepReport",
+    "SweepInterrupted",
     "load_sweep",
     "parse_sweep",
     "expand_points",
+    "count_points",
+    "select_points",
+    "MAX_POINTS",
     "point_id",
     "compute_point",
     "run_point",

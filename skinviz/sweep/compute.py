@@ -1,9 +1,12 @@
 """The worker side: :func:`compute_point` computes one point (in a worker process) and returns the
 encoded files as bytes, so the coordinating process writes them and a cluster needs no shared file
-system."""
+system. :func:`worker_init` makes a local worker process die with the process that started it."""
 from __future__ import annotations
 
 import os
+import signal
+import sys
+import threading
 import time
 import traceback
 from typing import Any, Iterable
@@ -12,6 +15,41 @@ from skinviz.imageio import encode_image
 from skinviz.project import Project
 
 _WORKER_CACHE: dict[str, Any] = {}
+_PR_SET_PDEATHSIG = 1
+
+
+def worker_init(parent: int) -> None:
+    """Initializer of a local worker process (``parent``: the coordinator's pid).
+
+    The worker ignores Ctrl-C (the terminal sends it to the whole process group; the coordinator
+    stops its workers itself) and dies with its coordinator, whatever killed that: on Linux the
+    kernel sends it SIGKILL when the parent exits (``prctl(PR_SET_PDEATHSIG)``), and everywhere a
+    thread checks twice a second that the parent is still the one that started it. A worker
+    that outlived its parent would otherwise wait on its task pipe for ever (it holds that pipe's
+    write end too), and keep the resource tracker alive with it.
+    """
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    if sys.platform.startswith("linux"):
+        try:
+            import ctypes
+
+            ctypes.CDLL(None, use_errno=True).prctl(_PR_SET_PDEATHSIG, int(signal.SIGKILL), 0, 0, 0)
+        except (OSError, AttributeError):  # pragma: no cover - no prctl: the thread below does it
+            pass
+    if os.getppid() != parent:  # the parent died before the line above
+        os._exit(1)
+    threading.Thread(target=_watch_parent, args=(parent,), name="skinviz-parent-watch", daemon=True).start()
+
+
+def _watch_parent(parent: int) -> None:
+    while True:
+        time.sleep(0.5)
+        if os.getppid() != parent:
+            os._exit(1)
+
+
+class PointTimeout(Exception):
+    """The point ran past its ``timeout`` (the message is the point's error)."""
 
 
 def _pipeline(project: Project):
@@ -39,8 +77,13 @@ def _render_options(mode: str, project: Project, opts: dict[str, Any]) -> dict[s
 
 
 def compute_point(project_doc: dict[str, Any], base_dir: str | None, outputs: Iterable[str],
-                  render: dict[str, Any] | None = None, metrics: dict[str, Any] | None = None) -> dict[str, Any]:
+                  render: dict[str, Any] | None = None, metrics: dict[str, Any] | None = None,
+                  timeout: float | None = None) -> dict[str, Any]:
     """The work of one point, in a worker: fields, texture, furrows, noise, normal maps, outputs.
+
+    ``timeout`` (seconds) bounds the point: the furrow generate is cancelled at once when it runs
+    out (through its :class:`~skinviz.wrinkles.bounds.CancelToken`), the other stages are checked
+    between them; the point then fails with the error ``timeout after N s``.
 
     Returns
     -------
@@ -50,6 +93,19 @@ def compute_point(project_doc: dict[str, Any], base_dir: str | None, outputs: It
         if the point failed (this function does not raise for a bad point).
     """
     t0 = time.perf_counter()
+    from skinviz.wrinkles.bounds import CancelToken, GenerateCancelled
+
+    token = CancelToken()
+    timer = None
+    if timeout is not None:
+        timer = threading.Timer(timeout, token.cancel)
+        timer.daemon = True
+        timer.start()
+
+    def check_time() -> None:
+        if timeout is not None and (token.cancelled or time.perf_counter() - t0 > timeout):
+            raise PointTimeout(f"timeout after {timeout:g} s")
+
     try:
         from skinviz.wrinkles.normalmap import encode_normals
 
@@ -57,15 +113,18 @@ def compute_point(project_doc: dict[str, Any], base_dir: str | None, outputs: It
         project = Project.from_dict(project_doc, source="point", base_dir=base_dir)
         pipe = _pipeline(project)
         tex = pipe.texture()
+        check_time()
         t1 = time.perf_counter()
         fp = project.furrows
         want_metrics = "metrics" in outputs
         if want_metrics:
             from skinviz.analysis.metrics import segment_capacity
 
-            maps = pipe.maps(keep_fields=True, record_segments=segment_capacity(tex.width, tex.height))
+            maps = pipe.maps(keep_fields=True, record_segments=segment_capacity(tex.width, tex.height),
+                             cancel=token)
         else:
-            maps = pipe.maps()
+            maps = pipe.maps(cancel=token)
+        check_time()
         res, h = maps.furrows, maps.height
         t2 = time.perf_counter()
         renders = [o.split(":", 1)[1] for o in outputs if o.startswith("render:")]
@@ -85,6 +144,7 @@ def compute_point(project_doc: dict[str, Any], base_dir: str | None, outputs: It
             # rasterizer's segment records and centre-line ids
             met = measure_furrows(tex, res, field_images=field_texel_images(tex, pipe.prepared()),
                                   texel_size_mm=tex.texel_size if fp.units == "mm" else None, **(metrics or {}))
+        check_time()
         t4 = time.perf_counter()
         if renders:
             from skinviz.render import render_image
@@ -93,6 +153,7 @@ def compute_point(project_doc: dict[str, Any], base_dir: str | None, outputs: It
             for mode in renders:
                 img = render_image(scene, **_render_options(mode, project, render or {}))
                 files[f"render_{mode}.png"] = encode_image(img, "png", "uint8")
+                check_time()
         t5 = time.perf_counter()
         stats = {"furrows": maps.stats["furrows"], "segments": maps.stats["segments"],
                  "raster_coverage": maps.stats["coverage"], "width": tex.width, "height": tex.height,
@@ -101,5 +162,13 @@ def compute_point(project_doc: dict[str, Any], base_dir: str | None, outputs: It
                    "render": t5 - t4, "total": t5 - t0}
         return {"files": files, "metrics": met, "stats": stats, "timings": timings, "worker": os.getpid()}
     except Exception as exc:  # recorded, never raised: one bad point must not stop a sweep
-        return {"error": f"{type(exc).__name__}: {exc}", "traceback": traceback.format_exc(),
-                "timings": {"total": time.perf_counter() - t0}, "worker": os.getpid()}
+        _WORKER_CACHE.pop("pipeline", None)  # a stage may have stopped half-way: start afresh
+        if isinstance(exc, PointTimeout) or (isinstance(exc, GenerateCancelled) and timeout is not None):
+            error, tb = f"timeout after {timeout:g} s", ""
+        else:
+            error, tb = f"{type(exc).__name__}: {exc}", traceback.format_exc()
+        return {"error": error, "traceback": tb, "timings": {"total": time.perf_counter() - t0},
+                "worker": os.getpid()}
+    finally:
+        if timer is not None:
+            timer.cancel()

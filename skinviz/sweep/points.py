@@ -10,12 +10,16 @@ import random
 import re
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Iterable, Iterator
 
+from skinviz.errors import error_message
 from skinviz.params import ParameterError
 from skinviz.project import Project, ProjectError, open_target
-from skinviz.settings import apply_settings
-from skinviz.sweep.spec import Sweep, _round
+from skinviz.settings import apply_settings, key_in, parameter_key, parse_value
+from skinviz.sweep.spec import Sweep, SweepError, _round
+
+#: Most points a sweep runs unless told more (``max_points``, ``skinviz sweep --max-points``).
+MAX_POINTS = 10_000
 
 _NAME_OK = re.compile(r"[^A-Za-z0-9.=+,_-]+")
 
@@ -70,16 +74,68 @@ def _value_text(v: Any) -> str:
     return str(v)
 
 
-def _resolve(sweep: Sweep, values: dict[str, Any], cache: dict[str, Project]) -> Project:
-    base = str(values.get("base", sweep.base))
+def _open_base(sweep: Sweep, base: str, cache: dict[str, Project]) -> Project:
     if base not in cache:
         target = base
         p = Path(base)
         if not p.is_absolute() and (Path(sweep.base_dir) / p).exists():
             target = str(Path(sweep.base_dir) / p)
-        cache[base] = open_target(target)
+        project = open_target(target)
+        if project.mesh_path is not None and not project.resolved_mesh_path().is_file():
+            raise ProjectError(f"{project.mesh_path}: no such mesh file")
+        cache[base] = project
+    return cache[base]
+
+
+def _resolve(sweep: Sweep, values: dict[str, Any], cache: dict[str, Project]) -> Project:
+    base = _open_base(sweep, str(values.get("base", sweep.base)), cache)
     items = list(sweep.settings) + [f"{k}={_value_text(v)}" for k, v in values.items() if k != "base"]
-    return apply_settings(cache[base], items)
+    return apply_settings(base, items)
+
+
+def _typed_values(project: Project, values: dict[str, Any]) -> dict[str, Any]:
+    """The axis values as the project holds them, i.e. through each parameter's type (``1`` of a
+    float parameter is ``1.0``), so that equal parameters have equal values, labels and ids."""
+    out = {}
+    for k, v in values.items():
+        if k != "base":
+            section, key = parameter_key(project, k)
+            v = getattr(getattr(project, section), key)
+        out[k] = v
+    return out
+
+
+def _check_names(sweep: Sweep, cache: dict[str, Project]) -> None:
+    """Refuse, before any expansion, a base that does not open, a bad ``set`` and axis names that
+    are no parameter (:class:`SweepError`, naming the file and the axis)."""
+    src = sweep.source
+    bases = [str(b) for b in sweep.axes.get("base", (sweep.base,))] if not isinstance(
+        sweep.axes.get("base"), dict) else [sweep.base]
+    for b in dict.fromkeys(bases):
+        try:
+            project = _open_base(sweep, b, cache)
+        except (ProjectError, ParameterError, OSError) as exc:
+            raise SweepError(f"{src}: base {b!r}: {error_message(exc)}") from None
+        try:
+            apply_settings(project, list(sweep.settings))
+        except (ParameterError, ProjectError, ValueError, TypeError) as exc:
+            raise SweepError(f"{src}: set: {error_message(exc)}") from None
+        for name in sweep.axes:
+            if name == "base":
+                continue
+            try:
+                section, key = parameter_key(project, name, what="axis")
+            except ParameterError as exc:
+                raise SweepError(f"{src}: {exc}") from None
+            if not key_in(getattr(project, section), key):
+                raise SweepError(f"{src}: axis {name!r}: {section} has no parameter {key!r}; see `skinviz params`")
+
+
+def count_points(sweep: Sweep) -> int:
+    """How many points the sweep's axes make (before duplicates are removed), without making them."""
+    if sweep.sampling == "random":
+        return sweep.samples
+    return math.prod(len(v) for v in sweep.axes.values())
 
 
 def _project_doc(project: Project) -> dict[str, Any]:
@@ -89,12 +145,13 @@ def _project_doc(project: Project) -> dict[str, Any]:
     return doc
 
 
-def _sample_values(sweep: Sweep) -> list[dict[str, Any]]:
+def _sample_values(sweep: Sweep) -> Iterator[dict[str, Any]]:
     names = list(sweep.axes)
     if sweep.sampling == "grid":
-        return [dict(zip(names, combo)) for combo in itertools.product(*(sweep.axes[n] for n in names))]
+        for combo in itertools.product(*(sweep.axes[n] for n in names)):
+            yield dict(zip(names, combo))
+        return
     rng = random.Random(sweep.seed)
-    out = []
     for _ in range(sweep.samples):
         v: dict[str, Any] = {}
         for n in names:
@@ -110,25 +167,112 @@ def _sample_values(sweep: Sweep) -> list[dict[str, Any]]:
             else:
                 x = spec[rng.randrange(len(spec))]
             v[n] = x
-        out.append(v)
-    return out
+        yield v
 
 
-def expand_points(sweep: Sweep) -> list[Point]:
-    """Every point of the sweep (grid order, or the seeded random draws), duplicates removed."""
+def expand_points(sweep: Sweep, *, max_points: int | None = MAX_POINTS, strict: bool = True) -> list[Point]:
+    """Every point of the sweep (grid order, or the seeded random draws), duplicates removed.
+
+    Parameters
+    ----------
+    sweep : Sweep
+    max_points : int or None
+        Refuse (:class:`SweepError`) a sweep of more points than this, counted before any is made.
+    strict : bool
+        Refuse a sweep with any invalid point (a value out of range, a base that does not open):
+        the message counts them and says why the first is invalid. Else such points are returned
+        with ``project = None`` and ``error`` set (``skinviz sweep --list`` shows them).
+    """
+    n = count_points(sweep)
+    if max_points is not None and n > max_points:
+        sizes = " x ".join(f"{k} {len(v)}" for k, v in sweep.axes.items()) if sweep.sampling == "grid" else \
+            f"samples = {n}"
+        raise SweepError(f"{sweep.source}: the sweep has {n} points ({sizes}), more than the limit of {max_points};"
+                         f" narrow the axes, or raise the limit (--max-points {n}) to run them all")
     cache: dict[str, Project] = {}
+    _check_names(sweep, cache)
     extra = {"render": sweep.render, "metrics": sweep.metrics}
     points: dict[str, Point] = {}
+    invalid: list[Point] = []
     for values in _sample_values(sweep):
         try:
             project = _resolve(sweep, values, cache)
         except (ParameterError, ProjectError, ValueError, TypeError) as exc:
             pid = point_id({"base": values.get("base", sweep.base), "settings": list(sweep.settings),
                             "values": {k: _value_text(v) for k, v in values.items()}}, extra)
-            points.setdefault(pid, Point(values, pid, f"{_label(values)}--{pid}", None, None,
-                                         f"{type(exc).__name__}: {exc}"))
+            bad = Point(values, pid, f"{_label(values)}--{pid}", None, None, error_message(exc))
+            invalid.append(bad)
+            points.setdefault(pid, bad)
             continue
+        values = _typed_values(project, values)
         doc = _project_doc(project)
         pid = point_id(doc, extra)
         points.setdefault(pid, Point(values, pid, f"{_label(values)}--{pid}", doc, project.base_dir))
+    if strict and invalid:
+        first = invalid[0]
+        where = ", ".join(f"{k}={_fmt(v)}" for k, v in first.values.items())
+        raise SweepError(f"{sweep.source}: {len(invalid)} of {n} points are invalid, nothing was run; the first"
+                         f" ({where}): {first.error}")
     return list(points.values())
+
+
+def _split_filter(text: str) -> list[tuple[str, str]]:
+    """``furrows.scale=1.5,seed=2`` -> ``[("furrows.scale", "1.5"), ("seed", "2")]`` (a piece without
+    ``=`` continues the previous value: ``axis=0,0,1``)."""
+    out: list[list[str]] = []
+    for piece in text.split(","):
+        if "=" in piece or not out:
+            name, _, value = piece.partition("=")
+            if not name.strip() or "=" not in piece:
+                raise SweepError(f"--only {text!r}: expected NAME=VALUE[,NAME=VALUE...], e.g. --only scale=1.5,seed=2")
+            out.append([name.strip(), value.strip()])
+        else:
+            out[-1][1] += "," + piece.strip()
+    return [(a, b) for a, b in out]
+
+
+def _same(a: Any, b: Any) -> bool:
+    return _canonical(a) == _canonical(b)
+
+
+def select_points(sweep: Sweep, points: list[Point], only: Iterable[str]) -> list[Point]:
+    """The points that match any of the filters ``only`` (``NAME=VALUE[,NAME=VALUE...]``: every
+    pair must hold; names as for ``--set`` or ``base``; values through the parameter's type, so
+    ``scale=1`` matches ``scale = 1.0``). :class:`SweepError` for a filter that is no parameter,
+    whose value is out of range, or that matches no point."""
+    only = list(only)
+    if not only:
+        return points
+    ref = Project()
+    tests = []
+    for text in only:
+        pairs = []
+        for name, value in _split_filter(text):
+            if name == "base":
+                pairs.append((None, None, value))
+                continue
+            try:
+                section, key = parameter_key(ref, name, item=text, what="--only")
+                typed = getattr(getattr(ref, section).replace(**{key: parse_value(value)}), key)
+            except ParameterError as exc:
+                msg = str(exc) if str(exc).startswith("--only") else f"--only {text!r}: {exc}"
+                raise SweepError(msg) from None
+            pairs.append((section, key, typed))
+        tests.append(pairs)
+
+    def match(p: Point, pairs) -> bool:
+        if p.project is None:
+            return False
+        for section, key, typed in pairs:
+            if section is None:
+                if str(p.values.get("base", sweep.base)) != typed:
+                    return False
+            elif not _same(p.project[section][key], typed):
+                return False
+        return True
+
+    chosen = [p for p in points if any(match(p, pairs) for pairs in tests)]
+    if not chosen:
+        raise SweepError(f"--only {' / '.join(only)} matches none of the {len(points)} points of {sweep.source};"
+                         " `skinviz sweep FILE -o DIR --list` prints them")
+    return chosen

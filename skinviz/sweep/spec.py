@@ -11,11 +11,13 @@ from typing import Any
 import numpy as np
 
 from skinviz.errors import SkinvizError
-from skinviz.params import DISPLAY_MODES, PROJECT_SECTIONS
+from skinviz.params import DISPLAY_MODES, PROJECT_SECTIONS, RENDER_SIZE_RANGE, RENDER_ZOOM_RANGE
 
 OUTPUT_KINDS = ("height", "height0", "normal", "metrics")
 RENDER_MODES = DISPLAY_MODES
 _SECTIONS = PROJECT_SECTIONS
+#: Most values one axis may have (the whole grid's limit is ``max_points`` of the run).
+AXIS_LIMIT = 1_000_000
 
 
 class SweepError(SkinvizError, ValueError):
@@ -44,6 +46,8 @@ class Sweep:
         Options of the render and metric outputs.
     base_dir : str
         Folder of the sweep file.
+    source : str
+        The sweep file's name, for messages.
     """
 
     base: str = "hand"
@@ -56,6 +60,7 @@ class Sweep:
     render: dict[str, Any] = field(default_factory=dict)
     metrics: dict[str, Any] = field(default_factory=dict)
     base_dir: str = "."
+    source: str = "sweep"
 
 
 def load_sweep(path: str | os.PathLike[str]) -> Sweep:
@@ -95,8 +100,12 @@ def _axis_values(name: str, spec: Any, source: str, sampling: str) -> Any:
             a, b, n = spec["linspace"]
         else:
             a, b, n = spec["start"], spec["stop"], spec["num"]
-        if not isinstance(n, int) or n < 1:
+        if not isinstance(n, int) or isinstance(n, bool) or n < 1:
             raise SweepError(f"{where}: linspace count must be a positive integer, got {n!r}")
+        if n > AXIS_LIMIT:
+            raise SweepError(f"{where}: linspace has {n} values, more than the {AXIS_LIMIT} an axis may have")
+        if not all(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in (a, b)):
+            raise SweepError(f"{where}: linspace needs finite numbers start and stop, got {a!r}, {b!r}")
         return tuple(_round(v) for v in np.linspace(float(a), float(b), n))
     if keys <= {"start", "stop", "step"} and {"start", "stop"} <= keys:
         a, b, st = spec["start"], spec["stop"], spec.get("step", 1)
@@ -104,9 +113,12 @@ def _axis_values(name: str, spec: Any, source: str, sampling: str) -> Any:
             raise SweepError(f"{where}: range needs numeric start, stop and a non-zero step; got {spec!r}")
         if (b - a) / st < 0:
             raise SweepError(f"{where}: range from {a} to {b} by {st} is empty")
+        if not all(math.isfinite(v) for v in (a, b, st)):
+            raise SweepError(f"{where}: range needs finite numbers; got {spec!r}")
         n = int(math.floor((b - a) / st + 1e-9)) + 1
-        if n > 1_000_000:
-            raise SweepError(f"{where}: range has {n} values; too many")
+        if n > AXIS_LIMIT:
+            raise SweepError(f"{where}: range has {n} values, more than the {AXIS_LIMIT} an axis may have;"
+                             f" use a larger step")
         if all(isinstance(v, int) for v in (a, b, st)):
             return tuple(a + k * st for k in range(n))
         return tuple(_round(a + k * st) for k in range(n))
@@ -121,6 +133,40 @@ def _axis_values(name: str, spec: Any, source: str, sampling: str) -> Any:
         return {"low": lo, "high": hi, "log": bool(spec.get("log", False)), "integer": bool(spec.get("integer", False))}
     raise SweepError(f"{where}: unknown form {spec!r}; expected a list, {{start, stop, step}}, {{linspace = [a, b, n]}}"
                      f" or {{low, high}}")
+
+
+#: The ``[render]`` options: name -> (count of numbers or None for a bool, what it is).
+RENDER_OPTIONS = {"size": (2, "width and height in pixels"), "view": (2, "azimuth and elevation in degrees"),
+                  "light": (3, "direction towards the light x, y, z"), "background": (3, "colour r, g, b"),
+                  "zoom": (1, "camera zoom"), "parallel": (None, "orthographic camera"),
+                  "only_edited": (None, "edit mode: only the edited vectors")}
+
+
+def _check_render(render: dict[str, Any], source: str) -> None:
+    """Refuse unknown ``[render]`` keys and values that would fail (or give a black image) in every point."""
+    bad = sorted(set(render) - set(RENDER_OPTIONS))
+    if bad:
+        raise SweepError(f"{source}: unknown [render] options {', '.join(bad)}; known: "
+                         + ", ".join(f"{k} ({w})" for k, (_n, w) in RENDER_OPTIONS.items()))
+    for k, v in render.items():
+        n, what = RENDER_OPTIONS[k]
+        where = f"{source}: [render] {k} = {v!r}"
+        if n is None:
+            if not isinstance(v, bool):
+                raise SweepError(f"{where}: expected true or false ({what})")
+            continue
+        vals = [v] if n == 1 else v
+        if (not isinstance(vals, list) or len(vals) != n
+                or not all(isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x) for x in vals)):
+            raise SweepError(f"{where}: expected {'a number' if n == 1 else f'{n} finite numbers'} ({what})")
+        if k == "size":
+            lo, hi = RENDER_SIZE_RANGE
+            if not all(isinstance(x, int) and lo <= x <= hi for x in vals):
+                raise SweepError(f"{where}: width and height must be integers from {lo} to {hi}")
+        elif k == "zoom" and not RENDER_ZOOM_RANGE[0] <= v <= RENDER_ZOOM_RANGE[1]:
+            raise SweepError(f"{where}: expected a number from {RENDER_ZOOM_RANGE[0]:g} to {RENDER_ZOOM_RANGE[1]:g}")
+        elif k == "light" and math.hypot(*vals) < 1e-12:
+            raise SweepError(f"{where}: expected a non-zero direction")
 
 
 def parse_sweep(doc: dict[str, Any], *, base_dir: str = ".", source: str = "sweep") -> Sweep:
@@ -140,6 +186,8 @@ def parse_sweep(doc: dict[str, Any], *, base_dir: str = ".", source: str = "swee
     outputs = doc.get("outputs", ["height", "metrics"])
     if isinstance(outputs, str):
         outputs = [outputs]
+    if not isinstance(outputs, list) or not outputs:
+        raise SweepError(f"{source}: outputs must be a non-empty list, e.g. outputs = [\"height\", \"metrics\"]")
     for o in outputs:
         if o in OUTPUT_KINDS:
             continue
@@ -152,9 +200,14 @@ def parse_sweep(doc: dict[str, Any], *, base_dir: str = ".", source: str = "swee
         raise SweepError(f"{source}: sampling = {sampling!r}; expected \"grid\" or \"random\"")
     samples = doc.get("samples", 0)
     seed = doc.get("seed", 0)
-    if sampling == "random" and (not isinstance(samples, int) or samples < 1):
+    if sampling == "grid" and ({"samples", "seed"} & set(doc)):
+        given = " and ".join(k for k in ("samples", "seed") if k in doc)
+        raise SweepError(f"{source}: {given} apply to sampling = \"random\" only; remove them or set"
+                         f" sampling = \"random\" (a grid runs every combination; seed a pattern with the"
+                         f" furrows.seed axis or set)")
+    if sampling == "random" and (not isinstance(samples, int) or isinstance(samples, bool) or samples < 1):
         raise SweepError(f"{source}: random sampling needs samples = a positive integer")
-    if not isinstance(seed, int):
+    if not isinstance(seed, int) or isinstance(seed, bool):
         raise SweepError(f"{source}: seed must be an integer")
     axes_doc = doc.get("axes", {})
     if not isinstance(axes_doc, dict):
@@ -170,6 +223,7 @@ def parse_sweep(doc: dict[str, Any], *, base_dir: str = ".", source: str = "swee
     metrics = doc.get("metrics", {})
     if not isinstance(render, dict) or not isinstance(metrics, dict):
         raise SweepError(f"{source}: [render] and [metrics] must be tables")
+    _check_render(render, source)
     if metrics:
         import inspect
 
@@ -183,4 +237,4 @@ def parse_sweep(doc: dict[str, Any], *, base_dir: str = ".", source: str = "swee
             raise SweepError(f"{source}: unknown [metrics] options {', '.join(bad)}; known: {', '.join(sorted(ok))}")
     return Sweep(base=base, settings=tuple(settings), axes=axes, outputs=tuple(dict.fromkeys(outputs)),
                  sampling=sampling, samples=int(samples), seed=int(seed), render=dict(render),
-                 metrics=dict(metrics), base_dir=base_dir)
+                 metrics=dict(metrics), base_dir=base_dir, source=source)
