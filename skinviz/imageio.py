@@ -79,9 +79,10 @@ def write_image(path: str | os.PathLike, pixels: np.ndarray, dtype: str = "uint1
     if not out.open(str(path), spec):
         raise ImageIOError(f"OpenImageIO cannot open {path} for writing: {out.geterror()}")
     ok = out.write_image(data)
-    out.close()
-    if not ok:
-        raise ImageIOError(f"OpenImageIO failed writing {path}: {out.geterror()}")
+    ok = out.close() and ok
+    err = out.geterror()  # a short write (full disk, file-size limit) is reported only here
+    if not ok or err:
+        raise ImageIOError(f"OpenImageIO failed writing {path}: {err.strip().splitlines()[0] if err else '?'}")
     return path
 
 

@@ -106,11 +106,72 @@ def test_random_sampling_is_seeded():
                and 0.01 <= v["noise"] <= 1.0 for v in a)
 
 
-def test_invalid_values_become_failed_points():
-    pts = expand_points(parse_sweep({"axes": {"scale": [1.0, 5.0], "nosuch": [1]}}))
-    assert all(p.error for p in pts)
-    pts = expand_points(parse_sweep({"axes": {"scale": [1.0, 5.0]}}))
+def test_invalid_points_are_refused_before_any_work():
+    with pytest.raises(SweepError, match=r"axis 'nosuch': no parameter named 'nosuch'"):
+        expand_points(parse_sweep({"axes": {"scale": [1.0], "nosuch": [1]}}))
+    with pytest.raises(SweepError, match=r"axis 'furrows.bogus': furrows has no parameter 'bogus'"):
+        expand_points(parse_sweep({"axes": {"furrows.bogus": [1]}}))
+    with pytest.raises(SweepError, match=r"1 of 2 points are invalid, nothing was run; the first \(scale=5\):"
+                                         r" FurrowParams.scale = 5.0 is out of range \[0.5, 2.0\]"):
+        expand_points(parse_sweep({"axes": {"scale": [1.0, 5.0]}}))
+    with pytest.raises(SweepError, match=r"base 'missing.ply': .*missing.ply: no such mesh file"):
+        expand_points(parse_sweep({"axes": {"base": ["hand", "missing.ply"]}}))
+    with pytest.raises(SweepError, match=r"set: FurrowParams.noise = 3 is out of range"):
+        expand_points(parse_sweep({"set": ["noise=3"]}))
+    # --list shows them instead
+    pts = expand_points(parse_sweep({"axes": {"scale": [1.0, 5.0]}}), strict=False)
     assert pts[0].error is None and "out of range" in pts[1].error and pts[1].project is None
+
+
+def test_one_and_one_point_zero_are_one_point():
+    pts = expand_points(parse_sweep({"axes": {"scale": [1, 1.0, 1.5], "bump": [0, 0.0]}}))
+    assert [p.values for p in pts] == [{"scale": 1.0, "bump": 0.0}, {"scale": 1.5, "bump": 0.0}]
+    assert all(isinstance(v, float) for p in pts for v in p.values.values())
+    # the same for a fixed setting: `scale=1` and `scale=1.0` are the same project, the same id
+    a = expand_points(parse_sweep({"set": ["scale=1"], "axes": {"seed": [3]}}))
+    b = expand_points(parse_sweep({"set": ["scale=1.0"], "axes": {"seed": [3]}}))
+    assert a[0].id == b[0].id and a[0].project["furrows"]["scale"] == 1.0
+
+
+def test_grid_size_limit_is_checked_before_expansion():
+    doc = {"axes": {"seed": {"start": 0, "stop": 999}, "scale": {"linspace": [0.5, 2.0, 1000]},
+                    "bump": {"linspace": [0, 1, 1000]}}}
+    t0 = time.perf_counter()
+    with pytest.raises(SweepError, match=r"the sweep has 1000000000 points \(seed 1000 x scale 1000 x bump 1000\),"
+                                         r" more than the limit of 10000; .*--max-points 1000000000"):
+        expand_points(parse_sweep(doc))
+    assert time.perf_counter() - t0 < 2.0  # counted, never made
+    small = {"axes": {"seed": {"start": 0, "stop": 11}}}
+    with pytest.raises(SweepError, match="more than the limit of 10"):
+        expand_points(parse_sweep(small), max_points=10)
+    assert len(expand_points(parse_sweep(small), max_points=12)) == 12
+    with pytest.raises(SweepError, match="samples = 20"):
+        expand_points(parse_sweep({"sampling": "random", "samples": 20, "axes": {"scale": {"low": 1, "high": 2}}}),
+                      max_points=5)
+
+
+def test_only_filters():
+    from skinviz.sweep import select_points
+
+    s = parse_sweep({"axes": {"scale": [1, 1.5], "furrows.seed": [1, 2], "base": ["hand", "foot"]}})
+    pts = expand_points(s)
+
+    def pick(*f):
+        return sorted((p.values["base"], p.values["scale"], p.values["furrows.seed"]) for p in select_points(s, pts, f))
+
+    assert pick("scale=1.5") == [("foot", 1.5, 1), ("foot", 1.5, 2), ("hand", 1.5, 1), ("hand", 1.5, 2)]
+    assert pick("furrows.scale=1.5,seed=2") == [("foot", 1.5, 2), ("hand", 1.5, 2)]
+    assert pick("scale=1,seed=1,base=foot") == [("foot", 1.0, 1)]  # 1 matches 1.0
+    assert pick("scale=1,seed=1,base=foot", "scale=1.5,seed=2,base=hand") == [("foot", 1.0, 1), ("hand", 1.5, 2)]
+    assert len(pick("bump=0.5")) == 8  # a parameter that is no axis: its fixed value
+    with pytest.raises(SweepError, match=r"--only scale=1.2 matches none of the 8 points"):
+        pick("scale=1.2")
+    with pytest.raises(SweepError, match=r"--only 'sclae=1': no parameter named 'sclae'"):
+        pick("sclae=1")
+    with pytest.raises(SweepError, match=r"--only 'scale=9': FurrowParams.scale = 9 is out of range"):
+        pick("scale=9")
+    with pytest.raises(SweepError, match=r"expected NAME=VALUE"):
+        pick("scale")
 
 
 # --- running ------------------------------------------------------------------------------------
@@ -139,35 +200,42 @@ def test_run_point_writes_a_complete_folder(tmp_path):
     assert h.shape == (64, 64) and h.max() == 1.0 and h.min() < 1.0
 
 
+BAD_OBJ = "v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 9\n"  # opens (as a path) but fails to load, in the worker
+
+
 def test_sweep_with_failures_and_reports(tmp_path):
-    text = TINY.replace('scale = [0.8, 1.2]', 'scale = [0.8, 5.0]\nbase = ["hand", "missing.ply"]')
+    (tmp_path / "bad.obj").write_text(BAD_OBJ)
+    text = TINY + 'base = ["hand", "bad.obj"]\n'
     s = load_sweep(write(tmp_path, text))
     out = tmp_path / "out"
     rep = run_sweep(s, out, workers=2, progress=False)
-    # 2 seeds x (hand valid, hand scale 5 invalid, missing mesh x 2 scales: one invalid, one fails in a worker)
-    assert rep.points == 8 and rep.done == 2 and rep.failed == 6
+    # 2 seeds x 2 scales x (hand: done, bad.obj: fails in a worker)
+    assert rep.points == rep.selected == 8 and rep.done == 4 and rep.failed == 4 and rep.pending == 0
     failed = {p.name: json.loads(p.read_text()) for p in (out / "failed").iterdir()}
-    errors = [f["error"] for f in failed.values()]
-    assert sum("out of range" in e for e in errors) == 4
-    assert sum("missing.ply" in e for e in errors) == 2  # raised in the worker, with its traceback
-    assert all(f["traceback"] for f in failed.values() if "missing.ply" in f["error"])
+    assert len(failed) == 4 and {f"{n}.json" for n in rep.errors} == set(failed)
+    assert all("face index 9" in f["error"] and f["traceback"] for f in failed.values())
     df = collect_results(out)
-    assert list(df["status"]).count("done") == 2 and list(df["status"]).count("failed") == 6
+    assert list(df["status"]).count("done") == 4 and list(df["status"]).count("failed") == 4
     assert {"furrows.scale", "projection.resolution", "coverage", "diamond_fraction", "t_junctions_1",
             "base", "scale", "furrows.seed"} <= set(df.columns)
     import pandas as pd
 
     pq = pd.read_parquet(out / "results.parquet")
-    assert len(pq) == 8 and (pq["status"] == "done").sum() == 2
+    assert len(pq) == 8 and (pq["status"] == "done").sum() == 4
     assert (out / "results.csv").exists() and (out / "contact_sheet.png").stat().st_size > 1000
     assert {p.name for p in (out / "plots").iterdir()} == {"furrows.seed.png", "scale.png", "base.png"}
     # a re-run retries only the failures (which fail again) and recomputes nothing else
     before = _results(out)
     rep2 = run_sweep(s, out, workers=1, progress=False, reports=False)
-    assert rep2.done == 0 and rep2.skipped == 2 and rep2.failed == 6
+    assert rep2.done == 0 and rep2.skipped == 4 and rep2.failed == 4
     assert _results(out) == before
+    # not retried: still failed, and counted so (not as skipped)
     rep3 = run_sweep(s, out, workers=1, progress=False, reports=False, retry_failed=False)
-    assert rep3.skipped == 8 and rep3.failed == 0
+    assert rep3.skipped == 4 and rep3.failed == 0 and rep3.not_retried == 4
+    # only the failed ones: a bad mesh made good
+    (tmp_path / "bad.obj").write_text(BAD_OBJ.replace("f 1 2 9", "v 1 1 0.5\nf 1 2 3\nf 2 4 3"))
+    rep4 = run_sweep(s, out, workers=1, progress=False, reports=False, rerun_failed=True)
+    assert rep4.done == 4 and rep4.skipped == 4 and rep4.failed == 0 and not list((out / "failed").iterdir())
 
 
 KILL_SWEEP = """

@@ -133,6 +133,8 @@ def cmd_sweep(args) -> int:
         print(f"failed: {name}: {error.splitlines()[0] if error else '?'}", file=sys.stderr)
     if len(rep.errors) > 3:
         print(f"... and {len(rep.errors) - 3} more; see {rep.out_dir / 'failed'}", file=sys.stderr)
+    if rep.report_error:
+        print(f"skinviz: warning: {rep.report_error}", file=sys.stderr)
     if "csv" in rep.files:
         print(f"table: {rep.files['csv']}")
     return EXIT_POINTS_FAILED if rep.failed or rep.not_retried else 0

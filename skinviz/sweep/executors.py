@@ -225,7 +225,8 @@ class SweepReport:
     of these ``skipped`` were done before, ``done`` were computed now, ``failed`` failed now,
     ``not_retried`` had failed before and were not run (``retry_failed=False``), ``pending`` were
     not run (``rerun_failed`` leaves out the points that never failed; an interrupted run leaves
-    the rest). ``errors``: point name -> error of the failures of this run.
+    the rest). ``errors``: point name -> error of the failures of this run. ``report_error``: why
+    the table, sheet and plots could not be written (the points are kept).
     """
 
     out_dir: Path
@@ -241,6 +242,7 @@ class SweepReport:
     not_retried: int = 0
     errors: dict[str, str] = field(default_factory=dict)
     interrupted: str | None = None
+    report_error: str | None = None
 
     @property
     def pending(self) -> int:
@@ -447,4 +449,8 @@ def _run_locked(sweep: Sweep, out: Path, rep: SweepReport, points: list[Point], 
         log({"event": end, "done": rep.done, "failed": rep.failed, "skipped": rep.skipped,
              "not_retried": rep.not_retried})
         events.close()
-    rep.files = write_reports(out, points, sweep) if reports else {}
+    if reports:
+        try:
+            rep.files = write_reports(out, points, sweep)
+        except OSError as exc:  # the points are written; the reports can be made again
+            rep.report_error = f"the reports could not be written ({error_message(exc)}); --report-only writes them"
