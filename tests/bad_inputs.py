@@ -52,6 +52,11 @@ def unreadable(text: str) -> Builder:
     return make
 
 
+def READONLY_FOLDER(path: Path) -> None:
+    path.mkdir()
+    os.chmod(path, 0o555)
+
+
 def sparse(nbytes: int) -> Builder:
     """A file of ``nbytes`` zero bytes that takes no disk space."""
     def make(path: Path) -> None:
@@ -117,6 +122,8 @@ VTP = ('<?xml version="1.0"?>\n<VTKFile type="PolyData" version="0.1" byte_order
        '</Piece></PolyData></VTKFile>\n')
 BOWTIE = "v 0 0 0\nv 1 0 0\nv 0 1 0\nv -1 0 0\nv 0 -1 0\nf 1 2 3\nf 1 4 5\n"
 DEEP = "[" * 200_000 + "]" * 200_000
+SWEEP = 'base = "hand"\nset = ["resolution=64"]\noutputs = ["height"]\n'  # + [axes] ...
+SWEEP_OK = SWEEP + "[axes]\nscale = [1.0, 1.5]\n"
 
 # --- the cases --------------------------------------------------------------------------------
 
@@ -296,4 +303,37 @@ CASES = [
     case("generate-onto-file", {"out": "x"}, "generate hand -o out", r"-o out is a file, not a folder"),
     case("generate-formats-bogus", {}, "generate hand -o out --formats bogus", r"formats \['bogus'\] not supported"),
     case("generate-formats-empty", {}, "generate hand -o out --formats ,", r"--formats ',' names no format"),
+    # -- sweep files: every point is made and checked, and the options, folder and scheduler, before any work
+    case("sweep-missing-file", {}, "sweep s.toml -o out", r"s\.toml: no such sweep file"),
+    case("sweep-bad-toml", {"s.toml": "[axes\n"}, "sweep s.toml -o out", r"s\.toml: not valid TOML"),
+    case("sweep-unknown-key", {"s.toml": SWEEP_OK + "[colour]\n"}, "sweep s.toml -o out", r"s\.toml: unknown keys colour"),
+    case("sweep-axis-unknown-name", {"s.toml": SWEEP + "[axes]\nsclae = [1, 2]\n"}, "sweep s.toml -o out", r"s\.toml: axis 'sclae': no parameter named 'sclae'"),
+    case("sweep-axis-unknown-field", {"s.toml": SWEEP + "[axes]\nfurrows.sclae = [1]\n"}, "sweep s.toml -o out", r"axis 'furrows\.sclae': furrows has no parameter 'sclae'"),
+    case("sweep-axis-unknown-section", {"s.toml": SWEEP + '[axes]\n"render.size" = [1]\n'}, "sweep s.toml -o out", r"axis 'render\.size': unknown section 'render'"),
+    case("sweep-value-out-of-range", {"s.toml": SWEEP + "[axes]\nscale = [1.0, 5.0, 7]\n"}, "sweep s.toml -o out", r"2 of 3 points are invalid, nothing was run; the first \(scale=5\): FurrowParams\.scale = 5\.0 is out of range \[0\.5, 2\.0\]"),
+    case("sweep-value-wrong-type", {"s.toml": SWEEP + '[axes]\nseed = [1, "two"]\n'}, "sweep s.toml -o out", r"the first \(seed=two\): FurrowParams\.seed = 'two' is not an integer"),
+    case("sweep-set-out-of-range", {"s.toml": SWEEP_OK.replace("resolution=64", "resolution=9")}, "sweep s.toml -o out", r"s\.toml: set: ProjectionParams\.resolution = 9 is out of range"),
+    case("sweep-base-missing-mesh", {"s.toml": SWEEP_OK.replace('"hand"', '"nope.ply"')}, "sweep s.toml -o out", r"base 'nope\.ply': .*nope\.ply: no such mesh file"),
+    case("sweep-base-unknown", {"s.toml": SWEEP + '[axes]\nbase = ["hand", "elbow"]\n'}, "sweep s.toml -o out", r"base 'elbow': 'elbow' is neither a bundled part"),
+    case("sweep-grid-too-big", {"s.toml": SWEEP + "[axes]\nseed = {start = 0, stop = 999}\nscale = {linspace = [0.5, 2, 1000]}\n"}, "sweep s.toml -o out", r"the sweep has 1000000 points \(seed 1000 x scale 1000\), more than the limit of 10000; .*--max-points 1000000"),
+    case("sweep-grid-over-max-points", {"s.toml": SWEEP + "[axes]\nseed = {start = 0, stop = 4}\n"}, "sweep s.toml -o out --max-points 4", r"the sweep has 5 points \(seed 5\), more than the limit of 4"),
+    case("sweep-axis-too-long", {"s.toml": SWEEP + "[axes]\nbump = {linspace = [0, 1, 100000000]}\n"}, "sweep s.toml -o out", r"linspace has 100000000 values, more than the 1000000 an axis may have"),
+    case("sweep-range-infinite", {"s.toml": SWEEP + "[axes]\nbump = {start = 0, stop = inf, step = 1}\n"}, "sweep s.toml -o out", r"range needs finite numbers"),
+    case("sweep-grid-samples", {"s.toml": "samples = 5\n" + SWEEP_OK}, "sweep s.toml -o out", r"samples apply to sampling = \"random\" only; remove them"),
+    case("sweep-grid-seed", {"s.toml": "seed = 3\n" + SWEEP_OK}, "sweep s.toml -o out", r"seed apply to sampling = \"random\" only"),
+    case("sweep-outputs-not-list", {"s.toml": SWEEP_OK.replace('["height"]', "5")}, "sweep s.toml -o out", r"outputs must be a non-empty list"),
+    case("sweep-render-unknown-key", {"s.toml": SWEEP_OK + "[render]\ncolour = [1, 0, 0]\n"}, "sweep s.toml -o out", r"unknown \[render\] options colour; known: size"),
+    case("sweep-render-size", {"s.toml": SWEEP_OK + "[render]\nsize = [0, 10]\n"}, "sweep s.toml -o out", r"\[render\] size = \[0, 10\]: width and height must be integers from 16 to 8192"),
+    case("sweep-render-zoom", {"s.toml": SWEEP_OK + "[render]\nzoom = 0\n"}, "sweep s.toml -o out", r"\[render\] zoom = 0: expected a number from 0\.01 to 100"),
+    case("sweep-render-light-zero", {"s.toml": SWEEP_OK + "[render]\nlight = [0, 0, 0]\n"}, "sweep s.toml -o out", r"\[render\] light = \[0, 0, 0\]: expected a non-zero direction"),
+    case("sweep-output-is-file", {"s.toml": SWEEP_OK, "out": "x"}, "sweep s.toml -o out", r"-o out: is a file, not a folder"),
+    case("sweep-output-under-file", {"s.toml": SWEEP_OK, "f": "x"}, "sweep s.toml -o f/out", r"-o f/out: f is a file, not a folder"),
+    case("sweep-output-unwritable", {"s.toml": SWEEP_OK, "ro": READONLY_FOLDER}, "sweep s.toml -o ro/out", r"-o ro/out: ro is not writable", needs=NOT_ROOT),
+    case("sweep-scheduler-unreachable", {"s.toml": SWEEP_OK}, "sweep s.toml -o out --scheduler tcp://127.0.0.1:1", r"--scheduler tcp://127\.0\.0\.1:1: no Dask scheduler answered within 5 s"),
+    case("sweep-only-no-match", {"s.toml": SWEEP_OK}, "sweep s.toml -o out --only scale=1.9", r"--only scale=1\.9 matches none of the 2 points"),
+    case("sweep-only-unknown-name", {"s.toml": SWEEP_OK}, "sweep s.toml -o out --only sclae=1", r"--only 'sclae=1': no parameter named 'sclae'"),
+    case("sweep-only-out-of-range", {"s.toml": SWEEP_OK}, "sweep s.toml -o out --only scale=9", r"--only 'scale=9': FurrowParams\.scale = 9 is out of range"),
+    case("sweep-timeout-negative", {"s.toml": SWEEP_OK}, "sweep s.toml -o out --timeout -1", r"--timeout -1\.0: expected a positive number of seconds"),
+    case("sweep-workers-zero", {"s.toml": SWEEP_OK}, "sweep s.toml -o out --workers 0", r"--workers 0: expected a positive number of worker processes"),
+    case("sweep-rerun-and-no-retry", {"s.toml": SWEEP_OK}, "sweep s.toml -o out --rerun-failed --no-retry-failed", r"argument --no-retry-failed: not allowed with argument --rerun-failed"),
 ]
