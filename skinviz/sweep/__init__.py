@@ -44,10 +44,19 @@ render and metric options, so the same parameters always map to the same folder,
 file. A folder is written as ``points/.tmp-*`` and renamed into place when complete (the rename is
 atomic), so a killed run leaves only complete points (stale ``.tmp-*`` folders are removed by the
 next run). A re-run skips points whose folder holds every requested output, so it is idempotent.
-A point that fails (bad parameter value, exception, dead worker) is recorded in
+Before anything runs, every point is made and checked (:func:`expand_points`): axis names that
+are no parameter, values out of range, a base that does not open and sweeps of more than
+``max_points`` (:data:`MAX_POINTS`, counted before any point is made) are a :class:`SweepError`.
+Axis values go through their parameter's type (``1`` of a float parameter is ``1.0``), so equal
+parameters are one point. A point that fails in its worker (a mesh that does not load, an
+exception, a dead worker, ``timeout``, an error writing its folder) is recorded in
 ``DIR/failed/<label>--<id>.json`` with its error and traceback and does not stop the others; a
-re-run retries it (``retry_failed=False`` does not). ``DIR/events.jsonl`` logs each run's start and
-every point done or failed (with the run id). ``DIR/.lock`` keeps two runs out of one folder.
+re-run retries it (``retry_failed=False`` does not, and counts it as ``not_retried``;
+``rerun_failed=True`` runs only such points; ``only`` selects points by value,
+:func:`select_points`). ``DIR/events.jsonl`` logs each run's start, every point done or failed
+(with the run id) and its end (or ``interrupted``). ``DIR/.lock`` keeps two runs out of one folder.
+SIGINT and SIGTERM stop a run cleanly (:class:`SweepInterrupted`); local workers die with the
+coordinator, whatever kills it.
 
 Then ``results.csv`` / ``results.parquet`` (one row per point: status, the axis values, every
 parameter of the project as ``section.name``, every metric and statistic), ``contact_sheet.png``
