@@ -80,8 +80,10 @@ def write_image(path: str | os.PathLike, pixels: np.ndarray, dtype: str = "uint1
         raise ImageIOError(f"OpenImageIO cannot open {path} for writing: {out.geterror()}")
     ok = out.write_image(data)
     ok = out.close() and ok
-    err = out.geterror()  # a short write (full disk, file-size limit) is reported only here
-    if not ok or err:
+    # a short write (full disk, file-size limit) shows only in the error text, as "Write error at
+    # position ..."; other text can be benign (TIFF's Exif directory), so only that one counts
+    err = out.geterror()
+    if not ok or "write error" in err.lower():
         raise ImageIOError(f"OpenImageIO failed writing {path}: {err.strip().splitlines()[0] if err else '?'}")
     return path
 
