@@ -166,7 +166,14 @@ def run_points(open_executor: ExecutorFactory, tasks: list[tuple[Point, tuple]],
             while (queue or inflight) and not broken:
                 while queue and len(inflight) < limit:
                     task = queue.popleft()
-                    inflight[ex.submit(compute_point, *task[1])] = task
+                    try:
+                        inflight[ex.submit(compute_point, *task[1])] = task
+                    except BrokenProcessPool:  # a worker died since the last result
+                        queue.appendleft(task)
+                        broken = True
+                        break
+                if broken:
+                    break
                 done, _ = wait(list(inflight), return_when=FIRST_COMPLETED)
                 for f in done:
                     settle(f, inflight.pop(f))
@@ -193,23 +200,49 @@ class _Stop(BaseException):
         self.signum = signum
 
 
-@contextlib.contextmanager
-def _stop_on_signals() -> Iterator[None]:
-    """SIGINT and SIGTERM raise :class:`_Stop` in the main thread (once: a second signal while the
-    run stops is ignored, so that the clean-up is not cut short); the old handlers come back after."""
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-    seen: list[int] = []
+class _Signals:
+    """SIGINT and SIGTERM as :class:`_Stop` in the main thread, raised once (a second signal while
+    the run stops is ignored, so that the clean-up is not cut short) and never inside :meth:`held`
+    (recording a finished point): there it is raised when the block ends, so that what is counted
+    is what is on disk."""
 
-    def handler(signum, frame) -> None:
-        if not seen:
-            seen.append(signum)
+    def __init__(self) -> None:
+        self.seen: list[int] = []
+        self.holding = 0
+        self.pending: int | None = None
+
+    def handler(self, signum, frame) -> None:
+        if self.seen:
+            return
+        self.seen.append(signum)
+        if self.holding:
+            self.pending = signum
+        else:
             raise _Stop(signum)
 
-    old = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)}
+    @contextlib.contextmanager
+    def held(self) -> Iterator[None]:
+        self.holding += 1
+        try:
+            yield
+        finally:
+            self.holding -= 1
+        if not self.holding and self.pending is not None:
+            signum, self.pending = self.pending, None
+            raise _Stop(signum)
+
+
+@contextlib.contextmanager
+def _stop_on_signals() -> Iterator[_Signals]:
+    """Install :class:`_Signals`' handler for SIGINT and SIGTERM (main thread only); the old
+    handlers come back after."""
+    sig = _Signals()
+    if threading.current_thread() is not threading.main_thread():
+        yield sig
+        return
+    old = {s: signal.signal(s, sig.handler) for s in (signal.SIGINT, signal.SIGTERM)}
     try:
-        yield
+        yield sig
     finally:
         for s, h in old.items():
             signal.signal(s, h)
@@ -330,9 +363,9 @@ def run_sweep(sweep: Sweep, out_dir: str | os.PathLike[str], *, workers: int | N
     t_start = time.perf_counter()
     run_id = f"{time.strftime('%Y%m%dT%H%M%S')}-{uuid.uuid4().hex[:8]}"
     rep = SweepReport(out, 0, 0, 0, 0, 0.0, run_id)
-    with _stop_on_signals():
+    with _stop_on_signals() as signals:
         try:
-            _run(sweep, out, rep, workers=workers, scheduler=scheduler, progress=progress,
+            _run(sweep, out, rep, signals, workers=workers, scheduler=scheduler, progress=progress,
                  retry_failed=retry_failed, reports=reports, only=only, rerun_failed=rerun_failed,
                  max_points=max_points, timeout=timeout)
         except _Stop as stop:
@@ -343,8 +376,8 @@ def run_sweep(sweep: Sweep, out_dir: str | os.PathLike[str], *, workers: int | N
     return rep
 
 
-def _run(sweep: Sweep, out: Path, rep: SweepReport, *, workers, scheduler, progress, retry_failed, reports,
-         only, rerun_failed, max_points, timeout) -> None:
+def _run(sweep: Sweep, out: Path, rep: SweepReport, signals: _Signals, *, workers, scheduler, progress,
+         retry_failed, reports, only, rerun_failed, max_points, timeout) -> None:
     points = expand_points(sweep, max_points=max_points)
     chosen = select_points(sweep, points, only)
     rep.points, rep.selected = len(points), len(chosen)
@@ -358,14 +391,14 @@ def _run(sweep: Sweep, out: Path, rep: SweepReport, *, workers, scheduler, progr
         except OSError as exc:
             raise SweepError(f"-o {out}: cannot make the results folder: {error_message(exc)}") from None
         with _Lock(out / ".lock"):
-            _run_locked(sweep, out, rep, points, chosen, open_executor, scheduler=scheduler, workers=workers,
+            _run_locked(sweep, out, rep, points, chosen, open_executor, signals, scheduler=scheduler, workers=workers,
                         progress=progress, retry_failed=retry_failed, reports=reports, rerun_failed=rerun_failed,
                         timeout=timeout)
 
 
 def _run_locked(sweep: Sweep, out: Path, rep: SweepReport, points: list[Point], chosen: list[Point],
-                open_executor: ExecutorFactory, *, scheduler, workers, progress, retry_failed, reports,
-                rerun_failed, timeout) -> None:
+                open_executor: ExecutorFactory, signals: _Signals, *, scheduler, workers, progress,
+                retry_failed, reports, rerun_failed, timeout) -> None:
     run_id = rep.run_id
     for stale in itertools.chain((out / "points").glob(".tmp-*"), (out / "points").glob(".old-*")):
         shutil.rmtree(stale, ignore_errors=True)
@@ -416,6 +449,10 @@ def _run_locked(sweep: Sweep, out: Path, rep: SweepReport, points: list[Point], 
         bar = tqdm(total=len(todo), desc="sweep", unit="pt", file=sys.stderr, dynamic_ncols=True)
 
     def on_result(p: Point, res: dict) -> None:
+        with signals.held():  # the point's folder and its count, or neither
+            record(p, res)
+
+    def record(p: Point, res: dict) -> None:
         rep.work_s += float(res.get("timings", {}).get("total", 0.0) or 0.0)
         if "error" in res:
             record_failure(p, res["error"], res.get("traceback", ""))
