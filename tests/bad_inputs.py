@@ -312,6 +312,7 @@ CASES = [
     case("sweep-axis-unknown-section", {"s.toml": SWEEP + '[axes]\n"render.size" = [1]\n'}, "sweep s.toml -o out", r"axis 'render\.size': unknown section 'render'"),
     case("sweep-value-out-of-range", {"s.toml": SWEEP + "[axes]\nscale = [1.0, 5.0, 7]\n"}, "sweep s.toml -o out", r"2 of 3 points are invalid, nothing was run; the first \(scale=5\): FurrowParams\.scale = 5\.0 is out of range \[0\.5, 2\.0\]"),
     case("sweep-value-wrong-type", {"s.toml": SWEEP + '[axes]\nseed = [1, "two"]\n'}, "sweep s.toml -o out", r"the first \(seed=two\): FurrowParams\.seed = 'two' is not an integer"),
+    case("sweep-work-explodes", {"s.toml": SWEEP + "[axes]\nwidth0 = [0, 100]\ndensity0 = [0]\ndensity1 = [0]\n"}, "sweep s.toml -o out", r"1 of 2 points are invalid.*f_width\(\|d\| = 0\) = 110 texels is more than 16 times the exclusion width"),
     case("sweep-set-out-of-range", {"s.toml": SWEEP_OK.replace("resolution=64", "resolution=9")}, "sweep s.toml -o out", r"s\.toml: set: ProjectionParams\.resolution = 9 is out of range"),
     case("sweep-base-missing-mesh", {"s.toml": SWEEP_OK.replace('"hand"', '"nope.ply"')}, "sweep s.toml -o out", r"base 'nope\.ply': .*nope\.ply: no such mesh file"),
     case("sweep-base-unknown", {"s.toml": SWEEP + '[axes]\nbase = ["hand", "elbow"]\n'}, "sweep s.toml -o out", r"base 'elbow': 'elbow' is neither a bundled part"),

@@ -90,7 +90,12 @@ def _open_base(sweep: Sweep, base: str, cache: dict[str, Project]) -> Project:
 def _resolve(sweep: Sweep, values: dict[str, Any], cache: dict[str, Project]) -> Project:
     base = _open_base(sweep, str(values.get("base", sweep.base)), cache)
     items = list(sweep.settings) + [f"{k}={_value_text(v)}" for k, v in values.items() if k != "base"]
-    return apply_settings(base, items)
+    project = apply_settings(base, items)
+    if project.furrows.units == "px":  # work limits of the generate (in mm they need the texture's texel size)
+        from skinviz.wrinkles.furrows import core_params
+
+        core_params(project.furrows)
+    return project
 
 
 def _typed_values(project: Project, values: dict[str, Any]) -> dict[str, Any]:
