@@ -12,7 +12,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Iterable, Iterator
 
-from skinviz.errors import error_message
+from skinviz.errors import SkinvizError, error_message
 from skinviz.params import ParameterError
 from skinviz.project import Project, ProjectError, open_target
 from skinviz.settings import apply_settings, key_in, parameter_key, parse_value
@@ -114,12 +114,13 @@ def _check_names(sweep: Sweep, cache: dict[str, Project]) -> None:
     """Refuse, before any expansion, a base that does not open, a bad ``set`` and axis names that
     are no parameter (:class:`SweepError`, naming the file and the axis)."""
     src = sweep.source
-    bases = [str(b) for b in sweep.axes.get("base", (sweep.base,))] if not isinstance(
-        sweep.axes.get("base"), dict) else [sweep.base]
-    for b in dict.fromkeys(bases):
+    bases = sweep.axes.get("base", (sweep.base,))
+    if isinstance(bases, dict):  # a distribution over bases is refused when the points are made
+        bases = (sweep.base,)
+    for b in dict.fromkeys(str(b) for b in bases):
         try:
             project = _open_base(sweep, b, cache)
-        except (ProjectError, ParameterError, OSError) as exc:
+        except (SkinvizError, OSError) as exc:
             raise SweepError(f"{src}: base {b!r}: {error_message(exc)}") from None
         try:
             apply_settings(project, list(sweep.settings))
