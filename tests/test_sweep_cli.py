@@ -94,7 +94,8 @@ def start(tmp_path: Path) -> tuple[subprocess.Popen, list[psutil.Process]]:
         pytest.fail("no point finished in 90 s")
     children = main.children(recursive=True)
     workers = [c for c in children if "spawn_main" in " ".join(c.cmdline())]
-    assert len(workers) == 2 and len(children) >= 3, [c.cmdline() for c in children]  # + the resource tracker
+    tracker = [c for c in children if "resource_tracker" in " ".join(c.cmdline())]
+    assert len(workers) == 2 and len(tracker) == 1, [c.cmdline() for c in children]
     assert proc.poll() is None, "the sweep ended before it could be killed"
     return proc, children
 
