@@ -215,7 +215,7 @@ class Pipeline:
         if keep_fields or record_segments or gen.maps is None or not _has(gen.maps, keep_fields, record_segments):
             maps = gen.generate(params, keep_fields=keep_fields, record_segments=record_segments, cancel=cancel)
         else:
-            maps = gen.update(params)
+            maps = gen.update(params, cancel=cancel)
         self._cache["maps"] = (key, maps)
         return maps
 

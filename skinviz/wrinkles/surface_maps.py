@@ -303,8 +303,9 @@ class SurfaceGenerator:
 
         return make
 
-    def update(self, params: FurrowParams) -> WrinkleMaps:
-        """Remake when only ``noise``/``bump`` changed since the last generate, else generate."""
+    def update(self, params: FurrowParams, *, cancel: CancelToken | None = None) -> WrinkleMaps:
+        """Remake when only ``noise``/``bump`` changed since the last generate, else generate
+        (``cancel`` stops it, as :meth:`generate`'s)."""
         if self.maps is not None and not (_changed(self.maps.params, params) - REMAKE_PARAMS):
             return self.remake(params)
-        return self.generate(params)
+        return self.generate(params, cancel=cancel)
