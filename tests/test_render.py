@@ -29,6 +29,7 @@ from scipy import ndimage  # noqa: E402
 
 from skinviz.params import ShadingParams  # noqa: E402
 from skinviz.render import shading as sh  # noqa: E402
+from skinviz.render.shading import HEIGHT_DEEP, HEIGHT_SKIN, height_colors, height_low  # noqa: E402
 
 pytest.importorskip("vtk")
 pytest.importorskip("pyvista")
@@ -571,13 +572,34 @@ def test_height_mode_shows_the_height_field():
         cam = Camera(r)
     mask, p = hit_plane(cam)
     u, v = quad_uv(p[..., 0], p[..., 1])
-    ref = np.repeat(sample_repeat(height, u, v), 3, axis=-1)
+    # the reference: NumPy's colour map of the bilinearly sampled height, stretched to its range
+    ref = height_colors(sample_repeat(height, u, v)[..., 0], height_low(height))
     ref[~mask] = 0
-    assert np.all(img[..., 0] == img[..., 1]) and np.all(img[..., 1] == img[..., 2]), "grey levels"
     compare(img, ref, inside(mask), "height")
-    # the top of the image (large y = large v = top rows of the array) is where the dark band is
+    # the top of the image (large y = large v = top rows of the array) is where the dark band is:
+    # the deepest colour there, the skin colour where h is highest
     top = inside(mask) & (v > 0.8)
-    assert img[top][:, 0].mean() < 0.3 * 255
+    assert img[top][:, 2].mean() < 0.6 * 255 and img[top][:, 0].mean() < 0.3 * 255
+
+
+def test_height_mode_makes_shallow_furrows_readable():
+    """Furrows only 0.1 deep (h = 0.9 on 1.0) use the full range of the colour map: the
+    deepest colour in the furrow, the skin colour beside it."""
+    H, W = 48, 64
+    height = np.ones((H, W), np.float32)
+    height[:, W // 2 - 6:W // 2 + 6] = 0.9
+    with rs.SkinRenderer(quad_scene(quad_normal_map(), height=height), size=SIZE, mode="height") as r:
+        img = r.render().astype(np.float64) / 255.0
+        cam = Camera(r)
+    mask, p = hit_plane(cam)
+    u, v = quad_uv(p[..., 0], p[..., 1])
+    h = sample_repeat(height, u, v)[..., 0]
+    ok = inside(mask)
+    compare((img * 255).round(), height_colors(h, 0.9), ok, "shallow height")
+    furrow, skin = ok & (h < 0.901), ok & (h > 0.999)
+    assert furrow.sum() > 100 and skin.sum() > 100
+    assert np.allclose(img[furrow].mean(axis=0), HEIGHT_DEEP, atol=0.03)
+    assert np.allclose(img[skin].mean(axis=0), HEIGHT_SKIN, atol=0.03)
 
 
 def _edit_scene(edited):

@@ -292,6 +292,7 @@ class SkinActors:
         a = self._shader_actor(pd, None, "height")
         a.GetProperty().SetTexture("heightmap", self.height_texture)
         self.actors["height"] = a
+        self._set_height_uniforms()
 
         a = _plain_actor(pd)
         a.GetProperty().SetInterpolationToPhong()
@@ -539,6 +540,7 @@ class SkinActors:
         self.scene.height = None if height is None else _as(height, np.float32, (None, None), "height")
         hf = self.scene.height if self.scene.height is not None else np.ones((1, 1), np.float32)
         _set_texture_image(self.height_texture, hf)
+        self._set_height_uniforms()
 
     def set_glyphs(
         self,
@@ -569,6 +571,11 @@ class SkinActors:
         if self._vtk_light is not None:
             self.plotter.renderer.RemoveLight(self._vtk_light)
             self._vtk_light = None
+
+    def _set_height_uniforms(self) -> None:
+        self._set_uniforms(self.actors["height"], {"skinHeightLow": _sh.height_low(self.scene.height),
+                                                   "skinHeightSkin": _sh.HEIGHT_SKIN,
+                                                   "skinHeightDeep": _sh.HEIGHT_DEEP})
 
     @staticmethod
     def _set_uniforms(actor: vtkActor, values: dict[str, Any]) -> None:

@@ -115,6 +115,30 @@ MAX_LOBES = 8
 _BRDF_FILE = "marschner1999-lafortune-skin.json"
 
 
+#: The Height field mode's colours: skin (depth 0) and the deepest furrow (height.glsl).
+HEIGHT_SKIN = (0.96, 0.93, 0.86)
+HEIGHT_DEEP = (0.08, 0.12, 0.36)
+
+
+def height_low(height: np.ndarray | None) -> float:
+    """The height that the Height field mode draws in its deepest colour: the 5th percentile of the
+    furrow texels (``h < 1``), so that a few deepest texels do not wash out the typical furrow;
+    0 for a flat or absent field."""
+    if height is None or height.size == 0:
+        return 0.0
+    h = np.asarray(height)
+    low = h[h < 1.0 - 1e-6]
+    return float(np.percentile(low, 5)) if low.size else 0.0
+
+
+def height_colors(height: Any, low: float) -> np.ndarray:
+    """(..., 3) colours of the Height field mode: depth ``1 - h`` over ``1 - low``, from
+    :data:`HEIGHT_SKIN` to :data:`HEIGHT_DEEP` (the reference of height.glsl)."""
+    h = np.clip(np.asarray(height, dtype=np.float64), 0.0, 1.0)
+    t = np.clip((1.0 - h) / max(1.0 - low, 1e-6), 0.0, 1.0)[..., None]
+    return (1.0 - t) * np.asarray(HEIGHT_SKIN) + t * np.asarray(HEIGHT_DEEP)
+
+
 def _vec(a: Any) -> np.ndarray:
     a = np.asarray(a, dtype=np.float64)
     if a.shape[-1:] != (3,):
