@@ -127,7 +127,8 @@ class SurfaceFurrowParams:
             density = c["density0"] + c["density1"] * x
             width = c["width0"] + c["width1"] * x
             if density <= 0:
-                raise ParameterError(f"{owner}: f_density(|d| = {x:g}) = {density:.4g} mm must be > 0 (the band of B)")
+                raise ParameterError(f"{owner}: f_density(|d| = {x:g}) = {density:.4g} mm must be > 0 (the band of B;"
+                                     " raise density0/density1)")
             if width > MAX_WIDTH_RATIO * density:
                 raise ParameterError(
                     f"{owner}: f_width(|d| = {x:g}) = {width:.4g} mm is above f_density = {density:.4g} mm: a furrow"
