@@ -124,7 +124,7 @@ class InterpolationParams(_Validated):
 
 # --- Texture space (sec. 3.2) -----------------------------------------------------------------
 
-PROJECTIONS = ("planar", "cylindrical", "lscm")
+PROJECTIONS = ("planar", "cylindrical", "lscm", "atlas", "mesh_uv")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -132,8 +132,11 @@ class ProjectionParams(_Validated):
     """Mapping of the mesh to the texel grid.
 
     kind
-        ``planar`` (along ``axis``), ``cylindrical`` (about ``axis`` through ``center``), or
-        ``lscm`` (libigl least-squares conformal map: no planar-projection distortion at the sides).
+        ``planar`` (along ``axis``), ``cylindrical`` (about ``axis`` through ``center``),
+        ``lscm`` (libigl least-squares conformal map: no planar-projection distortion at the sides),
+        ``atlas`` (an automatic chart atlas covering the whole surface one to one, one texel size
+        in every chart; computed once per mesh and cached) or ``mesh_uv`` (the UVs that came with
+        the mesh file).
     axis
         Projection direction (planar: towards the viewer) or cylinder axis, in model coordinates.
     center

@@ -269,6 +269,11 @@ CASES = [
     case("set-bool", {}, "info hand --set square=maybe", r"ProjectionParams\.square = 'maybe' must be true or false"),
     case("set-choice", {}, "info hand --set kind=sphere", r"ProjectionParams\.kind = 'sphere' is not one of planar, cylindrical, lscm"),
     case("set-lscm-bowtie", {"m.obj": BOWTIE}, "info m.obj --set projection.kind=lscm", r"the lscm mapping needs a manifold mesh.*bowtie"),
+    case("set-atlas-bowtie", {"m.obj": BOWTIE}, "info m.obj --set projection.kind=atlas", r"the atlas mapping needs a manifold mesh.*bowtie"),
+    case("set-mesh-uv-missing", {"m.obj": BOWTIE}, "info m.obj --set projection.kind=mesh_uv", r"m\.obj: the mesh has no texture coordinates.*use projection\.kind = atlas"),
+    case("set-mesh-uv-outside", {"m.obj": "v 0 0 0\nv 1 0 0\nv 0 1 0\nvt 0 0\nvt 2 0\nvt 0 1\nf 1/1 2/2 3/3\n"}, "info m.obj --set projection.kind=mesh_uv", r"1 faces have texture coordinates outside \[0, 1\]"),
+    case("set-mesh-uv-flat", {"m.obj": "v 0 0 0\nv 1 0 0\nv 0 1 0\nvt 0 0\nvt 0.5 0.5\nvt 1 1\nf 1/1 2/2 3/3\n"}, "info m.obj --set projection.kind=mesh_uv", r"1 faces have zero area in their texture coordinates"),
+    case("obj-vt-past-end", {"m.obj": "v 0 0 0\nv 1 0 0\nv 0 1 0\nvt 0 0\nf 1/1 2/2 3/3\n"}, "info m.obj --set projection.kind=mesh_uv", r"m\.obj: 1 of 1 faces have no texture coordinates"),
     case("set-lscm-closed", {"m.obj": "v 0 0 0\nv 1 0 0\nv 0 1 0\nv 0 0 1\nf 1 3 2\nf 1 2 4\nf 2 3 4\nf 3 1 4\n"}, "info m.obj --set projection.kind=lscm", r"lscm mapping needs a mesh with a boundary"),
     # -- --resolution
     case("resolution-huge", {}, "fields hand -o f.png --resolution 100000", r"ProjectionParams\.resolution = 100000 is out of range \[64, 8192\]"),

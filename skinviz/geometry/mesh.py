@@ -48,12 +48,16 @@ class Mesh:
         Unit vertex normals (libigl, angle-weighted).
     name : str
         Part name or file name, for messages and reports.
+    uv : (nF, 3, 2) float64 or None
+        The file's texture coordinates of each triangle's corners (NaN where a face has none), or
+        ``None``; read by ``projection.kind = "mesh_uv"``.
     """
 
     V: np.ndarray
     F: np.ndarray
     N: np.ndarray
     name: str = "mesh"
+    uv: np.ndarray | None = None
 
     @property
     def n_vertices(self) -> int:
@@ -80,7 +84,7 @@ def _face_cross(V: np.ndarray, F: np.ndarray) -> np.ndarray:
 # --- building and validating ------------------------------------------------------------------
 
 
-def make_mesh(V, F, name: str = "mesh", *, area_tol: float = 1e-12) -> Mesh:
+def make_mesh(V, F, name: str = "mesh", *, area_tol: float = 1e-12, uv=None) -> Mesh:
     """Validate and clean ``(V, F)`` and compute vertex normals.
 
     Parameters
@@ -91,6 +95,8 @@ def make_mesh(V, F, name: str = "mesh", *, area_tol: float = 1e-12) -> Mesh:
         Used in messages.
     area_tol : float
         Triangles with area below ``area_tol * bbox_diagonal**2`` count as zero-area.
+    uv : (nF, 3, 2) array_like of float, optional
+        Texture coordinates of the corners (kept with their faces when faces are dropped).
 
     Raises
     ------
@@ -115,6 +121,10 @@ def make_mesh(V, F, name: str = "mesh", *, area_tol: float = 1e-12) -> Mesh:
         if not np.all(np.isfinite(F)) or not np.all(F == np.round(F)):
             raise MeshError(f"{name}: face indices must be integers")
     F = F.astype(np.int64)
+    if uv is not None:
+        uv = np.asarray(uv, dtype=np.float64)
+        if uv.shape != (F.shape[0], 3, 2):
+            raise MeshError(f"{name}: texture coordinates must be an (m, 3, 2) array, got shape {uv.shape}")
     bad = ~np.isfinite(V).all(axis=1)
     if bad.any():
         i = int(np.flatnonzero(bad)[0])
@@ -136,6 +146,7 @@ def make_mesh(V, F, name: str = "mesh", *, area_tol: float = 1e-12) -> Mesh:
     if not keep.all():
         notes.append(f"dropped {int((~keep).sum())} zero-area triangles")
         F = F[keep]
+        uv = None if uv is None else uv[keep]
         if F.shape[0] == 0:
             raise MeshError(f"{name}: every triangle has zero area; nothing to draw on")
     used = np.zeros(V.shape[0], dtype=bool)
@@ -152,7 +163,7 @@ def make_mesh(V, F, name: str = "mesh", *, area_tol: float = 1e-12) -> Mesh:
         warn_user(f"{name}: " + "; ".join(notes), MeshWarning)
     V = np.ascontiguousarray(V)
     F = np.ascontiguousarray(F)
-    return Mesh(V=V, F=F, N=vertex_normals(V, F), name=name)
+    return Mesh(V=V, F=F, N=vertex_normals(V, F), name=name, uv=None if uv is None else np.ascontiguousarray(uv))
 
 
 #: Largest coordinate magnitude accepted: products of up to four coordinates (squared areas, the heat
@@ -209,8 +220,11 @@ def load_part(name: str) -> Mesh:
 
 def load_mesh(path: str | Path) -> Mesh:
     """Load, validate and clean a mesh file (OBJ, OFF, PLY, STL, VTK, VTP)."""
+    from skinviz.geometry.mesh_formats import read_mesh_file
+
     path = Path(path)
-    return make_mesh(*read_mesh_arrays(path), name=path.name)
+    V, F, uv = read_mesh_file(path, uv=True)
+    return make_mesh(V, F, name=path.name, uv=uv)
 
 
 def mesh_suffix(path: str | Path) -> str:

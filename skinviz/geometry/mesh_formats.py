@@ -42,13 +42,24 @@ def mesh_suffix(path: str | Path) -> str:
     raise MeshError(f"{path}: unsupported mesh {said}; use one of {', '.join(MESH_SUFFIXES)}")
 
 
-def read_mesh_file(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
+def read_mesh_file(path: str | Path, *, uv: bool = False):
     """Read ``(V, F)`` from a mesh file without validating; polygons are fan-triangulated.
 
     The format is the file name's suffix (a symbolic link's own name first, then its target's).
     Raises :class:`MeshError` for an unknown suffix, a missing or unreadable file, a folder, FIFO
     or device, an empty file and every malformed file, naming the line or element.
+
+    With ``uv`` it returns ``(V, F, UV)``: ``UV`` (nF, 3, 2) float64 the texture coordinates of each
+    triangle's corners (OBJ ``vt``; PLY per-vertex ``s, t``, ``u, v``, ``texture_u, texture_v`` or
+    ``texture_s, texture_t``), NaN for faces that have none, or ``None`` when the file has none.
     """
+    out = _read_any(path)
+    if uv:
+        return out if len(out) == 3 else (out[0], out[1], None)
+    return out[0], out[1]
+
+
+def _read_any(path: str | Path):
     path = Path(path)
     suffix = mesh_suffix(path)
     if suffix in (".vtk", ".vtp"):  # VTK opens the file itself
@@ -76,7 +87,7 @@ def _fan(polys: list[list[int]]) -> np.ndarray:
 
 
 def _read_obj(data: bytes, path: Path):
-    verts, polys, lines = [], [], []
+    verts, polys, lines, tex, tpolys = [], [], [], [], []
     for lineno, raw in enumerate(data.decode("utf-8", errors="replace").splitlines(), 1):
         parts = raw.split()
         if not parts:
@@ -88,21 +99,37 @@ def _read_obj(data: bytes, path: Path):
                 verts.append([float(x) for x in parts[1:4]])
             except ValueError:
                 raise MeshError(f"{path}:{lineno}: vertex coordinates are not numbers: {raw.strip()!r}") from None
+        elif parts[0] == "vt":
+            try:
+                tex.append([float(x) for x in parts[1:3]] + [0.0] * max(0, 3 - len(parts)))
+            except ValueError:
+                raise MeshError(f"{path}:{lineno}: texture coordinates are not numbers: {raw.strip()!r}") from None
         elif parts[0] == "f":
             try:
                 idx = [int(tok.split("/")[0]) for tok in parts[1:]]
+                tidx = [tok.split("/")[1] if tok.count("/") >= 1 else "" for tok in parts[1:]]
+                tidx = [int(t) for t in tidx] if all(tidx) else None
             except ValueError:
                 raise MeshError(f"{path}:{lineno}: face indices are not integers: {raw.strip()!r}") from None
             if len(idx) < 3:
                 raise MeshError(f"{path}:{lineno}: a face needs at least 3 vertices: {raw.strip()!r}")
             polys.append(_obj_indices(idx, len(verts), path, lineno, raw))
+            tpolys.append(None if tidx is None else _obj_indices(tidx, len(tex), path, lineno, raw))
             lines.append(lineno)
     n = len(verts)
     for poly, lineno in zip(polys, lines):
         if max(poly) >= n:
             raise MeshError(f"{path}:{lineno}: face index {max(poly) + 1} indexes past the {n} vertices of the file"
                             f" (OBJ indices run from 1 to {n})")
-    return np.array(verts, dtype=np.float64).reshape(-1, 3), _fan(polys)
+    V, F = np.array(verts, dtype=np.float64).reshape(-1, 3), _fan(polys)
+    if not any(t is not None for t in tpolys):
+        return V, F, None
+    # a face whose vt indices point past the file's vt lines has no texture coordinates (NaN): the
+    # geometry stays usable, and projection.kind = mesh_uv says that faces lack them
+    T = np.vstack([np.array(tex, dtype=np.float64).reshape(-1, 2), [[np.nan, np.nan]]])
+    nt = len(tex)
+    TF = _fan([tp if tp is not None and max(tp) < nt else [nt] * len(p) for tp, p in zip(tpolys, polys)])
+    return V, F, T[TF]
 
 
 def _obj_indices(idx: list[int], n: int, path: Path, lineno: int, raw: str) -> list[int]:
@@ -173,12 +200,16 @@ def _read_ply(data: bytes, path: Path):
     fmt, elements, body = _ply_header(data, path)
     counts = ", ".join(f"{name} {count}" for name, count, _ in elements)
     if fmt == "ascii":
-        V, F = _ply_ascii(body, elements, path, counts)
+        V, F, uv = _ply_ascii(body, elements, path, counts)
     else:
-        V, F = _ply_binary(body, elements, "<" if fmt == "binary_little_endian" else ">", path, counts)
+        V, F, uv = _ply_binary(body, elements, "<" if fmt == "binary_little_endian" else ">", path, counts)
     if V is None or F is None:
         raise MeshError(f"{path}: PLY file has no vertex or no face element")
-    return V, F
+    return V, F, (None if uv is None else uv[F])
+
+
+#: PLY vertex properties read as texture coordinates, in order of preference.
+_PLY_UV_NAMES = (("s", "t"), ("u", "v"), ("texture_u", "texture_v"), ("texture_s", "texture_t"))
 
 
 def _ply_header(data: bytes, path: Path):
@@ -214,15 +245,20 @@ def _ply_header(data: bytes, path: Path):
     return fmt, elements, body
 
 
-def _ply_vertices(name_rows: list[str], cols, path: Path) -> np.ndarray:
+def _ply_vertices(name_rows: list[str], cols, path: Path) -> tuple[np.ndarray, np.ndarray | None]:
+    """Positions and per-vertex texture coordinates (``None`` when the element has none)."""
     if not all(c in name_rows for c in "xyz"):
         raise MeshError(f"{path}: PLY vertex element lacks x, y, z (it has {', '.join(name_rows)})")
-    return np.column_stack([np.asarray(cols[name_rows.index(c)], dtype=np.float64) for c in "xyz"]).reshape(-1, 3)
+    V = np.column_stack([np.asarray(cols[name_rows.index(c)], dtype=np.float64) for c in "xyz"]).reshape(-1, 3)
+    for a, b in _PLY_UV_NAMES:
+        if a in name_rows and b in name_rows:
+            return V, np.column_stack([np.asarray(cols[name_rows.index(c)], dtype=np.float64) for c in (a, b)])
+    return V, None
 
 
 def _ply_ascii(body: bytes, elements, path: Path, counts: str):
     toks = body.decode("ascii", errors="replace").split()
-    pos, V, F, face_rows = 0, None, None, None
+    pos, V, F, face_rows, uv = 0, None, None, None, None
     for name, count, props in elements:
         rows = []
         for k in range(count):
@@ -247,7 +283,7 @@ def _ply_ascii(body: bytes, elements, path: Path, counts: str):
                                 f" property types say (do its counts, {counts}, match the data?)") from None
             rows.append(row)
         if name == "vertex":
-            V = _ply_vertices([p[0] for p in props], list(zip(*rows)) if rows else [[]] * len(props), path)
+            V, uv = _ply_vertices([p[0] for p in props], list(zip(*rows)) if rows else [[]] * len(props), path)
         elif name == "face":
             lists = [k for k, p in enumerate(props) if p[1] == "list"]
             if not lists:
@@ -258,7 +294,7 @@ def _ply_ascii(body: bytes, elements, path: Path, counts: str):
                         f" ({counts}): the counts do not match the data")
     if face_rows is not None:
         F = _ply_faces(face_rows, path, counts)
-    return V, F
+    return V, F, uv
 
 
 def _ply_faces(polys: list, path: Path, counts: str) -> np.ndarray:
@@ -274,7 +310,7 @@ def _ply_faces(polys: list, path: Path, counts: str) -> np.ndarray:
 
 
 def _ply_binary(body: bytes, elements, order: str, path: Path, counts: str):
-    off, V, F = 0, None, None
+    off, V, F, uv = 0, None, None, None
     for name, count, props in elements:
         if all(p[1] != "list" for p in props):
             dt = np.dtype([(p[0], order + p[1]) for p in props])
@@ -284,7 +320,7 @@ def _ply_binary(body: bytes, elements, order: str, path: Path, counts: str):
             arr = np.frombuffer(body, dtype=dt, count=count, offset=off)
             off += count * dt.itemsize
             if name == "vertex":
-                V = _ply_vertices([p[0] for p in props], [arr[p[0]] for p in props], path)
+                V, uv = _ply_vertices([p[0] for p in props], [arr[p[0]] for p in props], path)
         else:
             polys, off = _ply_binary_lists(body, off, count, props, order, path, name, counts)
             if name == "face":
@@ -293,7 +329,7 @@ def _ply_binary(body: bytes, elements, order: str, path: Path, counts: str):
     if rest.strip(b"\r\n\t \0"):
         raise MeshError(f"{path}: {len(rest)} bytes are left after the elements the header declares ({counts}):"
                         " the counts do not match the data")
-    return V, F
+    return V, F, uv
 
 
 def _ply_type(t: str, path: Path) -> str:

@@ -22,6 +22,21 @@ scales isotropically (one scale for ``s`` and ``t``) into a texel grid with a ma
     can compensate exactly. Scaled so that the total area is preserved, and rotated so that the
     model's ``+Y`` points up the image on average. Vectors are mapped by the per-vertex average of
     the incident faces' Jacobians.
+``atlas``
+    An automatic chart atlas (:mod:`skinviz.geometry.atlas`, xatlas): the surface cut into charts
+    that each map one to one, packed without overlap, every chart at the same texel size, so that no
+    face ever shares texels with another and the maps are right from every side. Computed once per
+    mesh and cached. Vectors and frames as for ``lscm``, per texture vertex (a vertex on a chart
+    seam has one texture vertex per chart); charts that the packing mirrored get left-handed
+    ``(e_s, e_t)`` on the surface, so their frame's ``e_n`` is the inward normal.
+``mesh_uv``
+    The mesh file's own UVs, drawn as they are over the whole grid (``u, v`` in [0, 1] are the
+    image, so maps written for it line up with the file's UVs in any other program). Missing,
+    non-finite, out-of-range or overlapping UVs are refused.
+
+The ``atlas`` and ``mesh_uv`` layouts have gutters: :attr:`TextureMesh.gutter` texels round every
+chart that the maps fill from the nearest chart texel, so that bilinear and mipmapped sampling
+never mixes in the empty background at a seam.
 
 Every mapping reports each face's Jacobian singular values ``sigma1 >= sigma2`` (texture length
 per surface length, relative to the nominal scale): ``area_distortion = sigma1 sigma2`` and
@@ -160,9 +175,63 @@ def project_mesh(mesh: Mesh, fields: DirectionFields, params: ProjectionParams =
         parts = _planar(mesh, fields, params)
     elif kind == "cylindrical":
         parts = _cylindrical(mesh, fields, params)
+    elif kind == "atlas":
+        parts = _atlas(mesh, fields, params)
+    elif kind == "mesh_uv":
+        parts = _mesh_uv(mesh, fields, params)
     else:
         parts = _lscm(mesh, fields, params)
     return _assemble(mesh, fields, params, **parts)
+
+
+#: Gutter texels are at most this (a 4096 atlas of a bundled part has gaps of about 45 texels).
+MAX_GUTTER = 32
+
+
+def _atlas(mesh, fields, params):
+    from skinviz.geometry.atlas import chart_atlas
+
+    a = chart_atlas(mesh)
+    parts = _chart_parts(mesh, fields, a.uv, a.faces, a.vmap)
+    return dict(parts, charts=a.chart, gap=a.gap)
+
+
+def _mesh_uv(mesh, fields, params):
+    from skinviz.geometry.atlas import mesh_uv_layout, uv_components
+
+    vmap, faces, uv = mesh_uv_layout(mesh)
+    N = params.resolution
+    parts = _chart_parts(mesh, fields, uv * N, faces, vmap)
+    # the file's (u, v) in [0, 1] are the whole image: no fit, margin or centring
+    area_uv = np.abs(_signed_uv_areas(uv * N, faces)).sum()
+    texel = math.sqrt(mesh.face_areas().sum() / max(area_uv, 1e-300))
+    charts = uv_components(faces, uv.shape[0])
+    return dict(parts, charts=charts, gap=None, grid=(1.0 / texel, N, N))
+
+
+def _signed_uv_areas(uv: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    e1, e2 = uv[faces[:, 1]] - uv[faces[:, 0]], uv[faces[:, 2]] - uv[faces[:, 0]]
+    return 0.5 * (e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0])
+
+
+def _chart_parts(mesh, fields, uv, faces, vmap):
+    """Frames, vectors and normals of a layout given per texture vertex (``faces`` in the mesh's
+    face and corner order): per-texture-vertex averages of the incident faces' Jacobians, and the
+    orientation of each texture vertex's chart (mirrored charts: left-handed on the surface)."""
+    J = face_jacobians(mesh.V[vmap], faces, uv)
+    area = mesh.face_areas()
+    n_t = uv.shape[0]
+    Jv = _vertex_average(mesh, J.reshape(-1, 6), faces=faces, n=n_t).reshape(-1, 2, 3)
+    sgn = np.zeros(n_t)
+    signed = _signed_uv_areas(uv, faces)
+    for k in range(3):
+        np.add.at(sgn, faces[:, k], np.sign(signed) * area)
+    sign = np.where(sgn < 0, -1.0, 1.0)
+    N = mesh.N[vmap]
+    frames = _tangent_frames(Jv, N, sign)
+    return dict(st=uv, faces=faces, vmap=vmap, frames=frames, period=None,
+                d1=_map_vectors(Jv, fields.d1[vmap]), d2=_map_vectors(Jv, fields.d2[vmap]),
+                normals=np.einsum("vij,vj->vi", frames, N), facing=np.ones(faces.shape[0]))
 
 
 def _planar(mesh, fields, params):
@@ -262,40 +331,34 @@ def _lscm(mesh, fields, params):
 def _check_lscm_manifold(mesh: Mesh) -> None:
     """Refuse meshes that libigl's lscm cannot map: non-manifold edges or vertices (a "bowtie":
     two fans of triangles that share only a vertex)."""
-    import igl
+    from skinviz.geometry.atlas import check_manifold
 
-    from skinviz.geometry.mesh import count_nonmanifold_edges
-
-    nm_edges = count_nonmanifold_edges(mesh.F)
-    if nm_edges:
-        raise MeshError(f"{mesh.name}: the lscm mapping needs a manifold mesh; {nm_edges} edges are shared by more"
-                        " than two triangles. Use planar or cylindrical projection, or repair the mesh")
-    ok = np.asarray(igl.is_vertex_manifold(mesh.F), dtype=bool).ravel()
-    if not ok.all():
-        v = int(np.flatnonzero(~ok)[0])
-        raise MeshError(f"{mesh.name}: the lscm mapping needs a manifold mesh; {int((~ok).sum())} vertices join"
-                        f" surface pieces that share only that vertex (first: vertex {v}, a 'bowtie'). Use planar"
-                        " or cylindrical projection, or repair the mesh")
+    check_manifold(mesh, "lscm")
 
 
-def _vertex_average(mesh: Mesh, X: np.ndarray) -> np.ndarray:
-    """Area-weighted average of per-face rows ``X`` (nF, k) at the vertices."""
+def _vertex_average(mesh: Mesh, X: np.ndarray, *, faces: np.ndarray | None = None, n: int | None = None) -> np.ndarray:
+    """Area-weighted average of per-face rows ``X`` (nF, k) at the vertices (of ``faces``, ``n``
+    texture vertices, when given: faces in the mesh's order)."""
     w = mesh.face_areas()
-    out = np.zeros((mesh.n_vertices, X.shape[1]))
-    wsum = np.zeros(mesh.n_vertices)
+    F = mesh.F if faces is None else faces
+    n = mesh.n_vertices if n is None else n
+    out = np.zeros((n, X.shape[1]))
+    wsum = np.zeros(n)
     for k in range(3):
-        np.add.at(out, mesh.F[:, k], X * w[:, None])
-        np.add.at(wsum, mesh.F[:, k], w)
+        np.add.at(out, F[:, k], X * w[:, None])
+        np.add.at(wsum, F[:, k], w)
     return out / np.maximum(wsum, 1e-300)[:, None]
 
 
-def _tangent_frames(Jv: np.ndarray, N: np.ndarray) -> np.ndarray:
-    """Orthonormal frames (e_s, e_t, n) from per-vertex Jacobians: e_s along the 3D direction whose
-    image is +s (the first row of J, which is J^T (1, 0)), tangent-projected."""
+def _tangent_frames(Jv: np.ndarray, N: np.ndarray, sign: np.ndarray | None = None) -> np.ndarray:
+    """Orthonormal right-handed frames (e_s, e_t, e_n) from per-vertex Jacobians: e_s along the 3D
+    direction whose image is +s (the first row of J, which is J^T (1, 0)), tangent-projected;
+    ``e_t = sign N x e_s`` and ``e_n = sign N`` (``sign`` -1 where the layout is mirrored)."""
     es = Jv[:, 0, :] - np.einsum("vi,vi->v", Jv[:, 0, :], N)[:, None] * N
     es /= np.maximum(np.linalg.norm(es, axis=1), 1e-300)[:, None]
-    et = np.cross(N, es)
-    return np.stack([es, et, N], axis=1)
+    s = np.ones(N.shape[0]) if sign is None else np.asarray(sign, dtype=np.float64)
+    et = np.cross(N, es) * s[:, None]
+    return np.stack([es, et, N * s[:, None]], axis=1)
 
 
 def grid_size(extent_s: float, extent_t: float, params: ProjectionParams, period: float | None):
@@ -314,18 +377,29 @@ def grid_size(extent_s: float, extent_t: float, params: ProjectionParams, period
     return k, W, min(N, int(math.ceil(extent_t * k + 2 * m)))
 
 
-def _assemble(mesh, fields, params, *, st, faces, vmap, frames, period, d1, d2, normals, facing):
+def _assemble(mesh, fields, params, *, st, faces, vmap, frames, period, d1, d2, normals, facing,
+              charts=None, gap=None, grid=None):
     lo, hi = st.min(axis=0), st.max(axis=0)
     ext = hi - lo
     if period is None and (ext <= 0).any() or period is not None and ext[1] <= 0:
         raise MeshError(f"{mesh.name}: the mesh projects to a line or a point under {params.kind} projection"
                         f" along {params.axis}; choose another axis")
-    k, W, H = grid_size(float(ext[0]), float(ext[1]), params, period)
-    if period is None:
-        off = np.array([(W - ext[0] * k) / 2, (H - ext[1] * k) / 2]) - lo * k
+    if grid is not None:  # coordinates already in texels (mesh_uv): (texels per surface unit, W, H)
+        k, W, H = grid
+        uv = st
     else:
-        off = np.array([0.0, (H - ext[1] * k) / 2 - lo[1] * k])
-    uv = st * k + off
+        k, W, H = grid_size(float(ext[0]), float(ext[1]), params, period)
+        if period is None:
+            off = np.array([(W - ext[0] * k) / 2, (H - ext[1] * k) / 2]) - lo * k
+        else:
+            off = np.array([0.0, (H - ext[1] * k) / 2 - lo[1] * k])
+        uv = st * k + off
+    if charts is None:
+        gutter = 0
+    elif gap is None:  # the file's own UVs: gaps unknown, the gutter fills whatever room there is
+        gutter = MAX_GUTTER
+    else:  # half the narrowest gap between charts, less a texel of rounding
+        gutter = int(min(MAX_GUTTER, max(0, math.floor(gap * k / 2 - 1))))
     s1, s2 = face_singular_values(mesh.V, mesh.F, uv / k, faces)  # texture length per surface length
     # painter's order: most viewer-facing faces last
     order = np.argsort(facing, kind="stable") if period is None else np.arange(faces.shape[0])
@@ -343,19 +417,47 @@ def _assemble(mesh, fields, params, *, st, faces, vmap, frames, period, d1, d2, 
         normals=np.ascontiguousarray(normals / np.maximum(np.linalg.norm(normals, axis=1), 1e-300)[:, None]),
         frames=frames, width=int(W), height=int(H), texel_size=1.0 / k,
         periodic=period is not None, face_scale=np.sqrt(area), area_distortion=area, angle_distortion=angle,
+        gutter=gutter, charts=None if charts is None else np.asarray(charts, dtype=np.int32)[order],
     )
 
 
 def distortion_summary(tex: TextureMesh, face_areas: np.ndarray | None = None) -> dict[str, float]:
-    """Area-weighted statistics of a mapping's distortion (for reports and ``skinviz info``)."""
+    """Area-weighted statistics of a mapping's distortion (for reports and ``skinviz info``).
+
+    Besides the distortions: ``texel_size_p5/median/p95``, the surface length of one texel face by
+    face (mm for the bundled parts; area-weighted quantiles), and for layouts of several charts
+    (with ``face_areas``) the charts' own texel sizes (``chart_texel_size_min/max`` and
+    ``chart_texel_spread = max / min - 1``: 0 when every chart has one texel size), the chart count
+    and the gutter width in texels.
+    """
     w = np.ones(tex.faces.shape[0]) if face_areas is None else face_areas[tex.face_map]
     w = w / w.sum()
     ang = tex.angle_distortion
     finite = np.isfinite(ang)
     logarea = np.log(np.maximum(tex.area_distortion, 1e-12))
-    return {
+    out = {
         "area_distortion_rms_log": float(np.sqrt((w * logarea**2).sum())),
         "angle_distortion_mean": float((w[finite] * ang[finite]).sum() / max(w[finite].sum(), 1e-300)),
         "angle_distortion_p90": float(np.quantile(ang[finite], 0.9)) if finite.any() else math.inf,
         "faces_edge_on": int((~finite).sum()),
     }
+    # the surface length of one texel, face by face (texel_size / face_scale), area-weighted
+    ok = np.isfinite(tex.face_scale) & (tex.face_scale > 0)
+    if ok.any():
+        local = tex.texel_size / tex.face_scale[ok]
+        order = np.argsort(local)
+        cw = np.cumsum(w[ok][order])
+        cw /= cw[-1]
+        q = {p: float(local[order][min(np.searchsorted(cw, p), local.size - 1)]) for p in (0.05, 0.5, 0.95)}
+        out.update(texel_size_p5=q[0.05], texel_size_median=q[0.5], texel_size_p95=q[0.95])
+    if tex.charts is not None and face_areas is not None:
+        # per chart: sqrt(surface area / texel area) x 1 texel; one value in every chart when uniform
+        n = int(tex.charts.max()) + 1
+        a3 = np.bincount(tex.charts, weights=face_areas[tex.face_map], minlength=n)
+        e1 = tex.uv[tex.faces[:, 1]] - tex.uv[tex.faces[:, 0]]
+        e2 = tex.uv[tex.faces[:, 2]] - tex.uv[tex.faces[:, 0]]
+        at = np.bincount(tex.charts, weights=0.5 * np.abs(e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0]), minlength=n)
+        ts = np.sqrt(a3 / np.maximum(at, 1e-300))
+        out.update(charts=n, chart_texel_size_min=float(ts.min()), chart_texel_size_max=float(ts.max()),
+                   chart_texel_spread=float(ts.max() / ts.min() - 1.0), gutter_texels=int(tex.gutter))
+    return out

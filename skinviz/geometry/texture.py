@@ -67,6 +67,12 @@ class TextureMesh:
         Per-face distortion of the mapping: ``sigma1 * sigma2`` (1 = area-preserving) and
         ``sigma1 / sigma2`` (1 = conformal), from the singular values of the face's Jacobian
         (3D surface to texels, scaled by ``texel_size``). Faces seen edge-on get ``inf``.
+    gutter : int
+        Texels round every chart that the maps fill from the nearest texel of a chart (layouts of
+        several charts: ``atlas``, ``mesh_uv``), so that filtered sampling at a chart's border reads
+        no background; 0 for the projections, which leave the background as it is.
+    charts : (Ft,) int32 or None
+        Chart of each texture face (layouts of several charts), else ``None``.
     """
 
     uv: np.ndarray
@@ -86,6 +92,8 @@ class TextureMesh:
     face_scale: np.ndarray
     area_distortion: np.ndarray
     angle_distortion: np.ndarray
+    gutter: int = 0
+    charts: np.ndarray | None = None
 
     @property
     def shape(self) -> tuple[int, int]:

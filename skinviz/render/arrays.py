@@ -110,10 +110,11 @@ def object_space_normals(tex: TextureMesh, normal_tex: np.ndarray, prepared=None
     Each texel's vector ``(a, b, c)`` in ``(e_s, e_t, e_n)`` becomes ``a e_s + b e_t + c e_n``, with
     the texture frames of ``tex.frames`` interpolated over the projected triangles (exact for
     planar mappings, whose frame is constant). Texels outside the mesh get the zero vector, which
-    the renderer reads as "use the vertex normal". ``prepared``: the
+    the renderer reads as "use the vertex normal", except in a layout's gutters (atlas), which
+    hold the nearest chart texel's normal. ``prepared``: the
     :class:`~skinviz.wrinkles.furrows.PreparedMesh` of ``tex`` (made if absent).
     """
-    from skinviz.wrinkles.furrows import interpolate_vertex_values, prepare_mesh
+    from skinviz.wrinkles.furrows import fill_gutters, interpolate_vertex_values, prepare_mesh
 
     prep = prepared if prepared is not None else prepare_mesh(tex)
     n = np.asarray(normal_tex, dtype=np.float32)
@@ -129,6 +130,7 @@ def object_space_normals(tex: TextureMesh, normal_tex: np.ndarray, prepared=None
             out += n[..., k : k + 1] * tmp
         out /= np.maximum(np.linalg.norm(out, axis=2, keepdims=True), 1e-12)
     out[fid < 0] = 0.0
+    fill_gutters(prep, out)  # atlas layouts: padding round every chart, so filtering shows no seams
     return np.ascontiguousarray(out, dtype=np.float32)
 
 

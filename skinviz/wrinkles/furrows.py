@@ -52,6 +52,7 @@ from skinviz.wrinkles.prepared import (  # noqa: F401  (public here too)
     PreparedMesh,
     _as,
     default_threads,
+    fill_gutters,
     interpolate_vertex_values,
     prepare_mesh,
 )
@@ -482,7 +483,7 @@ class WrinkleGenerator:
         t1 = time.perf_counter()
         h = apply_noise(res.height0, params.noise, params.seed, res.faceid, out=self._buf("h", (H, W)), threads=th)
         t2 = time.perf_counter()
-        nw, _ = normal_maps(prep, h, params, tangent=False, out=(self._buf("nw", (H, W, 3)), None), threads=th)
+        nw = self._normals(h, params)
         nt = self._tangent_maker(h, params)
         t3 = time.perf_counter()
         timings = {"precompute": tp - t0, **res.stats["timings"], "noise": t2 - t1, "normal_map": t3 - t2,
@@ -510,7 +511,7 @@ class WrinkleGenerator:
         h = apply_noise(self.maps.height0, params.noise, params.seed, self.maps.faceid, out=self._buf("h", (H, W)),
                         threads=th)
         t1 = time.perf_counter()
-        nw, _ = normal_maps(prep, h, params, tangent=False, out=(self._buf("nw", (H, W, 3)), None), threads=th)
+        nw = self._normals(h, params)
         nt = self._tangent_maker(h, params)
         t2 = time.perf_counter()
         timings = {"noise": t1 - t0, "normal_map": t2 - t1, "remake": t2 - t0}
@@ -520,12 +521,23 @@ class WrinkleGenerator:
                                 self.maps.furrows)
         return self.maps
 
+    def _normals(self, h: np.ndarray, params: FurrowParams) -> np.ndarray:
+        """The gutters of ``h`` filled (so that the border texels' differences read their chart's
+        continuation, not the background), then the normal map in the texture frame, gutters filled."""
+        prep = self._prep
+        H, W = prep.height, prep.width
+        fill_gutters(prep, h)
+        nw, _ = normal_maps(prep, h, params, tangent=False, out=(self._buf("nw", (H, W, 3)), None),
+                            threads=self.threads)
+        return fill_gutters(prep, nw)
+
     def _tangent_maker(self, h: np.ndarray, params: FurrowParams):
         prep, th = self._prep, self.threads
         H, W = prep.height, prep.width
 
         def make() -> np.ndarray:
-            return normal_maps(prep, h, params, world=False, out=(None, self._buf("nt", (H, W, 3))), threads=th)[1]
+            nt = normal_maps(prep, h, params, world=False, out=(None, self._buf("nt", (H, W, 3))), threads=th)[1]
+            return fill_gutters(prep, nt)
 
         return make
 

@@ -51,6 +51,7 @@ class PreparedMesh:
     height: int
     periodic: bool
     texel_size: float
+    gutter: int = 0
     _cache: dict = field(default_factory=dict, repr=False)
 
     def mesh_args(self) -> tuple:
@@ -82,6 +83,24 @@ class PreparedMesh:
             base.setflags(write=False)
             self._cache["base"] = base
         return base
+
+    def gutter_index(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(dst, src)`` flat texel indices: each texel within :attr:`gutter` texels of a chart
+        (outside every face) and the nearest texel inside one (cached; empty without a gutter)."""
+        hit = self._cache.get("gutter")
+        if hit is None:
+            if self.gutter <= 0:
+                hit = (np.empty(0, np.int64), np.empty(0, np.int64))
+            else:
+                from scipy import ndimage
+
+                out = self.faceid() < 0
+                dist, (iy, ix) = ndimage.distance_transform_edt(out, return_indices=True)
+                dst = np.flatnonzero(out & (dist <= self.gutter))
+                src = iy.ravel()[dst].astype(np.int64) * self.width + ix.ravel()[dst]
+                hit = (dst, src)
+            self._cache["gutter"] = hit
+        return hit
 
     def precompute(self) -> None:
         """Build everything that depends on the mesh only (locator, face ids, base normals)."""
@@ -116,7 +135,19 @@ def prepare_mesh(tex: TextureMesh) -> PreparedMesh:
     normals = _as("normals", tex.normals, np.float64, (nv, 3))
     face_scale = _as("face_scale", tex.face_scale, np.float64, (nf,))
     texel = float(tex.texel_size)
-    return PreparedMesh(uv, faces, (d1, d2), (m1, m2), normals, face_scale, width, height, bool(tex.periodic), texel)
+    return PreparedMesh(uv, faces, (d1, d2), (m1, m2), normals, face_scale, width, height, bool(tex.periodic), texel,
+                        int(getattr(tex, "gutter", 0)))
+
+
+def fill_gutters(prep: PreparedMesh, image: np.ndarray) -> np.ndarray:
+    """Fill the gutter texels of ``image`` ((H, W) or (H, W, k), in place) with the value of the
+    nearest texel inside a chart: the padding that keeps bilinear filtering and mipmaps from reading
+    the background at a chart's border (seam). A layout without a gutter is left as it is."""
+    dst, src = prep.gutter_index()
+    if dst.size:
+        flat = image.reshape(prep.height * prep.width, -1)
+        flat[dst] = flat[src]
+    return image
 
 
 def interpolate_vertex_values(prep: PreparedMesh, values: np.ndarray, *, unit: bool = False,

@@ -1,0 +1,221 @@
+"""Layouts that cover the whole surface one to one: the chart atlas and the mesh's own UVs."""
+import time
+
+import numpy as np
+import pytest
+from _meshes import grid_mesh
+
+from skinviz.geometry import atlas as A
+from skinviz.geometry.fields import initial_fields
+from skinviz.geometry.mesh import MeshError, load_mesh, load_part, make_mesh
+from skinviz.geometry.projection import distortion_summary, face_jacobians, project_mesh
+from skinviz.params import FurrowParams, ProjectionParams
+from skinviz.wrinkles.furrows import WrinkleGenerator
+
+
+@pytest.fixture(autouse=True)
+def _cache(tmp_path_factory, monkeypatch):
+    """Every test of this module shares one cache folder of its own (not the user's)."""
+    monkeypatch.setenv("SKINVIZ_CACHE_DIR", str(tmp_path_factory.getbasetemp() / "atlas-cache"))
+
+
+@pytest.fixture(scope="module")
+def hand():
+    return load_part("hand")
+
+
+def atlas_tex(mesh, resolution=512, **kw):
+    return project_mesh(mesh, initial_fields(mesh), ProjectionParams(kind="atlas", resolution=resolution, **kw))
+
+
+def test_atlas_covers_the_hand_one_to_one_with_one_texel_size(hand):
+    tex = atlas_tex(hand, 1024)
+    # every mesh face once, same corners (a texture face's barycentrics are its mesh face's)
+    assert np.array_equal(np.sort(tex.face_map), np.arange(hand.n_faces))
+    assert np.array_equal(tex.vertex_map[tex.faces], hand.F[tex.face_map])
+    # inside the grid, and no texel centre inside two faces
+    assert tex.uv.min() >= 0 and tex.uv[:, 0].max() <= tex.width and tex.uv[:, 1].max() <= tex.height
+    count, _ = A.coverage(tex.uv, tex.faces, tex.width, tex.height)
+    assert count.max() == 1
+    # the texels cover the surface: texel area x texel count = surface area (within rasterising error)
+    assert (count > 0).sum() * tex.texel_size**2 == pytest.approx(hand.face_areas().sum(), rel=0.03)
+    # several charts, each at the same texel size (mm per texel)
+    s = distortion_summary(tex, hand.face_areas())
+    assert s["charts"] >= 5
+    assert s["chart_texel_spread"] < 1e-9
+    assert s["chart_texel_size_min"] == pytest.approx(tex.texel_size, rel=1e-9)
+    assert s["texel_size_p5"] <= tex.texel_size * 1.02 <= s["texel_size_p95"] * 1.02
+    assert tex.gutter >= 2
+    assert np.isfinite(tex.d1).all() and np.isfinite(tex.frames).all()
+
+
+def test_atlas_frames_follow_the_layout_also_in_mirrored_charts(hand):
+    tex = atlas_tex(hand)
+    n = hand.N[tex.vertex_map]
+    fr = tex.frames
+    # e_n is the normal or (mirrored charts) its opposite; frames orthonormal and right-handed
+    assert np.allclose(np.abs(np.einsum("vi,vi->v", fr[:, 2], n)), 1, atol=1e-9)
+    assert np.allclose(np.cross(fr[:, 0], fr[:, 1]), fr[:, 2], atol=1e-9)
+    mirrored = np.einsum("vi,vi->v", fr[:, 2], n) < 0
+    assert 0 < mirrored.mean() < 1  # the packing mirrors some charts: both kinds are exercised
+    # e_s and e_t point where s and t grow on the surface (face Jacobians' rows, corner by corner)
+    Fm = hand.F[tex.face_map]
+    E1, E2 = hand.V[Fm[:, 1]] - hand.V[Fm[:, 0]], hand.V[Fm[:, 2]] - hand.V[Fm[:, 0]]
+    e1, e2 = tex.uv[tex.faces[:, 1]] - tex.uv[tex.faces[:, 0]], tex.uv[tex.faces[:, 2]] - tex.uv[tex.faces[:, 0]]
+    det = e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0]
+    dPds = (E1 * e2[:, 1:2] - E2 * e1[:, 1:2]) / det[:, None]
+    dPdt = (E2 * e1[:, 0:1] - E1 * e2[:, 0:1]) / det[:, None]
+    v0 = tex.faces[:, 0]
+    assert (np.einsum("fi,fi->f", dPds, fr[v0, 0]) > 0).mean() > 0.99
+    assert (np.einsum("fi,fi->f", dPdt, fr[v0, 1]) > 0).mean() > 0.99
+    # the vectors are the face Jacobians applied to the fields: d1 of a texture vertex is J d
+    J = face_jacobians(hand.V[tex.vertex_map], tex.faces, tex.uv)
+    f = initial_fields(hand)
+    d = np.einsum("fij,fj->fi", J, f.d1[tex.vertex_map[v0]])
+    cos = np.einsum("fi,fi->f", d, tex.d1[v0]) / np.linalg.norm(d, axis=1) / np.linalg.norm(tex.d1[v0], axis=1)
+    assert np.median(cos) > 0.99
+
+
+def test_atlas_is_deterministic_cached_and_the_same_at_every_resolution(tmp_path, monkeypatch):
+    monkeypatch.setenv("SKINVIZ_CACHE_DIR", str(tmp_path))
+    arm = load_part("arm")
+    A._MEMORY.clear()
+    first = A.chart_atlas(arm)
+    assert first.source == "built" and first.seconds > 0
+    files = list(tmp_path.glob("atlas-*.npz"))
+    assert len(files) == 1 and A.atlas_key(arm) in files[0].name
+    assert A.chart_atlas(arm).source == "memory"
+    A._MEMORY.clear()
+    t0 = time.perf_counter()
+    disk = A.chart_atlas(arm)
+    assert disk.source == "disk" and time.perf_counter() - t0 < 0.2
+    for name in ("vmap", "faces", "uv", "chart"):
+        assert np.array_equal(getattr(disk, name), getattr(first, name))
+    # built again from scratch: the same atlas bit for bit
+    A._MEMORY.clear()
+    files[0].unlink()
+    again = A.chart_atlas(arm)
+    assert again.source == "built"
+    assert np.array_equal(again.uv, first.uv) and np.array_equal(again.faces, first.faces)
+    # a corrupt cache file is rebuilt, not trusted
+    A._MEMORY.clear()
+    files[0].write_bytes(b"not an npz")
+    assert A.chart_atlas(arm).source == "built"
+    # a different mesh has a different key
+    moved = make_mesh(arm.V + [1.0, 0, 0], arm.F, name="moved")
+    assert A.atlas_key(moved) != A.atlas_key(arm)
+    # every resolution draws the same layout, scaled
+    f = initial_fields(arm)
+    lo = project_mesh(arm, f, ProjectionParams(kind="atlas", resolution=256))
+    hi = project_mesh(arm, f, ProjectionParams(kind="atlas", resolution=1024))
+    k = lo.texel_size / hi.texel_size
+    assert k == pytest.approx((1024 - 8) / (256 - 8), rel=0.02)
+    c_lo, c_hi = lo.uv - lo.uv.mean(0), hi.uv - hi.uv.mean(0)
+    assert np.allclose(c_hi, c_lo * k, atol=1e-6 * hi.width)
+    assert hi.gutter > lo.gutter >= 1
+
+
+def test_atlas_unwritable_cache_folder_only_costs_the_cache(tmp_path, monkeypatch):
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    monkeypatch.setenv("SKINVIZ_CACHE_DIR", str(blocker / "sub"))
+    m = make_mesh(*grid_mesh(6), name="grid")
+    A._MEMORY.clear()
+    a = A.chart_atlas(m)
+    assert a.source == "built" and a.n_charts >= 1
+
+
+def test_atlas_refuses_non_manifold_meshes():
+    V = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [-1, 0, 0], [0, -1, 0]], float)
+    bowtie = make_mesh(V, [[0, 1, 2], [0, 3, 4]], name="bow")
+    with pytest.raises(MeshError, match=r"bow: the atlas mapping needs a manifold mesh.*bowtie"):
+        atlas_tex(bowtie)
+
+
+def test_thesis_rasterizer_draws_into_the_atlas_inside_the_charts(hand):
+    tex = atlas_tex(hand)
+    gen = WrinkleGenerator(tex, reuse_buffers=False)
+    maps = gen.generate(FurrowParams())
+    inside = maps.faceid >= 0
+    assert maps.stats["furrows"] > 100 and 0.1 < maps.stats["coverage"] < 0.9
+    assert (maps.height0[~inside] == 1).all()  # the rasterizer draws nothing between the charts
+    assert (maps.height[inside] < 1).mean() > 0.1
+    n = maps.normal[inside]
+    assert np.allclose(np.linalg.norm(n, axis=1), 1, atol=1e-4)
+
+
+# --- the mesh's own UVs -----------------------------------------------------------------------
+
+def write_obj(path, V, F, uv=None, tf=None):
+    lines = [f"v {float(x)!r} {float(y)!r} {float(z)!r}" for x, y, z in V]
+    if uv is not None:
+        lines += [f"vt {float(u)!r} {float(v)!r}" for u, v in uv]
+        lines += [f"f {a + 1}/{ta + 1} {b + 1}/{tb + 1} {c + 1}/{tc + 1}" for (a, b, c), (ta, tb, tc) in zip(F, tf)]
+    else:
+        lines += [f"f {a + 1} {b + 1} {c + 1}" for a, b, c in F]
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
+def test_mesh_uv_reads_obj_vt_and_reproduces_the_layout(tmp_path, hand):
+    tex = atlas_tex(hand, 512)
+    order = np.argsort(tex.face_map)
+    uv01 = tex.uv / [tex.width, tex.height]
+    path = write_obj(tmp_path / "hand.obj", hand.V, hand.F, uv01, tex.faces[order])
+    m = load_mesh(path)
+    assert m.uv is not None and m.uv.shape == (hand.n_faces, 3, 2)
+    own = project_mesh(m, initial_fields(m), ProjectionParams(kind="mesh_uv", resolution=512))
+    assert (own.width, own.height) == (512, 512)
+    o2 = np.argsort(own.face_map)
+    assert np.allclose(own.uv[own.faces[o2]], tex.uv[tex.faces[order]], atol=1e-6)
+    assert own.texel_size == pytest.approx(tex.texel_size, rel=0.01)
+    assert own.gutter > 0 and own.charts is not None
+    assert np.allclose(np.abs(own.normals[:, 2]), 1, atol=1e-6)
+
+
+def test_mesh_uv_reads_ply_texture_coordinates(tmp_path):
+    V, F = grid_mesh(4)
+    ply = ["ply", "format ascii 1.0", f"element vertex {len(V)}", "property float x", "property float y",
+           "property float z", "property float s", "property float t", f"element face {len(F)}",
+           "property list uchar int vertex_indices", "end_header"]
+    ply += [f"{x} {y} {z} {0.1 + 0.8 * x} {0.1 + 0.8 * y}" for x, y, z in V]
+    ply += [f"3 {a} {b} {c}" for a, b, c in F]
+    p = tmp_path / "g.ply"
+    p.write_text("\n".join(ply) + "\n")
+    m = load_mesh(p)
+    tex = project_mesh(m, initial_fields(m), ProjectionParams(kind="mesh_uv", resolution=128))
+    assert np.allclose(tex.uv[tex.faces], (0.1 + 0.8 * V[F[tex.face_map]][..., :2]) * 128)
+    assert tex.texel_size == pytest.approx(1 / (0.8 * 128))
+    assert np.allclose(tex.area_distortion, 1)
+
+
+@pytest.mark.parametrize("what, uv_of, message", [
+    ("missing", None, r"has no texture coordinates"),
+    ("folded", lambda V: np.column_stack([np.abs(V[:, 0] - 0.5) + 0.25, V[:, 1] * 0.9]),
+     r"overlap: 100 % of the mapped area is covered by more than one face"),
+    # the right half (from x = 0.625) shifted a quarter left: [0.375, 0.5] of [0, 0.75] more than once
+    ("stacked", lambda V: np.column_stack([np.where(V[:, 0] > 0.5, V[:, 0] - 0.25, V[:, 0]), V[:, 1]]),
+     r"overlap: 16\.[67] % of the mapped area"),
+    ("outside", lambda V: V[:, :2] * 2, r"outside \[0, 1\]"),
+    ("nan", lambda V: np.where(V[:, :2] > 0.7, np.nan, V[:, :2]), r"NaN/infinite"),
+])
+def test_mesh_uv_refuses_bad_uvs(tmp_path, what, uv_of, message):
+    V, F = grid_mesh(9)
+    uv = None if uv_of is None else uv_of(V)
+    path = write_obj(tmp_path / f"{what}.obj", V, F, uv, F)
+    m = load_mesh(path)
+    with pytest.raises(MeshError, match=message):
+        project_mesh(m, initial_fields(m), ProjectionParams(kind="mesh_uv", resolution=128))
+
+
+def test_obj_faces_without_vt_among_faces_with_vt_are_missing(tmp_path):
+    V, F = grid_mesh(3)
+    text = "".join(f"v {x} {y} {z}\n" for x, y, z in V) + "".join(f"vt {x} {y}\n" for x, y, _ in V)
+    text += "".join(f"f {a + 1}/{a + 1} {b + 1}/{b + 1} {c + 1}/{c + 1}\n" for a, b, c in F[:-1])
+    text += "f {} {} {}\n".format(*(F[-1] + 1))
+    path = tmp_path / "part.obj"
+    path.write_text(text)
+    m = load_mesh(path)
+    assert np.isnan(m.uv[-1]).all() and np.isfinite(m.uv[:-1]).all()
+    with pytest.raises(MeshError, match=r"1 of 8 faces have no texture coordinates"):
+        project_mesh(m, initial_fields(m), ProjectionParams(kind="mesh_uv", resolution=128))
