@@ -142,6 +142,19 @@ def test_thesis_rasterizer_draws_into_the_atlas_inside_the_charts(hand):
     assert (maps.height[inside] < 1).mean() > 0.1
     n = maps.normal[inside]
     assert np.allclose(np.linalg.norm(n, axis=1), 1, atol=1e-4)
+    # the maps that leave the generator have their gutters filled (the noise-free cache has not)
+    dst, src = gen.prepared.gutter_index()
+    assert dst.size > 0 and not inside.ravel()[dst].any() and inside.ravel()[src].all()
+    assert np.array_equal(maps.height.ravel()[dst], maps.height.ravel()[src])
+    assert (maps.height.ravel()[dst] < 1).any()
+    nf = maps.normal.reshape(-1, 3)
+    assert np.array_equal(nf[dst], nf[src])
+    from skinviz.render.arrays import object_space_normals
+
+    obj = object_space_normals(tex, maps.normal, gen.prepared).reshape(-1, 3)
+    assert np.allclose(np.linalg.norm(obj[dst], axis=1), 1, atol=1e-4)
+    assert np.array_equal(obj[dst], obj[src])
+    assert np.array_equal(maps.tangent_normal.reshape(-1, 3)[dst], maps.tangent_normal.reshape(-1, 3)[src])
 
 
 # --- the mesh's own UVs -----------------------------------------------------------------------
@@ -219,3 +232,96 @@ def test_obj_faces_without_vt_among_faces_with_vt_are_missing(tmp_path):
     assert np.isnan(m.uv[-1]).all() and np.isfinite(m.uv[:-1]).all()
     with pytest.raises(MeshError, match=r"1 of 8 faces have no texture coordinates"):
         project_mesh(m, initial_fields(m), ProjectionParams(kind="mesh_uv", resolution=128))
+
+
+# --- gutters: padding round every chart, seams sampled from both sides --------------------------
+
+def bilinear(img, st):
+    """Bilinear sample of an image (row 0 = top) at texel coordinates (s, t), t up (the GPU's way)."""
+    H, W = img.shape
+    x, y = st[:, 0] - 0.5, H - st[:, 1] - 0.5
+    x0 = np.clip(np.floor(x).astype(int), 0, W - 2)
+    y0 = np.clip(np.floor(y).astype(int), 0, H - 2)
+    fx, fy = x - x0, y - y0
+    return (img[y0, x0] * (1 - fx) * (1 - fy) + img[y0, x0 + 1] * fx * (1 - fy)
+            + img[y0 + 1, x0] * (1 - fx) * fy + img[y0 + 1, x0 + 1] * fx * fy)
+
+
+def mip(img, level):
+    """Mip level of an image, each level the 2 x 2 box average of the one before (as glGenerateMipmap)."""
+    for _ in range(level):
+        H, W = img.shape
+        img = img[: H // 2 * 2, : W // 2 * 2].reshape(H // 2, 2, W // 2, 2).mean(axis=(1, 3))
+    return img
+
+
+def test_gutters_hold_the_nearest_chart_texel_and_nothing_beyond(hand):
+    from scipy import ndimage
+
+    from skinviz.wrinkles.prepared import fill_gutters, prepare_mesh
+
+    tex = atlas_tex(hand, 512)
+    prep = prepare_mesh(tex)
+    inside = prep.faceid() >= 0
+    rng = np.random.default_rng(1)
+    img = np.where(inside, rng.random(inside.shape), -1.0)
+    out = fill_gutters(prep, img.copy())
+    dist = ndimage.distance_transform_edt(~inside)
+    assert np.array_equal(out[inside], img[inside])
+    ring = ~inside & (dist <= tex.gutter)
+    assert ring.any() and (out[ring] >= 0).all()  # every gutter texel got a chart texel's value
+    assert (out[~inside & (dist > tex.gutter)] == -1).all()  # beyond the gutter: the background
+    ys, xs = np.nonzero(ring)
+    for y, x in list(zip(ys, xs))[:: max(1, len(ys) // 200)]:  # the value is that of a nearest chart texel
+        yy, xx = np.nonzero(inside[max(0, y - 40): y + 41, max(0, x - 40): x + 41])
+        d = np.hypot(yy + max(0, y - 40) - y, xx + max(0, x - 40) - x)
+        near = d <= d.min() + 1e-9
+        assert out[y, x] in img[yy[near] + max(0, y - 40), xx[near] + max(0, x - 40)]
+    # projections have no gutter: the maps are left as they are
+    planar = project_mesh(hand, initial_fields(hand), ProjectionParams(resolution=128))
+    p = prepare_mesh(planar)
+    assert planar.gutter == 0 and np.array_equal(fill_gutters(p, np.zeros((128, 128)) - 1), np.zeros((128, 128)) - 1)
+
+
+def test_seams_sample_the_same_surface_value_from_both_sides_at_every_mip_level_the_gutter_serves(hand):
+    """A texel's value is a function of its surface point; a seam point sampled bilinearly in either
+    chart, at mip levels up to log2(gutter), reads that function, not the background."""
+    from skinviz.wrinkles.prepared import fill_gutters, prepare_mesh
+    from skinviz.wrinkles.surface import layout_raster
+
+    tex = atlas_tex(hand, 1024)
+    lay = layout_raster(tex)
+
+    def fn(P):
+        return 0.5 + 0.4 * np.sin(P[..., 0] / 15.0) * np.cos(P[..., 1] / 11.0 + P[..., 2] / 13.0)
+
+    inside = lay.face >= 0
+    P = np.einsum("nk,nkj->nj", lay.bary[inside].astype(float), hand.V[hand.F[lay.face[inside]]])
+    raw = np.zeros(lay.face.shape)
+    raw[inside] = fn(P)
+    filled = fill_gutters(prepare_mesh(tex), raw.copy())
+    # points along every seam edge (a mesh edge whose two faces lie in different places of the atlas)
+    edges: dict = {}
+    Fm = hand.F[tex.face_map]
+    for k in range(3):
+        a, b = Fm[:, k], Fm[:, (k + 1) % 3]
+        ta, tb = tex.faces[:, k], tex.faces[:, (k + 1) % 3]
+        for i in range(len(a)):
+            key = (a[i], b[i]) if a[i] < b[i] else (b[i], a[i])
+            edges.setdefault(key, []).append({a[i]: ta[i], b[i]: tb[i]})
+    st, pts = [], []
+    for (a, b), sides in edges.items():
+        if len(sides) == 2 and sides[0] != sides[1]:
+            for w in (0.1, 0.3, 0.5, 0.7, 0.9):
+                for side in sides:
+                    st.append((1 - w) * tex.uv[side[a]] + w * tex.uv[side[b]])
+                    pts.append((1 - w) * hand.V[a] + w * hand.V[b])
+    st, true = np.array(st), fn(np.array(pts))
+    assert len(st) > 1000
+    levels = int(np.floor(np.log2(tex.gutter)))
+    assert levels >= 3  # 1024 texels: bilinear and three mip levels
+    for level in range(levels + 1):
+        err = np.abs(bilinear(mip(filled, level), st / 2**level) - true)
+        err_raw = np.abs(bilinear(mip(raw, level), st / 2**level) - true)
+        assert np.quantile(err, 0.99) < 0.03 and err.max() < 0.06, level
+        assert err_raw.mean() > 0.1  # without the gutter the background bleeds in: a seam line
