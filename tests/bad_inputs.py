@@ -36,6 +36,11 @@ def FOLDER(path: Path) -> None:
     path.mkdir()
 
 
+def READONLY_FOLDER(path: Path) -> None:
+    path.mkdir()
+    os.chmod(path, 0o555)
+
+
 def FIFO(path: Path) -> None:
     os.mkfifo(path)
 
@@ -274,6 +279,11 @@ CASES = [
     case("set-mesh-uv-outside", {"m.obj": "v 0 0 0\nv 1 0 0\nv 0 1 0\nvt 0 0\nvt 2 0\nvt 0 1\nf 1/1 2/2 3/3\n"}, "info m.obj --set projection.kind=mesh_uv", r"1 faces have texture coordinates outside \[0, 1\]"),
     case("set-mesh-uv-flat", {"m.obj": "v 0 0 0\nv 1 0 0\nv 0 1 0\nvt 0 0\nvt 0.5 0.5\nvt 1 1\nf 1/1 2/2 3/3\n"}, "info m.obj --set projection.kind=mesh_uv", r"1 faces have zero area in their texture coordinates"),
     case("obj-vt-past-end", {"m.obj": "v 0 0 0\nv 1 0 0\nv 0 1 0\nvt 0 0\nf 1/1 2/2 3/3\n"}, "info m.obj --set projection.kind=mesh_uv", r"m\.obj: 1 of 1 faces have no texture coordinates"),
+    case("export-onto-folder", {"hand.glb": FOLDER}, "export hand -o hand.glb", r"-o hand\.glb is a folder; give a file name such as hand\.glb"),
+    case("export-unwritable-folder", {"ro": READONLY_FOLDER}, "export hand -o ro/hand.glb", r"the folder ro is not writable; choose another folder", needs=NOT_ROOT),
+    case("export-suffix", {}, "export hand -o hand.fbx", r"unknown export type '\.fbx'; use \.glb .* or \.obj"),
+    case("export-no-folder", {}, "export hand -o out/hand.glb", r"the folder out does not exist; create it first"),
+    case("export-planar-mesh-uv-missing", {"m.obj": OBJ}, "export m.obj -o m.glb --set projection.kind=mesh_uv", r"m\.obj: the mesh has no texture coordinates"),
     case("set-lscm-closed", {"m.obj": "v 0 0 0\nv 1 0 0\nv 0 1 0\nv 0 0 1\nf 1 3 2\nf 1 2 4\nf 2 3 4\nf 3 1 4\n"}, "info m.obj --set projection.kind=lscm", r"lscm mapping needs a mesh with a boundary"),
     # -- --resolution
     case("resolution-huge", {}, "fields hand -o f.png --resolution 100000", r"ProjectionParams\.resolution = 100000 is out of range \[64, 8192\]"),

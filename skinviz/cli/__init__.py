@@ -223,6 +223,26 @@ def cmd_generate(args) -> int:
     return 0
 
 
+def cmd_export(args) -> int:
+    """Generate the wrinkles and write the part for other programs (glTF binary or OBJ + MTL + maps)."""
+    from skinviz.export import check_export_path, export_pipeline
+    from skinviz.pipeline import Pipeline
+
+    check_export_path(args.output)
+    project = _load(args)
+    note = ""
+    if project.projection.kind == "planar":  # both sides share texels: no use to another program
+        project = dataclasses.replace(project, projection=project.projection.replace(kind="atlas"))
+        note = "; the planar projection maps both sides to the same texels, so this export uses the atlas layout"
+    t0 = time.perf_counter()
+    pipe = Pipeline(project)
+    files = export_pipeline(pipe, args.output)
+    tex = pipe.texture()
+    print(f"wrote {', '.join(str(f) for f in files)} ({project.projection.kind} {tex.width}x{tex.height},"
+          f" {tex.uv.shape[0]} vertices, {tex.faces.shape[0]} triangles; {time.perf_counter() - t0:.1f} s{note})")
+    return 0
+
+
 def cmd_bench(args) -> int:
     from skinviz.bench import run_bench
 
@@ -291,6 +311,14 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--perspective", action="store_true", help="perspective instead of orthographic projection")
     sp.add_argument("--only-edited", action="store_true", help="edit mode: show only the edited vectors")
     sp.add_argument("--resolution", type=int, help="texels along the longer side of the texture (64 to 8192)")
+    sp.add_argument("--seed", type=int, help="random seed of the wrinkle pattern")
+
+    sp = add("export", cmd_export, "write the wrinkled part for other programs: .glb (glTF 2.0 binary: mesh, UVs,"
+                                   " normals, tangents, PBR material with the tangent-space normal map, height"
+                                   " map) or .obj (OBJ + MTL + maps)")
+    target(sp)
+    sp.add_argument("-o", "--output", required=True, type=Path, help="file to write: NAME.glb or NAME.obj")
+    sp.add_argument("--resolution", type=int, help="texels along the longer side of the maps (64 to 8192)")
     sp.add_argument("--seed", type=int, help="random seed of the wrinkle pattern")
 
     from skinviz.cli.sweep import add_metrics_parser, add_sweep_parser

@@ -1,0 +1,205 @@
+"""`skinviz export`: glTF 2.0 binary and OBJ + MTL + maps, checked with the real client, Blender (bpy)."""
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from scipy import ndimage
+
+from skinviz.cli import main
+from skinviz.export import check_export_path, vertex_tangents
+from skinviz.geometry.mesh import load_mesh
+from skinviz.imageio import read_image
+from skinviz.pipeline import Pipeline
+from skinviz.project import load_preset
+
+#: bpy (Blender as a Python module) is installed by .ci/setup into its own folder (it pins numpy 1.x).
+BLENDER_PATH = Path(sys.prefix) / "blender"
+HERE = Path(__file__).parent
+
+
+@pytest.fixture(autouse=True)
+def _cache(tmp_path_factory, monkeypatch):
+    monkeypatch.setenv("SKINVIZ_CACHE_DIR", str(tmp_path_factory.getbasetemp() / "atlas-cache"))
+
+
+def atlas_pipeline(resolution=512, bump=None):
+    p = load_preset("hand")
+    p = p.replace(projection=p.projection.replace(kind="atlas", resolution=resolution))
+    if bump is not None:
+        p = p.replace(furrows=p.furrows.replace(bump=bump))
+    return Pipeline(p)
+
+
+@pytest.fixture(scope="module")
+def glb(tmp_path_factory):
+    os.environ["SKINVIZ_CACHE_DIR"] = str(tmp_path_factory.getbasetemp() / "atlas-cache")
+    path = tmp_path_factory.mktemp("export") / "hand.glb"
+    assert main(["export", "hand", "-o", str(path), "--resolution", "1024"]) == 0
+    return path
+
+
+def blender(args):
+    """Run tests/blender_check.py in Blender's Python (bpy) in a subprocess; its npz report."""
+    if sys.version_info[:2] != (3, 11):
+        pytest.skip("bpy (Blender as a Python module) is published for CPython 3.11 only")
+    assert (BLENDER_PATH / "bpy").is_dir(), "bpy is missing: run bash .ci/setup (installs it into .venv/blender)"
+    env = dict(os.environ, PYTHONPATH=str(BLENDER_PATH), PYTHONNOUSERSITE="1")
+    out = Path(args[1])
+    r = subprocess.run([sys.executable, "-s", str(HERE / "blender_check.py"), *map(str, args)], env=env,
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0 and out.exists(), r.stdout[-3000:] + r.stderr[-3000:]
+    z = np.load(out)
+    return json.loads(str(z["summary"])), z
+
+
+def test_glb_holds_mesh_uvs_normals_tangents_material_and_both_maps(glb):
+    import pygltflib
+
+    pipe = atlas_pipeline(1024)
+    tex = pipe.texture()
+    g = pygltflib.GLTF2().load(str(glb))
+    prim = g.meshes[0].primitives[0]
+    acc = g.accessors
+    assert acc[prim.attributes.POSITION].count == tex.uv.shape[0] == acc[prim.attributes.TANGENT].count
+    assert acc[prim.attributes.TEXCOORD_0].count == acc[prim.attributes.NORMAL].count == tex.uv.shape[0]
+    assert acc[prim.indices].count == 3 * tex.faces.shape[0]
+    assert acc[prim.attributes.TANGENT].type == "VEC4"
+    # metres: the hand is about 0.2 m long
+    ext = np.array(acc[prim.attributes.POSITION].max) - np.array(acc[prim.attributes.POSITION].min)
+    assert 0.1 < ext.max() < 0.3
+    mat = g.materials[prim.material]
+    assert mat.normalTexture.index == 0 and g.textures[0].source == 0
+    assert mat.pbrMetallicRoughness.metallicFactor == 0
+    from skinviz.render.shading import skin_diffuse_color
+
+    assert np.allclose(mat.pbrMetallicRoughness.baseColorFactor[:3], skin_diffuse_color(0.2, 0.5), atol=1e-6)
+    h_tex = mat.extras["skinviz_height_texture"]
+    assert g.images[g.textures[h_tex].source].name == "height"
+    # the images decode: the normal map 8-bit RGB, the height 16-bit grey, both the layout's size
+    blob = g.binary_blob()
+    for img, channels, dtype in ((g.images[0], 3, np.uint8), (g.images[g.textures[h_tex].source], 1, np.uint16)):
+        view = g.bufferViews[img.bufferView]
+        p = glb.with_name(f"{img.name}.png")
+        p.write_bytes(blob[view.byteOffset: view.byteOffset + view.byteLength])
+        px = read_image(p)
+        assert px.shape[:2] == (1024, 1024) and (px.ndim == 2 or px.shape[2] == channels)
+        assert px.dtype == dtype, (img.name, px.dtype)
+    h = read_image(glb.with_name("height.png"), "float").reshape(1024, 1024)
+    assert np.allclose(h, pipe.maps().height, atol=1 / 65535 + 1e-6)
+
+
+def test_tangent_space_map_is_flat_at_bump_0_and_decodes_to_the_renderers_normals(tmp_path):
+    """At bump 0 every chart texel of the tangent-space map is (0, 0, 1): the frame of each texel
+    (interpolated T, N and the chart's sign) is the one the object-space normal map was built in."""
+    from skinviz.export import tangent_space_normals
+
+    pipe = atlas_pipeline(512, bump=0.0)
+    tex = pipe.texture()
+    st = tex.uv / [tex.width, tex.height]
+    T = vertex_tangents(pipe.mesh.V[tex.vertex_map], pipe.mesh.N[tex.vertex_map], st, tex.faces.astype(np.int64))
+    assert np.allclose(np.linalg.norm(T[:, :3], axis=1), 1) and set(np.unique(T[:, 3])) == {-1.0, 1.0}
+    flat = tangent_space_normals(pipe, T)
+    inside = pipe.prepared().faceid() >= 0
+    ang = np.degrees(np.arccos(np.clip(flat[inside][:, 2], -1, 1)))
+    assert np.quantile(ang, 0.99) < 0.5
+    bumped = atlas_pipeline(512)
+    tn = tangent_space_normals(bumped, T)
+    ang = np.degrees(np.arccos(np.clip(tn[inside][:, 2], -1, 1)))
+    assert np.quantile(ang, 0.9) > 3  # the wrinkles tilt it
+
+
+def test_blender_imports_the_glb_with_uvs_a_tangent_space_normal_map_and_our_tangents(glb, tmp_path):
+    summary, z = blender([glb, tmp_path / "report.npz", "render"])
+    pipe = atlas_pipeline(1024)
+    tex = pipe.texture()
+    assert summary["vertices"] == tex.uv.shape[0] and summary["faces"] == tex.faces.shape[0]
+    assert summary["triangles"] and summary["uv_layers"]
+    assert summary["normal_linked"] and summary["normal_node"] == "NORMAL_MAP"
+    assert summary["normal_space"] == "TANGENT" and summary["normal_uv_map"] == summary["uv_layers"][0]
+    assert summary["normal_image_size"] == [1024, 1024] and summary["normal_image_colorspace"] == "Non-Color"
+    # Blender's own MikkTSpace tangents agree with ours (glTF +Y up is Blender's +Z: (x, y, z) -> (x, -z, y))
+    conv = np.array([[1, 0, 0], [0, 0, -1], [0, 1, 0]], float)
+    pts = pipe.mesh.V[tex.vertex_map] * 1e-3
+    assert np.allclose(z["co"], pts @ conv.T, atol=1e-6)  # same vertices, same order
+    st = tex.uv / [tex.width, tex.height]
+    ours = vertex_tangents(pipe.mesh.V[tex.vertex_map], pipe.mesh.N[tex.vertex_map], st, tex.faces.astype(np.int64))
+    v = z["loop_vertex"]
+    t_ours = ours[v, :3] @ conv.T
+    t_bl = z["loop_tangent"]
+    cos = np.einsum("ij,ij->i", t_ours, t_bl) / np.linalg.norm(t_bl, axis=1)
+    angle = np.degrees(np.arccos(np.clip(cos, -1, 1)))
+    print(f"tangent angle to Blender mean {angle.mean():.3f} p99 {np.quantile(angle, 0.99):.3f} deg")
+    assert angle.mean() <= 1.0, angle.mean()
+    assert (z["loop_sign"] == ours[v, 3]).mean() > 0.999
+    # a Cycles CPU render of the palm with and without the normal map: the wrinkles show
+    a, b = z["with_map"], z["without_map"]
+
+    def contrast(img):
+        g = img.mean(axis=2)
+        return float(np.abs(g - ndimage.uniform_filter(g, 5)).mean())
+
+    assert a.mean() > 0.1  # lit, not black
+    print(f"Cycles local contrast with map {contrast(a):.4f} without {contrast(b):.4f}")
+    assert contrast(a) > 2 * contrast(b), (contrast(a), contrast(b))
+
+
+def test_obj_export_writes_obj_mtl_and_maps_that_read_back_as_the_same_layout(tmp_path):
+    path = tmp_path / "hand.obj"
+    assert main(["export", "hand", "-o", str(path), "--resolution", "256"]) == 0
+    names = sorted(p.name for p in tmp_path.iterdir())
+    assert names == ["hand.mtl", "hand.obj", "hand_height.png", "hand_normal.png"]
+    mtl = (tmp_path / "hand.mtl").read_text()
+    assert "norm hand_normal.png" in mtl and "map_Bump -bm 1 hand_normal.png" in mtl and "disp hand_height.png" in mtl
+    assert "mtllib hand.mtl" in path.read_text()[:200]
+    m = load_mesh(path)
+    tex = atlas_pipeline(256).texture()
+    assert m.n_vertices == tex.uv.shape[0] and m.n_faces == tex.faces.shape[0]
+    # the file's own UVs are the atlas: projection.kind = mesh_uv on the exported OBJ gives it back
+    p = load_preset("hand").replace(mesh_path=str(path), part=None)
+    p = p.replace(projection=p.projection.replace(kind="mesh_uv", resolution=256), constraints=())
+    own = Pipeline(p).texture()
+    o = np.argsort(own.face_map)
+    a = np.argsort(tex.face_map)
+    assert np.allclose(own.uv[own.faces[o]], tex.uv[tex.faces[a]], atol=1e-4)
+    assert read_image(tmp_path / "hand_normal.png").shape[:2] == (256, 256)
+
+
+def test_export_refuses_bad_targets_before_any_work(tmp_path):
+    (tmp_path / "dir.glb").mkdir()
+    with pytest.raises(Exception, match=r"is a folder; give a file name such as hand.glb"):
+        check_export_path(tmp_path / "dir.glb")
+    with pytest.raises(Exception, match=r"unknown export type '.fbx'"):
+        check_export_path(tmp_path / "hand.fbx")
+    with pytest.raises(Exception, match=r"the folder .* does not exist"):
+        check_export_path(tmp_path / "no" / "hand.glb")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["dir.glb"]
+
+
+def test_export_api_refuses_a_planar_layout(tmp_path):
+    from skinviz.export import ExportError, export_pipeline
+
+    with pytest.raises(ExportError, match=r"planar projection maps both sides.*projection.kind=atlas"):
+        export_pipeline(Pipeline(load_preset("hand")), tmp_path / "hand.glb")
+    assert not list(tmp_path.iterdir())
+
+
+def test_a_failing_export_leaves_nothing_half_written(tmp_path, monkeypatch):
+    import skinviz.export as ex
+
+    real = os.replace
+    calls = []
+
+    def failing(src, dst):
+        calls.append(dst)
+        if len(calls) == 3:
+            raise OSError(28, "No space left on device", str(dst))
+        return real(src, dst)
+
+    monkeypatch.setattr(ex.os, "replace", failing)
+    with pytest.raises(OSError):
+        ex.export_pipeline(atlas_pipeline(128), tmp_path / "hand.obj")
+    assert len(calls) == 3 and not list(tmp_path.iterdir())
