@@ -7,6 +7,11 @@ run on that part: crossing at roughly +-40 degrees about the long axis on the ba
 the top of the foot, turning more transverse (and deeper) towards the wrist and the ankle, finer
 on fingers and toes; on the forearm two helical directions about 30 degrees off the circumference.
 
+Every preset uses the chart atlas (``projection.kind = "atlas"``: the whole surface one to one, so
+the wrinkles are right from every side) and keeps the thesis's projection axis, so that
+``--set projection.kind=planar`` (hand: along +Z; foot: along +Y, the top of the foot) or
+``--set projection.kind=cylindrical`` (arm: about +Y) gives the thesis's layout back exactly.
+
 Run ``python -m skinviz.presets`` to rewrite the files (deterministic).
 """
 from __future__ import annotations
@@ -91,11 +96,11 @@ def make_preset(name: str) -> Project:
     mesh = load_part(name)
     shading = ShadingParams(lighting="blinn", melanin=0.2, blood=0.5, specular=0.2, shininess=100.0)
     if name == "hand":
-        edits, proj, scale = _hand(mesh), ProjectionParams(kind="planar", axis=(0, 0, 1)), 1.1
+        edits, proj, scale = _hand(mesh), ProjectionParams(kind="atlas", axis=(0, 0, 1)), 1.1
     elif name == "foot":
-        edits, proj, scale = _foot(mesh), ProjectionParams(kind="planar", axis=(0, 1, 0)), 1.0
+        edits, proj, scale = _foot(mesh), ProjectionParams(kind="atlas", axis=(0, 1, 0)), 1.0
     elif name == "arm":
-        edits, proj, scale = _arm(mesh), ProjectionParams(kind="cylindrical", axis=(0, 1, 0)), 0.8
+        edits, proj, scale = _arm(mesh), ProjectionParams(kind="atlas", axis=(0, 1, 0)), 0.8
     else:
         raise ValueError(f"no preset recipe for {name!r}")
     cons = [constraint_from_tangent(mesh, v, d1, d2) for v, d1, d2 in edits]

@@ -405,7 +405,7 @@ def open_target(target: str | Path) -> Project:
     """A project from a command-line target: a preset or part name, a project file, or a mesh file.
 
     A part with a preset gives the preset; another bundled part gives a project with default
-    parameters and no edits; a mesh file (by its suffix, or for a symbolic link its target's) gives
+    parameters on the chart atlas (as the presets) and no edits; a mesh file (by its suffix, or for a symbolic link its target's) gives
     the same for that mesh, whose path is kept as given, made absolute but not resolved. A file
     with no suffix (``/dev/fd/63`` of a shell's ``<(...)``) is read as a project; a file with
     another suffix only when its text starts with ``{``, else the error lists the suffixes.
@@ -416,7 +416,7 @@ def open_target(target: str | Path) -> Project:
     if t in PRESETS:
         return load_preset(t)
     if t in PARTS:
-        return Project(part=t)
+        return Project(part=t, projection=ProjectionParams(kind="atlas"))
     p = Path(t)
     suffix = p.suffix.lower()
     if suffix in MESH_SUFFIXES or (suffix != ".json" and p.is_symlink()

@@ -1,9 +1,13 @@
 import os
+import tempfile
 
 import pytest
 from _meshes import grid_mesh
 
 os.environ.setdefault("PYVISTA_OFF_SCREEN", "true")
+# The atlas cache (skinviz.geometry.atlas) of the test run: a folder of its own, not the user's,
+# shared by the CLI subprocesses (they inherit the environment).
+os.environ.setdefault("SKINVIZ_CACHE_DIR", tempfile.mkdtemp(prefix="skinviz-test-cache-"))
 
 
 @pytest.fixture

@@ -26,7 +26,10 @@ def check_object_space(name, resolution, max_deg, **projection):
     n_tex = base_normals(tex)  # unperturbed normal map in the texture frame (sec. 4.1)
     obj = object_space_normals(tex, n_tex, prep)
     inside = prep.faceid() >= 0
-    assert np.all(obj[~inside] == 0)  # "no normal": the renderer falls back to the vertex normal
+    dst, _ = prep.gutter_index()
+    outside = ~inside
+    outside.ravel()[dst] = False  # an atlas's gutters hold the nearest chart texel's normal
+    assert np.all(obj[outside] == 0)  # "no normal": the renderer falls back to the vertex normal
     ref = smooth_object_normals(tex, prep, pipe.mesh)
     cos = np.clip(np.einsum("ijk,ijk->ij", obj.astype(np.float64), ref.astype(np.float64))[inside], -1, 1)
     ang = np.degrees(np.arccos(cos))
@@ -36,18 +39,23 @@ def check_object_space(name, resolution, max_deg, **projection):
 
 def test_planar_texture_frame_normals_map_back_to_the_mesh_normals_exactly():
     # an oblique axis: a frame that is neither the identity nor symmetric
-    ang = check_object_space("hand", 256, 0.1, axis=(0.3, -0.2, 1.0))
+    ang = check_object_space("hand", 256, 0.1, kind="planar", axis=(0.3, -0.2, 1.0))
     assert ang.max() < 0.2
 
 
 def test_cylindrical_frames_rotate_the_normals_back_about_the_axis():
     # frames vary with s: interpolating frames and normals separately differs only at second order
-    check_object_space("arm", 256, 1.0)
+    check_object_space("arm", 256, 1.0, kind="cylindrical")
+
+
+def test_atlas_frames_map_the_normals_back_also_in_mirrored_charts():
+    # frames per texture vertex, left-handed on mirrored charts: the same second-order difference
+    check_object_space("hand", 256, 1.0, kind="atlas")
 
 
 def test_render_scene_from_the_pipeline():
     p = load_preset("arm")
-    p = dataclasses.replace(p, projection=p.projection.replace(resolution=128))
+    p = dataclasses.replace(p, projection=p.projection.replace(kind="cylindrical", resolution=128))
     pipe = Pipeline(p)
     sc, tex = pipe.scene(), pipe.texture()
     assert sc.points.shape == (tex.uv.shape[0], 3) and sc.faces.shape == tex.faces.shape

@@ -48,9 +48,12 @@ def test_mesh_path_relative_to_the_project(tmp_path):
 
 
 def test_presets_have_the_thesis_counts_of_edited_vertices():
-    for name, n, kind in (("hand", 21, "planar"), ("foot", 29, "planar"), ("arm", 9, "cylindrical")):
+    # the atlas is the default layout; each preset keeps the thesis's projection axis, so
+    # --set projection.kind=planar (hand, foot) or cylindrical (arm) gives the thesis's layout back
+    for name, n, axis in (("hand", 21, (0.0, 0.0, 1.0)), ("foot", 29, (0.0, 1.0, 0.0)), ("arm", 9, (0.0, 1.0, 0.0))):
         p = load_preset(name)
-        assert len(p.constraints) == n and p.projection.kind == kind and p.part == name
+        assert len(p.constraints) == n and p.projection.kind == "atlas" and p.part == name
+        assert p.projection.axis == axis
         m = p.load_mesh()
         assert max(c.vertex for c in p.constraints) < m.n_vertices
     assert load_preset("foot").projection.axis == (0.0, 1.0, 0.0)

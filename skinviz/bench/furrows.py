@@ -41,13 +41,14 @@ def median_cpu_ms(fn: Callable[[], object], repeat: int, warmup: int = 1) -> tup
     return 1e3 * statistics.median(wall), 1e3 * statistics.median(cpu)
 
 
-def hand_texture(resolution: int):
-    """The hand preset's TextureMesh and FurrowParams at ``resolution`` texels (square grid)."""
+def hand_texture(resolution: int, kind: str = "planar"):
+    """The hand preset's TextureMesh and FurrowParams at ``resolution`` texels (square grid), in the
+    thesis's planar layout along +Z (what the figures of issue 3 were measured on) or ``kind``."""
     from skinviz.pipeline import Pipeline
     from skinviz.project import load_preset
 
     pr = load_preset("hand")
-    pr = dataclasses.replace(pr, projection=pr.projection.replace(resolution=int(resolution)))
+    pr = dataclasses.replace(pr, projection=pr.projection.replace(kind=kind, resolution=int(resolution)))
     return Pipeline(pr).texture(), pr.furrows
 
 
@@ -141,6 +142,14 @@ def bench_furrows(quick: bool = False, resolutions: tuple[int, ...] = (512, 4096
                             f"VTK EvenlySpacedStreamlines2D, 1 field, {nlines} lines, cpu {vtk_cpu:.1f} ms", vtk_ms))
             rows.append(Row("hand 512: generate vs VTK target (>= 9x faster)", gen_ms, vtk_ms / 9.0,
                             "thesis (Athlon 1 GHz, OpenGL)", THESIS_512_MS))
+            if tex_factory is hand_texture:  # the same texel count in the chart atlas (issue 11: within 1.2x)
+                atex, _ = hand_texture(res, "atlas")
+                ga = WrinkleGenerator(atex, threads=1)
+                ga.generate(params)
+                atlas_ms, atlas_cpu = median_cpu_ms(lambda: ga.generate(params.replace(seed=next(seeds))), rep)  # noqa: B023
+                rows.append(Row(f"hand 512 on the atlas: generate, {ga.maps.stats['furrows']} furrows, 1 thread, cpu"
+                                f" {atlas_cpu:.1f} ms (target: 1.2x the planar layout's)", atlas_ms, 1.2 * gen_ms,
+                                f"planar layout, same texels, same run, cpu {gen_cpu:.1f} ms", gen_ms))
             g2 = WrinkleGenerator(tex)  # the default: both fields in parallel on 2 cores
             if g2.threads > 1:
                 g2.generate(params)
