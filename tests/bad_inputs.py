@@ -279,6 +279,8 @@ CASES = [
     case("set-mesh-uv-outside", {"m.obj": "v 0 0 0\nv 1 0 0\nv 0 1 0\nvt 0 0\nvt 2 0\nvt 0 1\nf 1/1 2/2 3/3\n"}, "info m.obj --set projection.kind=mesh_uv", r"1 faces have texture coordinates outside \[0, 1\]"),
     case("set-mesh-uv-flat", {"m.obj": "v 0 0 0\nv 1 0 0\nv 0 1 0\nvt 0 0\nvt 0.5 0.5\nvt 1 1\nf 1/1 2/2 3/3\n"}, "info m.obj --set projection.kind=mesh_uv", r"1 faces have zero area in their texture coordinates"),
     case("obj-vt-past-end", {"m.obj": "v 0 0 0\nv 1 0 0\nv 0 1 0\nvt 0 0\nf 1/1 2/2 3/3\n"}, "info m.obj --set projection.kind=mesh_uv", r"m\.obj: 1 of 1 faces have no texture coordinates"),
+    case("glb-garbage", {"m.glb": "not a glb at all"}, "info m.glb", r"m\.glb: not a readable glTF 2\.0 file"),
+    case("gltf-no-meshes", {"m.gltf": '{"asset": {"version": "2.0"}}'}, "info m.gltf", r"m\.gltf: the glTF file has no meshes"),
     case("export-onto-folder", {"hand.glb": FOLDER}, "export hand -o hand.glb", r"-o hand\.glb is a folder; give a file name such as hand\.glb"),
     case("export-unwritable-folder", {"ro": READONLY_FOLDER}, "export hand -o ro/hand.glb", r"the folder ro is not writable; choose another folder", needs=NOT_ROOT),
     case("export-suffix", {}, "export hand -o hand.fbx", r"unknown export type '\.fbx'; use \.glb .* or \.obj"),

@@ -182,8 +182,10 @@ def test_export_refuses_bad_targets_before_any_work(tmp_path):
 def test_export_api_refuses_a_planar_layout(tmp_path):
     from skinviz.export import ExportError, export_pipeline
 
+    p = load_preset("hand")
+    p = p.replace(projection=p.projection.replace(kind="planar"))
     with pytest.raises(ExportError, match=r"planar projection maps both sides.*projection.kind=atlas"):
-        export_pipeline(Pipeline(load_preset("hand")), tmp_path / "hand.glb")
+        export_pipeline(Pipeline(p), tmp_path / "hand.glb")
     assert not list(tmp_path.iterdir())
 
 
@@ -203,3 +205,20 @@ def test_a_failing_export_leaves_nothing_half_written(tmp_path, monkeypatch):
     with pytest.raises(OSError):
         ex.export_pipeline(atlas_pipeline(128), tmp_path / "hand.obj")
     assert len(calls) == 3 and not list(tmp_path.iterdir())
+
+
+def test_the_exported_glb_reads_back_as_the_same_surface_and_its_uvs_as_the_atlas(glb):
+    """glTF in: positions from metres to millimetres, seam vertices welded, TEXCOORD_0 for mesh_uv."""
+    from skinviz.geometry.fields import initial_fields
+    from skinviz.geometry.mesh import load_part
+    from skinviz.geometry.projection import project_mesh
+    from skinviz.params import ProjectionParams
+
+    hand = load_part("hand")
+    m = load_mesh(glb)
+    assert m.n_vertices == hand.n_vertices and m.n_faces == hand.n_faces  # one surface again
+    assert np.allclose(np.sort(m.V, axis=0), np.sort(hand.V, axis=0), atol=1e-3)  # float32 metres
+    own = project_mesh(m, initial_fields(m), ProjectionParams(kind="mesh_uv", resolution=1024))
+    tex = atlas_pipeline(1024).texture()
+    a, b = np.sort(own.uv[own.faces].reshape(-1, 6), axis=0), np.sort(tex.uv[tex.faces].reshape(-1, 6), axis=0)
+    assert np.allclose(a, b, atol=1e-3)

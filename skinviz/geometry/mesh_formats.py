@@ -1,9 +1,12 @@
-"""Readers of the mesh file formats: OBJ, OFF, PLY (ASCII and binary), STL (ASCII and binary), VTK.
+"""Readers of the mesh file formats: OBJ, OFF, PLY (ASCII and binary), STL (ASCII and binary), VTK, glTF.
 
 Small NumPy parsers of our own, so that a malformed file gives a :class:`MeshError` that names the
 file, the line or element and what is wrong (a count that does not match the data, an index out of
 range, a truncated file ...), never a crash inside a C++ reader; polygons are fan-triangulated.
-``.vtk`` and ``.vtp`` files are read with VTK, imported only when such a file is opened. Validation
+``.vtk`` and ``.vtp`` files are read with VTK, imported only when such a file is opened; glTF 2.0
+(``.glb``, ``.gltf``) with pygltflib: every triangle primitive of every mesh, node transforms not
+applied, positions converted from glTF's metres to millimetres and bit-identical positions welded
+(glTF splits vertices along UV seams), ``TEXCOORD_0`` as the UVs. Validation
 of the arrays read (NaN, ranges, degenerate triangles) is :func:`skinviz.geometry.mesh.make_mesh`'s.
 """
 from __future__ import annotations
@@ -20,7 +23,7 @@ from skinviz.files import check_readable, read_input_file
 
 __all__ = ["MESH_SUFFIXES", "MeshError", "mesh_suffix", "read_mesh_file"]
 
-MESH_SUFFIXES = (".obj", ".off", ".ply", ".stl", ".vtk", ".vtp")
+MESH_SUFFIXES = (".obj", ".off", ".ply", ".stl", ".vtk", ".vtp", ".glb", ".gltf")
 
 
 class MeshError(SkinvizError, ValueError):
@@ -72,7 +75,8 @@ def _read_any(path: str | Path):
         data = read_input_file(path, what="mesh file", error=MeshError)
         if not data.strip():
             raise MeshError(f"{path}: the file is empty")
-    reader = {".obj": _read_obj, ".off": _read_off, ".ply": _read_ply, ".stl": _read_stl}.get(suffix, _read_vtk)
+    reader = {".obj": _read_obj, ".off": _read_off, ".ply": _read_ply, ".stl": _read_stl, ".glb": _read_gltf,
+              ".gltf": _read_gltf}.get(suffix, _read_vtk)
     try:
         return reader(data, path)
     except MeshError:
@@ -446,3 +450,75 @@ def _read_vtk(data: bytes, path: Path):
     V = vtk_to_numpy(out.GetPoints().GetData()).astype(np.float64)
     conn = vtk_to_numpy(out.GetPolys().GetConnectivityArray()).astype(np.int64)
     return V, conn.reshape(-1, 3)
+
+
+#: glTF accessor component types and element sizes.
+_GLTF_COMPONENTS = {5120: "i1", 5121: "u1", 5122: "i2", 5123: "u2", 5125: "u4", 5126: "f4"}
+_GLTF_TYPES = {"SCALAR": 1, "VEC2": 2, "VEC3": 3, "VEC4": 4}
+#: glTF lengths are metres; skinviz's meshes are millimetres.
+_GLTF_MM_PER_M = 1000.0
+
+
+def _read_gltf(data: bytes, path: Path):
+    import pygltflib
+
+    try:
+        if path.suffix.lower() == ".glb":
+            g = pygltflib.GLTF2.load_from_bytes(data)
+        else:
+            g = pygltflib.GLTF2().from_json(data.decode("utf-8"))
+            g._path = path.parent  # external buffers are relative to the file
+            g.convert_buffers(pygltflib.BufferFormat.BINARYBLOB)
+    except MeshError:
+        raise
+    except Exception as exc:  # pygltflib raises whatever its parser meets
+        raise MeshError(f"{path}: not a readable glTF 2.0 file ({type(exc).__name__}: {exc})") from None
+    blob = g.binary_blob() or b""
+
+    def read(index: int, what: str) -> np.ndarray:
+        acc = g.accessors[index]
+        if acc.bufferView is None or acc.componentType not in _GLTF_COMPONENTS or acc.type not in _GLTF_TYPES:
+            raise MeshError(f"{path}: glTF accessor {index} ({what}) is sparse or of an unsupported type")
+        view = g.bufferViews[acc.bufferView]
+        k = _GLTF_TYPES[acc.type]
+        dt = np.dtype("<" + _GLTF_COMPONENTS[acc.componentType])
+        stride = view.byteStride or k * dt.itemsize
+        start = (view.byteOffset or 0) + (acc.byteOffset or 0)
+        if acc.count and start + stride * (acc.count - 1) + k * dt.itemsize > len(blob):
+            raise MeshError(f"{path}: glTF accessor {index} ({what}) reaches past the end of its buffer")
+        rows = np.lib.stride_tricks.as_strided(np.frombuffer(blob, dtype=np.uint8, offset=start),
+                                               shape=(acc.count, k * dt.itemsize), strides=(stride, 1))
+        out = np.ascontiguousarray(rows).view(dt).reshape(acc.count, k).astype(np.float64)
+        if acc.normalized and dt.kind == "u":
+            out /= float(np.iinfo(dt).max)
+        return out
+
+    Vs, Fs, UVs, n, any_uv = [], [], [], 0, False
+    for mesh in g.meshes:
+        for prim in mesh.primitives:
+            if prim.mode not in (None, 4):
+                raise MeshError(f"{path}: glTF primitive of mesh {mesh.name!r} has mode {prim.mode}; only"
+                                " triangles (mode 4) are read")
+            if prim.attributes.POSITION is None:
+                raise MeshError(f"{path}: glTF primitive of mesh {mesh.name!r} has no POSITION")
+            V = read(prim.attributes.POSITION, "POSITION")[:, :3] * _GLTF_MM_PER_M
+            F = (read(prim.indices, "indices").astype(np.int64).reshape(-1, 3) if prim.indices is not None
+                 else np.arange(V.shape[0] - V.shape[0] % 3, dtype=np.int64).reshape(-1, 3))
+            if F.size and F.max() >= V.shape[0]:
+                raise MeshError(f"{path}: glTF indices of mesh {mesh.name!r} reach past its {V.shape[0]} vertices")
+            if prim.attributes.TEXCOORD_0 is not None:
+                uv = read(prim.attributes.TEXCOORD_0, "TEXCOORD_0")[:, :2]
+                uv[:, 1] = 1.0 - uv[:, 1]  # glTF's v runs down the image, ours up
+                UVs.append(uv[F])
+                any_uv = True
+            else:
+                UVs.append(np.full((F.shape[0], 3, 2), np.nan))
+            Vs.append(V)
+            Fs.append(F + n)
+            n += V.shape[0]
+    if not Vs:
+        raise MeshError(f"{path}: the glTF file has no meshes")
+    # glTF splits vertices along UV seams; weld bit-identical positions back into one surface (the
+    # corners keep their UVs)
+    V, inv = np.unique(np.vstack(Vs), axis=0, return_inverse=True)
+    return V, inv.reshape(-1)[np.vstack(Fs)], (np.concatenate(UVs) if any_uv else None)
