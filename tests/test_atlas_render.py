@@ -4,7 +4,7 @@ import pytest
 from scipy import ndimage
 
 from skinviz.pipeline import Pipeline
-from skinviz.project import load_preset
+from skinviz.project import open_target
 
 rs = pytest.importorskip("skinviz.render.renderer")
 
@@ -24,9 +24,10 @@ def local_contrast(img, mask):
     return float(np.abs(g - ndimage.uniform_filter(g, 5))[mask].mean())
 
 
-def renders(kind, resolution):
-    """{(bump, view): (overview, wrinkles)} of the hand preset in layout ``kind``, bump 0 and default."""
-    p = load_preset("hand")
+def renders(kind, resolution, part="hand"):
+    """{(bump, view): (overview, wrinkles)} of ``part`` (its preset, or the part on its own) in layout
+    ``kind``, bump 0 and the default bump."""
+    p = open_target(part)
     p = p.replace(projection=p.projection.replace(kind=kind, resolution=resolution))
     bump = p.furrows.bump
     pipe = Pipeline(p)
@@ -87,3 +88,30 @@ def test_the_thesis_planar_preset_shows_no_wrinkles_on_the_palm():
     assert local_contrast(wr, palm) < 1.1 * local_contrast(flat, palm)
     over, wr0 = out[(0.0, "-Y")]
     assert np.abs(over.astype(int) - wr0.astype(int)).max(axis=2).mean() > 2
+
+
+@pytest.fixture(scope="module", params=["foot", "arm", "leg", "head"])
+def part_renders(request):
+    return request.param, renders("atlas", 1024, request.param)
+
+
+#: Views that must show the wrinkles clearly (local contrast at least twice the bump-0 render's):
+#: the sole, the back of the head, and the front of the arm and leg (their +-Y views look into the
+#: open cuts, whose inside is the back face).
+SHOW = {"foot": ("-Y", "-X"), "head": ("-Z", "+X"), "arm": ("+Z", "-X"), "leg": ("+Z", "-X")}
+
+
+def test_every_part_on_the_atlas_renders_right_from_every_side(part_renders):
+    part, (out, bump) = part_renders
+    for view in VIEWS:
+        over, wr = out[(0.0, view)]
+        mask = (over.sum(axis=2) > 0) | (wr.sum(axis=2) > 0)
+        assert mask.sum() > 3000, (part, view)
+        d = np.abs(over.astype(int) - wr.astype(int)).max(axis=2)[mask]
+        # the head's eyelids and lips are sharp creases: up to 1.5 % of its pixels differ by more
+        assert d.mean() <= 0.25 and (d > 1).mean() < 0.02, (part, view, d.mean(), (d > 1).mean())
+    for view in SHOW[part]:
+        flat, wr = out[(0.0, view)][1], out[(bump, view)][1]
+        mask = ndimage.binary_erosion(flat.sum(axis=2) > 0, iterations=6)
+        c0, c1 = local_contrast(flat, mask), local_contrast(wr, mask)
+        assert c1 >= 2 * c0 and c1 - c0 >= 0.5, (part, view, c0, c1)
