@@ -2,9 +2,10 @@
 
 What is written (``skinviz export PART_OR_PROJECT -o hand.glb``):
 
-* the mesh as the layout's texture vertices (a vertex on a chart seam once per chart), positions in
-  metres (the mesh's millimetres / 1000, glTF's unit; OBJ keeps millimetres), vertex normals, UVs
-  and, in glTF, tangents;
+* the mesh: in glTF as the layout's texture vertices (a vertex on a chart seam once per chart, as
+  glTF needs), positions in metres (the mesh's millimetres / 1000, glTF's unit), with normals, UVs
+  and tangents; in OBJ the mesh's own vertices and normals in millimetres and the layout's UVs as
+  ``vt`` (so the surface stays one piece);
 * a PBR material: base colour the skin albedo of the project's melanin and blood (eq. 5.7, linear),
   metallic 0, roughness :data:`ROUGHNESS`, and the **tangent-space normal map** (8-bit PNG);
 * the **height map** as an image of its own (16-bit grey PNG, 1 = skin surface); glTF has no slot
@@ -160,7 +161,7 @@ def export_pipeline(pipe, path: str | os.PathLike) -> list[Path]:
             path.with_name(f"{stem}_normal.png"): normal_png,
             path.with_name(f"{stem}_height.png"): height_png,
             path.with_suffix(".mtl"): _mtl(stem, albedo).encode(),
-            path: _obj(pts, nrm, st, faces, stem).encode(),
+            path: _obj(pipe.mesh, st, faces, tex.vertex_map, stem).encode(),
         }
     _write_all(files)
     return list(files)
@@ -267,12 +268,15 @@ def _mtl(stem: str, albedo) -> str:
             f"disp {stem}_height.png\n")
 
 
-def _obj(pts, nrm, st, faces, stem: str) -> str:
+def _obj(mesh, st, faces, vmap, stem: str) -> str:
+    """OBJ text: the mesh's own vertices and normals (one connected surface), the layout's texture
+    vertices as ``vt``, and each face corner as ``v/vt/vn``."""
     def block(prefix: str, a: np.ndarray) -> str:
         return "".join(prefix + " ".join(repr(float(x)) for x in row) + "\n" for row in a)
 
-    f = faces + 1
-    lines = "".join(f"f {a}/{a}/{a} {b}/{b}/{b} {c}/{c}/{c}\n" for a, b, c in f)
-    return (f"# skinviz export: millimetres, one vertex per texture vertex\nmtllib {stem}.mtl\no {stem}\n"
-            + block("v ", pts) + block("vt ", st) + block("vn ", nrm) + "usemtl skin\n" + lines)
+    v = vmap[faces] + 1
+    t = faces + 1
+    lines = "".join(f"f {a}/{ta}/{a} {b}/{tb}/{b} {c}/{tc}/{c}\n" for (a, b, c), (ta, tb, tc) in zip(v, t))
+    return (f"# skinviz export: millimetres\nmtllib {stem}.mtl\no {stem}\n" + block("v ", mesh.V)
+            + block("vt ", st) + block("vn ", mesh.N) + "usemtl skin\n" + lines)
 

@@ -1,6 +1,6 @@
 """Run inside Blender's Python (bpy) by tests/test_export.py: import a .glb as Blender does, and report.
 
-Usage: python blender_check.py FILE.glb OUT.npz [render]
+Usage: python blender_check.py FILE.glb|FILE.obj OUT.npz [render]
 
 Writes OUT.npz with what the test checks: a JSON summary (vertex and face counts, UV layers, how the
 material's nodes are linked), the mesh's vertex positions, and per loop (face corner) its vertex,
@@ -17,7 +17,10 @@ import numpy as np
 
 def main(src: str, out: str, render: bool) -> None:
     bpy.ops.wm.read_factory_settings(use_empty=True)
-    bpy.ops.import_scene.gltf(filepath=src)
+    if src.lower().endswith(".obj"):
+        bpy.ops.wm.obj_import(filepath=src)
+    else:
+        bpy.ops.import_scene.gltf(filepath=src)
     obj = next(o for o in bpy.data.objects if o.type == "MESH")
     me = obj.data
     mat = me.materials[0]

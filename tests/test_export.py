@@ -156,8 +156,11 @@ def test_obj_export_writes_obj_mtl_and_maps_that_read_back_as_the_same_layout(tm
     assert "norm hand_normal.png" in mtl and "map_Bump -bm 1 hand_normal.png" in mtl and "disp hand_height.png" in mtl
     assert "mtllib hand.mtl" in path.read_text()[:200]
     m = load_mesh(path)
-    tex = atlas_pipeline(256).texture()
-    assert m.n_vertices == tex.uv.shape[0] and m.n_faces == tex.faces.shape[0]
+    pipe = atlas_pipeline(256)
+    tex = pipe.texture()
+    # one surface: the mesh's own vertices (the UVs carry the seams)
+    assert m.n_vertices == pipe.mesh.n_vertices and m.n_faces == tex.faces.shape[0]
+    assert np.allclose(m.V, pipe.mesh.V) and np.array_equal(np.sort(m.F, axis=1), np.sort(pipe.mesh.F, axis=1))
     # the file's own UVs are the atlas: projection.kind = mesh_uv on the exported OBJ gives it back
     p = load_preset("hand").replace(mesh_path=str(path), part=None)
     p = p.replace(projection=p.projection.replace(kind="mesh_uv", resolution=256), constraints=())
@@ -222,3 +225,13 @@ def test_the_exported_glb_reads_back_as_the_same_surface_and_its_uvs_as_the_atla
     tex = atlas_pipeline(1024).texture()
     a, b = np.sort(own.uv[own.faces].reshape(-1, 6), axis=0), np.sort(tex.uv[tex.faces].reshape(-1, 6), axis=0)
     assert np.allclose(a, b, atol=1e-3)
+
+
+def test_blender_imports_the_obj_with_its_uvs_and_the_tangent_space_normal_map(tmp_path):
+    path = tmp_path / "hand.obj"
+    assert main(["export", "hand", "-o", str(path), "--resolution", "256"]) == 0
+    summary, _ = blender([path, tmp_path / "report.npz"])
+    pipe = atlas_pipeline(256)
+    assert summary["vertices"] == pipe.mesh.n_vertices and summary["faces"] == pipe.mesh.n_faces
+    assert summary["uv_layers"] and summary["normal_linked"] and summary["normal_node"] == "NORMAL_MAP"
+    assert summary["normal_space"] == "TANGENT" and summary["normal_image_size"] == [256, 256]
