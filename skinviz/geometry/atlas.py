@@ -41,7 +41,7 @@ from skinviz.geometry.mesh import Mesh, MeshError
 RESOLUTION_REF = 1024
 PADDING_REF = 16
 #: Bump when the atlas options or post-processing change (old cache files are then ignored).
-ATLAS_FORMAT = 2
+ATLAS_FORMAT = 3
 #: Largest fraction of overlapping UV area accepted in a mesh's own UVs (rounding at shared edges).
 OVERLAP_TOLERANCE = 1e-3
 
@@ -205,7 +205,7 @@ def _build(mesh: Mesh) -> ChartAtlas:
     uv[:, 1] = uv[:, 1].max() - uv[:, 1] + uv[:, 1].min()  # xatlas's v runs down the image; ours runs up
     chart = uv_components(faces, uv.shape[0])
     uv, spread = _equalise_charts(mesh, uv, faces, chart)
-    gap = _chart_gap(uv, faces, chart, 1.0 / atlas.texels_per_unit)
+    gap = _chart_gap(uv, faces, chart, 2.0 / atlas.texels_per_unit)  # 2-texel raster: 6x faster, a little short
     return ChartAtlas(vmap=vmap, faces=faces, uv=uv, chart=chart, gap=gap, chart_texel_spread=spread,
                       seconds=seconds, source="built")
 
