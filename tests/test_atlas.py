@@ -191,14 +191,14 @@ def test_mesh_uv_reads_ply_texture_coordinates(tmp_path):
     ply = ["ply", "format ascii 1.0", f"element vertex {len(V)}", "property float x", "property float y",
            "property float z", "property float s", "property float t", f"element face {len(F)}",
            "property list uchar int vertex_indices", "end_header"]
-    ply += [f"{x} {y} {z} {0.1 + 0.8 * x} {0.1 + 0.8 * y}" for x, y, z in V]
+    ply += [f"{50 * x} {50 * y} {50 * z} {0.1 + 0.8 * x} {0.1 + 0.8 * y}" for x, y, z in V]  # 50 mm
     ply += [f"3 {a} {b} {c}" for a, b, c in F]
     p = tmp_path / "g.ply"
     p.write_text("\n".join(ply) + "\n")
     m = load_mesh(p)
     tex = project_mesh(m, initial_fields(m), ProjectionParams(kind="mesh_uv", resolution=128))
     assert np.allclose(tex.uv[tex.faces], (0.1 + 0.8 * V[F[tex.face_map]][..., :2]) * 128)
-    assert tex.texel_size == pytest.approx(1 / (0.8 * 128))
+    assert tex.texel_size == pytest.approx(50 / (0.8 * 128))
     assert np.allclose(tex.area_distortion, 1)
 
 
@@ -215,7 +215,7 @@ def test_mesh_uv_reads_ply_texture_coordinates(tmp_path):
 def test_mesh_uv_refuses_bad_uvs(tmp_path, what, uv_of, message):
     V, F = grid_mesh(9)
     uv = None if uv_of is None else uv_of(V)
-    path = write_obj(tmp_path / f"{what}.obj", V, F, uv, F)
+    path = write_obj(tmp_path / f"{what}.obj", V * 50, F, uv, F)  # a 50 mm patch
     m = load_mesh(path)
     with pytest.raises(MeshError, match=message):
         project_mesh(m, initial_fields(m), ProjectionParams(kind="mesh_uv", resolution=128))
@@ -223,7 +223,7 @@ def test_mesh_uv_refuses_bad_uvs(tmp_path, what, uv_of, message):
 
 def test_obj_faces_without_vt_among_faces_with_vt_are_missing(tmp_path):
     V, F = grid_mesh(3)
-    text = "".join(f"v {x} {y} {z}\n" for x, y, z in V) + "".join(f"vt {x} {y}\n" for x, y, _ in V)
+    text = "".join(f"v {50 * x} {50 * y} {z}\n" for x, y, z in V) + "".join(f"vt {x} {y}\n" for x, y, _ in V)
     text += "".join(f"f {a + 1}/{a + 1} {b + 1}/{b + 1} {c + 1}/{c + 1}\n" for a, b, c in F[:-1])
     text += "f {} {} {}\n".format(*(F[-1] + 1))
     path = tmp_path / "part.obj"
