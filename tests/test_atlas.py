@@ -325,3 +325,23 @@ def test_seams_sample_the_same_surface_value_from_both_sides_at_every_mip_level_
         err_raw = np.abs(bilinear(mip(raw, level), st / 2**level) - true)
         assert np.quantile(err, 0.99) < 0.03 and err.max() < 0.06, level
         assert err_raw.mean() > 0.1  # without the gutter the background bleeds in: a seam line
+
+
+def test_the_surface_method_maps_on_the_atlas_have_their_gutters_filled():
+    """The default furrow method (traced on the surface) on the default layout: one height per
+    surface point, and the same padding round every chart as the thesis rasterizer's maps."""
+    from skinviz.pipeline import Pipeline
+    from skinviz.project import load_preset
+
+    p = load_preset("hand")
+    assert p.projection.kind == "atlas" and p.furrows.method == "surface"
+    pipe = Pipeline(p)
+    maps = pipe.maps()
+    dst, src = pipe.prepared().gutter_index()
+    assert dst.size > 0
+    h = maps.height.ravel()
+    assert np.array_equal(h[dst], h[src]) and (h[dst] < 1).any()
+    nf = maps.normal.reshape(-1, 3)
+    assert np.array_equal(nf[dst], nf[src])
+    obj = pipe.object_normals().reshape(-1, 3)
+    assert np.allclose(np.linalg.norm(obj[dst], axis=1), 1, atol=1e-4)
