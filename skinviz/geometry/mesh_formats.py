@@ -1,9 +1,12 @@
-"""Readers of the mesh file formats: OBJ, OFF, PLY (ASCII and binary), STL (ASCII and binary), VTK.
+"""Readers of the mesh file formats: OBJ, OFF, PLY (ASCII and binary), STL (ASCII and binary), VTK, glTF.
 
 Small NumPy parsers of our own, so that a malformed file gives a :class:`MeshError` that names the
 file, the line or element and what is wrong (a count that does not match the data, an index out of
 range, a truncated file ...), never a crash inside a C++ reader; polygons are fan-triangulated.
-``.vtk`` and ``.vtp`` files are read with VTK, imported only when such a file is opened. Validation
+``.vtk`` and ``.vtp`` files are read with VTK, imported only when such a file is opened; glTF 2.0
+(``.glb``, ``.gltf``) with pygltflib: every triangle primitive of every mesh, node transforms not
+applied, positions converted from glTF's metres to millimetres and bit-identical positions welded
+(glTF splits vertices along UV seams), ``TEXCOORD_0`` as the UVs. Validation
 of the arrays read (NaN, ranges, degenerate triangles) is :func:`skinviz.geometry.mesh.make_mesh`'s.
 """
 from __future__ import annotations
@@ -20,7 +23,7 @@ from skinviz.files import check_readable, read_input_file
 
 __all__ = ["MESH_SUFFIXES", "MeshError", "mesh_suffix", "read_mesh_file"]
 
-MESH_SUFFIXES = (".obj", ".off", ".ply", ".stl", ".vtk", ".vtp")
+MESH_SUFFIXES = (".obj", ".off", ".ply", ".stl", ".vtk", ".vtp", ".glb", ".gltf")
 
 
 class MeshError(SkinvizError, ValueError):
@@ -42,13 +45,24 @@ def mesh_suffix(path: str | Path) -> str:
     raise MeshError(f"{path}: unsupported mesh {said}; use one of {', '.join(MESH_SUFFIXES)}")
 
 
-def read_mesh_file(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
+def read_mesh_file(path: str | Path, *, uv: bool = False):
     """Read ``(V, F)`` from a mesh file without validating; polygons are fan-triangulated.
 
     The format is the file name's suffix (a symbolic link's own name first, then its target's).
     Raises :class:`MeshError` for an unknown suffix, a missing or unreadable file, a folder, FIFO
     or device, an empty file and every malformed file, naming the line or element.
+
+    With ``uv`` it returns ``(V, F, UV)``: ``UV`` (nF, 3, 2) float64 the texture coordinates of each
+    triangle's corners (OBJ ``vt``; PLY per-vertex ``s, t``, ``u, v``, ``texture_u, texture_v`` or
+    ``texture_s, texture_t``), NaN for faces that have none, or ``None`` when the file has none.
     """
+    out = _read_any(path)
+    if uv:
+        return out if len(out) == 3 else (out[0], out[1], None)
+    return out[0], out[1]
+
+
+def _read_any(path: str | Path):
     path = Path(path)
     suffix = mesh_suffix(path)
     if suffix in (".vtk", ".vtp"):  # VTK opens the file itself
@@ -61,7 +75,8 @@ def read_mesh_file(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
         data = read_input_file(path, what="mesh file", error=MeshError)
         if not data.strip():
             raise MeshError(f"{path}: the file is empty")
-    reader = {".obj": _read_obj, ".off": _read_off, ".ply": _read_ply, ".stl": _read_stl}.get(suffix, _read_vtk)
+    reader = {".obj": _read_obj, ".off": _read_off, ".ply": _read_ply, ".stl": _read_stl, ".glb": _read_gltf,
+              ".gltf": _read_gltf}.get(suffix, _read_vtk)
     try:
         return reader(data, path)
     except MeshError:
@@ -76,7 +91,7 @@ def _fan(polys: list[list[int]]) -> np.ndarray:
 
 
 def _read_obj(data: bytes, path: Path):
-    verts, polys, lines = [], [], []
+    verts, polys, lines, tex, tpolys = [], [], [], [], []
     for lineno, raw in enumerate(data.decode("utf-8", errors="replace").splitlines(), 1):
         parts = raw.split()
         if not parts:
@@ -88,21 +103,37 @@ def _read_obj(data: bytes, path: Path):
                 verts.append([float(x) for x in parts[1:4]])
             except ValueError:
                 raise MeshError(f"{path}:{lineno}: vertex coordinates are not numbers: {raw.strip()!r}") from None
+        elif parts[0] == "vt":
+            try:
+                tex.append([float(x) for x in parts[1:3]] + [0.0] * max(0, 3 - len(parts)))
+            except ValueError:
+                raise MeshError(f"{path}:{lineno}: texture coordinates are not numbers: {raw.strip()!r}") from None
         elif parts[0] == "f":
             try:
                 idx = [int(tok.split("/")[0]) for tok in parts[1:]]
+                tidx = [tok.split("/")[1] if tok.count("/") >= 1 else "" for tok in parts[1:]]
+                tidx = [int(t) for t in tidx] if all(tidx) else None
             except ValueError:
                 raise MeshError(f"{path}:{lineno}: face indices are not integers: {raw.strip()!r}") from None
             if len(idx) < 3:
                 raise MeshError(f"{path}:{lineno}: a face needs at least 3 vertices: {raw.strip()!r}")
             polys.append(_obj_indices(idx, len(verts), path, lineno, raw))
+            tpolys.append(None if tidx is None else _obj_indices(tidx, len(tex), path, lineno, raw))
             lines.append(lineno)
     n = len(verts)
     for poly, lineno in zip(polys, lines):
         if max(poly) >= n:
             raise MeshError(f"{path}:{lineno}: face index {max(poly) + 1} indexes past the {n} vertices of the file"
                             f" (OBJ indices run from 1 to {n})")
-    return np.array(verts, dtype=np.float64).reshape(-1, 3), _fan(polys)
+    V, F = np.array(verts, dtype=np.float64).reshape(-1, 3), _fan(polys)
+    if not any(t is not None for t in tpolys):
+        return V, F, None
+    # a face whose vt indices point past the file's vt lines has no texture coordinates (NaN): the
+    # geometry stays usable, and projection.kind = mesh_uv says that faces lack them
+    T = np.vstack([np.array(tex, dtype=np.float64).reshape(-1, 2), [[np.nan, np.nan]]])
+    nt = len(tex)
+    TF = _fan([tp if tp is not None and max(tp) < nt else [nt] * len(p) for tp, p in zip(tpolys, polys)])
+    return V, F, T[TF]
 
 
 def _obj_indices(idx: list[int], n: int, path: Path, lineno: int, raw: str) -> list[int]:
@@ -173,12 +204,16 @@ def _read_ply(data: bytes, path: Path):
     fmt, elements, body = _ply_header(data, path)
     counts = ", ".join(f"{name} {count}" for name, count, _ in elements)
     if fmt == "ascii":
-        V, F = _ply_ascii(body, elements, path, counts)
+        V, F, uv = _ply_ascii(body, elements, path, counts)
     else:
-        V, F = _ply_binary(body, elements, "<" if fmt == "binary_little_endian" else ">", path, counts)
+        V, F, uv = _ply_binary(body, elements, "<" if fmt == "binary_little_endian" else ">", path, counts)
     if V is None or F is None:
         raise MeshError(f"{path}: PLY file has no vertex or no face element")
-    return V, F
+    return V, F, (None if uv is None else uv[F])
+
+
+#: PLY vertex properties read as texture coordinates, in order of preference.
+_PLY_UV_NAMES = (("s", "t"), ("u", "v"), ("texture_u", "texture_v"), ("texture_s", "texture_t"))
 
 
 def _ply_header(data: bytes, path: Path):
@@ -214,15 +249,20 @@ def _ply_header(data: bytes, path: Path):
     return fmt, elements, body
 
 
-def _ply_vertices(name_rows: list[str], cols, path: Path) -> np.ndarray:
+def _ply_vertices(name_rows: list[str], cols, path: Path) -> tuple[np.ndarray, np.ndarray | None]:
+    """Positions and per-vertex texture coordinates (``None`` when the element has none)."""
     if not all(c in name_rows for c in "xyz"):
         raise MeshError(f"{path}: PLY vertex element lacks x, y, z (it has {', '.join(name_rows)})")
-    return np.column_stack([np.asarray(cols[name_rows.index(c)], dtype=np.float64) for c in "xyz"]).reshape(-1, 3)
+    V = np.column_stack([np.asarray(cols[name_rows.index(c)], dtype=np.float64) for c in "xyz"]).reshape(-1, 3)
+    for a, b in _PLY_UV_NAMES:
+        if a in name_rows and b in name_rows:
+            return V, np.column_stack([np.asarray(cols[name_rows.index(c)], dtype=np.float64) for c in (a, b)])
+    return V, None
 
 
 def _ply_ascii(body: bytes, elements, path: Path, counts: str):
     toks = body.decode("ascii", errors="replace").split()
-    pos, V, F, face_rows = 0, None, None, None
+    pos, V, F, face_rows, uv = 0, None, None, None, None
     for name, count, props in elements:
         rows = []
         for k in range(count):
@@ -247,7 +287,7 @@ def _ply_ascii(body: bytes, elements, path: Path, counts: str):
                                 f" property types say (do its counts, {counts}, match the data?)") from None
             rows.append(row)
         if name == "vertex":
-            V = _ply_vertices([p[0] for p in props], list(zip(*rows)) if rows else [[]] * len(props), path)
+            V, uv = _ply_vertices([p[0] for p in props], list(zip(*rows)) if rows else [[]] * len(props), path)
         elif name == "face":
             lists = [k for k, p in enumerate(props) if p[1] == "list"]
             if not lists:
@@ -258,7 +298,7 @@ def _ply_ascii(body: bytes, elements, path: Path, counts: str):
                         f" ({counts}): the counts do not match the data")
     if face_rows is not None:
         F = _ply_faces(face_rows, path, counts)
-    return V, F
+    return V, F, uv
 
 
 def _ply_faces(polys: list, path: Path, counts: str) -> np.ndarray:
@@ -274,7 +314,7 @@ def _ply_faces(polys: list, path: Path, counts: str) -> np.ndarray:
 
 
 def _ply_binary(body: bytes, elements, order: str, path: Path, counts: str):
-    off, V, F = 0, None, None
+    off, V, F, uv = 0, None, None, None
     for name, count, props in elements:
         if all(p[1] != "list" for p in props):
             dt = np.dtype([(p[0], order + p[1]) for p in props])
@@ -284,7 +324,7 @@ def _ply_binary(body: bytes, elements, order: str, path: Path, counts: str):
             arr = np.frombuffer(body, dtype=dt, count=count, offset=off)
             off += count * dt.itemsize
             if name == "vertex":
-                V = _ply_vertices([p[0] for p in props], [arr[p[0]] for p in props], path)
+                V, uv = _ply_vertices([p[0] for p in props], [arr[p[0]] for p in props], path)
         else:
             polys, off = _ply_binary_lists(body, off, count, props, order, path, name, counts)
             if name == "face":
@@ -293,7 +333,7 @@ def _ply_binary(body: bytes, elements, order: str, path: Path, counts: str):
     if rest.strip(b"\r\n\t \0"):
         raise MeshError(f"{path}: {len(rest)} bytes are left after the elements the header declares ({counts}):"
                         " the counts do not match the data")
-    return V, F
+    return V, F, uv
 
 
 def _ply_type(t: str, path: Path) -> str:
@@ -410,3 +450,75 @@ def _read_vtk(data: bytes, path: Path):
     V = vtk_to_numpy(out.GetPoints().GetData()).astype(np.float64)
     conn = vtk_to_numpy(out.GetPolys().GetConnectivityArray()).astype(np.int64)
     return V, conn.reshape(-1, 3)
+
+
+#: glTF accessor component types and element sizes.
+_GLTF_COMPONENTS = {5120: "i1", 5121: "u1", 5122: "i2", 5123: "u2", 5125: "u4", 5126: "f4"}
+_GLTF_TYPES = {"SCALAR": 1, "VEC2": 2, "VEC3": 3, "VEC4": 4}
+#: glTF lengths are metres; skinviz's meshes are millimetres.
+_GLTF_MM_PER_M = 1000.0
+
+
+def _read_gltf(data: bytes, path: Path):
+    import pygltflib
+
+    try:
+        if path.suffix.lower() == ".glb":
+            g = pygltflib.GLTF2.load_from_bytes(data)
+        else:
+            g = pygltflib.GLTF2().from_json(data.decode("utf-8"))
+            g._path = path.parent  # external buffers are relative to the file
+            g.convert_buffers(pygltflib.BufferFormat.BINARYBLOB)
+    except MeshError:
+        raise
+    except Exception as exc:  # pygltflib raises whatever its parser meets
+        raise MeshError(f"{path}: not a readable glTF 2.0 file ({type(exc).__name__}: {exc})") from None
+    blob = g.binary_blob() or b""
+
+    def read(index: int, what: str) -> np.ndarray:
+        acc = g.accessors[index]
+        if acc.bufferView is None or acc.componentType not in _GLTF_COMPONENTS or acc.type not in _GLTF_TYPES:
+            raise MeshError(f"{path}: glTF accessor {index} ({what}) is sparse or of an unsupported type")
+        view = g.bufferViews[acc.bufferView]
+        k = _GLTF_TYPES[acc.type]
+        dt = np.dtype("<" + _GLTF_COMPONENTS[acc.componentType])
+        stride = view.byteStride or k * dt.itemsize
+        start = (view.byteOffset or 0) + (acc.byteOffset or 0)
+        if acc.count and start + stride * (acc.count - 1) + k * dt.itemsize > len(blob):
+            raise MeshError(f"{path}: glTF accessor {index} ({what}) reaches past the end of its buffer")
+        rows = np.lib.stride_tricks.as_strided(np.frombuffer(blob, dtype=np.uint8, offset=start),
+                                               shape=(acc.count, k * dt.itemsize), strides=(stride, 1))
+        out = np.ascontiguousarray(rows).view(dt).reshape(acc.count, k).astype(np.float64)
+        if acc.normalized and dt.kind == "u":
+            out /= float(np.iinfo(dt).max)
+        return out
+
+    Vs, Fs, UVs, n, any_uv = [], [], [], 0, False
+    for mesh in g.meshes:
+        for prim in mesh.primitives:
+            if prim.mode not in (None, 4):
+                raise MeshError(f"{path}: glTF primitive of mesh {mesh.name!r} has mode {prim.mode}; only"
+                                " triangles (mode 4) are read")
+            if prim.attributes.POSITION is None:
+                raise MeshError(f"{path}: glTF primitive of mesh {mesh.name!r} has no POSITION")
+            V = read(prim.attributes.POSITION, "POSITION")[:, :3] * _GLTF_MM_PER_M
+            F = (read(prim.indices, "indices").astype(np.int64).reshape(-1, 3) if prim.indices is not None
+                 else np.arange(V.shape[0] - V.shape[0] % 3, dtype=np.int64).reshape(-1, 3))
+            if F.size and F.max() >= V.shape[0]:
+                raise MeshError(f"{path}: glTF indices of mesh {mesh.name!r} reach past its {V.shape[0]} vertices")
+            if prim.attributes.TEXCOORD_0 is not None:
+                uv = read(prim.attributes.TEXCOORD_0, "TEXCOORD_0")[:, :2]
+                uv[:, 1] = 1.0 - uv[:, 1]  # glTF's v runs down the image, ours up
+                UVs.append(uv[F])
+                any_uv = True
+            else:
+                UVs.append(np.full((F.shape[0], 3, 2), np.nan))
+            Vs.append(V)
+            Fs.append(F + n)
+            n += V.shape[0]
+    if not Vs:
+        raise MeshError(f"{path}: the glTF file has no meshes")
+    # glTF splits vertices along UV seams; weld bit-identical positions back into one surface (the
+    # corners keep their UVs)
+    V, inv = np.unique(np.vstack(Vs), axis=0, return_inverse=True)
+    return V, inv.reshape(-1)[np.vstack(Fs)], (np.concatenate(UVs) if any_uv else None)

@@ -31,7 +31,7 @@ from skinviz.params import FurrowParams
 from skinviz.wrinkles.bounds import CancelToken, check_memory
 from skinviz.wrinkles.furrows import REMAKE_PARAMS, FurrowResult, WrinkleMaps, _changed, apply_noise
 from skinviz.wrinkles.normalmap import normal_maps
-from skinviz.wrinkles.prepared import PreparedMesh, default_threads, prepare_mesh
+from skinviz.wrinkles.prepared import PreparedMesh, default_threads, fill_gutters, prepare_mesh
 from skinviz.wrinkles.surface import (
     FUNCTION_NAMES,
     THESIS_TEXEL_MM,
@@ -229,7 +229,7 @@ class SurfaceGenerator:
         h = apply_noise(h0, params.noise, params.seed, faceid, out=self._buf("h", (H, W)), threads=self.threads)
         t4 = time.perf_counter()
         k = surface_bump(params, self.tex.texel_size)
-        nw, _ = normal_maps(prep, h, k, tangent=False, out=(self._buf("nw", (H, W, 3)), None), threads=self.threads)
+        nw = self._normals(h, k)
         t5 = time.perf_counter()
         inside = lay.face >= 0
         n_inside = int(inside.sum())
@@ -285,7 +285,7 @@ class SurfaceGenerator:
                         threads=self.threads)
         t1 = time.perf_counter()
         k = surface_bump(params, self.tex.texel_size)
-        nw, _ = normal_maps(prep, h, k, tangent=False, out=(self._buf("nw", (H, W, 3)), None), threads=self.threads)
+        nw = self._normals(h, k)
         t2 = time.perf_counter()
         timings = {"noise": t1 - t0, "normal_map": t2 - t1, "remake": t2 - t0}
         stats = dict(self.maps.stats)
@@ -294,12 +294,21 @@ class SurfaceGenerator:
                                 timings, self.maps.furrows)
         return self.maps
 
+    def _normals(self, h: np.ndarray, k: float) -> np.ndarray:
+        """The gutters of ``h`` filled (atlas layouts), then the normal map, its gutters filled."""
+        prep = self._prep
+        H, W = prep.height, prep.width
+        fill_gutters(prep, h)
+        nw, _ = normal_maps(prep, h, k, tangent=False, out=(self._buf("nw", (H, W, 3)), None), threads=self.threads)
+        return fill_gutters(prep, nw)
+
     def _tangent_maker(self, h: np.ndarray, k: float):
         prep, th = self._prep, self.threads
         H, W = prep.height, prep.width
 
         def make() -> np.ndarray:
-            return normal_maps(prep, h, k, world=False, out=(None, self._buf("nt", (H, W, 3))), threads=th)[1]
+            nt = normal_maps(prep, h, k, world=False, out=(None, self._buf("nt", (H, W, 3))), threads=th)[1]
+            return fill_gutters(prep, nt)
 
         return make
 
