@@ -503,12 +503,12 @@ def test_cancel_stops_a_running_generate_at_once(window, qtbot):
     s = window.session
     wait_current(qtbot, window)
     window.panel.live.setChecked(False)
-    s.set_projection(resolution=4096)
+    s.set_projection(resolution=4096, kind="planar")   # the thesis's layout and rasterizer, whose C loop
     s.set_furrows(method="thesis", seed=9, scale=2.0, min_width=16.0, density1=0.0)  # legal but slow: ~3 s at 4096
     window.generate()
     qtbot.waitUntil(lambda: "full" in window.progress_label.text() and "wrinkles" in window.progress_label.text(),
                     timeout=30000)
-    qtbot.wait(300)  # well inside the C core's loop
+    qtbot.wait(1000)  # past the layout and the mesh precompute (about 0.5 s at 4096), inside the C core's loop
     t0 = time.perf_counter()
     window.cancel()
     assert window.worker.wait_idle(30)

@@ -470,6 +470,8 @@ class WrinkleGenerator:
         check_memory(prep.width, prep.height, normal_maps=2)
         t0 = time.perf_counter()
         prep.precompute()
+        if cancel is not None and cancel.cancelled:   # cancelled during the precompute: stop before the furrows
+            raise GenerateCancelled("the generate was cancelled; nothing was written")
         tp = time.perf_counter()
         H, W = prep.height, prep.width
         work = self._work if self.reuse_buffers else None
