@@ -572,21 +572,74 @@ static PyObject *py_surface_trace(PyObject *self, PyObject *args) {
     return out;
 }
 
+#define LAYIX_NAME "skinviz._furrows.surface_layout_index"
+
+static void layix_destructor(PyObject *cap) {
+    skv_surf_layout_index *ix = (skv_surf_layout_index *)PyCapsule_GetPointer(cap, LAYIX_NAME);
+    if (ix) skv_surf_layout_index_free(ix);
+    else PyErr_Clear();
+}
+
+/* The layout arguments (lay_face, lay_bary, footprint|None, footprint_scalar, width) into lay. */
+static int parse_layout(bufset *s, PyObject *lface, PyObject *lbary, PyObject *fp, double fps, Py_ssize_t width,
+                        skv_surf_layout *lay, int *err) {
+    Py_ssize_t n = buf_items(lface, 'i', 4, "layout face");
+    if (n < 0) { *err = 1; return -1; }
+    if (width < 1 || n % width) {
+        PyErr_Format(PyExc_ValueError, "layout width %zd does not divide its %zd texels", width, n);
+        *err = 1;
+        return -1;
+    }
+    *lay = (skv_surf_layout){n, NULL, NULL, NULL, fps, (int64_t)width, NULL};
+    lay->face = (const int32_t *)take(s, lface, 'i', 4, 0, n, "layout face", 0, err);
+    lay->bary = (const float *)take(s, lbary, 'f', 4, 0, 3 * n, "layout bary", 0, err);
+    lay->footprint = (const float *)take(s, fp, 'f', 4, 0, n, "footprint", 1, err);
+    return *err ? -1 : 0;
+}
+
+/* surface_layout_index(mesh, lay_face, lay_bary, footprint|None, footprint_scalar, width) -> capsule:
+ * where the layout's texels lie, per face (build once per layout; pass to surface_rasterize). */
+static PyObject *py_surface_layout_index(PyObject *self, PyObject *args) {
+    (void)self;
+    PyObject *cap, *lface, *lbary, *fp;
+    double fps;
+    Py_ssize_t width;
+    if (!PyArg_ParseTuple(args, "OOOOdn", &cap, &lface, &lbary, &fp, &fps, &width)) return NULL;
+    skv_surf_mesh *m = (skv_surf_mesh *)PyCapsule_GetPointer(cap, SURF_NAME);
+    if (!m) return NULL;
+    bufset s = {.n = 0};
+    int err = 0;
+    skv_surf_layout lay;
+    if (parse_layout(&s, lface, lbary, fp, fps, width, &lay, &err) < 0) { release_all(&s); return NULL; }
+    skv_surf_layout_index *ix = NULL;
+    int rc;
+    Py_BEGIN_ALLOW_THREADS
+    rc = skv_surf_layout_index_new(m, &lay, &ix);
+    Py_END_ALLOW_THREADS
+    release_all(&s);
+    if (raise_surf(rc)) return NULL;
+    PyObject *out = PyCapsule_New(ix, LAYIX_NAME, layix_destructor);
+    if (!out) skv_surf_layout_index_free(ix);
+    return out;
+}
+
 /* surface_rasterize(mesh, start, face, pos, width, depth, lay_face, lay_bary, footprint|None,
- *                   footprint_scalar, profile, threads, cancel|None, out) */
+ *                   footprint_scalar, lay_width, lay_index|None, profile, threads, cancel|None, out) */
 static PyObject *py_surface_rasterize(PyObject *self, PyObject *args) {
     (void)self;
-    PyObject *cap, *start, *face, *pos, *width, *depth, *lface, *lbary, *fp, *cancel, *out;
+    PyObject *cap, *start, *face, *pos, *width, *depth, *lface, *lbary, *fp, *icap, *cancel, *out;
     double fps;
+    Py_ssize_t lwidth;
     int profile, threads;
-    if (!PyArg_ParseTuple(args, "OOOOOOOOOdiiOO", &cap, &start, &face, &pos, &width, &depth, &lface, &lbary, &fp,
-                          &fps, &profile, &threads, &cancel, &out))
+    if (!PyArg_ParseTuple(args, "OOOOOOOOOdnOiiOO", &cap, &start, &face, &pos, &width, &depth, &lface, &lbary, &fp,
+                          &fps, &lwidth, &icap, &profile, &threads, &cancel, &out))
         return NULL;
     skv_surf_mesh *m = (skv_surf_mesh *)PyCapsule_GetPointer(cap, SURF_NAME);
     if (!m) return NULL;
+    const skv_surf_layout_index *ix = NULL;
+    if (icap != Py_None && !(ix = (const skv_surf_layout_index *)PyCapsule_GetPointer(icap, LAYIX_NAME))) return NULL;
     Py_ssize_t ns = buf_items(start, 'i', 8, "start"), np = buf_items(face, 'i', 4, "face");
-    Py_ssize_t n = buf_items(lface, 'i', 4, "layout face");
-    if (ns < 0 || np < 0 || n < 0) return NULL;
+    if (ns < 0 || np < 0) return NULL;
     if (ns < 1) { PyErr_SetString(PyExc_ValueError, "start: expected n_furrows + 1 >= 1 items"); return NULL; }
     bufset s = {.n = 0};
     int err = 0;
@@ -596,12 +649,11 @@ static PyObject *py_surface_rasterize(PyObject *self, PyObject *args) {
     r.pos = (const double *)take(&s, pos, 'f', 8, 0, 3 * np, "pos", 0, &err);
     r.width = (const double *)take(&s, width, 'f', 8, 0, np, "width", 0, &err);
     r.depth = (const double *)take(&s, depth, 'f', 8, 0, np, "depth", 0, &err);
-    skv_surf_layout lay = {n, NULL, NULL, NULL, fps};
-    lay.face = (const int32_t *)take(&s, lface, 'i', 4, 0, n, "layout face", 0, &err);
-    lay.bary = (const float *)take(&s, lbary, 'f', 4, 0, 3 * n, "layout bary", 0, &err);
-    lay.footprint = (const float *)take(&s, fp, 'f', 4, 0, n, "footprint", 1, &err);
+    skv_surf_layout lay = {0, NULL, NULL, NULL, fps, 0, NULL};
+    if (!err) parse_layout(&s, lface, lbary, fp, fps, lwidth, &lay, &err);
+    lay.index = ix;
     volatile int *pc = cancel_ptr(&s, cancel, &err);
-    float *ph = (float *)take(&s, out, 'f', 4, 1, n, "out", 0, &err);
+    float *ph = (float *)take(&s, out, 'f', 4, 1, lay.n, "out", 0, &err);
     if (err) { release_all(&s); return NULL; }
     int rc;
     Py_BEGIN_ALLOW_THREADS
@@ -661,7 +713,11 @@ static PyMethodDef methods[] = {
      "surface_trace(mesh, d, seed, params, cancel|None) -> dict of record buffers and stats."},
     {"surface_rasterize", py_surface_rasterize, METH_VARARGS,
      "surface_rasterize(mesh, start, face, pos, width, depth, lay_face, lay_bary, footprint|None, footprint_scalar, "
+     "lay_width, lay_index|None, "
      "profile, threads, cancel|None, out)."},
+    {"surface_layout_index", py_surface_layout_index, METH_VARARGS,
+     "surface_layout_index(mesh, lay_face, lay_bary, footprint|None, footprint_scalar, width) -> capsule: the "
+     "layout's texels per face, for surface_rasterize."},
     {"surface_layout_bary", py_surface_layout_bary, METH_VARARGS,
      "surface_layout_bary(uv, faces, width, height, periodic, faceid, out): texel-centre barycentrics."},
     {NULL, NULL, 0, NULL},

@@ -126,20 +126,36 @@ typedef struct skv_surf_records {
     const double *depth;
 } skv_surf_records;
 
+/* Where a layout's texels lie on the surface, per mesh face (skv_surf_layout_index_new): the texels
+ * of the face, the map from the surface to texel coordinates fitted to them, its largest stretch
+ * and how far the texels stray from it. Built once per layout and mesh; the rasteriser then draws
+ * each furrow segment into the texels its footprint covers. */
+typedef struct skv_surf_layout_index skv_surf_layout_index;
+
 /* A layout's raster: per texel the mesh face (-1 outside), the barycentric coordinates of the texel
  * centre in it, and the side of the texel's footprint on the surface (mesh units); footprint NULL:
- * footprint_scalar for every texel. */
+ * footprint_scalar for every texel. width: texels per row (rows of width texels, row 0 at the top;
+ * 0: one row of n); n must be a multiple of it. index: NULL, or one built for this layout and mesh
+ * (skv_surf_layout_index_new; else the rasteriser builds a temporary one). */
 typedef struct skv_surf_layout {
     int64_t n;
     const int32_t *face;     /* n */
     const float *bary;       /* n x 3 */
     const float *footprint;  /* n, or NULL */
     double footprint_scalar;
+    int64_t width;
+    const skv_surf_layout_index *index;
 } skv_surf_layout;
+
+/* The index of lay (its index field is ignored) on mesh m; it stays valid while lay's arrays and m
+ * are unchanged. */
+int skv_surf_layout_index_new(const skv_surf_mesh *m, const skv_surf_layout *lay, skv_surf_layout_index **out);
+void skv_surf_layout_index_free(skv_surf_layout_index *ix);
 
 /* height[i] = 1 - (max over furrows of the profile's depth averaged over texel i's footprint, across
  * the furrow), clamped to [0, 1]; 1 outside the mesh. height: n float32, caller-owned. threads: 1 or 2
- * (bands of texels; same result). */
+ * (bands of rows; same result). SKV_SURF_EINVAL also when lay->index was built for another layout
+ * size or mesh. */
 int skv_surf_rasterize(const skv_surf_mesh *m, const skv_surf_records *r, const skv_surf_layout *lay,
                        int32_t profile, int threads, volatile int *cancel, float *height);
 

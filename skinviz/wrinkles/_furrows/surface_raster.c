@@ -1,12 +1,20 @@
 /* skinviz surface furrows: the rasteriser into any layout (see surface.h).
  *
- * The trace's segments are first listed per face: each segment is handed to every face it can
- * reach within its half width plus half the largest texel footprint on that face, by a search over
- * neighbouring faces (so along the surface). A texel then looks only at its own face's list: the
- * cost is about texels x (segments near a face) + segments x (faces near a segment), and nothing of
- * the trace depends on the texel count. Each texel's depth is the furrow profile averaged over a box
- * of the texel's footprint across the furrow (closed-form integrals), so a furrow narrower than a
- * texel blurs to its mean instead of vanishing, and a fine map box-downsampled matches a coarse one. */
+ * Per layout (skv_surf_layout_index_new, once): each face's texels, their box in the raster, and
+ * the affine map from the face's plane to texel coordinates, fitted to the texels' barycentrics,
+ * with its largest stretch and the texels' largest distance from it. Per call: each trace segment is
+ * handed to every face it can reach within its half width plus half the largest texel footprint on
+ * that face, by a search over neighbouring faces (so along the surface, as the tracer's B is); the
+ * segment is then drawn into the texels of that face that its footprint covers: the rows and, per
+ * row, the span of its capsule mapped into the raster, widened by the stretch and the fit's error so
+ * that no texel within reach is missed. Each texel tested gets the exact 3D distance from its own
+ * surface point to the segment, so the result is the same as testing every texel against every
+ * segment of its face's list; the cost is about segments x (texels they cover), and nothing of the
+ * trace depends on the texel count. Each texel's depth is the furrow profile averaged over a box of
+ * the texel's footprint across the furrow (closed-form integrals), so a furrow narrower than a
+ * texel blurs to its mean instead of vanishing, and a fine map box-downsampled matches a coarse one.
+ * The height is the minimum over segments of 1 - depth, which is order-free: two threads draw
+ * the same segments into two bands of rows. */
 #include "surface_internal.h"
 
 #include <pthread.h>
@@ -42,54 +50,453 @@ static inline double profile_box(int profile, double u, double h, double s) {
     return (profile_integral(profile, u + 0.5 * s, h) - profile_integral(profile, u - 0.5 * s, h)) / s;
 }
 
-typedef struct raster_job {
-    const skv_surf_mesh *m;
-    const skv_surf_layout *lay;
-    const rseg *segs;
-    const int64_t *cstart;
-    const int32_t *cand;
-    int32_t profile;
-    int64_t i0, i1;
-    volatile int *cancel;
-    float *height;
-    int cancelled;
-} raster_job;
-
 static double texel_footprint(const skv_surf_layout *lay, int64_t i) {
     double s = lay->footprint ? (double)lay->footprint[i] : lay->footprint_scalar;
     return isfinite(s) && s > 0.0 ? (s < 1e100 ? s : 1e100) : 0.0;
 }
 
-static void *raster_band(void *arg) {
+/* ------------------------------------------------------------------------ layout index ----- */
+
+/* Texel coordinates: texel (i, j) has its centre at (j + 0.5, H - i - 0.5) (x right, y up, as the
+ * layouts' uv in texels). A face across the seam of a periodic layout has its columns unwrapped
+ * (j + width for j < width / 2), so j0..j1 may pass width - 1. Faces seen edge-on have their few
+ * texels on a line, which fixes no map: those are listed instead. */
+typedef struct fmap {
+    double c[2];           /* texel coordinates of the face's centroid, by the fitted map */
+    double J[6];           /* the map's derivative: (x, y) = c + J (p - centroid), rows x then y */
+    double grow;           /* its largest singular value: texels per unit of surface length */
+    double slack;          /* texels: the face's texels' largest distance from the map, plus rounding */
+    double fpmax;          /* the largest footprint among its texels */
+    int32_t i0, i1, j0, j1; /* box of its texels (inclusive) */
+    int32_t count;         /* its texels; 0: none */
+    int32_t fit;           /* 1: c, J, grow, slack hold; 0: its texels are listed from tex[list] */
+    int64_t list;
+} fmap;
+
+struct skv_surf_layout_index {
+    const skv_surf_mesh *m;
+    int64_t n, width, height;
+    int32_t nf;
+    fmap *f;               /* nf */
+    int64_t *tex;          /* the texels of the faces without a fit (too few, on a line), by face */
+    double *fp;            /* nf: fpmax of faces with texels, -1 for the others (dense, for the searches) */
+    int32_t *order;        /* the faces with texels by bands of ORDER_ROWS rows, then by column: drawn in this
+                            * order, neighbouring faces reuse each other's rows in the cache */
+    int32_t norder;
+    int64_t split_row;     /* first row of the second thread's band: half the inside texels above */
+};
+
+void skv_surf_layout_index_free(skv_surf_layout_index *ix) {
+    if (!ix) return;
+    free(ix->f); free(ix->tex); free(ix->fp); free(ix->order);
+    free(ix);
+}
+
+static int layout_ok(const skv_surf_layout *lay) {
+    if (lay->n < 0 || lay->width < 0 || (lay->n > 0 && (!lay->face || !lay->bary))) return 0;
+    if (lay->width > 0 && lay->n % lay->width != 0) return 0;
+    return lay->width <= INT32_MAX / 2 && (lay->width ? lay->n / lay->width : 1) <= INT32_MAX / 2 &&
+           (lay->width > 0 || lay->n <= INT32_MAX / 2);
+}
+
+#define ORDER_ROWS 32
+
+typedef struct okey { int64_t key; int32_t face; } okey;
+static int cmp_okey(const void *pa, const void *pb) {
+    const okey *a = pa, *b = pb;
+    if (a->key != b->key) return a->key < b->key ? -1 : 1;
+    return a->face < b->face ? -1 : (a->face > b->face);
+}
+
+/* Candidate texels of a face for the fit: the extremes of i, j, i + j and i - j over its texels
+ * (columns unwrapped for a face across the seam). */
+#define NCAND 8
+typedef struct fbuild { int64_t cand[NCAND]; int64_t key[NCAND]; int32_t pj0, pj1, sj0, sj1; } fbuild;
+
+static inline void cand_update(fbuild *b, int64_t t, int64_t i, int64_t j, int first) {
+    int64_t v[4] = {i, j, i + j, i - j};
+    for (int d = 0; d < 4; d++) {
+        if (first || v[d] < b->key[2 * d]) { b->key[2 * d] = v[d]; b->cand[2 * d] = t; }
+        if (first || v[d] > b->key[2 * d + 1]) { b->key[2 * d + 1] = v[d]; b->cand[2 * d + 1] = t; }
+    }
+}
+
+static inline void texel_point(const skv_surf_mesh *m, int32_t f, const float *bc, double x[3]) {
+    const int32_t *tri = m->F + 3 * (size_t)f;
+    for (int c = 0; c < 3; c++)
+        x[c] = bc[0] * m->V[3 * (size_t)tri[0] + c] + bc[1] * m->V[3 * (size_t)tri[1] + c] +
+               bc[2] * m->V[3 * (size_t)tri[2] + c];
+}
+
+/* Fit face f's map to three of its candidate texels (the widest triangle); 0 when they are too
+ * close to a line or the result is not finite. */
+static int fit_face(const skv_surf_mesh *m, const skv_surf_layout *lay, int64_t W, int64_t H, int32_t f,
+                    const fbuild *b, int wrap, fmap *fm) {
+    double px[NCAND], py[NCAND];
+    for (int k = 0; k < NCAND; k++) {
+        int64_t t = b->cand[k], i = t / W, j = t % W;
+        if (wrap && 2 * j < W) j += W;
+        px[k] = (double)j + 0.5;
+        py[k] = (double)(H - i) - 0.5;
+    }
+    int best[3] = {0, 0, 0};
+    double area = 0.0;
+    for (int a = 0; a < NCAND; a++)
+        for (int c = a + 1; c < NCAND; c++)
+            for (int d = c + 1; d < NCAND; d++) {
+                double ar = fabs((px[c] - px[a]) * (py[d] - py[a]) - (px[d] - px[a]) * (py[c] - py[a]));
+                if (ar > area) { area = ar; best[0] = a; best[1] = c; best[2] = d; }
+            }
+    if (!(area >= 0.5)) return 0; /* texel centres: a non-degenerate triangle has twice-area >= 1 */
+    double B[9], P[6];            /* B: column t = barycentrics of texel t; P: column t = its (x, y) */
+    for (int t = 0; t < 3; t++) {
+        const float *bc = lay->bary + 3 * b->cand[best[t]];
+        for (int k = 0; k < 3; k++) B[3 * k + t] = bc[k];
+        P[t] = px[best[t]];
+        P[3 + t] = py[best[t]];
+    }
+    double inv[9];
+    inv[0] = B[4] * B[8] - B[5] * B[7]; inv[1] = B[2] * B[7] - B[1] * B[8]; inv[2] = B[1] * B[5] - B[2] * B[4];
+    inv[3] = B[5] * B[6] - B[3] * B[8]; inv[4] = B[0] * B[8] - B[2] * B[6]; inv[5] = B[2] * B[3] - B[0] * B[5];
+    inv[6] = B[3] * B[7] - B[4] * B[6]; inv[7] = B[1] * B[6] - B[0] * B[7]; inv[8] = B[0] * B[4] - B[1] * B[3];
+    double det = B[0] * inv[0] + B[1] * inv[3] + B[2] * inv[6];
+    if (!(fabs(det) > 1e-12) || !isfinite(det)) return 0;
+    double uv[6]; /* A = P B^-1: column k = texel coordinates of corner k */
+    for (int r = 0; r < 2; r++)
+        for (int k = 0; k < 3; k++)
+            uv[2 * k + r] = (P[3 * r] * inv[k] + P[3 * r + 1] * inv[3 + k] + P[3 * r + 2] * inv[6 + k]) / det;
+    const double *fr = m->fr + (size_t)f * FR_SIZE;
+    for (int r = 0; r < 2; r++) {
+        fm->c[r] = (uv[r] + uv[2 + r] + uv[4 + r]) / 3.0;
+        for (int c = 0; c < 3; c++)
+            fm->J[3 * r + c] = uv[r] * fr[FR_G + c] + uv[2 + r] * fr[FR_G + 3 + c] + uv[4 + r] * fr[FR_G + 6 + c];
+    }
+    double a = dot3(fm->J, fm->J), d = dot3(fm->J + 3, fm->J + 3), e = dot3(fm->J, fm->J + 3);
+    double g2 = 0.5 * (a + d) + sqrt(0.25 * (a - d) * (a - d) + e * e);
+    fm->grow = sqrt(g2) * (1.0 + 1e-9);
+    int ok = isfinite(fm->grow) && isfinite(fm->c[0]) && isfinite(fm->c[1]) && fm->grow < 1e12 &&
+             fabs(fm->c[0]) < 1e12 && fabs(fm->c[1]) < 1e12;
+    for (int k = 0; k < 6; k++) ok = ok && isfinite(fm->J[k]);
+    return ok;
+}
+
+/* List the texels of every face without a fit again (some fits were refused after pass 2). */
+static int relist(const skv_surf_mesh *m, const skv_surf_layout *lay, int64_t W, int64_t H, skv_surf_layout_index *ix) {
+    size_t snf = m->nf > 0 ? (size_t)m->nf : 1;
+    int64_t nlist = 0;
+    for (int32_t f = 0; f < m->nf; f++)
+        if (ix->f[f].count && !ix->f[f].fit) { ix->f[f].list = nlist; nlist += ix->f[f].count; }
+    int64_t *tex = malloc(sizeof(int64_t) * (size_t)(nlist ? nlist : 1)), *fill = calloc(snf, sizeof(int64_t));
+    if (!tex || !fill) { free(tex); free(fill); return SKV_SURF_ENOMEM; }
+    for (int64_t t = 0; t < W * H; t++) {
+        int32_t f = lay->face[t];
+        if (f >= 0 && f < m->nf && m->valid[f] && !ix->f[f].fit) tex[ix->f[f].list + fill[f]++] = t;
+    }
+    free(fill);
+    free(ix->tex);
+    ix->tex = tex;
+    return SKV_SURF_OK;
+}
+
+int skv_surf_layout_index_new(const skv_surf_mesh *m, const skv_surf_layout *lay, skv_surf_layout_index **out) {
+    if (!out) return SKV_SURF_EINVAL;
+    *out = NULL;
+    if (!m || !lay || !layout_ok(lay)) return SKV_SURF_EINVAL;
+    int64_t W = lay->width > 0 ? lay->width : (lay->n > 0 ? lay->n : 1), H = lay->n / W;
+    size_t snf = m->nf > 0 ? (size_t)m->nf : 1;
+    skv_surf_layout_index *ix = calloc(1, sizeof *ix);
+    fbuild *fb = malloc(sizeof(fbuild) * snf);
+    int64_t *rows = calloc((size_t)H + 1, sizeof(int64_t));
+    if (ix) { ix->f = calloc(snf, sizeof(fmap)); ix->fp = malloc(sizeof(double) * snf); }
+    if (!ix || !ix->f || !ix->fp || !fb || !rows) { free(fb); free(rows); skv_surf_layout_index_free(ix); return SKV_SURF_ENOMEM; }
+    ix->m = m; ix->n = lay->n; ix->width = W; ix->height = H; ix->nf = m->nf;
+    /* pass 1: count, boxes, candidates, largest footprint */
+    for (int64_t i = 0; i < H; i++)
+        for (int64_t j = 0; j < W; j++) {
+            int64_t t = i * W + j;
+            int32_t f = lay->face[t];
+            if (f < 0 || f >= m->nf || !m->valid[f]) continue;
+            fmap *fm = &ix->f[f];
+            fbuild *b = &fb[f];
+            int32_t sj = (int32_t)(2 * j < W ? j + W : j);
+            rows[i + 1]++;
+            int first = fm->count++ == 0;
+            if (first) {
+                fm->i0 = (int32_t)i;
+                b->pj0 = b->pj1 = (int32_t)j;
+                b->sj0 = b->sj1 = sj;
+            }
+            fm->i1 = (int32_t)i;
+            if (j < b->pj0) b->pj0 = (int32_t)j;
+            if (j > b->pj1) b->pj1 = (int32_t)j;
+            if (sj < b->sj0) b->sj0 = sj;
+            if (sj > b->sj1) b->sj1 = sj;
+            cand_update(b, t, i, j, first);
+            double s = texel_footprint(lay, t);
+            if (s > fm->fpmax) fm->fpmax = s;
+        }
+    int64_t total = 0;
+    for (int64_t i = 0; i < H; i++) rows[i + 1] += rows[i];
+    total = rows[H];
+    ix->split_row = 0;
+    while (ix->split_row < H && 2 * rows[ix->split_row] < total) ix->split_row++;
+    free(rows);
+    /* the fits */
+    for (int32_t f = 0; f < m->nf; f++) {
+        fmap *fm = &ix->f[f];
+        ix->fp[f] = fm->count ? fm->fpmax : -1.0;
+        if (!fm->count) continue;
+        const fbuild *b = &fb[f];
+        int wrap = b->sj1 - b->sj0 < b->pj1 - b->pj0;
+        fm->j0 = wrap ? b->sj0 : b->pj0;
+        fm->j1 = wrap ? b->sj1 : b->pj1;
+        if (wrap) { /* across the seam: the candidates again, in unwrapped columns */
+            fbuild *bw = &fb[f];
+            int first = 1;
+            for (int64_t i = fm->i0; i <= fm->i1; i++)
+                for (int64_t ju = fm->j0; ju <= fm->j1; ju++) {
+                    int64_t t = i * W + (ju >= W ? ju - W : ju);
+                    if (lay->face[t] != f) continue;
+                    cand_update(bw, t, i, ju, first);
+                    first = 0;
+                }
+        }
+        fm->fit = fit_face(m, lay, W, H, f, b, wrap, fm);
+    }
+    free(fb);
+    int64_t nlist = 0;
+    for (int32_t f = 0; f < m->nf; f++)
+        if (ix->f[f].count && !ix->f[f].fit) { ix->f[f].list = nlist; nlist += ix->f[f].count; }
+    ix->tex = malloc(sizeof(int64_t) * (size_t)(nlist ? nlist : 1));
+    if (!ix->tex) { skv_surf_layout_index_free(ix); return SKV_SURF_ENOMEM; }
+    /* pass 2: how far each fitted face's texels lie from its map; the others' texels listed */
+    int64_t *fill = NULL;
+    if (nlist) {
+        fill = calloc(snf, sizeof(int64_t));
+        if (!fill) { skv_surf_layout_index_free(ix); return SKV_SURF_ENOMEM; }
+    }
+    for (int64_t i = 0; i < H; i++)
+        for (int64_t j = 0; j < W; j++) {
+            int64_t t = i * W + j;
+            int32_t f = lay->face[t];
+            if (f < 0 || f >= m->nf || !m->valid[f]) continue;
+            fmap *fm = &ix->f[f];
+            if (!fm->fit) { ix->tex[fm->list + fill[f]++] = t; continue; }
+            double x[3], dx[3];
+            texel_point(m, f, lay->bary + 3 * t, x);
+            if (!isfinite(x[0] + x[1] + x[2])) continue; /* never drawn into */
+            sub3(dx, x, m->fr + (size_t)f * FR_SIZE + FR_C);
+            int64_t ju = j < fm->j0 ? j + W : j;
+            double ex = fm->c[0] + dot3(fm->J, dx) - ((double)ju + 0.5);
+            double ey = fm->c[1] + dot3(fm->J + 3, dx) - ((double)(H - i) - 0.5);
+            double e = sqrt(ex * ex + ey * ey);
+            if (e > fm->slack || e != e) fm->slack = e; /* NaN: refused below */
+        }
+    free(fill);
+    nlist = 0;
+    for (int32_t f = 0; f < m->nf; f++) {
+        fmap *fm = &ix->f[f];
+        if (!fm->fit) continue;
+        fm->slack += 1e-3 + 1e-9 * (fabs(fm->c[0]) + fabs(fm->c[1]));
+        if (!(fm->slack < 1e9)) { fm->fit = 0; fm->list = -1; }
+    }
+    /* the drawing order */
+    okey *ok = malloc(sizeof(okey) * snf);
+    ix->order = malloc(sizeof(int32_t) * snf);
+    if (!ok || !ix->order) { free(ok); skv_surf_layout_index_free(ix); return SKV_SURF_ENOMEM; }
+    ix->norder = 0;
+    for (int32_t f = 0; f < m->nf; f++)
+        if (ix->f[f].count) {
+            ok[ix->norder].key = (int64_t)(ix->f[f].i0 / ORDER_ROWS) * ((int64_t)1 << 32) + ix->f[f].j0;
+            ok[ix->norder++].face = f;
+        }
+    qsort(ok, (size_t)ix->norder, sizeof(okey), cmp_okey);
+    for (int32_t k = 0; k < ix->norder; k++) ix->order[k] = ok[k].face;
+    free(ok);
+    /* fits refused after all (their texels stray): list them too */
+    int refused = 0;
+    for (int32_t f = 0; f < m->nf; f++) refused |= ix->f[f].count && ix->f[f].list < 0;
+    if (refused) {
+        int rc = relist(m, lay, W, H, ix);
+        if (rc != SKV_SURF_OK) { skv_surf_layout_index_free(ix); return rc; }
+    }
+    *out = ix;
+    return SKV_SURF_OK;
+}
+
+/* ------------------------------------------------------------------------- rasterise ------- */
+
+typedef struct pair_t { int32_t seg, face; } pair_t;
+
+typedef struct pair_list { pair_t *p; int64_t n, cap; } pair_list;
+
+static int pair_push(pair_list *l, int32_t seg, int32_t face) {
+    if (l->n >= l->cap) {
+        int64_t nc = l->cap ? 2 * l->cap : 4096;
+        pair_t *np = realloc(l->p, sizeof(pair_t) * (size_t)nc);
+        if (!np) return -1;
+        l->p = np; l->cap = nc;
+    }
+    l->p[l->n].seg = seg;
+    l->p[l->n].face = face;
+    l->n++;
+    return 0;
+}
+
+typedef struct raster_job {
+    const skv_surf_mesh *m;
+    const skv_surf_layout *lay;
+    const skv_surf_layout_index *ix;
+    const rseg *segs;
+    const int32_t *sface;   /* 2 per segment: the faces of its two points */
+    int64_t s0, s1;         /* phase 1: segments to hand to faces */
+    pair_list pairs;        /* phase 1 output */
+    const int64_t *pstart;  /* phase 2 input: the segments reaching face f are pseg[pstart[f]..pstart[f+1]) */
+    const rseg *pseg;       /* (copies, read in order) */
+    int64_t r0, r1;         /* phase 2: rows drawn */
+    int32_t profile;
+    volatile int *cancel;
+    float *height;
+    int err;
+} raster_job;
+
+/* Phase 1: the faces each segment reaches (within its half width plus half a footprint). */
+static void *hand_out(void *arg) {
     raster_job *j = arg;
     const skv_surf_mesh *m = j->m;
-    for (int64_t i = j->i0; i < j->i1; i++) {
-        if (((i - j->i0) & 4095) == 0 && j->cancel && *j->cancel) { j->cancelled = 1; return NULL; }
-        int32_t f = j->lay->face[i];
-        if (f < 0 || f >= m->nf || !m->valid[f]) { j->height[i] = 1.0f; continue; }
-        const float *bc = j->lay->bary + 3 * i;
-        const int32_t *tri = m->F + 3 * (size_t)f;
-        double x[3];
-        for (int c = 0; c < 3; c++)
-            x[c] = bc[0] * m->V[3 * (size_t)tri[0] + c] + bc[1] * m->V[3 * (size_t)tri[1] + c] +
-                   bc[2] * m->V[3 * (size_t)tri[2] + c];
-        if (!isfinite(x[0] + x[1] + x[2])) { j->height[i] = 1.0f; continue; }
-        double s = texel_footprint(j->lay, i), best = 0.0;
-        for (int64_t k = j->cstart[f]; k < j->cstart[f + 1]; k++) {
-            const rseg *g = &j->segs[j->cand[k]];
-            if (g->depth <= best) continue;
-            double reach = g->hw + 0.5 * s, d2 = dist2_point_seg(x, g->a, g->ab, g->abl2);
-            if (d2 >= reach * reach) continue;
-            double v = g->depth * profile_box(j->profile, sqrt(d2), g->hw, s);
-            if (v > best) best = v;
+    const double *fp = j->ix->fp;
+    face_search fs;
+    if (face_search_init(&fs, m->nf) != SKV_SURF_OK) { j->err = SKV_SURF_ENOMEM; return NULL; }
+    for (int64_t k = j->s0; k < j->s1; k++) {
+        if (((k - j->s0) & 1023) == 0 && j->cancel && *j->cancel) { j->err = SKV_SURF_ECANCEL; break; }
+        const rseg *g = &j->segs[k];
+        if (++fs.cur == 0) { memset(fs.stamp, 0, sizeof(uint32_t) * (size_t)m->nf); fs.cur = 1; }
+        int32_t qh = 0, qt = 0;
+        for (int e = 0; e < 2; e++) {
+            int32_t f = j->sface[2 * k + e];
+            if (f < 0 || f >= m->nf || !m->valid[f] || fs.stamp[f] == fs.cur) continue;
+            fs.stamp[f] = fs.cur;
+            fs.queue[qt++] = f;
         }
-        double h = 1.0 - best;
-        j->height[i] = (float)(h < 0.0 ? 0.0 : (h > 1.0 ? 1.0 : h));
+        while (qh < qt) {
+            int32_t f = fs.queue[qh++];
+            if (fp[f] >= 0.0 && pair_push(&j->pairs, (int32_t)k, f)) { j->err = SKV_SURF_ENOMEM; break; }
+            /* cross into a neighbour only where the segment's reach covers the shared edge; first a
+             * bound from below: the distance to the edge's line in the face's plane, from the
+             * barycentric coordinate of the segment's ends (exact test only where it may pass) */
+            const double *fr = m->fr + (size_t)f * FR_SIZE;
+            double da[3];
+            sub3(da, g->a, fr + FR_C);
+            double tiny = 1e-12 * (fabs(da[0]) + fabs(da[1]) + fabs(da[2]) + fabs(g->ab[0]) + fabs(g->ab[1]) + fabs(g->ab[2]));
+            for (int e = 0; e < 3; e++) {
+                int32_t h = m->nb[3 * (size_t)f + e];
+                if (h < 0 || fs.stamp[h] == fs.cur) continue;
+                double fpm = fp[h] > fp[f] ? fp[h] : fp[f];
+                double reach = g->hw + 0.5 * (fpm > 0.0 ? fpm : 0.0);
+                const double *ge = fr + FR_G + 3 * e;
+                double ba = 1.0 / 3.0 + dot3(ge, da), bb = ba + dot3(ge, g->ab), bm = ba < bb ? ba : bb;
+                double rr = reach * (1.0 + 1e-9) + tiny;
+                if (bm > 0.0 && bm * bm > rr * rr * dot3(ge, ge)) continue;
+                const double *e0;
+                double ev[3];
+                face_edge(m, f, e, &e0, ev);
+                if (dist2_seg_seg(g->a, g->ab, g->abl2, e0, ev, dot3(ev, ev)) > reach * reach) continue;
+                fs.stamp[h] = fs.cur;
+                fs.queue[qt++] = h;
+            }
+        }
+        if (j->err) break;
     }
+    face_search_free(&fs);
     return NULL;
 }
 
-typedef struct { int64_t face; int32_t seg; } pair_t;
+/* v (an integer-valued double) within [lo, hi]; NaN gives lo. */
+static inline int32_t clamp_i(double v, int32_t lo, int32_t hi) {
+    return v >= (double)lo ? (v <= (double)hi ? (int32_t)v : hi) : lo;
+}
+
+/* Draw segment g into texel t (of the face with corners P). */
+static inline void draw_texel(const raster_job *j, const rseg *g, const double P[9], int64_t t) {
+    const skv_surf_layout *lay = j->lay;
+    const float *bc = lay->bary + 3 * t;
+    double x[3];
+    for (int k = 0; k < 3; k++) x[k] = bc[0] * P[k] + bc[1] * P[3 + k] + bc[2] * P[6 + k];
+    double s = texel_footprint(lay, t), reach = g->hw + 0.5 * s, d2 = dist2_point_seg(x, g->a, g->ab, g->abl2);
+    if (!(d2 < reach * reach)) return;
+    double h = 1.0 - g->depth * profile_box(j->profile, sqrt(d2), g->hw, s);
+    float hv = (float)(h < 0.0 ? 0.0 : (h > 1.0 ? 1.0 : h));
+    if (hv < j->height[t]) j->height[t] = hv;
+}
+
+/* Draw segment g into the texels of face f in columns j0..j1 of row i. */
+static inline void draw_span(const raster_job *j, const rseg *g, int32_t f, const double P[9], int64_t i, int32_t j0,
+                             int32_t j1) {
+    int64_t W = j->ix->width;
+    const int32_t *face = j->lay->face + i * W;
+    for (int32_t c = j0; c <= j1; c++) {
+        int32_t cc = c >= W ? c - (int32_t)W : c;
+        if (face[cc] == f) draw_texel(j, g, P, i * W + cc);
+    }
+}
+
+/* Phase 2: every pair's segment drawn into its face's texels within rows r0..r1-1. */
+static void *draw_band(void *arg) {
+    raster_job *j = arg;
+    const skv_surf_mesh *m = j->m;
+    const skv_surf_layout_index *ix = j->ix;
+    double H = (double)ix->height;
+    int64_t done = 0;
+    for (int32_t o = 0; o < ix->norder; o++) {
+        int32_t f = ix->order[o];
+        if (j->pstart[f] == j->pstart[f + 1]) continue;
+        const fmap *fm = &ix->f[f];
+        int32_t i0 = fm->i0 > j->r0 ? fm->i0 : (int32_t)j->r0, i1 = fm->i1 < j->r1 - 1 ? fm->i1 : (int32_t)(j->r1 - 1);
+        if (i0 > i1) continue;
+        const int32_t *tri = m->F + 3 * (size_t)f;
+        double P[9];
+        for (int k = 0; k < 3; k++) memcpy(P + 3 * k, m->V + 3 * (size_t)tri[k], sizeof(double) * 3);
+        for (int64_t q = j->pstart[f]; q < j->pstart[f + 1]; q++, done++) {
+            if ((done & 1023) == 0 && j->cancel && *j->cancel) { j->err = SKV_SURF_ECANCEL; return NULL; }
+            const rseg *g = &j->pseg[q];
+            if (!fm->fit) {
+                const int64_t *tl = ix->tex + fm->list, lo = j->r0 * ix->width, hi = j->r1 * ix->width;
+                for (int32_t q2 = 0; q2 < fm->count; q2++)
+                    if (tl[q2] >= lo && tl[q2] < hi) draw_texel(j, g, P, tl[q2]);
+                continue;
+            }
+            double pa[2], pd[2], da[3];
+            sub3(da, g->a, m->fr + (size_t)f * FR_SIZE + FR_C);
+            pa[0] = fm->c[0] + dot3(fm->J, da); pa[1] = fm->c[1] + dot3(fm->J + 3, da);
+            pd[0] = dot3(fm->J, g->ab); pd[1] = dot3(fm->J + 3, g->ab);
+            double rad = fm->grow * (g->hw + 0.5 * fm->fpmax) + fm->slack;
+            if (!(fabs(pa[0]) + fabs(pa[1]) + fabs(pd[0]) + fabs(pd[1]) + rad < 1e9)) { /* far out: the whole box */
+                for (int64_t i = i0; i <= i1; i++) draw_span(j, g, f, P, i, fm->j0, fm->j1);
+                continue;
+            }
+            /* the box of the capsule, then each texel centre tested against the capsule */
+            double ylo = (pd[1] < 0 ? pa[1] + pd[1] : pa[1]) - rad, yhi = (pd[1] < 0 ? pa[1] : pa[1] + pd[1]) + rad;
+            double xlo = (pd[0] < 0 ? pa[0] + pd[0] : pa[0]) - rad, xhi = (pd[0] < 0 ? pa[0] : pa[0] + pd[0]) + rad;
+            int32_t a0 = clamp_i(ceil(H - 0.5 - yhi), i0, i1 + 1), a1 = clamp_i(floor(H - 0.5 - ylo), i0 - 1, i1);
+            int32_t c0 = clamp_i(ceil(xlo - 0.5), fm->j0, fm->j1 + 1), c1 = clamp_i(floor(xhi - 0.5), fm->j0 - 1, fm->j1);
+            double dd = pd[0] * pd[0] + pd[1] * pd[1], idd = dd > 0.0 ? 1.0 / dd : 0.0, rad2 = rad * rad;
+            int64_t W = ix->width;
+            for (int32_t i = a0; i <= a1; i++) {
+                const int32_t *face = j->lay->face + i * W;
+                double dy = H - 0.5 - i - pa[1];
+                for (int32_t c = c0; c <= c1; c++) {
+                    double dx = c + 0.5 - pa[0], t = (dx * pd[0] + dy * pd[1]) * idd;
+                    t = t < 0.0 ? 0.0 : (t > 1.0 ? 1.0 : t);
+                    double ex = dx - t * pd[0], ey = dy - t * pd[1];
+                    if (ex * ex + ey * ey > rad2) continue;
+                    int32_t cc = c >= W ? c - (int32_t)W : c;
+                    if (face[cc] == f) draw_texel(j, g, P, i * W + cc);
+                }
+            }
+        }
+    }
+    return NULL;
+}
 
 static int valid_records(const skv_surf_records *r) {
     if (r->n_furrows < 0 || r->n_points < 0) return 0;
@@ -102,33 +509,42 @@ static int valid_records(const skv_surf_records *r) {
     return r->start[r->n_furrows] <= r->n_points;
 }
 
+/* Run fn on jobs[0] here and on jobs[1] on a second thread (when nt == 2). */
+static void run_two(void *(*fn)(void *), raster_job *jobs, int nt) {
+    pthread_t th;
+    int started = nt == 2 && pthread_create(&th, NULL, fn, &jobs[1]) == 0;
+    fn(&jobs[0]);
+    if (started) pthread_join(th, NULL);
+    else if (nt == 2) fn(&jobs[1]);
+}
+
 int skv_surf_rasterize(const skv_surf_mesh *m, const skv_surf_records *r, const skv_surf_layout *lay,
                        int32_t profile, int threads, volatile int *cancel, float *height) {
-    if (!m || !r || !lay || lay->n < 0 || (lay->n > 0 && (!lay->face || !lay->bary || !height))) return SKV_SURF_EINVAL;
+    if (!m || !r || !lay || !layout_ok(lay) || (lay->n > 0 && !height)) return SKV_SURF_EINVAL;
     if (profile < 0 || profile > 2 || threads < 1 || !valid_records(r)) return SKV_SURF_EINVAL;
-    size_t snf = m->nf > 0 ? (size_t)m->nf : 1;
-    double *fpmax = calloc(snf, sizeof(double));
-    uint8_t *has = calloc(snf, 1);
-    if (!fpmax || !has) { free(fpmax); free(has); return SKV_SURF_ENOMEM; }
-    for (int64_t i = 0; i < lay->n; i++) {
-        int32_t f = lay->face[i];
-        if (f < 0 || f >= m->nf || !m->valid[f]) continue;
-        has[f] = 1;
-        double s = texel_footprint(lay, i);
-        if (s > fpmax[f]) fpmax[f] = s;
+    const skv_surf_layout_index *ix = lay->index;
+    skv_surf_layout_index *own = NULL;
+    if (ix) {
+        int64_t W = lay->width > 0 ? lay->width : (lay->n > 0 ? lay->n : 1);
+        if (ix->m != m || ix->nf != m->nf || ix->n != lay->n || ix->width != W) return SKV_SURF_EINVAL;
     }
-    /* segments */
+    for (int64_t i = 0; i < lay->n; i++) height[i] = 1.0f;
     int64_t nseg = 0;
     for (int64_t k = 0; k < r->n_furrows; k++) nseg += r->start[k + 1] - r->start[k] > 0 ? r->start[k + 1] - r->start[k] - 1 : 0;
-    if (nseg > INT32_MAX) { free(fpmax); free(has); return SKV_SURF_EINVAL; }
+    if (nseg > INT32_MAX) return SKV_SURF_EINVAL;
+    int rc = SKV_SURF_OK;
+    if (!ix) {
+        rc = skv_surf_layout_index_new(m, lay, &own);
+        if (rc != SKV_SURF_OK) return rc;
+        ix = own;
+    }
     rseg *segs = malloc(sizeof(rseg) * (size_t)(nseg ? nseg : 1));
     int32_t *sface = malloc(sizeof(int32_t) * 2 * (size_t)(nseg ? nseg : 1));
-    face_search fs = {0};
-    int rc = SKV_SURF_OK;
-    pair_t *pairs = NULL;
-    int64_t npair = 0, cpair = 0, *cstart = NULL;
-    int32_t *cand = NULL;
-    if (!segs || !sface || face_search_init(&fs, m->nf) != SKV_SURF_OK) { rc = SKV_SURF_ENOMEM; goto out; }
+    raster_job jobs[2];
+    memset(jobs, 0, sizeof jobs);
+    int64_t *pstart = NULL;
+    rseg *pseg = NULL;
+    if (!segs || !sface) { rc = SKV_SURF_ENOMEM; goto out; }
     int64_t ns = 0;
     for (int64_t k = 0; k < r->n_furrows; k++)
         for (int64_t j = r->start[k]; j + 1 < r->start[k + 1]; j++) {
@@ -146,79 +562,47 @@ int skv_surf_rasterize(const skv_surf_mesh *m, const skv_surf_records *r, const 
             sface[2 * ns + 1] = r->face[j + 1];
             ns++;
         }
-    /* per-face candidate lists */
-    for (int64_t k = 0; k < ns; k++) {
-        if ((k & 1023) == 0 && cancel && *cancel) { rc = SKV_SURF_ECANCEL; goto out; }
-        const rseg *g = &segs[k];
-            if (++fs.cur == 0) { memset(fs.stamp, 0, sizeof(uint32_t) * snf); fs.cur = 1; }
-        int32_t qh = 0, qt = 0;
-        for (int e = 0; e < 2; e++) {
-            int32_t f = sface[2 * k + e];
-            if (f < 0 || f >= m->nf || !m->valid[f] || fs.stamp[f] == fs.cur) continue;
-            fs.stamp[f] = fs.cur;
-            fs.queue[qt++] = f;
-        }
-        while (qh < qt) {
-            int32_t f = fs.queue[qh++];
-            if (has[f]) {
-                if (npair >= cpair) {
-                    int64_t nc = cpair ? 2 * cpair : 4096;
-                    pair_t *np = realloc(pairs, sizeof(pair_t) * (size_t)nc);
-                    if (!np) { rc = SKV_SURF_ENOMEM; goto out; }
-                    pairs = np; cpair = nc;
-                }
-                pairs[npair].face = f;
-                pairs[npair].seg = (int32_t)k;
-                npair++;
-            }
-            /* cross into a neighbour only where the segment's reach covers the shared edge */
-            for (int e = 0; e < 3; e++) {
-                int32_t h = m->nb[3 * (size_t)f + e];
-                if (h < 0 || fs.stamp[h] == fs.cur) continue;
-                const double *e0;
-                double ev[3];
-                face_edge(m, f, e, &e0, ev);
-                double reach = g->hw + 0.5 * (fpmax[h] > fpmax[f] ? fpmax[h] : fpmax[f]);
-                if (dist2_seg_seg(g->a, g->ab, g->abl2, e0, ev, dot3(ev, ev)) > reach * reach) continue;
-                fs.stamp[h] = fs.cur;
-                fs.queue[qt++] = h;
-            }
-        }
-    }
-    cstart = calloc(snf + 1, sizeof(int64_t));
-    cand = malloc(sizeof(int32_t) * (size_t)(npair ? npair : 1));
-    if (!cstart || !cand) { rc = SKV_SURF_ENOMEM; goto out; }
-    for (int64_t k = 0; k < npair; k++) cstart[pairs[k].face + 1]++;
-    for (size_t f = 0; f < snf; f++) cstart[f + 1] += cstart[f];
-    {
-        int64_t *fill = malloc(sizeof(int64_t) * snf);
-        if (!fill) { rc = SKV_SURF_ENOMEM; goto out; }
-        memcpy(fill, cstart, sizeof(int64_t) * snf);
-        for (int64_t k = 0; k < npair; k++) cand[fill[pairs[k].face]++] = pairs[k].seg;
-        free(fill);
-    }
-    free(pairs); pairs = NULL;
     {
         int nt = threads > 2 ? 2 : threads;
-        if (lay->n < 65536) nt = 1;
-        raster_job jobs[2];
+        if (lay->n < 65536 || ns < 64) nt = 1;
         for (int t = 0; t < nt; t++) {
-            jobs[t] = (raster_job){m, lay, segs, cstart, cand, profile, lay->n * t / nt, lay->n * (t + 1) / nt, cancel,
-                                   height, 0};
+            raster_job *jb = &jobs[t];
+            jb->m = m; jb->lay = lay; jb->ix = ix; jb->segs = segs; jb->sface = sface;
+            jb->s0 = ns * t / nt; jb->s1 = ns * (t + 1) / nt;
+            jb->profile = profile; jb->cancel = cancel; jb->height = height;
         }
-        pthread_t th;
-        int started = 0;
-        if (nt == 2) started = pthread_create(&th, NULL, raster_band, &jobs[1]) == 0;
-        raster_band(&jobs[0]);
-        if (nt == 2) {
-            if (started) pthread_join(th, NULL);
-            else raster_band(&jobs[1]);
+        run_two(hand_out, jobs, nt);
+        for (int t = 0; t < nt; t++) if (jobs[t].err) rc = jobs[t].err;
+        if (rc != SKV_SURF_OK) goto out;
+        /* the pairs by face, so that each face's texels are drawn into one after another */
+        pstart = calloc((size_t)m->nf + 1, sizeof(int64_t));
+        int64_t npair = jobs[0].pairs.n + (nt == 2 ? jobs[1].pairs.n : 0);
+        pseg = malloc(sizeof(rseg) * (size_t)(npair ? npair : 1));
+        if (!pstart || !pseg) { rc = SKV_SURF_ENOMEM; goto out; }
+        for (int t = 0; t < nt; t++)
+            for (int64_t q = 0; q < jobs[t].pairs.n; q++) pstart[jobs[t].pairs.p[q].face + 1]++;
+        for (int32_t f = 0; f < m->nf; f++) pstart[f + 1] += pstart[f];
+        for (int t = 0; t < nt; t++) {
+            for (int64_t q = 0; q < jobs[t].pairs.n; q++) pseg[pstart[jobs[t].pairs.p[q].face]++] = segs[jobs[t].pairs.p[q].seg];
+            free(jobs[t].pairs.p);
+            jobs[t].pairs.p = NULL;
         }
-        for (int t = 0; t < nt; t++) if (jobs[t].cancelled) rc = SKV_SURF_ECANCEL;
+        for (int32_t f = m->nf; f > 0; f--) pstart[f] = pstart[f - 1];
+        pstart[0] = 0;
+        for (int t = 0; t < nt; t++) {
+            raster_job *jb = &jobs[t];
+            jb->pstart = pstart;
+            jb->pseg = pseg;
+            jb->r0 = nt == 2 && t == 1 ? ix->split_row : 0;
+            jb->r1 = nt == 2 && t == 0 ? ix->split_row : ix->height;
+        }
+        run_two(draw_band, jobs, nt);
+        for (int t = 0; t < nt; t++) if (jobs[t].err) rc = jobs[t].err;
     }
 out:
-    free(fpmax); free(has); free(segs); free(sface); free(pairs); free(cstart); free(cand);
-    face_search_free(&fs);
+    free(segs); free(sface); free(jobs[0].pairs.p); free(jobs[1].pairs.p); free(pstart); free(pseg);
+    skv_surf_layout_index_free(own);
+    if (rc != SKV_SURF_OK) for (int64_t i = 0; i < lay->n; i++) height[i] = 1.0f;
     return rc;
 }
 
