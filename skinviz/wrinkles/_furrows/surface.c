@@ -204,9 +204,18 @@ int32_t gather_faces(const skv_surf_mesh *m, face_search *s, int32_t f0, const d
     while (qh < qt) {
         int32_t g = s->queue[qh++];
         const int32_t *nb = m->nb + 3 * (size_t)g;
+        /* a bound from below first: the distance to the edge's line in g's plane is the barycentric
+         * coordinate over its gradient's length (the exact test only where the ball may reach) */
+        const double *fr = m->fr + (size_t)g * FR_SIZE;
+        double dc[3];
+        sub3(dc, c, fr + FR_C);
+        double rr = r * (1.0 + 1e-9) + 1e-12 * (fabs(dc[0]) + fabs(dc[1]) + fabs(dc[2]));
         for (int k = 0; k < 3; k++) {
             int32_t h = nb[k];
             if (h < 0 || s->stamp[h] == s->cur) continue;
+            const double *gk = fr + FR_G + 3 * k;
+            double bk = 1.0 / 3.0 + dot3(gk, dc);
+            if (bk > 0.0 && bk * bk > rr * rr * dot3(gk, gk)) continue;
             /* enter h only where the ball around c reaches the shared edge: along the surface */
             const double *e0;
             double ev[3];
@@ -264,13 +273,21 @@ static inline double rng_unif(uint64_t *s) { return (double)(rng_next(s) >> 11) 
 
 typedef struct seg_t {
     double a[3], ab[3], abl2;
-    double mid[3], half; /* bounding sphere, for a cheap reject */
-    double hw, hd;       /* half width, half density */
-    double arc_lo, arc_hi;
-    int32_t furrow;
+    double hd;           /* half density */
 } seg_t;
 
-typedef struct node_t { int32_t seg, next; } node_t;
+/* What the contact test reads of a segment first, kept in its face's bucket: bounding sphere, half
+ * width, arc-length range, furrow, and where the rest is (segs). A bucket is a chain of chunks of
+ * BCHUNK entries (newest chunk first), so a search reads a few contiguous blocks per face. */
+typedef struct bent_t {
+    double mid[3], half;
+    double hw, hd;
+    double arc_lo, arc_hi;
+    int32_t furrow, seg;
+} bent_t;
+#define BCHUNK 6
+typedef struct bchunk_t { bent_t e[BCHUNK]; int32_t next, n; } bchunk_t;
+
 typedef struct raw_pt { double bary[3], pos[3], w, d; int32_t face; } raw_pt;
 typedef struct half_t { int64_t start, count; int32_t furrow, end; } half_t;
 
@@ -280,9 +297,8 @@ typedef struct tracer {
     const skv_surf_params *p;
     volatile int *cancel;
     face_search fs;
-    int32_t *head;                       /* nf bucket heads */
-    node_t *nodes;                       /* bucket nodes: per-face linked lists of segments */
-    int64_t nnode, cnode;
+    int32_t *head;                       /* nf: each face's newest bucket chunk, -1 none */
+    bchunk_t *chunks; int64_t nchunk, cchunk;
     seg_t *segs; int64_t nseg, cseg;
     raw_pt *pts; int64_t npt, cpt;
     half_t *halves; int64_t nhalf, chalf;
@@ -316,12 +332,17 @@ static int add_point(tracer *t, int32_t f, const double b[3], double w, double d
     return 0;
 }
 
-static int bucket_add(tracer *t, int32_t f, int32_t s) {
-    if (t->nnode >= INT32_MAX) { t->err = SKV_SURF_ENOMEM; return -1; }
-    GROW(t->nodes, t->nnode, t->cnode, node_t);
-    t->nodes[t->nnode].seg = s;
-    t->nodes[t->nnode].next = t->head[f];
-    t->head[f] = (int32_t)t->nnode++;
+static int bucket_add(tracer *t, int32_t f, const bent_t *e) {
+    int32_t c = t->head[f];
+    if (c < 0 || t->chunks[c].n == BCHUNK) {
+        if (t->nchunk >= INT32_MAX) { t->err = SKV_SURF_ENOMEM; return -1; }
+        GROW(t->chunks, t->nchunk, t->cchunk, bchunk_t);
+        c = (int32_t)t->nchunk++;
+        t->chunks[c].n = 0;
+        t->chunks[c].next = t->head[f];
+        t->head[f] = c;
+    }
+    t->chunks[c].e[t->chunks[c].n++] = *e;
     return 0;
 }
 
@@ -330,19 +351,20 @@ static int add_seg(tracer *t, const double a[3], const double b[3], int32_t fa, 
     GROW(t->segs, t->nseg, t->cseg, seg_t);
     if (t->nseg >= INT32_MAX) { t->err = SKV_SURF_ENOMEM; return -1; }
     seg_t *s = &t->segs[t->nseg];
+    bent_t e;
     for (int c = 0; c < 3; c++) { s->a[c] = a[c]; s->ab[c] = b[c] - a[c]; }
     s->abl2 = dot3(s->ab, s->ab);
-    for (int c = 0; c < 3; c++) s->mid[c] = a[c] + 0.5 * s->ab[c];
-    s->half = 0.5 * sqrt(s->abl2);
-    s->hw = hw; s->hd = hd;
-    s->arc_lo = arc0 < arc1 ? arc0 : arc1;
-    s->arc_hi = arc0 < arc1 ? arc1 : arc0;
-    s->furrow = furrow;
-    int32_t id = (int32_t)t->nseg++;
+    for (int c = 0; c < 3; c++) e.mid[c] = a[c] + 0.5 * s->ab[c];
+    e.half = 0.5 * sqrt(s->abl2);
+    e.hw = hw; e.hd = s->hd = hd;
+    e.arc_lo = arc0 < arc1 ? arc0 : arc1;
+    e.arc_hi = arc0 < arc1 ? arc1 : arc0;
+    e.furrow = furrow;
+    e.seg = (int32_t)t->nseg++;
     if (hw > t->hw_max) t->hw_max = hw;
     if (hd > t->hd_max) t->hd_max = hd;
-    if (bucket_add(t, fa, id)) return -1;
-    if (fb != fa && bucket_add(t, fb, id)) return -1;
+    if (bucket_add(t, fa, &e)) return -1;
+    if (fb != fa && bucket_add(t, fb, &e)) return -1;
     return 0;
 }
 
@@ -363,17 +385,19 @@ static double first_contact(tracer *t, int32_t f, const double a[3], const doubl
     double lo_arc = arc_a < arc_b ? arc_a : arc_b, hi_arc = arc_a < arc_b ? arc_b : arc_a;
     double best = 2.0;
     for (int32_t qi = 0; qi < nq; qi++) {
-        for (int32_t nd = t->head[t->fs.queue[qi]]; nd >= 0; nd = t->nodes[nd].next) {
-            const seg_t *s = &t->segs[t->nodes[nd].seg];
-            if (s->furrow == furrow) {
-                double gap = s->arc_lo > hi_arc ? s->arc_lo - hi_arc : (lo_arc > s->arc_hi ? lo_arc - s->arc_hi : 0.0);
+        for (int32_t ch = t->head[t->fs.queue[qi]]; ch >= 0; ch = t->chunks[ch].next)
+        for (int32_t ei = 0; ei < t->chunks[ch].n; ei++) {
+            const bent_t *be = &t->chunks[ch].e[ei];
+            if (be->furrow == furrow) {
+                double gap = be->arc_lo > hi_arc ? be->arc_lo - hi_arc : (lo_arc > be->arc_hi ? lo_arc - be->arc_hi : 0.0);
                 if (gap < excl) continue;
             }
-            double R = hw + s->hw;
+            double R = hw + be->hw;
             if (R < eps) R = eps;
-            double dm[3], lim = R + half + s->half;
-            sub3(dm, mid, s->mid);
+            double dm[3], lim = R + half + be->half;
+            sub3(dm, mid, be->mid);
             if (dot3(dm, dm) > lim * lim) continue;
+            const seg_t *s = &t->segs[be->seg];
             if (dist_seg_seg(a, u, uu, s) > R) continue;
             /* d(t) is convex: bisect for the first t with d(t) <= R */
             if (sqrt(dist2_point_seg(a, s->a, s->ab, s->abl2)) <= R) return 0.0;
@@ -404,18 +428,27 @@ static double first_contact(tracer *t, int32_t f, const double a[3], const doubl
     return best;
 }
 
+/* Is p within half the density of the segment of bucket entry e? Its bounding sphere first (a
+ * distance from below, with a margin over rounding), then the exact test. */
+static inline int band_hit(const tracer *t, const bent_t *e, const double p[3], double tiny) {
+    double dm[3], lim = (e->half + e->hd) * (1.0 + 1e-9) + tiny;
+    sub3(dm, p, e->mid);
+    if (dot3(dm, dm) > lim * lim) return 0;
+    const seg_t *s = &t->segs[e->seg];
+    return dist2_point_seg(p, s->a, s->ab, s->abl2) <= s->hd * s->hd;
+}
+
 /* Is a seed at p (face f) inside B (within half the density of an earlier segment)? */
 static int in_band(tracer *t, int32_t f, const double p[3]) {
-    for (int32_t nd = t->head[f]; nd >= 0; nd = t->nodes[nd].next) { /* most hits are in the seed's own face */
-        const seg_t *s = &t->segs[t->nodes[nd].seg];
-        if (dist2_point_seg(p, s->a, s->ab, s->abl2) <= s->hd * s->hd) return 1;
-    }
+    double tiny = 1e-12 * (fabs(p[0]) + fabs(p[1]) + fabs(p[2]));
+    for (int32_t ch = t->head[f]; ch >= 0; ch = t->chunks[ch].next) /* most hits are in the seed's own face */
+        for (int32_t ei = 0; ei < t->chunks[ch].n; ei++)
+            if (band_hit(t, &t->chunks[ch].e[ei], p, tiny)) return 1;
     int32_t nq = gather_faces(t->m, &t->fs, f, p, t->hd_max);
     for (int32_t qi = 0; qi < nq; qi++)
-        for (int32_t nd = t->head[t->fs.queue[qi]]; nd >= 0; nd = t->nodes[nd].next) {
-            const seg_t *s = &t->segs[t->nodes[nd].seg];
-            if (dist2_point_seg(p, s->a, s->ab, s->abl2) <= s->hd * s->hd) return 1;
-        }
+        for (int32_t ch = t->head[t->fs.queue[qi]]; ch >= 0; ch = t->chunks[ch].next)
+            for (int32_t ei = 0; ei < t->chunks[ch].n; ei++)
+                if (band_hit(t, &t->chunks[ch].e[ei], p, tiny)) return 1;
     return 0;
 }
 
@@ -447,13 +480,16 @@ static double draw_angle(tracer *t, double a) {
     }
 }
 
-static inline void rotate_in_plane(double h[3], const double n[3], double phi) {
-    double nh[3], c = cos(phi), s = sin(phi);
+/* h turned by the angle of cosine c and sine s about n, renormalised. */
+static inline void rotate_cs(double h[3], const double n[3], double c, double s) {
+    double nh[3];
     cross3(nh, n, h);
     for (int k = 0; k < 3; k++) h[k] = c * h[k] + s * nh[k];
     double l = sqrt(dot3(h, h));
     if (l > 0) for (int k = 0; k < 3; k++) h[k] /= l;
 }
+
+static inline void rotate_in_plane(double h[3], const double n[3], double phi) { rotate_cs(h, n, cos(phi), sin(phi)); }
 
 /* Cross edge k of face *f into its neighbour: barycentrics and heading carried over. */
 static int cross_edge(const skv_surf_mesh *m, int32_t *f, int k, double b[3], double h[3]) {
@@ -533,8 +569,9 @@ static int trace_half(tracer *t, int32_t f, const double b0[3], double sign, int
         }
         double sub = L / p->substeps, excl = 4.0 * (hw + t->hw_max) + 2.0 * sub, eps = 1e-6 * L;
         t->st.steps++;
+        double dphi = delta / p->substeps, cphi = cos(dphi), sphi = sin(dphi);
         for (int32_t si = 0; si < p->substeps; si++) {
-            rotate_in_plane(h, m->fr + (size_t)f * FR_SIZE + FR_N, delta / p->substeps);
+            rotate_cs(h, m->fr + (size_t)f * FR_SIZE + FR_N, cphi, sphi);
             double rem = sub;
             for (int cr = 0; rem > 0.0; cr++) {
                 if (cr >= MAX_CROSSINGS) { end = SKV_SURF_END_BORDER; goto done; }
@@ -692,7 +729,26 @@ static int join_halves(const tracer *t, skv_surf_furrows **out) {
 
 static void tracer_free(tracer *t) {
     face_search_free(&t->fs);
-    free(t->head); free(t->nodes); free(t->segs); free(t->pts); free(t->halves);
+    free(t->head); free(t->chunks); free(t->segs); free(t->pts); free(t->halves);
+}
+
+/* First capacities of the growing arrays from the expected furrow length (area over spacing), so
+ * that they rarely grow (a copy each time); capped, they grow as needed beyond. */
+static int presize(tracer *t) {
+    const skv_surf_mesh *m = t->m;
+    const skv_surf_params *p = t->p;
+    double area = 0.0;
+    for (int32_t f = 0; f < m->nf; f++) area += m->fr[(size_t)f * FR_SIZE + FR_A];
+    double den = p->density0 + p->density1, len = p->length0 + p->length1;
+    double pts = den > 0 && len > 0 ? 2.0 * area / (0.5 * den) * (p->substeps / len) + 2.0 * m->nf : 0.0;
+    int64_t n = !(pts < 4e6) ? 4000000 : (pts > 4096 ? (int64_t)pts : 4096);
+    t->pts = malloc(sizeof(raw_pt) * (size_t)n);
+    t->segs = malloc(sizeof(seg_t) * (size_t)n);
+    t->chunks = malloc(sizeof(bchunk_t) * (size_t)(n / 3 + m->nf / 2 + 1));
+    if (!t->pts || !t->segs || !t->chunks) return -1;
+    t->cpt = t->cseg = n;
+    t->cchunk = n / 3 + m->nf / 2 + 1;
+    return 0;
 }
 
 int skv_surf_trace(const skv_surf_mesh *m, const double *d, uint64_t seed, const skv_surf_params *p,
@@ -716,6 +772,7 @@ int skv_surf_trace(const skv_surf_mesh *m, const double *d, uint64_t seed, const
         return SKV_SURF_ENOMEM;
     }
     for (size_t i = 0; i < snf; i++) t.head[i] = -1;
+    if (presize(&t)) { free(cdf); tracer_free(&t); return SKV_SURF_ENOMEM; }
     int32_t nfur = 0;
     for (int32_t c = 0; c < m->ncomp && !t.err; c++) {
         /* each connected piece has its own streams, keyed by the seed and the piece's size only, so
