@@ -1,27 +1,37 @@
 """Benchmark of the surface furrows (issue 10) beside the thesis method, on the same mesh and texels.
 
 ``python -m skinviz.bench.surface [part ...]`` prints, per part and texel count, the surface
-method's trace (both fields, once per field edit, independent of the texel count) and rasterise
-(height map) times, and the thesis method's generate of the height map (``rasterize_furrows``, both
-fields, its mesh precompute cached) on the same projected mesh. Median wall / CPU ms of repeats.
-Not wired into ``skinviz bench`` yet (phase 2).
+method's trace (both fields, once per field edit, independent of the texel count), rasterise
+(height map, the layout's index already built) and normal map (:func:`~skinviz.wrinkles.normalmap.normal_maps`
+on that height) times and their total, which is what a field edit costs; the layout index (built
+once per layout: a new resolution or projection) on its own; and the thesis method's height map
+(``rasterize_furrows``, both fields, its mesh precompute cached) with the same normal map, its
+total, and the ratio of the two totals (surface / thesis). Median wall / CPU ms of repeats; CPU
+time is this process's, so on a shared machine it shows what the code costs, the wall time what a
+user waits. Not wired into ``skinviz bench`` yet (phase 2).
 """
 from __future__ import annotations
 
 import dataclasses
 import sys
 
+import numpy as np
+
 from skinviz.bench.furrows import median_cpu_ms
 
 #: (part, texel counts) measured by default: the issue's targets.
 CASES = (("hand", (512, 1024, 4096)), ("head", (2048,)))
+#: The issue's targets for the surface total (trace + rasterise + normal map), ms.
+TARGETS = {("hand", 1024): 40.0, ("hand", 4096): 800.0, ("head", 2048): 400.0}
 
 
 def bench_part(part: str, resolutions: tuple[int, ...], repeat: int = 5) -> list[dict]:
     """Rows of timings (ms) for ``part`` (a preset name, or a bundled part with the default project)."""
     from skinviz.pipeline import Pipeline
     from skinviz.project import PRESETS, Project, load_preset
+    from skinviz.wrinkles import _furrows
     from skinviz.wrinkles.furrows import prepare_mesh, rasterize_furrows
+    from skinviz.wrinkles.normalmap import normal_maps
     from skinviz.wrinkles.surface import (
         SurfaceFurrowParams,
         layout_raster,
@@ -43,23 +53,39 @@ def bench_part(part: str, resolutions: tuple[int, ...], repeat: int = 5) -> list
         pipe.update(dataclasses.replace(pr, projection=proj))
         tex = pipe.texture()
         lay = layout_raster(tex)
-        rw, rc = median_cpu_ms(lambda lay=lay: rasterize_surface_furrows(fur, lay), repeat)
+        H, W = lay.shape
+        rep = repeat if n <= 2048 else max(3, repeat // 2)
+        iw, _ = median_cpu_ms(lambda lay=lay, W=W: _furrows.surface_layout_index(
+            surf.capsule, lay.face, lay.bary, lay.footprint, 0.0, W), 1, warmup=0)
+        h = np.empty((H, W), dtype=np.float32)
+        rw, rc = median_cpu_ms(lambda lay=lay, h=h: rasterize_surface_furrows(fur, lay, out=h), rep)
         prep = prepare_mesh(tex)
         prep.precompute()
-        thw, thc = median_cpu_ms(lambda prep=prep: rasterize_furrows(prep, pr.furrows), repeat)
-        rows.append({"part": part, "texels": f"{tex.width}x{tex.height}", "faces": pipe.mesh.n_faces,
-                     "furrows": fur.n_furrows, "trace_ms": tw, "raster_ms": rw, "surface_ms": tw + rw,
-                     "surface_cpu_ms": tc + rc, "thesis_ms": thw, "thesis_cpu_ms": thc})
+        nbuf = np.empty((H, W, 3), dtype=np.float32)
+
+        def normals(height, prep=prep, nbuf=nbuf):
+            return normal_maps(prep, height, pr.furrows, tangent=False, out=(nbuf, None))
+
+        nw, nc = median_cpu_ms(lambda h=h: normals(h), rep)
+        thw, thc = median_cpu_ms(lambda prep=prep: rasterize_furrows(prep, pr.furrows), rep)
+        th_h = np.ascontiguousarray(rasterize_furrows(prep, pr.furrows).height0, dtype=np.float32)
+        tnw, tnc = median_cpu_ms(lambda th_h=th_h: normals(th_h), rep)
+        total, th_total = tw + rw + nw, thw + tnw
+        rows.append({"part": part, "texels": f"{W}x{H}", "faces": pipe.mesh.n_faces, "furrows": fur.n_furrows,
+                     "index_ms": iw, "trace_ms": tw, "raster_ms": rw, "normal_ms": nw, "surface_ms": total,
+                     "surface_cpu_ms": tc + rc + nc, "target_ms": TARGETS.get((part, int(n)), float("nan")),
+                     "thesis_ms": th_total, "thesis_cpu_ms": thc + tnc, "ratio": total / th_total})
     return rows
 
 
 def print_rows(rows: list[dict]) -> None:
     """One line per row, in columns."""
-    cols = ("part", "texels", "faces", "furrows", "trace_ms", "raster_ms", "surface_ms", "surface_cpu_ms",
-            "thesis_ms", "thesis_cpu_ms")
+    cols = ("part", "texels", "faces", "furrows", "index_ms", "trace_ms", "raster_ms", "normal_ms", "surface_ms",
+            "surface_cpu_ms", "target_ms", "thesis_ms", "thesis_cpu_ms", "ratio")
     print("  ".join(f"{c:>14}" for c in cols))
     for r in rows:
-        print("  ".join(f"{r[c]:>14.1f}" if isinstance(r[c], float) else f"{r[c]!s:>14}" for c in cols))
+        print("  ".join(f"{r[c]:>14.2f}" if c == "ratio" else (f"{r[c]:>14.1f}" if isinstance(r[c], float)
+                                                               else f"{r[c]!s:>14}") for c in cols))
 
 
 def main(argv: list[str] | None = None) -> None:
