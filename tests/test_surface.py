@@ -344,3 +344,90 @@ def test_surface_parameter_record_agrees_with_the_c_core():
         assert SURF_PARAMS_DTYPE.fields[name][1] == offset and SURF_PARAMS_DTYPE.fields[name][0].itemsize == size
     with pytest.raises(ValueError, match="bytes"):
         _furrows.surface_check(None, np.zeros(3))
+
+
+def brute_force_height(fur, lay, profile="flat"):
+    """NumPy reference of the rasteriser: every texel against every segment within reach (3D
+    distance; on a mesh where nothing is near through the air and all faces have one footprint, the
+    surface search reaches the same segments)."""
+    from scipy.spatial import cKDTree
+
+    m = fur.surface
+    P = m.V[m.F]  # (nF, 3, 3)
+    inside = np.flatnonzero(lay.face.ravel() >= 0)
+    fi = lay.face.ravel()[inside]
+    x = np.einsum("tk,tkc->tc", lay.bary.reshape(-1, 3)[inside].astype(np.float64), P[fi])
+    s = lay.footprint.ravel()[inside].astype(np.float64)
+    same = np.repeat(np.arange(fur.n_furrows), np.diff(fur.start))
+    j = np.flatnonzero(same[1:] == same[:-1])
+    j = j[(fur.width[j] > 0) & (fur.depth[j] > 0)]
+    a, ab = fur.pos[j], fur.pos[j + 1] - fur.pos[j]
+    hw, dep = 0.5 * fur.width[j], np.minimum(fur.depth[j], 1.0)
+    mid, half = a + 0.5 * ab, 0.5 * np.linalg.norm(ab, axis=1)
+    near = cKDTree(mid).query_ball_point(x, hw.max() + 0.5 * s.max() + half.max() + 1e-9)
+    ti = np.repeat(np.arange(len(x)), [len(n) for n in near])
+    si = np.concatenate([np.asarray(n, dtype=np.int64) for n in near])
+    xa = x[ti] - a[si]
+    t = np.clip((xa * ab[si]).sum(-1) / np.maximum((ab[si] ** 2).sum(-1), 1e-300), 0, 1)
+    d = np.linalg.norm(xa - t[:, None] * ab[si], axis=-1)
+    h, S = hw[si], s[ti]
+
+    def integral(v):
+        mm = np.minimum(np.abs(v), h)
+        f = {"flat": mm, "v": mm - mm * mm / (2 * h), "round": mm - mm ** 3 / (3 * h * h)}[profile]
+        return np.sign(v) * f
+
+    val = np.where(d < h + 0.5 * S, dep[si] * (integral(d + 0.5 * S) - integral(d - 0.5 * S)) / S, 0.0)
+    best = np.zeros(len(x))
+    np.maximum.at(best, ti, val)
+    out = np.ones(lay.face.size)
+    out[inside] = np.clip(1.0 - best, 0.0, 1.0)
+    return out.reshape(lay.shape)
+
+
+@pytest.mark.parametrize("profile", ["flat", "v", "round"])
+def test_rasteriser_matches_every_texel_against_every_segment_on_a_flat_square(profile):
+    V, F = grid_mesh(21, 10.0)
+    m = make_mesh(V, F)
+    fl = constant_fields(len(V), (1.0, 0.4, 0), (-0.4, 1.0, 0))
+    p = SurfaceFurrowParams(spacing_mm=1.0, width_mm=0.3, length_mm=0.8, profile=profile)
+    fur = trace_surface_furrows(m, fl, p)
+    lay = layout_raster(project_mesh(m, fl, ProjectionParams(resolution=96)))
+    h = rasterize_surface_furrows(fur, lay)
+    ref = brute_force_height(fur, lay, profile)
+    assert (h < 0.99).mean() > 0.1
+    assert np.abs(h - ref).max() < 1e-6
+
+
+def test_rasteriser_matches_the_reference_across_a_periodic_seam():
+    m = cylinder()
+    ang = np.arctan2(m.V[:, 0], m.V[:, 2])
+    d1 = np.column_stack([np.cos(ang), np.zeros_like(ang), -np.sin(ang)])
+    fl = DirectionFields(np.ascontiguousarray(d1), np.zeros_like(d1))
+    fur = trace_surface_furrows(m, fl, SurfaceFurrowParams(), which=(1,))
+    tex = project_mesh(m, fl, ProjectionParams(kind="cylindrical", axis=(0.0, 1.0, 0.0), resolution=256, margin=2))
+    lay = layout_raster(tex)
+    h = rasterize_surface_furrows(fur, lay, threads=2)
+    assert np.abs(h - brute_force_height(fur, lay)).max() < 1e-6
+    # the texels next to the seam get furrows from both sides of it
+    assert (h[:, :3] < 0.99).any() and (h[:, -3:] < 0.99).any()
+
+
+def test_layout_index_is_built_once_and_refused_for_another_layout(hand, hand_furrows):
+    from skinviz.wrinkles import surface as surface_mod
+
+    m, fl, surf = hand
+    lay = layout_raster(project_mesh(m, fl, ProjectionParams(resolution=256)))
+    h1 = rasterize_surface_furrows(hand_furrows, lay)
+    index = surface_mod._LAYOUT_INDEX[lay][1]
+    h2 = rasterize_surface_furrows(hand_furrows, lay, threads=1)
+    assert surface_mod._LAYOUT_INDEX[lay][1] is index and np.array_equal(h1, h2)
+    other = layout_raster(project_mesh(m, fl, ProjectionParams(resolution=128)))
+    f = hand_furrows
+    out = np.empty(other.shape, np.float32)
+    with pytest.raises(ValueError, match="code -2"):  # an index of another layout
+        _furrows.surface_rasterize(surf.capsule, f.start, f.face, f.pos, f.width, f.depth, other.face, other.bary,
+                                   other.footprint, 0.0, 128, index, 0, 1, None, out)
+    with pytest.raises(ValueError, match="width"):
+        _furrows.surface_rasterize(surf.capsule, f.start, f.face, f.pos, f.width, f.depth, other.face, other.bary,
+                                   other.footprint, 0.0, 127, None, 0, 1, None, out)
