@@ -3,7 +3,9 @@
  * Every iteration draws a random mesh (coordinates with NaN, +-Inf, zero, huge and tiny values;
  * out-of-range, repeated and degenerate indices; non-manifold fans of one edge; tiny faces), random
  * fields (NaN/Inf/zero/huge), random parameters (valid, weird or refused), and calls every entry
- * point on buffers of exactly the documented size. Usage: fuzz_surface SECONDS [SEED]. Exit 0 = no
+ * point on buffers of exactly the documented size, including projected layouts (the rasteriser's
+ * fitted per-face maps, with and without a prebuilt index, on one and two threads: the same heights).
+ * Usage: fuzz_surface SECONDS [SEED]. Exit 0 = no
  * finding. */
 #define _POSIX_C_SOURCE 200809L
 #define FUZZ_NAME "fuzz_surface"
@@ -118,12 +120,64 @@ int main(int argc, char **argv) {
             }
             rec = (skv_surf_records){nfu, np, fstart, fface, fpos, fw, fd};
         }
-        skv_surf_layout lay = {n, lf, lb, rnd() % 3 ? fp : NULL, val(0, L, sp)};
+        /* rows of a random width (0: one row; one that does not divide n is refused) */
+        int64_t lw = rnd() % 4 == 0 ? irange(0, 70) : 0;
+        for (int64_t w = irange(1, 60); lw == 0 && w > 1 && rnd() % 2; w--) if (n % w == 0) lw = w;
+        skv_surf_layout lay = {n, lf, lb, rnd() % 3 ? fp : NULL, val(0, L, sp), lw, NULL};
         cancel = rnd() % 8 == 0;
         rc = skv_surf_rasterize(m, &rec, &lay, irange(-1, 3), irange(0, 3), &cancel, h);
         if (rc == SKV_SURF_OK)
             for (int64_t i = 0; i < n; i++) if (!(h[i] >= 0.0f && h[i] <= 1.0f)) FAIL("height %g", h[i]);
         if (rc != SKV_SURF_OK && rc != SKV_SURF_EINVAL && rc != SKV_SURF_ECANCEL) FAIL("rasterize rc %d", rc);
+        if (lw > 0 && n % lw && rc != SKV_SURF_EINVAL) FAIL("width %lld of %lld texels accepted", (long long)lw, (long long)n);
+
+        /* a projected layout (the faces' xy in texels, periodic or not): the fitted per-face maps;
+         * with a prebuilt index, without, and on two threads the heights are the same */
+        {
+            int W2 = irange(1, 48), H2 = irange(1, 48), per = irange(0, 1);
+            double *uv2 = xmalloc(sizeof(double) * 2 * (nv ? nv : 1)), s2 = val(0.2, 5, 0) * W2 / (scale * (gn + 1));
+            for (int i = 0; i < nv; i++) { uv2[2 * i] = s2 * V[3 * i] + val(-1, 1, sp); uv2[2 * i + 1] = s2 * V[3 * i + 1] + val(-1, 1, sp); }
+            int64_t n2 = (int64_t)W2 * H2;
+            int32_t *fid2 = xmalloc(sizeof(int32_t) * n2);
+            float *lb2 = xmalloc(sizeof(float) * 3 * n2), *fp2 = xmalloc(sizeof(float) * n2);
+            float *h2a = xmalloc(sizeof(float) * n2), *h2b = xmalloc(sizeof(float) * n2);
+            for (int64_t t = 0; t < n2; t++) { /* the first face whose xy holds the texel centre */
+                double x = (double)(t % W2) + 0.5, y = (double)(H2 - t / W2) - 0.5;
+                fid2[t] = -1;
+                fp2[t] = (float)(rnd() % 16 == 0 ? val(0, 4 * L, sp) : L / s2);
+                for (int f = 0; f < nf && fid2[t] < 0; f++) {
+                    const int32_t *tr = F + 3 * f;
+                    if (tr[0] < 0 || tr[0] >= nv || tr[1] < 0 || tr[1] >= nv || tr[2] < 0 || tr[2] >= nv) continue;
+                    const double *p0 = uv2 + 2 * tr[0], *p1 = uv2 + 2 * tr[1], *p2 = uv2 + 2 * tr[2];
+                    double det = (p1[0] - p0[0]) * (p2[1] - p0[1]) - (p2[0] - p0[0]) * (p1[1] - p0[1]);
+                    if (!(fabs(det) > 1e-12)) continue;
+                    double b1 = ((x - p0[0]) * (p2[1] - p0[1]) - (p2[0] - p0[0]) * (y - p0[1])) / det;
+                    double b2 = ((p1[0] - p0[0]) * (y - p0[1]) - (x - p0[0]) * (p1[1] - p0[1])) / det;
+                    if (b1 >= 0 && b2 >= 0 && b1 + b2 <= 1) fid2[t] = f;
+                }
+                if (rnd() % 50 == 0) fid2[t] = irange(-2, nf + 1);
+            }
+            if (skv_surf_layout_bary(nv, uv2, nf, F, W2, H2, per, fid2, lb2) != SKV_SURF_OK) FAIL("layout_bary 2");
+            if (rnd() % 8 == 0) lb2[3 * irange(0, (int)n2 - 1)] = (float)special();
+            skv_surf_layout l2 = {n2, fid2, lb2, rnd() % 4 ? fp2 : NULL, L / s2, W2, NULL};
+            skv_surf_layout_index *ix = NULL;
+            int rci = skv_surf_layout_index_new(m, &l2, &ix);
+            if (rci != SKV_SURF_OK) FAIL("layout_index rc %d", rci);
+            int prof = irange(0, 2);
+            int ra = skv_surf_rasterize(m, &rec, &l2, prof, 1, NULL, h2a);
+            l2.index = ix;
+            int rb = skv_surf_rasterize(m, &rec, &l2, prof, 2, NULL, h2b);
+            if (ra != rb) FAIL("index changes rc %d -> %d", ra, rb);
+            if (ra == SKV_SURF_OK)
+                for (int64_t t = 0; t < n2; t++)
+                    if (h2a[t] != h2b[t] || !(h2a[t] >= 0.0f && h2a[t] <= 1.0f)) FAIL("height %g / %g", h2a[t], h2b[t]);
+            skv_surf_layout l3 = l2;
+            l3.width = W2 + 1;
+            if (n2 % (W2 + 1) == 0 && skv_surf_rasterize(m, &rec, &l3, prof, 1, NULL, h2a) != SKV_SURF_EINVAL)
+                FAIL("index of another layout accepted");
+            skv_surf_layout_index_free(ix);
+            free(uv2); free(fid2); free(lb2); free(fp2); free(h2a); free(h2b);
+        }
 
         /* layout barycentrics over a random 2D layout */
         int W = irange(1, 40), H = irange(1, 40);
