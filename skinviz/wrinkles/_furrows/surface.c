@@ -388,15 +388,15 @@ static double first_contact(tracer *t, int32_t f, const double a[3], const doubl
         for (int32_t ch = t->head[t->fs.queue[qi]]; ch >= 0; ch = t->chunks[ch].next)
         for (int32_t ei = 0; ei < t->chunks[ch].n; ei++) {
             const bent_t *be = &t->chunks[ch].e[ei];
-            if (be->furrow == furrow) {
-                double gap = be->arc_lo > hi_arc ? be->arc_lo - hi_arc : (lo_arc > be->arc_hi ? lo_arc - be->arc_hi : 0.0);
-                if (gap < excl) continue;
-            }
             double R = hw + be->hw;
             if (R < eps) R = eps;
             double dm[3], lim = R + half + be->half;
             sub3(dm, mid, be->mid);
-            if (dot3(dm, dm) > lim * lim) continue;
+            if (dot3(dm, dm) > lim * lim) continue; /* most entries end here */
+            if (be->furrow == furrow) {
+                double gap = be->arc_lo > hi_arc ? be->arc_lo - hi_arc : (lo_arc > be->arc_hi ? lo_arc - be->arc_hi : 0.0);
+                if (gap < excl) continue;
+            }
             const seg_t *s = &t->segs[be->seg];
             if (dist_seg_seg(a, u, uu, s) > R) continue;
             /* d(t) is convex: bisect for the first t with d(t) <= R */
