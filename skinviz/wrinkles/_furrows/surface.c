@@ -732,8 +732,9 @@ static void tracer_free(tracer *t) {
     free(t->head); free(t->chunks); free(t->segs); free(t->pts); free(t->halves);
 }
 
-/* First capacities of the growing arrays from the expected furrow length (area over spacing), so
- * that they rarely grow (a copy each time); capped, they grow as needed beyond. */
+/* First capacities of the growing arrays from the expected furrow length (area over spacing; about
+ * 1.6 x what the bundled parts use), so that they rarely grow (a copy each time); capped, they grow
+ * as needed beyond. Pages never written are never touched. */
 static int presize(tracer *t) {
     const skv_surf_mesh *m = t->m;
     const skv_surf_params *p = t->p;
@@ -741,13 +742,13 @@ static int presize(tracer *t) {
     for (int32_t f = 0; f < m->nf; f++) area += m->fr[(size_t)f * FR_SIZE + FR_A];
     double den = p->density0 + p->density1, len = p->length0 + p->length1;
     double pts = den > 0 && len > 0 ? 2.0 * area / (0.5 * den) * (p->substeps / len) + 2.0 * m->nf : 0.0;
-    int64_t n = !(pts < 4e6) ? 4000000 : (pts > 4096 ? (int64_t)pts : 4096);
+    int64_t n = !(pts < 524288.0) ? 524288 : (pts > 4096 ? (int64_t)pts : 4096);
+    t->cpt = t->cseg = n;
+    t->cchunk = n / 4 + m->nf / 3 + 1;
     t->pts = malloc(sizeof(raw_pt) * (size_t)n);
     t->segs = malloc(sizeof(seg_t) * (size_t)n);
-    t->chunks = malloc(sizeof(bchunk_t) * (size_t)(n / 3 + m->nf / 2 + 1));
+    t->chunks = malloc(sizeof(bchunk_t) * (size_t)t->cchunk);
     if (!t->pts || !t->segs || !t->chunks) return -1;
-    t->cpt = t->cseg = n;
-    t->cchunk = n / 3 + m->nf / 2 + 1;
     return 0;
 }
 
