@@ -17,18 +17,32 @@ from pathlib import Path
 from skinviz import __version__
 from skinviz.errors import SkinvizError
 from skinviz.geometry.mesh import PARTS
-from skinviz.params import DISPLAY_MODES, LIGHTING_MODELS, PROJECT_SECTIONS, ParameterError
+from skinviz.params import (
+    DISPLAY_MODES,
+    LIGHTING_MODELS,
+    MESH_UNITS,
+    PROJECT_SECTIONS,
+    RENDER_SIZE_RANGE,
+    RENDER_ZOOM_RANGE,
+    ParameterError,
+)
 from skinviz.project import PRESETS, Project, open_target
 from skinviz.settings import apply_settings, key_in, parse_value  # noqa: F401  (public here too)
 
 SECTIONS = PROJECT_SECTIONS
 
-TARGET_HELP = (f"a bundled part ({', '.join(PARTS)}; {', '.join(PRESETS)} open their preset projects),"
+TARGET_HELP = (f"a bundled part ({', '.join(PARTS)}; {', '.join(p for p in PRESETS if p in PARTS)} open their"
+               f" preset projects), a preset ({', '.join(p for p in PRESETS if p not in PARTS)}),"
                " a project file (.json) or a mesh file (.obj .off .ply .stl .vtk .vtp)")
 
 
 def _load(args) -> Project:
     project = open_target(args.target)
+    if getattr(args, "units", None) is not None:
+        if project.part is not None:
+            raise ParameterError(f"--units {args.units}: the bundled part {project.part!r} is in millimetres; --units"
+                                 " applies to mesh files and projects that name one")
+        project = dataclasses.replace(project, mesh=project.mesh.replace(units=args.units))
     if getattr(args, "resolution", None) is not None:
         project = dataclasses.replace(project, projection=project.projection.replace(resolution=args.resolution))
     if getattr(args, "seed", None) is not None:
@@ -58,6 +72,8 @@ def cmd_info(args) -> int:
 
     info = {
         "mesh": project.mesh_label,
+        "mesh_units": project.mesh.units if project.mesh.units != "unitless" else
+        f"unitless ({project.mesh.unit_mm:g} mm per unit)",
         "vertices": m.n_vertices,
         "triangles": m.n_faces,
         "bounding_box": {"min": lo.round(3).tolist(), "max": hi.round(3).tolist()},
@@ -110,7 +126,8 @@ def cmd_fields(args) -> int:
 def cmd_params(args) -> int:
     from skinviz import params as P
 
-    for section, cls in (("projection", P.ProjectionParams), ("interpolation", P.InterpolationParams),
+    for section, cls in (("mesh", P.MeshParams), ("projection", P.ProjectionParams),
+                         ("interpolation", P.InterpolationParams),
                          ("furrows", P.FurrowParams), ("shading", P.ShadingParams)):
         print(f"[{section}]")
         inst = cls()
@@ -148,8 +165,9 @@ def _check_render_options(args, light, view) -> None:
     """Refuse what would give a black image or fail after the generate, before any work."""
     import math
 
-    if not (math.isfinite(args.zoom) and 0.01 <= args.zoom <= 100.0):
-        raise ParameterError(f"--zoom = {args.zoom!r}: expected a number from 0.01 to 100")
+    lo, hi = RENDER_ZOOM_RANGE
+    if not (math.isfinite(args.zoom) and lo <= args.zoom <= hi):
+        raise ParameterError(f"--zoom = {args.zoom!r}: expected a number from {lo:g} to {hi:g}")
     if not all(math.isfinite(v) for v in view):
         raise ParameterError(f"--view = {args.view}: azimuth and elevation must be finite numbers (degrees)")
     if not all(math.isfinite(v) for v in light) or math.hypot(*light) < 1e-12:
@@ -173,8 +191,9 @@ def cmd_render(args) -> int:
     if args.lighting:
         project = dataclasses.replace(project, shading=project.shading.replace(lighting=args.lighting))
     size = _pair(args.size, "--size", int)
-    if not (16 <= size[0] <= 8192 and 16 <= size[1] <= 8192):
-        raise ParameterError(f"--size = {args.size}: width and height must be 16 to 8192 pixels")
+    lo, hi = RENDER_SIZE_RANGE
+    if not (lo <= size[0] <= hi and lo <= size[1] <= hi):
+        raise ParameterError(f"--size = {args.size}: width and height must be {lo} to {hi} pixels")
     light = _pair(args.light, "--light", float, 3)
     view = _pair(args.view, "--view", float)
     _check_render_options(args, light, view)
@@ -251,6 +270,9 @@ def build_parser() -> argparse.ArgumentParser:
         sp.add_argument("--set", action="append", metavar="NAME=VALUE",
                         help="override a parameter, e.g. scale=1.2 or projection.resolution=1024 (repeatable;"
                              " `skinviz params` lists them)")
+        sp.add_argument("--units", choices=tuple(MESH_UNITS),
+                        help="length units of the mesh file (default mm; unitless takes --set mesh.unit_mm=N);"
+                             " every length skinviz reports is in mm")
 
     sp = add("info", cmd_info, "print mesh, field and texture-space statistics")
     target(sp)

@@ -529,11 +529,12 @@ class WrinkleGenerator:
 
         return make
 
-    def update(self, params: FurrowParams) -> WrinkleMaps:
-        """Remake when only ``noise``/``bump`` changed since the last generate, else generate."""
+    def update(self, params: FurrowParams, *, cancel: CancelToken | None = None) -> WrinkleMaps:
+        """Remake when only ``noise``/``bump`` changed since the last generate, else generate
+        (``cancel`` stops it, as :meth:`generate`'s)."""
         if self.maps is not None and not (_changed(self.maps.params, params) - REMAKE_PARAMS):
             return self.remake(params)
-        return self.generate(params)
+        return self.generate(params, cancel=cancel)
 
 
 def _changed(a: FurrowParams, b: FurrowParams) -> set[str]:
