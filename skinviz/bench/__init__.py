@@ -210,6 +210,7 @@ GROUPS = {
     "furrows": ("Furrows (issue 3): height field, noise and normal maps of the hand preset", bench_wrinkles),
     "render": ("Rendering (issue 4): frame time; target 30 fps and 1.5x plain VTK", bench_rendering),
     "sweep": ("Sweeps (issue 6): 16 points at 512, 1 vs 2 local workers", bench_sweeps),
+    "surface": ("Surface furrows (issue 10): per field edit, beside the thesis method and VTK", None),
 }
 
 
@@ -222,6 +223,8 @@ def run_bench(quick: bool = False, only: str | None = None) -> dict[str, list[Ro
     for key, (title, fn) in groups.items():
         if only and key != only:
             continue
+        if fn is None:  # bench.surface imports this module: looked up when run
+            from skinviz.bench.surface import bench_rows as fn
         rows = fn(quick)
         if rows:
             print_table(title, rows)

@@ -8,7 +8,8 @@ once per layout: a new resolution or projection) on its own; and the thesis meth
 (``rasterize_furrows``, both fields, its mesh precompute cached) with the same normal map, its
 total, and the ratio of the two totals (surface / thesis). Median wall / CPU ms of repeats; CPU
 time is this process's, so on a shared machine it shows what the code costs, the wall time what a
-user waits. Not wired into ``skinviz bench`` yet (phase 2).
+user waits. ``skinviz bench --only surface`` prints the same as a table beside the thesis method and VTK's
+evenly spaced streamlines (the furrow benchmark's peer) on the same texels.
 """
 from __future__ import annotations
 
@@ -76,6 +77,32 @@ def bench_part(part: str, resolutions: tuple[int, ...], repeat: int = 5) -> list
                      "surface_cpu_ms": tc + rc + nc, "target_ms": TARGETS.get((part, int(n)), float("nan")),
                      "thesis_ms": th_total, "thesis_cpu_ms": thc + tnc, "ratio": total / th_total})
     return rows
+
+
+def bench_rows(quick: bool = False) -> list:
+    """``skinviz bench``'s rows: the surface method's total per field edit (trace + rasterise +
+    normal map) against the issue's target, beside the thesis method's height + normal map and VTK's
+    ``vtkEvenlySpacedStreamlines2D`` (one field) on the same mesh and texels, all in this run."""
+    from skinviz.bench import Row
+    from skinviz.bench.furrows import vtk_streamlines_runner
+    from skinviz.pipeline import Pipeline
+    from skinviz.project import load_preset
+
+    cases = (("hand", (1024,)),) if quick else CASES
+    out = []
+    for part, res in cases:
+        for r in bench_part(part, res, repeat=3 if quick else 5):
+            out.append(Row(f"{r['part']} {r['texels']} surface: trace {r['trace_ms']:.0f} + rasterise "
+                           f"{r['raster_ms']:.0f} + normal map {r['normal_ms']:.0f} ms ({r['furrows']} furrows; "
+                           f"cpu {r['surface_cpu_ms']:.0f} ms)", r["surface_ms"],
+                           None if r["target_ms"] != r["target_ms"] else r["target_ms"],
+                           "thesis method, height + normal map", r["thesis_ms"]))
+    pr = load_preset("hand")
+    tex = Pipeline(pr.replace(projection=pr.projection.replace(resolution=1024))).texture()
+    run, nlines = vtk_streamlines_runner(tex, 7.0)
+    vtk_ms, _ = median_cpu_ms(run, 3)
+    out.append(Row(f"VTK EvenlySpacedStreamlines2D on the hand's 1024 texels (1 field, {nlines} lines)", vtk_ms))
+    return out
 
 
 def print_rows(rows: list[dict]) -> None:
