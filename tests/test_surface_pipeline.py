@@ -212,3 +212,25 @@ def test_surface_params_from_the_project():
     assert w.width_mm == pytest.approx(0.1)
     with pytest.raises(ParameterError, match="f_width"):
         SurfaceFurrowParams.from_furrows(FurrowParams(width0=20.0))
+
+
+def test_an_edit_of_one_field_retraces_that_field_only():
+    """After an edit that changes field 1 only, field 2's records are kept (the same objects'
+    values) and the joined records equal a fresh trace of both fields."""
+    from skinviz.geometry.fields import Constraint
+
+    hand = load_preset("hand")
+    pipe = Pipeline(hand)
+    gen = pipe.generator()
+    before = gen.trace(hand.furrows)
+    c = hand.constraints[0]
+    edited = dataclasses.replace(hand, constraints=(Constraint(vertex=c.vertex, d1=tuple(-x for x in c.d1), d2=c.d2,
+                                                                weight=c.weight), *hand.constraints[1:]))
+    pipe.update(edited)
+    gen = pipe.generator()
+    per2 = gen._per_field[2][2]
+    after = gen.trace(edited.furrows)
+    assert gen._per_field[2][2] is per2            # field 2 not traced again
+    fresh = Pipeline(edited).generator().trace(edited.furrows)
+    assert all(np.array_equal(getattr(after, k), getattr(fresh, k)) for k in RECORDS)
+    assert not np.array_equal(after.pos, before.pos)

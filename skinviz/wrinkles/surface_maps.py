@@ -44,7 +44,7 @@ from skinviz.wrinkles.surface import (
     trace_surface_furrows,
 )
 
-__all__ = ["SurfaceGenerator", "surface_bump", "segment_records", "field_subset"]
+__all__ = ["SurfaceGenerator", "surface_bump", "segment_records", "field_subset", "join_fields"]
 
 #: The thesis rasterizer's end codes (segments' last column) for the surface tracer's
 #: (0 N_limit, 1 another furrow, 2 border, 3 no direction) -> (3 N_limit, 1 furrow, 2 border, 3).
@@ -74,6 +74,17 @@ def field_subset(fur: SurfaceFurrows, k: int) -> SurfaceFurrows:
         face=np.ascontiguousarray(fur.face[idx]), bary=np.ascontiguousarray(fur.bary[idx]),
         pos=np.ascontiguousarray(fur.pos[idx]), width=np.ascontiguousarray(fur.width[idx]),
         depth=np.ascontiguousarray(fur.depth[idx]), stats={str(k): fur.stats.get(str(k), {})})
+
+
+def join_fields(a: SurfaceFurrows, b: SurfaceFurrows) -> SurfaceFurrows:
+    """The furrows of ``a`` then ``b`` as one :class:`SurfaceFurrows` (the inverse of
+    :func:`field_subset` for the two fields)."""
+    import dataclasses
+
+    cat = {k: np.ascontiguousarray(np.concatenate([getattr(a, k), getattr(b, k)]))
+           for k in ("field", "ends", "seed_point", "face", "bary", "pos", "width", "depth")}
+    cat["start"] = np.concatenate([a.start[:-1], b.start + a.start[-1]]).astype(np.int64)
+    return dataclasses.replace(a, stats={**a.stats, **b.stats}, **cat)
 
 
 def segment_records(fur: SurfaceFurrows, tex: TextureMesh, k: int, capacity: int,
@@ -154,6 +165,7 @@ class SurfaceGenerator:
         self._threads = threads
         self.maps: WrinkleMaps | None = None
         self._trace: tuple[DirectionFields, SurfaceFurrowParams, SurfaceFurrows] | None = None
+        self._per_field: dict[int, tuple[np.ndarray, SurfaceFurrowParams, SurfaceFurrows]] = {}
         self._set_tex(tex)
         self.fields = fields
 
@@ -190,12 +202,22 @@ class SurfaceGenerator:
         return same
 
     def trace(self, params: FurrowParams, cancel: CancelToken | None = None) -> SurfaceFurrows:
-        """The furrows on the surface for ``params`` (kept while fields and parameters stay the same)."""
+        """The furrows on the surface for ``params``: kept while the fields and parameters stay the
+        same, and per field, so that an edit of one field's vectors traces that field only (each
+        field's records depend on its own vectors and seed alone: the same records as a joint trace)."""
         sp = SurfaceFurrowParams.from_furrows(params)
         hit = self._trace
         if hit is not None and hit[0] is self.fields and hit[1] == sp:
             return hit[2]
-        fur = trace_surface_furrows(self.surface, self.fields, sp, cancel=cancel, threads=min(2, self.threads))
+        per = self._per_field
+        d = (np.asarray(self.fields.d1), np.asarray(self.fields.d2))
+        need = tuple(k for k in (1, 2) if not (k in per and per[k][1] == sp and np.array_equal(per[k][0], d[k - 1])))
+        if need:
+            new = trace_surface_furrows(self.surface, self.fields, sp, which=need, cancel=cancel,
+                                        threads=min(2, self.threads))
+            for k in need:
+                per[k] = (d[k - 1].copy(), sp, field_subset(new, k) if len(need) > 1 else new)
+        fur = join_fields(per[1][2], per[2][2])
         self._trace = (self.fields, sp, fur)
         return fur
 
