@@ -127,6 +127,16 @@ def tangent_space_normals(pipe, tangents: np.ndarray) -> np.ndarray:
 
 # --- writing ----------------------------------------------------------------------------------------
 
+def exportable(project):
+    """``project`` on a layout that maps the surface one to one, and a note saying why when it was
+    changed: a planar projection gives both sides of the part the same texels (no use to another
+    program), so it is exported on the atlas."""
+    if project.projection.kind == "planar":
+        project = project.replace(projection=project.projection.replace(kind="atlas"))
+        return project, "the planar projection maps both sides to the same texels, so this export uses the atlas layout"
+    return project, ""
+
+
 def export_pipeline(pipe, path: str | os.PathLike) -> list[Path]:
     """Write ``pipe``'s mesh, layout and maps to ``path`` (``.glb`` or ``.obj``); returns the files.
 

@@ -168,6 +168,9 @@ class InterpolationParams(_Validated):
 # --- Texture space (sec. 3.2) -----------------------------------------------------------------
 
 PROJECTIONS = ("planar", "cylindrical", "lscm", "atlas", "mesh_uv")
+#: The panel's labels of the layouts (the order the panel lists them in).
+PROJECTION_LABELS = {"atlas": "Chart atlas (whole surface)", "planar": "Planar (thesis)",
+                     "cylindrical": "Cylindrical (thesis)", "lscm": "Conformal (LSCM)", "mesh_uv": "The mesh's own UVs"}
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -729,3 +729,35 @@ def test_furrow_method_control_and_the_preview_shows_the_final_furrows(qtbot, wi
     a, b = prev.trace(s.project.furrows), full.trace(s.project.furrows)
     for k in ("field", "start", "face", "bary", "pos", "width", "depth"):
         assert np.array_equal(getattr(a, k), getattr(b, k)), k
+
+
+def test_layout_choice_flat_texture_and_asset_export(qtbot, window, tmp_path):
+    """The panel picks the layout; View > Texture, flat shows the last height map as a 2D image in
+    the Height field mode's colours; File > Export 3D asset writes a .glb that reads back."""
+    from skinviz.render.shading import HEIGHT_DEEP, HEIGHT_SKIN
+
+    wait_current(qtbot, window)
+    s = window.session
+    combo = window.panel.layout_kind
+    assert s.project.projection.kind == "atlas" and combo.currentData() == "atlas" and combo.toolTip()
+    combo.setCurrentIndex(combo.findData("planar"))
+    assert s.project.projection.kind == "planar"
+    combo.setCurrentIndex(combo.findData("atlas"))
+    r = wait_current(qtbot, window)
+    img = window.flat_texture_image()
+    assert img.shape == (r.height, r.width, 3) and img.dtype == np.uint8
+    near = lambda c: np.all(np.abs(img.astype(float) / 255 - np.asarray(c)) < 0.05, axis=-1).mean()  # noqa: E731
+    assert near(HEIGHT_SKIN) > 0.05 and near(HEIGHT_DEEP) > 0.005      # skin and deep furrows are drawn
+    dlg = window.show_flat_texture()
+    assert dlg is not None and dlg.isVisible() and "flat" in dlg.windowTitle()
+    dlg.close()
+    done = []
+    window.exportDone.connect(lambda rep, msg: done.append((rep, msg)))
+    window.export_asset(tmp_path / "hand.glb")
+    qtbot.waitUntil(lambda: bool(done), timeout=60000)
+    rep, msg = done[0]
+    assert rep is not None and "hand.glb" in msg, msg
+    from skinviz.geometry.mesh import load_mesh
+
+    back = load_mesh(tmp_path / "hand.glb")
+    assert back.n_faces == s.mesh.n_faces

@@ -4,7 +4,7 @@ Over 500 lines because it is one class, :class:`MainWindow`: the menus, the stat
 progress and cancel, and the wiring of the session, panel, view and worker, which share its state.
 
 Layout: the 3D view (a pyvistaqt ``QtInteractor``) on the left, the :class:`ControlPanel` on the
-right; menus File (Open, Open recent, Save, Save as, Export maps, Recover, Screenshot, Quit), Edit
+right; menus File (Open, Open recent, Save, Save as, Export maps, Export 3D asset, Recover, Screenshot, Quit), Edit
 (Undo and Redo, named after the edit), View (the display modes on keys 1-4, wrinkles under the
 vectors, reset view and light) and Help (mouse and keys, About). The status bar keeps its message
 until the next one; a job running longer than :data:`BUSY_DELAY_MS` shows a progress bar with a
@@ -35,10 +35,12 @@ import time
 from pathlib import Path
 from typing import Any, Sequence
 
+import numpy as np
+
 from PySide6.QtCore import QSettings, Qt, QTimer, Signal
-from PySide6.QtGui import QAction, QActionGroup, QCloseEvent, QKeySequence
-from PySide6.QtWidgets import (QApplication, QFileDialog, QHBoxLayout, QLabel, QMainWindow, QMessageBox,
-                               QProgressBar, QPushButton, QScrollArea, QWidget)
+from PySide6.QtGui import QAction, QActionGroup, QCloseEvent, QImage, QKeySequence, QPixmap
+from PySide6.QtWidgets import (QApplication, QDialog, QFileDialog, QHBoxLayout, QLabel, QMainWindow, QMessageBox,
+                               QProgressBar, QPushButton, QScrollArea, QVBoxLayout, QWidget)
 
 from skinviz import params as P
 
@@ -234,6 +236,7 @@ class MainWindow(QMainWindow):
         self.recover_action = action(m, "Recover auto&save...", self.recover_dialog)
         m.addSeparator()
         self.export_action = action(m, "&Export height and normal maps...", self.export_dialog)
+        self.export_asset_action = action(m, "Export 3D &asset (glTF, OBJ)...", self.export_asset_dialog)
         self.screenshot_action = action(m, "Save screens&hot...", self.screenshot_dialog)
         m.addSeparator()
         action(m, "&Quit", self.close, QKeySequence.StandardKey.Quit)
@@ -252,6 +255,8 @@ class MainWindow(QMainWindow):
         m.addSeparator()
         self.overlay_action = action(m, "&Wrinkles under the vectors", lambda on: self.set_overlay(on), "O")
         self.overlay_action.setCheckable(True)
+        m.addSeparator()
+        self.flat_action = action(m, "&Texture, flat (2D)...", self.show_flat_texture, "T")
         m.addSeparator()
         action(m, "Reset &view", self.reset_view)
         action(m, "Reset &light", self.reset_light)
@@ -587,9 +592,79 @@ class MainWindow(QMainWindow):
         if self._closing:
             return
         if report is None:
-            self.show_error("Cannot export the maps", message)
+            self.show_error("Cannot export", message)
+        elif "asset" in report:   # a 3D asset: the message says what was written
+            self.show_status(message)
         else:
             self.show_status(f"Exported the height and normal maps to {message}")
+
+    def export_asset(self, path: str | os.PathLike[str]) -> threading.Thread:
+        """Write the current project as a 3D asset (``.glb``, or ``.obj`` + MTL + maps:
+        :mod:`skinviz.export`) on a background thread; :attr:`exportDone` tells when it is done."""
+        from skinviz.export import check_export_path, export_pipeline, exportable
+        from skinviz.pipeline import Pipeline
+
+        project, mesh, solve = self.session.project, self.session.mesh, self.session.solve_fields
+        target = check_export_path(path)
+
+        def run() -> None:
+            try:
+                proj, note = exportable(project)
+                pipe = Pipeline(proj, mesh=mesh)
+                pipe.update(proj, fields=solve(project))
+                files = export_pipeline(pipe, target)
+            except Exception as exc:  # noqa: BLE001 - shown in a dialog
+                self.exportDone.emit(None, f"{type(exc).__name__}: {exc}")
+                return
+            self.exportDone.emit({"asset": [str(f) for f in files]},
+                                 f"Exported {', '.join(Path(f).name for f in files)}" + (f" ({note})" if note else ""))
+
+        t = threading.Thread(target=run, name="skinviz-export-asset", daemon=True)
+        self._exporting = t
+        self.show_status(f"Exporting {target.name} ...")
+        t.start()
+        return t
+
+    def export_asset_dialog(self) -> None:
+        path, _ = QFileDialog.getSaveFileName(self, "Export a 3D asset", "skin.glb",
+                                              "glTF binary (*.glb);;OBJ + MTL + maps (*.obj)")
+        if path:
+            try:
+                self.export_asset(path)
+            except Exception as exc:  # noqa: BLE001 - a bad path: shown in a dialog
+                self.show_error("Cannot export", str(exc))
+
+    def flat_texture_image(self) -> np.ndarray | None:
+        """(H, W, 3) uint8: the last height map in the Height field mode's colours, the layout laid
+        out flat (row 0 at the top, as image files are), or None before the first result."""
+        from skinviz.render.shading import height_colors, height_low
+
+        r = self.view.last_result
+        if r is None or r.height_map is None:
+            return None
+        h = np.asarray(r.height_map)
+        return (np.clip(height_colors(h, height_low(h)), 0, 1) * 255 + 0.5).astype(np.uint8)
+
+    def show_flat_texture(self) -> QDialog | None:
+        """A window with the texture laid out flat (the atlas's charts as a 2D image)."""
+        img = self.flat_texture_image()
+        if img is None:
+            self.show_status("No wrinkles yet: generate first")
+            return None
+        H, W = img.shape[:2]
+        qimg = QImage(np.ascontiguousarray(img).data, W, H, 3 * W, QImage.Format.Format_RGB888).copy()
+        dlg = QDialog(self)
+        kind = self.session.project.projection.kind
+        dlg.setWindowTitle(f"Height field, flat: {P.PROJECTION_LABELS.get(kind, kind)}, {W} x {H}")
+        label = QLabel()
+        label.setPixmap(QPixmap.fromImage(qimg).scaled(min(W, 900), min(H, 900), Qt.AspectRatioMode.KeepAspectRatio,
+                                                       Qt.TransformationMode.SmoothTransformation))
+        lay = QVBoxLayout(dlg)
+        lay.addWidget(label)
+        dlg.setModal(False)
+        dlg.show()
+        self.flat_dialog = dlg
+        return dlg
 
     def export_dialog(self) -> None:
         outdir = QFileDialog.getExistingDirectory(self, "Export the maps to a folder")

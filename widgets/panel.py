@@ -274,6 +274,17 @@ class ControlPanel(QWidget):
         self.furrow_method.currentIndexChanged.connect(
             lambda i: self.session.set_furrows(method=self.furrow_method.itemData(i)))
         form.addRow("Furrows", self.furrow_method)
+        self.layout_kind = QComboBox()
+        for k in P.PROJECTION_LABELS:
+            self.layout_kind.addItem(P.PROJECTION_LABELS[k], k)
+        self.layout_kind.setToolTip(
+            "<b>Layout</b> of the wrinkle texture (sec. 3.2 and beyond): the <i>chart atlas</i> covers the whole"
+            " surface one to one (right from every side); <i>planar</i> and <i>cylindrical</i> are the thesis's"
+            " projections along the project's axis; <i>conformal</i> is libigl's LSCM; <i>the mesh's own UVs</i>"
+            " those of its file (refused when missing or overlapping).")
+        self.layout_kind.currentIndexChanged.connect(
+            lambda i: self.session.set_projection(kind=self.layout_kind.itemData(i)))
+        form.addRow("Layout", self.layout_kind)
         form.addRow("Scale", self.scale)
         form.addRow(self.generate_button)
         form.addRow("Noise", self.noise)
@@ -373,7 +384,8 @@ class ControlPanel(QWidget):
         """Show the session's state in every control, emitting nothing."""
         s = self.session
         p = s.project
-        widgets = [self.part, self.mode_group, self.only_edited, self.method, self.furrow_method, self.resolution,
+        widgets = [self.part, self.mode_group, self.only_edited, self.method, self.furrow_method, self.layout_kind,
+                   self.resolution,
                    self.lighting_group,
                    self.overlay,
                    *self.mode_buttons.values(), *self.lighting_buttons.values()]
@@ -393,6 +405,7 @@ class ControlPanel(QWidget):
             self.only_edited.setChecked(s.only_edited)
             self.method.setCurrentIndex(max(0, self.method.findData(p.interpolation.method)))
             self.furrow_method.setCurrentIndex(max(0, self.furrow_method.findData(p.furrows.method)))
+            self.layout_kind.setCurrentIndex(max(0, self.layout_kind.findData(p.projection.kind)))
             self.resolution.clear()
             res = sorted(set(RESOLUTIONS) | {p.projection.resolution})
             for r in res:

@@ -244,15 +244,12 @@ def cmd_generate(args) -> int:
 
 def cmd_export(args) -> int:
     """Generate the wrinkles and write the part for other programs (glTF binary or OBJ + MTL + maps)."""
-    from skinviz.export import check_export_path, export_pipeline
+    from skinviz.export import check_export_path, export_pipeline, exportable
     from skinviz.pipeline import Pipeline
 
     check_export_path(args.output)
-    project = _load(args)
-    note = ""
-    if project.projection.kind == "planar":  # both sides share texels: no use to another program
-        project = dataclasses.replace(project, projection=project.projection.replace(kind="atlas"))
-        note = "; the planar projection maps both sides to the same texels, so this export uses the atlas layout"
+    project, note = exportable(_load(args))
+    note = f"; {note}" if note else ""
     t0 = time.perf_counter()
     pipe = Pipeline(project)
     files = export_pipeline(pipe, args.output)
