@@ -83,6 +83,7 @@ HELP_TEXT = """<h3>Mouse</h3>
 <table>
 <tr><td>1 2 3 4</td><td>Overview, Edit vectors, Height field, Wrinkles</td></tr>
 <tr><td>O</td><td>wrinkles under the vectors in Edit vectors mode</td></tr>
+<tr><td>T</td><td>the texture laid out flat (the layout's charts as a 2D image)</td></tr>
 <tr><td>Ctrl+Z / Ctrl+Shift+Z</td><td>undo / redo</td></tr>
 <tr><td>Ctrl+O, Ctrl+S, Ctrl+Shift+S</td><td>open, save, save as</td></tr>
 </table>"""
