@@ -9,14 +9,16 @@ from skinviz.geometry.texture import TextureMesh
 
 
 def plot_fields(tex: TextureMesh, path: str | Path, *, edited_vertices=(), spacing: float = 10.0,
-                title: str | None = None) -> Path:
+                title: str | None = None, overlapping: bool = True) -> Path:
     """Write a PNG of the texture-space mesh with field 1 in red and field 2 in green.
 
     As in the thesis's "Edit vectors" mode: the projected mesh in white with its edges in light
     grey, one short line per field at vertices spread about ``spacing`` texels apart (every vertex
     would be an unreadable carpet at 6k vertices), and the edited vertices in blue with their
     vectors drawn thicker. Line length is proportional to the mapped vector (``|d| = 1`` is
-    ``spacing`` texels).
+    ``spacing`` texels). ``overlapping``: the layout may map two faces to the same texels (a planar
+    projection): only the faces that face the viewer get vectors; ``False`` (a chart atlas, whose
+    mirrored charts face away) draws them on every face.
     """
     import matplotlib
 
@@ -34,7 +36,7 @@ def plot_fields(tex: TextureMesh, path: str | Path, *, edited_vertices=(), spaci
     ax.axis("off")
     fig.patch.set_facecolor("#202020")
     tri = tex.uv[tex.faces]
-    visible = tex.normals[:, 2] > 0
+    visible = tex.normals[:, 2] > 0 if overlapping else np.ones(tex.uv.shape[0], dtype=bool)
     ax.add_collection(PolyCollection(tri, facecolors="white", edgecolors="#c8c8c8", linewidths=0.2))
     # one vertex per cell of a spacing-sized grid, among those facing the viewer
     cell = np.floor(tex.uv / spacing).astype(np.int64)

@@ -116,6 +116,7 @@ def cmd_fields(args) -> int:
     pipe = Pipeline(project)
     tex = pipe.texture()
     out = plot_fields(tex, args.output, edited_vertices=[c.vertex for c in project.constraints],
+                      overlapping=project.projection.kind == "planar",
                       spacing=args.spacing,
                       title=f"{project.mesh_label}: {project.projection.kind}, {project.interpolation.method},"
                             f" {len(project.constraints)} edited")
