@@ -126,7 +126,9 @@ def test_memory_estimate_is_within_10_percent_of_the_measured_peak():
         from skinviz.pipeline import Pipeline
         from skinviz.wrinkles.furrows import WrinkleGenerator, estimate_bytes
         p = load_preset("hand")
-        p = p.replace(projection=p.projection.replace(resolution=4096))
+        # the thesis's planar layout: building an atlas (not cached in a fresh test folder) would set
+        # the process's peak before the generate
+        p = p.replace(projection=p.projection.replace(resolution=4096, kind="planar"))
         tex = Pipeline(p).texture()
         gen = WrinkleGenerator(tex)
         gc.collect()
