@@ -28,7 +28,7 @@ import numpy as np
 from skinviz.geometry.fields import DirectionFields
 from skinviz.geometry.texture import TextureMesh
 from skinviz.params import FurrowParams
-from skinviz.wrinkles.bounds import CancelToken, check_memory
+from skinviz.wrinkles.bounds import CancelToken, GenerateCancelled, check_memory
 from skinviz.wrinkles.furrows import REMAKE_PARAMS, FurrowResult, WrinkleMaps, _changed, apply_noise
 from skinviz.wrinkles.normalmap import normal_maps
 from skinviz.wrinkles.prepared import PreparedMesh, default_threads, fill_gutters, prepare_mesh
@@ -243,6 +243,8 @@ class SurfaceGenerator:
         t1 = time.perf_counter()
         lay = self.layout()
         faceid = prep.faceid()
+        if cancel is not None and cancel.cancelled:   # cancelled while the layout was built: stop here
+            raise GenerateCancelled("the generate was cancelled; nothing was written")
         t2 = time.perf_counter()
         prev = self.maps.height0 if self.maps is not None else None
         name = "h0b" if prev is not None and prev is self.__dict__.get("_bufs", {}).get("h0a") else "h0a"
