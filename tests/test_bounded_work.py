@@ -132,11 +132,16 @@ def test_memory_estimate_is_within_10_percent_of_the_measured_peak():
         tex = Pipeline(p).texture()
         gen = WrinkleGenerator(tex)
         gc.collect()
-        # the resident size now (not the peak so far, which earlier stages may have set)
+        # the resident size now (not the peak so far, which earlier stages may have set), and the
+        # peak counted from here: Linux's ru_maxrss starts from the parent's size at fork, so the
+        # peak is VmHWM, reset by clear_refs
         base = int(open("/proc/self/statm").read().split()[1]) * os.sysconf("SC_PAGE_SIZE")
+        with open("/proc/self/clear_refs", "w") as f:
+            f.write("5")
         for seed in (0, 1):  # two generates: the generator's two noise-free buffers
             _ = gen.generate(p.furrows.replace(seed=seed)).tangent_normal
-        peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
+        hwm = [ln for ln in open("/proc/self/status") if ln.startswith("VmHWM:")][0]
+        peak = int(hwm.split()[1]) * 1024
         print(peak - base, estimate_bytes(tex.width, tex.height, normal_maps=2, threads=gen.threads))
     """)
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, check=True)
