@@ -121,7 +121,7 @@ def test_big_endian_buffers_are_refused_not_read_as_native():
 
 def test_memory_estimate_is_within_10_percent_of_the_measured_peak():
     code = textwrap.dedent("""
-        import gc, os, resource
+        import gc, os
         from skinviz.project import load_preset
         from skinviz.pipeline import Pipeline
         from skinviz.wrinkles.furrows import WrinkleGenerator, estimate_bytes
