@@ -92,6 +92,7 @@ def cmd_info(args) -> int:
         "periodic": tex.periodic,
         "seam_duplicated_vertices": int(tex.uv.shape[0] - m.n_vertices),
         "distortion": {k: round(v, 4) for k, v in distortion_summary(tex, m.face_areas()).items()},
+        "furrows": _furrow_summary(project.furrows, tex.texel_size),
         "timing_ms": {"interpolate": round(1e3 * (t1 - t0), 2), "project": round(1e3 * (t2 - t1), 2)},
     }
     if args.json:
@@ -100,6 +101,24 @@ def cmd_info(args) -> int:
         for k, v in info.items():
             print(f"{k:28s} {v}")
     return 0
+
+
+def _furrow_summary(fp, texel_size: float) -> dict:
+    """The furrow method and its sizes at |d| = 1 in mm (with k_scale folded in: nothing silent)."""
+    if fp.method == "surface":
+        from skinviz.wrinkles.surface import PATTERN_SPACING, SurfaceFurrowParams
+
+        sp = SurfaceFurrowParams.from_furrows(fp)
+        return {"method": "surface", "spacing_mm": round(sp.spacing_mm * PATTERN_SPACING, 4),
+                "width_mm": round(sp.width_mm, 4), "step_mm": round(sp.length_mm, 4), "depth": round(sp.depth, 4)}
+    from skinviz.wrinkles.furrows import core_params
+
+    c = core_params(fp, texel_size)
+    px = float(texel_size)
+    band = float(c["width_scale"] * (fp.density0 + fp.density1)) * px
+    return {"method": "thesis", "exclusion_width_mm": round(band, 4),
+            "width_mm": round(float(c["width_scale"] * (c["width0"] + c["width1"])) * px, 4),
+            "step_mm": round(float(c["len_scale"] * (fp.length0 + fp.length1)) * px, 4)}
 
 
 def _stats(x) -> dict[str, float]:
