@@ -234,3 +234,20 @@ def test_an_edit_of_one_field_retraces_that_field_only():
     fresh = Pipeline(edited).generator().trace(edited.furrows)
     assert all(np.array_equal(getattr(after, k), getattr(fresh, k)) for k in RECORDS)
     assert not np.array_equal(after.pos, before.pos)
+
+
+def test_info_states_the_furrow_sizes_in_mm():
+    import json
+
+    r = subprocess.run([sys.executable, "-m", "skinviz", "info", "forearm-adult", "--json"], capture_output=True,
+                       text=True)
+    assert r.returncode == 0, r.stderr
+    fur = json.loads(r.stdout)["furrows"]
+    assert fur["method"] == "surface" and fur["spacing_mm"] == pytest.approx(0.75)
+    r = subprocess.run([sys.executable, "-m", "skinviz", "info", "hand", "--json", "--set", "scale=2",
+                        "--set", "furrows.method=thesis"], capture_output=True, text=True)
+    a = json.loads(r.stdout)
+    r = subprocess.run([sys.executable, "-m", "skinviz", "info", "hand", "--json", "--set", "scale=1",
+                        "--set", "furrows.method=thesis"], capture_output=True, text=True)
+    b = json.loads(r.stdout)
+    assert a["furrows"]["exclusion_width_mm"] == pytest.approx(2 * b["furrows"]["exclusion_width_mm"], rel=1e-3)
