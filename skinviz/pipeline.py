@@ -184,7 +184,7 @@ class Pipeline:
                 gen.retarget(tex, fields)
                 self._cache.pop("maps", None)
             return gen
-        if not isinstance(gen, WrinkleGenerator):
+        if isinstance(gen, SurfaceGenerator):  # (a subclass: its remake and normal maps are shared)
             gen = None
         if gen is None:
             gen = self._generator = WrinkleGenerator(tex, reuse_buffers=self.reuse_buffers, threads=self.threads)

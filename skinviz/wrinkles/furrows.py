@@ -529,16 +529,22 @@ class WrinkleGenerator:
         prep = self._prep
         H, W = prep.height, prep.width
         fill_gutters(prep, h)
-        nw, _ = normal_maps(prep, h, params, tangent=False, out=(self._buf("nw", (H, W, 3)), None),
+        nw, _ = normal_maps(prep, h, self._bump(params), tangent=False, out=(self._buf("nw", (H, W, 3)), None),
                             threads=self.threads)
         return fill_gutters(prep, nw)
+
+    def _bump(self, params: FurrowParams) -> FurrowParams | float:
+        """What :func:`~skinviz.wrinkles.normalmap.normal_maps` takes for k_bump (the surface method's
+        generator turns it into a slope factor)."""
+        return params
 
     def _tangent_maker(self, h: np.ndarray, params: FurrowParams):
         prep, th = self._prep, self.threads
         H, W = prep.height, prep.width
+        bump = self._bump(params)
 
         def make() -> np.ndarray:
-            nt = normal_maps(prep, h, params, world=False, out=(None, self._buf("nt", (H, W, 3))), threads=th)[1]
+            nt = normal_maps(prep, h, bump, world=False, out=(None, self._buf("nt", (H, W, 3))), threads=th)[1]
             return fill_gutters(prep, nt)
 
         return make

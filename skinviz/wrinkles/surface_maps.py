@@ -29,9 +29,8 @@ from skinviz.geometry.fields import DirectionFields
 from skinviz.geometry.texture import TextureMesh
 from skinviz.params import FurrowParams
 from skinviz.wrinkles.bounds import CancelToken, GenerateCancelled, check_memory
-from skinviz.wrinkles.furrows import REMAKE_PARAMS, FurrowResult, WrinkleMaps, _changed, apply_noise
-from skinviz.wrinkles.normalmap import normal_maps
-from skinviz.wrinkles.prepared import PreparedMesh, default_threads, fill_gutters, prepare_mesh
+from skinviz.wrinkles.furrows import FurrowResult, WrinkleGenerator, WrinkleMaps, apply_noise
+from skinviz.wrinkles.prepared import default_threads, prepare_mesh
 from skinviz.wrinkles.surface import (
     FUNCTION_NAMES,
     THESIS_TEXEL_MM,
@@ -143,8 +142,10 @@ def segment_records(fur: SurfaceFurrows, tex: TextureMesh, k: int, capacity: int
     return out[keep][:capacity]
 
 
-class SurfaceGenerator:
-    """Generate / remake with the surface method for one mesh, its fields and a layout.
+class SurfaceGenerator(WrinkleGenerator):
+    """Generate / remake with the surface method for one mesh, its fields and a layout (a
+    :class:`~skinviz.wrinkles.furrows.WrinkleGenerator` whose generate traces on the surface; its
+    remake, update and normal maps are the base class's, with k_bump as a slope factor).
 
     Parameters
     ----------
@@ -162,6 +163,7 @@ class SurfaceGenerator:
                  reuse_buffers: bool = True, threads: int | None = None) -> None:
         self.surface = surface
         self.reuse_buffers = reuse_buffers
+        self._bufs: dict = {}
         self._threads = threads
         self.maps: WrinkleMaps | None = None
         self._trace: tuple[DirectionFields, SurfaceFurrowParams, SurfaceFurrows] | None = None
@@ -174,10 +176,6 @@ class SurfaceGenerator:
         self._prep = prepare_mesh(tex)
         self._layout: LayoutRaster | None = None
         self.threads = default_threads(tex.width, tex.height) if self._threads is None else int(self._threads)
-
-    @property
-    def prepared(self) -> PreparedMesh:
-        return self._prep
 
     def layout(self) -> LayoutRaster:
         """Where each texel lies on the surface (built once per layout)."""
@@ -221,15 +219,6 @@ class SurfaceGenerator:
         self._trace = (self.fields, sp, fur)
         return fur
 
-    def _buf(self, name: str, shape: tuple) -> np.ndarray | None:
-        if not self.reuse_buffers:
-            return None
-        bufs = self.__dict__.setdefault("_bufs", {})
-        a = bufs.get(name)
-        if a is None or a.shape != shape:
-            a = bufs[name] = np.empty(shape, dtype=np.float32)
-        return a
-
     def generate(self, params: FurrowParams, *, fields: tuple[int, ...] = (1, 2), keep_fields: bool = False,
                  record_segments: int = 0, cancel: CancelToken | None = None) -> WrinkleMaps:
         """Trace (or reuse the trace), rasterise, noise (step 9) and normal maps."""
@@ -247,13 +236,12 @@ class SurfaceGenerator:
             raise GenerateCancelled("the generate was cancelled; nothing was written")
         t2 = time.perf_counter()
         prev = self.maps.height0 if self.maps is not None else None
-        name = "h0b" if prev is not None and prev is self.__dict__.get("_bufs", {}).get("h0a") else "h0a"
+        name = "h0b" if prev is not None and prev is self._bufs.get("h0a") else "h0a"
         h0 = rasterize_surface_furrows(fur, lay, threads=self.threads, cancel=cancel, out=self._buf(name, (H, W)))
         t3 = time.perf_counter()
         h = apply_noise(h0, params.noise, params.seed, faceid, out=self._buf("h", (H, W)), threads=self.threads)
         t4 = time.perf_counter()
-        k = surface_bump(params, self.tex.texel_size)
-        nw = self._normals(h, k)
+        nw = self._normals(h, params)
         t5 = time.perf_counter()
         inside = lay.face >= 0
         n_inside = int(inside.sum())
@@ -274,7 +262,7 @@ class SurfaceGenerator:
         res = None
         if keep_fields or record_segments:
             res = self._field_result(fur, h0, faceid, params, stats, keep_fields, record_segments, cancel)
-        self.maps = WrinkleMaps(h, h0, nw, self._tangent_maker(h, k), faceid, stats, params, timings, res)
+        self.maps = WrinkleMaps(h, h0, nw, self._tangent_maker(h, params), faceid, stats, params, timings, res)
         return self.maps
 
     def _field_result(self, fur, h0, faceid, params, stats, keep_fields, record_segments, cancel) -> FurrowResult:
@@ -294,51 +282,5 @@ class SurfaceGenerator:
         none2 = (None, None)
         return FurrowResult(h0, faceid, tuple(per), none2, none2, none2, tuple(segs), rec_stats)  # type: ignore[arg-type]
 
-    def remake(self, params: FurrowParams) -> WrinkleMaps:
-        """Step 9 and the normal maps again on the kept noise-free height (only noise/bump changed)."""
-        if self.maps is None:
-            raise RuntimeError("remake needs a generate first")
-        changed = _changed(self.maps.params, params)
-        if changed - REMAKE_PARAMS:
-            raise ValueError(
-                f"remake reuses the height field, but {', '.join(sorted(changed - REMAKE_PARAMS))} changed; generate")
-        prep = self._prep
-        H, W = prep.height, prep.width
-        t0 = time.perf_counter()
-        h = apply_noise(self.maps.height0, params.noise, params.seed, self.maps.faceid, out=self._buf("h", (H, W)),
-                        threads=self.threads)
-        t1 = time.perf_counter()
-        k = surface_bump(params, self.tex.texel_size)
-        nw = self._normals(h, k)
-        t2 = time.perf_counter()
-        timings = {"noise": t1 - t0, "normal_map": t2 - t1, "remake": t2 - t0}
-        stats = dict(self.maps.stats)
-        stats["timings"] = {**self.maps.stats["timings"], "remake": timings}
-        self.maps = WrinkleMaps(h, self.maps.height0, nw, self._tangent_maker(h, k), self.maps.faceid, stats, params,
-                                timings, self.maps.furrows)
-        return self.maps
-
-    def _normals(self, h: np.ndarray, k: float) -> np.ndarray:
-        """The gutters of ``h`` filled (atlas layouts), then the normal map, its gutters filled."""
-        prep = self._prep
-        H, W = prep.height, prep.width
-        fill_gutters(prep, h)
-        nw, _ = normal_maps(prep, h, k, tangent=False, out=(self._buf("nw", (H, W, 3)), None), threads=self.threads)
-        return fill_gutters(prep, nw)
-
-    def _tangent_maker(self, h: np.ndarray, k: float):
-        prep, th = self._prep, self.threads
-        H, W = prep.height, prep.width
-
-        def make() -> np.ndarray:
-            nt = normal_maps(prep, h, k, world=False, out=(None, self._buf("nt", (H, W, 3))), threads=th)[1]
-            return fill_gutters(prep, nt)
-
-        return make
-
-    def update(self, params: FurrowParams, *, cancel: CancelToken | None = None) -> WrinkleMaps:
-        """Remake when only ``noise``/``bump`` changed since the last generate, else generate
-        (``cancel`` stops it, as :meth:`generate`'s)."""
-        if self.maps is not None and not (_changed(self.maps.params, params) - REMAKE_PARAMS):
-            return self.remake(params)
-        return self.generate(params, cancel=cancel)
+    def _bump(self, params: FurrowParams) -> float:
+        return surface_bump(params, self.tex.texel_size)
