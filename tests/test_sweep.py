@@ -217,13 +217,13 @@ def test_sweep_with_failures_and_reports(tmp_path):
     df = collect_results(out)
     assert list(df["status"]).count("done") == 4 and list(df["status"]).count("failed") == 4
     assert {"furrows.scale", "projection.resolution", "coverage", "diamond_fraction", "t_junctions_1",
-            "base", "scale", "furrows.seed"} <= set(df.columns)
+            "base", "furrows.seed"} <= set(df.columns) and "scale" not in df.columns and df.columns.is_unique
     import pandas as pd
 
     pq = pd.read_parquet(out / "results.parquet")
     assert len(pq) == 8 and (pq["status"] == "done").sum() == 4
     assert (out / "results.csv").exists() and (out / "contact_sheet.png").stat().st_size > 1000
-    assert {p.name for p in (out / "plots").iterdir()} == {"furrows.seed.png", "scale.png", "base.png"}
+    assert {p.name for p in (out / "plots").iterdir()} == {"furrows.seed.png", "furrows.scale.png", "base.png"}
     # a re-run retries only the failures (which fail again) and recomputes nothing else
     before = _results(out)
     rep2 = run_sweep(s, out, workers=1, progress=False, reports=False)

@@ -58,11 +58,20 @@ re-run retries it (``retry_failed=False`` does not, and counts it as ``not_retri
 SIGINT and SIGTERM stop a run cleanly (:class:`SweepInterrupted`); local workers die with the
 coordinator, whatever kills it.
 
-Then ``results.csv`` / ``results.parquet`` (one row per point: status, the axis values, every
-parameter of the project as ``section.name``, every metric and statistic), ``contact_sheet.png``
-(labelled thumbnails of the first render output, else the height; at most ``SHEET_LIMIT`` points)
-and ``plots/<axis>.png`` (each metric of ``PLOT_METRICS`` against that axis: every point, and the
-mean per value).
+Then the reports (:mod:`skinviz.sweep.reports`; ``skinviz sweep FILE -o DIR --report-only``
+writes them again): ``results.csv`` / ``results.parquet``, one row per point in the folder (every
+finished or failed point of any grid run into it, and the latest grid's pending ones), with a
+``grid`` column naming the sweep definition each came from (``grids.json`` keeps them), one column
+per parameter under its full dotted name (``furrows.scale``), per metric, rasterizer statistic
+(``stat.*``), timing (``time.*``) and image (``image.*``); ``columns.json``, the data dictionary
+(kind, unit, description; swept, empty and constant columns are flagged, not dropped);
+``sheets/*.png``, a contact sheet per pair of swept axes (height tiles cropped to one region of the
+skin and on one grey range for the sweep, stated on the sheet; render tiles zoomed; the first also
+as ``contact_sheet.png``); ``plots/<parameter>.png`` (each metric of ``PLOT_METRICS`` against that
+parameter, the other axes as lines, means and standard deviations over the seeds, units on the
+axes); and ``report.html`` (static: definition, summary per parameter, heatmaps, ranking, every
+point's maps, failures). In a notebook, :func:`load` gives the table of finished points as a
+DataFrame indexed by the swept parameters.
 
 Execution
 ---------
@@ -89,7 +98,7 @@ from __future__ import annotations
 from skinviz.sweep.compute import compute_point
 from skinviz.sweep.executors import SweepInterrupted, SweepReport, run_point, run_sweep
 from skinviz.sweep.points import MAX_POINTS, Point, count_points, expand_points, point_id, select_points
-from skinviz.sweep.reports import PLOT_METRICS, SHEET_LIMIT, collect_results, write_reports
+from skinviz.sweep.reports import PLOT_METRICS, SHEET_LIMIT, collect_results, column_info, load, write_reports
 from skinviz.sweep.spec import OUTPUT_KINDS, RENDER_MODES, Sweep, SweepError, load_sweep, parse_sweep
 
 __all__ = [
@@ -109,6 +118,8 @@ __all__ = [
     "run_point",
     "run_sweep",
     "collect_results",
+    "column_info",
+    "load",
     "write_reports",
     "OUTPUT_KINDS",
     "RENDER_MODES",

@@ -1,0 +1,220 @@
+"""Sweep reports a researcher can read (issue 14): the tidy table and its data dictionary, load(),
+contact sheets, plots and report.html, from a small real sweep (resolution 128, 8 points)."""
+from __future__ import annotations
+
+import json
+import os
+import re
+import shutil
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from skinviz.sweep import load, load_sweep, run_sweep
+from skinviz.sweep.reports import collect_results, column_info, contact_sheets, plot_axis, swept_columns
+
+SWEEP = """
+base = "hand"
+set = ["resolution=128"]
+outputs = ["height", "normal", "metrics", "render:wrinkles"]
+[axes]
+"furrows.seed" = [0, 1]
+scale = [0.8, 1.2]
+bump = [0.3, 0.8]
+[render]
+size = [128, 128]
+"""
+AXES = ["furrows.seed", "furrows.scale", "furrows.bump"]
+
+
+@pytest.fixture(scope="module")
+def swept(tmp_path_factory):
+    pytest.importorskip("vtk")
+    root = tmp_path_factory.mktemp("report")
+    (root / "grid.toml").write_text(SWEEP)
+    rep = run_sweep(load_sweep(root / "grid.toml"), root / "out", workers=2, progress=False)
+    assert rep.done == 8 and rep.failed == 0, rep.errors
+    return root
+
+
+def test_table_columns_unique_and_documented(swept):
+    out = swept / "out"
+    df = pd.read_parquet(out / "results.parquet")
+    assert len(df) == 8 and (df["status"] == "done").all()
+    assert df.columns.is_unique and list(pd.read_csv(out / "results.csv").columns) == list(df.columns)
+    info = json.loads((out / "columns.json").read_text())
+    assert list(info) == list(df.columns)
+    assert all(set(v) >= {"kind", "unit", "description", "swept", "empty", "constant"} and v["description"]
+               for v in info.values())
+    # one column per parameter, under its full dotted name: the axis `scale` is furrows.scale, once
+    assert "scale" not in df.columns and "bump" not in df.columns
+    assert {c for c, v in info.items() if v["swept"]} == set(AXES)
+    assert sorted(df["furrows.scale"].unique()) == [0.8, 1.2]
+    kinds = {v["kind"] for v in info.values()}
+    assert kinds == {"meta", "parameter", "metric", "statistic", "timing", "image"}
+    units = {c: info[c]["unit"] for c in ("orientation_error_mean_deg", "spacing_mm", "cells_per_mm2",
+                                          "cell_area_median_mm2", "t_junctions_1", "time.total", "coverage")}
+    assert units == {"orientation_error_mean_deg": "deg", "spacing_mm": "mm", "cells_per_mm2": "1/mm^2",
+                     "cell_area_median_mm2": "mm^2", "t_junctions_1": "count", "time.total": "s",
+                     "coverage": "fraction"}
+    # empty and constant columns are kept and flagged, and the flags are true to the data
+    for c, v in info.items():
+        present = df[c].dropna()
+        assert v["empty"] == present.empty
+        assert v["constant"] == (not present.empty and present.astype(str).nunique() == 1)
+    assert info["furrows.scale"]["constant"] is False and info["projection.resolution"]["constant"] is True
+
+
+def test_table_covers_every_grid_run_into_the_folder(swept, tmp_path):
+    out = tmp_path / "out"
+    shutil.copytree(swept / "out", out)
+    (tmp_path / "second.toml").write_text(SWEEP.replace("scale = [0.8, 1.2]", "scale = [1.6]")
+                                          .replace("bump = [0.3, 0.8]", "bump = [0.3]"))
+    rep = run_sweep(load_sweep(tmp_path / "second.toml"), out, workers=2, progress=False)
+    assert rep.done == 2
+    df = collect_results(out)
+    assert len(df) == 10 and (df["status"] == "done").all() and df["id"].is_unique
+    grids = df.groupby("grid")["point"].count().to_dict()
+    assert sorted(grids.values()) == [2, 8] and all(re.fullmatch(r"(grid|second)\.toml@[0-9a-f]{8}", g)
+                                                    for g in grids)
+    assert df["in_latest_grid"].sum() == 2
+    assert sorted(df["furrows.scale"].unique()) == [0.8, 1.2, 1.6]
+    # the report of the latest grid shows the older points too
+    rows = json.loads((out / "grids.json").read_text())
+    assert sum(len(g["points"]) for g in rows.values()) == 10
+
+
+def test_load_gives_a_multiindex_and_image_paths(swept):
+    df = load(swept / "out")
+    assert list(df.index.names) == AXES and len(df) == 8 and df.index.is_unique
+    assert df.loc[(1, 1.2, 0.8)]["status"] == "done"
+    for c in ("image.height", "image.normal", "image.render_wrinkles"):
+        assert all(Path(p).is_absolute() and Path(p).is_file() for p in df[c])
+    assert df.attrs["columns"]["furrows.scale"]["swept"]
+
+
+def test_load_refuses_a_folder_that_is_no_sweep(tmp_path):
+    from skinviz.sweep import SweepError
+
+    with pytest.raises(SweepError, match="not a sweep folder"):
+        load(tmp_path)
+
+
+def test_contact_sheets_show_the_effect(swept):
+    out = swept / "out"
+    df = collect_results(out)
+    sheets = contact_sheets(out, df, swept_columns(out, df), ["render:wrinkles"])
+    heights = [s for s in sheets if s.kind == "height"]
+    renders = [s for s in sheets if s.kind == "render"]
+    # one sheet per pair of swept axes, as a 2 x 2 grid each (the third axis fixed)
+    assert [(s.rows, s.cols) for s in heights] == [("furrows.seed", "furrows.scale"),
+                                                   ("furrows.seed", "furrows.bump"),
+                                                   ("furrows.scale", "furrows.bump")]
+    assert len(renders) == 3 and all(len(s.tiles) == 4 for s in sheets)
+    assert all(s.path.is_file() and s.path.stat().st_size > 5000 for s in sheets)
+    lo, hi = heights[0].value_range
+    assert 0 < lo < hi <= 1 and hi - lo < 0.9  # the heights' own band, not the fixed 0-1 that left tiles pale
+    for s in heights:
+        assert s.value_range == (lo, hi)  # one range for the whole sweep
+        pix = np.concatenate([t.ravel() for t in s.tiles])
+        p1, p99 = np.percentile(pix, [1, 99])
+        assert p99 - p1 > 0.5, (s.path.name, p1, p99)
+        raw = pix * (hi - lo) + lo  # the heights the tiles show: stretched, not clipped away
+        assert p99 - p1 > np.percentile(raw, 99) - np.percentile(raw, 1)
+        assert all(t.shape[0] == t.shape[1] for t in s.tiles)  # 1:1 crops
+        texts = [t for t in s.figure.findobj(lambda o: hasattr(o, "get_fontsize") and hasattr(o, "get_text"))
+                 if t.get_text()]
+        assert texts and min(t.get_fontsize() for t in texts) >= 10
+        assert any(f"{lo:.4f}" in t.get_text() and f"{hi:.4f}" in t.get_text() for t in texts)
+    # the render tiles are zoomed: a crop, not the whole 128 px view
+    assert all(t.shape[0] < 100 for t in renders[0].tiles)
+
+
+def test_unreadable_image_is_a_gap_not_a_crash(swept, tmp_path):
+    from skinviz.sweep.reports import _read_image
+
+    out = tmp_path / "out"
+    shutil.copytree(swept / "out", out)
+    victim = sorted((out / "points").iterdir())[1] / "height.png"
+    victim.write_bytes(victim.read_bytes()[:200])  # truncated
+    assert _read_image(victim) is None
+    df = collect_results(out)
+    sheets = contact_sheets(out, df, swept_columns(out, df))
+    assert sum(len(s.tiles) for s in sheets if s.kind == "height") < 12
+
+
+def test_plots_have_labelled_axes_categories_and_error_bars(swept):
+    out = swept / "out"
+    df = collect_results(out)
+    axes = swept_columns(out, df)
+    info = column_info(df, axes)
+    for a in axes:
+        fig = plot_axis(df, a, axes, info)
+        panels = [ax for ax in fig.axes if ax.has_data()]
+        assert panels
+        for ax in panels:
+            assert ax.get_xlabel().startswith(a) and ax.get_ylabel()
+            metric = ax.get_ylabel().split(" ")[0]
+            unit = info[metric]["unit"]
+            assert unit in ax.get_ylabel()
+        lines = panels[0].get_legend().get_texts()
+        others = [o for o in axes if o != a and not o.endswith("seed")]
+        assert len(lines) == (2 ** len(others))  # one line per combination of the other (non-seed) axes
+        bars = [c for c in panels[0].containers if c.has_yerr]
+        if a == "furrows.seed":  # categories, and nothing to average over
+            assert [t.get_text() for t in panels[0].get_xticklabels()] == ["0", "1"] and not bars
+        else:  # mean over the seeds, with error bars and the count
+            assert len(bars) == len(lines) and all("n=2" in t.get_text() for t in lines)
+    assert {p.name for p in (out / "plots").iterdir()} == {f"{a}.png" for a in axes}
+    assert "[deg]" in plot_axis(df, "furrows.scale", axes, info).axes[1].get_ylabel()
+
+
+def _chromium() -> str | None:
+    return shutil.which("chromium") or shutil.which("chromium-browser")
+
+
+def test_report_html_loads_in_headless_chromium(swept, tmp_path):
+    browser = _chromium()
+    if browser is None:
+        if os.environ.get("CI"):
+            pytest.fail("chromium is not installed; .ci/setup installs it")
+        pytest.skip("no chromium (bash .ci/setup installs it)")
+    out = swept / "out"
+    # one failed point, recorded as a run records it, must be listed with its reason
+    fail = out / "failed" / "seed=9_scale=1_bump=0--00000000deadbeef.json"
+    fail.write_text(json.dumps({"status": "failed", "values": {"furrows.seed": 9}, "error": "made to fail: test",
+                                "traceback": "", "project": None, "run": "r", "time": 0}))
+    try:
+        from skinviz.cli.sweep import main
+
+        assert main(["sweep", str(swept / "grid.toml"), "-o", str(out), "--report-only"]) == 0
+        page = out / "report.html"
+        text = page.read_text()
+        assert "http:" not in text and "https:" not in text  # self-contained: nothing from outside
+        proc = subprocess.run([browser, "--headless", "--disable-gpu", "--no-sandbox", "--enable-logging=stderr",
+                               "--v=0", f"--user-data-dir={tmp_path / 'profile'}", "--dump-dom", page.as_uri()],
+                              capture_output=True, text=True, timeout=120)
+    finally:
+        fail.unlink()
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    dom = proc.stdout
+    assert 'data-ready="1"' in dom and "data-js-error=" not in dom  # the inline script ran to its end
+    assert 'data-broken-images="0"' in dom  # every image (sheets, plots, maps, renders) loaded
+    console = [line for line in proc.stderr.splitlines() if ":CONSOLE" in line]
+    assert not console, console
+    df = collect_results(out)
+    ids = list(df.loc[df["status"] == "done", "id"])
+    assert len(ids) == 8 and all(f'id="p-{i}"' in dom for i in ids)  # every point has its section
+    assert "00000000deadbeef" in dom and "made to fail: test" in dom
+    for section in ("definition", "summary", "heatmaps", "sheets", "plots", "ranking", "points", "failed"):
+        assert f'id="{section}"' in dom
+    assert dom.count('class="heat"') == len([c for c in df.columns if c in _plot_metrics(df)])
+
+
+def _plot_metrics(df):
+    from skinviz.sweep.reports import _metric_columns
+
+    return _metric_columns(df[df["status"] == "done"])
