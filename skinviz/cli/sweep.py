@@ -34,7 +34,8 @@ def add_sweep_parser(subparsers) -> argparse.ArgumentParser:
                     help="run sweeps of up to N points (default 10000; larger ones are refused before any work)")
     sp.add_argument("--list", action="store_true", help="print the points (and invalid ones) and exit")
     sp.add_argument("--report-only", action="store_true",
-                    help="only rewrite the table, contact sheet and plots from the finished points")
+                    help="only rewrite the reports from the points in DIR: results.csv/.parquet, columns.json,"
+                         " the contact sheets, the plots and report.html")
     sp.set_defaults(func=cmd_sweep)
     return sp
 

@@ -13,6 +13,7 @@ and says which are swept, empty (all NaN) or constant: such columns are kept, no
 from __future__ import annotations
 
 import dataclasses
+import functools
 import hashlib
 import html
 import io
@@ -65,6 +66,7 @@ def _flatten_project(doc: dict[str, Any] | None) -> dict[str, Any]:
     return out
 
 
+@functools.lru_cache(maxsize=256)
 def full_name(axis: str) -> str:
     """The full dotted parameter name of a sweep axis (``scale`` -> ``furrows.scale``; ``base`` stays)."""
     if axis == "base":
@@ -803,6 +805,7 @@ th { background: #f0f0f0; cursor: pointer; } td.t, th.t { text-align: left; }
 th[data-dir=asc]::after { content: ' \\25B2'; } th[data-dir=desc]::after { content: ' \\25BC'; }
 img { max-width: 100%; image-rendering: pixelated; } .maps img { height: 200px; margin-right: 6px; }
 pre { background: #f7f7f7; padding: 0.6em; overflow-x: auto; } .err { color: #a00; }
+table.heat { display: inline-table; margin-right: 1.5em; vertical-align: top; }
 section.point { border-top: 1px solid #ddd; padding-top: 0.4em; }
 """
 
@@ -899,7 +902,9 @@ def write_report_html(out_dir: str | os.PathLike[str], df, swept: list[str], inf
              f" <a href=\"columns.json\">columns.json</a>.</p>",
              "<h2 id=\"definition\">Sweep definition</h2>"]
     if meta.get("sweep"):
-        parts.append(f"<p>Latest:</p><pre>{_e(json.dumps(meta['sweep'], indent=1, default=str))}</pre>")
+        parts.append("<p>Latest:</p><table>" + "".join(
+            f'<tr><th class="t">{_e(k)}</th><td class="t"><code>{_e(json.dumps(v, default=str))}</code></td></tr>'
+            for k, v in meta["sweep"].items()) + "</table>")
     if grids:
         parts.append('<table><tr><th class="t">grid</th><th class="t">axes</th><th>points</th>'
                      '<th class="t">first</th><th class="t">last</th></tr>' + "".join(
