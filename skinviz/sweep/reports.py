@@ -736,6 +736,7 @@ def plot_axis(df, axis: str, swept: list[str], info: dict[str, dict[str, Any]],
         ax.set_xlabel(_label(axis, info), fontsize=9)
         ax.set_ylabel(_label(m, info), fontsize=9)
         ax.tick_params(labelsize=8)
+        ax.ticklabel_format(axis="y", useOffset=False)  # values as they are, not as offsets from "+1"
         if cat:
             ax.set_xticks(range(len(xs)))
             ax.set_xticklabels([_fmt(v) for v in xs], fontsize=8)
