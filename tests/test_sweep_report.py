@@ -218,3 +218,21 @@ def _plot_metrics(df):
     from skinviz.sweep.reports import _metric_columns
 
     return _metric_columns(df[df["status"] == "done"])
+
+
+def test_grid_of_a_point_run_without_reports_is_its_run(tmp_path):
+    from skinviz.sweep import parse_sweep
+
+    s = parse_sweep({"set": ["resolution=64"], "outputs": ["height"], "axes": {"scale": [0.9]}})
+    out = tmp_path / "o"
+    rep = run_sweep(s, out, workers=1, progress=False, reports=False)
+    df = collect_results(out)
+    assert list(df["grid"]) == [f"run:{rep.run_id}"] and not (out / "grids.json").exists()
+    # a later report records the latest definition (sweep.json) and names the point's grid by it
+    from skinviz.sweep import write_reports
+
+    write_reports(out)
+    df = collect_results(out)
+    assert re.fullmatch(r"sweep@[0-9a-f]{8}", df["grid"][0]) and df["in_latest_grid"][0]
+    info = json.loads((out / "columns.json").read_text())
+    assert info["furrows.scale"]["swept"] and "image.height" in info
