@@ -363,3 +363,23 @@ def test_render_output(tmp_path):
     (folder,) = [p for p in (tmp_path / "o" / "points").iterdir()]
     img = _read_image(folder / "render_wrinkles.png")
     assert img.shape == (72, 96, 3) and img.max() > 0.3  # the lit hand, not a black frame
+
+
+def test_points_measure_what_noise_and_bump_change(tmp_path):
+    """The furrow metrics are taken on the noise-free pattern; the relief metrics follow k_bump
+    (the normal map's tilt) and k_noise (the height's spread), as a sweep of either needs."""
+    from skinviz.project import Project
+
+    base = Project(part="hand")
+    base = base.replace(projection=base.projection.replace(resolution=128))
+
+    def metrics(**furrows):
+        p = base.replace(furrows=base.furrows.replace(**furrows))
+        return run_point(p, ["metrics"], tmp_path / "-".join(f"{k}{v}" for k, v in furrows.items()),
+                         values=furrows)["metrics"]
+
+    flat, low, high = metrics(bump=0.0), metrics(bump=0.3), metrics(bump=0.9)
+    assert flat["normal_tilt_mean_deg"] < 1e-3 < low["normal_tilt_mean_deg"] < high["normal_tilt_mean_deg"]
+    assert low["coverage"] == high["coverage"]          # the furrows themselves do not change with bump
+    quiet, noisy = metrics(noise=0.0), metrics(noise=0.3)
+    assert noisy["relief_std"] > quiet["relief_std"]

@@ -143,6 +143,12 @@ def compute_point(project_doc: dict[str, Any], base_dir: str | None, outputs: It
             # rasterizer's segment records and centre-line ids
             met = measure_furrows(tex, res, field_images=field_texel_images(tex, pipe.prepared()),
                                   texel_size_mm=tex.texel_size, **(metrics or {}))
+            # and on the maps that noise and bump change (the furrows' metrics do not see them)
+            from skinviz.analysis.metrics import relief_metrics
+            from skinviz.wrinkles.normalmap import normal_maps
+
+            flat, _ = normal_maps(pipe.prepared(), maps.height, 0.0, tangent=False)
+            met.update(relief_metrics(maps.height, maps.normal, flat, maps.faceid >= 0))
         check_time()
         t4 = time.perf_counter()
         if renders:

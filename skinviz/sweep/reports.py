@@ -245,6 +245,9 @@ _METRIC_TEXT = {
     "cells_per_mm2": "skin cells per mm^2 (cell areas with the furrow area shared out)",
     "cell_area_shared_mean_mm2": "mean cell area with the furrow area shared out",
     "diamond_fraction": "fraction of cells that pass the diamond (rhombus) test",
+    "relief_std": "standard deviation of the height with its noise (what k_noise changes)",
+    "normal_tilt_mean_deg": "mean angle between the normal map and the unperturbed normals (what k_bump changes)",
+    "normal_tilt_p90_deg": "90th percentile angle between the normal map and the unperturbed normals",
 }
 
 
@@ -264,6 +267,8 @@ def _metric_unit(name: str) -> str:
         return "texels"
     if base in ("coverage", "diamond_fraction", "coherence_mean"):
         return "fraction"
+    if base == "relief_std":
+        return "height units"
     if base == "topology_exact":
         return "flag"
     return "count"
@@ -662,6 +667,7 @@ PLOT_METRICS = (
     "coverage", "orientation_error_mean_deg", "orientation_error_p90_deg", "spacing_px", "width_px",
     "endpoints", "t_junctions", "crossings", "t_junctions_1", "t_junctions_2", "crossings_1",
     "crossings_2", "cells_count", "cells_per_mm2", "cell_area_median_px", "diamond_fraction",
+    "normal_tilt_mean_deg", "relief_std",
 )
 #: Parameters drawn as categories whatever their type (the last part of the dotted name).
 CATEGORICAL = ("seed", "method", "lighting", "kind", "profile", "order", "angle_dist", "units")

@@ -77,6 +77,11 @@ diamond_fraction
     (0.8) of it (so triangles do not count as degenerate quadrilaterals). A square or rhombus gives
     quadrilateral 1, triangle 0.5; a regular pentagon 0.72 / 0.60 and a hexagon 0.67 / 0.50 fail.
     ``diamond_fraction`` = diamond cells / closed cells (NaN with no cell).
+
+All of these are taken on the noise-free furrows. What k_noise and k_bump change is measured by
+:func:`relief_metrics` on the generated maps (a sweep records it with every point):
+``relief_std`` (the height's spread with its noise) and ``normal_tilt_mean_deg`` /
+``normal_tilt_p90_deg`` (the normal map's angle to the unperturbed normals).
 """
 from __future__ import annotations
 
@@ -340,6 +345,25 @@ def field_texel_images(tex: Any, prepared: Any = None) -> tuple[np.ndarray, np.n
 
     prep = prepared if prepared is not None else prepare_mesh(tex)
     return interpolate_vertex_values(prep, tex.d1), interpolate_vertex_values(prep, tex.d2)
+
+
+def relief_metrics(height: np.ndarray, normal: np.ndarray, flat_normal: np.ndarray, region: np.ndarray
+                   ) -> dict[str, float]:
+    """What noise and bump change, which the pattern metrics (on the noise-free furrows) do not:
+    ``relief_std`` (standard deviation of the height with its noise, over ``region``) and
+    ``normal_tilt_mean_deg`` / ``normal_tilt_p90_deg`` (angle between the normal map and the
+    unperturbed normals ``flat_normal``: the wrinkles' strength in the shading, k_bump times the slopes).
+    """
+    region = np.asarray(region, dtype=bool)
+    if not region.any():
+        return {"relief_std": math.nan, "normal_tilt_mean_deg": math.nan, "normal_tilt_p90_deg": math.nan}
+    h = np.asarray(height, dtype=np.float64)[region]
+    n = np.asarray(normal, dtype=np.float64)[region]
+    n0 = np.asarray(flat_normal, dtype=np.float64)[region]
+    cos = np.einsum("ij,ij->i", n, n0) / np.maximum(np.linalg.norm(n, axis=1) * np.linalg.norm(n0, axis=1), 1e-300)
+    tilt = np.degrees(np.arccos(np.clip(cos, -1.0, 1.0)))
+    return {"relief_std": float(h.std()), "normal_tilt_mean_deg": float(tilt.mean()),
+            "normal_tilt_p90_deg": float(np.percentile(tilt, 90))}
 
 
 def segment_capacity(width: int, height: int) -> int:
