@@ -426,25 +426,31 @@ def _thumb(img: np.ndarray, size: int) -> np.ndarray:
 
 def choose_crop(height: np.ndarray, frac: float = 1 / 3, threshold: float = 0.999) -> tuple[float, float, float]:
     """A square region of the skin for every tile of a sweep: ``(x0, y0, side)`` as fractions of
-    the image's width, height and shorter side. Of the windows (side ``frac`` of the shorter side)
-    with the most even mix of furrow and skin (furrow fraction ``f``, score ``f (1 - f)``; those
-    within 80 % of the best), the one nearest the image's centre."""
+    the image's width, height and shorter side. The skin is where furrows are (texels within a few
+    texels of a furrow texel: a chart atlas's background and the space between its charts are
+    not); of the windows (side ``frac`` of the shorter side) whose least-covered quarter is the
+    most covered by skin (those within 2 % of the best), the one nearest the image's centre."""
+    from scipy import ndimage
+
     h = _grey(height)
     H, W = h.shape
     side = max(8, int(round(min(H, W) * frac)))
     side = min(side, H, W)
-    fur = (h < threshold).astype(np.float64)
-    ii = np.pad(fur.cumsum(0).cumsum(1), ((1, 0), (1, 0)))
-    step = max(1, side // 4)
+    fur = h < threshold
+    reach = max(2, side // 24)
+    skin = ndimage.binary_dilation(fur, iterations=reach).astype(np.float64) if fur.any() else np.ones((H, W))
+    ii = np.pad(skin.cumsum(0).cumsum(1), ((1, 0), (1, 0)))
+    step = max(1, side // 8)
+    q = side // 2
     best: list[tuple[float, float, int, int]] = []
     for y in range(0, H - side + 1, step):
         for x in range(0, W - side + 1, step):
-            f = (ii[y + side, x + side] - ii[y, x + side] - ii[y + side, x] + ii[y, x]) / (side * side)
-            s = f * (1.0 - f)
+            s = min((ii[y0 + q, x0 + q] - ii[y0, x0 + q] - ii[y0 + q, x0] + ii[y0, x0]) / (q * q)
+                    for y0 in (y, y + q) for x0 in (x, x + q))
             d = math.hypot(x + side / 2 - W / 2, y + side / 2 - H / 2)
             best.append((s, d, x, y))
     top = max(b[0] for b in best)
-    s, d, x, y = min((b for b in best if b[0] >= 0.8 * top), key=lambda b: b[1])
+    s, d, x, y = min((b for b in best if b[0] >= 0.98 * top), key=lambda b: b[1])
     return x / W, y / H, side / min(H, W)
 
 
