@@ -57,6 +57,9 @@ class Pipeline:
         session wants that; copy what you keep). See :class:`~skinviz.wrinkles.furrows.WrinkleGenerator`.
     threads : int, optional
         Threads of the C core (1 or 2; default by grid size).
+    trace_cache : dict, optional
+        The surface method's per-field traces, shared with other pipelines of the same mesh (the
+        app's preview and full-resolution pipelines trace the same furrows once).
 
     Raises
     ------
@@ -65,8 +68,9 @@ class Pipeline:
     """
 
     def __init__(self, project: Project, *, mesh: Mesh | None = None, reuse_buffers: bool = True,
-                 threads: int | None = None) -> None:
+                 threads: int | None = None, trace_cache: dict | None = None) -> None:
         self._project = project
+        self.trace_cache = trace_cache
         self.reuse_buffers = reuse_buffers
         self.threads = threads
         self._cache: dict[str, tuple[Any, Any]] = {}
@@ -178,7 +182,8 @@ class Pipeline:
             fields = self.fields()
             if not isinstance(gen, SurfaceGenerator):
                 gen = self._generator = SurfaceGenerator(self.surface(), tex, fields,
-                                                         reuse_buffers=self.reuse_buffers, threads=self.threads)
+                                                         reuse_buffers=self.reuse_buffers, threads=self.threads,
+                                                         trace_cache=self.trace_cache)
                 self._cache.pop("maps", None)
             elif gen.tex is not tex or gen.fields is not fields:
                 gen.retarget(tex, fields)

@@ -729,6 +729,8 @@ def test_furrow_method_control_and_the_preview_shows_the_final_furrows(qtbot, wi
     a, b = prev.trace(s.project.furrows), full.trace(s.project.furrows)
     for k in ("field", "start", "face", "bary", "pos", "width", "depth"):
         assert np.array_equal(getattr(a, k), getattr(b, k)), k
+    # traced once: the two pipelines share the per-field traces
+    assert prev._per_field is full._per_field and prev._per_field[1][2] is full._per_field[1][2]
 
 
 def test_layout_choice_flat_texture_and_asset_export(qtbot, window, tmp_path):

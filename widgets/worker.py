@@ -230,6 +230,7 @@ class GenerateWorker(QObject):
         self._mesh = mesh
         self._solve = solve_fields
         self._generators: dict[str, Pipeline] = {}  # one pipeline per stage ("preview", "full")
+        self._trace_cache: dict = {}  # the surface method's traces, shared by the two pipelines
         self._thread = threading.Thread(target=self._run, name="skinviz-generate", daemon=True)
         self._thread.start()
 
@@ -242,6 +243,7 @@ class GenerateWorker(QObject):
             self._mesh = mesh
             self._solve = solve_fields
             self._generators = {}
+            self._trace_cache = {}
 
     def submit(self, project: Project, stages: tuple[str, ...] = ("preview", "full")) -> JobRequest:
         """Queue ``project`` (replacing any request not started yet); returns the request."""
@@ -316,14 +318,14 @@ class GenerateWorker(QObject):
                 req, self._pending = self._pending, None
                 self._running = req
                 self._cancel_flag.reset()
-                mesh, solve, gens = self._mesh, self._solve, self._generators
+                mesh, solve, gens, traces = self._mesh, self._solve, self._generators, self._trace_cache
             self.busyChanged.emit(True)
             try:
                 n = sum(len(STEPS[st]) for st in req.stages)
                 self._step_of = [req, 0, n]
                 for stage in req.stages:
                     self._check(req)
-                    result = self._compute(req, stage, mesh, solve, gens)
+                    result = self._compute(req, stage, mesh, solve, gens, traces)
                     self._check(req)
                     self.resultReady.emit(result)
             except Cancelled:
@@ -350,7 +352,8 @@ class GenerateWorker(QObject):
         k = st[1] = st[1] + 1
         self.progress.emit(req, f"{stage} {k}/{st[2]}: {step}", (k - 1) / max(1, st[2]))
 
-    def _compute(self, req: JobRequest, stage: str, mesh: Mesh, solve: Callable, pipes: dict) -> JobResult:
+    def _compute(self, req: JobRequest, stage: str, mesh: Mesh, solve: Callable, pipes: dict,
+                 traces: dict | None = None) -> JobResult:
         t0 = time.perf_counter()
         project = req.project
         self._report(req, stage, "interpolating the fields")
@@ -362,7 +365,7 @@ class GenerateWorker(QObject):
             project = project.replace(projection=preview_projection(project.projection))
         pipe = pipes.get(stage)
         if pipe is None:
-            pipe = pipes[stage] = Pipeline(project, mesh=mesh)
+            pipe = pipes[stage] = Pipeline(project, mesh=mesh, trace_cache=traces)
         self._report(req, stage, "wrinkles")
         pipe.update(project, fields=fields)
         # the pipeline keeps the texture and the rasterizer's mesh precompute when only the fields

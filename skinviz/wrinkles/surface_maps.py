@@ -157,17 +157,21 @@ class SurfaceGenerator(WrinkleGenerator):
         Both fields at every vertex of the mesh (in mm units: the mesh's own).
     reuse_buffers, threads
         As :class:`~skinviz.wrinkles.furrows.WrinkleGenerator`'s.
+    trace_cache : dict, optional
+        The per-field traces, shared with other generators of the same mesh (any layout).
     """
 
     def __init__(self, surface: SurfaceMesh, tex: TextureMesh, fields: DirectionFields, *,
-                 reuse_buffers: bool = True, threads: int | None = None) -> None:
+                 reuse_buffers: bool = True, threads: int | None = None, trace_cache: dict | None = None) -> None:
         self.surface = surface
         self.reuse_buffers = reuse_buffers
         self._bufs: dict = {}
         self._threads = threads
         self.maps: WrinkleMaps | None = None
         self._trace: tuple[DirectionFields, SurfaceFurrowParams, SurfaceFurrows] | None = None
-        self._per_field: dict[int, tuple[np.ndarray, SurfaceFurrowParams, SurfaceFurrows]] = {}
+        # field -> (its vectors, parameters, records); shareable between generators of one mesh
+        self._per_field: dict[int, tuple[np.ndarray, SurfaceFurrowParams, SurfaceFurrows]] = (
+            {} if trace_cache is None else trace_cache)
         self._set_tex(tex)
         self.fields = fields
 
