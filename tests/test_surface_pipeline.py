@@ -226,11 +226,18 @@ def test_an_edit_of_one_field_retraces_that_field_only():
     c = hand.constraints[0]
     edited = dataclasses.replace(hand, constraints=(Constraint(vertex=c.vertex, d1=tuple(-x for x in c.d1), d2=c.d2,
                                                                 weight=c.weight), *hand.constraints[1:]))
+    pipe.maps()
+    raster2 = gen._rasters[2][2]
     pipe.update(edited)
     gen = pipe.generator()
     per2 = gen._per_field[2][2]
     after = gen.trace(edited.furrows)
     assert gen._per_field[2][2] is per2            # field 2 not traced again
+    h0 = pipe.maps().height0
+    assert gen._rasters[2][2] is raster2           # nor drawn again
+    from skinviz.wrinkles.surface import rasterize_surface_furrows
+
+    assert np.array_equal(h0, rasterize_surface_furrows(after, gen.layout()))   # = the joint raster
     fresh = Pipeline(edited).generator().trace(edited.furrows)
     assert all(np.array_equal(getattr(after, k), getattr(fresh, k)) for k in RECORDS)
     assert not np.array_equal(after.pos, before.pos)

@@ -172,6 +172,7 @@ class SurfaceGenerator(WrinkleGenerator):
         # field -> (its vectors, parameters, records); shareable between generators of one mesh
         self._per_field: dict[int, tuple[np.ndarray, SurfaceFurrowParams, SurfaceFurrows]] = (
             {} if trace_cache is None else trace_cache)
+        self._rasters: dict[int, tuple[SurfaceFurrows, LayoutRaster, np.ndarray]] = {}
         self._set_tex(tex)
         self.fields = fields
 
@@ -241,7 +242,11 @@ class SurfaceGenerator(WrinkleGenerator):
         t2 = time.perf_counter()
         prev = self.maps.height0 if self.maps is not None else None
         name = "h0b" if prev is not None and prev is self._bufs.get("h0a") else "h0a"
-        h0 = rasterize_surface_furrows(fur, lay, threads=self.threads, cancel=cancel, out=self._buf(name, (H, W)))
+        if tuple(sorted(fields)) == (1, 2):  # each field's raster kept: an edit of one field draws that one
+            h1, h2 = (self._field_raster(k, lay, cancel) for k in (1, 2))
+            h0 = np.minimum(h1, h2, out=self._buf(name, (H, W)))   # = the joint raster (a minimum, bit for bit)
+        else:
+            h0 = rasterize_surface_furrows(fur, lay, threads=self.threads, cancel=cancel, out=self._buf(name, (H, W)))
         t3 = time.perf_counter()
         h = apply_noise(h0, params.noise, params.seed, faceid, out=self._buf("h", (H, W)), threads=self.threads)
         t4 = time.perf_counter()
@@ -269,6 +274,16 @@ class SurfaceGenerator(WrinkleGenerator):
         self.maps = WrinkleMaps(h, h0, nw, self._tangent_maker(h, params), faceid, stats, params, timings, res)
         return self.maps
 
+    def _field_raster(self, k: int, lay: LayoutRaster, cancel: CancelToken | None) -> np.ndarray:
+        """Field ``k``'s height alone in ``lay``, kept while its records and the layout are the same."""
+        rec = self._per_field[k][2]
+        hit = self._rasters.get(k)
+        if hit is not None and hit[0] is rec and hit[1] is lay:
+            return hit[2]
+        h = rasterize_surface_furrows(rec, lay, threads=self.threads, cancel=cancel)
+        self._rasters[k] = (rec, lay, h)
+        return h
+
     def _field_result(self, fur, h0, faceid, params, stats, keep_fields, record_segments, cancel) -> FurrowResult:
         per = [None, None]
         segs = [None, None]
@@ -277,7 +292,10 @@ class SurfaceGenerator(WrinkleGenerator):
                 continue
             sub = field_subset(fur, f)
             if keep_fields:
-                per[f - 1] = rasterize_surface_furrows(sub, self.layout(), threads=self.threads, cancel=cancel)
+                hit = self._rasters.get(f)
+                per[f - 1] = hit[2].copy() if hit is not None and hit[1] is self.layout() and hit[0] is \
+                    self._per_field.get(f, (None, None, None))[2] else \
+                    rasterize_surface_furrows(sub, self.layout(), threads=self.threads, cancel=cancel)
             if record_segments:  # all of them: their number does not grow with the texels
                 segs[f - 1] = segment_records(fur, self.tex, f, stats["fields"][str(f)]["segments"], self.layout())
         # the records are complete (never cut by a capacity): say so by their own count
