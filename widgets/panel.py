@@ -30,7 +30,6 @@ from skinviz.geometry.mesh import PARTS
 from skinviz import params as P
 from skinviz.params import (
     FURROW_METHOD_LABELS,
-    FURROW_METHODS,
     INTERPOLATION_METHODS,
     WEIGHT_RANGE,
     FurrowParams,
@@ -264,26 +263,18 @@ class ControlPanel(QWidget):
         self.generate_button.setToolTip("<b>Generate</b> (sec. 5.1 (7)): new wrinkles from the fields and the scale.")
         self.remake_button.setToolTip("<b>Remake</b> (sec. 5.1 (7)): the same furrows with new noise and bump "
                                       "(fast).")
-        self.furrow_method = QComboBox()
-        for m in FURROW_METHODS:
-            self.furrow_method.addItem(FURROW_METHOD_LABELS[m], m)
-        self.furrow_method.setToolTip(
+        self.furrow_method = _choice_box(
+            FURROW_METHOD_LABELS, lambda m: self.session.set_furrows(method=m),
             "<b>Furrow method</b> (beyond the thesis): <i>On the surface</i> traces the furrows of sec. 3.3 on the"
             " mesh in millimetres, the same pattern at every resolution and in the preview; <i>In texture space</i>"
             " is the thesis's 2D rasterizer, whose furrows are sized in texels.")
-        self.furrow_method.currentIndexChanged.connect(
-            lambda i: self.session.set_furrows(method=self.furrow_method.itemData(i)))
         form.addRow("Furrows", self.furrow_method)
-        self.layout_kind = QComboBox()
-        for k in P.PROJECTION_LABELS:
-            self.layout_kind.addItem(P.PROJECTION_LABELS[k], k)
-        self.layout_kind.setToolTip(
+        self.layout_kind = _choice_box(
+            P.PROJECTION_LABELS, lambda k: self.session.set_projection(kind=k),
             "<b>Layout</b> of the wrinkle texture (sec. 3.2 and beyond): the <i>chart atlas</i> covers the whole"
             " surface one to one (right from every side); <i>planar</i> and <i>cylindrical</i> are the thesis's"
             " projections along the project's axis; <i>conformal</i> is libigl's LSCM; <i>the mesh's own UVs</i>"
             " those of its file (refused when missing or overlapping).")
-        self.layout_kind.currentIndexChanged.connect(
-            lambda i: self.session.set_projection(kind=self.layout_kind.itemData(i)))
         form.addRow("Layout", self.layout_kind)
         form.addRow("Scale", self.scale)
         form.addRow(self.generate_button)
@@ -435,6 +426,16 @@ class ControlPanel(QWidget):
 
     def close_session(self) -> None:
         self._unsubscribe()
+
+
+def _choice_box(labels: dict[str, str], choose: Callable[[str], Any], tip: str) -> QComboBox:
+    """A combo box of ``labels`` (value -> label) that calls ``choose(value)`` on a change."""
+    box = QComboBox()
+    for value, label in labels.items():
+        box.addItem(label, value)
+    box.setToolTip(tip)
+    box.currentIndexChanged.connect(lambda i: choose(box.itemData(i)))
+    return box
 
 
 def _shading_setter(session: Session, name: str) -> Callable[[float], None]:

@@ -176,9 +176,9 @@ class SurfaceGenerator(WrinkleGenerator):
         self._set_tex(tex)
         self.fields = fields
 
-    def _set_tex(self, tex: TextureMesh) -> None:
+    def _set_tex(self, tex: TextureMesh, prep: PreparedMesh | None = None) -> None:
         self.tex = tex
-        self._prep = prepare_mesh(tex)
+        self._prep = prepare_mesh(tex) if prep is None else prep
         self._layout: LayoutRaster | None = None
         self.threads = default_threads(tex.width, tex.height) if self._threads is None else int(self._threads)
 
@@ -196,7 +196,7 @@ class SurfaceGenerator(WrinkleGenerator):
         same = (new.width, new.height, new.periodic) == (old.width, old.height, old.periodic) and all(
             a.shape == b.shape and np.array_equal(a, b)
             for a, b in ((new.uv, old.uv), (new.faces, old.faces), (new.normals, old.normals)))
-        self._set_tex(tex)
+        self._set_tex(tex, new)
         if same:
             self._layout = layout
         if fields is not None:
