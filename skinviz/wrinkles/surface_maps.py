@@ -30,7 +30,7 @@ from skinviz.geometry.texture import TextureMesh
 from skinviz.params import FurrowParams
 from skinviz.wrinkles.bounds import CancelToken, GenerateCancelled, check_memory
 from skinviz.wrinkles.furrows import FurrowResult, WrinkleGenerator, WrinkleMaps, apply_noise
-from skinviz.wrinkles.prepared import default_threads, prepare_mesh
+from skinviz.wrinkles.prepared import PreparedMesh, default_threads, prepare_mesh
 from skinviz.wrinkles.surface import (
     FUNCTION_NAMES,
     THESIS_TEXEL_MM,
