@@ -763,3 +763,53 @@ def test_layout_choice_flat_texture_and_asset_export(qtbot, window, tmp_path):
 
     back = load_mesh(tmp_path / "hand.glb")
     assert back.n_faces == s.mesh.n_faces
+
+
+def test_a_started_preview_is_shown_when_a_newer_request_comes(qtbot):
+    """While a vector is dragged, requests come faster than previews are made: a preview that has
+    started runs to its end and is sent (the view follows the drag), while the full stage of a
+    superseded request is skipped and the newest request is computed next."""
+    from PySide6.QtCore import Qt
+
+    from skinviz.geometry.fields import Constraint, FieldInterpolator
+    from skinviz.geometry.mesh import load_part
+    from skinviz.widgets.worker import GenerateWorker
+
+    mesh = load_part("hand")
+    p = open_target("hand")
+    p = p.replace(projection=p.projection.replace(resolution=1024))  # preview at 256
+    interp = FieldInterpolator(mesh, p.interpolation)
+    worker = GenerateWorker(mesh, lambda pr: interp.solve(pr.constraints), make_images=False)
+    results, newer = [], []
+    c = p.constraints[0]
+    moved = Constraint(c.vertex, tuple(1.2 * np.asarray(c.d1)), c.d2, c.weight)
+    q = p.replace(constraints=(moved, *p.constraints[1:]))
+
+    def on_progress(req, text, fraction):  # runs on the worker thread: the newer request is
+        if req.project is p and "wrinkles" in text and not newer:  # pending before the wrinkles
+            newer.append(worker.submit(q, ("preview", "full")))
+
+    worker.progress.connect(on_progress, Qt.ConnectionType.DirectConnection)
+    worker.resultReady.connect(results.append, Qt.ConnectionType.DirectConnection)
+    try:
+        first = worker.submit(p, ("preview", "full"))
+        assert worker.wait_idle(120)
+    finally:
+        worker.stop()
+    got = [(r.request.token, r.stage) for r in results]
+    assert newer and got == [(first.token, "preview"), (newer[0].token, "preview"), (newer[0].token, "full")], got
+    assert results[0].height_map.shape == (256, 256) and results[2].height_map.shape == (1024, 1024)
+    # the first preview is of its own project's fields, not the newer one's
+    assert not np.allclose(results[0].fields.d1, results[1].fields.d1)
+
+
+def test_the_heap_is_frozen_while_the_window_is_open(window, qtbot):
+    """The long-lived heap is out of the collector's reach while the window is open (a full
+    collection of it held the GIL for 150-400 ms, freezing the GUI), and collectable once it closes."""
+    import gc
+
+    wait_current(qtbot, window)
+    frozen = gc.get_freeze_count()
+    assert frozen > sum(gc.get_count()) and frozen > len(gc.get_objects(generation=2))
+    window.close()
+    assert gc.get_freeze_count() == 0

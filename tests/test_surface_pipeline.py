@@ -228,13 +228,20 @@ def test_an_edit_of_one_field_retraces_that_field_only():
                                                                 weight=c.weight), *hand.constraints[1:]))
     pipe.maps()
     raster2 = gen._rasters[2][2]
+    loc, frames = gen.prepared.locator(), pipe.texture().frames
     pipe.update(edited)
     gen = pipe.generator()
     per2 = gen._per_field[2][2]
     after = gen.trace(edited.furrows)
     assert gen._per_field[2][2] is per2            # field 2 not traced again
-    h0 = pipe.maps().height0
+    maps = pipe.maps()
+    h0 = maps.height0
     assert gen._rasters[2][2] is raster2           # nor drawn again
+    # the texel precompute (locator, face ids, base normals) and the atlas's frames are kept
+    assert gen.prepared.locator() is loc and pipe.texture().frames is frames
+    fresh_maps = Pipeline(edited).maps()
+    assert np.array_equal(maps.normal, fresh_maps.normal) and np.array_equal(maps.height, fresh_maps.height)
+    assert np.array_equal(pipe.texture().d1, Pipeline(edited).texture().d1)
     from skinviz.wrinkles.surface import rasterize_surface_furrows
 
     assert np.array_equal(h0, rasterize_surface_furrows(after, gen.layout()))   # = the joint raster

@@ -27,6 +27,7 @@ next start, and quitting with unsaved changes asks whether to save.
 from __future__ import annotations
 
 import argparse
+import gc
 import json
 import os
 import threading
@@ -217,6 +218,8 @@ class MainWindow(QMainWindow):
         self._unsubscribe = self.session.subscribe(self.on_event)
         self._update_title()
         self._restore_view()
+        self._heap_frozen = False
+        freeze_heap()
         self.generate()
 
     # -- menus --------------------------------------------------------------------------------
@@ -457,6 +460,9 @@ class MainWindow(QMainWindow):
         if self.worker.is_stale(r.request) and r.stage == "full":
             return  # a newer edit is on its way; do not flash an older full-resolution state
         self.view.apply_result(r)
+        if not self._heap_frozen and r.stage == "full":  # the modules the first generate imported
+            self._heap_frozen = True
+            freeze_heap()
         self.latencies.append(time.perf_counter() - r.request.submitted)
         if r.stage == "full" and r.width:
             self.panel.set_grid(r.request.project.projection.resolution, r.width, r.height)
@@ -762,11 +768,24 @@ class MainWindow(QMainWindow):
         self.view.close()
         self.plotter.close()
         self.session.release_caches()
+        gc.unfreeze()  # the heap is collectable again: what the window held is freed, at exit too
         event.accept()
         super().closeEvent(event)
 
 
 # --- entry points ----------------------------------------------------------------------------
+
+
+def freeze_heap() -> None:
+    """Move every object alive now out of the garbage collector's reach (``gc.freeze``).
+
+    The app's long-lived heap (Qt, VTK and PyVista classes, modules) is large: one full collection
+    of it took 150 to 400 ms, with the GIL held, and the worker thread's allocations trigger those
+    collections at any time, which froze the GUI thread that long (during an exact-geodesic solve,
+    say). Objects made later are collected as usual; a freeze is a list splice, no collection.
+    Closing the window unfreezes the heap.
+    """
+    gc.freeze()
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -8,8 +8,12 @@ vector only the newest state is computed. A request runs a list of stages:
 ``preview``  fields, texture space and wrinkles at :func:`preview_resolution`;
 ``full``     the same at the project's resolution (GENERATE; REMAKE when only noise/bump changed).
 
-Between stages (and between the steps of a stage: interpolation, wrinkles, normals) the thread
-checks for a newer request or a :meth:`GenerateWorker.cancel` and abandons the rest of the old one.
+Between stages (and between the steps of a full stage: interpolation, wrinkles, normals) the
+thread checks for a newer request or a :meth:`GenerateWorker.cancel` and abandons the rest of the
+old one. A preview stage, once started, runs to its end and is shown even when a newer request came
+meanwhile (only a cancel stops it): while the user drags a vector, requests come every frame, faster
+than a preview is made, and dropping each preview at its next step would show nothing until the drag
+stops; this way the view follows the drag at the preview's own rate.
 It reports each step by :attr:`GenerateWorker.progress` so that the window can show a progress bar.
 
 Cancel: a wrinkle generate in progress stops within milliseconds (the C core polls the worker's
@@ -271,9 +275,11 @@ class GenerateWorker(QObject):
             self._cond.notify_all()
         return req
 
-    def _check(self, req: JobRequest) -> None:
+    def _check(self, req: JobRequest, superseded: bool = True) -> None:
+        """Raise :class:`Cancelled` if ``req`` was cancelled or its mesh replaced (or the thread is
+        stopping), and, with ``superseded``, if a newer request is pending."""
         with self._cond:
-            if (self._stop or self._pending is not None or req.generation != self.generation
+            if (self._stop or (superseded and self._pending is not None) or req.generation != self.generation
                     or self._cancel_token == req.token):
                 raise Cancelled
 
@@ -326,7 +332,7 @@ class GenerateWorker(QObject):
                 for stage in req.stages:
                     self._check(req)
                     result = self._compute(req, stage, mesh, solve, gens, traces)
-                    self._check(req)
+                    self._check(req, superseded=stage != "preview")
                     self.resultReady.emit(result)
             except Cancelled:
                 with self._cond:
@@ -347,7 +353,7 @@ class GenerateWorker(QObject):
                     self.busyChanged.emit(False)
 
     def _report(self, req: JobRequest, stage: str, step: str) -> None:
-        self._check(req)
+        self._check(req, superseded=stage != "preview")
         st = self._step_of
         k = st[1] = st[1] + 1
         self.progress.emit(req, f"{stage} {k}/{st[2]}: {step}", (k - 1) / max(1, st[2]))

@@ -214,10 +214,19 @@ def _signed_uv_areas(uv: np.ndarray, faces: np.ndarray) -> np.ndarray:
     return 0.5 * (e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0])
 
 
-def _chart_parts(mesh, fields, uv, faces, vmap):
-    """Frames, vectors and normals of a layout given per texture vertex (``faces`` in the mesh's
-    face and corner order): per-texture-vertex averages of the incident faces' Jacobians, and the
-    orientation of each texture vertex's chart (mirrored charts: left-handed on the surface)."""
+#: The field-independent part of a chart layout, for the last few (mesh, uv, faces, vmap): an edit
+#: of the fields on an atlas maps the new vectors only (the rest took about 30 ms on the hand).
+_CHART_CACHE: dict[tuple[int, ...], tuple] = {}
+
+
+def _chart_geometry(mesh: Mesh, uv: np.ndarray, faces: np.ndarray, vmap: np.ndarray) -> tuple[np.ndarray, ...]:
+    """``(Jv, frames, normals)`` of a layout given per texture vertex: the per-texture-vertex
+    averages of the incident faces' Jacobians, the tangent frames (mirrored charts: left-handed on
+    the surface) and the normals in them. Cached by the arrays' identity (they are never changed)."""
+    key = (id(mesh.V), id(mesh.F), id(mesh.N), id(uv), id(faces), id(vmap))
+    hit = _CHART_CACHE.get(key)
+    if hit is not None and all(a is b for a, b in zip(hit[0], (mesh.V, mesh.F, mesh.N, uv, faces, vmap))):
+        return hit[1]
     J = face_jacobians(mesh.V[vmap], faces, uv)
     area = mesh.face_areas()
     n_t = uv.shape[0]
@@ -229,9 +238,22 @@ def _chart_parts(mesh, fields, uv, faces, vmap):
     sign = np.where(sgn < 0, -1.0, 1.0)
     N = mesh.N[vmap]
     frames = _tangent_frames(Jv, N, sign)
+    out = (Jv, frames, np.einsum("vij,vj->vi", frames, N))
+    for a in out:
+        a.setflags(write=False)
+    if len(_CHART_CACHE) >= 8:
+        _CHART_CACHE.pop(next(iter(_CHART_CACHE)))
+    _CHART_CACHE[key] = ((mesh.V, mesh.F, mesh.N, uv, faces, vmap), out)
+    return out
+
+
+def _chart_parts(mesh, fields, uv, faces, vmap):
+    """Frames, vectors and normals of a layout given per texture vertex (``faces`` in the mesh's
+    face and corner order); see :func:`_chart_geometry`."""
+    Jv, frames, normals = _chart_geometry(mesh, uv, faces, vmap)
     return dict(st=uv, faces=faces, vmap=vmap, frames=frames, period=None,
                 d1=_map_vectors(Jv, fields.d1[vmap]), d2=_map_vectors(Jv, fields.d2[vmap]),
-                normals=np.einsum("vij,vj->vi", frames, N), facing=np.ones(faces.shape[0]))
+                normals=normals, facing=np.ones(faces.shape[0]))
 
 
 def _planar(mesh, fields, params):

@@ -21,6 +21,7 @@ sweeps and exports take either. What differs:
 """
 from __future__ import annotations
 
+import dataclasses
 import time
 
 import numpy as np
@@ -196,6 +197,8 @@ class SurfaceGenerator(WrinkleGenerator):
         same = (new.width, new.height, new.periodic) == (old.width, old.height, old.periodic) and all(
             a.shape == b.shape and np.array_equal(a, b)
             for a, b in ((new.uv, old.uv), (new.faces, old.faces), (new.normals, old.normals)))
+        if same:  # the locator, face ids and unperturbed normals depend on the texel geometry only
+            new = dataclasses.replace(new, _cache=old._cache)
         self._set_tex(tex, new)
         if same:
             self._layout = layout
