@@ -26,7 +26,7 @@ import numpy as np
 
 from skinviz.geometry.fields import DirectionFields, FieldInterpolator, check_constraints
 from skinviz.geometry.mesh import Mesh
-from skinviz.geometry.projection import project_mesh
+from skinviz.geometry.projection import project_mesh, with_fields
 from skinviz.geometry.texture import TextureMesh
 from skinviz.project import Project
 from skinviz.render.arrays import SkinScene, make_scene, object_space_normals
@@ -76,6 +76,7 @@ class Pipeline:
         self._cache: dict[str, tuple[Any, Any]] = {}
         self._given_fields: DirectionFields | None = None
         self._generator: WrinkleGenerator | None = None
+        self._layout_of: tuple[Mesh, Any, TextureMesh] | None = None  # the last projection's (mesh, params, layout)
         if mesh is not None:
             self._cache["mesh"] = (_mesh_key(project), mesh)
         check_constraints(self.mesh, project.constraints)
@@ -162,7 +163,18 @@ class Pipeline:
         """
         if fields is not None and fields is not self.fields():
             return project_mesh(self.mesh, fields, self._project.projection)
-        return self._stage("texture", lambda: project_mesh(self.mesh, self.fields(), self._project.projection))
+        return self._stage("texture", self._make_texture)
+
+    def _make_texture(self) -> TextureMesh:
+        """The layout of the mesh under the projection, with the fields mapped in: when only the
+        fields changed since the last layout, that layout with the new fields (no new projection)."""
+        mesh, proj, fields = self.mesh, self._project.projection, self.fields()
+        last = self._layout_of
+        if last is not None and last[0] is mesh and last[1] == proj:
+            return with_fields(last[2], mesh, fields)
+        tex = project_mesh(mesh, fields, proj)
+        self._layout_of = (mesh, proj, tex)
+        return tex
 
     def prepared(self) -> PreparedMesh:
         """The texture mesh converted once for the C core (its point-location precompute cached)."""

@@ -62,3 +62,42 @@ def test_render_scene_from_the_pipeline():
     assert sc.tcoords[:, 0].max() > 1.0  # seam triangles wrap past u = 1 (textures REPEAT)
     assert sc.normal_map.shape == (tex.height, tex.width, 3) and sc.height.shape == (tex.height, tex.width)
     assert sc.edited.sum() == len(p.constraints) and sc.glyph_d1.shape == (pipe.mesh.n_vertices, 3)
+
+
+def test_object_space_normals_equal_a_numpy_reference_of_the_interpolated_frames():
+    """The C core's one-pass rotation against NumPy in float64: each frame row interpolated with
+    the texel's barycentrics, normalised; the texel's (a, b, c) becomes a e_s + b e_t + c e_n."""
+    import pytest
+
+    from skinviz.wrinkles.furrows import interpolate_vertex_values
+
+    p = load_preset("hand")
+    p = dataclasses.replace(p, projection=p.projection.replace(kind="atlas", resolution=128))
+    pipe = Pipeline(p)
+    tex, maps = pipe.texture(), pipe.maps()
+    prep = prepare_mesh(tex)
+    n = maps.normal.astype(np.float64)
+    rows = [interpolate_vertex_values(prep, tex.frames[:, k, :]) for k in range(3)]  # float64, not normalised
+    ref = sum(n[..., k:k + 1] * rows[k] / np.linalg.norm(rows[k], axis=2, keepdims=True).clip(1e-300)
+              for k in range(3))
+    ref /= np.linalg.norm(ref, axis=2, keepdims=True).clip(1e-12)
+    inside = prep.faceid() >= 0
+    obj = object_space_normals(tex, maps.normal, prep)
+    assert np.abs(obj[inside] - ref[inside]).max() < 1e-5
+    dst, _ = prep.gutter_index()
+    outside = ~inside
+    outside.ravel()[dst] = False
+    assert np.all(obj[outside] == 0)
+    # a non-finite input gives the zero vector ("use the vertex normal"), not NaN
+    bad = maps.normal.copy()
+    i, j = np.argwhere(inside)[0]
+    bad[i, j] = np.nan
+    assert np.all(object_space_normals(tex, bad, prep)[i, j] == 0)
+    with pytest.raises(ValueError, match="expected"):
+        object_space_normals(tex, maps.normal[:-1], prep)
+    out = np.empty_like(maps.normal)
+    fr = np.ascontiguousarray(tex.frames.reshape(-1, 9))
+    with pytest.raises(ValueError, match="distinct"):
+        _furrows.frame_normals(*prep.mesh_args(), prep.faceid(), fr, out, out)
+    with pytest.raises(ValueError):
+        _furrows.frame_normals(*prep.mesh_args(), prep.faceid(), fr[:-1], maps.normal, out)

@@ -44,6 +44,7 @@ per surface length, relative to the nominal scale): ``area_distortion = sigma1 s
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -160,48 +161,72 @@ def _face_frames(V: np.ndarray, F: np.ndarray):
     return out
 
 
-def _map_vectors(J_v: np.ndarray, d: np.ndarray) -> np.ndarray:
-    return np.einsum("vij,vj->vi", J_v, d)
+def _map_vectors(M: np.ndarray, d: np.ndarray) -> np.ndarray:
+    """``M[v] @ d[v]`` for (Vt, 2, 3) maps ``M``; one map for all (a broadcast view): ``d @ M[0].T``."""
+    if M.shape[0] and M.strides[0] == 0:
+        return d @ M[0].T
+    return np.einsum("vij,vj->vi", M, d)
 
 
-def project_mesh(mesh: Mesh, fields: DirectionFields, params: ProjectionParams = ProjectionParams()) -> TextureMesh:
-    """Map ``mesh`` and ``fields`` to a texel grid of ``params.resolution`` texels (longer side)."""
+def _check_fields(mesh: Mesh, fields: DirectionFields) -> None:
     if fields.d1.shape != mesh.V.shape or fields.d2.shape != mesh.V.shape:
         raise ValueError(
             f"fields ({fields.d1.shape}, {fields.d2.shape}) do not match the mesh's {mesh.V.shape} vertices"
         )
+
+
+def project_mesh(mesh: Mesh, fields: DirectionFields, params: ProjectionParams = ProjectionParams()) -> TextureMesh:
+    """Map ``mesh`` and ``fields`` to a texel grid of ``params.resolution`` texels (longer side)."""
+    _check_fields(mesh, fields)
     kind = params.kind
     if kind == "planar":
-        parts = _planar(mesh, fields, params)
+        parts = _planar(mesh, params)
     elif kind == "cylindrical":
-        parts = _cylindrical(mesh, fields, params)
+        parts = _cylindrical(mesh, params)
     elif kind == "atlas":
-        parts = _atlas(mesh, fields, params)
+        parts = _atlas(mesh, params)
     elif kind == "mesh_uv":
-        parts = _mesh_uv(mesh, fields, params)
+        parts = _mesh_uv(mesh, params)
     else:
-        parts = _lscm(mesh, fields, params)
+        parts = _lscm(mesh, params)
     return _assemble(mesh, fields, params, **parts)
+
+
+def with_fields(tex: TextureMesh, mesh: Mesh, fields: DirectionFields) -> TextureMesh:
+    """``tex`` (a layout of ``mesh`` by :func:`project_mesh`) with ``fields`` mapped in instead of its
+    own: the same arrays but ``d1, d2, m1, m2``, equal to ``project_mesh(mesh, fields, ...)`` bit for
+    bit, without recomputing the layout (what an edit of the vectors needs)."""
+    _check_fields(mesh, fields)
+    if tex.vector_map is None or tex.vector_map.shape != (tex.uv.shape[0], 2, 3) or \
+            tex.vertex_map.size and tex.vertex_map.max() >= mesh.n_vertices:
+        raise ValueError("with_fields needs a TextureMesh of this mesh made by project_mesh")
+    return dataclasses.replace(tex, **_mapped_fields(tex.vector_map, tex.vertex_map, fields))
+
+
+def _mapped_fields(M: np.ndarray, vmap: np.ndarray, fields: DirectionFields) -> dict[str, np.ndarray]:
+    return {"d1": np.ascontiguousarray(_map_vectors(M, fields.d1[vmap]), dtype=np.float64),
+            "d2": np.ascontiguousarray(_map_vectors(M, fields.d2[vmap]), dtype=np.float64),
+            "m1": np.linalg.norm(fields.d1, axis=1)[vmap], "m2": np.linalg.norm(fields.d2, axis=1)[vmap]}
 
 
 #: Gutter texels are at most this (a 4096 atlas of a bundled part has gaps of about 45 texels).
 MAX_GUTTER = 32
 
 
-def _atlas(mesh, fields, params):
+def _atlas(mesh, params):
     from skinviz.geometry.atlas import chart_atlas
 
     a = chart_atlas(mesh)
-    parts = _chart_parts(mesh, fields, a.uv, a.faces, a.vmap)
+    parts = _chart_parts(mesh, a.uv, a.faces, a.vmap)
     return dict(parts, charts=a.chart, gap=a.gap)
 
 
-def _mesh_uv(mesh, fields, params):
+def _mesh_uv(mesh, params):
     from skinviz.geometry.atlas import mesh_uv_layout, uv_components
 
     vmap, faces, uv = mesh_uv_layout(mesh)
     N = params.resolution
-    parts = _chart_parts(mesh, fields, uv * N, faces, vmap)
+    parts = _chart_parts(mesh, uv * N, faces, vmap)
     # the file's (u, v) in [0, 1] are the whole image: no fit, margin or centring
     area_uv = np.abs(_signed_uv_areas(uv * N, faces)).sum()
     texel = math.sqrt(mesh.face_areas().sum() / max(area_uv, 1e-300))
@@ -214,19 +239,11 @@ def _signed_uv_areas(uv: np.ndarray, faces: np.ndarray) -> np.ndarray:
     return 0.5 * (e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0])
 
 
-#: The field-independent part of a chart layout, for the last few (mesh, uv, faces, vmap): an edit
-#: of the fields on an atlas maps the new vectors only (the rest took about 30 ms on the hand).
-_CHART_CACHE: dict[tuple[int, ...], tuple] = {}
-
-
-def _chart_geometry(mesh: Mesh, uv: np.ndarray, faces: np.ndarray, vmap: np.ndarray) -> tuple[np.ndarray, ...]:
-    """``(Jv, frames, normals)`` of a layout given per texture vertex: the per-texture-vertex
-    averages of the incident faces' Jacobians, the tangent frames (mirrored charts: left-handed on
-    the surface) and the normals in them. Cached by the arrays' identity (they are never changed)."""
-    key = (id(mesh.V), id(mesh.F), id(mesh.N), id(uv), id(faces), id(vmap))
-    hit = _CHART_CACHE.get(key)
-    if hit is not None and all(a is b for a, b in zip(hit[0], (mesh.V, mesh.F, mesh.N, uv, faces, vmap))):
-        return hit[1]
+def _chart_parts(mesh, uv, faces, vmap):
+    """Frames, vector maps and normals of a layout given per texture vertex (``faces`` in the mesh's
+    face and corner order): per-texture-vertex averages of the incident faces' Jacobians (which map
+    the fields), and the orientation of each texture vertex's chart (mirrored charts: left-handed on
+    the surface)."""
     J = face_jacobians(mesh.V[vmap], faces, uv)
     area = mesh.face_areas()
     n_t = uv.shape[0]
@@ -238,34 +255,20 @@ def _chart_geometry(mesh: Mesh, uv: np.ndarray, faces: np.ndarray, vmap: np.ndar
     sign = np.where(sgn < 0, -1.0, 1.0)
     N = mesh.N[vmap]
     frames = _tangent_frames(Jv, N, sign)
-    out = (Jv, frames, np.einsum("vij,vj->vi", frames, N))
-    for a in out:
-        a.setflags(write=False)
-    if len(_CHART_CACHE) >= 8:
-        _CHART_CACHE.pop(next(iter(_CHART_CACHE)))
-    _CHART_CACHE[key] = ((mesh.V, mesh.F, mesh.N, uv, faces, vmap), out)
-    return out
+    return dict(st=uv, faces=faces, vmap=vmap, frames=frames, period=None, vector_map=Jv,
+                normals=np.einsum("vij,vj->vi", frames, N), facing=np.ones(faces.shape[0]))
 
 
-def _chart_parts(mesh, fields, uv, faces, vmap):
-    """Frames, vectors and normals of a layout given per texture vertex (``faces`` in the mesh's
-    face and corner order); see :func:`_chart_geometry`."""
-    Jv, frames, normals = _chart_geometry(mesh, uv, faces, vmap)
-    return dict(st=uv, faces=faces, vmap=vmap, frames=frames, period=None,
-                d1=_map_vectors(Jv, fields.d1[vmap]), d2=_map_vectors(Jv, fields.d2[vmap]),
-                normals=normals, facing=np.ones(faces.shape[0]))
-
-
-def _planar(mesh, fields, params):
+def _planar(mesh, params):
     R = planar_frame(params.axis)
     st = mesh.V @ R[:2].T
     frames = np.broadcast_to(R, (mesh.n_vertices, 3, 3))  # read-only view: one frame for all
     return dict(st=st, faces=mesh.F, vmap=np.arange(mesh.n_vertices), frames=frames, period=None,
-                d1=fields.d1 @ R[:2].T, d2=fields.d2 @ R[:2].T, normals=mesh.N @ R.T,
+                vector_map=frames[:, :2], normals=mesh.N @ R.T,
                 facing=_face_frames(mesh.V, mesh.F)[3] @ R[2])
 
 
-def _cylindrical(mesh, fields, params):
+def _cylindrical(mesh, params):
     C = cylinder_frame(params.axis)
     P = (mesh.V - np.asarray(params.center)) @ C.T  # local (x, y, z)
     r = np.hypot(P[:, 0], P[:, 2])
@@ -295,18 +298,14 @@ def _cylindrical(mesh, fields, params):
     en = sn[:, None] * C[0] + cs[:, None] * C[2]
     et = np.broadcast_to(C[1], es.shape)
     frames = np.stack([es, et, en], axis=1)
-
-    def vec(d):
-        dl = d[vmap] @ C.T
-        return np.column_stack([dl[:, 2] * np.sin(-s_all) + dl[:, 0] * np.cos(-s_all), dl[:, 1]])
-
+    # eq. 3.2's vectors (d_z sin(-s) + d_x cos(-s), d_y) in the local frame are (d . e_s, d . e_t)
     normals = np.einsum("vij,vj->vi", frames, mesh.N[vmap])
     facing = np.ones(F.shape[0])  # a cylinder's unrolled faces do not overlap: keep mesh order
-    return dict(st=st, faces=Ft, vmap=vmap, frames=frames, period=2 * math.pi * R, d1=vec(fields.d1),
-                d2=vec(fields.d2), normals=normals, facing=facing)
+    return dict(st=st, faces=Ft, vmap=vmap, frames=frames, period=2 * math.pi * R, vector_map=frames[:, :2],
+                normals=normals, facing=facing)
 
 
-def _lscm(mesh, fields, params):
+def _lscm(mesh, params):
     import igl
 
     from skinviz.geometry.fields import vertex_components
@@ -345,8 +344,7 @@ def _lscm(mesh, fields, params):
     J = face_jacobians(mesh.V, F, uv)
     Jv = _vertex_average(mesh, J.reshape(-1, 6)).reshape(-1, 2, 3)
     frames = _tangent_frames(Jv, mesh.N)
-    return dict(st=uv, faces=F, vmap=np.arange(mesh.n_vertices), frames=frames, period=None,
-                d1=_map_vectors(Jv, fields.d1), d2=_map_vectors(Jv, fields.d2),
+    return dict(st=uv, faces=F, vmap=np.arange(mesh.n_vertices), frames=frames, period=None, vector_map=Jv,
                 normals=np.einsum("vij,vj->vi", frames, mesh.N), facing=np.ones(F.shape[0]))
 
 
@@ -399,7 +397,7 @@ def grid_size(extent_s: float, extent_t: float, params: ProjectionParams, period
     return k, W, min(N, int(math.ceil(extent_t * k + 2 * m)))
 
 
-def _assemble(mesh, fields, params, *, st, faces, vmap, frames, period, d1, d2, normals, facing,
+def _assemble(mesh, fields, params, *, st, faces, vmap, frames, period, vector_map, normals, facing,
               charts=None, gap=None, grid=None):
     lo, hi = st.min(axis=0), st.max(axis=0)
     ext = hi - lo
@@ -431,11 +429,10 @@ def _assemble(mesh, fields, params, *, st, faces, vmap, frames, period, d1, d2, 
     with np.errstate(divide="ignore", invalid="ignore"):
         angle = np.where(s2 > 1e-12 * np.maximum(s1, 1e-300), s1 / s2, np.inf)
     area = s1 * s2
-    m1, m2 = np.linalg.norm(fields.d1, axis=1)[vmap], np.linalg.norm(fields.d2, axis=1)[vmap]
+    vmap = np.ascontiguousarray(vmap, dtype=np.int64)
     return TextureMesh(
-        uv=np.ascontiguousarray(uv), faces=faces, vertex_map=np.ascontiguousarray(vmap, dtype=np.int64),
-        face_map=face_map, d1=np.ascontiguousarray(d1, dtype=np.float64),
-        d2=np.ascontiguousarray(d2, dtype=np.float64), m1=m1, m2=m2,
+        uv=np.ascontiguousarray(uv), faces=faces, vertex_map=vmap, face_map=face_map,
+        **_mapped_fields(vector_map, vmap, fields), vector_map=vector_map,
         normals=np.ascontiguousarray(normals / np.maximum(np.linalg.norm(normals, axis=1), 1e-300)[:, None]),
         frames=frames, width=int(W), height=int(H), texel_size=1.0 / k,
         periodic=period is not None, face_scale=np.sqrt(area), area_distortion=area, angle_distortion=angle,

@@ -74,6 +74,11 @@ class TextureMesh:
         2 x 2 box average) show no seam line. 0 for the projections, which leave the background.
     charts : (Ft,) int32 or None
         Chart of each texture face (layouts of several charts), else ``None``.
+    vector_map : (Vt, 2, 3) float64 or None
+        Per texture vertex, the linear map from an object-space vector at its mesh vertex to its
+        texture-space ``d``: the rows ``e_s, e_t`` (planar, cylindrical) or the averaged face Jacobians
+        (chart layouts). :func:`~skinviz.geometry.projection.with_fields` maps new fields with it
+        without recomputing the layout. ``None`` for meshes not made by ``project_mesh``.
     """
 
     uv: np.ndarray
@@ -95,6 +100,7 @@ class TextureMesh:
     angle_distortion: np.ndarray
     gutter: int = 0
     charts: np.ndarray | None = None
+    vector_map: np.ndarray | None = None
 
     @property
     def shape(self) -> tuple[int, int]:

@@ -114,22 +114,22 @@ def object_space_normals(tex: TextureMesh, normal_tex: np.ndarray, prepared=None
     hold the nearest chart texel's normal. ``prepared``: the
     :class:`~skinviz.wrinkles.furrows.PreparedMesh` of ``tex`` (made if absent).
     """
-    from skinviz.wrinkles.furrows import fill_gutters, interpolate_vertex_values, prepare_mesh
+    from skinviz.wrinkles import _furrows
+    from skinviz.wrinkles.furrows import default_threads, fill_gutters, prepare_mesh
 
     prep = prepared if prepared is not None else prepare_mesh(tex)
-    n = np.asarray(normal_tex, dtype=np.float32)
+    n = np.ascontiguousarray(normal_tex, dtype=np.float32)
+    if n.shape != (prep.height, prep.width, 3):
+        raise ValueError(f"normal map has shape {n.shape}; expected {(prep.height, prep.width, 3)}")
     fid = prep.faceid()
     fr = tex.frames
-    if np.all(fr == fr[:1]):  # one frame everywhere
+    if fr.shape[0] and (fr.strides[0] == 0 or np.all(fr == fr[:1])):  # one frame everywhere
         out = n @ fr[0].astype(np.float32)
-    else:
-        out = np.zeros_like(n)
-        tmp = np.empty_like(n)
-        for k in range(3):
-            interpolate_vertex_values(prep, fr[:, k, :], unit=True, out=tmp)
-            out += n[..., k : k + 1] * tmp
-        out /= np.maximum(np.linalg.norm(out, axis=2, keepdims=True), 1e-12)
-    out[fid < 0] = 0.0
+        out[fid < 0] = 0.0
+    else:  # the frames interpolated over each texel's face, in the C core (one pass, two bands of rows)
+        out = np.empty_like(n)
+        _furrows.frame_normals(*prep.mesh_args(), fid, np.ascontiguousarray(fr.reshape(-1, 9), dtype=np.float64),
+                               n, out, default_threads(prep.width, prep.height))
     fill_gutters(prep, out)  # atlas layouts: padding round every chart, so filtering shows no seams
     return np.ascontiguousarray(out, dtype=np.float32)
 

@@ -55,6 +55,7 @@ from skinviz.wrinkles.prepared import (  # noqa: F401  (public here too)
     fill_gutters,
     interpolate_vertex_values,
     prepare_mesh,
+    same_texels,
 )
 
 #: The C core's enum value of each name is its index in the parameter's choices
@@ -439,9 +440,7 @@ class WrinkleGenerator:
         """
         new = prepare_mesh(tex)
         old = self._prep
-        same = (new.width, new.height, new.periodic) == (old.width, old.height, old.periodic) and all(
-            a.shape == b.shape and np.array_equal(a, b)
-            for a, b in ((new.uv, old.uv), (new.faces, old.faces), (new.normals, old.normals)))
+        same = same_texels(new, old)
         if same:
             new = dataclasses.replace(new, _cache=old._cache)  # locator, face ids, unperturbed normals
         self.tex, self._prep, self.maps = tex, new, None

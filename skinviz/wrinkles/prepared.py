@@ -139,6 +139,14 @@ def prepare_mesh(tex: TextureMesh) -> PreparedMesh:
                         int(getattr(tex, "gutter", 0)))
 
 
+def same_texels(a: PreparedMesh, b: PreparedMesh) -> bool:
+    """Whether ``a`` and ``b`` have the same texel geometry (grid, uv, faces, normals: what the
+    locator, face ids and unperturbed normals depend on), so that one's precompute serves the other."""
+    return (a.width, a.height, a.periodic, a.gutter) == (b.width, b.height, b.periodic, b.gutter) and all(
+        x is y or (x.shape == y.shape and np.array_equal(x, y))
+        for x, y in ((a.uv, b.uv), (a.faces, b.faces), (a.normals, b.normals)))
+
+
 def fill_gutters(prep: PreparedMesh, image: np.ndarray) -> np.ndarray:
     """Fill the gutter texels of ``image`` ((H, W) or (H, W, k), in place) with the value of the
     nearest texel inside a chart: the padding that keeps bilinear filtering and mipmaps from reading

@@ -31,7 +31,7 @@ from skinviz.geometry.texture import TextureMesh
 from skinviz.params import FurrowParams
 from skinviz.wrinkles.bounds import CancelToken, GenerateCancelled, check_memory
 from skinviz.wrinkles.furrows import FurrowResult, WrinkleGenerator, WrinkleMaps, apply_noise
-from skinviz.wrinkles.prepared import PreparedMesh, default_threads, prepare_mesh
+from skinviz.wrinkles.prepared import PreparedMesh, default_threads, prepare_mesh, same_texels
 from skinviz.wrinkles.surface import (
     FUNCTION_NAMES,
     THESIS_TEXEL_MM,
@@ -194,9 +194,7 @@ class SurfaceGenerator(WrinkleGenerator):
         same, the layout raster while the texel geometry is. Returns whether the raster was kept."""
         old, layout = self._prep, self._layout
         new = prepare_mesh(tex)
-        same = (new.width, new.height, new.periodic) == (old.width, old.height, old.periodic) and all(
-            a.shape == b.shape and np.array_equal(a, b)
-            for a, b in ((new.uv, old.uv), (new.faces, old.faces), (new.normals, old.normals)))
+        same = same_texels(new, old)
         if same:  # the locator, face ids and unperturbed normals depend on the texel geometry only
             new = dataclasses.replace(new, _cache=old._cache)
         self._set_tex(tex, new)

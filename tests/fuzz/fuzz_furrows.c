@@ -143,6 +143,17 @@ int main(int argc, char **argv) {
         rc = skv_perturb_normals(W, H, periodic, fid, base, img, val(-2, 2, sp), val(-2, 2, sp),
                                  rnd() % 3 ? w3 : NULL, rnd() % 3 ? t3 : NULL, irange(1, 2));
         if (rc != SKV_OK) { fprintf(stderr, "skv_perturb_normals rc %d\n", rc); return 1; }
+        /* to object space with random (also NaN, zero) per-vertex frames */
+        double *frames = xmalloc(sizeof(double) * 9 * (size_t)(nv > 0 ? nv : 1));
+        for (int64_t i = 0; i < 9 * (int64_t)nv; i++) frames[i] = val(-2, 2, sp);
+        float *o3 = xmalloc(sizeof(float) * 3 * n);
+        float *n3 = xmalloc(sizeof(float) * 3 * n);
+        for (size_t i = 0; i < 3 * n; i++) n3[i] = rnd() % 8 ? base[i] : (float)val(-2, 2, sp);
+        rc = skv_frame_normals(&m, fid, frames, n3, o3, irange(1, 2));
+        if (rc != SKV_OK) { fprintf(stderr, "skv_frame_normals rc %d\n", rc); return 1; }
+        for (size_t i = 0; i < 3 * n; i++)
+            if (!(o3[i] >= -1.0001f && o3[i] <= 1.0001f)) { fprintf(stderr, "frame normal %g at %zu\n", o3[i], i); return 1; }
+        free(frames); free(o3); free(n3);
         /* invalid arguments are refused, not crashed on */
         skv_mesh bad = m;
         bad.width = 0;

@@ -1423,6 +1423,59 @@ int skv_base_normals(const skv_mesh *mesh, const int32_t *faceid, const double *
     return skv_interpolate_vertices(mesh, faceid, normals, 3, 1, out_base, NULL);
 }
 
+typedef struct {
+    const skv_mesh *mesh; const int32_t *faceid; const double *frames; const float *in; float *out;
+    int32_t i0, i1;
+} frame_task;
+
+/* Rows i0..i1-1 of skv_frame_normals. */
+static void frame_run(void *p) {
+    const frame_task *t = (const frame_task *)p;
+    const skv_mesh *mesh = t->mesh;
+    int32_t W = mesh->width, H = mesh->height;
+    double Wd = W;
+    face_geom g;
+    int32_t gface = -1;
+    for (int32_t i = t->i0; i < t->i1; i++) {
+        for (int32_t j = 0; j < W; j++) {
+            size_t pix = (size_t)i * W + j;
+            float *o = t->out + 3 * pix;
+            o[0] = o[1] = o[2] = 0.0f;
+            int32_t f = t->faceid[pix];
+            if (f < 0 || f >= mesh->nf) continue;
+            if (f != gface) { face_geom_build(mesh, f, &g); gface = f; }
+            double b1 = 0, b2 = 0;
+            if (!g.valid || !face_contains(&g, mesh->periodic, Wd, j + 0.5, H - i - 0.5, &b1, &b2)) continue;
+            const int32_t *fv = mesh->faces + 3 * (size_t)f;
+            double b[3] = {1.0 - b1 - b2, b1, b2}, v[3] = {0.0, 0.0, 0.0};
+            const float *n = t->in + 3 * pix;
+            for (int r = 0; r < 3; r++) { /* row r of the frame, interpolated and normalised */
+                double e[3] = {0.0, 0.0, 0.0};
+                for (int c = 0; c < 3; c++)
+                    for (int a = 0; a < 3; a++) e[a] += b[c] * t->frames[9 * (size_t)fv[c] + 3 * r + a];
+                normalize3(e, 0.0, 0.0, 1.0);
+                for (int a = 0; a < 3; a++) v[a] += (double)n[r] * e[a];
+            }
+            double l = sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2]);
+            if (!isfinite(l)) continue; /* a non-finite input normal: 0, "use the vertex normal" */
+            if (!(l > 1e-12)) l = 1e-12;
+            for (int a = 0; a < 3; a++) o[a] = (float)(v[a] / l);
+        }
+    }
+}
+
+int skv_frame_normals(const skv_mesh *mesh, const int32_t *faceid, const double *frames, const float *in,
+                      float *out, int threads) {
+    if (!mesh_ok(mesh) || !faceid || !in || !out || (mesh->nv > 0 && !frames)) return SKV_EINVAL;
+    frame_task t[2];
+    t[0].mesh = mesh; t[0].faceid = faceid; t[0].frames = frames; t[0].in = in; t[0].out = out;
+    t[1] = t[0];
+    t[0].i0 = 0; t[0].i1 = threads > 1 ? mesh->height / 2 : mesh->height;
+    t[1].i0 = t[0].i1; t[1].i1 = mesh->height;
+    run_pair(frame_run, &t[0], threads > 1 ? &t[1] : NULL, threads);
+    return SKV_OK;
+}
+
 static inline float rnorm3f(float x, float y, float z) {
     float l2 = x * x + y * y + z * z;
     return l2 > 1e-30f && l2 < 1e30f ? 1.0f / sqrtf(l2) : 0.0f;

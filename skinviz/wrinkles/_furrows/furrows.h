@@ -174,6 +174,14 @@ int skv_base_normals(const skv_mesh *mesh, const int32_t *faceid, const double *
 int skv_interpolate_vertices(const skv_mesh *mesh, const int32_t *faceid, const double *values, int32_t k,
                              int32_t unit, float *out_f, double *out_d);
 
+/* A normal map in the texture frame turned into object space: each texel's (a, b, c) becomes
+ * a e_s + b e_t + c e_n, normalised, with the rows e_s, e_t, e_n of the per-vertex frames (nv x 9
+ * float64, rows of 3) interpolated over the face in `faceid` and each normalised; 0 outside the mesh
+ * and where the input is not finite.
+ * in, out: n x 3 float32 (distinct). threads > 1: two bands of rows (same result). */
+int skv_frame_normals(const skv_mesh *mesh, const int32_t *faceid, const double *frames, const float *in,
+                      float *out, int threads);
+
 /* Sec. 4.1, second half: eq. 4.10 with the forward differences of eq. 4.11: dh/ds from the texel to
  * the right, dh/dt from the texel ABOVE (the previous row: t is up); 0 at the image edge, wrapped in
  * s when periodic. k_s, k_t multiply the differences (k_bump, or k_bump times a unit factor).

@@ -398,6 +398,37 @@ static PyObject *py_base_normals(PyObject *self, PyObject *args) {
     Py_RETURN_NONE;
 }
 
+static PyObject *py_frame_normals(PyObject *self, PyObject *args) {
+    (void)self;
+    PyObject *uv, *faces, *faceid, *frames, *in, *out;
+    int width, height, periodic, threads = 1;
+    if (!PyArg_ParseTuple(args, "OOiipOOOO|i", &uv, &faces, &width, &height, &periodic, &faceid, &frames, &in, &out,
+                          &threads))
+        return NULL;
+    bufset s = {.n = 0};
+    int err = 0;
+    skv_mesh m;
+    parse_mesh(uv, faces, width, height, periodic, &s, &m, &err);
+    Py_ssize_t n = (Py_ssize_t)width * height;
+    const int32_t *fid = (const int32_t *)take(&s, faceid, 'i', 4, 0, n, "faceid", 0, &err);
+    const double *fr = (const double *)take(&s, frames, 'f', 8, 0, 9 * (Py_ssize_t)m.nv, "frames", 0, &err);
+    const float *pi = (const float *)take(&s, in, 'f', 4, 0, 3 * n, "in", 0, &err);
+    float *po = (float *)take(&s, out, 'f', 4, 1, 3 * n, "out", 0, &err);
+    if (err) { release_all(&s); return NULL; }
+    if ((const void *)pi == (const void *)po) {
+        release_all(&s);
+        PyErr_SetString(PyExc_ValueError, "frame_normals: in and out must be distinct arrays");
+        return NULL;
+    }
+    int rc;
+    Py_BEGIN_ALLOW_THREADS
+    rc = skv_frame_normals(&m, fid, fr, pi, po, threads);
+    Py_END_ALLOW_THREADS
+    release_all(&s);
+    if (raise_rc(rc)) return NULL;
+    Py_RETURN_NONE;
+}
+
 static PyObject *py_perturb_normals(PyObject *self, PyObject *args) {
     (void)self;
     PyObject *faceid, *base, *h, *ow, *ot;
@@ -701,6 +732,8 @@ static PyMethodDef methods[] = {
     {"apply_noise", py_apply_noise, METH_VARARGS, "apply_noise(h0, out, faceid, k_noise, seed, threads=1): step 9."},
     {"interpolate_vertices", py_interpolate_vertices, METH_VARARGS,
      "interpolate_vertices(uv, faces, W, H, periodic, faceid, values, k, out): per-vertex values at texel centres"},
+    {"frame_normals", py_frame_normals, METH_VARARGS,
+     "frame_normals(uv, faces, W, H, periodic, faceid, frames, in, out[, threads]): texture-frame normals to object space"},
     {"base_normals", py_base_normals, METH_VARARGS,
      "base_normals(uv, faces, width, height, periodic, faceid, normals, out): unperturbed n(s, t), sec. 4.1."},
     {"perturb_normals", py_perturb_normals, METH_VARARGS,
