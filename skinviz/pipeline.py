@@ -236,11 +236,12 @@ class Pipeline:
         self._cache["maps"] = (key, maps)
         return maps
 
-    def object_normals(self) -> np.ndarray:
-        """(H, W, 3) float32 perturbed normal map in object space (what the renderer samples)."""
-        maps = self.maps()
+    def object_normals(self, *, cancel: CancelToken | None = None) -> np.ndarray:
+        """(H, W, 3) float32 perturbed normal map in object space (what the renderer samples).
+        ``cancel`` stops it (and the generate before it, if one is due), as :meth:`maps`'s."""
+        maps = self.maps(cancel=cancel)
         return self._stage("object_normals", lambda: object_space_normals(self.texture(), maps.normal,
-                                                                          self.prepared()),
+                                                                          self.prepared(), cancel=cancel),
                            key=(self._key("maps"), id(maps), id(maps.normal)))
 
     def grid(self) -> dict[str, Any]:

@@ -10,6 +10,7 @@ from skinviz.geometry.fields import initial_fields
 from skinviz.geometry.mesh import MeshError, load_mesh, load_part, make_mesh
 from skinviz.geometry.projection import distortion_summary, face_jacobians, project_mesh
 from skinviz.params import FurrowParams, ProjectionParams
+from skinviz.wrinkles import _furrows
 from skinviz.wrinkles.furrows import WrinkleGenerator
 
 
@@ -155,6 +156,31 @@ def test_thesis_rasterizer_draws_into_the_atlas_inside_the_charts(hand):
     assert np.allclose(np.linalg.norm(obj[dst], axis=1), 1, atol=1e-4)
     assert np.array_equal(obj[dst], obj[src])
     assert np.array_equal(maps.tangent_normal.reshape(-1, 3)[dst], maps.tangent_normal.reshape(-1, 3)[src])
+
+
+def test_gutter_sources_are_nearest_chart_texels_as_scipy_measures_them(hand):
+    """The C core's gutter index against SciPy's exact Euclidean distance transform: the same
+    texels within the gutter, each source inside a chart at the nearest distance (ties may differ)."""
+    from scipy import ndimage
+
+    from skinviz.wrinkles.furrows import CancelToken
+    from skinviz.wrinkles.prepared import prepare_mesh
+
+    prep = prepare_mesh(atlas_tex(hand))
+    assert prep.gutter >= 2
+    out = prep.faceid() < 0
+    dist, (iy, ix) = ndimage.distance_transform_edt(out, return_indices=True)
+    want = np.flatnonzero(out & (dist <= prep.gutter))
+    token = CancelToken()
+    token.cancel()
+    with pytest.raises(_furrows.Cancelled):  # a set flag stops it and keeps nothing
+        prep.gutter_index(token.flag)
+    assert "gutter" not in prep._cache
+    dst, src = prep.gutter_index()
+    assert np.array_equal(dst, want)
+    W = prep.width
+    d_src = np.hypot(dst // W - src // W, dst % W - src % W)
+    assert (~out.ravel()[src]).all() and np.allclose(d_src, dist.ravel()[dst], atol=1e-9)
 
 
 # --- the mesh's own UVs -----------------------------------------------------------------------

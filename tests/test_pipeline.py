@@ -95,6 +95,19 @@ def test_object_space_normals_equal_a_numpy_reference_of_the_interpolated_frames
     assert np.all(object_space_normals(tex, bad, prep)[i, j] == 0)
     with pytest.raises(ValueError, match="expected"):
         object_space_normals(tex, maps.normal[:-1], prep)
+    # a set cancel token stops the rotation, and the mesh precompute (nothing of it is kept)
+    from skinviz.wrinkles.furrows import CancelToken, GenerateCancelled, precompute
+
+    token = CancelToken()
+    token.cancel()
+    with pytest.raises(GenerateCancelled):
+        object_space_normals(tex, maps.normal, prep, cancel=token)
+    fresh = prepare_mesh(tex)
+    with pytest.raises(GenerateCancelled):
+        precompute(fresh, token)
+    with pytest.raises(_furrows.Cancelled):  # the C core polls the flag
+        fresh.base_normals(token.flag)
+    assert "base" not in fresh._cache and "gutter" not in fresh._cache
     out = np.empty_like(maps.normal)
     fr = np.ascontiguousarray(tex.frames.reshape(-1, 9))
     with pytest.raises(ValueError, match="distinct"):

@@ -385,7 +385,10 @@ class GenerateWorker(QObject):
         t3 = time.perf_counter()
         self._report(req, stage, "normals")
         tex = pipe.texture()
-        normal = pipe.object_normals()
+        try:
+            normal = pipe.object_normals(cancel=self._cancel_flag)
+        except GenerateCancelled:
+            raise Cancelled from None
         height = np.array(maps.height, dtype=np.float32)  # a copy: the generator reuses its buffers
         t4 = time.perf_counter()
         nimg = himg = None

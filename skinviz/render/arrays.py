@@ -104,7 +104,7 @@ class SkinScene:
         return float(np.linalg.norm(self.points.max(axis=0) - self.points.min(axis=0))) or 1.0
 
 
-def object_space_normals(tex: TextureMesh, normal_tex: np.ndarray, prepared=None) -> np.ndarray:
+def object_space_normals(tex: TextureMesh, normal_tex: np.ndarray, prepared=None, *, cancel=None) -> np.ndarray:
     """(H, W, 3) float32 normal map in object space from one in the texture frame.
 
     Each texel's vector ``(a, b, c)`` in ``(e_s, e_t, e_n)`` becomes ``a e_s + b e_t + c e_n``, with
@@ -112,10 +112,12 @@ def object_space_normals(tex: TextureMesh, normal_tex: np.ndarray, prepared=None
     planar mappings, whose frame is constant). Texels outside the mesh get the zero vector, which
     the renderer reads as "use the vertex normal", except in a layout's gutters (atlas), which
     hold the nearest chart texel's normal. ``prepared``: the
-    :class:`~skinviz.wrinkles.furrows.PreparedMesh` of ``tex`` (made if absent).
+    :class:`~skinviz.wrinkles.furrows.PreparedMesh` of ``tex`` (made if absent). ``cancel``: a
+    :class:`~skinviz.wrinkles.furrows.CancelToken` that stops it
+    (:class:`~skinviz.wrinkles.furrows.GenerateCancelled`).
     """
     from skinviz.wrinkles import _furrows
-    from skinviz.wrinkles.furrows import default_threads, fill_gutters, prepare_mesh
+    from skinviz.wrinkles.furrows import CancelToken, default_threads, fill_gutters, prepare_mesh, run_cancellable
 
     prep = prepared if prepared is not None else prepare_mesh(tex)
     n = np.ascontiguousarray(normal_tex, dtype=np.float32)
@@ -128,8 +130,10 @@ def object_space_normals(tex: TextureMesh, normal_tex: np.ndarray, prepared=None
         out[fid < 0] = 0.0
     else:  # the frames interpolated over each texel's face, in the C core (one pass, two bands of rows)
         out = np.empty_like(n)
-        _furrows.frame_normals(*prep.mesh_args(), fid, np.ascontiguousarray(fr.reshape(-1, 9), dtype=np.float64),
-                               n, out, default_threads(prep.width, prep.height))
+        token = cancel if cancel is not None else CancelToken()
+        frames = np.ascontiguousarray(fr.reshape(-1, 9), dtype=np.float64)
+        run_cancellable(lambda: _furrows.frame_normals(*prep.mesh_args(), fid, frames, n, out,
+                                                       default_threads(prep.width, prep.height), token.flag), token)
     fill_gutters(prep, out)  # atlas layouts: padding round every chart, so filtering shows no seams
     return np.ascontiguousarray(out, dtype=np.float32)
 

@@ -407,6 +407,15 @@ class WrinkleMaps:
         return self._tangent
 
 
+def precompute(prep: PreparedMesh, cancel: CancelToken | None = None) -> None:
+    """``prep``'s mesh precompute (locator, face ids, base normals, gutters), stopped by ``cancel``
+    (:class:`GenerateCancelled`; what was not finished is not kept)."""
+    token = cancel if cancel is not None else CancelToken()
+    if token.cancelled:
+        raise GenerateCancelled("the generate was cancelled; nothing was written")
+    run_cancellable(lambda: prep.precompute(token.flag), token)
+
+
 class WrinkleGenerator:
     """Generate / remake for one texture mesh (thesis sec. 5.1 (7)).
 
@@ -468,9 +477,7 @@ class WrinkleGenerator:
         prep = self._prep
         check_memory(prep.width, prep.height, normal_maps=2)
         t0 = time.perf_counter()
-        prep.precompute()
-        if cancel is not None and cancel.cancelled:   # cancelled during the precompute: stop before the furrows
-            raise GenerateCancelled("the generate was cancelled; nothing was written")
+        precompute(prep, cancel)
         tp = time.perf_counter()
         H, W = prep.height, prep.width
         work = self._work if self.reuse_buffers else None

@@ -74,37 +74,40 @@ class PreparedMesh:
             self._cache["faceid"] = fid
         return fid
 
-    def base_normals(self) -> np.ndarray:
-        """(H, W, 3) float32 unperturbed normal map n(s, t) (cached; read-only)."""
+    def base_normals(self, cancel: np.ndarray | None = None) -> np.ndarray:
+        """(H, W, 3) float32 unperturbed normal map n(s, t) (cached; read-only).
+
+        ``cancel``: a :class:`~skinviz.wrinkles.bounds.CancelToken`'s flag, polled by the C core; when
+        set, ``_furrows.Cancelled`` is raised and nothing is kept (as for :meth:`gutter_index`)."""
         base = self._cache.get("base")
         if base is None:
             base = np.empty((self.height, self.width, 3), dtype=np.float32)
-            _furrows.base_normals(*self.mesh_args(), self.faceid(), self.normals, base)
+            _furrows.base_normals(*self.mesh_args(), self.faceid(), self.normals, base, cancel)
             base.setflags(write=False)
             self._cache["base"] = base
         return base
 
-    def gutter_index(self) -> tuple[np.ndarray, np.ndarray]:
+    def gutter_index(self, cancel: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
         """``(dst, src)`` flat texel indices: each texel within :attr:`gutter` texels of a chart
-        (outside every face) and the nearest texel inside one (cached; empty without a gutter)."""
+        (outside every face) and a nearest texel inside one, by the exact Euclidean distance between
+        texel centres (cached; empty without a gutter). ``cancel`` as for :meth:`base_normals`."""
         hit = self._cache.get("gutter")
         if hit is None:
             if self.gutter <= 0:
                 hit = (np.empty(0, np.int64), np.empty(0, np.int64))
             else:
-                from scipy import ndimage
-
-                out = self.faceid() < 0
-                dist, (iy, ix) = ndimage.distance_transform_edt(out, return_indices=True)
-                dst = np.flatnonzero(out & (dist <= self.gutter))
-                src = iy.ravel()[dst].astype(np.int64) * self.width + ix.ravel()[dst]
-                hit = (dst, src)
+                near = np.empty((self.height, self.width), dtype=np.int32)
+                _furrows.gutter_sources(self.width, self.height, self.faceid(), int(self.gutter), near, cancel)
+                dst = np.flatnonzero(near >= 0)
+                hit = (dst, near.ravel()[dst].astype(np.int64))
             self._cache["gutter"] = hit
         return hit
 
-    def precompute(self) -> None:
-        """Build everything that depends on the mesh only (locator, face ids, base normals)."""
-        self.base_normals()
+    def precompute(self, cancel: np.ndarray | None = None) -> None:
+        """Build everything that depends on the mesh only (locator, face ids, base normals, gutters);
+        ``cancel`` as for :meth:`base_normals`."""
+        self.base_normals(cancel)
+        self.gutter_index(cancel)
 
 
 def prepare_mesh(tex: TextureMesh) -> PreparedMesh:

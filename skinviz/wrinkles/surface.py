@@ -40,7 +40,7 @@ from skinviz.geometry.mesh import Mesh
 from skinviz.geometry.texture import TextureMesh
 from skinviz.params import ANGLE_DISTRIBUTIONS, PROFILES, FurrowParams, ParameterError, check_choice, check_range
 from skinviz.wrinkles import _furrows
-from skinviz.wrinkles.furrows import CancelToken, field_seed, prepare_mesh, run_cancellable
+from skinviz.wrinkles.furrows import CancelToken, PreparedMesh, field_seed, prepare_mesh, run_cancellable
 
 #: Mean spacing of neighbouring furrows over the width of the B band (flat square, straight furrows).
 SPACING_PER_BAND = 0.52
@@ -397,15 +397,16 @@ class LayoutRaster:
         return (int(self.face.shape[0]), int(self.face.shape[1]))
 
 
-def layout_raster(tex: TextureMesh) -> LayoutRaster:
+def layout_raster(tex: TextureMesh, prep: PreparedMesh | None = None) -> LayoutRaster:
     """The raster of a projected layout (planar, cylindrical, LSCM) for :func:`rasterize_surface_furrows`.
 
     Texture face ``k`` is mesh face ``tex.face_map[k]`` with the same corner order (the projections
     reorder faces and duplicate seam vertices, but never permute corners), so its barycentrics are the
     mesh face's. The footprint is ``texel_size / face_scale``: the texel's side on the surface, by the
     mapping's mean length scale, capped at ``MAX_FOOTPRINT_TEXELS`` nominal texels (edge-on faces).
+    ``prep``: ``tex``'s :class:`~skinviz.wrinkles.prepared.PreparedMesh` (its face ids are shared).
     """
-    prep = prepare_mesh(tex)
+    prep = prepare_mesh(tex) if prep is None else prep
     fid = prep.faceid()
     H, W = fid.shape
     bary = np.empty((H, W, 3), dtype=np.float32)

@@ -30,7 +30,7 @@ from skinviz.geometry.fields import DirectionFields
 from skinviz.geometry.texture import TextureMesh
 from skinviz.params import FurrowParams
 from skinviz.wrinkles.bounds import CancelToken, GenerateCancelled, check_memory
-from skinviz.wrinkles.furrows import FurrowResult, WrinkleGenerator, WrinkleMaps, apply_noise
+from skinviz.wrinkles.furrows import FurrowResult, WrinkleGenerator, WrinkleMaps, apply_noise, precompute
 from skinviz.wrinkles.prepared import PreparedMesh, default_threads, prepare_mesh, same_texels
 from skinviz.wrinkles.surface import (
     FUNCTION_NAMES,
@@ -186,7 +186,7 @@ class SurfaceGenerator(WrinkleGenerator):
     def layout(self) -> LayoutRaster:
         """Where each texel lies on the surface (built once per layout)."""
         if self._layout is None:
-            self._layout = layout_raster(self.tex)
+            self._layout = layout_raster(self.tex, self._prep)
         return self._layout
 
     def retarget(self, tex: TextureMesh, fields: DirectionFields | None = None) -> bool:
@@ -236,6 +236,7 @@ class SurfaceGenerator(WrinkleGenerator):
         if tuple(sorted(fields)) != (1, 2):
             fur = field_subset(fur, fields[0]) if len(fields) == 1 else fur
         t1 = time.perf_counter()
+        precompute(prep, cancel)   # face ids, base normals, gutters (stopped by a cancel)
         lay = self.layout()
         faceid = prep.faceid()
         if cancel is not None and cancel.cancelled:   # cancelled while the layout was built: stop here
@@ -249,6 +250,8 @@ class SurfaceGenerator(WrinkleGenerator):
         else:
             h0 = rasterize_surface_furrows(fur, lay, threads=self.threads, cancel=cancel, out=self._buf(name, (H, W)))
         t3 = time.perf_counter()
+        if cancel is not None and cancel.cancelled:
+            raise GenerateCancelled("the generate was cancelled; nothing was written")
         h = apply_noise(h0, params.noise, params.seed, faceid, out=self._buf("h", (H, W)), threads=self.threads)
         t4 = time.perf_counter()
         nw = self._normals(h, params)

@@ -137,7 +137,9 @@ int main(int argc, char **argv) {
         skv_apply_noise(h0, img, fid, n, val(0.0, 1.0, sp), rnd(), irange(1, 2));
         skv_apply_noise(img, img, fid, n, val(0.0, 1.0, sp), rnd(), irange(1, 2)); /* in place */
         float *base = xmalloc(sizeof(float) * 3 * n), *w3 = xmalloc(sizeof(float) * 3 * n), *t3 = xmalloc(sizeof(float) * 3 * n);
-        rc = skv_base_normals(&m, fid, nrm, base);
+        volatile int *cf = with_cancel ? (volatile int *)&cancel_flag : NULL;
+        rc = skv_base_normals(&m, fid, nrm, base, cf);
+        if (rc == SKV_ECANCELED && cancel_flag) rc = skv_base_normals(&m, fid, nrm, base, NULL);
         if (rc != SKV_OK) { fprintf(stderr, "skv_base_normals rc %d\n", rc); return 1; }
         if (rnd() % 4 == 0) for (size_t i = 0; i < n; i++) img[i] = (float)val(0, 1, 30);
         rc = skv_perturb_normals(W, H, periodic, fid, base, img, val(-2, 2, sp), val(-2, 2, sp),
@@ -149,10 +151,41 @@ int main(int argc, char **argv) {
         float *o3 = xmalloc(sizeof(float) * 3 * n);
         float *n3 = xmalloc(sizeof(float) * 3 * n);
         for (size_t i = 0; i < 3 * n; i++) n3[i] = rnd() % 8 ? base[i] : (float)val(-2, 2, sp);
-        rc = skv_frame_normals(&m, fid, frames, n3, o3, irange(1, 2));
+        rc = skv_frame_normals(&m, fid, frames, n3, o3, irange(1, 2), cf);
+        if (rc == SKV_ECANCELED && cancel_flag) rc = skv_frame_normals(&m, fid, frames, n3, o3, irange(1, 2), NULL);
         if (rc != SKV_OK) { fprintf(stderr, "skv_frame_normals rc %d\n", rc); return 1; }
         for (size_t i = 0; i < 3 * n; i++)
             if (!(o3[i] >= -1.0001f && o3[i] <= 1.0001f)) { fprintf(stderr, "frame normal %g at %zu\n", o3[i], i); return 1; }
+        /* gutter sources against a brute-force nearest inside texel (distances; ties may differ) */
+        {
+            int32_t *gs = xmalloc(sizeof(int32_t) * n);
+            int32_t rad = irange(0, 6);
+            rc = skv_gutter_sources(W, H, fid, rad, cf, gs);
+            if (rc == SKV_ECANCELED && cancel_flag) rc = skv_gutter_sources(W, H, fid, rad, NULL, gs);
+            if (rc != SKV_OK) { fprintf(stderr, "skv_gutter_sources rc %d\n", rc); return 1; }
+            for (int32_t i = 0; i < H; i++)
+                for (int32_t j = 0; j < W; j++) {
+                    size_t t = (size_t)i * W + j;
+                    int64_t best = -1;
+                    if (fid[t] < 0) /* within the (2 rad + 1)^2 window: everything farther is excluded */
+                        for (int32_t a = i - rad < 0 ? 0 : i - rad; a < H && a <= i + rad; a++)
+                            for (int32_t b = j - rad < 0 ? 0 : j - rad; b < W && b <= j + rad; b++)
+                                if (fid[(size_t)a * W + b] >= 0) {
+                                    int64_t d = (int64_t)(a - i) * (a - i) + (int64_t)(b - j) * (b - j);
+                                    if (d <= (int64_t)rad * rad && (best < 0 || d < best)) best = d;
+                                }
+                    if ((best < 0) != (gs[t] < 0)) { fprintf(stderr, "gutter source presence at %zu\n", t); return 1; }
+                    if (gs[t] >= 0) {
+                        if ((size_t)gs[t] >= n || fid[gs[t]] < 0) { fprintf(stderr, "gutter source %d not inside\n", gs[t]); return 1; }
+                        int64_t a = gs[t] / W, b = gs[t] % W, d = (a - i) * (a - i) + (b - j) * (b - j);
+                        if (d != best) { fprintf(stderr, "gutter source not nearest at %zu: %lld vs %lld\n", t, (long long)d, (long long)best); return 1; }
+                    }
+                }
+            if (skv_gutter_sources(0, H, fid, rad, NULL, gs) != SKV_EINVAL || skv_gutter_sources(W, H, fid, -1, NULL, gs) != SKV_EINVAL) {
+                fprintf(stderr, "bad gutter arguments accepted\n"); return 1;
+            }
+            free(gs);
+        }
         free(frames); free(o3); free(n3);
         /* invalid arguments are refused, not crashed on */
         skv_mesh bad = m;

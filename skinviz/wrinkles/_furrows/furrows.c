@@ -1384,7 +1384,7 @@ static inline void normalize3(double v[3], double fx, double fy, double fz) {
 }
 
 int skv_interpolate_vertices(const skv_mesh *mesh, const int32_t *faceid, const double *values, int32_t k,
-                             int32_t unit, float *out_f, double *out_d) {
+                             int32_t unit, float *out_f, double *out_d, volatile int *cancel) {
     if (!mesh_ok(mesh) || !faceid || (!out_f && !out_d) || k < 1 || k > 16 || (unit && k != 3) ||
         (mesh->nv > 0 && !values))
         return SKV_EINVAL;
@@ -1393,6 +1393,7 @@ int skv_interpolate_vertices(const skv_mesh *mesh, const int32_t *faceid, const 
     face_geom g;
     int32_t gface = -1;
     for (int32_t i = 0; i < H; i++) {
+        if ((i & 63) == 0 && cancel && *cancel) return SKV_ECANCELED;
         for (int32_t j = 0; j < W; j++) {
             size_t pix = (size_t)i * W + j;
             int32_t f = faceid[pix];
@@ -1419,24 +1420,28 @@ int skv_interpolate_vertices(const skv_mesh *mesh, const int32_t *faceid, const 
     return SKV_OK;
 }
 
-int skv_base_normals(const skv_mesh *mesh, const int32_t *faceid, const double *normals, float *out_base) {
-    return skv_interpolate_vertices(mesh, faceid, normals, 3, 1, out_base, NULL);
+int skv_base_normals(const skv_mesh *mesh, const int32_t *faceid, const double *normals, float *out_base,
+                     volatile int *cancel) {
+    return skv_interpolate_vertices(mesh, faceid, normals, 3, 1, out_base, NULL, cancel);
 }
 
 typedef struct {
     const skv_mesh *mesh; const int32_t *faceid; const double *frames; const float *in; float *out;
     int32_t i0, i1;
+    volatile int *cancel;
+    int cancelled;
 } frame_task;
 
 /* Rows i0..i1-1 of skv_frame_normals. */
 static void frame_run(void *p) {
-    const frame_task *t = (const frame_task *)p;
+    frame_task *t = (frame_task *)p;
     const skv_mesh *mesh = t->mesh;
     int32_t W = mesh->width, H = mesh->height;
     double Wd = W;
     face_geom g;
     int32_t gface = -1;
     for (int32_t i = t->i0; i < t->i1; i++) {
+        if (((i - t->i0) & 63) == 0 && t->cancel && *t->cancel) { t->cancelled = 1; return; }
         for (int32_t j = 0; j < W; j++) {
             size_t pix = (size_t)i * W + j;
             float *o = t->out + 3 * pix;
@@ -1465,15 +1470,16 @@ static void frame_run(void *p) {
 }
 
 int skv_frame_normals(const skv_mesh *mesh, const int32_t *faceid, const double *frames, const float *in,
-                      float *out, int threads) {
+                      float *out, int threads, volatile int *cancel) {
     if (!mesh_ok(mesh) || !faceid || !in || !out || (mesh->nv > 0 && !frames)) return SKV_EINVAL;
     frame_task t[2];
     t[0].mesh = mesh; t[0].faceid = faceid; t[0].frames = frames; t[0].in = in; t[0].out = out;
+    t[0].cancel = cancel; t[0].cancelled = 0;
     t[1] = t[0];
     t[0].i0 = 0; t[0].i1 = threads > 1 ? mesh->height / 2 : mesh->height;
     t[1].i0 = t[0].i1; t[1].i1 = mesh->height;
     run_pair(frame_run, &t[0], threads > 1 ? &t[1] : NULL, threads);
-    return SKV_OK;
+    return t[0].cancelled || (threads > 1 && t[1].cancelled) ? SKV_ECANCELED : SKV_OK;
 }
 
 static inline float rnorm3f(float x, float y, float z) {
@@ -1549,4 +1555,79 @@ int skv_perturb_normals(int32_t width, int32_t height, int32_t periodic, const i
     t[1].i0 = t[0].i1; t[1].i1 = height;
     run_pair(perturb_run, &t[0], threads > 1 ? &t[1] : NULL, threads);
     return SKV_OK;
+}
+
+/* ------------------------------------------------------------------ gutters ---- */
+
+int skv_gutter_sources(int32_t width, int32_t height, const int32_t *faceid, int32_t radius,
+                       volatile int *cancel, int32_t *src) {
+    if (width < 1 || height < 1 || width > SKV_MAX_SIDE || height > SKV_MAX_SIDE || !faceid || !src || radius < 0 ||
+        radius > SKV_MAX_SIDE || (int64_t)width * height > INT32_MAX)
+        return SKV_EINVAL;
+    size_t W = (size_t)width, H = (size_t)height;
+    int32_t *last = malloc(sizeof(int32_t) * W), *v = malloc(sizeof(int32_t) * W);
+    double *z = malloc(sizeof(double) * (W + 1));
+    int64_t *f = malloc(sizeof(int64_t) * W);
+    if (!last || !v || !z || !f) { free(last); free(v); free(z); free(f); return SKV_ENOMEM; }
+    int rc = SKV_OK;
+    /* phase 1, per column: the nearest inside row within radius (rows above first on a tie), into src */
+    for (size_t j = 0; j < W; j++) last[j] = -1;
+    for (size_t i = 0; i < H; i++) {
+        if ((i & 63) == 0 && cancel && *cancel) { rc = SKV_ECANCELED; goto out; }
+        for (size_t j = 0; j < W; j++) {
+            if (faceid[i * W + j] >= 0) last[j] = (int32_t)i;
+            src[i * W + j] = last[j] >= 0 && (int64_t)i - last[j] <= radius ? last[j] : -1;
+        }
+    }
+    for (size_t j = 0; j < W; j++) last[j] = -1;
+    for (size_t ii = H; ii-- > 0;) {
+        if ((ii & 63) == 0 && cancel && *cancel) { rc = SKV_ECANCELED; goto out; }
+        for (size_t j = 0; j < W; j++) {
+            if (faceid[ii * W + j] >= 0) last[j] = (int32_t)ii;
+            int32_t *o = &src[ii * W + j];
+            if (last[j] >= 0 && (int64_t)last[j] - (int64_t)ii <= radius &&
+                (*o < 0 || (int64_t)last[j] - (int64_t)ii < (int64_t)ii - *o))
+                *o = last[j];
+        }
+    }
+    /* phase 2, per row: the lower envelope of the parabolas (p - q)^2 + f(q) over the columns q with a
+     * row found (Felzenszwalb and Huttenlocher), then each outside texel's nearest source */
+    int64_t r2 = (int64_t)radius * radius;
+    for (size_t i = 0; i < H; i++) {
+        if ((i & 63) == 0 && cancel && *cancel) { rc = SKV_ECANCELED; goto out; }
+        int32_t *row = src + i * W;
+        int32_t k = -1;
+        for (size_t q = 0; q < W; q++) {
+            last[q] = row[q];
+            if (row[q] < 0) continue;
+            int64_t dy = (int64_t)i - row[q];
+            f[q] = dy * dy;
+            double s = 0.0;
+            while (k >= 0) {
+                int32_t w = v[k];
+                s = ((double)(f[q] + (int64_t)q * (int64_t)q) - (double)(f[w] + (int64_t)w * (int64_t)w)) /
+                    (2.0 * ((double)q - (double)w));
+                if (s > z[k]) break;
+                k--;
+            }
+            k++;
+            v[k] = (int32_t)q;
+            z[k] = k == 0 ? -INFINITY : s;
+        }
+        int32_t e = 0;
+        for (size_t p = 0; p < W; p++) {
+            int32_t out_src = -1;
+            if (k >= 0 && faceid[i * W + p] < 0) {
+                while (e < k && z[e + 1] < (double)p) e++; /* at a tie the smaller column */
+                int32_t q = v[e];
+                int64_t dx = (int64_t)p - q, d2 = dx * dx + f[q];
+                if (d2 <= r2) out_src = (int32_t)((size_t)last[q] * W + (size_t)q); /* < W H <= INT32_MAX */
+            }
+            row[p] = out_src;
+        }
+    }
+out:
+    free(last); free(v); free(z); free(f);
+    if (rc != SKV_OK) for (size_t t = 0; t < W * H; t++) src[t] = -1;
+    return rc;
 }

@@ -165,14 +165,17 @@ int skv_rasterize_loc(const skv_locator *loc, const skv_params *params, int32_t 
 /* Sec. 4.1, first half: the unperturbed normal map n(s, t): vertex normals (nv x 3 float64, texture
  * frame) interpolated over the triangle faceid names, normalised; (0, 0, 1) outside the mesh.
  * out_base: n x 3 float32. */
-int skv_base_normals(const skv_mesh *mesh, const int32_t *faceid, const double *normals, float *out_base);
+int skv_base_normals(const skv_mesh *mesh, const int32_t *faceid, const double *normals, float *out_base,
+                     volatile int *cancel);
 
 /* Per-vertex values (nv x k float64, 1 <= k <= 16) interpolated barycentrically at every texel
  * centre of the face in `faceid` (H x W); texels outside every face get 0. With `unit` (k = 3) the
  * result is normalised and the outside is (0, 0, 1): that is skv_base_normals. Writes H x W x k
- * into out_f (float32) or, when out_f is NULL, out_d (float64). */
+ * into out_f (float32) or, when out_f is NULL, out_d (float64). cancel (may be NULL): polled every
+ * 64 rows; when set the call returns SKV_ECANCELED with the output incomplete (also for the others
+ * below that take one). */
 int skv_interpolate_vertices(const skv_mesh *mesh, const int32_t *faceid, const double *values, int32_t k,
-                             int32_t unit, float *out_f, double *out_d);
+                             int32_t unit, float *out_f, double *out_d, volatile int *cancel);
 
 /* A normal map in the texture frame turned into object space: each texel's (a, b, c) becomes
  * a e_s + b e_t + c e_n, normalised, with the rows e_s, e_t, e_n of the per-vertex frames (nv x 9
@@ -180,7 +183,17 @@ int skv_interpolate_vertices(const skv_mesh *mesh, const int32_t *faceid, const 
  * and where the input is not finite.
  * in, out: n x 3 float32 (distinct). threads > 1: two bands of rows (same result). */
 int skv_frame_normals(const skv_mesh *mesh, const int32_t *faceid, const double *frames, const float *in,
-                      float *out, int threads);
+                      float *out, int threads, volatile int *cancel);
+
+/* The gutters round the charts of a layout: for each texel outside every face (faceid < 0) within
+ * `radius` texels (Euclidean, centre to centre) of one inside, the flat index of a nearest inside
+ * texel; -1 for inside texels and farther ones. Exact, O(W H): a column pass bounded by radius,
+ * then per row the lower envelope of parabolas (Felzenszwalb and Huttenlocher's distance transform);
+ * ties go to the smaller column, then the smaller row (on the bundled parts' atlases the very sources
+ * SciPy's distance_transform_edt picks).
+ * src: W x H int32 (W H <= INT32_MAX). cancel: checked every 64 rows (SKV_ECANCELED, src all -1). */
+int skv_gutter_sources(int32_t width, int32_t height, const int32_t *faceid, int32_t radius,
+                       volatile int *cancel, int32_t *src);
 
 /* Sec. 4.1, second half: eq. 4.10 with the forward differences of eq. 4.11: dh/ds from the texel to
  * the right, dh/dt from the texel ABOVE (the previous row: t is up); 0 at the image edge, wrapped in

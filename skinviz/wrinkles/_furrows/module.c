@@ -367,7 +367,7 @@ static PyObject *py_interpolate_vertices(PyObject *self, PyObject *args) {
     if (err) { release_all(&s); return NULL; }
     int rc;
     Py_BEGIN_ALLOW_THREADS
-    rc = skv_interpolate_vertices(&m, fid, val, k, 0, NULL, po);
+    rc = skv_interpolate_vertices(&m, fid, val, k, 0, NULL, po, NULL);
     Py_END_ALLOW_THREADS
     release_all(&s);
     if (raise_rc(rc)) return NULL;
@@ -376,9 +376,10 @@ static PyObject *py_interpolate_vertices(PyObject *self, PyObject *args) {
 
 static PyObject *py_base_normals(PyObject *self, PyObject *args) {
     (void)self;
-    PyObject *uv, *faces, *faceid, *normals, *out;
+    PyObject *uv, *faces, *faceid, *normals, *out, *cancel = Py_None;
     int width, height, periodic;
-    if (!PyArg_ParseTuple(args, "OOiipOOO", &uv, &faces, &width, &height, &periodic, &faceid, &normals, &out))
+    if (!PyArg_ParseTuple(args, "OOiipOOO|O", &uv, &faces, &width, &height, &periodic, &faceid, &normals, &out,
+                          &cancel))
         return NULL;
     bufset s = {.n = 0};
     int err = 0;
@@ -388,10 +389,11 @@ static PyObject *py_base_normals(PyObject *self, PyObject *args) {
     const int32_t *fid = (const int32_t *)take(&s, faceid, 'i', 4, 0, n, "faceid", 0, &err);
     const double *nrm = (const double *)take(&s, normals, 'f', 8, 0, 3 * (Py_ssize_t)m.nv, "normals", 0, &err);
     float *pb = (float *)take(&s, out, 'f', 4, 1, 3 * n, "out_base", 0, &err);
+    volatile int *pc = (volatile int *)take(&s, cancel, 'i', 4, 1, 1, "cancel", 1, &err);
     if (err) { release_all(&s); return NULL; }
     int rc;
     Py_BEGIN_ALLOW_THREADS
-    rc = skv_base_normals(&m, fid, nrm, pb);
+    rc = skv_base_normals(&m, fid, nrm, pb, pc);
     Py_END_ALLOW_THREADS
     release_all(&s);
     if (raise_rc(rc)) return NULL;
@@ -400,10 +402,10 @@ static PyObject *py_base_normals(PyObject *self, PyObject *args) {
 
 static PyObject *py_frame_normals(PyObject *self, PyObject *args) {
     (void)self;
-    PyObject *uv, *faces, *faceid, *frames, *in, *out;
+    PyObject *uv, *faces, *faceid, *frames, *in, *out, *cancel = Py_None;
     int width, height, periodic, threads = 1;
-    if (!PyArg_ParseTuple(args, "OOiipOOOO|i", &uv, &faces, &width, &height, &periodic, &faceid, &frames, &in, &out,
-                          &threads))
+    if (!PyArg_ParseTuple(args, "OOiipOOOO|iO", &uv, &faces, &width, &height, &periodic, &faceid, &frames, &in, &out,
+                          &threads, &cancel))
         return NULL;
     bufset s = {.n = 0};
     int err = 0;
@@ -414,6 +416,7 @@ static PyObject *py_frame_normals(PyObject *self, PyObject *args) {
     const double *fr = (const double *)take(&s, frames, 'f', 8, 0, 9 * (Py_ssize_t)m.nv, "frames", 0, &err);
     const float *pi = (const float *)take(&s, in, 'f', 4, 0, 3 * n, "in", 0, &err);
     float *po = (float *)take(&s, out, 'f', 4, 1, 3 * n, "out", 0, &err);
+    volatile int *pc = (volatile int *)take(&s, cancel, 'i', 4, 1, 1, "cancel", 1, &err);
     if (err) { release_all(&s); return NULL; }
     if ((const void *)pi == (const void *)po) {
         release_all(&s);
@@ -422,7 +425,33 @@ static PyObject *py_frame_normals(PyObject *self, PyObject *args) {
     }
     int rc;
     Py_BEGIN_ALLOW_THREADS
-    rc = skv_frame_normals(&m, fid, fr, pi, po, threads);
+    rc = skv_frame_normals(&m, fid, fr, pi, po, threads, pc);
+    Py_END_ALLOW_THREADS
+    release_all(&s);
+    if (raise_rc(rc)) return NULL;
+    Py_RETURN_NONE;
+}
+
+static PyObject *py_gutter_sources(PyObject *self, PyObject *args) {
+    (void)self;
+    PyObject *faceid, *src, *cancel = Py_None;
+    int width, height, radius;
+    if (!PyArg_ParseTuple(args, "iiOiO|O", &width, &height, &faceid, &radius, &src, &cancel)) return NULL;
+    if (width <= 0 || height <= 0 || width > SKV_MAX_SIDE || height > SKV_MAX_SIDE ||
+        (long long)width * height > INT32_MAX || radius < 0 || radius > SKV_MAX_SIDE) {
+        PyErr_Format(PyExc_ValueError, "gutter_sources: grid %d x %d or radius %d out of range", width, height, radius);
+        return NULL;
+    }
+    bufset s = {.n = 0};
+    int err = 0;
+    Py_ssize_t n = (Py_ssize_t)width * height;
+    const int32_t *fid = (const int32_t *)take(&s, faceid, 'i', 4, 0, n, "faceid", 0, &err);
+    int32_t *po = (int32_t *)take(&s, src, 'i', 4, 1, n, "src", 0, &err);
+    volatile int *pc = (volatile int *)take(&s, cancel, 'i', 4, 1, 1, "cancel", 1, &err);
+    if (err) { release_all(&s); return NULL; }
+    int rc;
+    Py_BEGIN_ALLOW_THREADS
+    rc = skv_gutter_sources(width, height, fid, radius, pc, po);
     Py_END_ALLOW_THREADS
     release_all(&s);
     if (raise_rc(rc)) return NULL;
@@ -732,6 +761,8 @@ static PyMethodDef methods[] = {
     {"apply_noise", py_apply_noise, METH_VARARGS, "apply_noise(h0, out, faceid, k_noise, seed, threads=1): step 9."},
     {"interpolate_vertices", py_interpolate_vertices, METH_VARARGS,
      "interpolate_vertices(uv, faces, W, H, periodic, faceid, values, k, out): per-vertex values at texel centres"},
+    {"gutter_sources", py_gutter_sources, METH_VARARGS,
+     "gutter_sources(W, H, faceid, radius, src[, cancel]): nearest inside texel of each outside one within radius"},
     {"frame_normals", py_frame_normals, METH_VARARGS,
      "frame_normals(uv, faces, W, H, periodic, faceid, frames, in, out[, threads]): texture-frame normals to object space"},
     {"base_normals", py_base_normals, METH_VARARGS,
