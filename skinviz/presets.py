@@ -56,14 +56,22 @@ def _rot(v: np.ndarray, axis: np.ndarray, deg: float) -> np.ndarray:
     return v * math.cos(a) + np.cross(axis, v) * math.sin(a) + axis * axis.dot(v) * (1 - math.cos(a))
 
 
+#: The hand's 21 edited vertices: the farthest-point picks below, made on the hand as it was before
+#: its wrist was re-cut (:mod:`skinviz.geometry.recut`), each mapped to the same vertex of the re-cut
+#: mesh (the one cut away, at the old wrist edge, to the nearest vertex left), so that the preset
+#: still edits the same places; sampling the re-cut mesh afresh would move 19 of the 21.
+HAND_VERTICES = (6133, 4523, 785, 1572, 178, 4769, 2992, 3515, 6422, 93, 1435, 2418, 6228, 587, 4520, 6301,
+                 5286, 6501, 2216, 4822, 4342)
+
+
 def _crossing_edits(mesh: Mesh, facing: np.ndarray, threshold: float, count: int, long_axis: np.ndarray,
-                    zones) -> list:
-    """``count`` vertices spread over the skin facing ``facing``; at each, two vectors at
-    +-angle from ``long_axis`` about ``facing``, angle and magnitude from the first of ``zones``
-    ``(test(vertex position), angle_deg, magnitude)`` whose test holds."""
+                    zones, vertices=None) -> list:
+    """``count`` vertices spread over the skin facing ``facing`` (or the given ``vertices``); at
+    each, two vectors at +-angle from ``long_axis`` about ``facing``, angle and magnitude from the
+    first of ``zones`` ``(test(vertex position), angle_deg, magnitude)`` whose test holds."""
     cand = np.flatnonzero(mesh.N @ facing > threshold)
     out = []
-    for v in farthest_points(mesh.V, cand, count):
+    for v in vertices if vertices is not None else farthest_points(mesh.V, cand, count):
         ang, mag = next((a, m) for test, a, m in zones if test(mesh.V[v]))
         out.append((v, _rot(long_axis, facing, ang) * mag, _rot(long_axis, facing, -ang) * mag))
     return out
@@ -71,10 +79,10 @@ def _crossing_edits(mesh: Mesh, facing: np.ndarray, threshold: float, count: int
 
 def _hand(mesh: Mesh):
     return _crossing_edits(mesh, np.array([0.0, 0.0, 1.0]), 0.6, 21, np.array([0.0, 1.0, 0.0]), [
-        (lambda p: p[1] < 25, 62.0, 1.3),   # wrist: transverse, deep
-        (lambda p: p[1] > 115, 70.0, 0.7),  # fingers: across the finger, fine
+        (lambda p: p[1] < 20, 62.0, 1.3),   # wrist (the first 20 mm from the cut): transverse, deep
+        (lambda p: p[1] > 110, 70.0, 0.7),  # fingers: across the finger, fine
         (lambda p: True, 40.0, 1.0),        # back of the hand
-    ])
+    ], vertices=HAND_VERTICES)
 
 
 def _foot(mesh: Mesh):

@@ -20,7 +20,7 @@ def test_help_lists_the_subcommands():
 def test_info_reports_the_mesh_and_fields(capsys):
     assert main(["info", "hand", "--json"]) == 0
     info = json.loads(capsys.readouterr().out)
-    assert info["vertices"] == 6609 and info["triangles"] == 13131 and info["edited_vertices"] == 21
+    assert info["vertices"] == 6517 and info["triangles"] == 12989 and info["edited_vertices"] == 21
     assert info["texel_grid"] == [512, 512] and info["projection"] == "atlas"
     assert 0.7 <= info["field_1_magnitude"]["min"] <= info["field_1_magnitude"]["max"] <= 1.3
 

@@ -109,7 +109,8 @@ def test_every_format_reads_the_same_triangulated_mesh(tmp_path, fmt):
 
 
 def test_bundled_parts_match_their_documented_counts():
-    expect = {"hand": (6609, 13131), "foot": (4539, 8992), "arm": (2938, 5516)}
+    expect = {"hand": (6517, 12989), "foot": (4460, 8871), "arm": (2595, 4968), "leg": (6903, 13604),
+              "head": (16586, 33052)}
     for name, (nv, nf) in expect.items():
         m = load_part(name)
         assert (m.n_vertices, m.n_faces) == (nv, nf)

@@ -44,7 +44,7 @@ def test_mesh_path_relative_to_the_project(tmp_path):
     p = Project(part=None, mesh_path="meshes/mine.ply")
     save_project(p, tmp_path / "p.json")
     q = load_project(tmp_path / "p.json")
-    assert q.load_mesh().n_vertices == 2938
+    assert q.load_mesh().n_vertices == 2595
 
 
 def test_presets_have_the_thesis_counts_of_edited_vertices():
@@ -57,6 +57,16 @@ def test_presets_have_the_thesis_counts_of_edited_vertices():
         m = p.load_mesh()
         assert max(c.vertex for c in p.constraints) < m.n_vertices
     assert load_preset("foot").projection.axis == (0.0, 1.0, 0.0)
+
+
+def test_preset_files_are_what_their_generator_writes():
+    # `python -m skinviz.presets` remakes data/presets/*.json; the bundled files must be its output
+    # (after a change to the meshes, rerun it: the vertex indices follow the mesh)
+    from skinviz.presets import make_preset
+    from skinviz.project import PRESETS
+
+    for name in PRESETS:
+        assert make_preset(name) == load_preset(name), name
 
 
 @pytest.mark.parametrize("text,match", [
@@ -219,8 +229,8 @@ def test_saving_onto_a_folder_or_a_project_that_would_not_open_writes_nothing(tm
     out = tmp_path / "p.json"
     with pytest.raises(ProjectError, match=r"mesh cannot be loaded: .*no-such.ply: no such mesh file"):
         save_project(Project(part=None, mesh_path=str(tmp_path / "no-such.ply")), out)
-    far = Project(part="arm", constraints=(Constraint(vertex=2938, d1=(1.0, 0, 0), d2=(0, 1.0, 0)),))
-    with pytest.raises(ProjectError, match=r"Constraint.vertex = 2938 is past the mesh's 2938 vertices"):
+    far = Project(part="arm", constraints=(Constraint(vertex=2595, d1=(1.0, 0, 0), d2=(0, 1.0, 0)),))
+    with pytest.raises(ProjectError, match=r"Constraint.vertex = 2595 is past the mesh's 2595 vertices"):
         save_project(far, out)
     assert list(tmp_path.iterdir()) == []
     save_project(far, out, check=False)  # the caller's choice
@@ -239,6 +249,6 @@ def test_saving_into_another_folder_keeps_the_relative_mesh_reachable(tmp_path):
     save_project(p, tmp_path / "b" / "q.json")
     q = load_project(tmp_path / "b" / "q.json")
     assert q.mesh_path == os.path.join("..", "a", "meshes", "mine.ply")
-    assert q.load_mesh().n_vertices == 2938
+    assert q.load_mesh().n_vertices == 2595
     save_project(q, tmp_path / "b" / "q.json")  # same folder: unchanged
     assert load_project(tmp_path / "b" / "q.json").mesh_path == q.mesh_path

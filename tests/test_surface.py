@@ -99,7 +99,7 @@ def test_records_are_consistent_points_on_their_faces(hand, hand_furrows):
     assert (np.diff(f.start) >= 1).all() and f.start[-1] == len(f.face)
     # smooth: the turn between consecutive segments stays small (no kink per step)
     turns = []
-    for k in range(0, f.n_furrows, 7):
+    for k in range(f.n_furrows):   # all of them: a sample of every 7th moves the 99th percentile by 0.02
         P = f.points(k)
         d = np.diff(P, axis=0)
         ln = np.linalg.norm(d, axis=1)
