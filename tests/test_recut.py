@@ -119,6 +119,14 @@ def test_recut_of_a_clean_mesh_changes_nothing():
     twice = recut_part(once.V, once.F, frame="axis")
     assert np.array_equal(twice.V, once.V) and np.array_equal(twice.F, once.F)
     assert np.array_equal(twice.old_to_new, np.arange(len(once.V))) and not twice.shift.any()
+    assert (once.n_cut, twice.n_cut) == (1, 0)   # the tube's other end was planar from the start
+
+
+def test_recut_command_refuses_an_unknown_part(capsys):
+    from skinviz.geometry.recut import main
+
+    assert main(["hand", "elbow"]) == 2
+    assert "unknown body part 'elbow'; bundled parts are: hand, foot, arm, leg, head" in capsys.readouterr().err
 
 
 @pytest.mark.parametrize("name", list(PARTS))

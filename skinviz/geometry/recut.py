@@ -1,20 +1,23 @@
 """Clean, planar cut ends for the bundled body-part meshes (``python -m skinviz.geometry.recut``).
 
-The parts were cut from the MakeHuman body by keeping whole faces on one side of a plane and then
-subdividing, so each open end was a sawtooth of notches a few millimetres (the foot: 17 mm) deep
-with sliver triangles along it. This module re-cuts every boundary loop of a part:
+The parts were cut from the MakeHuman body by keeping whole faces on one side of each joint's
+plane, so each open end was a sawtooth of notches 3 to 12 mm (the foot's ankle: 20 mm) deep with
+sliver triangles along it. This module re-cuts every boundary loop of a part:
 
 1. **The cut's plane.** A plane fitted (least squares) to the loop's outer 60 % of vertices, the
    tips of the teeth, which lie on the original cut plane; its normal points out of the part.
 2. **Placed inside the ragged zone.** The plane is moved inwards past the loop's deepest notch
    plus :data:`MARGIN_MM`, so that no old boundary vertex survives.
 3. **Snapped.** Of each edge that crosses the plane, an end nearer the plane than
-   :data:`SNAP_FRACTION` of the edge is moved onto the plane along its normal (a removed end is then
-   kept), so that no crossing lands next to a vertex and leaves a sliver.
+   :data:`SNAP_FRACTION` of the edge slides along that edge onto the plane (so it stays on the
+   surface; a removed end is then kept), so that no crossing lands next to a vertex.
 4. **Split exactly.** The triangles that cross are clipped to the part's side of the plane; a
    crossing edge gets one new vertex (shared by its two triangles), a clipped quad is split along
    the diagonal that gives the larger smallest angle. Only the surface connected to the old loop
    on the far side of the plane is removed, so nothing else the plane passes through is touched.
+5. **Merged.** A new boundary edge shorter than :data:`MERGE_FRACTION` of the loop's median edge
+   is collapsed to its midpoint (on the plane) where that keeps the mesh manifold, flips nothing
+   and makes no angle smaller.
 
 Each loop then lies in its plane (to the float32 precision of the PLY file), its turning angles are
 those of a plane section of the smooth surface, and the triangles beside it are the crossed
@@ -82,8 +85,9 @@ def loop_centre(P: np.ndarray, normal: np.ndarray) -> np.ndarray:
     return o + ((a + b) / 3.0 * w[:, None]).sum(axis=0) / w.sum()
 
 
-def fit_cut(V: np.ndarray, F: np.ndarray, loop: np.ndarray) -> tuple[Cut, float]:
-    """The plane of the teeth's tips of ``loop`` and the depth (mm) of its deepest notch below it."""
+def fit_cut(V: np.ndarray, loop: np.ndarray) -> tuple[Cut, float]:
+    """The plane of the teeth's tips of ``loop`` (its normal out of the mesh ``V``) and how far (mm)
+    the loop strays from it (its deepest notch)."""
     P = V[loop]
     use = np.ones(len(P), dtype=bool)
     for _ in range(3):
@@ -110,18 +114,6 @@ def _removed_region(F: np.ndarray, s: np.ndarray, seeds: np.ndarray) -> np.ndarr
     _, label = connected_components(A, directed=False)
     out = np.isin(label, np.unique(label[seeds[s[seeds] > 0]]))
     return out & (s > 0)
-
-
-def _min_angle(P: np.ndarray) -> float:
-    """Smallest interior angle (radians) of the triangle ``P`` (3, 3)."""
-    best = np.pi
-    for i in range(3):
-        u, w = P[(i + 1) % 3] - P[i], P[(i + 2) % 3] - P[i]
-        nu, nw = np.linalg.norm(u), np.linalg.norm(w)
-        if nu == 0 or nw == 0:
-            return 0.0
-        best = min(best, float(np.arccos(np.clip(u @ w / (nu * nw), -1.0, 1.0))))
-    return best
 
 
 def cut_mesh(V: np.ndarray, F: np.ndarray, cut: Cut, seeds: np.ndarray):
@@ -200,11 +192,10 @@ def cut_mesh(V: np.ndarray, F: np.ndarray, cut: Cut, seeds: np.ndarray):
             faces.append(np.array([poly]))
             continue
         p0, p1, p2, p3 = poly
-        split_a = [[p0, p1, p2], [p0, p2, p3]]
-        split_b = [[p0, p1, p3], [p1, p2, p3]]
-        qa = min(_min_angle(V2[t]) for t in split_a)
-        qb = min(_min_angle(V2[t]) for t in split_b)
-        faces.append(np.array(split_a if qa >= qb else split_b))
+        split_a = np.array([[p0, p1, p2], [p0, p2, p3]])
+        split_b = np.array([[p0, p1, p3], [p1, p2, p3]])
+        better = _face_angles(V2, split_a).min() >= _face_angles(V2, split_b).min()
+        faces.append(split_a if better else split_b)
     return V2, np.concatenate(faces).astype(np.int64), old_to_new
 
 
@@ -220,7 +211,7 @@ def _face_angles(V: np.ndarray, F: np.ndarray) -> np.ndarray:
     return out
 
 
-def merge_short_edges(V: np.ndarray, F: np.ndarray, loop: np.ndarray, normal: np.ndarray):
+def merge_short_edges(V: np.ndarray, F: np.ndarray, loop: np.ndarray):
     """Merge the ends of the boundary edges of ``loop`` shorter than :data:`MERGE_FRACTION` of its
     median edge into their midpoint (on the plane), shortest first, where the merge keeps the mesh
     manifold (the two ends share only the edge's one triangle), flips no triangle and does not
@@ -275,12 +266,14 @@ def merge_short_edges(V: np.ndarray, F: np.ndarray, loop: np.ndarray, normal: np
 
 @dataclass(frozen=True)
 class Recut:
-    """A re-cut part: the new mesh, the old-to-new vertex map, the cuts and the frame shift."""
+    """A re-cut part: the new mesh, the old-to-new vertex map, the cuts (one per boundary loop, in
+    the new frame), how many of them were made (the others were clean) and the frame shift."""
 
     V: np.ndarray
     F: np.ndarray
     old_to_new: np.ndarray
     cuts: tuple[Cut, ...]
+    n_cut: int
     shift: np.ndarray
 
 
@@ -294,17 +287,17 @@ def recut_part(V: np.ndarray, F: np.ndarray, frame: str | None) -> Recut:
     V = np.asarray(V, dtype=np.float64)
     F = np.asarray(F, dtype=np.int64)
     old_to_new = np.arange(len(V))
-    cuts, moved = [], False
+    cuts, n_cut = [], 0
     for loop in [tuple(q) for q in boundary_loops(F)]:   # the loops of the mesh as read
         loop = old_to_new[np.array(loop)]
-        cut, depth = fit_cut(V, F, loop)
+        cut, depth = fit_cut(V, loop)
         if depth > PLANAR_TOL_MM:
             cut = Cut(point=cut.point - (depth + MARGIN_MM) * cut.normal, normal=cut.normal)
             V, F, step = cut_mesh(V, F, cut, loop)
-            moved = True
+            n_cut += 1
             old_to_new = np.where(old_to_new >= 0, step[np.maximum(old_to_new, 0)], -1)
             new_loop = min(boundary_loops(F), key=lambda q: float(np.abs(cut.signed(V[q])).max()))
-            V, F, merged = merge_short_edges(V, F, new_loop, cut.normal)
+            V, F, merged = merge_short_edges(V, F, new_loop)
             used = np.zeros(len(V), dtype=bool)
             used[F.ravel()] = True
             for v, u in merged.items():   # a merged vertex is now the vertex it was merged into
@@ -322,7 +315,7 @@ def recut_part(V: np.ndarray, F: np.ndarray, frame: str | None) -> Recut:
     for loop in boundary_loops(F):
         cut = min(cuts, key=lambda c: abs(c.signed(V[loop]).mean()))
         centres.append(loop_centre(V[loop], cut.normal))
-    if not moved:   # nothing was cut: the frame stays as it is (to the bit)
+    if not n_cut:   # nothing was cut: the frame stays as it is (to the bit)
         shift = np.zeros(3)
     elif frame == "centre":
         shift = -centres[0]
@@ -333,7 +326,7 @@ def recut_part(V: np.ndarray, F: np.ndarray, frame: str | None) -> Recut:
     else:
         shift = np.zeros(3)
     cuts = tuple(Cut(point=c.point + shift, normal=c.normal) for c in cuts)
-    return Recut(V=V + shift, F=F, old_to_new=old_to_new, cuts=cuts, shift=shift)
+    return Recut(V=V + shift, F=F, old_to_new=old_to_new, cuts=cuts, n_cut=n_cut, shift=shift)
 
 
 def write_ply(path: str | Path, V: np.ndarray, F: np.ndarray, comment: str = "") -> Path:
@@ -362,7 +355,7 @@ def main(argv: list[str] | None = None) -> int:
         r = recut_part(V, F, FRAMES[name])
         write_ply(path, r.V, r.F, comment="skinviz recut: planar cut ends (python -m skinviz.geometry.recut)")
         print(f"{path.name}: {len(V)} -> {len(r.V)} vertices, {len(F)} -> {len(r.F)} triangles,"
-              f" {len(r.cuts)} cut(s), frame shifted by {np.round(r.shift, 3).tolist()} mm")
+              f" {r.n_cut} of {len(r.cuts)} ends re-cut, frame shifted by {np.round(r.shift, 3).tolist()} mm")
     return 0
 
 
