@@ -140,7 +140,7 @@ def test_a_hand_in_metres_gives_the_same_pattern_once_its_units_are_declared(tmp
     m = load_part("hand")
     path = tmp_path / "hand_m.obj"
     write_obj(path, m.V / 1000.0, m.F)
-    with pytest.warns(MeshWarning, match=r"--units m\b.*190\.\d mm long"):
+    with pytest.warns(MeshWarning, match=r"--units m\b.*185 mm long"):
         load_mesh(path)
     p = Project(part=None, mesh_path=str(path), mesh=MeshParams(units="m"))
     with warnings.catch_warnings():
@@ -163,7 +163,7 @@ def test_implausible_sizes_warn_with_the_units_to_pass():
         msg = check_mesh_size(tiny)
     assert "--units" in msg
     huge = make_mesh(m.V * 100, m.F, name="huge.obj")
-    with pytest.warns(MeshWarning, match=r"19090 mm long|1\.909e\+04 mm long"):
+    with pytest.warns(MeshWarning, match=r"18503 mm long|1\.85e\+04 mm long"):
         check_mesh_size(huge)
 
 
