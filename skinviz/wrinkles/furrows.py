@@ -406,6 +406,17 @@ class WrinkleMaps:
         return self._tangent
 
 
+def keep_precompute(new: PreparedMesh, old: PreparedMesh) -> tuple[PreparedMesh, bool]:
+    """``new`` with ``old``'s precompute (locator, face ids, unperturbed normals, gutters) when the two
+    have the same texel geometry (uv, faces, normals, grid, gutter: only the fields changed, as when
+    the user drags a vector), and whether they have."""
+    grid = (new.width, new.height, new.periodic, new.gutter)
+    same = grid == (old.width, old.height, old.periodic, old.gutter) and all(
+        a.shape == b.shape and np.array_equal(a, b)
+        for a, b in ((new.uv, old.uv), (new.faces, old.faces), (new.normals, old.normals)))
+    return (dataclasses.replace(new, _cache=old._cache) if same else new), same
+
+
 class WrinkleGenerator:
     """Generate / remake for one texture mesh (thesis sec. 5.1 (7)).
 
@@ -437,13 +448,7 @@ class WrinkleGenerator:
         and grid: only the fields changed, as when the user drags a vector), the mesh's precompute
         is kept, which is most of a cold generate's cost. Returns whether it was kept.
         """
-        new = prepare_mesh(tex)
-        old = self._prep
-        same = (new.width, new.height, new.periodic) == (old.width, old.height, old.periodic) and all(
-            a.shape == b.shape and np.array_equal(a, b)
-            for a, b in ((new.uv, old.uv), (new.faces, old.faces), (new.normals, old.normals)))
-        if same:
-            new = dataclasses.replace(new, _cache=old._cache)  # locator, face ids, unperturbed normals
+        new, same = keep_precompute(prepare_mesh(tex), self._prep)
         self.tex, self._prep, self.maps = tex, new, None
         return same
 

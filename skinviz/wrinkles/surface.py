@@ -433,8 +433,8 @@ def rasterize_surface_furrows(furrows: SurfaceFurrows, layout: LayoutRaster, *, 
     elif out.shape != (H, W) or out.dtype != np.float32 or not out.flags.c_contiguous:
         raise ValueError(f"out has shape {out.shape} and dtype {out.dtype}; expected C-contiguous {(H, W)} float32")
     f = furrows
-    index = _layout_index(f.surface, layout, face, bary, fp)
     token = cancel if cancel is not None else CancelToken()
+    index = _layout_index(f.surface, layout, face, bary, fp, token)
     run_cancellable(lambda: _furrows.surface_rasterize(f.surface.capsule, f.start, f.face, f.pos, f.width, f.depth,
                                                        face, bary, fp, 0.0, W, index, PROFILES.index(prof),
                                                        int(threads), token.flag, out), token)
@@ -445,12 +445,14 @@ def rasterize_surface_furrows(furrows: SurfaceFurrows, layout: LayoutRaster, *, 
 _LAYOUT_INDEX: "weakref.WeakKeyDictionary[LayoutRaster, tuple[SurfaceMesh, Any]]" = weakref.WeakKeyDictionary()
 
 
-def _layout_index(surf: SurfaceMesh, layout: LayoutRaster, face: np.ndarray, bary: np.ndarray, fp: np.ndarray) -> Any:
+def _layout_index(surf: SurfaceMesh, layout: LayoutRaster, face: np.ndarray, bary: np.ndarray, fp: np.ndarray,
+                  cancel: CancelToken) -> Any:
     """The core's index of ``layout`` on ``surf`` (built on first use, then reused: a layout's arrays
-    are not changed after :func:`layout_raster`)."""
+    are not changed after :func:`layout_raster`); ``cancel`` stops the build (once per row of texels)."""
     hit = _LAYOUT_INDEX.get(layout)
     if hit is not None and hit[0] is surf:
         return hit[1]
-    index = _furrows.surface_layout_index(surf.capsule, face, bary, fp, 0.0, layout.shape[1])
+    index = run_cancellable(lambda: _furrows.surface_layout_index(surf.capsule, face, bary, fp, 0.0, layout.shape[1],
+                                                                  cancel.flag), cancel)
     _LAYOUT_INDEX[layout] = (surf, index)
     return index

@@ -29,7 +29,7 @@ from skinviz.geometry.fields import DirectionFields
 from skinviz.geometry.texture import TextureMesh
 from skinviz.params import FurrowParams
 from skinviz.wrinkles.bounds import CancelToken, GenerateCancelled, check_memory
-from skinviz.wrinkles.furrows import FurrowResult, WrinkleGenerator, WrinkleMaps, apply_noise
+from skinviz.wrinkles.furrows import FurrowResult, WrinkleGenerator, WrinkleMaps, apply_noise, keep_precompute
 from skinviz.wrinkles.prepared import PreparedMesh, default_threads, prepare_mesh
 from skinviz.wrinkles.surface import (
     FUNCTION_NAMES,
@@ -191,11 +191,8 @@ class SurfaceGenerator(WrinkleGenerator):
     def retarget(self, tex: TextureMesh, fields: DirectionFields | None = None) -> bool:
         """Switch to ``tex`` (and ``fields``); the trace is kept while fields and parameters are the
         same, the layout raster while the texel geometry is. Returns whether the raster was kept."""
-        old, layout = self._prep, self._layout
-        new = prepare_mesh(tex)
-        same = (new.width, new.height, new.periodic) == (old.width, old.height, old.periodic) and all(
-            a.shape == b.shape and np.array_equal(a, b)
-            for a, b in ((new.uv, old.uv), (new.faces, old.faces), (new.normals, old.normals)))
+        layout = self._layout
+        new, same = keep_precompute(prepare_mesh(tex), self._prep)  # face ids, normals, gutters kept
         self._set_tex(tex, new)
         if same:
             self._layout = layout

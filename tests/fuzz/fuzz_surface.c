@@ -161,7 +161,7 @@ int main(int argc, char **argv) {
             if (rnd() % 8 == 0) lb2[3 * irange(0, (int)n2 - 1)] = (float)special();
             skv_surf_layout l2 = {n2, fid2, lb2, rnd() % 4 ? fp2 : NULL, L / s2, W2, NULL};
             skv_surf_layout_index *ix = NULL;
-            int rci = skv_surf_layout_index_new(m, &l2, &ix);
+            int rci = skv_surf_layout_index_new(m, &l2, NULL, &ix);
             if (rci != SKV_SURF_OK) FAIL("layout_index rc %d", rci);
             int prof = irange(0, 2);
             int ra = skv_surf_rasterize(m, &rec, &l2, prof, 1, NULL, h2a);

@@ -597,24 +597,27 @@ static int parse_layout(bufset *s, PyObject *lface, PyObject *lbary, PyObject *f
     return *err ? -1 : 0;
 }
 
-/* surface_layout_index(mesh, lay_face, lay_bary, footprint|None, footprint_scalar, width) -> capsule:
- * where the layout's texels lie, per face (build once per layout; pass to surface_rasterize). */
+/* surface_layout_index(mesh, lay_face, lay_bary, footprint|None, footprint_scalar, width, cancel|None)
+ * -> capsule: where the layout's texels lie, per face (build once per layout; pass to
+ * surface_rasterize). */
 static PyObject *py_surface_layout_index(PyObject *self, PyObject *args) {
     (void)self;
-    PyObject *cap, *lface, *lbary, *fp;
+    PyObject *cap, *lface, *lbary, *fp, *cancel = Py_None;
     double fps;
     Py_ssize_t width;
-    if (!PyArg_ParseTuple(args, "OOOOdn", &cap, &lface, &lbary, &fp, &fps, &width)) return NULL;
+    if (!PyArg_ParseTuple(args, "OOOOdn|O", &cap, &lface, &lbary, &fp, &fps, &width, &cancel)) return NULL;
     skv_surf_mesh *m = (skv_surf_mesh *)PyCapsule_GetPointer(cap, SURF_NAME);
     if (!m) return NULL;
     bufset s = {.n = 0};
     int err = 0;
     skv_surf_layout lay;
     if (parse_layout(&s, lface, lbary, fp, fps, width, &lay, &err) < 0) { release_all(&s); return NULL; }
+    volatile int *pc = cancel_ptr(&s, cancel, &err);
+    if (err) { release_all(&s); return NULL; }
     skv_surf_layout_index *ix = NULL;
     int rc;
     Py_BEGIN_ALLOW_THREADS
-    rc = skv_surf_layout_index_new(m, &lay, &ix);
+    rc = skv_surf_layout_index_new(m, &lay, pc, &ix);
     Py_END_ALLOW_THREADS
     release_all(&s);
     if (raise_surf(rc)) return NULL;
@@ -716,8 +719,8 @@ static PyMethodDef methods[] = {
      "lay_width, lay_index|None, "
      "profile, threads, cancel|None, out)."},
     {"surface_layout_index", py_surface_layout_index, METH_VARARGS,
-     "surface_layout_index(mesh, lay_face, lay_bary, footprint|None, footprint_scalar, width) -> capsule: the "
-     "layout's texels per face, for surface_rasterize."},
+     "surface_layout_index(mesh, lay_face, lay_bary, footprint|None, footprint_scalar, width, cancel=None) -> "
+     "capsule: the layout's texels per face, for surface_rasterize."},
     {"surface_layout_bary", py_surface_layout_bary, METH_VARARGS,
      "surface_layout_bary(uv, faces, width, height, periodic, faceid, out): texel-centre barycentrics."},
     {NULL, NULL, 0, NULL},

@@ -445,7 +445,7 @@ static int in_band(tracer *t, int32_t f, const double p[3]) {
         for (int32_t ei = 0; ei < t->chunks[ch].n; ei++)
             if (band_hit(t, &t->chunks[ch].e[ei], p, tiny)) return 1;
     int32_t nq = gather_faces(t->m, &t->fs, f, p, t->hd_max);
-    for (int32_t qi = 0; qi < nq; qi++)
+    for (int32_t qi = 1; qi < nq; qi++) /* queue[0] is f, read above */
         for (int32_t ch = t->head[t->fs.queue[qi]]; ch >= 0; ch = t->chunks[ch].next)
             for (int32_t ei = 0; ei < t->chunks[ch].n; ei++)
                 if (band_hit(t, &t->chunks[ch].e[ei], p, tiny)) return 1;

@@ -148,8 +148,9 @@ typedef struct skv_surf_layout {
 } skv_surf_layout;
 
 /* The index of lay (its index field is ignored) on mesh m; it stays valid while lay's arrays and m
- * are unchanged. */
-int skv_surf_layout_index_new(const skv_surf_mesh *m, const skv_surf_layout *lay, skv_surf_layout_index **out);
+ * are unchanged. cancel may be NULL (polled once per row of texels: SKV_SURF_ECANCEL). */
+int skv_surf_layout_index_new(const skv_surf_mesh *m, const skv_surf_layout *lay, volatile int *cancel,
+                              skv_surf_layout_index **out);
 void skv_surf_layout_index_free(skv_surf_layout_index *ix);
 
 /* height[i] = 1 - (max over furrows of the profile's depth averaged over texel i's footprint, across

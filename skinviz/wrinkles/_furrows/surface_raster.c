@@ -74,6 +74,7 @@ typedef struct fmap {
     int32_t count;         /* its texels; 0: none */
     int32_t fit;           /* 1: c, J, grow, slack hold; 0: its texels are listed from tex[list] */
     int64_t list;
+    int64_t span;          /* fitted faces: span[2 (span + i - i0)] .. [+1]: the columns of its texels in row i */
 } fmap;
 
 struct skv_surf_layout_index {
@@ -82,6 +83,8 @@ struct skv_surf_layout_index {
     int32_t nf;
     fmap *f;               /* nf */
     int64_t *tex;          /* the texels of the faces without a fit (too few, on a line), by face */
+    int32_t *span;         /* per fitted face and row of its box: first and last column of its texels there
+                            * (unwrapped as j0..j1; first > last: none) */
     double *fp;            /* nf: fpmax of faces with texels, -1 for the others (dense, for the searches) */
     int32_t *order;        /* the faces with texels by bands of ORDER_ROWS rows, then by column: drawn in this
                             * order, neighbouring faces reuse each other's rows in the cache */
@@ -91,7 +94,7 @@ struct skv_surf_layout_index {
 
 void skv_surf_layout_index_free(skv_surf_layout_index *ix) {
     if (!ix) return;
-    free(ix->f); free(ix->tex); free(ix->fp); free(ix->order);
+    free(ix->f); free(ix->tex); free(ix->span); free(ix->fp); free(ix->order);
     free(ix);
 }
 
@@ -184,7 +187,8 @@ static int fit_face(const skv_surf_mesh *m, const skv_surf_layout *lay, int64_t 
 }
 
 /* List the texels of every face without a fit again (some fits were refused after pass 2). */
-static int relist(const skv_surf_mesh *m, const skv_surf_layout *lay, int64_t W, int64_t H, skv_surf_layout_index *ix) {
+static int relist(const skv_surf_mesh *m, const skv_surf_layout *lay, int64_t W, int64_t H, volatile int *cancel,
+                  skv_surf_layout_index *ix) {
     size_t snf = m->nf > 0 ? (size_t)m->nf : 1;
     int64_t nlist = 0;
     for (int32_t f = 0; f < m->nf; f++)
@@ -192,6 +196,7 @@ static int relist(const skv_surf_mesh *m, const skv_surf_layout *lay, int64_t W,
     int64_t *tex = malloc(sizeof(int64_t) * (size_t)(nlist ? nlist : 1)), *fill = calloc(snf, sizeof(int64_t));
     if (!tex || !fill) { free(tex); free(fill); return SKV_SURF_ENOMEM; }
     for (int64_t t = 0; t < W * H; t++) {
+        if ((t & 4095) == 0 && cancel && *cancel) { free(tex); free(fill); return SKV_SURF_ECANCEL; }
         int32_t f = lay->face[t];
         if (f >= 0 && f < m->nf && m->valid[f] && !ix->f[f].fit) tex[ix->f[f].list + fill[f]++] = t;
     }
@@ -201,7 +206,11 @@ static int relist(const skv_surf_mesh *m, const skv_surf_layout *lay, int64_t W,
     return SKV_SURF_OK;
 }
 
-int skv_surf_layout_index_new(const skv_surf_mesh *m, const skv_surf_layout *lay, skv_surf_layout_index **out) {
+/* Has the caller asked to stop? (polled once per row of texels, or per 1024 faces) */
+static inline int cancelled(volatile int *cancel) { return cancel && *cancel; }
+
+int skv_surf_layout_index_new(const skv_surf_mesh *m, const skv_surf_layout *lay, volatile int *cancel,
+                              skv_surf_layout_index **out) {
     if (!out) return SKV_SURF_EINVAL;
     *out = NULL;
     if (!m || !lay || !layout_ok(lay)) return SKV_SURF_EINVAL;
@@ -214,7 +223,8 @@ int skv_surf_layout_index_new(const skv_surf_mesh *m, const skv_surf_layout *lay
     if (!ix || !ix->f || !ix->fp || !fb || !rows) { free(fb); free(rows); skv_surf_layout_index_free(ix); return SKV_SURF_ENOMEM; }
     ix->m = m; ix->n = lay->n; ix->width = W; ix->height = H; ix->nf = m->nf;
     /* pass 1: count, boxes, candidates, largest footprint */
-    for (int64_t i = 0; i < H; i++)
+    for (int64_t i = 0; i < H; i++) {
+        if (cancelled(cancel)) { free(fb); free(rows); skv_surf_layout_index_free(ix); return SKV_SURF_ECANCEL; }
         for (int64_t j = 0; j < W; j++) {
             int64_t t = i * W + j;
             int32_t f = lay->face[t];
@@ -238,6 +248,7 @@ int skv_surf_layout_index_new(const skv_surf_mesh *m, const skv_surf_layout *lay
             double s = texel_footprint(lay, t);
             if (s > fm->fpmax) fm->fpmax = s;
         }
+    }
     int64_t total = 0;
     for (int64_t i = 0; i < H; i++) rows[i + 1] += rows[i];
     total = rows[H];
@@ -246,6 +257,7 @@ int skv_surf_layout_index_new(const skv_surf_mesh *m, const skv_surf_layout *lay
     free(rows);
     /* the fits */
     for (int32_t f = 0; f < m->nf; f++) {
+        if ((f & 1023) == 0 && cancelled(cancel)) { free(fb); skv_surf_layout_index_free(ix); return SKV_SURF_ECANCEL; }
         fmap *fm = &ix->f[f];
         ix->fp[f] = fm->count ? fm->fpmax : -1.0;
         if (!fm->count) continue;
@@ -270,31 +282,42 @@ int skv_surf_layout_index_new(const skv_surf_mesh *m, const skv_surf_layout *lay
     int64_t nlist = 0;
     for (int32_t f = 0; f < m->nf; f++)
         if (ix->f[f].count && !ix->f[f].fit) { ix->f[f].list = nlist; nlist += ix->f[f].count; }
+    int64_t nspan = 0;
+    for (int32_t f = 0; f < m->nf; f++)
+        if (ix->f[f].count && ix->f[f].fit) { ix->f[f].span = nspan; nspan += (int64_t)ix->f[f].i1 - ix->f[f].i0 + 1; }
     ix->tex = malloc(sizeof(int64_t) * (size_t)(nlist ? nlist : 1));
-    if (!ix->tex) { skv_surf_layout_index_free(ix); return SKV_SURF_ENOMEM; }
-    /* pass 2: how far each fitted face's texels lie from its map; the others' texels listed */
+    ix->span = malloc(sizeof(int32_t) * 2 * (size_t)(nspan ? nspan : 1));
+    if (!ix->tex || !ix->span) { skv_surf_layout_index_free(ix); return SKV_SURF_ENOMEM; }
+    for (int64_t k = 0; k < nspan; k++) { ix->span[2 * k] = INT32_MAX; ix->span[2 * k + 1] = INT32_MIN; }
+    /* pass 2: how far each fitted face's texels lie from its map, and their columns per row; the
+     * others' texels listed */
     int64_t *fill = NULL;
     if (nlist) {
         fill = calloc(snf, sizeof(int64_t));
         if (!fill) { skv_surf_layout_index_free(ix); return SKV_SURF_ENOMEM; }
     }
-    for (int64_t i = 0; i < H; i++)
+    for (int64_t i = 0; i < H; i++) {
+        if (cancelled(cancel)) { free(fill); skv_surf_layout_index_free(ix); return SKV_SURF_ECANCEL; }
         for (int64_t j = 0; j < W; j++) {
             int64_t t = i * W + j;
             int32_t f = lay->face[t];
             if (f < 0 || f >= m->nf || !m->valid[f]) continue;
             fmap *fm = &ix->f[f];
             if (!fm->fit) { ix->tex[fm->list + fill[f]++] = t; continue; }
+            int64_t ju = j < fm->j0 ? j + W : j;
+            int32_t *sp = ix->span + 2 * (fm->span + i - fm->i0);
+            if (ju < sp[0]) sp[0] = (int32_t)ju;
+            if (ju > sp[1]) sp[1] = (int32_t)ju;
             double x[3], dx[3];
             texel_point(m, f, lay->bary + 3 * t, x);
             if (!isfinite(x[0] + x[1] + x[2])) continue; /* never drawn into */
             sub3(dx, x, m->fr + (size_t)f * FR_SIZE + FR_C);
-            int64_t ju = j < fm->j0 ? j + W : j;
             double ex = fm->c[0] + dot3(fm->J, dx) - ((double)ju + 0.5);
             double ey = fm->c[1] + dot3(fm->J + 3, dx) - ((double)(H - i) - 0.5);
             double e = sqrt(ex * ex + ey * ey);
             if (e > fm->slack || e != e) fm->slack = e; /* NaN: refused below */
         }
+    }
     free(fill);
     nlist = 0;
     for (int32_t f = 0; f < m->nf; f++) {
@@ -320,7 +343,7 @@ int skv_surf_layout_index_new(const skv_surf_mesh *m, const skv_surf_layout *lay
     int refused = 0;
     for (int32_t f = 0; f < m->nf; f++) refused |= ix->f[f].count && ix->f[f].list < 0;
     if (refused) {
-        int rc = relist(m, lay, W, H, ix);
+        int rc = relist(m, lay, W, H, cancel, ix);
         if (rc != SKV_SURF_OK) { skv_surf_layout_index_free(ix); return rc; }
     }
     *out = ix;
@@ -328,6 +351,22 @@ int skv_surf_layout_index_new(const skv_surf_mesh *m, const skv_surf_layout *lay
 }
 
 /* ------------------------------------------------------------------------- rasterise ------- */
+
+/* Segment j of r (points j and j + 1): does it draw anything (finite, with a width and a depth)? */
+static inline int seg_ok(const skv_surf_records *r, int64_t j) {
+    const double *a = r->pos + 3 * j, *b = r->pos + 3 * (j + 1);
+    double w = r->width[j], dep = r->depth[j];
+    return isfinite(a[0] + a[1] + a[2] + b[0] + b[1] + b[2]) && w > 0.0 && w < 1e100 && dep > 0.0 && isfinite(dep);
+}
+
+/* Segment j of r as drawn (read from the records where needed: nothing is copied per face). */
+static inline void seg_at(const skv_surf_records *r, int64_t j, rseg *g) {
+    const double *a = r->pos + 3 * j, *b = r->pos + 3 * (j + 1);
+    for (int c = 0; c < 3; c++) { g->a[c] = a[c]; g->ab[c] = b[c] - a[c]; }
+    g->abl2 = dot3(g->ab, g->ab);
+    g->hw = 0.5 * r->width[j];
+    g->depth = r->depth[j] < 1.0 ? r->depth[j] : 1.0;
+}
 
 typedef struct pair_t { int32_t seg, face; } pair_t;
 
@@ -350,12 +389,12 @@ typedef struct raster_job {
     const skv_surf_mesh *m;
     const skv_surf_layout *lay;
     const skv_surf_layout_index *ix;
-    const rseg *segs;
-    const int32_t *sface;   /* 2 per segment: the faces of its two points */
-    int64_t s0, s1;         /* phase 1: segments to hand to faces */
+    const skv_surf_records *r;
+    const int32_t *sj;      /* the segments that draw (their first point) */
+    int64_t s0, s1;         /* phase 1: sj[s0..s1) to hand to faces */
     pair_list pairs;        /* phase 1 output */
-    const int64_t *pstart;  /* phase 2 input: the segments reaching face f are pseg[pstart[f]..pstart[f+1]) */
-    const rseg *pseg;       /* (copies, read in order) */
+    const int64_t *pstart;  /* phase 2 input: the segments reaching face f are plist[pstart[f]..pstart[f+1]) */
+    const int32_t *plist;
     int64_t r0, r1;         /* phase 2: rows drawn */
     int32_t profile;
     volatile int *cancel;
@@ -370,20 +409,26 @@ static void *hand_out(void *arg) {
     const double *fp = j->ix->fp;
     face_search fs;
     if (face_search_init(&fs, m->nf) != SKV_SURF_OK) { j->err = SKV_SURF_ENOMEM; return NULL; }
+    /* about three faces per segment: rarely grown */
+    j->pairs.cap = 4 * (j->s1 - j->s0) + 1024;
+    j->pairs.p = malloc(sizeof(pair_t) * (size_t)j->pairs.cap);
+    if (!j->pairs.p) { j->pairs.cap = 0; j->err = SKV_SURF_ENOMEM; face_search_free(&fs); return NULL; }
     for (int64_t k = j->s0; k < j->s1; k++) {
         if (((k - j->s0) & 1023) == 0 && j->cancel && *j->cancel) { j->err = SKV_SURF_ECANCEL; break; }
-        const rseg *g = &j->segs[k];
+        int32_t sk = j->sj[k];
+        rseg seg, *g = &seg;
+        seg_at(j->r, sk, g);
         if (++fs.cur == 0) { memset(fs.stamp, 0, sizeof(uint32_t) * (size_t)m->nf); fs.cur = 1; }
         int32_t qh = 0, qt = 0;
         for (int e = 0; e < 2; e++) {
-            int32_t f = j->sface[2 * k + e];
+            int32_t f = j->r->face[sk + e];
             if (f < 0 || f >= m->nf || !m->valid[f] || fs.stamp[f] == fs.cur) continue;
             fs.stamp[f] = fs.cur;
             fs.queue[qt++] = f;
         }
         while (qh < qt) {
             int32_t f = fs.queue[qh++];
-            if (fp[f] >= 0.0 && pair_push(&j->pairs, (int32_t)k, f)) { j->err = SKV_SURF_ENOMEM; break; }
+            if (fp[f] >= 0.0 && pair_push(&j->pairs, sk, f)) { j->err = SKV_SURF_ENOMEM; break; }
             /* cross into a neighbour only where the segment's reach covers the shared edge; first a
              * bound from below: the distance to the edge's line in the face's plane, from the
              * barycentric coordinate of the segment's ends (exact test only where it may pass) */
@@ -443,13 +488,49 @@ static inline void draw_span(const raster_job *j, const rseg *g, int32_t f, cons
     }
 }
 
+/* [lo, hi] within [*xl, *xr] widened to take it in. */
+static inline void take_in(double lo, double hi, double *xl, double *xr) {
+    if (lo < *xl) *xl = lo;
+    if (hi > *xr) *xr = hi;
+}
+
+/* The x range, relative to the segment's start, of the points at height v above its start within rad
+ * of the 2D segment from (0, 0) to (px, py) (dd = px^2 + py^2): the capsule's slice at that height, an
+ * interval as the capsule is convex: the two end discs' slices and the middle part's (within rad of
+ * the line, projection inside the segment). Returns 0 when it is empty. */
+static inline int capsule_slice(double px, double py, double dd, double rad, double v, double *xl, double *xr) {
+    *xl = INFINITY; *xr = -INFINITY;
+    double r2 = rad * rad, q = r2 - v * v;
+    if (q >= 0.0) { q = sqrt(q); take_in(-q, q, xl, xr); }
+    q = r2 - (v - py) * (v - py);
+    if (q >= 0.0) { q = sqrt(q); take_in(px - q, px + q, xl, xr); }
+    if (dd > 0.0) { /* 0 <= u px + v py <= dd and |u py - v px| <= rad |p| */
+        double lo = -INFINITY, hi = INFINITY, rl = rad * sqrt(dd);
+        if (px != 0.0) {
+            double u0 = -v * py / px, u1 = (dd - v * py) / px;
+            lo = u0 < u1 ? u0 : u1; hi = u0 < u1 ? u1 : u0;
+        } else if (v * py < 0.0 || v * py > dd) lo = INFINITY;
+        if (py != 0.0) {
+            double u0 = (v * px - rl) / py, u1 = (v * px + rl) / py;
+            if (u0 > u1) { double s = u0; u0 = u1; u1 = s; }
+            if (u0 > lo) lo = u0;
+            if (u1 < hi) hi = u1;
+        } else if (fabs(v * px) > rl) lo = INFINITY;
+        if (lo <= hi) take_in(lo, hi, xl, xr);
+    }
+    return *xl <= *xr;
+}
+
+/* Boxes at least this many texels wide are drawn row by row over the capsule's slices. */
+#define SLICE_MIN 12.0
+
 /* Phase 2: every pair's segment drawn into its face's texels within rows r0..r1-1. */
 static void *draw_band(void *arg) {
     raster_job *j = arg;
     const skv_surf_mesh *m = j->m;
     const skv_surf_layout_index *ix = j->ix;
     double H = (double)ix->height;
-    int64_t done = 0;
+    int64_t W = ix->width, done = 0;
     for (int32_t o = 0; o < ix->norder; o++) {
         int32_t f = ix->order[o];
         if (j->pstart[f] == j->pstart[f + 1]) continue;
@@ -461,7 +542,8 @@ static void *draw_band(void *arg) {
         for (int k = 0; k < 3; k++) memcpy(P + 3 * k, m->V + 3 * (size_t)tri[k], sizeof(double) * 3);
         for (int64_t q = j->pstart[f]; q < j->pstart[f + 1]; q++, done++) {
             if ((done & 1023) == 0 && j->cancel && *j->cancel) { j->err = SKV_SURF_ECANCEL; return NULL; }
-            const rseg *g = &j->pseg[q];
+            rseg seg, *g = &seg;
+            seg_at(j->r, j->plist[q], g);
             if (!fm->fit) {
                 const int64_t *tl = ix->tex + fm->list, lo = j->r0 * ix->width, hi = j->r1 * ix->width;
                 for (int32_t q2 = 0; q2 < fm->count; q2++)
@@ -477,21 +559,39 @@ static void *draw_band(void *arg) {
                 for (int64_t i = i0; i <= i1; i++) draw_span(j, g, f, P, i, fm->j0, fm->j1);
                 continue;
             }
-            /* the box of the capsule, then each texel centre tested against the capsule */
+            /* the rows of the capsule, in each the columns of its slice (its texel centres within the
+             * capsule, by a margin over rounding: rad holds 1e-3 texels of slack) that are the face's */
             double ylo = (pd[1] < 0 ? pa[1] + pd[1] : pa[1]) - rad, yhi = (pd[1] < 0 ? pa[1] : pa[1] + pd[1]) + rad;
-            double xlo = (pd[0] < 0 ? pa[0] + pd[0] : pa[0]) - rad, xhi = (pd[0] < 0 ? pa[0] : pa[0] + pd[0]) + rad;
             int32_t a0 = clamp_i(ceil(H - 0.5 - yhi), i0, i1 + 1), a1 = clamp_i(floor(H - 0.5 - ylo), i0 - 1, i1);
-            int32_t c0 = clamp_i(ceil(xlo - 0.5), fm->j0, fm->j1 + 1), c1 = clamp_i(floor(xhi - 0.5), fm->j0 - 1, fm->j1);
-            double dd = pd[0] * pd[0] + pd[1] * pd[1], idd = dd > 0.0 ? 1.0 / dd : 0.0, rad2 = rad * rad;
-            int64_t W = ix->width;
+            double dd = pd[0] * pd[0] + pd[1] * pd[1], radw = rad + 1e-6;
+            double xlo = (pd[0] < 0 ? pa[0] + pd[0] : pa[0]) - rad, xhi = (pd[0] < 0 ? pa[0] : pa[0] + pd[0]) + rad;
+            if (xhi - xlo < SLICE_MIN) { /* a small box: each texel centre tested against the capsule */
+                int32_t b0 = clamp_i(ceil(xlo - 0.5), fm->j0, fm->j1 + 1), b1 = clamp_i(floor(xhi - 0.5), fm->j0 - 1, fm->j1);
+                double idd = dd > 0.0 ? 1.0 / dd : 0.0, rad2 = rad * rad;
+                for (int32_t i = a0; i <= a1; i++) {
+                    const int32_t *sp = ix->span + 2 * (fm->span + i - fm->i0);
+                    const int32_t *face = j->lay->face + i * W;
+                    int32_t c0 = b0 > sp[0] ? b0 : sp[0], c1 = b1 < sp[1] ? b1 : sp[1];
+                    double dy = H - 0.5 - i - pa[1];
+                    for (int32_t c = c0; c <= c1; c++) {
+                        double dx = c + 0.5 - pa[0], t = (dx * pd[0] + dy * pd[1]) * idd;
+                        t = t < 0.0 ? 0.0 : (t > 1.0 ? 1.0 : t);
+                        double ex = dx - t * pd[0], ey = dy - t * pd[1];
+                        if (ex * ex + ey * ey > rad2) continue;
+                        int32_t cc = c >= W ? c - (int32_t)W : c;
+                        if (face[cc] == f) draw_texel(j, g, P, i * W + cc);
+                    }
+                }
+                continue;
+            }
             for (int32_t i = a0; i <= a1; i++) {
+                const int32_t *sp = ix->span + 2 * (fm->span + i - fm->i0);
+                double xl, xr;
+                if (sp[0] > sp[1] || !capsule_slice(pd[0], pd[1], dd, radw, H - 0.5 - i - pa[1], &xl, &xr)) continue;
+                int32_t c0 = clamp_i(ceil(pa[0] + xl - 0.5), sp[0], sp[1] + 1);
+                int32_t c1 = clamp_i(floor(pa[0] + xr - 0.5), sp[0] - 1, sp[1]);
                 const int32_t *face = j->lay->face + i * W;
-                double dy = H - 0.5 - i - pa[1];
                 for (int32_t c = c0; c <= c1; c++) {
-                    double dx = c + 0.5 - pa[0], t = (dx * pd[0] + dy * pd[1]) * idd;
-                    t = t < 0.0 ? 0.0 : (t > 1.0 ? 1.0 : t);
-                    double ex = dx - t * pd[0], ey = dy - t * pd[1];
-                    if (ex * ex + ey * ey > rad2) continue;
                     int32_t cc = c >= W ? c - (int32_t)W : c;
                     if (face[cc] == f) draw_texel(j, g, P, i * W + cc);
                 }
@@ -525,6 +625,7 @@ int skv_surf_rasterize(const skv_surf_mesh *m, const skv_surf_records *r, const 
                        int32_t profile, int threads, volatile int *cancel, float *height) {
     if (!m || !r || !lay || !layout_ok(lay) || (lay->n > 0 && !height)) return SKV_SURF_EINVAL;
     if (profile < 0 || profile > 2 || threads < 1 || !valid_records(r)) return SKV_SURF_EINVAL;
+    if (r->n_points > INT32_MAX) return SKV_SURF_EINVAL;
     const skv_surf_layout_index *ix = lay->index;
     skv_surf_layout_index *own = NULL;
     if (ix) {
@@ -534,43 +635,28 @@ int skv_surf_rasterize(const skv_surf_mesh *m, const skv_surf_records *r, const 
     for (int64_t i = 0; i < lay->n; i++) height[i] = 1.0f;
     int64_t nseg = 0;
     for (int64_t k = 0; k < r->n_furrows; k++) nseg += r->start[k + 1] - r->start[k] > 0 ? r->start[k + 1] - r->start[k] - 1 : 0;
-    if (nseg > INT32_MAX) return SKV_SURF_EINVAL;
     int rc = SKV_SURF_OK;
     if (!ix) {
-        rc = skv_surf_layout_index_new(m, lay, &own);
+        rc = skv_surf_layout_index_new(m, lay, cancel, &own);
         if (rc != SKV_SURF_OK) return rc;
         ix = own;
     }
-    rseg *segs = malloc(sizeof(rseg) * (size_t)(nseg ? nseg : 1));
-    int32_t *sface = malloc(sizeof(int32_t) * 2 * (size_t)(nseg ? nseg : 1));
+    int32_t *sj = malloc(sizeof(int32_t) * (size_t)(nseg ? nseg : 1));
     raster_job jobs[2];
     memset(jobs, 0, sizeof jobs);
     int64_t *pstart = NULL;
-    rseg *pseg = NULL;
-    if (!segs || !sface) { rc = SKV_SURF_ENOMEM; goto out; }
+    int32_t *plist = NULL;
+    if (!sj) { rc = SKV_SURF_ENOMEM; goto out; }
     int64_t ns = 0;
     for (int64_t k = 0; k < r->n_furrows; k++)
-        for (int64_t j = r->start[k]; j + 1 < r->start[k + 1]; j++) {
-            const double *a = r->pos + 3 * j, *b = r->pos + 3 * (j + 1);
-            double w = r->width[j], dep = r->depth[j];
-            if (!isfinite(a[0] + a[1] + a[2] + b[0] + b[1] + b[2]) || !(w > 0.0) || !(w < 1e100) || !(dep > 0.0) ||
-                !isfinite(dep))
-                continue;
-            rseg *g = &segs[ns];
-            for (int c = 0; c < 3; c++) { g->a[c] = a[c]; g->ab[c] = b[c] - a[c]; }
-            g->abl2 = dot3(g->ab, g->ab);
-            g->hw = 0.5 * w;
-            g->depth = dep < 1.0 ? dep : 1.0;
-            sface[2 * ns] = r->face[j];
-            sface[2 * ns + 1] = r->face[j + 1];
-            ns++;
-        }
+        for (int64_t j = r->start[k]; j + 1 < r->start[k + 1]; j++)
+            if (seg_ok(r, j)) sj[ns++] = (int32_t)j;
     {
         int nt = threads > 2 ? 2 : threads;
         if (lay->n < 65536 || ns < 64) nt = 1;
         for (int t = 0; t < nt; t++) {
             raster_job *jb = &jobs[t];
-            jb->m = m; jb->lay = lay; jb->ix = ix; jb->segs = segs; jb->sface = sface;
+            jb->m = m; jb->lay = lay; jb->ix = ix; jb->r = r; jb->sj = sj;
             jb->s0 = ns * t / nt; jb->s1 = ns * (t + 1) / nt;
             jb->profile = profile; jb->cancel = cancel; jb->height = height;
         }
@@ -580,13 +666,13 @@ int skv_surf_rasterize(const skv_surf_mesh *m, const skv_surf_records *r, const 
         /* the pairs by face, so that each face's texels are drawn into one after another */
         pstart = calloc((size_t)m->nf + 1, sizeof(int64_t));
         int64_t npair = jobs[0].pairs.n + (nt == 2 ? jobs[1].pairs.n : 0);
-        pseg = malloc(sizeof(rseg) * (size_t)(npair ? npair : 1));
-        if (!pstart || !pseg) { rc = SKV_SURF_ENOMEM; goto out; }
+        plist = malloc(sizeof(int32_t) * (size_t)(npair ? npair : 1));
+        if (!pstart || !plist) { rc = SKV_SURF_ENOMEM; goto out; }
         for (int t = 0; t < nt; t++)
             for (int64_t q = 0; q < jobs[t].pairs.n; q++) pstart[jobs[t].pairs.p[q].face + 1]++;
         for (int32_t f = 0; f < m->nf; f++) pstart[f + 1] += pstart[f];
         for (int t = 0; t < nt; t++) {
-            for (int64_t q = 0; q < jobs[t].pairs.n; q++) pseg[pstart[jobs[t].pairs.p[q].face]++] = segs[jobs[t].pairs.p[q].seg];
+            for (int64_t q = 0; q < jobs[t].pairs.n; q++) plist[pstart[jobs[t].pairs.p[q].face]++] = jobs[t].pairs.p[q].seg;
             free(jobs[t].pairs.p);
             jobs[t].pairs.p = NULL;
         }
@@ -595,7 +681,7 @@ int skv_surf_rasterize(const skv_surf_mesh *m, const skv_surf_records *r, const 
         for (int t = 0; t < nt; t++) {
             raster_job *jb = &jobs[t];
             jb->pstart = pstart;
-            jb->pseg = pseg;
+            jb->plist = plist;
             jb->r0 = nt == 2 && t == 1 ? ix->split_row : 0;
             jb->r1 = nt == 2 && t == 0 ? ix->split_row : ix->height;
         }
@@ -603,7 +689,7 @@ int skv_surf_rasterize(const skv_surf_mesh *m, const skv_surf_records *r, const 
         for (int t = 0; t < nt; t++) if (jobs[t].err) rc = jobs[t].err;
     }
 out:
-    free(segs); free(sface); free(jobs[0].pairs.p); free(jobs[1].pairs.p); free(pstart); free(pseg);
+    free(sj); free(jobs[0].pairs.p); free(jobs[1].pairs.p); free(pstart); free(plist);
     skv_surf_layout_index_free(own);
     if (rc != SKV_SURF_OK) for (int64_t i = 0; i < lay->n; i++) height[i] = 1.0f;
     return rc;
