@@ -12,12 +12,49 @@
  * another's (centre lines within the mean of the two widths) it ends there, so a meeting is always
  * an endpoint. Its own segments within a few widths of arc length are not tested (both halves of
  * a furrow share the arc-length parameter, +F half positive, -F half negative). */
+#if defined(__linux__) && !defined(_DEFAULT_SOURCE)
+#define _DEFAULT_SOURCE /* posix_memalign, madvise */
+#endif
 #include "surface_internal.h"
 
 #include <stdlib.h>
 #include <string.h>
+#if defined(__linux__)
+#include <sys/mman.h>
+#endif
 
 #define MAX_CROSSINGS 64  /* edge crossings per sub-step before giving up (a walk stuck at a vertex) */
+
+/* --------------------------------------------------------------------------- memory ------- */
+
+#define BIG_BYTES ((size_t)4 << 20)  /* from this size on, arrays ask for huge pages */
+#define HUGE_BYTES ((size_t)2 << 20)
+
+void *skv_big_alloc(size_t bytes) {
+#if defined(__linux__) && defined(MADV_HUGEPAGE)
+    if (bytes >= BIG_BYTES) {
+        void *p = NULL;
+        if (posix_memalign(&p, HUGE_BYTES, bytes) != 0) return NULL;
+        (void)madvise(p, bytes & ~(HUGE_BYTES - 1), MADV_HUGEPAGE); /* only a hint: ignore a refusal */
+        return p;
+    }
+#endif
+    return malloc(bytes ? bytes : 1);
+}
+
+void *skv_big_grow(void *p, size_t old_bytes, size_t new_bytes) {
+#if defined(__linux__) && defined(MADV_HUGEPAGE)
+    if (new_bytes >= BIG_BYTES) {
+        void *q = skv_big_alloc(new_bytes);
+        if (!q) return NULL;
+        if (p) memcpy(q, p, old_bytes < new_bytes ? old_bytes : new_bytes);
+        free(p);
+        return q;
+    }
+#endif
+    (void)old_bytes;
+    return realloc(p, new_bytes ? new_bytes : 1);
+}
 
 /* ------------------------------------------------------------------------------ mesh ------- */
 
@@ -83,12 +120,12 @@ int skv_surf_mesh_new(int32_t nv, int32_t nf, const double *V, const int32_t *F,
     if (!m) return SKV_SURF_ENOMEM;
     m->nv = nv; m->nf = nf;
     size_t snv = (size_t)nv, snf = (size_t)nf;
-    m->V = malloc(sizeof(double) * 3 * (snv ? snv : 1));
-    m->F = malloc(sizeof(int32_t) * 3 * (snf ? snf : 1));
+    m->V = skv_big_alloc(sizeof(double) * 3 * (snv ? snv : 1));
+    m->F = skv_big_alloc(sizeof(int32_t) * 3 * (snf ? snf : 1));
     m->valid = malloc(snf ? snf : 1);
-    m->nb = malloc(sizeof(int32_t) * 3 * (snf ? snf : 1));
+    m->nb = skv_big_alloc(sizeof(int32_t) * 3 * (snf ? snf : 1));
     m->nbe = malloc(3 * (snf ? snf : 1));
-    m->fr = malloc(sizeof(double) * FR_SIZE * (snf ? snf : 1));
+    m->fr = skv_big_alloc(sizeof(double) * FR_SIZE * (snf ? snf : 1));
     m->comp_faces = malloc(sizeof(int32_t) * (snf ? snf : 1));
     edge_rec *er = malloc(sizeof(edge_rec) * 3 * (snf ? snf : 1));
     if (!m->V || !m->F || !m->valid || !m->nb || !m->nbe || !m->fr || !m->comp_faces || !er) {
@@ -312,7 +349,7 @@ typedef struct tracer {
     do {                                                                                     \
         if ((n) >= (cap)) {                                                                  \
             int64_t nc_ = (cap) ? 2 * (cap) : 1024;                                          \
-            type *np_ = realloc((ptr), sizeof(type) * (size_t)nc_);                          \
+            type *np_ = skv_big_grow((ptr), sizeof(type) * (size_t)(cap), sizeof(type) * (size_t)nc_); \
             if (!np_) { t->err = SKV_SURF_ENOMEM; return -1; }                               \
             (ptr) = np_; (cap) = nc_;                                                        \
         }                                                                                    \
@@ -684,11 +721,11 @@ static int join_halves(const tracer *t, skv_surf_furrows **out) {
     r->start = malloc(sizeof(int64_t) * (snf + 1));
     r->ends = malloc(sizeof(int32_t) * 2 * snf);
     r->seed_point = malloc(sizeof(int64_t) * snf);
-    r->face = malloc(sizeof(int32_t) * snp);
-    r->bary = malloc(sizeof(double) * 3 * snp);
-    r->pos = malloc(sizeof(double) * 3 * snp);
-    r->width = malloc(sizeof(double) * snp);
-    r->depth = malloc(sizeof(double) * snp);
+    r->face = skv_big_alloc(sizeof(int32_t) * snp);
+    r->bary = skv_big_alloc(sizeof(double) * 3 * snp);
+    r->pos = skv_big_alloc(sizeof(double) * 3 * snp);
+    r->width = skv_big_alloc(sizeof(double) * snp);
+    r->depth = skv_big_alloc(sizeof(double) * snp);
     if (!r->start || !r->ends || !r->seed_point || !r->face || !r->bary || !r->pos || !r->width || !r->depth) {
         skv_surf_furrows_free(r);
         return SKV_SURF_ENOMEM;
@@ -745,9 +782,9 @@ static int presize(tracer *t) {
     int64_t n = !(pts < 524288.0) ? 524288 : (pts > 4096 ? (int64_t)pts : 4096);
     t->cpt = t->cseg = n;
     t->cchunk = n / 4 + m->nf / 3 + 1;
-    t->pts = malloc(sizeof(raw_pt) * (size_t)n);
-    t->segs = malloc(sizeof(seg_t) * (size_t)n);
-    t->chunks = malloc(sizeof(bchunk_t) * (size_t)t->cchunk);
+    t->pts = skv_big_alloc(sizeof(raw_pt) * (size_t)n);
+    t->segs = skv_big_alloc(sizeof(seg_t) * (size_t)n);
+    t->chunks = skv_big_alloc(sizeof(bchunk_t) * (size_t)t->cchunk);
     if (!t->pts || !t->segs || !t->chunks) return -1;
     return 0;
 }

@@ -24,6 +24,12 @@ struct skv_surf_mesh {
     double diag;      /* bounding-box diagonal of the valid faces' vertices */
 };
 
+/* Large work arrays (free with free()): from a few MB on, in huge pages where the system has them
+ * (fewer page faults and TLB misses on the tracer's and rasteriser's arrays); skv_big_grow keeps the
+ * first old_bytes, as realloc does. NULL when out of memory. */
+void *skv_big_alloc(size_t bytes);
+void *skv_big_grow(void *p, size_t old_bytes, size_t new_bytes);
+
 /* A breadth-first search over faces within a radius (see gather_faces). */
 typedef struct face_search {
     uint32_t *stamp; /* nf */

@@ -219,7 +219,11 @@ int skv_surf_layout_index_new(const skv_surf_mesh *m, const skv_surf_layout *lay
     skv_surf_layout_index *ix = calloc(1, sizeof *ix);
     fbuild *fb = malloc(sizeof(fbuild) * snf);
     int64_t *rows = calloc((size_t)H + 1, sizeof(int64_t));
-    if (ix) { ix->f = calloc(snf, sizeof(fmap)); ix->fp = malloc(sizeof(double) * snf); }
+    if (ix) {
+        ix->f = skv_big_alloc(sizeof(fmap) * snf);
+        if (ix->f) memset(ix->f, 0, sizeof(fmap) * snf);
+        ix->fp = malloc(sizeof(double) * snf);
+    }
     if (!ix || !ix->f || !ix->fp || !fb || !rows) { free(fb); free(rows); skv_surf_layout_index_free(ix); return SKV_SURF_ENOMEM; }
     ix->m = m; ix->n = lay->n; ix->width = W; ix->height = H; ix->nf = m->nf;
     /* pass 1: count, boxes, candidates, largest footprint */
@@ -286,7 +290,7 @@ int skv_surf_layout_index_new(const skv_surf_mesh *m, const skv_surf_layout *lay
     for (int32_t f = 0; f < m->nf; f++)
         if (ix->f[f].count && ix->f[f].fit) { ix->f[f].span = nspan; nspan += (int64_t)ix->f[f].i1 - ix->f[f].i0 + 1; }
     ix->tex = malloc(sizeof(int64_t) * (size_t)(nlist ? nlist : 1));
-    ix->span = malloc(sizeof(int32_t) * 2 * (size_t)(nspan ? nspan : 1));
+    ix->span = skv_big_alloc(sizeof(int32_t) * 2 * (size_t)(nspan ? nspan : 1));
     if (!ix->tex || !ix->span) { skv_surf_layout_index_free(ix); return SKV_SURF_ENOMEM; }
     for (int64_t k = 0; k < nspan; k++) { ix->span[2 * k] = INT32_MAX; ix->span[2 * k + 1] = INT32_MIN; }
     /* pass 2: how far each fitted face's texels lie from its map, and their columns per row; the
@@ -375,7 +379,7 @@ typedef struct pair_list { pair_t *p; int64_t n, cap; } pair_list;
 static int pair_push(pair_list *l, int32_t seg, int32_t face) {
     if (l->n >= l->cap) {
         int64_t nc = l->cap ? 2 * l->cap : 4096;
-        pair_t *np = realloc(l->p, sizeof(pair_t) * (size_t)nc);
+        pair_t *np = skv_big_grow(l->p, sizeof(pair_t) * (size_t)l->cap, sizeof(pair_t) * (size_t)nc);
         if (!np) return -1;
         l->p = np; l->cap = nc;
     }
@@ -411,7 +415,7 @@ static void *hand_out(void *arg) {
     if (face_search_init(&fs, m->nf) != SKV_SURF_OK) { j->err = SKV_SURF_ENOMEM; return NULL; }
     /* about three faces per segment: rarely grown */
     j->pairs.cap = 4 * (j->s1 - j->s0) + 1024;
-    j->pairs.p = malloc(sizeof(pair_t) * (size_t)j->pairs.cap);
+    j->pairs.p = skv_big_alloc(sizeof(pair_t) * (size_t)j->pairs.cap);
     if (!j->pairs.p) { j->pairs.cap = 0; j->err = SKV_SURF_ENOMEM; face_search_free(&fs); return NULL; }
     for (int64_t k = j->s0; k < j->s1; k++) {
         if (((k - j->s0) & 1023) == 0 && j->cancel && *j->cancel) { j->err = SKV_SURF_ECANCEL; break; }
@@ -641,7 +645,7 @@ int skv_surf_rasterize(const skv_surf_mesh *m, const skv_surf_records *r, const 
         if (rc != SKV_SURF_OK) return rc;
         ix = own;
     }
-    int32_t *sj = malloc(sizeof(int32_t) * (size_t)(nseg ? nseg : 1));
+    int32_t *sj = skv_big_alloc(sizeof(int32_t) * (size_t)(nseg ? nseg : 1));
     raster_job jobs[2];
     memset(jobs, 0, sizeof jobs);
     int64_t *pstart = NULL;
@@ -666,7 +670,7 @@ int skv_surf_rasterize(const skv_surf_mesh *m, const skv_surf_records *r, const 
         /* the pairs by face, so that each face's texels are drawn into one after another */
         pstart = calloc((size_t)m->nf + 1, sizeof(int64_t));
         int64_t npair = jobs[0].pairs.n + (nt == 2 ? jobs[1].pairs.n : 0);
-        plist = malloc(sizeof(int32_t) * (size_t)(npair ? npair : 1));
+        plist = skv_big_alloc(sizeof(int32_t) * (size_t)(npair ? npair : 1));
         if (!pstart || !plist) { rc = SKV_SURF_ENOMEM; goto out; }
         for (int t = 0; t < nt; t++)
             for (int64_t q = 0; q < jobs[t].pairs.n; q++) pstart[jobs[t].pairs.p[q].face + 1]++;
