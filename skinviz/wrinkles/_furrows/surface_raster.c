@@ -468,27 +468,44 @@ static inline int32_t clamp_i(double v, int32_t lo, int32_t hi) {
     return v >= (double)lo ? (v <= (double)hi ? (int32_t)v : hi) : lo;
 }
 
-/* Draw segment g into texel t (of the face with corners P). */
-static inline void draw_texel(const raster_job *j, const rseg *g, const double P[9], int64_t t) {
-    const skv_surf_layout *lay = j->lay;
+/* Texel t's surface point (on the face with corners P) and footprint: xs[0..2], xs[3]. */
+static inline void texel_at(const skv_surf_layout *lay, const double P[9], int64_t t, double xs[4]) {
     const float *bc = lay->bary + 3 * t;
-    double x[3];
-    for (int k = 0; k < 3; k++) x[k] = bc[0] * P[k] + bc[1] * P[3 + k] + bc[2] * P[6 + k];
-    double s = texel_footprint(lay, t), reach = g->hw + 0.5 * s, d2 = dist2_point_seg(x, g->a, g->ab, g->abl2);
+    for (int k = 0; k < 3; k++) xs[k] = bc[0] * P[k] + bc[1] * P[3 + k] + bc[2] * P[6 + k];
+    xs[3] = texel_footprint(lay, t);
+}
+
+/* Draw segment g into texel t, whose point and footprint are xs. */
+static inline void draw_at(const raster_job *j, const rseg *g, const double xs[4], int64_t t) {
+    double s = xs[3], reach = g->hw + 0.5 * s, d2 = dist2_point_seg(xs, g->a, g->ab, g->abl2);
     if (!(d2 < reach * reach)) return;
     double h = 1.0 - g->depth * profile_box(j->profile, sqrt(d2), g->hw, s);
     float hv = (float)(h < 0.0 ? 0.0 : (h > 1.0 ? 1.0 : h));
     if (hv < j->height[t]) j->height[t] = hv;
 }
 
+/* The texels of the face being drawn, their points computed once for all its segments: slot
+ * (i - i0) * bw + (column - j0) of xs for a fitted face (its box from row i0, bw columns from j0),
+ * slot k for the k-th listed texel of the others. xs NULL: computed per segment. */
+typedef struct face_cache { double *xs; int64_t i0, j0, bw; } face_cache;
+
+/* Draw segment g into texel t of the face with corners P, in row i and (unwrapped) column c. */
+static inline void draw_texel(const raster_job *j, const face_cache *fc, const rseg *g, const double P[9], int64_t t,
+                              int64_t i, int64_t c) {
+    if (fc->xs) { draw_at(j, g, fc->xs + 4 * ((i - fc->i0) * fc->bw + (c - fc->j0)), t); return; }
+    double xs[4];
+    texel_at(j->lay, P, t, xs);
+    draw_at(j, g, xs, t);
+}
+
 /* Draw segment g into the texels of face f in columns j0..j1 of row i. */
-static inline void draw_span(const raster_job *j, const rseg *g, int32_t f, const double P[9], int64_t i, int32_t j0,
-                             int32_t j1) {
+static inline void draw_span(const raster_job *j, const face_cache *fc, const rseg *g, int32_t f, const double P[9],
+                             int64_t i, int32_t j0, int32_t j1) {
     int64_t W = j->ix->width;
     const int32_t *face = j->lay->face + i * W;
     for (int32_t c = j0; c <= j1; c++) {
         int32_t cc = c >= W ? c - (int32_t)W : c;
-        if (face[cc] == f) draw_texel(j, g, P, i * W + cc);
+        if (face[cc] == f) draw_texel(j, fc, g, P, i * W + cc, i, c);
     }
 }
 
@@ -527,6 +544,8 @@ static inline int capsule_slice(double px, double py, double dd, double rad, dou
 
 /* Boxes at least this many texels wide are drawn row by row over the capsule's slices. */
 #define SLICE_MIN 12.0
+/* Faces whose box (in the band) has at most this many texels have their points cached. */
+#define CACHE_TEXELS 16384
 
 /* Phase 2: every pair's segment drawn into its face's texels within rows r0..r1-1. */
 static void *draw_band(void *arg) {
@@ -535,6 +554,7 @@ static void *draw_band(void *arg) {
     const skv_surf_layout_index *ix = j->ix;
     double H = (double)ix->height;
     int64_t W = ix->width, done = 0;
+    double *cache = malloc(sizeof(double) * 4 * CACHE_TEXELS); /* NULL: no cache, the same result */
     for (int32_t o = 0; o < ix->norder; o++) {
         int32_t f = ix->order[o];
         if (j->pstart[f] == j->pstart[f + 1]) continue;
@@ -544,14 +564,31 @@ static void *draw_band(void *arg) {
         const int32_t *tri = m->F + 3 * (size_t)f;
         double P[9];
         for (int k = 0; k < 3; k++) memcpy(P + 3 * k, m->V + 3 * (size_t)tri[k], sizeof(double) * 3);
+        const int64_t *tl = fm->fit ? NULL : ix->tex + fm->list, tlo = j->r0 * W, thi = j->r1 * W;
+        face_cache fc = {NULL, 0, 0, 0};
+        if (cache && j->pstart[f + 1] - j->pstart[f] > 1) { /* the face's texels in the band, once */
+            if (!fm->fit && fm->count <= CACHE_TEXELS) {
+                fc = (face_cache){cache, 0, 0, 1};
+                for (int32_t q2 = 0; q2 < fm->count; q2++)
+                    if (tl[q2] >= tlo && tl[q2] < thi) texel_at(j->lay, P, tl[q2], cache + 4 * q2);
+            } else if (fm->fit && ((int64_t)fm->j1 - fm->j0 + 1) * (i1 - i0 + 1) <= CACHE_TEXELS) {
+                fc = (face_cache){cache, i0, fm->j0, (int64_t)fm->j1 - fm->j0 + 1};
+                for (int32_t i = i0; i <= i1; i++) {
+                    const int32_t *sp = ix->span + 2 * (fm->span + i - fm->i0), *face = j->lay->face + i * W;
+                    for (int32_t c = sp[0]; c <= sp[1]; c++) {
+                        int32_t cc = c >= W ? c - (int32_t)W : c;
+                        if (face[cc] == f) texel_at(j->lay, P, i * W + cc, cache + 4 * ((i - i0) * fc.bw + (c - fc.j0)));
+                    }
+                }
+            }
+        }
         for (int64_t q = j->pstart[f]; q < j->pstart[f + 1]; q++, done++) {
-            if ((done & 1023) == 0 && j->cancel && *j->cancel) { j->err = SKV_SURF_ECANCEL; return NULL; }
+            if ((done & 1023) == 0 && j->cancel && *j->cancel) { j->err = SKV_SURF_ECANCEL; free(cache); return NULL; }
             rseg seg, *g = &seg;
             seg_at(j->r, j->plist[q], g);
             if (!fm->fit) {
-                const int64_t *tl = ix->tex + fm->list, lo = j->r0 * ix->width, hi = j->r1 * ix->width;
                 for (int32_t q2 = 0; q2 < fm->count; q2++)
-                    if (tl[q2] >= lo && tl[q2] < hi) draw_texel(j, g, P, tl[q2]);
+                    if (tl[q2] >= tlo && tl[q2] < thi) draw_texel(j, &fc, g, P, tl[q2], 0, q2);
                 continue;
             }
             double pa[2], pd[2], da[3];
@@ -560,7 +597,7 @@ static void *draw_band(void *arg) {
             pd[0] = dot3(fm->J, g->ab); pd[1] = dot3(fm->J + 3, g->ab);
             double rad = fm->grow * (g->hw + 0.5 * fm->fpmax) + fm->slack;
             if (!(fabs(pa[0]) + fabs(pa[1]) + fabs(pd[0]) + fabs(pd[1]) + rad < 1e9)) { /* far out: the whole box */
-                for (int64_t i = i0; i <= i1; i++) draw_span(j, g, f, P, i, fm->j0, fm->j1);
+                for (int64_t i = i0; i <= i1; i++) draw_span(j, &fc, g, f, P, i, fm->j0, fm->j1);
                 continue;
             }
             /* the rows of the capsule, in each the columns of its slice (its texel centres within the
@@ -583,7 +620,7 @@ static void *draw_band(void *arg) {
                         double ex = dx - t * pd[0], ey = dy - t * pd[1];
                         if (ex * ex + ey * ey > rad2) continue;
                         int32_t cc = c >= W ? c - (int32_t)W : c;
-                        if (face[cc] == f) draw_texel(j, g, P, i * W + cc);
+                        if (face[cc] == f) draw_texel(j, &fc, g, P, i * W + cc, i, c);
                     }
                 }
                 continue;
@@ -597,11 +634,12 @@ static void *draw_band(void *arg) {
                 const int32_t *face = j->lay->face + i * W;
                 for (int32_t c = c0; c <= c1; c++) {
                     int32_t cc = c >= W ? c - (int32_t)W : c;
-                    if (face[cc] == f) draw_texel(j, g, P, i * W + cc);
+                    if (face[cc] == f) draw_texel(j, &fc, g, P, i * W + cc, i, c);
                 }
             }
         }
     }
+    free(cache);
     return NULL;
 }
 
