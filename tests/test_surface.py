@@ -296,6 +296,40 @@ def test_rasteriser_cancel_and_profiles(hand, hand_furrows):
     assert (flat[lay.face < 0] == 1).all() and flat.min() >= 0.0
 
 
+def test_layout_index_build_stops_within_100_ms_of_a_cancel(hand, hand_furrows):
+    from skinviz.wrinkles import _furrows
+    from skinviz.wrinkles import surface as surface_mod
+
+    m, fl, surf = hand
+    lay = layout_raster(project_mesh(m, fl, ProjectionParams(resolution=4096)))
+    args = (surf.capsule, lay.face, lay.bary, lay.footprint, 0.0, lay.shape[1])
+    token = CancelToken()
+    t0 = time.perf_counter()
+    _furrows.surface_layout_index(*args, token.flag)
+    build = time.perf_counter() - t0
+    result: dict = {}
+
+    def run():
+        try:
+            _furrows.surface_layout_index(*args, token.flag)
+        except _furrows.Cancelled:
+            result["stopped"] = time.perf_counter()
+    th = threading.Thread(target=run)
+    th.start()
+    time.sleep(min(0.02, build / 4))
+    t1 = time.perf_counter()
+    token.cancel()
+    th.join(5.0)
+    assert "stopped" in result, f"the index build ({1e3 * build:.0f} ms) ended before the cancel"
+    assert result["stopped"] - t1 < 0.1, result["stopped"] - t1
+    # through the rasteriser: a cancelled first use keeps no index; the next call builds it
+    with pytest.raises(GenerateCancelled):
+        rasterize_surface_furrows(hand_furrows, lay, cancel=token)
+    assert lay not in surface_mod._LAYOUT_INDEX
+    h = rasterize_surface_furrows(hand_furrows, lay, cancel=CancelToken())
+    assert lay in surface_mod._LAYOUT_INDEX and (h < 1.0).any()
+
+
 def test_narrow_furrow_blurs_instead_of_vanishing():
     V, F = grid_mesh(21, 10.0)
     m = make_mesh(V, F)

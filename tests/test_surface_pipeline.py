@@ -228,13 +228,19 @@ def test_an_edit_of_one_field_retraces_that_field_only():
                                                                 weight=c.weight), *hand.constraints[1:]))
     pipe.maps()
     raster2 = gen._rasters[2][2]
+    faceid, base = gen.prepared.faceid(), gen.prepared.base_normals()
     pipe.update(edited)
     gen = pipe.generator()
     per2 = gen._per_field[2][2]
     after = gen.trace(edited.furrows)
     assert gen._per_field[2][2] is per2            # field 2 not traced again
-    h0 = pipe.maps().height0
+    maps = pipe.maps()
+    h0 = maps.height0
     assert gen._rasters[2][2] is raster2           # nor drawn again
+    # the texel precompute (face ids, unperturbed normals) is kept: the layout is the same
+    assert gen.prepared.faceid() is faceid and gen.prepared.base_normals() is base
+    fresh_maps = Pipeline(edited).maps()
+    assert all(np.array_equal(getattr(maps, k), getattr(fresh_maps, k)) for k in ("height", "normal", "faceid"))
     from skinviz.wrinkles.surface import rasterize_surface_furrows
 
     assert np.array_equal(h0, rasterize_surface_furrows(after, gen.layout()))   # = the joint raster

@@ -161,6 +161,9 @@ int main(int argc, char **argv) {
             if (rnd() % 8 == 0) lb2[3 * irange(0, (int)n2 - 1)] = (float)special();
             skv_surf_layout l2 = {n2, fid2, lb2, rnd() % 4 ? fp2 : NULL, L / s2, W2, NULL};
             skv_surf_layout_index *ix = NULL;
+            int stop = 1; /* a cancel set before the build: stopped at its first row, nothing returned */
+            int rcc = skv_surf_layout_index_new(m, &l2, &stop, &ix);
+            if (rcc != SKV_SURF_ECANCEL || ix) FAIL("layout_index ignored a cancel: rc %d", rcc);
             int rci = skv_surf_layout_index_new(m, &l2, NULL, &ix);
             if (rci != SKV_SURF_OK) FAIL("layout_index rc %d", rci);
             int prof = irange(0, 2);
