@@ -308,22 +308,22 @@ static inline uint64_t rng_next(uint64_t *s) {
 }
 static inline double rng_unif(uint64_t *s) { return (double)(rng_next(s) >> 11) * (1.0 / 9007199254740992.0); }
 
-typedef struct seg_t {
-    double a[3], ab[3], abl2;
-    double hd;           /* half density */
-} seg_t;
+typedef struct seg_t { double a[3], ab[3], abl2; } seg_t;
 
-/* What the contact test reads of a segment first, kept in its face's bucket: bounding sphere, half
- * width, arc-length range, furrow, and where the rest is (segs). A bucket is a chain of chunks of
- * BCHUNK entries (newest chunk first), so a search reads a few contiguous blocks per face. */
+/* A segment in its face's bucket: what the contact and band tests read first (bounding sphere, half
+ * width, half density, arc-length range), then the segment itself for the exact tests, and its
+ * furrow; a segment in two faces has an entry in each. A bucket is a chain of chunks of BCHUNK
+ * entries (newest chunk first), so a search reads a few contiguous blocks per face and nothing
+ * elsewhere. */
 typedef struct bent_t {
     double mid[3], half;
     double hw, hd;
     double arc_lo, arc_hi;
-    int32_t furrow, seg;
+    seg_t s;
+    int32_t furrow;
 } bent_t;
 #define BCHUNK 6
-typedef struct bchunk_t { bent_t e[BCHUNK]; int32_t next, n; } bchunk_t;
+typedef struct bchunk_t { int32_t next, n; bent_t e[BCHUNK]; } bchunk_t; /* (the count beside the first entry) */
 
 typedef struct raw_pt { double bary[3], pos[3], w, d; int32_t face; } raw_pt;
 typedef struct half_t { int64_t start, count; int32_t furrow, end; } half_t;
@@ -336,7 +336,7 @@ typedef struct tracer {
     face_search fs;
     int32_t *head;                       /* nf: each face's newest bucket chunk, -1 none */
     bchunk_t *chunks; int64_t nchunk, cchunk;
-    seg_t *segs; int64_t nseg, cseg;
+    int64_t nseg;
     raw_pt *pts; int64_t npt, cpt;
     half_t *halves; int64_t nhalf, chalf;
     double hw_max, hd_max;
@@ -385,19 +385,18 @@ static int bucket_add(tracer *t, int32_t f, const bent_t *e) {
 
 static int add_seg(tracer *t, const double a[3], const double b[3], int32_t fa, int32_t fb, double hw, double hd,
                    double arc0, double arc1, int32_t furrow) {
-    GROW(t->segs, t->nseg, t->cseg, seg_t);
     if (t->nseg >= INT32_MAX) { t->err = SKV_SURF_ENOMEM; return -1; }
-    seg_t *s = &t->segs[t->nseg];
     bent_t e;
+    seg_t *s = &e.s;
     for (int c = 0; c < 3; c++) { s->a[c] = a[c]; s->ab[c] = b[c] - a[c]; }
     s->abl2 = dot3(s->ab, s->ab);
     for (int c = 0; c < 3; c++) e.mid[c] = a[c] + 0.5 * s->ab[c];
     e.half = 0.5 * sqrt(s->abl2);
-    e.hw = hw; e.hd = s->hd = hd;
+    e.hw = hw; e.hd = hd;
     e.arc_lo = arc0 < arc1 ? arc0 : arc1;
     e.arc_hi = arc0 < arc1 ? arc1 : arc0;
     e.furrow = furrow;
-    e.seg = (int32_t)t->nseg++;
+    t->nseg++;
     if (hw > t->hw_max) t->hw_max = hw;
     if (hd > t->hd_max) t->hd_max = hd;
     if (bucket_add(t, fa, &e)) return -1;
@@ -434,7 +433,7 @@ static double first_contact(tracer *t, int32_t f, const double a[3], const doubl
                 double gap = be->arc_lo > hi_arc ? be->arc_lo - hi_arc : (lo_arc > be->arc_hi ? lo_arc - be->arc_hi : 0.0);
                 if (gap < excl) continue;
             }
-            const seg_t *s = &t->segs[be->seg];
+            const seg_t *s = &be->s;
             if (dist_seg_seg(a, u, uu, s) > R) continue;
             /* d(t) is convex: bisect for the first t with d(t) <= R */
             if (sqrt(dist2_point_seg(a, s->a, s->ab, s->abl2)) <= R) return 0.0;
@@ -467,12 +466,12 @@ static double first_contact(tracer *t, int32_t f, const double a[3], const doubl
 
 /* Is p within half the density of the segment of bucket entry e? Its bounding sphere first (a
  * distance from below, with a margin over rounding), then the exact test. */
-static inline int band_hit(const tracer *t, const bent_t *e, const double p[3], double tiny) {
+static inline int band_hit(const bent_t *e, const double p[3], double tiny) {
     double dm[3], lim = (e->half + e->hd) * (1.0 + 1e-9) + tiny;
     sub3(dm, p, e->mid);
     if (dot3(dm, dm) > lim * lim) return 0;
-    const seg_t *s = &t->segs[e->seg];
-    return dist2_point_seg(p, s->a, s->ab, s->abl2) <= s->hd * s->hd;
+    const seg_t *s = &e->s;
+    return dist2_point_seg(p, s->a, s->ab, s->abl2) <= e->hd * e->hd;
 }
 
 /* Is a seed at p (face f) inside B (within half the density of an earlier segment)? */
@@ -480,12 +479,12 @@ static int in_band(tracer *t, int32_t f, const double p[3]) {
     double tiny = 1e-12 * (fabs(p[0]) + fabs(p[1]) + fabs(p[2]));
     for (int32_t ch = t->head[f]; ch >= 0; ch = t->chunks[ch].next) /* most hits are in the seed's own face */
         for (int32_t ei = 0; ei < t->chunks[ch].n; ei++)
-            if (band_hit(t, &t->chunks[ch].e[ei], p, tiny)) return 1;
+            if (band_hit(&t->chunks[ch].e[ei], p, tiny)) return 1;
     int32_t nq = gather_faces(t->m, &t->fs, f, p, t->hd_max);
     for (int32_t qi = 1; qi < nq; qi++) /* queue[0] is f, read above */
         for (int32_t ch = t->head[t->fs.queue[qi]]; ch >= 0; ch = t->chunks[ch].next)
             for (int32_t ei = 0; ei < t->chunks[ch].n; ei++)
-                if (band_hit(t, &t->chunks[ch].e[ei], p, tiny)) return 1;
+                if (band_hit(&t->chunks[ch].e[ei], p, tiny)) return 1;
     return 0;
 }
 
@@ -766,7 +765,7 @@ static int join_halves(const tracer *t, skv_surf_furrows **out) {
 
 static void tracer_free(tracer *t) {
     face_search_free(&t->fs);
-    free(t->head); free(t->chunks); free(t->segs); free(t->pts); free(t->halves);
+    free(t->head); free(t->chunks); free(t->pts); free(t->halves);
 }
 
 /* First capacities of the growing arrays from the expected furrow length (area over spacing; about
@@ -780,12 +779,11 @@ static int presize(tracer *t) {
     double den = p->density0 + p->density1, len = p->length0 + p->length1;
     double pts = den > 0 && len > 0 ? 2.0 * area / (0.5 * den) * (p->substeps / len) + 2.0 * m->nf : 0.0;
     int64_t n = !(pts < 524288.0) ? 524288 : (pts > 4096 ? (int64_t)pts : 4096);
-    t->cpt = t->cseg = n;
+    t->cpt = n;
     t->cchunk = n / 4 + m->nf / 3 + 1;
     t->pts = skv_big_alloc(sizeof(raw_pt) * (size_t)n);
-    t->segs = skv_big_alloc(sizeof(seg_t) * (size_t)n);
     t->chunks = skv_big_alloc(sizeof(bchunk_t) * (size_t)t->cchunk);
-    if (!t->pts || !t->segs || !t->chunks) return -1;
+    if (!t->pts || !t->chunks) return -1;
     return 0;
 }
 
