@@ -1,23 +1,26 @@
-/* skinviz surface furrows: the rasteriser into any layout (see surface.h). About 600 lines, over the
+/* skinviz surface furrows: the rasteriser into any layout (see surface.h). About 750 lines, over the
  * usual 500: the layout index and the two drawing phases share the per-face map and its bounds.
  *
- * Per layout (skv_surf_layout_index_new, once): each face's texels, their box in the raster, and
- * the affine map from the face's plane to texel coordinates, fitted to three of its texels'
- * barycentrics, with its largest stretch and the texels' largest distance from it (faces seen
- * edge-on, whose texels fix no map, have their texels listed instead). Per call, phase 1: each trace
- * segment is handed to every face it can reach within its half width plus half the largest texel
- * footprint on that face, by a search over neighbouring faces (so along the surface, as the tracer's
- * B is). Phase 2, face by face: each segment reaching the face is mapped into the raster and drawn
- * into the face's texels whose centres lie within its capsule there, widened by the stretch and the
- * fit's error so that no texel within reach is missed. Each of those texels gets the exact 3D
- * distance from its own surface point to the segment, so the result is the same, bit for bit, as
- * testing every texel against every segment of its face's list (the method before); the cost is
- * about segments x (texels they cover), and nothing of the trace depends on the texel count. Each
- * texel's depth is the furrow profile averaged over a box of the texel's footprint across the
- * furrow (closed-form integrals), so a furrow narrower than a texel blurs to its mean instead of
- * vanishing, and a fine map box-downsampled matches a coarse one. The height is the minimum over
- * segments of 1 - depth, which is order-free: two threads share phase 1 by segments and phase 2 by
- * bands of rows. */
+ * Per layout (skv_surf_layout_index_new, once): each face's texels, their box in the raster and
+ * their first and last column in each of its rows, and the affine map from the face's plane to
+ * texel coordinates, fitted to three of its texels' barycentrics, with its largest stretch and the
+ * texels' largest distance from it (faces seen edge-on, whose texels fix no map, have their texels
+ * listed instead). Per call, phase 1: each trace segment is handed to every face it can reach
+ * within its half width plus half the largest texel footprint on that face, by a search over
+ * neighbouring faces (so along the surface, as the tracer's B is); the result is a list of segment
+ * numbers per face (the segments are read from the records, never copied). Phase 2, face by face:
+ * the surface points of the face's texels are computed once, then each segment reaching the face is
+ * mapped into the raster and drawn into the face's texels whose centres lie within its capsule
+ * there, widened by the stretch and the fit's error so that no texel within reach is missed (a
+ * small capsule: each texel of its box in the face's columns tested; a wide one: the columns of its
+ * slice of each row, computed). Each of those texels gets the exact 3D distance from its own
+ * surface point to the segment, so the result is the same, bit for bit, as testing every texel
+ * against every segment of its face's list (the method before); the cost is about segments x
+ * (texels they cover), and nothing of the trace depends on the texel count. Each texel's depth is
+ * the furrow profile averaged over a box of the texel's footprint across the furrow (closed-form
+ * integrals), so a furrow narrower than a texel blurs to its mean instead of vanishing, and a fine
+ * map box-downsampled matches a coarse one. The height is the minimum over segments of 1 - depth,
+ * which is order-free: two threads share phase 1 by segments and phase 2 by bands of rows. */
 #include "surface_internal.h"
 
 #include <pthread.h>
