@@ -1,7 +1,7 @@
 /* skinviz surface furrows: mesh precompute and the tracer (see surface.h). The rasteriser is in
  * surface_raster.c. This file is about 850 lines, over the usual 500: the precompute (adjacency,
- * face frames, pieces, searches, large work arrays) and the tracer share those structures; the precompute can move to
- * its own file when phase 2 adds to it.
+ * face frames, pieces, searches, large work arrays) and the tracer share those structures; the
+ * precompute can move to its own file when phase 2 adds to it.
  *
  * One furrow (sec. 3.3, on the surface): a point lives on a face as barycentric coordinates; the
  * direction is the field interpolated over the face and projected into its plane, turned by a
