@@ -26,6 +26,7 @@ fields, step 8). Noise (step 9) is :func:`skinviz.wrinkles.furrows.apply_noise` 
 """
 from __future__ import annotations
 
+import functools
 import math
 import weakref
 from concurrent.futures import ThreadPoolExecutor
@@ -221,6 +222,18 @@ class SurfaceMesh:
     F: np.ndarray     # (nF, 3) int32
     capsule: Any = field(repr=False)
 
+    @functools.cached_property
+    def diagonal(self) -> float:
+        """Length of the bounding box's diagonal (mesh units)."""
+        return float(np.linalg.norm(self.V.max(axis=0) - self.V.min(axis=0))) if self.V.size else 0.0
+
+    @functools.cached_property
+    def area(self) -> float:
+        """Total area of the faces (mesh units squared)."""
+        V, F = self.V, self.F
+        return float(np.linalg.norm(np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]]), axis=1).sum() / 2
+                     ) if F.size else 0.0
+
     def adjacency(self) -> np.ndarray:
         """(nF, 3) int32: the face across edge k (opposite corner k), -1 for border or non-manifold."""
         out = np.empty(self.F.shape, dtype=np.int32)
@@ -287,16 +300,14 @@ def _check_fields(surf: SurfaceMesh, fields: DirectionFields) -> tuple[np.ndarra
 
 def check_surface_params(surf: SurfaceMesh, params: SurfaceFurrowParams) -> None:
     """Refuse parameters that would make a trace run for minutes on this mesh, naming the limit."""
-    diag = float(np.linalg.norm(surf.V.max(axis=0) - surf.V.min(axis=0))) if surf.V.size else 0.0
+    diag = surf.diagonal
     lmin = params.min_length_mm
     if lmin < MIN_LENGTH_RATIO * diag:
         raise ParameterError(
             f"SurfaceFurrowParams.length_mm = {params.length_mm!r} is too short for this mesh: f_length(0) must be at "
             f"least {MIN_LENGTH_RATIO:g} x the mesh's diagonal ({diag:.4g}), i.e. length_mm >= "
             f"{MIN_LENGTH_RATIO * diag * 5 / 4:.4g} (mesh in other units? scale the lengths)")
-    a = np.linalg.norm(np.cross(surf.V[surf.F[:, 1]] - surf.V[surf.F[:, 0]],
-                                surf.V[surf.F[:, 2]] - surf.V[surf.F[:, 0]]), axis=1).sum() / 2 if surf.F.size else 0
-    seeds = params.seeds_per_cell / params.band_mm**2 * float(a)
+    seeds = params.seeds_per_cell / params.band_mm**2 * surf.area
     if not seeds <= MAX_SEEDS:
         raise ParameterError(
             f"SurfaceFurrowParams.spacing_mm = {params.spacing_mm!r} is too fine for this mesh: it needs {seeds:.3g} "

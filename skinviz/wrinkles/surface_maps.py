@@ -249,8 +249,7 @@ class SurfaceGenerator(WrinkleGenerator):
         t4 = time.perf_counter()
         nw = self._normals(h, params)
         t5 = time.perf_counter()
-        inside = lay.face >= 0
-        n_inside = int(inside.sum())
+        n_inside = int(np.count_nonzero(lay.face >= 0))
         per_field = {str(f): {"furrows": int(np.sum(fur.field == f)),
                               "segments": int(np.sum(np.diff(fur.start)[fur.field == f] - 1).clip(0)),
                               **fur.stats.get(str(f), {})} for f in sorted(set(fields))}
@@ -260,7 +259,8 @@ class SurfaceGenerator(WrinkleGenerator):
             "furrows": int(fur.n_furrows),
             "segments": int(sum(v["segments"] for v in per_field.values())),
             "mesh_texels": n_inside,
-            "coverage": float(np.count_nonzero(h0[inside] < 1.0) / n_inside) if n_inside else 0.0,
+            # (the height is 1 outside the mesh: the texels below 1 are inside)
+            "coverage": float(np.count_nonzero(h0 < 1.0) / n_inside) if n_inside else 0.0,
         }
         timings = {"trace": t1 - t0, "layout": t2 - t1, "furrows": t3 - t2, "noise": t4 - t3, "normal_map": t5 - t4,
                    "generate": t5 - t0}
