@@ -21,6 +21,7 @@ sweeps and exports take either. What differs:
 """
 from __future__ import annotations
 
+import os
 import time
 
 import numpy as np
@@ -181,6 +182,8 @@ class SurfaceGenerator(WrinkleGenerator):
         self._prep = prepare_mesh(tex) if prep is None else prep
         self._layout: LayoutRaster | None = None
         self.threads = default_threads(tex.width, tex.height) if self._threads is None else int(self._threads)
+        # the trace's and the rasteriser's work does not shrink with the texels: two threads on any grid
+        self.surface_threads = min(2, os.cpu_count() or 1) if self._threads is None else int(self._threads)
 
     def layout(self) -> LayoutRaster:
         """Where each texel lies on the surface (built once per layout)."""
@@ -214,7 +217,7 @@ class SurfaceGenerator(WrinkleGenerator):
         need = tuple(k for k in (1, 2) if not (k in per and per[k][1] == sp and np.array_equal(per[k][0], d[k - 1])))
         if need:
             new = trace_surface_furrows(self.surface, self.fields, sp, which=need, cancel=cancel,
-                                        threads=min(2, self.threads))
+                                        threads=min(2, self.surface_threads))
             for k in need:
                 per[k] = (d[k - 1].copy(), sp, field_subset(new, k) if len(need) > 1 else new)
         fur = join_fields(per[1][2], per[2][2])
@@ -243,7 +246,8 @@ class SurfaceGenerator(WrinkleGenerator):
             h1, h2 = (self._field_raster(k, lay, cancel) for k in (1, 2))
             h0 = np.minimum(h1, h2, out=self._buf(name, (H, W)))   # = the joint raster (a minimum, bit for bit)
         else:
-            h0 = rasterize_surface_furrows(fur, lay, threads=self.threads, cancel=cancel, out=self._buf(name, (H, W)))
+            h0 = rasterize_surface_furrows(fur, lay, threads=self.surface_threads, cancel=cancel,
+                                           out=self._buf(name, (H, W)))
         t3 = time.perf_counter()
         h = apply_noise(h0, params.noise, params.seed, faceid, out=self._buf("h", (H, W)), threads=self.threads)
         t4 = time.perf_counter()
@@ -277,7 +281,7 @@ class SurfaceGenerator(WrinkleGenerator):
         hit = self._rasters.get(k)
         if hit is not None and hit[0] is rec and hit[1] is lay:
             return hit[2]
-        h = rasterize_surface_furrows(rec, lay, threads=self.threads, cancel=cancel)
+        h = rasterize_surface_furrows(rec, lay, threads=self.surface_threads, cancel=cancel)
         self._rasters[k] = (rec, lay, h)
         return h
 
@@ -292,7 +296,7 @@ class SurfaceGenerator(WrinkleGenerator):
                 hit = self._rasters.get(f)
                 per[f - 1] = hit[2].copy() if hit is not None and hit[1] is self.layout() and hit[0] is \
                     self._per_field.get(f, (None, None, None))[2] else \
-                    rasterize_surface_furrows(sub, self.layout(), threads=self.threads, cancel=cancel)
+                    rasterize_surface_furrows(sub, self.layout(), threads=self.surface_threads, cancel=cancel)
             if record_segments:  # all of them: their number does not grow with the texels
                 segs[f - 1] = segment_records(fur, self.tex, f, stats["fields"][str(f)]["segments"], self.layout())
         # the records are complete (never cut by a capacity): say so by their own count

@@ -698,7 +698,7 @@ int skv_surf_rasterize(const skv_surf_mesh *m, const skv_surf_records *r, const 
             if (seg_ok(r, j)) sj[ns++] = (int32_t)j;
     {
         int nt = threads > 2 ? 2 : threads;
-        if (lay->n < 65536 || ns < 64) nt = 1;
+        if (ns < 1024) nt = 1; /* the work is per segment (and texel): not worth a thread for a few */
         for (int t = 0; t < nt; t++) {
             raster_job *jb = &jobs[t];
             jb->m = m; jb->lay = lay; jb->ix = ix; jb->r = r; jb->sj = sj;
