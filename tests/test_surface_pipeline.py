@@ -228,6 +228,7 @@ def test_an_edit_of_one_field_retraces_that_field_only():
                                                                 weight=c.weight), *hand.constraints[1:]))
     pipe.maps()
     raster2 = gen._rasters[2][2]
+    faceid, base = gen.prepared.faceid(), gen.prepared.base_normals()
     loc, frames = gen.prepared.locator(), pipe.texture().frames
     pipe.update(edited)
     gen = pipe.generator()
@@ -237,10 +238,11 @@ def test_an_edit_of_one_field_retraces_that_field_only():
     maps = pipe.maps()
     h0 = maps.height0
     assert gen._rasters[2][2] is raster2           # nor drawn again
-    # the texel precompute (locator, face ids, base normals) and the atlas's frames are kept
+    # the texel precompute (locator, face ids, unperturbed normals) and the atlas's frames are kept
+    assert gen.prepared.faceid() is faceid and gen.prepared.base_normals() is base
     assert gen.prepared.locator() is loc and pipe.texture().frames is frames
     fresh_maps = Pipeline(edited).maps()
-    assert np.array_equal(maps.normal, fresh_maps.normal) and np.array_equal(maps.height, fresh_maps.height)
+    assert all(np.array_equal(getattr(maps, k), getattr(fresh_maps, k)) for k in ("height", "normal", "faceid"))
     assert np.array_equal(pipe.texture().d1, Pipeline(edited).texture().d1)
     from skinviz.wrinkles.surface import rasterize_surface_furrows
 

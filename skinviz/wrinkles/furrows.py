@@ -416,6 +416,14 @@ def precompute(prep: PreparedMesh, cancel: CancelToken | None = None) -> None:
     run_cancellable(lambda: prep.precompute(token.flag), token)
 
 
+def keep_precompute(new: PreparedMesh, old: PreparedMesh) -> tuple[PreparedMesh, bool]:
+    """``new`` with ``old``'s precompute (locator, face ids, unperturbed normals, gutters) when the two
+    have the same texel geometry (:func:`~skinviz.wrinkles.prepared.same_texels`: only the fields
+    changed, as when the user drags a vector), and whether they have."""
+    same = same_texels(new, old)
+    return (dataclasses.replace(new, _cache=old._cache) if same else new), same
+
+
 class WrinkleGenerator:
     """Generate / remake for one texture mesh (thesis sec. 5.1 (7)).
 
@@ -447,11 +455,7 @@ class WrinkleGenerator:
         and grid: only the fields changed, as when the user drags a vector), the mesh's precompute
         is kept, which is most of a cold generate's cost. Returns whether it was kept.
         """
-        new = prepare_mesh(tex)
-        old = self._prep
-        same = same_texels(new, old)
-        if same:
-            new = dataclasses.replace(new, _cache=old._cache)  # locator, face ids, unperturbed normals
+        new, same = keep_precompute(prepare_mesh(tex), self._prep)
         self.tex, self._prep, self.maps = tex, new, None
         return same
 

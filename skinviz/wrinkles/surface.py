@@ -224,12 +224,12 @@ class SurfaceMesh:
 
     @functools.cached_property
     def diagonal(self) -> float:
-        """The diagonal of the vertices' bounding box."""
+        """Length of the bounding box's diagonal (mesh units)."""
         return float(np.linalg.norm(self.V.max(axis=0) - self.V.min(axis=0))) if self.V.size else 0.0
 
     @functools.cached_property
     def area(self) -> float:
-        """The surface area (the sum of the faces' areas)."""
+        """Total area of the faces (mesh units squared)."""
         V, F = self.V, self.F
         return float(np.linalg.norm(np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]]), axis=1).sum() / 2
                      ) if F.size else 0.0
@@ -445,8 +445,8 @@ def rasterize_surface_furrows(furrows: SurfaceFurrows, layout: LayoutRaster, *, 
     elif out.shape != (H, W) or out.dtype != np.float32 or not out.flags.c_contiguous:
         raise ValueError(f"out has shape {out.shape} and dtype {out.dtype}; expected C-contiguous {(H, W)} float32")
     f = furrows
-    index = _layout_index(f.surface, layout, face, bary, fp)
     token = cancel if cancel is not None else CancelToken()
+    index = _layout_index(f.surface, layout, face, bary, fp, token)
     run_cancellable(lambda: _furrows.surface_rasterize(f.surface.capsule, f.start, f.face, f.pos, f.width, f.depth,
                                                        face, bary, fp, 0.0, W, index, PROFILES.index(prof),
                                                        int(threads), token.flag, out), token)
@@ -457,12 +457,14 @@ def rasterize_surface_furrows(furrows: SurfaceFurrows, layout: LayoutRaster, *, 
 _LAYOUT_INDEX: "weakref.WeakKeyDictionary[LayoutRaster, tuple[SurfaceMesh, Any]]" = weakref.WeakKeyDictionary()
 
 
-def _layout_index(surf: SurfaceMesh, layout: LayoutRaster, face: np.ndarray, bary: np.ndarray, fp: np.ndarray) -> Any:
+def _layout_index(surf: SurfaceMesh, layout: LayoutRaster, face: np.ndarray, bary: np.ndarray, fp: np.ndarray,
+                  cancel: CancelToken) -> Any:
     """The core's index of ``layout`` on ``surf`` (built on first use, then reused: a layout's arrays
-    are not changed after :func:`layout_raster`)."""
+    are not changed after :func:`layout_raster`); ``cancel`` stops the build (once per row of texels)."""
     hit = _LAYOUT_INDEX.get(layout)
     if hit is not None and hit[0] is surf:
         return hit[1]
-    index = _furrows.surface_layout_index(surf.capsule, face, bary, fp, 0.0, layout.shape[1])
+    index = run_cancellable(lambda: _furrows.surface_layout_index(surf.capsule, face, bary, fp, 0.0, layout.shape[1],
+                                                                  cancel.flag), cancel)
     _LAYOUT_INDEX[layout] = (surf, index)
     return index

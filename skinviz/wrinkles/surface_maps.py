@@ -21,7 +21,7 @@ sweeps and exports take either. What differs:
 """
 from __future__ import annotations
 
-import dataclasses
+import os
 import time
 
 import numpy as np
@@ -30,8 +30,15 @@ from skinviz.geometry.fields import DirectionFields
 from skinviz.geometry.texture import TextureMesh
 from skinviz.params import FurrowParams
 from skinviz.wrinkles.bounds import CancelToken, GenerateCancelled, check_memory
-from skinviz.wrinkles.furrows import FurrowResult, WrinkleGenerator, WrinkleMaps, apply_noise, precompute
-from skinviz.wrinkles.prepared import PreparedMesh, default_threads, prepare_mesh, same_texels
+from skinviz.wrinkles.furrows import (
+    FurrowResult,
+    WrinkleGenerator,
+    WrinkleMaps,
+    apply_noise,
+    keep_precompute,
+    precompute,
+)
+from skinviz.wrinkles.prepared import PreparedMesh, default_threads, prepare_mesh
 from skinviz.wrinkles.surface import (
     FUNCTION_NAMES,
     THESIS_TEXEL_MM,
@@ -182,6 +189,8 @@ class SurfaceGenerator(WrinkleGenerator):
         self._prep = prepare_mesh(tex) if prep is None else prep
         self._layout: LayoutRaster | None = None
         self.threads = default_threads(tex.width, tex.height) if self._threads is None else int(self._threads)
+        # the trace's and the rasteriser's work does not shrink with the texels: two threads on any grid
+        self.surface_threads = min(2, os.cpu_count() or 1) if self._threads is None else int(self._threads)
 
     def layout(self) -> LayoutRaster:
         """Where each texel lies on the surface (built once per layout)."""
@@ -192,11 +201,8 @@ class SurfaceGenerator(WrinkleGenerator):
     def retarget(self, tex: TextureMesh, fields: DirectionFields | None = None) -> bool:
         """Switch to ``tex`` (and ``fields``); the trace is kept while fields and parameters are the
         same, the layout raster while the texel geometry is. Returns whether the raster was kept."""
-        old, layout = self._prep, self._layout
-        new = prepare_mesh(tex)
-        same = same_texels(new, old)
-        if same:  # the locator, face ids and unperturbed normals depend on the texel geometry only
-            new = dataclasses.replace(new, _cache=old._cache)
+        layout = self._layout
+        new, same = keep_precompute(prepare_mesh(tex), self._prep)  # face ids, normals, gutters kept
         self._set_tex(tex, new)
         if same:
             self._layout = layout
@@ -218,7 +224,7 @@ class SurfaceGenerator(WrinkleGenerator):
         need = tuple(k for k in (1, 2) if not (k in per and per[k][1] == sp and np.array_equal(per[k][0], d[k - 1])))
         if need:
             new = trace_surface_furrows(self.surface, self.fields, sp, which=need, cancel=cancel,
-                                        threads=min(2, self.threads))
+                                        threads=min(2, self.surface_threads))
             for k in need:
                 per[k] = (d[k - 1].copy(), sp, field_subset(new, k) if len(need) > 1 else new)
         fur = join_fields(per[1][2], per[2][2])
@@ -248,7 +254,8 @@ class SurfaceGenerator(WrinkleGenerator):
             h1, h2 = (self._field_raster(k, lay, cancel) for k in (1, 2))
             h0 = np.minimum(h1, h2, out=self._buf(name, (H, W)))   # = the joint raster (a minimum, bit for bit)
         else:
-            h0 = rasterize_surface_furrows(fur, lay, threads=self.threads, cancel=cancel, out=self._buf(name, (H, W)))
+            h0 = rasterize_surface_furrows(fur, lay, threads=self.surface_threads, cancel=cancel,
+                                           out=self._buf(name, (H, W)))
         t3 = time.perf_counter()
         if cancel is not None and cancel.cancelled:
             raise GenerateCancelled("the generate was cancelled; nothing was written")
@@ -256,8 +263,7 @@ class SurfaceGenerator(WrinkleGenerator):
         t4 = time.perf_counter()
         nw = self._normals(h, params)
         t5 = time.perf_counter()
-        inside = lay.face >= 0
-        n_inside = int(inside.sum())
+        n_inside = int(np.count_nonzero(lay.face >= 0))
         per_field = {str(f): {"furrows": int(np.sum(fur.field == f)),
                               "segments": int(np.sum(np.diff(fur.start)[fur.field == f] - 1).clip(0)),
                               **fur.stats.get(str(f), {})} for f in sorted(set(fields))}
@@ -267,7 +273,8 @@ class SurfaceGenerator(WrinkleGenerator):
             "furrows": int(fur.n_furrows),
             "segments": int(sum(v["segments"] for v in per_field.values())),
             "mesh_texels": n_inside,
-            "coverage": float(np.count_nonzero(h0[inside] < 1.0) / n_inside) if n_inside else 0.0,
+            # (the height is 1 outside the mesh: the texels below 1 are inside)
+            "coverage": float(np.count_nonzero(h0 < 1.0) / n_inside) if n_inside else 0.0,
         }
         timings = {"trace": t1 - t0, "layout": t2 - t1, "furrows": t3 - t2, "noise": t4 - t3, "normal_map": t5 - t4,
                    "generate": t5 - t0}
@@ -284,7 +291,7 @@ class SurfaceGenerator(WrinkleGenerator):
         hit = self._rasters.get(k)
         if hit is not None and hit[0] is rec and hit[1] is lay:
             return hit[2]
-        h = rasterize_surface_furrows(rec, lay, threads=self.threads, cancel=cancel)
+        h = rasterize_surface_furrows(rec, lay, threads=self.surface_threads, cancel=cancel)
         self._rasters[k] = (rec, lay, h)
         return h
 
@@ -299,7 +306,7 @@ class SurfaceGenerator(WrinkleGenerator):
                 hit = self._rasters.get(f)
                 per[f - 1] = hit[2].copy() if hit is not None and hit[1] is self.layout() and hit[0] is \
                     self._per_field.get(f, (None, None, None))[2] else \
-                    rasterize_surface_furrows(sub, self.layout(), threads=self.threads, cancel=cancel)
+                    rasterize_surface_furrows(sub, self.layout(), threads=self.surface_threads, cancel=cancel)
             if record_segments:  # all of them: their number does not grow with the texels
                 segs[f - 1] = segment_records(fur, self.tex, f, stats["fields"][str(f)]["segments"], self.layout())
         # the records are complete (never cut by a capacity): say so by their own count
