@@ -371,6 +371,30 @@ def test_parameters_that_would_run_for_minutes_are_refused(hand):
     assert _furrows.surface_check(None, bad) == -2
 
 
+def test_faces_far_larger_than_the_spacing_are_refused_up_front():
+    """The contact search is per face: a face holding n segments costs about n^2 tests. A square
+    of two 300 mm triangles at the default spacing (about 2.6e9 tests, half an hour of tracing) is
+    refused before any work, naming the limit and what to do; a 50 mm one, and the same 300 mm
+    square subdivided, are traced."""
+    sp = SurfaceFurrowParams()
+
+    def square(L, n):
+        V, F = grid_mesh(n, size=L)  # (n x n) vertices, two triangles per cell
+        return make_mesh(V, F, f"square{L}")
+
+    big = square(300.0, 2)
+    d = constant_fields(big.n_vertices, (1.0, 0.0, 0.0), (0.0, 1.0, 0.0))
+    t = time.perf_counter()
+    with pytest.raises(ParameterError, match="subdivide the mesh"):
+        trace_surface_furrows(big, d, sp)
+    assert time.perf_counter() - t < 1.0
+    assert _furrows.surface_check(prepare_surface(big).capsule, sp.core_params()) == -4  # the core's own check
+    small = square(50.0, 2)
+    assert trace_surface_furrows(small, constant_fields(small.n_vertices, (1.0, 0.0, 0.0)), sp).n_furrows > 10
+    fine = square(300.0, 31)  # 1800 faces of 10 mm: the same surface, cheap to search
+    assert _furrows.surface_check(prepare_surface(fine).capsule, sp.core_params()) == 0
+
+
 def test_surface_parameter_record_agrees_with_the_c_core():
     assert SURF_PARAMS_DTYPE.itemsize == _furrows.SURF_PARAMS_SIZE
     assert set(SURF_PARAMS_DTYPE.names) == set(_furrows.SURF_PARAMS_LAYOUT)

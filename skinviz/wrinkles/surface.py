@@ -64,6 +64,7 @@ FUNCTION_NAMES = ("angle0", "angle1", "length0", "length1", "density0", "density
 MAX_SEEDS = 20_000_000
 MAX_WIDTH_RATIO = 1.0
 MIN_LENGTH_RATIO = 1e-4
+MAX_FACE_WORK = 2e8
 #: Footprints are capped at this many nominal texels (faces seen edge-on in a projection).
 MAX_FOOTPRINT_TEXELS = 4.0
 
@@ -228,6 +229,17 @@ class SurfaceMesh:
         return float(np.linalg.norm(self.V.max(axis=0) - self.V.min(axis=0))) if self.V.size else 0.0
 
     @functools.cached_property
+    def face_areas(self) -> np.ndarray:
+        """(nF,) float64 area of each face (0 for a degenerate one)."""
+        V, F = self.V, self.F
+        if not F.size:
+            return np.zeros(0)
+        a = 0.5 * np.linalg.norm(np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]]), axis=1)
+        a = np.where(np.isfinite(a), a, 0.0)
+        a.setflags(write=False)
+        return a
+
+    @functools.cached_property
     def area(self) -> float:
         """Total area of the faces (mesh units squared)."""
         V, F = self.V, self.F
@@ -312,9 +324,28 @@ def check_surface_params(surf: SurfaceMesh, params: SurfaceFurrowParams) -> None
         raise ParameterError(
             f"SurfaceFurrowParams.spacing_mm = {params.spacing_mm!r} is too fine for this mesh: it needs {seeds:.3g} "
             f"seeds per field, above the limit of {MAX_SEEDS:g} (mesh in other units? scale the lengths)")
+    work, biggest = face_work(surf, params)
+    if not work <= MAX_FACE_WORK:
+        raise ParameterError(
+            f"SurfaceFurrowParams.spacing_mm = {params.spacing_mm!r} is too fine for this mesh's faces: its largest "
+            f"face ({biggest:.4g} mm^2) would hold about {face_work(surf, params, biggest)[0] ** 0.5:.3g} furrow "
+            f"segments, and the search for furrows nearby, face by face, would need about {work:.3g} tests (limit "
+            f"{MAX_FACE_WORK:g}); subdivide the mesh (smaller faces) or raise spacing_mm")
     rc = _furrows.surface_check(surf.capsule, params.core_params())
     if rc != 0:
         raise ParameterError(f"SurfaceFurrowParams {params!r} refused by the core (code {rc})")
+
+
+def face_work(surf: SurfaceMesh, params: SurfaceFurrowParams, area: float | None = None) -> tuple[float, float]:
+    """``(work, largest face area)``: the core's estimate of its contact search's cost (surface.h,
+    SKV_SURF_MAX_FACE_WORK): the sum over faces of (area / (min f_density x shortest sub-step))^2,
+    the expected segments of one field in each face, squared. ``area``: that of one face alone."""
+    cp = params.core_params()
+    den = float(cp["density0"] + cp["density1"])   # at |d| = 1
+    step = float(cp["length0"] + cp["length1"]) / int(cp["substeps"])
+    a = surf.face_areas if area is None else np.array([area])
+    e = a / (den * step)
+    return float(np.sum(e[np.isfinite(e)] ** 2)), float(a.max()) if a.size else 0.0
 
 
 def trace_surface_furrows(mesh: Mesh | SurfaceMesh, fields: DirectionFields, params: SurfaceFurrowParams, *,

@@ -294,6 +294,13 @@ int skv_surf_check_params(const skv_surf_mesh *m, const skv_surf_params *p) {
             seeds += ceil(p->seed_density * a);
         }
         if (!(seeds <= SKV_SURF_MAX_SEEDS)) return SKV_SURF_ELIMIT;
+        /* at |d| = 1: f_density(1) apart, sub-steps of f_length(1) / substeps */
+        double cell = (p->density0 + p->density1) * ((p->length0 + p->length1) / p->substeps), work = 0.0;
+        for (int32_t f = 0; f < m->nf; f++) {
+            double e = m->valid[f] ? m->fr[(size_t)f * FR_SIZE + FR_A] / cell : 0.0;
+            if (isfinite(e)) work += e * e;
+        }
+        if (!(cell > 0.0) || !(work <= SKV_SURF_MAX_FACE_WORK)) return SKV_SURF_ELIMIT;
     }
     return SKV_SURF_OK;
 }

@@ -37,6 +37,12 @@
 #define SKV_SURF_MAX_SEEDS 20000000   /* random seeds per field */
 #define SKV_SURF_MAX_WIDTH_RATIO 1.0  /* f_width(x) <= ratio * f_density(x) for x in [0, 2] */
 #define SKV_SURF_MIN_LENGTH_RATIO 1e-4 /* f_length(x) >= ratio * (bounding-box diagonal) */
+/* The contact search scans the segments bucketed in each face near a step, so a face that holds n
+ * segments costs about n^2 tests: the sum over faces of (area / (f_density(1) * f_length(1) /
+ * substeps))^2, the expected segments of a field per face squared, is at most this. Measured on a
+ * square of two triangles at the default spacing (about 20 ns per unit): 100 mm 3e7, 0.6 s; 200 mm
+ * 5e8, 10 s; 400 mm 8e9, 174 s. The bundled parts and presets need 9e4 (hand) to 3e7 (forearm-child). */
+#define SKV_SURF_MAX_FACE_WORK 2e8
 
 /* Furrow profiles: SKV_PROFILE_* of furrows.h (the same cross-sections as the thesis method). */
 /* The random rotation's distributions are the thesis method's: SKV_ANGLE_* of furrows.h. */
@@ -82,7 +88,8 @@ int skv_surf_mesh_adjacency(const skv_surf_mesh *m, int32_t *out);
 /* SKV_SURF_OK, or why p is refused: SKV_SURF_EINVAL (non-finite, substeps/max_steps out of range,
  * negative seed density), SKV_SURF_ELIMIT (f_length <= 0 or below SKV_SURF_MIN_LENGTH_RATIO of the
  * mesh's diagonal, f_density <= 0, f_width > SKV_SURF_MAX_WIDTH_RATIO f_density somewhere on
- * [0, 2], or more than SKV_SURF_MAX_SEEDS random seeds). m may be NULL (then no size checks). */
+ * [0, 2], more than SKV_SURF_MAX_SEEDS random seeds, or faces so large for the spacing that the
+ * search would exceed SKV_SURF_MAX_FACE_WORK). m may be NULL (then no size checks). */
 int skv_surf_check_params(const skv_surf_mesh *m, const skv_surf_params *p);
 
 typedef struct skv_surf_stats {
