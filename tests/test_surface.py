@@ -373,7 +373,7 @@ def test_parameters_that_would_run_for_minutes_are_refused(hand):
 
 def test_faces_far_larger_than_the_spacing_are_refused_up_front():
     """The contact search is per face: a face holding n segments costs about n^2 tests. A square
-    of two 300 mm triangles at the default spacing (about 2.6e9 tests, half an hour of tracing) is
+    of two 300 mm triangles at the default spacing (about 2.6e9 tests, a minute of tracing) is
     refused before any work, naming the limit and what to do; a 50 mm one, and the same 300 mm
     square subdivided, are traced."""
     sp = SurfaceFurrowParams()

@@ -495,7 +495,7 @@ class WrinkleGenerator:
         t1 = time.perf_counter()
         h = apply_noise(res.height0, params.noise, params.seed, res.faceid, out=self._buf("h", (H, W)), threads=th)
         t2 = time.perf_counter()
-        nw = self._normals(h, params)
+        nw = self._normals(h, params, cancel)
         nt = self._tangent_maker(h, params)
         t3 = time.perf_counter()
         timings = {"precompute": tp - t0, **res.stats["timings"], "noise": t2 - t1, "normal_map": t3 - t2,
@@ -507,8 +507,9 @@ class WrinkleGenerator:
         self._fields = fields
         return self.maps
 
-    def remake(self, params: FurrowParams) -> WrinkleMaps:
-        """Step 9 and the normal maps again on the cached noise-free height (only noise/bump changed)."""
+    def remake(self, params: FurrowParams, *, cancel: CancelToken | None = None) -> WrinkleMaps:
+        """Step 9 and the normal maps again on the cached noise-free height (only noise/bump changed;
+        ``cancel`` stops the normal map)."""
         if self.maps is None:
             raise RuntimeError("remake needs a generate first")
         changed = _changed(self.maps.params, params)
@@ -523,7 +524,7 @@ class WrinkleGenerator:
         h = apply_noise(self.maps.height0, params.noise, params.seed, self.maps.faceid, out=self._buf("h", (H, W)),
                         threads=th)
         t1 = time.perf_counter()
-        nw = self._normals(h, params)
+        nw = self._normals(h, params, cancel)
         nt = self._tangent_maker(h, params)
         t2 = time.perf_counter()
         timings = {"noise": t1 - t0, "normal_map": t2 - t1, "remake": t2 - t0}
@@ -533,14 +534,15 @@ class WrinkleGenerator:
                                 self.maps.furrows)
         return self.maps
 
-    def _normals(self, h: np.ndarray, params: FurrowParams) -> np.ndarray:
+    def _normals(self, h: np.ndarray, params: FurrowParams, cancel: CancelToken | None = None) -> np.ndarray:
         """The gutters of ``h`` filled (so that the border texels' differences read their chart's
-        continuation, not the background), then the normal map in the texture frame, gutters filled."""
+        continuation, not the background), then the normal map in the texture frame, gutters filled
+        (``cancel`` stops it)."""
         prep = self._prep
         H, W = prep.height, prep.width
         fill_gutters(prep, h)
         nw, _ = normal_maps(prep, h, self._bump(params), tangent=False, out=(self._buf("nw", (H, W, 3)), None),
-                            threads=self.threads)
+                            threads=self.threads, cancel=cancel)
         return fill_gutters(prep, nw)
 
     def _bump(self, params: FurrowParams) -> FurrowParams | float:
@@ -563,7 +565,7 @@ class WrinkleGenerator:
         """Remake when only ``noise``/``bump`` changed since the last generate, else generate
         (``cancel`` stops it, as :meth:`generate`'s)."""
         if self.maps is not None and not (_changed(self.maps.params, params) - REMAKE_PARAMS):
-            return self.remake(params)
+            return self.remake(params, cancel=cancel)
         return self.generate(params, cancel=cancel)
 
 

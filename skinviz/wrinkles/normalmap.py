@@ -28,6 +28,7 @@ import numpy as np
 from skinviz.geometry.texture import TextureMesh
 from skinviz.params import FurrowParams
 from skinviz.wrinkles import _furrows
+from skinviz.wrinkles.bounds import CancelToken, run_cancellable
 from skinviz.wrinkles.prepared import PreparedMesh, default_threads, prepare_mesh
 
 
@@ -55,6 +56,7 @@ def normal_maps(
     world: bool = True,
     out: tuple[np.ndarray | None, np.ndarray | None] | None = None,
     threads: int | None = None,
+    cancel: CancelToken | None = None,
 ) -> tuple[np.ndarray | None, np.ndarray | None]:
     """Perturbed normal map in the texture frame and the tangent-space normal map.
 
@@ -71,6 +73,8 @@ def normal_maps(
         Arrays to write the two maps into (else new ones).
     threads : int, optional
         1 or 2 bands of rows in parallel (default: 2 from 1024 x 1024 texels); same result.
+    cancel : CancelToken, optional
+        Stops it (:class:`~skinviz.wrinkles.bounds.GenerateCancelled`), as the furrows' generate.
 
     Returns
     -------
@@ -101,7 +105,9 @@ def normal_maps(
     ow = (ow0 if ow0 is not None else np.empty((H, W, 3), dtype=np.float32)) if world else None
     ot = (ot0 if ot0 is not None else np.empty((H, W, 3), dtype=np.float32)) if tangent else None
     nthreads = default_threads(W, H) if threads is None else int(threads)
-    _furrows.perturb_normals(W, H, prep.periodic, fid, base, hc, ks, kt, ow, ot, nthreads)
+    token = cancel if cancel is not None else CancelToken()
+    run_cancellable(lambda: _furrows.perturb_normals(W, H, prep.periodic, fid, base, hc, ks, kt, ow, ot, nthreads,
+                                                     token.flag), token)
     return ow, ot
 
 

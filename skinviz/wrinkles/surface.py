@@ -428,7 +428,8 @@ class LayoutRaster:
         return (int(self.face.shape[0]), int(self.face.shape[1]))
 
 
-def layout_raster(tex: TextureMesh, prep: PreparedMesh | None = None) -> LayoutRaster:
+def layout_raster(tex: TextureMesh, prep: PreparedMesh | None = None, *,
+                  cancel: CancelToken | None = None) -> LayoutRaster:
     """The raster of a projected layout (planar, cylindrical, LSCM) for :func:`rasterize_surface_furrows`.
 
     Texture face ``k`` is mesh face ``tex.face_map[k]`` with the same corner order (the projections
@@ -436,22 +437,23 @@ def layout_raster(tex: TextureMesh, prep: PreparedMesh | None = None) -> LayoutR
     mesh face's. The footprint is ``texel_size / face_scale``: the texel's side on the surface, by the
     mapping's mean length scale, capped at ``MAX_FOOTPRINT_TEXELS`` nominal texels (edge-on faces).
     ``prep``: ``tex``'s :class:`~skinviz.wrinkles.prepared.PreparedMesh` (its face ids are shared).
+    ``cancel`` stops it (:class:`~skinviz.wrinkles.furrows.GenerateCancelled`).
     """
     prep = prepare_mesh(tex) if prep is None else prep
     fid = prep.faceid()
     H, W = fid.shape
     bary = np.empty((H, W, 3), dtype=np.float32)
-    _furrows.surface_layout_bary(prep.uv, prep.faces, W, H, prep.periodic, fid, bary)
-    inside = fid >= 0
-    face_map = np.asarray(tex.face_map, dtype=np.int64)
-    mesh_face = np.full((H, W), -1, dtype=np.int32)
-    mesh_face[inside] = face_map[fid[inside]]
+    token = cancel if cancel is not None else CancelToken()
+    run_cancellable(lambda: _furrows.surface_layout_bary(prep.uv, prep.faces, W, H, prep.periodic, fid, bary,
+                                                         token.flag), token)
+    # per texel by one gather from each face's value, with one more entry for the outside (face id -1)
+    face_map = np.append(np.asarray(tex.face_map, dtype=np.int32), np.int32(-1))
+    mesh_face = face_map[fid]
     scale = np.asarray(tex.face_scale, dtype=np.float64)
     with np.errstate(divide="ignore", invalid="ignore"):
         fp_face = np.where(scale > 0, tex.texel_size / scale, np.inf)
     fp_face = np.minimum(np.nan_to_num(fp_face, nan=np.inf), MAX_FOOTPRINT_TEXELS * tex.texel_size)
-    fp = np.zeros((H, W), dtype=np.float32)
-    fp[inside] = fp_face[fid[inside]]
+    fp = np.append(fp_face.astype(np.float32), np.float32(0.0))[fid]
     return LayoutRaster(mesh_face, bary, fp)
 
 

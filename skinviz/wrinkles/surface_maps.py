@@ -192,10 +192,10 @@ class SurfaceGenerator(WrinkleGenerator):
         # the trace's and the rasteriser's work does not shrink with the texels: two threads on any grid
         self.surface_threads = min(2, os.cpu_count() or 1) if self._threads is None else int(self._threads)
 
-    def layout(self) -> LayoutRaster:
-        """Where each texel lies on the surface (built once per layout)."""
+    def layout(self, cancel: CancelToken | None = None) -> LayoutRaster:
+        """Where each texel lies on the surface (built once per layout; ``cancel`` stops the build)."""
         if self._layout is None:
-            self._layout = layout_raster(self.tex, self._prep)
+            self._layout = layout_raster(self.tex, self._prep, cancel=cancel)
         return self._layout
 
     def retarget(self, tex: TextureMesh, fields: DirectionFields | None = None) -> bool:
@@ -243,7 +243,7 @@ class SurfaceGenerator(WrinkleGenerator):
             fur = field_subset(fur, fields[0]) if len(fields) == 1 else fur
         t1 = time.perf_counter()
         precompute(prep, cancel)   # face ids, base normals, gutters (stopped by a cancel)
-        lay = self.layout()
+        lay = self.layout(cancel)
         faceid = prep.faceid()
         if cancel is not None and cancel.cancelled:   # cancelled while the layout was built: stop here
             raise GenerateCancelled("the generate was cancelled; nothing was written")
@@ -261,7 +261,7 @@ class SurfaceGenerator(WrinkleGenerator):
             raise GenerateCancelled("the generate was cancelled; nothing was written")
         h = apply_noise(h0, params.noise, params.seed, faceid, out=self._buf("h", (H, W)), threads=self.threads)
         t4 = time.perf_counter()
-        nw = self._normals(h, params)
+        nw = self._normals(h, params, cancel)
         t5 = time.perf_counter()
         n_inside = int(np.count_nonzero(lay.face >= 0))
         per_field = {str(f): {"furrows": int(np.sum(fur.field == f)),

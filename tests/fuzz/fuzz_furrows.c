@@ -143,7 +143,8 @@ int main(int argc, char **argv) {
         if (rc != SKV_OK) { fprintf(stderr, "skv_base_normals rc %d\n", rc); return 1; }
         if (rnd() % 4 == 0) for (size_t i = 0; i < n; i++) img[i] = (float)val(0, 1, 30);
         rc = skv_perturb_normals(W, H, periodic, fid, base, img, val(-2, 2, sp), val(-2, 2, sp),
-                                 rnd() % 3 ? w3 : NULL, rnd() % 3 ? t3 : NULL, irange(1, 2));
+                                 rnd() % 3 ? w3 : NULL, rnd() % 3 ? t3 : NULL, irange(1, 2), cf);
+        if (rc == SKV_ECANCELED && cancel_flag) rc = SKV_OK; /* stopped as asked; w3 and t3 are not read */
         if (rc != SKV_OK) { fprintf(stderr, "skv_perturb_normals rc %d\n", rc); return 1; }
         /* to object space with random (also NaN, zero) per-vertex frames */
         double *frames = xmalloc(sizeof(double) * 9 * (size_t)(nv > 0 ? nv : 1));

@@ -157,7 +157,7 @@ int main(int argc, char **argv) {
                 }
                 if (rnd() % 50 == 0) fid2[t] = irange(-2, nf + 1);
             }
-            if (skv_surf_layout_bary(nv, uv2, nf, F, W2, H2, per, fid2, lb2) != SKV_SURF_OK) FAIL("layout_bary 2");
+            if (skv_surf_layout_bary(nv, uv2, nf, F, W2, H2, per, fid2, lb2, NULL) != SKV_SURF_OK) FAIL("layout_bary 2");
             if (rnd() % 8 == 0) lb2[3 * irange(0, (int)n2 - 1)] = (float)special();
             skv_surf_layout l2 = {n2, fid2, lb2, rnd() % 4 ? fp2 : NULL, L / s2, W2, NULL};
             skv_surf_layout_index *ix = NULL;
@@ -189,9 +189,12 @@ int main(int argc, char **argv) {
         int32_t *fid = xmalloc(sizeof(int32_t) * W * H);
         float *bo = xmalloc(sizeof(float) * 3 * W * H);
         for (int i = 0; i < W * H; i++) fid[i] = irange(-2, nf + 1);
-        if (skv_surf_layout_bary(nv, uv, nf, F, W, H, irange(0, 1), fid, bo) != SKV_SURF_OK) FAIL("layout_bary");
+        int lper = irange(0, 1), with_c = rnd() % 4 == 0;
+        int lrc = skv_surf_layout_bary(nv, uv, nf, F, W, H, lper, fid, bo, with_c ? &cancel : NULL);
+        if (lrc == SKV_SURF_ECANCEL && with_c && cancel) lrc = skv_surf_layout_bary(nv, uv, nf, F, W, H, lper, fid, bo, NULL);
+        if (lrc != SKV_SURF_OK) FAIL("layout_bary rc %d", lrc);
         for (int i = 0; i < 3 * W * H; i++) if (!(bo[i] >= 0.0f && bo[i] <= 1.0f)) FAIL("bary %g", bo[i]);
-        if (skv_surf_layout_bary(nv, uv, nf, F, 0, H, 0, fid, bo) != SKV_SURF_EINVAL) FAIL("width 0 accepted");
+        if (skv_surf_layout_bary(nv, uv, nf, F, 0, H, 0, fid, bo, NULL) != SKV_SURF_EINVAL) FAIL("width 0 accepted");
         skv_surf_furrows *none = NULL;
         if (skv_surf_trace(m, d, 1, NULL, NULL, &none) != SKV_SURF_EINVAL || none) FAIL("NULL params accepted");
 

@@ -1493,16 +1493,19 @@ typedef struct {
     const float *base, *h;
     float ks, kt;
     float *out_world, *out_tangent;
+    volatile int *cancel;
+    int cancelled;
 } perturb_task;
 
 static void perturb_run(void *p) {
-    const perturb_task *q = (const perturb_task *)p;
+    perturb_task *q = (perturb_task *)p;
     int32_t W = q->W;
     const int32_t *faceid = q->faceid;
     const float *base = q->base, *h = q->h;
     float ks = q->ks, kt = q->kt, *out_world = q->out_world, *out_tangent = q->out_tangent;
     int32_t periodic = q->periodic;
     for (int32_t i = q->i0; i < q->i1; i++) {
+        if (((i - q->i0) & 63) == 0 && q->cancel && *q->cancel) { q->cancelled = 1; return; }
         const float *hr = h + (size_t)i * W, *hu = i > 0 ? hr - W : NULL;
         for (int32_t j = 0; j < W; j++) {
             size_t pix = (size_t)i * W + j;
@@ -1542,19 +1545,20 @@ static void perturb_run(void *p) {
 
 int skv_perturb_normals(int32_t width, int32_t height, int32_t periodic, const int32_t *faceid,
                         const float *base, const float *h, double k_s, double k_t, float *out_world,
-                        float *out_tangent, int threads) {
+                        float *out_tangent, int threads, volatile int *cancel) {
     if (width <= 0 || height <= 0 || width > SKV_MAX_SIDE || height > SKV_MAX_SIDE || !faceid || !base || !h)
         return SKV_EINVAL;
     perturb_task t[2];
     t[0].W = width; t[0].H = height; t[0].periodic = periodic != 0; t[0].faceid = faceid; t[0].base = base;
     t[0].h = h; t[0].out_world = out_world; t[0].out_tangent = out_tangent;
+    t[0].cancel = cancel; t[0].cancelled = 0;
     t[0].ks = isfinite(k_s) ? (float)clampd(k_s, -1e30, 1e30) : 0.0f;
     t[0].kt = isfinite(k_t) ? (float)clampd(k_t, -1e30, 1e30) : 0.0f;
     t[1] = t[0];
     t[0].i0 = 0; t[0].i1 = threads > 1 ? height / 2 : height;
     t[1].i0 = t[0].i1; t[1].i1 = height;
     run_pair(perturb_run, &t[0], threads > 1 ? &t[1] : NULL, threads);
-    return SKV_OK;
+    return t[0].cancelled || (threads > 1 && t[1].cancelled) ? SKV_ECANCELED : SKV_OK;
 }
 
 /* ------------------------------------------------------------------ gutters ---- */

@@ -203,6 +203,6 @@ int skv_gutter_sources(int32_t width, int32_t height, const int32_t *faceid, int
  * hold (0, 0, 1). */
 int skv_perturb_normals(int32_t width, int32_t height, int32_t periodic, const int32_t *faceid,
                         const float *base, const float *h, double k_s, double k_t, float *out_world,
-                        float *out_tangent, int threads);
+                        float *out_tangent, int threads, volatile int *cancel);
 
 #endif

@@ -460,11 +460,11 @@ static PyObject *py_gutter_sources(PyObject *self, PyObject *args) {
 
 static PyObject *py_perturb_normals(PyObject *self, PyObject *args) {
     (void)self;
-    PyObject *faceid, *base, *h, *ow, *ot;
+    PyObject *faceid, *base, *h, *ow, *ot, *cancel = Py_None;
     int width, height, periodic, threads = 1;
     double ks, kt;
-    if (!PyArg_ParseTuple(args, "iipOOOddOO|i", &width, &height, &periodic, &faceid, &base, &h, &ks, &kt, &ow, &ot,
-                          &threads))
+    if (!PyArg_ParseTuple(args, "iipOOOddOO|iO", &width, &height, &periodic, &faceid, &base, &h, &ks, &kt, &ow, &ot,
+                          &threads, &cancel))
         return NULL;
     if (width <= 0 || height <= 0 || width > SKV_MAX_SIDE || height > SKV_MAX_SIDE) {
         PyErr_Format(PyExc_ValueError, "grid %d x %d is out of range [1, %d]", width, height, SKV_MAX_SIDE);
@@ -478,10 +478,11 @@ static PyObject *py_perturb_normals(PyObject *self, PyObject *args) {
     const float *ph = (const float *)take(&s, h, 'f', 4, 0, n, "h", 0, &err);
     float *pw = (float *)take(&s, ow, 'f', 4, 1, 3 * n, "out_world", 1, &err);
     float *pt = (float *)take(&s, ot, 'f', 4, 1, 3 * n, "out_tangent", 1, &err);
+    volatile int *pc = (volatile int *)take(&s, cancel, 'i', 4, 1, 1, "cancel", 1, &err);
     if (err) { release_all(&s); return NULL; }
     int rc;
     Py_BEGIN_ALLOW_THREADS
-    rc = skv_perturb_normals(width, height, periodic, fid, pb, ph, ks, kt, pw, pt, threads);
+    rc = skv_perturb_normals(width, height, periodic, fid, pb, ph, ks, kt, pw, pt, threads, pc);
     Py_END_ALLOW_THREADS
     release_all(&s);
     if (raise_rc(rc)) return NULL;
@@ -730,9 +731,10 @@ static PyObject *py_surface_rasterize(PyObject *self, PyObject *args) {
 /* surface_layout_bary(uv, faces, width, height, periodic, faceid, out) */
 static PyObject *py_surface_layout_bary(PyObject *self, PyObject *args) {
     (void)self;
-    PyObject *uv, *faces, *faceid, *out;
+    PyObject *uv, *faces, *faceid, *out, *cancel = Py_None;
     int width, height, periodic;
-    if (!PyArg_ParseTuple(args, "OOiipOO", &uv, &faces, &width, &height, &periodic, &faceid, &out)) return NULL;
+    if (!PyArg_ParseTuple(args, "OOiipOO|O", &uv, &faces, &width, &height, &periodic, &faceid, &out, &cancel))
+        return NULL;
     bufset s = {.n = 0};
     int err = 0;
     skv_mesh m;
@@ -740,10 +742,11 @@ static PyObject *py_surface_layout_bary(PyObject *self, PyObject *args) {
     Py_ssize_t n = (Py_ssize_t)width * height;
     const int32_t *fid = (const int32_t *)take(&s, faceid, 'i', 4, 0, n, "faceid", 0, &err);
     float *po = (float *)take(&s, out, 'f', 4, 1, 3 * n, "out", 0, &err);
+    volatile int *pc = cancel_ptr(&s, cancel, &err);
     if (err) { release_all(&s); return NULL; }
     int rc;
     Py_BEGIN_ALLOW_THREADS
-    rc = skv_surf_layout_bary(m.nv, m.uv, m.nf, m.faces, width, height, periodic, fid, po);
+    rc = skv_surf_layout_bary(m.nv, m.uv, m.nf, m.faces, width, height, periodic, fid, po, pc);
     Py_END_ALLOW_THREADS
     release_all(&s);
     if (raise_surf(rc)) return NULL;

@@ -170,8 +170,9 @@ int skv_surf_rasterize(const skv_surf_mesh *m, const skv_surf_records *r, const 
 /* Barycentric coordinates of texel centres in a 2D layout (texel conventions of furrows.h: row 0
  * at the top, centre (j + 0.5, H - i - 0.5), s periodic with period W when periodic). uv: nuv x 2
  * float64, faces: nf x 3 int32 (indexing uv), faceid: W*H int32 (face of faces, or -1), out:
- * W*H x 3 float32 (0 where faceid is -1 or invalid). */
+ * W*H x 3 float32 (0 where faceid is -1 or invalid). cancel (may be NULL): polled every 64 rows
+ * (SKV_SURF_ECANCEL, out incomplete). */
 int skv_surf_layout_bary(int32_t nuv, const double *uv, int32_t nf, const int32_t *faces, int32_t width,
-                         int32_t height, int32_t periodic, const int32_t *faceid, float *out);
+                         int32_t height, int32_t periodic, const int32_t *faceid, float *out, volatile int *cancel);
 
 #endif

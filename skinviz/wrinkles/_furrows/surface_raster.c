@@ -741,10 +741,11 @@ out:
 }
 
 int skv_surf_layout_bary(int32_t nuv, const double *uv, int32_t nf, const int32_t *faces, int32_t width,
-                         int32_t height, int32_t periodic, const int32_t *faceid, float *out) {
+                         int32_t height, int32_t periodic, const int32_t *faceid, float *out, volatile int *cancel) {
     if (nuv < 0 || nf < 0 || width < 1 || height < 1 || width > 65536 || height > 65536) return SKV_SURF_EINVAL;
     if ((nuv > 0 && !uv) || (nf > 0 && !faces) || !faceid || !out) return SKV_SURF_EINVAL;
-    for (int32_t i = 0; i < height; i++)
+    for (int32_t i = 0; i < height; i++) {
+        if ((i & 63) == 0 && cancel && *cancel) return SKV_SURF_ECANCEL;
         for (int32_t j = 0; j < width; j++) {
             int64_t idx = (int64_t)i * width + j;
             float *o = out + 3 * idx;
@@ -769,5 +770,6 @@ int skv_surf_layout_bary(int32_t nuv, const double *uv, int32_t nf, const int32_
             if (!(sum > 0)) continue;
             for (int k = 0; k < 3; k++) o[k] = (float)(bb[k] / sum);
         }
+    }
     return SKV_SURF_OK;
 }
