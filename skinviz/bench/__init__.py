@@ -55,7 +55,7 @@ def bench_geometry(quick: bool = False) -> list[Row]:
 
     from skinviz.geometry.fields import FieldInterpolator, constraint_from_tangent
     from skinviz.geometry.mesh import load_part, make_mesh
-    from skinviz.geometry.projection import project_mesh
+    from skinviz.geometry.projection import project_mesh, with_fields
     from skinviz.params import InterpolationParams, ProjectionParams
     from skinviz.project import load_preset
 
@@ -123,9 +123,18 @@ def bench_geometry(quick: bool = False) -> list[Row]:
     geodesic_rows(big, "upsampled hand", 200.0, max(3, rep // 3), exact_peer=False)
 
     f = idw.solve(cons)
-    ours = median_ms(lambda: project_mesh(hand, f, preset.projection), rep)
+    planar = preset.projection.replace(kind="planar")  # the thesis's (the preset's own layout is the atlas)
+    ours = median_ms(lambda: project_mesh(hand, f, planar), rep)
     peer = _vtk_plane_map_ms(hand, rep)
     rows.append(Row("planar projection of the hand with both fields", ours, 5.0,
+                    "vtkTextureMapToPlane (tcoords only)", peer))
+    atlas = preset.projection.replace(kind="atlas")
+    tex = project_mesh(hand, f, atlas)  # the chart atlas built (or read from the cache) once
+    ours = median_ms(lambda: project_mesh(hand, f, atlas), rep)
+    rows.append(Row("atlas layout of the hand with both fields (chart atlas cached)", ours, None,
+                    "vtkTextureMapToPlane (tcoords only)", peer))
+    ours = median_ms(lambda: with_fields(tex, hand, f), rep)
+    rows.append(Row("after a vector edit: the new fields mapped onto the kept atlas layout", ours, None,
                     "vtkTextureMapToPlane (tcoords only)", peer))
     arm = load_part("arm")
     fa = FieldInterpolator(arm).solve([])
