@@ -143,8 +143,9 @@ def prepare_mesh(tex: TextureMesh) -> PreparedMesh:
 
 
 def same_texels(a: PreparedMesh, b: PreparedMesh) -> bool:
-    """Whether ``a`` and ``b`` have the same texel geometry (grid, uv, faces, normals: what the
-    locator, face ids and unperturbed normals depend on), so that one's precompute serves the other."""
+    """Whether ``a`` and ``b`` have the same texel geometry (grid, gutter, uv, faces, normals: what
+    the locator, face ids, unperturbed normals and gutter index depend on), so that one's precompute
+    serves the other."""
     return (a.width, a.height, a.periodic, a.gutter) == (b.width, b.height, b.periodic, b.gutter) and all(
         x is y or (x.shape == y.shape and np.array_equal(x, y))
         for x, y in ((a.uv, b.uv), (a.faces, b.faces), (a.normals, b.normals)))
