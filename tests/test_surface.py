@@ -1,6 +1,7 @@
 """Surface furrows (issue 10 phase 1): the trace on the mesh in mm and its rasteriser into layouts."""
 from __future__ import annotations
 
+import dataclasses
 import threading
 import time
 
@@ -15,11 +16,13 @@ from skinviz.params import ParameterError, ProjectionParams
 from skinviz.wrinkles import _furrows
 from skinviz.wrinkles.furrows import CancelToken, GenerateCancelled
 from skinviz.wrinkles.surface import (
+    FUNCTION_NAMES,
     SURF_PARAMS_DTYPE,
     SurfaceFurrowParams,
     layout_raster,
     prepare_surface,
     rasterize_surface_furrows,
+    trace_and_rasterize,
     trace_surface_furrows,
 )
 
@@ -256,17 +259,25 @@ def test_hand_in_metres_gives_the_same_pattern(hand, hand_furrows):
     assert np.allclose(fur_m.width * 1000.0, hand_furrows.width, rtol=1e-9)
 
 
-def test_cancel_from_another_thread_stops_within_100_ms():
+@pytest.mark.parametrize("drawn", [False, True])
+def test_cancel_from_another_thread_stops_within_100_ms(drawn):
+    """A long trace (the head at a quarter-millimetre spacing) stops within 100 ms of a cancel, and
+    so does one drawn while traced (both threads)."""
     m = load_part("head")
     fl = initial_fields(m)
     surf = prepare_surface(m)
     p = SurfaceFurrowParams(spacing_mm=0.25, width_mm=0.05, seeds_per_cell=16.0)
     token = CancelToken()
     result: dict = {}
+    lay = layout_raster(project_mesh(m, fl, ProjectionParams(resolution=256))) if drawn else None
+    out = np.zeros(lay.shape, np.float32) if drawn else None
 
     def run():
         try:
-            trace_surface_furrows(surf, fl, p, cancel=token)
+            if drawn:
+                trace_and_rasterize(surf, fl, p, 1, lay, cancel=token, out=out)
+            else:
+                trace_surface_furrows(surf, fl, p, cancel=token)
         except GenerateCancelled:
             result["stopped"] = time.perf_counter()
     th = threading.Thread(target=run)
@@ -278,6 +289,8 @@ def test_cancel_from_another_thread_stops_within_100_ms():
     th.join(5.0)
     assert "stopped" in result
     assert result["stopped"] - t0 < 0.1, result["stopped"] - t0
+    if drawn:   # nothing half drawn is left
+        assert (out == 1.0).all()
 
 
 def test_rasteriser_cancel_and_profiles(hand, hand_furrows):
@@ -294,6 +307,32 @@ def test_rasteriser_cancel_and_profiles(hand, hand_furrows):
     assert (rnd >= flat - 1e-6).all() and (v >= rnd - 1e-6).all() and (v > flat + 1e-3).any()
     assert np.array_equal(rasterize_surface_furrows(hand_furrows, lay, threads=1), flat)
     assert (flat[lay.face < 0] == 1).all() and flat.min() >= 0.0
+
+
+@pytest.mark.parametrize("threads", [1, 2])
+def test_trace_drawn_while_traced_is_the_trace_then_its_raster(hand, threads):
+    """trace_and_rasterize (the drawing of each furrow on a second thread while the next is traced)
+    gives the very records of trace_surface_furrows and the very height of rasterize_surface_furrows
+    of them, for each field and profile; a cancel set before leaves the height all 1."""
+    m, fl, surf = hand
+    lay = layout_raster(project_mesh(m, fl, ProjectionParams(resolution=512)))
+    for k, profile in ((1, "round"), (2, "flat")):
+        p = SurfaceFurrowParams(profile=profile, seed=3)
+        fur, h = trace_and_rasterize(surf, fl, p, k, lay, threads=threads)
+        ref = trace_surface_furrows(surf, fl, p, which=(k,))
+        assert same_records(fur, ref) and (fur.field == k).all()
+        assert np.array_equal(h, rasterize_surface_furrows(ref, lay))
+        assert 0.05 < np.mean(h[lay.face >= 0] < 1.0) < 0.9
+    token = CancelToken()
+    token.cancel()
+    out = np.zeros(lay.shape, np.float32)
+    with pytest.raises(GenerateCancelled):
+        trace_and_rasterize(surf, fl, SurfaceFurrowParams(), 1, lay, cancel=token, out=out)
+    assert (out == 1.0).all()
+    with pytest.raises(ValueError, match="field 1 or 2"):
+        trace_and_rasterize(surf, fl, SurfaceFurrowParams(), 3, lay)
+    with pytest.raises(ValueError, match="expected C-contiguous"):
+        trace_and_rasterize(surf, fl, SurfaceFurrowParams(), 1, lay, out=np.zeros((3, 3), np.float32))
 
 
 def test_layout_index_build_stops_within_100_ms_of_a_cancel(hand, hand_furrows):
@@ -357,10 +396,15 @@ def test_parameters_that_would_run_for_minutes_are_refused(hand):
         trace_surface_furrows(surf, fl, SurfaceFurrowParams(spacing_mm=0.002, width_mm=0.0))
     with pytest.raises(ParameterError, match="diagonal"):
         trace_surface_furrows(surf, fl, SurfaceFurrowParams(length_mm=1e-4))
+    # a band that falls to ~0 at |d| = 0 blocks no seed: every seed would become a furrow
+    thin = dataclasses.replace(SurfaceFurrowParams(), functions=tuple(
+        1e-9 if n == "density0" else v for n, v in zip(FUNCTION_NAMES, SurfaceFurrowParams().core_params().item())))
+    with pytest.raises(ParameterError, match="blocks no seed"):
+        trace_surface_furrows(surf, fl, thin)
     # the core refuses on its own too (length 0, density 0, width above density)
     base = SurfaceFurrowParams().core_params()
     for changes in ({"length0": 0.0}, {"length0": 0.0, "length1": -1.0}, {"density0": 0.0, "density1": 0.0},
-                    {"width1": 100.0}):
+                    {"width1": 100.0}, {"density0": 1e-300}):
         bad = base.copy()
         for name, val in changes.items():
             bad[name] = val

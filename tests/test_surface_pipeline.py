@@ -233,8 +233,9 @@ def test_an_edit_of_one_field_retraces_that_field_only():
     pipe.update(edited)
     gen = pipe.generator()
     per2 = gen._per_field[2][2]
-    after = gen.trace(edited.furrows)
+    after = gen.trace(edited.furrows, layout=gen.layout())   # as generate does: field 1 drawn while traced
     assert gen._per_field[2][2] is per2            # field 2 not traced again
+    assert gen._rasters[1][0] is gen._per_field[1][2] and gen._rasters[1][1] is gen.layout()
     maps = pipe.maps()
     h0 = maps.height0
     assert gen._rasters[2][2] is raster2           # nor drawn again
@@ -267,3 +268,13 @@ def test_info_states_the_furrow_sizes_in_mm():
                         "--set", "furrows.method=thesis"], capture_output=True, text=True)
     b = json.loads(r.stdout)
     assert a["furrows"]["exclusion_width_mm"] == pytest.approx(2 * b["furrows"]["exclusion_width_mm"], rel=1e-3)
+
+
+def test_a_generator_limits_numpys_blas_to_one_thread():
+    """OpenBLAS's idle threads spin on the cores the C core's threads need (a preview after a drag
+    took 105 ms instead of 62): making a generator limits NumPy's BLAS to one thread."""
+    from threadpoolctl import threadpool_info
+
+    Pipeline(load_preset("hand")).generator()
+    blas = [i for i in threadpool_info() if i["user_api"] == "blas"]
+    assert blas and all(i["num_threads"] == 1 for i in blas)

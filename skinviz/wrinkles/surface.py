@@ -331,6 +331,14 @@ def check_surface_params(surf: SurfaceMesh, params: SurfaceFurrowParams) -> None
             f"face ({biggest:.4g} mm^2) would hold about {face_work(surf, params, biggest)[0] ** 0.5:.3g} furrow "
             f"segments, and the search for furrows nearby, face by face, would need about {work:.3g} tests (limit "
             f"{MAX_FACE_WORK:g}); subdivide the mesh (smaller faces) or raise spacing_mm")
+    cp = params.core_params()
+    dmin = float(min(cp["density0"], cp["density0"] + 2 * cp["density1"]))
+    if dmin < MIN_LENGTH_RATIO * diag:
+        raise ParameterError(
+            f"SurfaceFurrowParams: the band f_density falls to {dmin:.4g} at |d| = 0 or 2, below "
+            f"{MIN_LENGTH_RATIO:g} x the mesh's diagonal ({diag:.4g}): a band that thin blocks no seed and every "
+            "seed would become a furrow; "
+            "raise density0 (spacing_mm), or scale the lengths if the mesh is in other units")
     rc = _furrows.surface_check(surf.capsule, params.core_params())
     if rc != 0:
         raise ParameterError(f"SurfaceFurrowParams {params!r} refused by the core (code {rc})")
@@ -392,7 +400,11 @@ def trace_surface_furrows(mesh: Mesh | SurfaceMesh, fields: DirectionFields, par
                 return list(ex.map(run, order))
         return [run(k) for k in order]
 
-    raw = run_cancellable(run_all, token)
+    return _records(order, run_cancellable(run_all, token), params, surf)
+
+
+def _records(order: list[int], raw: list[dict], params: SurfaceFurrowParams, surf: SurfaceMesh) -> SurfaceFurrows:
+    """The core's record buffers of the fields ``order`` as one :class:`SurfaceFurrows`."""
     parts: dict[str, list[np.ndarray]] = {k: [] for k in ("start", "ends", "seed_point", "face", "bary", "pos",
                                                           "width", "depth", "field")}
     offset = 0
@@ -467,22 +479,63 @@ def rasterize_surface_furrows(furrows: SurfaceFurrows, layout: LayoutRaster, *, 
     """
     prof = furrows.params.profile if profile is None else profile
     check_choice("rasterize_surface_furrows", "profile", prof, PROFILES)
-    H, W = layout.shape
-    face = np.ascontiguousarray(layout.face, dtype=np.int32)
-    bary = np.ascontiguousarray(layout.bary, dtype=np.float32)
-    fp = np.ascontiguousarray(layout.footprint, dtype=np.float32)
-    if bary.shape != (H, W, 3) or fp.shape != (H, W):
-        raise ValueError(f"layout bary {bary.shape} / footprint {fp.shape} do not match face {(H, W)}")
-    if out is None:
-        out = np.empty((H, W), dtype=np.float32)
-    elif out.shape != (H, W) or out.dtype != np.float32 or not out.flags.c_contiguous:
-        raise ValueError(f"out has shape {out.shape} and dtype {out.dtype}; expected C-contiguous {(H, W)} float32")
+    W = layout.shape[1]
+    face, bary, fp = _layout_arrays(layout)
+    out = _height_out(layout, out)
     f = furrows
     token = cancel if cancel is not None else CancelToken()
     index = _layout_index(f.surface, layout, face, bary, fp, token)
     run_cancellable(lambda: _furrows.surface_rasterize(f.surface.capsule, f.start, f.face, f.pos, f.width, f.depth,
                                                        face, bary, fp, 0.0, W, index, PROFILES.index(prof),
                                                        int(threads), token.flag, out), token)
+    return out
+
+
+def trace_and_rasterize(mesh: Mesh | SurfaceMesh, fields: DirectionFields, params: SurfaceFurrowParams, k: int,
+                        layout: LayoutRaster, *, profile: str | None = None, threads: int = 2,
+                        cancel: CancelToken | None = None, out: np.ndarray | None = None
+                        ) -> tuple[SurfaceFurrows, np.ndarray]:
+    """Field ``k``'s furrows and their height in ``layout``: :func:`trace_surface_furrows` (``which=(k,)``)
+    and :func:`rasterize_surface_furrows` of its result, the same records and height bit for bit, in
+    one call. With ``threads`` 2 the core draws each furrow on a second thread as soon as it is
+    traced, so that a field edit costs about the trace alone (or the drawing, the longer of the two)."""
+    if not isinstance(params, SurfaceFurrowParams):
+        raise TypeError(f"params must be a SurfaceFurrowParams, got {type(params).__name__}")
+    if k not in (1, 2):
+        raise ValueError(f"k = {k!r}; expected field 1 or 2")
+    prof = params.profile if profile is None else profile
+    check_choice("trace_and_rasterize", "profile", prof, PROFILES)
+    surf = prepare_surface(mesh)
+    d = _check_fields(surf, fields)[k - 1]
+    check_surface_params(surf, params)
+    face, bary, fp = _layout_arrays(layout)
+    out = _height_out(layout, out)
+    token = cancel if cancel is not None else CancelToken()
+    index = _layout_index(surf, layout, face, bary, fp, token)
+    raw = run_cancellable(lambda: _furrows.surface_trace_draw(
+        surf.capsule, d, field_seed(params.seed, k), params.core_params(), face, bary, fp, 0.0, layout.shape[1],
+        index, PROFILES.index(prof), int(threads), token.flag, out), token)
+    return _records([k], [raw], params, surf), out
+
+
+def _layout_arrays(layout: LayoutRaster) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``layout``'s face, bary and footprint as the core reads them (checked against each other)."""
+    H, W = layout.shape
+    face = np.ascontiguousarray(layout.face, dtype=np.int32)
+    bary = np.ascontiguousarray(layout.bary, dtype=np.float32)
+    fp = np.ascontiguousarray(layout.footprint, dtype=np.float32)
+    if bary.shape != (H, W, 3) or fp.shape != (H, W):
+        raise ValueError(f"layout bary {bary.shape} / footprint {fp.shape} do not match face {(H, W)}")
+    return face, bary, fp
+
+
+def _height_out(layout: LayoutRaster, out: np.ndarray | None) -> np.ndarray:
+    """``out`` checked as a height buffer for ``layout`` (a new one when None)."""
+    H, W = layout.shape
+    if out is None:
+        return np.empty((H, W), dtype=np.float32)
+    if out.shape != (H, W) or out.dtype != np.float32 or not out.flags.c_contiguous:
+        raise ValueError(f"out has shape {out.shape} and dtype {out.dtype}; expected C-contiguous {(H, W)} float32")
     return out
 
 

@@ -38,7 +38,7 @@ from skinviz.wrinkles.furrows import (
     keep_precompute,
     precompute,
 )
-from skinviz.wrinkles.prepared import PreparedMesh, default_threads, prepare_mesh
+from skinviz.wrinkles.prepared import PreparedMesh, default_threads, prepare_mesh, single_threaded_blas
 from skinviz.wrinkles.surface import (
     FUNCTION_NAMES,
     THESIS_TEXEL_MM,
@@ -48,6 +48,7 @@ from skinviz.wrinkles.surface import (
     SurfaceMesh,
     layout_raster,
     rasterize_surface_furrows,
+    trace_and_rasterize,
     trace_surface_furrows,
 )
 
@@ -171,6 +172,7 @@ class SurfaceGenerator(WrinkleGenerator):
 
     def __init__(self, surface: SurfaceMesh, tex: TextureMesh, fields: DirectionFields, *,
                  reuse_buffers: bool = True, threads: int | None = None, trace_cache: dict | None = None) -> None:
+        single_threaded_blas()
         self.surface = surface
         self.reuse_buffers = reuse_buffers
         self._bufs: dict = {}
@@ -211,10 +213,15 @@ class SurfaceGenerator(WrinkleGenerator):
         self.maps = None
         return same
 
-    def trace(self, params: FurrowParams, cancel: CancelToken | None = None) -> SurfaceFurrows:
+    def trace(self, params: FurrowParams, cancel: CancelToken | None = None,
+              layout: LayoutRaster | None = None) -> SurfaceFurrows:
         """The furrows on the surface for ``params``: kept while the fields and parameters stay the
         same, and per field, so that an edit of one field's vectors traces that field only (each
-        field's records depend on its own vectors and seed alone: the same records as a joint trace)."""
+        field's records depend on its own vectors and seed alone: the same records as a joint trace).
+
+        With ``layout``, a field traced alone on two threads is drawn into it while it is traced
+        (:func:`~skinviz.wrinkles.surface.trace_and_rasterize`) and its raster kept for ``generate``.
+        """
         sp = SurfaceFurrowParams.from_furrows(params)
         hit = self._trace
         if hit is not None and hit[0] is self.fields and hit[1] == sp:
@@ -222,7 +229,12 @@ class SurfaceGenerator(WrinkleGenerator):
         per = self._per_field
         d = (np.asarray(self.fields.d1), np.asarray(self.fields.d2))
         need = tuple(k for k in (1, 2) if not (k in per and per[k][1] == sp and np.array_equal(per[k][0], d[k - 1])))
-        if need:
+        if len(need) == 1 and layout is not None and self.surface_threads >= 2:
+            k = need[0]
+            rec, h = trace_and_rasterize(self.surface, self.fields, sp, k, layout, cancel=cancel)
+            per[k] = (d[k - 1].copy(), sp, rec)
+            self._rasters[k] = (rec, layout, h)
+        elif need:
             new = trace_surface_furrows(self.surface, self.fields, sp, which=need, cancel=cancel,
                                         threads=min(2, self.surface_threads))
             for k in need:
@@ -238,19 +250,20 @@ class SurfaceGenerator(WrinkleGenerator):
         H, W = prep.height, prep.width
         check_memory(W, H, normal_maps=2)
         t0 = time.perf_counter()
-        fur = self.trace(params, cancel)
-        if tuple(sorted(fields)) != (1, 2):
-            fur = field_subset(fur, fields[0]) if len(fields) == 1 else fur
-        t1 = time.perf_counter()
         precompute(prep, cancel)   # face ids, base normals, gutters (stopped by a cancel)
         lay = self.layout(cancel)
         faceid = prep.faceid()
         if cancel is not None and cancel.cancelled:   # cancelled while the layout was built: stop here
             raise GenerateCancelled("the generate was cancelled; nothing was written")
+        t1 = time.perf_counter()
+        both = tuple(sorted(fields)) == (1, 2)
+        fur = self.trace(params, cancel, layout=lay if both else None)   # an edited field drawn as traced
+        if not both:
+            fur = field_subset(fur, fields[0]) if len(fields) == 1 else fur
         t2 = time.perf_counter()
         prev = self.maps.height0 if self.maps is not None else None
         name = "h0b" if prev is not None and prev is self._bufs.get("h0a") else "h0a"
-        if tuple(sorted(fields)) == (1, 2):  # each field's raster kept: an edit of one field draws that one
+        if both:  # each field's raster kept: an edit of one field draws that one
             h1, h2 = (self._field_raster(k, lay, cancel) for k in (1, 2))
             h0 = np.minimum(h1, h2, out=self._buf(name, (H, W)))   # = the joint raster (a minimum, bit for bit)
         else:
@@ -276,7 +289,7 @@ class SurfaceGenerator(WrinkleGenerator):
             # (the height is 1 outside the mesh: the texels below 1 are inside)
             "coverage": float(np.count_nonzero(h0 < 1.0) / n_inside) if n_inside else 0.0,
         }
-        timings = {"trace": t1 - t0, "layout": t2 - t1, "furrows": t3 - t2, "noise": t4 - t3, "normal_map": t5 - t4,
+        timings = {"layout": t1 - t0, "trace": t2 - t1, "furrows": t3 - t2, "noise": t4 - t3, "normal_map": t5 - t4,
                    "generate": t5 - t0}
         stats["timings"] = timings
         res = None

@@ -80,7 +80,9 @@ int main(int argc, char **argv) {
         int chk = skv_surf_check_params(m, &p);
         volatile int cancel = rnd() % 8 == 0;
         skv_surf_furrows *fr = NULL;
-        rc = skv_surf_trace(m, d, rnd(), &p, rnd() % 2 ? &cancel : NULL, &fr);
+        uint64_t tseed = rnd();
+        rc = skv_surf_trace(m, d, tseed, &p, rnd() % 2 ? &cancel : NULL, &fr);
+        int traced = rc == SKV_SURF_OK;
         if (chk != SKV_SURF_OK && rc != chk) FAIL("trace rc %d but check %d", rc, chk);
         if (rc == SKV_SURF_OK) {
             furrows += fr->n_furrows; points += fr->n_points;
@@ -174,6 +176,33 @@ int main(int argc, char **argv) {
             if (ra == SKV_SURF_OK)
                 for (int64_t t = 0; t < n2; t++)
                     if (h2a[t] != h2b[t] || !(h2a[t] >= 0.0f && h2a[t] <= 1.0f)) FAIL("height %g / %g", h2a[t], h2b[t]);
+            if (traced) { /* the trace drawn while traced: the records and the height of the two calls */
+                float *h2c = xmalloc(sizeof(float) * n2), *h2r = xmalloc(sizeof(float) * n2);
+                skv_surf_records rf = {fr->n_furrows, fr->n_points, fr->start, fr->face, fr->pos, fr->width, fr->depth};
+                int rr = skv_surf_rasterize(m, &rf, &l2, prof, 1, NULL, h2r);
+                skv_surf_layout l4 = l2;
+                if (rnd() % 2) l4.index = NULL;
+                skv_surf_furrows *fr2 = NULL;
+                int rt = skv_surf_trace_draw(m, d, tseed, &p, &l4, prof, irange(1, 2), NULL, &fr2, h2c);
+                if (rt != rr) FAIL("trace_draw rc %d, trace + rasterize %d", rt, rr);
+                if (rt == SKV_SURF_OK) {
+                    if (fr2->n_furrows != fr->n_furrows || fr2->n_points != fr->n_points ||
+                        memcmp(fr2->pos, fr->pos, sizeof(double) * 3 * fr->n_points) ||
+                        memcmp(fr2->start, fr->start, sizeof(int64_t) * (fr->n_furrows + 1)) ||
+                        memcmp(fr2->width, fr->width, sizeof(double) * fr->n_points))
+                        FAIL("trace_draw records differ");
+                    for (int64_t t = 0; t < n2; t++) if (h2c[t] != h2r[t]) FAIL("trace_draw height %g / %g", h2c[t], h2r[t]);
+                } else if (fr2) FAIL("trace_draw failed but returned records");
+                skv_surf_furrows_free(fr2);
+                fr2 = NULL;
+                int stop2 = 1; /* cancelled: nothing returned, the height all 1 */
+                int rcx = skv_surf_trace_draw(m, d, tseed, &p, &l4, prof, 2, &stop2, &fr2, h2c);
+                if (rcx == SKV_SURF_OK && fr->n_furrows > 0) FAIL("trace_draw ignored a cancel");
+                if (rcx == SKV_SURF_ECANCEL)
+                    for (int64_t t = 0; t < n2; t++) if (h2c[t] != 1.0f || fr2) FAIL("cancelled trace_draw left output");
+                skv_surf_furrows_free(fr2);
+                free(h2c); free(h2r);
+            }
             skv_surf_layout l3 = l2;
             l3.width = W2 + 1;
             if (n2 % (W2 + 1) == 0 && skv_surf_rasterize(m, &rec, &l3, prof, 1, NULL, h2a) != SKV_SURF_EINVAL)

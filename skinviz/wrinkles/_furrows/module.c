@@ -597,6 +597,22 @@ static PyObject *py_surface_check(PyObject *self, PyObject *args) {
 
 static PyObject *ba(const void *p, Py_ssize_t n) { return PyByteArray_FromStringAndSize((const char *)p, n); }
 
+/* The records of r as a dict of bytearrays + stats; r is freed. */
+static PyObject *records_dict(skv_surf_furrows *r) {
+    Py_ssize_t nf = (Py_ssize_t)r->n_furrows, np = (Py_ssize_t)r->n_points;
+    const skv_surf_stats *st = &r->stats;
+    PyObject *out = Py_BuildValue(
+        "{s:N,s:N,s:N,s:N,s:N,s:N,s:N,s:N,s:{s:L,s:L,s:L,s:L,s:L,s:L,s:L,s:L,s:L}}", "start",
+        ba(r->start, 8 * (nf + 1)), "ends", ba(r->ends, 8 * nf), "seed_point", ba(r->seed_point, 8 * nf), "face",
+        ba(r->face, 4 * np), "bary", ba(r->bary, 24 * np), "pos", ba(r->pos, 24 * np), "width", ba(r->width, 8 * np),
+        "depth", ba(r->depth, 8 * np), "stats", "furrows", (long long)st->furrows, "points", (long long)st->points,
+        "steps", (long long)st->steps, "end_limit", (long long)st->end_limit, "end_furrow", (long long)st->end_furrow,
+        "end_border", (long long)st->end_border, "end_nodir", (long long)st->end_nodir, "seeds_tested",
+        (long long)st->seeds_tested, "seeds_blocked", (long long)st->seeds_blocked);
+    skv_surf_furrows_free(r);
+    return out;
+}
+
 /* surface_trace(mesh, d, seed, params, cancel|None) -> dict of bytearrays + stats. */
 static PyObject *py_surface_trace(PyObject *self, PyObject *args) {
     (void)self;
@@ -619,18 +635,7 @@ static PyObject *py_surface_trace(PyObject *self, PyObject *args) {
     Py_END_ALLOW_THREADS
     release_all(&s);
     if (raise_surf(rc)) return NULL;
-    Py_ssize_t nf = (Py_ssize_t)r->n_furrows, np = (Py_ssize_t)r->n_points;
-    const skv_surf_stats *st = &r->stats;
-    PyObject *out = Py_BuildValue(
-        "{s:N,s:N,s:N,s:N,s:N,s:N,s:N,s:N,s:{s:L,s:L,s:L,s:L,s:L,s:L,s:L,s:L,s:L}}", "start",
-        ba(r->start, 8 * (nf + 1)), "ends", ba(r->ends, 8 * nf), "seed_point", ba(r->seed_point, 8 * nf), "face",
-        ba(r->face, 4 * np), "bary", ba(r->bary, 24 * np), "pos", ba(r->pos, 24 * np), "width", ba(r->width, 8 * np),
-        "depth", ba(r->depth, 8 * np), "stats", "furrows", (long long)st->furrows, "points", (long long)st->points,
-        "steps", (long long)st->steps, "end_limit", (long long)st->end_limit, "end_furrow", (long long)st->end_furrow,
-        "end_border", (long long)st->end_border, "end_nodir", (long long)st->end_nodir, "seeds_tested",
-        (long long)st->seeds_tested, "seeds_blocked", (long long)st->seeds_blocked);
-    skv_surf_furrows_free(r);
-    return out;
+    return records_dict(r);
 }
 
 #define LAYIX_NAME "skinviz._furrows.surface_layout_index"
@@ -728,6 +733,44 @@ static PyObject *py_surface_rasterize(PyObject *self, PyObject *args) {
     Py_RETURN_NONE;
 }
 
+/* surface_trace_draw(mesh, d, seed, params, lay_face, lay_bary, footprint|None, footprint_scalar, lay_width,
+ *                    lay_index|None, profile, threads, cancel|None, out) -> surface_trace's dict; out holds
+ * surface_rasterize's height of those records. */
+static PyObject *py_surface_trace_draw(PyObject *self, PyObject *args) {
+    (void)self;
+    PyObject *cap, *d, *prec, *lface, *lbary, *fp, *icap, *cancel, *out;
+    unsigned long long seed;
+    double fps;
+    Py_ssize_t lwidth;
+    int profile, threads;
+    skv_surf_params p;
+    if (!PyArg_ParseTuple(args, "OOKOOOOdnOiiOO", &cap, &d, &seed, &prec, &lface, &lbary, &fp, &fps, &lwidth, &icap,
+                          &profile, &threads, &cancel, &out))
+        return NULL;
+    if (read_record(prec, &p, sizeof p, "params (skv_surf_params)") < 0) return NULL;
+    skv_surf_mesh *m = (skv_surf_mesh *)PyCapsule_GetPointer(cap, SURF_NAME);
+    if (!m) return NULL;
+    const skv_surf_layout_index *ix = NULL;
+    if (icap != Py_None && !(ix = (const skv_surf_layout_index *)PyCapsule_GetPointer(icap, LAYIX_NAME))) return NULL;
+    bufset s = {.n = 0};
+    int err = 0;
+    const double *pd = (const double *)take(&s, d, 'f', 8, 0, 3 * (Py_ssize_t)skv_surf_mesh_vertices(m), "d", 0, &err);
+    skv_surf_layout lay = {0, NULL, NULL, NULL, fps, 0, NULL};
+    if (!err) parse_layout(&s, lface, lbary, fp, fps, lwidth, &lay, &err);
+    lay.index = ix;
+    volatile int *pc = cancel_ptr(&s, cancel, &err);
+    float *ph = (float *)take(&s, out, 'f', 4, 1, lay.n, "out", 0, &err);
+    if (err) { release_all(&s); return NULL; }
+    skv_surf_furrows *r = NULL;
+    int rc;
+    Py_BEGIN_ALLOW_THREADS
+    rc = skv_surf_trace_draw(m, pd, (uint64_t)seed, &p, &lay, profile, threads, pc, &r, ph);
+    Py_END_ALLOW_THREADS
+    release_all(&s);
+    if (raise_surf(rc)) return NULL;
+    return records_dict(r);
+}
+
 /* surface_layout_bary(uv, faces, width, height, periodic, faceid, out) */
 static PyObject *py_surface_layout_bary(PyObject *self, PyObject *args) {
     (void)self;
@@ -781,6 +824,9 @@ static PyMethodDef methods[] = {
     {"surface_check", py_surface_check, METH_VARARGS, "surface_check(mesh|None, params) -> core code (0: ok)."},
     {"surface_trace", py_surface_trace, METH_VARARGS,
      "surface_trace(mesh, d, seed, params, cancel|None) -> dict of record buffers and stats."},
+    {"surface_trace_draw", py_surface_trace_draw, METH_VARARGS,
+     "surface_trace_draw(mesh, d, seed, params, lay_face, lay_bary, footprint|None, footprint_scalar, lay_width, "
+     "lay_index|None, profile, threads, cancel|None, out) -> surface_trace's dict; out: their height."},
     {"surface_rasterize", py_surface_rasterize, METH_VARARGS,
      "surface_rasterize(mesh, start, face, pos, width, depth, lay_face, lay_bary, footprint|None, footprint_scalar, "
      "lay_width, lay_index|None, "

@@ -285,6 +285,7 @@ int skv_surf_check_params(const skv_surf_mesh *m, const skv_surf_params *p) {
         if (!(len > 0.0) || !(den > 0.0)) return SKV_SURF_ELIMIT;
         if (wid > SKV_SURF_MAX_WIDTH_RATIO * den) return SKV_SURF_ELIMIT;
         if (m && len < SKV_SURF_MIN_LENGTH_RATIO * m->diag) return SKV_SURF_ELIMIT;
+        if (m && den < SKV_SURF_MIN_LENGTH_RATIO * m->diag) return SKV_SURF_ELIMIT; /* a band of ~0 blocks no seed */
     }
     if (m) {
         double seeds = 0.0;
@@ -345,7 +346,10 @@ typedef struct tracer {
     bchunk_t *chunks; int64_t nchunk, cchunk;
     int64_t nseg;
     raw_pt *pts; int64_t npt, cpt;
-    half_t *halves; int64_t nhalf, chalf;
+    half_t *halves; int64_t nhalf, chalf; /* of the furrow being traced (+F, then -F) */
+    skv_surf_furrows *rec;               /* the finished furrows' records, appended furrow by furrow */
+    int64_t crec_f, crec_p;              /* their capacities (furrows, points) */
+    skv_drawer *drawer;                  /* NULL, or each finished furrow is handed to it */
     double hw_max, hd_max;
     uint64_t rng_angle;
     skv_surf_stats st;
@@ -688,6 +692,88 @@ done:
     return 0;
 }
 
+void skv_surf_furrows_free(skv_surf_furrows *f) {
+    if (!f) return;
+    free(f->start); free(f->ends); free(f->seed_point); free(f->face); free(f->bary); free(f->pos);
+    free(f->width); free(f->depth);
+    free(f);
+}
+
+/* Room in t->rec for one more furrow of np points (capacities doubled as needed). */
+static int rec_reserve(tracer *t, int64_t np) {
+    skv_surf_furrows *r = t->rec;
+    if (r->n_furrows + 1 >= t->crec_f) {
+        int64_t c = 2 * t->crec_f + 16;
+        int64_t *st = realloc(r->start, sizeof(int64_t) * (size_t)(c + 1));
+        if (st) r->start = st;
+        int32_t *en = st ? realloc(r->ends, sizeof(int32_t) * 2 * (size_t)c) : NULL;
+        if (en) r->ends = en;
+        int64_t *sp = en ? realloc(r->seed_point, sizeof(int64_t) * (size_t)c) : NULL;
+        if (!sp) { t->err = SKV_SURF_ENOMEM; return -1; }
+        r->seed_point = sp;
+        t->crec_f = c;
+    }
+    if (r->n_points + np > t->crec_p) {
+        int64_t c = 2 * t->crec_p > r->n_points + np ? 2 * t->crec_p : r->n_points + np;
+        size_t so = (size_t)t->crec_p, sc = (size_t)c;
+        int32_t *fa = skv_big_grow(r->face, sizeof(int32_t) * so, sizeof(int32_t) * sc);
+        if (fa) r->face = fa;
+        double *by = fa ? skv_big_grow(r->bary, sizeof(double) * 3 * so, sizeof(double) * 3 * sc) : NULL;
+        if (by) r->bary = by;
+        double *po = by ? skv_big_grow(r->pos, sizeof(double) * 3 * so, sizeof(double) * 3 * sc) : NULL;
+        if (po) r->pos = po;
+        double *wi = po ? skv_big_grow(r->width, sizeof(double) * so, sizeof(double) * sc) : NULL;
+        if (wi) r->width = wi;
+        double *de = wi ? skv_big_grow(r->depth, sizeof(double) * so, sizeof(double) * sc) : NULL;
+        if (!de) { t->err = SKV_SURF_ENOMEM; return -1; }
+        r->depth = de;
+        t->crec_p = c;
+    }
+    return 0;
+}
+
+/* The furrow just traced (its +F and -F halves) appended to the records, from its -F end through the
+ * seed to its +F end, and handed to the drawer; its raw points are then let go. */
+static int join_furrow(tracer *t) {
+    const half_t *hp = &t->halves[0], *hm = &t->halves[1];
+    int64_t np = hp->count + hm->count - 1;
+    if (rec_reserve(t, np)) return -1;
+    skv_surf_furrows *r = t->rec;
+    int64_t k = r->n_furrows, o = r->n_points, o0 = o;
+    r->start[k] = o;
+    r->ends[2 * k] = hm->end;
+    r->ends[2 * k + 1] = hp->end;
+    r->seed_point[k] = hm->count - 1;
+    for (int64_t i = hm->count - 1; i >= 0; i--) { /* -F half reversed: segment j takes point j+1's step */
+        const raw_pt *q = &t->pts[hm->start + i];
+        const raw_pt *qs = &t->pts[hm->start + (i > 0 ? i - 1 : 0)];
+        if (i == 0) qs = &t->pts[hp->start]; /* the seed starts the +F half's first segment */
+        r->face[o] = q->face;
+        memcpy(r->bary + 3 * o, q->bary, sizeof q->bary);
+        memcpy(r->pos + 3 * o, q->pos, sizeof q->pos);
+        r->width[o] = qs->w; r->depth[o] = qs->d;
+        o++;
+    }
+    for (int64_t i = 1; i < hp->count; i++) {
+        const raw_pt *q = &t->pts[hp->start + i];
+        r->face[o] = q->face;
+        memcpy(r->bary + 3 * o, q->bary, sizeof q->bary);
+        memcpy(r->pos + 3 * o, q->pos, sizeof q->pos);
+        r->width[o] = q->w; r->depth[o] = q->d;
+        o++;
+    }
+    r->n_furrows = k + 1;
+    r->n_points = o;
+    r->start[k + 1] = o;
+    t->npt = 0;
+    t->nhalf = 0;
+    if (t->drawer && skv_drawer_push(t->drawer, o - o0, r->pos + 3 * o0, r->width + o0, r->depth + o0, r->face + o0)) {
+        t->err = SKV_SURF_ENOMEM;
+        return -1;
+    }
+    return 0;
+}
+
 static int try_seed(tracer *t, int32_t f, const double b[3], int32_t *nfur) {
     CHECK_CANCEL(t);
     double p3[3] = {0, 0, 0}, d[3];
@@ -700,7 +786,7 @@ static int try_seed(tracer *t, int32_t f, const double b[3], int32_t *nfur) {
     int32_t id = (*nfur)++;
     if (trace_half(t, f, b, 1.0, id)) return -1;
     if (trace_half(t, f, b, -1.0, id)) return -1;
-    return 0;
+    return join_furrow(t);
 }
 
 static uint64_t mix_seed(uint64_t seed, uint64_t a, uint64_t b) {
@@ -709,75 +795,15 @@ static uint64_t mix_seed(uint64_t seed, uint64_t a, uint64_t b) {
     return s;
 }
 
-void skv_surf_furrows_free(skv_surf_furrows *f) {
-    if (!f) return;
-    free(f->start); free(f->ends); free(f->seed_point); free(f->face); free(f->bary); free(f->pos);
-    free(f->width); free(f->depth);
-    free(f);
-}
-
-/* The halves (+F, -F per furrow, in that order) joined into furrow records. */
-static int join_halves(const tracer *t, skv_surf_furrows **out) {
-    skv_surf_furrows *r = calloc(1, sizeof *r);
-    if (!r) return SKV_SURF_ENOMEM;
-    int64_t nf = t->nhalf / 2, np = 0;
-    for (int64_t k = 0; k < nf; k++) np += t->halves[2 * k].count + t->halves[2 * k + 1].count - 1;
-    r->n_furrows = nf; r->n_points = np;
-    size_t snf = (size_t)(nf ? nf : 1), snp = (size_t)(np ? np : 1);
-    r->start = malloc(sizeof(int64_t) * (snf + 1));
-    r->ends = malloc(sizeof(int32_t) * 2 * snf);
-    r->seed_point = malloc(sizeof(int64_t) * snf);
-    r->face = skv_big_alloc(sizeof(int32_t) * snp);
-    r->bary = skv_big_alloc(sizeof(double) * 3 * snp);
-    r->pos = skv_big_alloc(sizeof(double) * 3 * snp);
-    r->width = skv_big_alloc(sizeof(double) * snp);
-    r->depth = skv_big_alloc(sizeof(double) * snp);
-    if (!r->start || !r->ends || !r->seed_point || !r->face || !r->bary || !r->pos || !r->width || !r->depth) {
-        skv_surf_furrows_free(r);
-        return SKV_SURF_ENOMEM;
-    }
-    int64_t o = 0;
-    for (int64_t k = 0; k < nf; k++) {
-        const half_t *hp = &t->halves[2 * k], *hm = &t->halves[2 * k + 1];
-        r->start[k] = o;
-        r->ends[2 * k] = hm->end;
-        r->ends[2 * k + 1] = hp->end;
-        r->seed_point[k] = hm->count - 1;
-        for (int64_t i = hm->count - 1; i >= 0; i--) { /* -F half reversed: segment j takes point j+1's step */
-            const raw_pt *q = &t->pts[hm->start + i];
-            const raw_pt *qs = &t->pts[hm->start + (i > 0 ? i - 1 : 0)];
-            if (i == 0) qs = &t->pts[hp->start]; /* the seed starts the +F half's first segment */
-            r->face[o] = q->face;
-            memcpy(r->bary + 3 * o, q->bary, sizeof q->bary);
-            memcpy(r->pos + 3 * o, q->pos, sizeof q->pos);
-            r->width[o] = qs->w; r->depth[o] = qs->d;
-            o++;
-        }
-        for (int64_t i = 1; i < hp->count; i++) {
-            const raw_pt *q = &t->pts[hp->start + i];
-            r->face[o] = q->face;
-            memcpy(r->bary + 3 * o, q->bary, sizeof q->bary);
-            memcpy(r->pos + 3 * o, q->pos, sizeof q->pos);
-            r->width[o] = q->w; r->depth[o] = q->d;
-            o++;
-        }
-    }
-    r->start[nf] = o;
-    r->stats = t->st;
-    r->stats.furrows = nf;
-    r->stats.points = np;
-    *out = r;
-    return SKV_SURF_OK;
-}
-
 static void tracer_free(tracer *t) {
     face_search_free(&t->fs);
     free(t->head); free(t->chunks); free(t->pts); free(t->halves);
+    skv_surf_furrows_free(t->rec);
 }
 
 /* First capacities of the growing arrays from the expected furrow length (area over spacing; about
  * 1.6 x what the bundled parts use), so that they rarely grow (a copy each time); capped, they grow
- * as needed beyond. Pages never written are never touched. */
+ * as needed beyond. Pages never written are never touched. The raw points hold one furrow. */
 static int presize(tracer *t) {
     const skv_surf_mesh *m = t->m;
     const skv_surf_params *p = t->p;
@@ -786,24 +812,33 @@ static int presize(tracer *t) {
     double den = p->density0 + p->density1, len = p->length0 + p->length1;
     double pts = den > 0 && len > 0 ? 2.0 * area / (0.5 * den) * (p->substeps / len) + 2.0 * m->nf : 0.0;
     int64_t n = !(pts < 524288.0) ? 524288 : (pts > 4096 ? (int64_t)pts : 4096);
-    t->cpt = n;
+    t->cpt = 4096;
     t->cchunk = n / 4 + m->nf / 3 + 1;
-    t->pts = skv_big_alloc(sizeof(raw_pt) * (size_t)n);
+    t->pts = malloc(sizeof(raw_pt) * (size_t)t->cpt);
     t->chunks = skv_big_alloc(sizeof(bchunk_t) * (size_t)t->cchunk);
-    if (!t->pts || !t->chunks) return -1;
+    skv_surf_furrows *r = t->rec = calloc(1, sizeof *r);
+    if (!t->pts || !t->chunks || !r) return -1;
+    t->crec_f = n / 32 + 16;
+    t->crec_p = n;
+    r->start = malloc(sizeof(int64_t) * (size_t)(t->crec_f + 1));
+    r->ends = malloc(sizeof(int32_t) * 2 * (size_t)t->crec_f);
+    r->seed_point = malloc(sizeof(int64_t) * (size_t)t->crec_f);
+    r->face = skv_big_alloc(sizeof(int32_t) * (size_t)n);
+    r->bary = skv_big_alloc(sizeof(double) * 3 * (size_t)n);
+    r->pos = skv_big_alloc(sizeof(double) * 3 * (size_t)n);
+    r->width = skv_big_alloc(sizeof(double) * (size_t)n);
+    r->depth = skv_big_alloc(sizeof(double) * (size_t)n);
+    if (!r->start || !r->ends || !r->seed_point || !r->face || !r->bary || !r->pos || !r->width || !r->depth) return -1;
+    r->start[0] = 0;
     return 0;
 }
 
-int skv_surf_trace(const skv_surf_mesh *m, const double *d, uint64_t seed, const skv_surf_params *p,
-                   volatile int *cancel, skv_surf_furrows **out) {
-    if (!out) return SKV_SURF_EINVAL;
-    *out = NULL;
-    if (!m || !p || (m->nv > 0 && !d)) return SKV_SURF_EINVAL;
-    int rc = skv_surf_check_params(m, p);
-    if (rc != SKV_SURF_OK) return rc;
+/* The trace of skv_surf_trace, each finished furrow handed to drawer (may be NULL) as well. */
+static int trace_run(const skv_surf_mesh *m, const double *d, uint64_t seed, const skv_surf_params *p,
+                     volatile int *cancel, skv_drawer *drawer, skv_surf_furrows **out) {
     tracer t;
     memset(&t, 0, sizeof t);
-    t.m = m; t.dir = d; t.p = p; t.cancel = cancel;
+    t.m = m; t.dir = d; t.p = p; t.cancel = cancel; t.drawer = drawer;
     size_t snf = m->nf > 0 ? (size_t)m->nf : 1;
     int32_t maxc = 0;
     for (int32_t c = 0; c < m->ncomp; c++)
@@ -845,7 +880,49 @@ int skv_surf_trace(const skv_surf_mesh *m, const double *d, uint64_t seed, const
     }
     free(cdf);
     if (t.err) { tracer_free(&t); return t.err; }
-    rc = join_halves(&t, out);
+    skv_surf_furrows *r = t.rec;
+    t.rec = NULL;
+    r->stats = t.st;
+    r->stats.furrows = r->n_furrows;
+    r->stats.points = r->n_points;
     tracer_free(&t);
+    *out = r;
+    return SKV_SURF_OK;
+}
+
+/* The arguments of a trace: SKV_SURF_OK or why they are refused (*out cleared). */
+static int trace_args(const skv_surf_mesh *m, const double *d, const skv_surf_params *p, skv_surf_furrows **out) {
+    if (!out) return SKV_SURF_EINVAL;
+    *out = NULL;
+    if (!m || !p || (m->nv > 0 && !d)) return SKV_SURF_EINVAL;
+    return skv_surf_check_params(m, p);
+}
+
+int skv_surf_trace(const skv_surf_mesh *m, const double *d, uint64_t seed, const skv_surf_params *p,
+                   volatile int *cancel, skv_surf_furrows **out) {
+    int rc = trace_args(m, d, p, out);
+    return rc != SKV_SURF_OK ? rc : trace_run(m, d, seed, p, cancel, NULL, out);
+}
+
+int skv_surf_trace_draw(const skv_surf_mesh *m, const double *d, uint64_t seed, const skv_surf_params *p,
+                        const skv_surf_layout *lay, int32_t profile, int threads, volatile int *cancel,
+                        skv_surf_furrows **out, float *height) {
+    int rc = trace_args(m, d, p, out);
+    if (rc != SKV_SURF_OK) return rc;
+    if (threads < 2) { /* one after the other: the same records and height */
+        rc = trace_run(m, d, seed, p, cancel, NULL, out);
+        if (rc != SKV_SURF_OK) return rc;
+        skv_surf_records r = {(*out)->n_furrows, (*out)->n_points, (*out)->start, (*out)->face, (*out)->pos,
+                              (*out)->width, (*out)->depth};
+        rc = skv_surf_rasterize(m, &r, lay, profile, 1, cancel, height);
+        if (rc != SKV_SURF_OK) { skv_surf_furrows_free(*out); *out = NULL; }
+        return rc;
+    }
+    skv_drawer *dr = NULL;
+    rc = skv_drawer_start(m, lay, profile, cancel, height, &dr);
+    if (rc != SKV_SURF_OK) return rc;
+    rc = trace_run(m, d, seed, p, cancel, dr, out);
+    int rd = skv_drawer_finish(dr, rc != SKV_SURF_OK);
+    if (rc == SKV_SURF_OK && rd != SKV_SURF_OK) { skv_surf_furrows_free(*out); *out = NULL; rc = rd; }
     return rc;
 }

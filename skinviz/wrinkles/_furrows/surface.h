@@ -36,7 +36,7 @@
 #define SKV_SURF_MAX_FACES 50000000
 #define SKV_SURF_MAX_SEEDS 20000000   /* random seeds per field */
 #define SKV_SURF_MAX_WIDTH_RATIO 1.0  /* f_width(x) <= ratio * f_density(x) for x in [0, 2] */
-#define SKV_SURF_MIN_LENGTH_RATIO 1e-4 /* f_length(x) >= ratio * (bounding-box diagonal) */
+#define SKV_SURF_MIN_LENGTH_RATIO 1e-4 /* f_length(x), f_density(x) >= ratio * (bounding-box diagonal) */
 /* The contact search scans the segments bucketed in each face near a step, so a face that holds n
  * segments costs about n^2 tests: the sum over faces of (area / (f_density(1) * f_length(1) /
  * substeps))^2, the expected segments of a field per face squared, is at most this. Measured on a
@@ -87,7 +87,8 @@ int skv_surf_mesh_adjacency(const skv_surf_mesh *m, int32_t *out);
 
 /* SKV_SURF_OK, or why p is refused: SKV_SURF_EINVAL (non-finite, substeps/max_steps out of range,
  * negative seed density), SKV_SURF_ELIMIT (f_length <= 0 or below SKV_SURF_MIN_LENGTH_RATIO of the
- * mesh's diagonal, f_density <= 0, f_width > SKV_SURF_MAX_WIDTH_RATIO f_density somewhere on
+ * mesh's diagonal, f_density <= 0 or below that ratio of the diagonal (a band that blocks no seed:
+ * every seed becomes a furrow), f_width > SKV_SURF_MAX_WIDTH_RATIO f_density somewhere on
  * [0, 2], more than SKV_SURF_MAX_SEEDS random seeds, or faces so large for the spacing that the
  * search would exceed SKV_SURF_MAX_FACE_WORK). m may be NULL (then no size checks). */
 int skv_surf_check_params(const skv_surf_mesh *m, const skv_surf_params *p);
@@ -166,6 +167,15 @@ void skv_surf_layout_index_free(skv_surf_layout_index *ix);
  * size or mesh. */
 int skv_surf_rasterize(const skv_surf_mesh *m, const skv_surf_records *r, const skv_surf_layout *lay,
                        int32_t profile, int threads, volatile int *cancel, float *height);
+
+/* skv_surf_trace and skv_surf_rasterize of its records in one call (a field edit): with threads >= 2
+ * the trace runs on the calling thread and a second thread draws each furrow into height as soon as
+ * it is finished, so the drawing takes no time of its own where the trace is the longer; threads 1:
+ * one after the other. *out and height are those of the two calls, bit for bit; on an error or a
+ * cancel *out is NULL and height all 1. */
+int skv_surf_trace_draw(const skv_surf_mesh *m, const double *d, uint64_t seed, const skv_surf_params *p,
+                        const skv_surf_layout *lay, int32_t profile, int threads, volatile int *cancel,
+                        skv_surf_furrows **out, float *height);
 
 /* Barycentric coordinates of texel centres in a 2D layout (texel conventions of furrows.h: row 0
  * at the top, centre (j + 0.5, H - i - 0.5), s periodic with period W when periodic). uv: nuv x 2

@@ -30,6 +30,17 @@ struct skv_surf_mesh {
 void *skv_big_alloc(size_t bytes);
 void *skv_big_grow(void *p, size_t old_bytes, size_t new_bytes);
 
+/* The rasteriser as a consumer of furrows while they are traced (surface_raster.c): start it (it
+ * draws on a thread of its own), push each finished furrow's points (copied: the caller may move
+ * them), finish (waits for the drawing; abort: stop it, height all 1). The height is
+ * skv_surf_rasterize's of all pushed furrows, bit for bit. */
+typedef struct skv_drawer skv_drawer;
+int skv_drawer_start(const skv_surf_mesh *m, const skv_surf_layout *lay, int32_t profile, volatile int *cancel,
+                     float *height, skv_drawer **out);
+int skv_drawer_push(skv_drawer *d, int64_t npts, const double *pos, const double *width, const double *depth,
+                    const int32_t *face);
+int skv_drawer_finish(skv_drawer *d, int abort);
+
 /* A breadth-first search over faces within a radius (see gather_faces). */
 typedef struct face_search {
     uint32_t *stamp; /* nf */

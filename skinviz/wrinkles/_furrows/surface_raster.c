@@ -359,20 +359,27 @@ int skv_surf_layout_index_new(const skv_surf_mesh *m, const skv_surf_layout *lay
 
 /* ------------------------------------------------------------------------- rasterise ------- */
 
-/* Segment j of r (points j and j + 1): does it draw anything (finite, with a width and a depth)? */
-static inline int seg_ok(const skv_surf_records *r, int64_t j) {
-    const double *a = r->pos + 3 * j, *b = r->pos + 3 * (j + 1);
-    double w = r->width[j], dep = r->depth[j];
+/* Does the segment from a to b of width w and depth dep draw anything (finite, with a width and a depth)? */
+static inline int seg_good(const double a[3], const double b[3], double w, double dep) {
     return isfinite(a[0] + a[1] + a[2] + b[0] + b[1] + b[2]) && w > 0.0 && w < 1e100 && dep > 0.0 && isfinite(dep);
+}
+
+/* That segment as drawn. */
+static inline void seg_make(const double a[3], const double b[3], double w, double dep, rseg *g) {
+    for (int c = 0; c < 3; c++) { g->a[c] = a[c]; g->ab[c] = b[c] - a[c]; }
+    g->abl2 = dot3(g->ab, g->ab);
+    g->hw = 0.5 * w;
+    g->depth = dep < 1.0 ? dep : 1.0;
+}
+
+/* Segment j of r (points j and j + 1): does it draw anything? */
+static inline int seg_ok(const skv_surf_records *r, int64_t j) {
+    return seg_good(r->pos + 3 * j, r->pos + 3 * (j + 1), r->width[j], r->depth[j]);
 }
 
 /* Segment j of r as drawn (read from the records where needed: nothing is copied per face). */
 static inline void seg_at(const skv_surf_records *r, int64_t j, rseg *g) {
-    const double *a = r->pos + 3 * j, *b = r->pos + 3 * (j + 1);
-    for (int c = 0; c < 3; c++) { g->a[c] = a[c]; g->ab[c] = b[c] - a[c]; }
-    g->abl2 = dot3(g->ab, g->ab);
-    g->hw = 0.5 * r->width[j];
-    g->depth = r->depth[j] < 1.0 ? r->depth[j] : 1.0;
+    seg_make(r->pos + 3 * j, r->pos + 3 * (j + 1), r->width[j], r->depth[j], g);
 }
 
 typedef struct pair_t { int32_t seg, face; } pair_t;
@@ -409,6 +416,49 @@ typedef struct raster_job {
     int err;
 } raster_job;
 
+/* The faces segment g (from face fa to face fb) reaches within its half width plus half the largest
+ * footprint of the faces on either side of each edge it crosses, by a search over neighbours (so
+ * along the surface); listed in fs->queue (faces without texels too: the search passes through
+ * them), their count returned. */
+static int32_t reach_faces(const skv_surf_mesh *m, const double *fp, face_search *fs, const rseg *g, int32_t fa,
+                           int32_t fb) {
+    if (++fs->cur == 0) { memset(fs->stamp, 0, sizeof(uint32_t) * (size_t)m->nf); fs->cur = 1; }
+    int32_t qh = 0, qt = 0;
+    for (int e = 0; e < 2; e++) {
+        int32_t f = e ? fb : fa;
+        if (f < 0 || f >= m->nf || !m->valid[f] || fs->stamp[f] == fs->cur) continue;
+        fs->stamp[f] = fs->cur;
+        fs->queue[qt++] = f;
+    }
+    while (qh < qt) {
+        int32_t f = fs->queue[qh++];
+        /* cross into a neighbour only where the segment's reach covers the shared edge; first a
+         * bound from below: the distance to the edge's line in the face's plane, from the
+         * barycentric coordinate of the segment's ends (exact test only where it may pass) */
+        const double *fr = m->fr + (size_t)f * FR_SIZE;
+        double da[3];
+        sub3(da, g->a, fr + FR_C);
+        double tiny = 1e-12 * (fabs(da[0]) + fabs(da[1]) + fabs(da[2]) + fabs(g->ab[0]) + fabs(g->ab[1]) + fabs(g->ab[2]));
+        for (int e = 0; e < 3; e++) {
+            int32_t h = m->nb[3 * (size_t)f + e];
+            if (h < 0 || fs->stamp[h] == fs->cur) continue;
+            double fpm = fp[h] > fp[f] ? fp[h] : fp[f];
+            double reach = g->hw + 0.5 * (fpm > 0.0 ? fpm : 0.0);
+            const double *ge = fr + FR_G + 3 * e;
+            double ba = 1.0 / 3.0 + dot3(ge, da), bb = ba + dot3(ge, g->ab), bm = ba < bb ? ba : bb;
+            double rr = reach * (1.0 + 1e-9) + tiny;
+            if (bm > 0.0 && bm * bm > rr * rr * dot3(ge, ge)) continue;
+            const double *e0;
+            double ev[3];
+            face_edge(m, f, e, &e0, ev);
+            if (dist2_seg_seg(g->a, g->ab, g->abl2, e0, ev, dot3(ev, ev)) > reach * reach) continue;
+            fs->stamp[h] = fs->cur;
+            fs->queue[qt++] = h;
+        }
+    }
+    return qt;
+}
+
 /* Phase 1: the faces each segment reaches (within its half width plus half a footprint). */
 static void *hand_out(void *arg) {
     raster_job *j = arg;
@@ -420,47 +470,14 @@ static void *hand_out(void *arg) {
     j->pairs.cap = 4 * (j->s1 - j->s0) + 1024;
     j->pairs.p = skv_big_alloc(sizeof(pair_t) * (size_t)j->pairs.cap);
     if (!j->pairs.p) { j->pairs.cap = 0; j->err = SKV_SURF_ENOMEM; face_search_free(&fs); return NULL; }
-    for (int64_t k = j->s0; k < j->s1; k++) {
+    for (int64_t k = j->s0; k < j->s1 && !j->err; k++) {
         if (((k - j->s0) & 1023) == 0 && j->cancel && *j->cancel) { j->err = SKV_SURF_ECANCEL; break; }
         int32_t sk = j->sj[k];
-        rseg seg, *g = &seg;
-        seg_at(j->r, sk, g);
-        if (++fs.cur == 0) { memset(fs.stamp, 0, sizeof(uint32_t) * (size_t)m->nf); fs.cur = 1; }
-        int32_t qh = 0, qt = 0;
-        for (int e = 0; e < 2; e++) {
-            int32_t f = j->r->face[sk + e];
-            if (f < 0 || f >= m->nf || !m->valid[f] || fs.stamp[f] == fs.cur) continue;
-            fs.stamp[f] = fs.cur;
-            fs.queue[qt++] = f;
-        }
-        while (qh < qt) {
-            int32_t f = fs.queue[qh++];
-            if (fp[f] >= 0.0 && pair_push(&j->pairs, sk, f)) { j->err = SKV_SURF_ENOMEM; break; }
-            /* cross into a neighbour only where the segment's reach covers the shared edge; first a
-             * bound from below: the distance to the edge's line in the face's plane, from the
-             * barycentric coordinate of the segment's ends (exact test only where it may pass) */
-            const double *fr = m->fr + (size_t)f * FR_SIZE;
-            double da[3];
-            sub3(da, g->a, fr + FR_C);
-            double tiny = 1e-12 * (fabs(da[0]) + fabs(da[1]) + fabs(da[2]) + fabs(g->ab[0]) + fabs(g->ab[1]) + fabs(g->ab[2]));
-            for (int e = 0; e < 3; e++) {
-                int32_t h = m->nb[3 * (size_t)f + e];
-                if (h < 0 || fs.stamp[h] == fs.cur) continue;
-                double fpm = fp[h] > fp[f] ? fp[h] : fp[f];
-                double reach = g->hw + 0.5 * (fpm > 0.0 ? fpm : 0.0);
-                const double *ge = fr + FR_G + 3 * e;
-                double ba = 1.0 / 3.0 + dot3(ge, da), bb = ba + dot3(ge, g->ab), bm = ba < bb ? ba : bb;
-                double rr = reach * (1.0 + 1e-9) + tiny;
-                if (bm > 0.0 && bm * bm > rr * rr * dot3(ge, ge)) continue;
-                const double *e0;
-                double ev[3];
-                face_edge(m, f, e, &e0, ev);
-                if (dist2_seg_seg(g->a, g->ab, g->abl2, e0, ev, dot3(ev, ev)) > reach * reach) continue;
-                fs.stamp[h] = fs.cur;
-                fs.queue[qt++] = h;
-            }
-        }
-        if (j->err) break;
+        rseg seg;
+        seg_at(j->r, sk, &seg);
+        int32_t nq = reach_faces(m, fp, &fs, &seg, j->r->face[sk], j->r->face[sk + 1]);
+        for (int32_t q = 0; q < nq; q++)
+            if (fp[fs.queue[q]] >= 0.0 && pair_push(&j->pairs, sk, fs.queue[q])) { j->err = SKV_SURF_ENOMEM; break; }
     }
     face_search_free(&fs);
     return NULL;
@@ -550,12 +567,77 @@ static inline int capsule_slice(double px, double py, double dd, double rad, dou
 /* Faces whose box (in the band) has at most this many texels have their points cached. */
 #define CACHE_TEXELS 16384
 
-/* Phase 2: every pair's segment drawn into its face's texels within rows r0..r1-1. */
-static void *draw_band(void *arg) {
-    raster_job *j = arg;
+/* Segment g drawn into the texels of face f (its index fm, corners P) in rows i0..i1 (within the face's
+ * box); a listed face's texels with index in [tlo, thi). */
+static void draw_pair(const raster_job *j, const face_cache *fc, const rseg *g, int32_t f, const fmap *fm,
+                      const double P[9], int32_t i0, int32_t i1, int64_t tlo, int64_t thi) {
     const skv_surf_mesh *m = j->m;
     const skv_surf_layout_index *ix = j->ix;
     double H = (double)ix->height;
+    int64_t W = ix->width;
+    if (!fm->fit) {
+        const int64_t *tl = ix->tex + fm->list;
+        for (int32_t q2 = 0; q2 < fm->count; q2++)
+            if (tl[q2] >= tlo && tl[q2] < thi) draw_texel(j, fc, g, P, tl[q2], 0, q2);
+        return;
+    }
+    double pa[2], pd[2], da[3];
+    sub3(da, g->a, m->fr + (size_t)f * FR_SIZE + FR_C);
+    pa[0] = fm->c[0] + dot3(fm->J, da); pa[1] = fm->c[1] + dot3(fm->J + 3, da);
+    pd[0] = dot3(fm->J, g->ab); pd[1] = dot3(fm->J + 3, g->ab);
+    double rad = fm->grow * (g->hw + 0.5 * fm->fpmax) + fm->slack;
+    if (!(fabs(pa[0]) + fabs(pa[1]) + fabs(pd[0]) + fabs(pd[1]) + rad < 1e9)) { /* far out: the whole box */
+        for (int64_t i = i0; i <= i1; i++) draw_span(j, fc, g, f, P, i, fm->j0, fm->j1);
+        return;
+    }
+    /* the rows of the capsule, in each the columns of its slice (its texel centres within the
+     * capsule, by a margin over rounding: rad holds 1e-3 texels of slack) that are the face's */
+    double ylo = (pd[1] < 0 ? pa[1] + pd[1] : pa[1]) - rad, yhi = (pd[1] < 0 ? pa[1] : pa[1] + pd[1]) + rad;
+    int32_t a0 = clamp_i(ceil(H - 0.5 - yhi), i0, i1 + 1), a1 = clamp_i(floor(H - 0.5 - ylo), i0 - 1, i1);
+    double dd = pd[0] * pd[0] + pd[1] * pd[1], radw = rad + 1e-6;
+    double xlo = (pd[0] < 0 ? pa[0] + pd[0] : pa[0]) - rad, xhi = (pd[0] < 0 ? pa[0] : pa[0] + pd[0]) + rad;
+    if (xhi - xlo < SLICE_MIN) { /* a small box: each texel centre tested against the capsule */
+        int32_t b0 = clamp_i(ceil(xlo - 0.5), fm->j0, fm->j1 + 1), b1 = clamp_i(floor(xhi - 0.5), fm->j0 - 1, fm->j1);
+        double idd = dd > 0.0 ? 1.0 / dd : 0.0, rad2 = rad * rad;
+        for (int32_t i = a0; i <= a1; i++) {
+            const int32_t *sp = ix->span + 2 * (fm->span + i - fm->i0);
+            const int32_t *face = j->lay->face + i * W;
+            int32_t c0 = b0 > sp[0] ? b0 : sp[0], c1 = b1 < sp[1] ? b1 : sp[1];
+            double dy = H - 0.5 - i - pa[1];
+            for (int32_t c = c0; c <= c1; c++) {
+                double dx = c + 0.5 - pa[0], t = (dx * pd[0] + dy * pd[1]) * idd;
+                t = t < 0.0 ? 0.0 : (t > 1.0 ? 1.0 : t);
+                double ex = dx - t * pd[0], ey = dy - t * pd[1];
+                if (ex * ex + ey * ey > rad2) continue;
+                int32_t cc = c >= W ? c - (int32_t)W : c;
+                if (face[cc] == f) draw_texel(j, fc, g, P, i * W + cc, i, c);
+            }
+        }
+        return;
+    }
+    for (int32_t i = a0; i <= a1; i++) {
+        const int32_t *sp = ix->span + 2 * (fm->span + i - fm->i0);
+        double xl, xr;
+        if (sp[0] > sp[1] || !capsule_slice(pd[0], pd[1], dd, radw, H - 0.5 - i - pa[1], &xl, &xr)) continue;
+        int32_t c0 = clamp_i(ceil(pa[0] + xl - 0.5), sp[0], sp[1] + 1);
+        int32_t c1 = clamp_i(floor(pa[0] + xr - 0.5), sp[0] - 1, sp[1]);
+        const int32_t *face = j->lay->face + i * W;
+        for (int32_t c = c0; c <= c1; c++) {
+            int32_t cc = c >= W ? c - (int32_t)W : c;
+            if (face[cc] == f) draw_texel(j, fc, g, P, i * W + cc, i, c);
+        }
+    }
+}
+
+static inline void face_corners(const skv_surf_mesh *m, int32_t f, double P[9]) {
+    const int32_t *tri = m->F + 3 * (size_t)f;
+    for (int k = 0; k < 3; k++) memcpy(P + 3 * k, m->V + 3 * (size_t)tri[k], sizeof(double) * 3);
+}
+
+/* Phase 2: every pair's segment drawn into its face's texels within rows r0..r1-1. */
+static void *draw_band(void *arg) {
+    raster_job *j = arg;
+    const skv_surf_layout_index *ix = j->ix;
     int64_t W = ix->width, done = 0;
     double *cache = malloc(sizeof(double) * 4 * CACHE_TEXELS); /* NULL: no cache, the same result */
     for (int32_t o = 0; o < ix->norder; o++) {
@@ -564,9 +646,8 @@ static void *draw_band(void *arg) {
         const fmap *fm = &ix->f[f];
         int32_t i0 = fm->i0 > j->r0 ? fm->i0 : (int32_t)j->r0, i1 = fm->i1 < j->r1 - 1 ? fm->i1 : (int32_t)(j->r1 - 1);
         if (i0 > i1) continue;
-        const int32_t *tri = m->F + 3 * (size_t)f;
         double P[9];
-        for (int k = 0; k < 3; k++) memcpy(P + 3 * k, m->V + 3 * (size_t)tri[k], sizeof(double) * 3);
+        face_corners(j->m, f, P);
         const int64_t *tl = fm->fit ? NULL : ix->tex + fm->list, tlo = j->r0 * W, thi = j->r1 * W;
         face_cache fc = {NULL, 0, 0, 0};
         if (cache && j->pstart[f + 1] - j->pstart[f] > 1) { /* the face's texels in the band, once */
@@ -587,59 +668,9 @@ static void *draw_band(void *arg) {
         }
         for (int64_t q = j->pstart[f]; q < j->pstart[f + 1]; q++, done++) {
             if ((done & 1023) == 0 && j->cancel && *j->cancel) { j->err = SKV_SURF_ECANCEL; free(cache); return NULL; }
-            rseg seg, *g = &seg;
-            seg_at(j->r, j->plist[q], g);
-            if (!fm->fit) {
-                for (int32_t q2 = 0; q2 < fm->count; q2++)
-                    if (tl[q2] >= tlo && tl[q2] < thi) draw_texel(j, &fc, g, P, tl[q2], 0, q2);
-                continue;
-            }
-            double pa[2], pd[2], da[3];
-            sub3(da, g->a, m->fr + (size_t)f * FR_SIZE + FR_C);
-            pa[0] = fm->c[0] + dot3(fm->J, da); pa[1] = fm->c[1] + dot3(fm->J + 3, da);
-            pd[0] = dot3(fm->J, g->ab); pd[1] = dot3(fm->J + 3, g->ab);
-            double rad = fm->grow * (g->hw + 0.5 * fm->fpmax) + fm->slack;
-            if (!(fabs(pa[0]) + fabs(pa[1]) + fabs(pd[0]) + fabs(pd[1]) + rad < 1e9)) { /* far out: the whole box */
-                for (int64_t i = i0; i <= i1; i++) draw_span(j, &fc, g, f, P, i, fm->j0, fm->j1);
-                continue;
-            }
-            /* the rows of the capsule, in each the columns of its slice (its texel centres within the
-             * capsule, by a margin over rounding: rad holds 1e-3 texels of slack) that are the face's */
-            double ylo = (pd[1] < 0 ? pa[1] + pd[1] : pa[1]) - rad, yhi = (pd[1] < 0 ? pa[1] : pa[1] + pd[1]) + rad;
-            int32_t a0 = clamp_i(ceil(H - 0.5 - yhi), i0, i1 + 1), a1 = clamp_i(floor(H - 0.5 - ylo), i0 - 1, i1);
-            double dd = pd[0] * pd[0] + pd[1] * pd[1], radw = rad + 1e-6;
-            double xlo = (pd[0] < 0 ? pa[0] + pd[0] : pa[0]) - rad, xhi = (pd[0] < 0 ? pa[0] : pa[0] + pd[0]) + rad;
-            if (xhi - xlo < SLICE_MIN) { /* a small box: each texel centre tested against the capsule */
-                int32_t b0 = clamp_i(ceil(xlo - 0.5), fm->j0, fm->j1 + 1), b1 = clamp_i(floor(xhi - 0.5), fm->j0 - 1, fm->j1);
-                double idd = dd > 0.0 ? 1.0 / dd : 0.0, rad2 = rad * rad;
-                for (int32_t i = a0; i <= a1; i++) {
-                    const int32_t *sp = ix->span + 2 * (fm->span + i - fm->i0);
-                    const int32_t *face = j->lay->face + i * W;
-                    int32_t c0 = b0 > sp[0] ? b0 : sp[0], c1 = b1 < sp[1] ? b1 : sp[1];
-                    double dy = H - 0.5 - i - pa[1];
-                    for (int32_t c = c0; c <= c1; c++) {
-                        double dx = c + 0.5 - pa[0], t = (dx * pd[0] + dy * pd[1]) * idd;
-                        t = t < 0.0 ? 0.0 : (t > 1.0 ? 1.0 : t);
-                        double ex = dx - t * pd[0], ey = dy - t * pd[1];
-                        if (ex * ex + ey * ey > rad2) continue;
-                        int32_t cc = c >= W ? c - (int32_t)W : c;
-                        if (face[cc] == f) draw_texel(j, &fc, g, P, i * W + cc, i, c);
-                    }
-                }
-                continue;
-            }
-            for (int32_t i = a0; i <= a1; i++) {
-                const int32_t *sp = ix->span + 2 * (fm->span + i - fm->i0);
-                double xl, xr;
-                if (sp[0] > sp[1] || !capsule_slice(pd[0], pd[1], dd, radw, H - 0.5 - i - pa[1], &xl, &xr)) continue;
-                int32_t c0 = clamp_i(ceil(pa[0] + xl - 0.5), sp[0], sp[1] + 1);
-                int32_t c1 = clamp_i(floor(pa[0] + xr - 0.5), sp[0] - 1, sp[1]);
-                const int32_t *face = j->lay->face + i * W;
-                for (int32_t c = c0; c <= c1; c++) {
-                    int32_t cc = c >= W ? c - (int32_t)W : c;
-                    if (face[cc] == f) draw_texel(j, &fc, g, P, i * W + cc, i, c);
-                }
-            }
+            rseg seg;
+            seg_at(j->r, j->plist[q], &seg);
+            draw_pair(j, &fc, &seg, f, fm, P, i0, i1, tlo, thi);
         }
     }
     free(cache);
@@ -666,26 +697,35 @@ static void run_two(void *(*fn)(void *), raster_job *jobs, int nt) {
     else if (nt == 2) fn(&jobs[1]);
 }
 
-int skv_surf_rasterize(const skv_surf_mesh *m, const skv_surf_records *r, const skv_surf_layout *lay,
-                       int32_t profile, int threads, volatile int *cancel, float *height) {
-    if (!m || !r || !lay || !layout_ok(lay) || (lay->n > 0 && !height)) return SKV_SURF_EINVAL;
-    if (profile < 0 || profile > 2 || threads < 1 || !valid_records(r)) return SKV_SURF_EINVAL;
-    if (r->n_points > INT32_MAX) return SKV_SURF_EINVAL;
-    const skv_surf_layout_index *ix = lay->index;
-    skv_surf_layout_index *own = NULL;
-    if (ix) {
+/* The checks and set-up shared by the rasteriser and the drawer: the layout's index (lay's, or a new
+ * one in *own) and height all 1. */
+static int raster_setup(const skv_surf_mesh *m, const skv_surf_layout *lay, int32_t profile, volatile int *cancel,
+                        float *height, const skv_surf_layout_index **ix, skv_surf_layout_index **own) {
+    if (!m || !lay || !layout_ok(lay) || (lay->n > 0 && !height) || profile < 0 || profile > 2) return SKV_SURF_EINVAL;
+    *ix = lay->index;
+    *own = NULL;
+    if (*ix) {
         int64_t W = lay->width > 0 ? lay->width : (lay->n > 0 ? lay->n : 1);
-        if (ix->m != m || ix->nf != m->nf || ix->n != lay->n || ix->width != W) return SKV_SURF_EINVAL;
+        if ((*ix)->m != m || (*ix)->nf != m->nf || (*ix)->n != lay->n || (*ix)->width != W) return SKV_SURF_EINVAL;
     }
     for (int64_t i = 0; i < lay->n; i++) height[i] = 1.0f;
+    if (!*ix) {
+        int rc = skv_surf_layout_index_new(m, lay, cancel, own);
+        if (rc != SKV_SURF_OK) return rc;
+        *ix = *own;
+    }
+    return SKV_SURF_OK;
+}
+
+int skv_surf_rasterize(const skv_surf_mesh *m, const skv_surf_records *r, const skv_surf_layout *lay,
+                       int32_t profile, int threads, volatile int *cancel, float *height) {
+    if (!r || threads < 1 || !valid_records(r) || r->n_points > INT32_MAX) return SKV_SURF_EINVAL;
+    const skv_surf_layout_index *ix = NULL;
+    skv_surf_layout_index *own = NULL;
+    int rc = raster_setup(m, lay, profile, cancel, height, &ix, &own);
+    if (rc != SKV_SURF_OK) return rc;
     int64_t nseg = 0;
     for (int64_t k = 0; k < r->n_furrows; k++) nseg += r->start[k + 1] - r->start[k] > 0 ? r->start[k + 1] - r->start[k] - 1 : 0;
-    int rc = SKV_SURF_OK;
-    if (!ix) {
-        rc = skv_surf_layout_index_new(m, lay, cancel, &own);
-        if (rc != SKV_SURF_OK) return rc;
-        ix = own;
-    }
     int32_t *sj = skv_big_alloc(sizeof(int32_t) * (size_t)(nseg ? nseg : 1));
     raster_job jobs[2];
     memset(jobs, 0, sizeof jobs);
@@ -737,6 +777,143 @@ out:
     free(sj); free(jobs[0].pairs.p); free(jobs[1].pairs.p); free(pstart); free(plist);
     skv_surf_layout_index_free(own);
     if (rc != SKV_SURF_OK) for (int64_t i = 0; i < lay->n; i++) height[i] = 1.0f;
+    return rc;
+}
+
+/* -------------------------------------------------------------------- streaming drawer ----- */
+
+/* Segments handed over by the tracer, in blocks that never move once allocated (the drawer reads
+ * the published ones while the tracer fills the next). */
+#define DBLOCK 4096
+typedef struct dseg { double a[3], b[3], w, dep; int32_t fa, fb; } dseg;
+
+struct skv_drawer {
+    raster_job job;               /* m, lay, ix, profile, cancel, height */
+    skv_surf_layout_index *own;   /* the index built for this call, if lay has none */
+    pthread_mutex_t mu;
+    pthread_cond_t cv;
+    dseg **blocks;                /* guarded by mu: the tracer may grow the array */
+    int64_t nblock, cblock;
+    int64_t avail;                /* segments published (mu) */
+    int64_t filled;               /* segments written (the tracer's; >= avail) */
+    int finished, abort;          /* no more segments; stop now (mu) */
+    pthread_t th;
+    int started;
+};
+
+/* Draw the published segments as they come, until finished (or aborted, or cancelled). */
+static void *drawer_main(void *arg) {
+    skv_drawer *d = arg;
+    raster_job *j = &d->job;
+    const skv_surf_mesh *m = j->m;
+    const skv_surf_layout_index *ix = j->ix;
+    face_search fs;
+    if (face_search_init(&fs, m->nf) != SKV_SURF_OK) { j->err = SKV_SURF_ENOMEM; return NULL; }
+    const face_cache nocache = {NULL, 0, 0, 0};
+    int64_t done = 0;
+    for (;;) {
+        pthread_mutex_lock(&d->mu);
+        while (d->avail == done && !d->finished && !d->abort) pthread_cond_wait(&d->cv, &d->mu);
+        int64_t avail = d->avail;
+        int stop = d->abort || (d->finished && avail == done);
+        const dseg *blk = stop ? NULL : d->blocks[done / DBLOCK];
+        pthread_mutex_unlock(&d->mu);
+        if (stop) break;
+        int64_t end = (done / DBLOCK + 1) * DBLOCK < avail ? (done / DBLOCK + 1) * DBLOCK : avail;
+        for (; done < end; done++) {
+            if ((done & 1023) == 0 && j->cancel && *j->cancel) { j->err = SKV_SURF_ECANCEL; break; }
+            const dseg *s = &blk[done % DBLOCK];
+            if (!seg_good(s->a, s->b, s->w, s->dep)) continue;
+            rseg g;
+            seg_make(s->a, s->b, s->w, s->dep, &g);
+            int32_t nq = reach_faces(m, ix->fp, &fs, &g, s->fa, s->fb);
+            for (int32_t q = 0; q < nq; q++) {
+                int32_t f = fs.queue[q];
+                if (ix->fp[f] < 0.0) continue;
+                double P[9];
+                face_corners(m, f, P);
+                draw_pair(j, &nocache, &g, f, &ix->f[f], P, ix->f[f].i0, ix->f[f].i1, 0, ix->n);
+            }
+        }
+        if (j->err) break;
+    }
+    face_search_free(&fs);
+    return NULL;
+}
+
+int skv_drawer_start(const skv_surf_mesh *m, const skv_surf_layout *lay, int32_t profile, volatile int *cancel,
+                     float *height, skv_drawer **out) {
+    if (!out) return SKV_SURF_EINVAL;
+    *out = NULL;
+    skv_drawer *d = calloc(1, sizeof *d);
+    if (!d) return SKV_SURF_ENOMEM;
+    const skv_surf_layout_index *ix = NULL;
+    int rc = raster_setup(m, lay, profile, cancel, height, &ix, &d->own);
+    if (rc != SKV_SURF_OK) { free(d); return rc; }
+    raster_job *j = &d->job;
+    j->m = m; j->lay = lay; j->ix = ix; j->profile = profile; j->cancel = cancel; j->height = height;
+    j->r0 = 0; j->r1 = ix->height;
+    if (pthread_mutex_init(&d->mu, NULL) != 0) { skv_surf_layout_index_free(d->own); free(d); return SKV_SURF_ENOMEM; }
+    if (pthread_cond_init(&d->cv, NULL) != 0) {
+        pthread_mutex_destroy(&d->mu); skv_surf_layout_index_free(d->own); free(d);
+        return SKV_SURF_ENOMEM;
+    }
+    d->started = pthread_create(&d->th, NULL, drawer_main, d) == 0; /* else: drawn at the finish */
+    *out = d;
+    return SKV_SURF_OK;
+}
+
+int skv_drawer_push(skv_drawer *d, int64_t npts, const double *pos, const double *width, const double *depth,
+                    const int32_t *face) {
+    for (int64_t k = 0; k + 1 < npts; k++) {
+        int64_t slot = d->filled % DBLOCK;
+        if (slot == 0) { /* a new block */
+            dseg *blk = malloc(sizeof(dseg) * DBLOCK);
+            if (!blk) return -1;
+            pthread_mutex_lock(&d->mu);
+            if (d->nblock == d->cblock) {
+                int64_t c = d->cblock ? 2 * d->cblock : 64;
+                dseg **nb = realloc(d->blocks, sizeof(dseg *) * (size_t)c);
+                if (!nb) { pthread_mutex_unlock(&d->mu); free(blk); return -1; }
+                d->blocks = nb;
+                d->cblock = c;
+            }
+            d->blocks[d->nblock++] = blk;
+            pthread_mutex_unlock(&d->mu);
+        }
+        dseg *s = &d->blocks[d->filled / DBLOCK][slot]; /* (only the tracer changes the array) */
+        memcpy(s->a, pos + 3 * k, sizeof s->a);
+        memcpy(s->b, pos + 3 * (k + 1), sizeof s->b);
+        s->w = width[k];
+        s->dep = depth[k];
+        s->fa = face[k];
+        s->fb = face[k + 1];
+        d->filled++;
+    }
+    pthread_mutex_lock(&d->mu);
+    d->avail = d->filled;
+    pthread_cond_signal(&d->cv);
+    pthread_mutex_unlock(&d->mu);
+    return 0;
+}
+
+int skv_drawer_finish(skv_drawer *d, int abort) {
+    if (!d) return SKV_SURF_EINVAL;
+    pthread_mutex_lock(&d->mu);
+    d->finished = 1;
+    d->abort = abort != 0;
+    pthread_cond_signal(&d->cv);
+    pthread_mutex_unlock(&d->mu);
+    if (d->started) pthread_join(d->th, NULL);
+    else if (!abort) drawer_main(d);
+    int rc = abort ? SKV_SURF_ECANCEL : d->job.err;
+    if (rc != SKV_SURF_OK) for (int64_t i = 0; i < d->job.lay->n; i++) d->job.height[i] = 1.0f;
+    for (int64_t b = 0; b < d->nblock; b++) free(d->blocks[b]);
+    free(d->blocks);
+    pthread_cond_destroy(&d->cv);
+    pthread_mutex_destroy(&d->mu);
+    skv_surf_layout_index_free(d->own);
+    free(d);
     return rc;
 }
 
