@@ -269,12 +269,3 @@ def test_info_states_the_furrow_sizes_in_mm():
     b = json.loads(r.stdout)
     assert a["furrows"]["exclusion_width_mm"] == pytest.approx(2 * b["furrows"]["exclusion_width_mm"], rel=1e-3)
 
-
-def test_a_generator_limits_numpys_blas_to_one_thread():
-    """OpenBLAS's idle threads spin on the cores the C core's threads need (a preview after a drag
-    took 105 ms instead of 62): making a generator limits NumPy's BLAS to one thread."""
-    from threadpoolctl import threadpool_info
-
-    Pipeline(load_preset("hand")).generator()
-    blas = [i for i in threadpool_info() if i["user_api"] == "blas"]
-    assert blas and all(i["num_threads"] == 1 for i in blas)

@@ -9,8 +9,9 @@ once per layout: a new resolution or projection) on its own; and the thesis meth
 total, and the ratio of the two totals (surface / thesis). Then the issue's exact case, "after a
 field edit": :class:`~skinviz.wrinkles.surface_maps.SurfaceGenerator` ``generate`` after one field's
 vectors changed (field 1 alternately as interpolated and 2 % shorter, each with its texture): field 1
-traced again and rasterised, the minimum with field 2's kept raster, noise, gutters and the normal
-map, with the project's own furrow parameters. Median wall / CPU ms of repeats; CPU
+traced again and drawn while it is traced, the minimum with field 2's kept raster, noise, gutters
+and the normal map, with the project's own furrow parameters; and the same ``generate`` after both
+fields changed (a whole generate: both traced, then drawn). Median wall / CPU ms of repeats; CPU
 time is this process's, so on a shared machine it shows what the code costs, the wall time what a
 user waits. ``skinviz bench --only surface`` prints the same as a table beside the thesis method and VTK's
 evenly spaced streamlines (the furrow benchmark's peer) on the same texels.
@@ -34,14 +35,16 @@ EDIT_TARGETS = {("hand", 1024): 40.0}
 EDIT_SCALE = 0.98
 
 
-def edit_runner(pipe, pr, fields, surf, tex, threads: int = 2):
+def edit_runner(pipe, pr, fields, surf, tex, threads: int = 2, both: bool = False):
     """A call that generates the surface method's maps after an edit of field 1 (alternately its
     vectors as given and ``EDIT_SCALE`` times them, each with its own texture), as the app does
-    after a drag: the generator keeps field 2's trace and raster and the texel precompute."""
+    after a drag: the generator keeps field 2's trace and raster and the texel precompute. With
+    ``both``, both fields' vectors change: a whole generate (both traced and drawn)."""
     from skinviz.geometry.fields import DirectionFields
     from skinviz.wrinkles.surface_maps import SurfaceGenerator
 
-    edited = DirectionFields(np.asarray(fields.d1) * EDIT_SCALE, fields.d2)
+    edited = DirectionFields(np.asarray(fields.d1) * EDIT_SCALE,
+                             np.asarray(fields.d2) * EDIT_SCALE if both else fields.d2)
     states = [(tex, fields), (pipe.texture(edited), edited)]
     gen = SurfaceGenerator(surf, tex, fields, threads=threads)
     gen.generate(pr.furrows)
@@ -102,11 +105,12 @@ def bench_part(part: str, resolutions: tuple[int, ...], repeat: int = 5) -> list
         tnw, tnc = median_cpu_ms(lambda th_h=th_h: normals(th_h), rep)
         total, th_total = tw + rw + nw, thw + tnw
         ew, ec = median_cpu_ms(edit_runner(pipe, pr, fields, surf, tex), rep)
+        gw, gc = median_cpu_ms(edit_runner(pipe, pr, fields, surf, tex, both=True), rep)
         rows.append({"part": part, "texels": f"{W}x{H}", "faces": pipe.mesh.n_faces, "furrows": fur.n_furrows,
                      "index_ms": iw, "trace_ms": tw, "raster_ms": rw, "normal_ms": nw, "surface_ms": total,
                      "surface_cpu_ms": tc + rc + nc, "target_ms": TARGETS.get((part, int(n)), float("nan")),
                      "thesis_ms": th_total, "thesis_cpu_ms": thc + tnc, "ratio": total / th_total,
-                     "edit_ms": ew, "edit_cpu_ms": ec,
+                     "edit_ms": ew, "edit_cpu_ms": ec, "generate_ms": gw, "generate_cpu_ms": gc,
                      "edit_target_ms": EDIT_TARGETS.get((part, int(n)), float("nan"))})
     return rows
 
@@ -129,6 +133,9 @@ def bench_rows(quick: bool = False) -> list:
                            f"cpu {r['surface_cpu_ms']:.0f} ms)", r["surface_ms"],
                            None if r["target_ms"] != r["target_ms"] else r["target_ms"],
                            "thesis method, height + normal map", r["thesis_ms"]))
+            out.append(Row(f"{r['part']} {r['texels']} surface generate, both fields traced and drawn again, "
+                           f"noise + normal map (cpu {r['generate_cpu_ms']:.0f} ms)", r["generate_ms"],
+                           None if r["target_ms"] != r["target_ms"] else r["target_ms"]))
             out.append(Row(f"{r['part']} {r['texels']} surface after a field edit: field 1 traced and drawn again, "
                            f"field 2 kept, noise + normal map (cpu {r['edit_cpu_ms']:.0f} ms)", r["edit_ms"],
                            None if r["edit_target_ms"] != r["edit_target_ms"] else r["edit_target_ms"]))
@@ -143,7 +150,8 @@ def bench_rows(quick: bool = False) -> list:
 def print_rows(rows: list[dict]) -> None:
     """One line per row, in columns."""
     cols = ("part", "texels", "faces", "furrows", "index_ms", "trace_ms", "raster_ms", "normal_ms", "surface_ms",
-            "surface_cpu_ms", "target_ms", "thesis_ms", "thesis_cpu_ms", "ratio", "edit_ms", "edit_cpu_ms")
+            "surface_cpu_ms", "target_ms", "thesis_ms", "thesis_cpu_ms", "ratio", "edit_ms", "edit_cpu_ms",
+            "generate_ms", "generate_cpu_ms")
     print("  ".join(f"{c:>14}" for c in cols))
     for r in rows:
         print("  ".join(f"{r[c]:>14.2f}" if c == "ratio" else (f"{r[c]:>14.1f}" if isinstance(r[c], float)

@@ -33,6 +33,7 @@ from typing import Any
 
 import numpy as np
 
+from skinviz.blas import limit_blas
 from skinviz.geometry.texture import TextureMesh
 from skinviz.params import ANGLE_DISTRIBUTIONS, PROFILES, SEED_ORDERS, FurrowParams, ParameterError
 from skinviz.wrinkles import _furrows
@@ -56,7 +57,6 @@ from skinviz.wrinkles.prepared import (  # noqa: F401  (public here too)
     interpolate_vertex_values,
     prepare_mesh,
     same_texels,
-    single_threaded_blas,
 )
 
 #: The C core's enum value of each name is its index in the parameter's choices
@@ -441,7 +441,7 @@ class WrinkleGenerator:
     """
 
     def __init__(self, tex: TextureMesh, *, reuse_buffers: bool = True, threads: int | None = None) -> None:
-        single_threaded_blas()
+        limit_blas()
         self.tex = tex
         self.threads = default_threads(tex.width, tex.height) if threads is None else int(threads)
         self._prep = prepare_mesh(tex)

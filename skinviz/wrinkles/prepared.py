@@ -27,26 +27,6 @@ def default_threads(width: int, height: int) -> int:
     return 2 if int(width) * int(height) >= THREADS_MIN_TEXELS and (os.cpu_count() or 1) >= 2 else 1
 
 
-_BLAS_LIMITED: list[bool] = []
-
-
-def single_threaded_blas() -> None:
-    """Limit NumPy's BLAS (OpenBLAS) to one thread, once per process; the generators call it.
-
-    The C core runs its own threads on the cores (trace and drawing, two fields, bands of rows).
-    OpenBLAS keeps its threads spinning for about 0.1 s after every NumPy call that used them (the
-    field solve before a generate), on the very core that the second C thread needs: a preview of the
-    hand after a drag took 105 ms instead of 62. skinviz's BLAS calls are small (a few hundred
-    unknowns) and gain nothing from threads.
-    """
-    if _BLAS_LIMITED:
-        return
-    from threadpoolctl import threadpool_limits
-
-    threadpool_limits(limits=1, user_api="blas")
-    _BLAS_LIMITED.append(True)
-
-
 # ----------------------------------------------------------------------------- validation ---
 
 def _as(name: str, a: Any, dtype: Any, shape: tuple[int | None, ...]) -> np.ndarray:

@@ -26,6 +26,7 @@ import time
 
 import numpy as np
 
+from skinviz.blas import limit_blas
 from skinviz.geometry.fields import DirectionFields
 from skinviz.geometry.texture import TextureMesh
 from skinviz.params import FurrowParams
@@ -38,7 +39,7 @@ from skinviz.wrinkles.furrows import (
     keep_precompute,
     precompute,
 )
-from skinviz.wrinkles.prepared import PreparedMesh, default_threads, prepare_mesh, single_threaded_blas
+from skinviz.wrinkles.prepared import PreparedMesh, default_threads, prepare_mesh
 from skinviz.wrinkles.surface import (
     FUNCTION_NAMES,
     THESIS_TEXEL_MM,
@@ -172,7 +173,7 @@ class SurfaceGenerator(WrinkleGenerator):
 
     def __init__(self, surface: SurfaceMesh, tex: TextureMesh, fields: DirectionFields, *,
                  reuse_buffers: bool = True, threads: int | None = None, trace_cache: dict | None = None) -> None:
-        single_threaded_blas()
+        limit_blas()
         self.surface = surface
         self.reuse_buffers = reuse_buffers
         self._bufs: dict = {}
@@ -219,8 +220,11 @@ class SurfaceGenerator(WrinkleGenerator):
         same, and per field, so that an edit of one field's vectors traces that field only (each
         field's records depend on its own vectors and seed alone: the same records as a joint trace).
 
-        With ``layout``, a field traced alone on two threads is drawn into it while it is traced
-        (:func:`~skinviz.wrinkles.surface.trace_and_rasterize`) and its raster kept for ``generate``.
+        With ``layout`` and two threads, a field traced alone (an edit) is drawn into it on the second
+        thread while it is traced (:func:`~skinviz.wrinkles.surface.trace_and_rasterize`) and its
+        raster kept for ``generate``. (Two fields are traced in parallel, then drawn on both threads:
+        tracing and drawing each field on a thread of its own was measured no faster at 1024 and 10-15 %
+        slower at 2048 and 4096, where the drawing is the longer part.)
         """
         sp = SurfaceFurrowParams.from_furrows(params)
         hit = self._trace

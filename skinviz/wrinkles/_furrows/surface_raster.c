@@ -783,61 +783,99 @@ out:
 /* -------------------------------------------------------------------- streaming drawer ----- */
 
 /* Segments handed over by the tracer, in blocks that never move once allocated (the drawer reads
- * the published ones while the tracer fills the next). */
+ * the published ones while the tracer fills the next). The drawer claims DCHUNK of them at a time
+ * and draws them into every row. At the finish the rest is drawn by both threads, each into its
+ * band of rows (the rasteriser's split), so the trace's thread helps with the drawing it left. */
 #define DBLOCK 4096
+#define DCHUNK 64
 typedef struct dseg { double a[3], b[3], w, dep; int32_t fa, fb; } dseg;
 
 struct skv_drawer {
     raster_job job;               /* m, lay, ix, profile, cancel, height */
     skv_surf_layout_index *own;   /* the index built for this call, if lay has none */
     pthread_mutex_t mu;
-    pthread_cond_t cv;
-    dseg **blocks;                /* guarded by mu: the tracer may grow the array */
+    pthread_cond_t cv;            /* the drawer waits for segments; the finisher for its chunk */
+    dseg **blocks;                /* guarded by mu while segments are pushed (the tracer grows it) */
     int64_t nblock, cblock;
     int64_t avail;                /* segments published (mu) */
+    int64_t next;                 /* first segment not claimed by the drawer (mu) */
     int64_t filled;               /* segments written (the tracer's; >= avail) */
+    int handed;                   /* the drawer has stopped streaming and set split (mu) */
     int finished, abort;          /* no more segments; stop now (mu) */
+    int64_t split;                /* from the finish on: the first segment drawn in two bands (mu) */
     pthread_t th;
     int started;
 };
 
-/* Draw the published segments as they come, until finished (or aborted, or cancelled). */
-static void *drawer_main(void *arg) {
-    skv_drawer *d = arg;
+/* Draw the n segments from s into rows r0..r1-1 (search state fs). */
+static void draw_run(skv_drawer *d, face_search *fs, const dseg *s, int64_t n, int64_t r0, int64_t r1) {
     raster_job *j = &d->job;
     const skv_surf_mesh *m = j->m;
     const skv_surf_layout_index *ix = j->ix;
-    face_search fs;
-    if (face_search_init(&fs, m->nf) != SKV_SURF_OK) { j->err = SKV_SURF_ENOMEM; return NULL; }
     const face_cache nocache = {NULL, 0, 0, 0};
-    int64_t done = 0;
-    for (;;) {
-        pthread_mutex_lock(&d->mu);
-        while (d->avail == done && !d->finished && !d->abort) pthread_cond_wait(&d->cv, &d->mu);
-        int64_t avail = d->avail;
-        int stop = d->abort || (d->finished && avail == done);
-        const dseg *blk = stop ? NULL : d->blocks[done / DBLOCK];
-        pthread_mutex_unlock(&d->mu);
-        if (stop) break;
-        int64_t end = (done / DBLOCK + 1) * DBLOCK < avail ? (done / DBLOCK + 1) * DBLOCK : avail;
-        for (; done < end; done++) {
-            if ((done & 1023) == 0 && j->cancel && *j->cancel) { j->err = SKV_SURF_ECANCEL; break; }
-            const dseg *s = &blk[done % DBLOCK];
-            if (!seg_good(s->a, s->b, s->w, s->dep)) continue;
-            rseg g;
-            seg_make(s->a, s->b, s->w, s->dep, &g);
-            int32_t nq = reach_faces(m, ix->fp, &fs, &g, s->fa, s->fb);
-            for (int32_t q = 0; q < nq; q++) {
-                int32_t f = fs.queue[q];
-                if (ix->fp[f] < 0.0) continue;
-                double P[9];
-                face_corners(m, f, P);
-                draw_pair(j, &nocache, &g, f, &ix->f[f], P, ix->f[f].i0, ix->f[f].i1, 0, ix->n);
-            }
+    for (int64_t k = 0; k < n; k++, s++) {
+        if (!seg_good(s->a, s->b, s->w, s->dep)) continue;
+        rseg g;
+        seg_make(s->a, s->b, s->w, s->dep, &g);
+        int32_t nq = reach_faces(m, ix->fp, fs, &g, s->fa, s->fb);
+        for (int32_t q = 0; q < nq; q++) {
+            int32_t f = fs->queue[q];
+            if (ix->fp[f] < 0.0) continue;
+            const fmap *fm = &ix->f[f];
+            int32_t i0 = fm->i0 > r0 ? fm->i0 : (int32_t)r0, i1 = fm->i1 < r1 - 1 ? fm->i1 : (int32_t)(r1 - 1);
+            if (i0 > i1) continue;
+            double P[9];
+            face_corners(m, f, P);
+            draw_pair(j, &nocache, &g, f, fm, P, i0, i1, r0 * ix->width, r1 * ix->width);
         }
-        if (j->err) break;
+    }
+}
+
+/* Segments split .. filled-1 into rows r0..r1-1, a block at a time (the pushing is over). */
+static int draw_rest(skv_drawer *d, int64_t r0, int64_t r1) {
+    face_search fs;
+    if (face_search_init(&fs, d->job.m->nf) != SKV_SURF_OK) return SKV_SURF_ENOMEM;
+    int rc = SKV_SURF_OK;
+    for (int64_t s = d->split; s < d->filled; s += DCHUNK - s % DCHUNK) {
+        if (d->job.cancel && *d->job.cancel) { rc = SKV_SURF_ECANCEL; break; }
+        int64_t e = s + DCHUNK - s % DCHUNK < d->filled ? s + DCHUNK - s % DCHUNK : d->filled;
+        draw_run(d, &fs, d->blocks[s / DBLOCK] + s % DBLOCK, e - s, r0, r1);
     }
     face_search_free(&fs);
+    return rc;
+}
+
+/* Draw the published segments as they come, chunk by chunk; from the finish on, the rest in the
+ * first band of rows. */
+static void *drawer_main(void *arg) {
+    skv_drawer *d = arg;
+    raster_job *j = &d->job;
+    face_search fs;
+    int ok = face_search_init(&fs, j->m->nf) == SKV_SURF_OK;
+    pthread_mutex_lock(&d->mu);
+    if (!ok) j->err = SKV_SURF_ENOMEM;
+    while (ok && !j->err) {
+        while (d->next == d->avail && !d->finished && !d->abort) pthread_cond_wait(&d->cv, &d->mu);
+        if (d->finished || d->abort) break;
+        int64_t c0 = d->next, c1 = c0 + DCHUNK - c0 % DCHUNK; /* (a chunk stays within its block) */
+        if (c1 > d->avail) c1 = d->avail;
+        d->next = c1;
+        const dseg *blk = d->blocks[c0 / DBLOCK];
+        pthread_mutex_unlock(&d->mu);
+        if (j->cancel && *j->cancel) j->err = SKV_SURF_ECANCEL;
+        else draw_run(d, &fs, blk + c0 % DBLOCK, c1 - c0, 0, j->ix->height);
+        pthread_mutex_lock(&d->mu);
+    }
+    int rest = !d->abort && d->finished && !j->err;
+    d->split = d->next; /* nothing in flight: the rest from here is drawn in two bands */
+    d->handed = 1;
+    pthread_cond_broadcast(&d->cv);
+    pthread_mutex_unlock(&d->mu);
+    if (ok) face_search_free(&fs);
+    if (rest) {
+        int rc = draw_rest(d, 0, j->ix->split_row);
+        if (rc != SKV_SURF_OK) j->err = rc;
+    }
     return NULL;
 }
 
@@ -858,7 +896,7 @@ int skv_drawer_start(const skv_surf_mesh *m, const skv_surf_layout *lay, int32_t
         pthread_mutex_destroy(&d->mu); skv_surf_layout_index_free(d->own); free(d);
         return SKV_SURF_ENOMEM;
     }
-    d->started = pthread_create(&d->th, NULL, drawer_main, d) == 0; /* else: drawn at the finish */
+    d->started = pthread_create(&d->th, NULL, drawer_main, d) == 0; /* else: all drawn at the finish */
     *out = d;
     return SKV_SURF_OK;
 }
@@ -881,7 +919,7 @@ int skv_drawer_push(skv_drawer *d, int64_t npts, const double *pos, const double
             d->blocks[d->nblock++] = blk;
             pthread_mutex_unlock(&d->mu);
         }
-        dseg *s = &d->blocks[d->filled / DBLOCK][slot]; /* (only the tracer changes the array) */
+        dseg *s = &d->blocks[d->filled / DBLOCK][slot]; /* (only this thread changes the array) */
         memcpy(s->a, pos + 3 * k, sizeof s->a);
         memcpy(s->b, pos + 3 * (k + 1), sizeof s->b);
         s->w = width[k];
@@ -899,14 +937,18 @@ int skv_drawer_push(skv_drawer *d, int64_t npts, const double *pos, const double
 
 int skv_drawer_finish(skv_drawer *d, int abort) {
     if (!d) return SKV_SURF_EINVAL;
+    int rc = SKV_SURF_OK;
     pthread_mutex_lock(&d->mu);
     d->finished = 1;
     d->abort = abort != 0;
-    pthread_cond_signal(&d->cv);
+    d->avail = d->filled;
+    pthread_cond_broadcast(&d->cv);
+    while (d->started && !d->handed) pthread_cond_wait(&d->cv, &d->mu); /* its chunk done: the rest is shared */
+    int err = d->job.err;
     pthread_mutex_unlock(&d->mu);
+    if (!abort && !err) rc = draw_rest(d, d->started ? d->job.ix->split_row : 0, d->job.ix->height);
     if (d->started) pthread_join(d->th, NULL);
-    else if (!abort) drawer_main(d);
-    int rc = abort ? SKV_SURF_ECANCEL : d->job.err;
+    if (rc == SKV_SURF_OK) rc = abort ? SKV_SURF_ECANCEL : d->job.err;
     if (rc != SKV_SURF_OK) for (int64_t i = 0; i < d->job.lay->n; i++) d->job.height[i] = 1.0f;
     for (int64_t b = 0; b < d->nblock; b++) free(d->blocks[b]);
     free(d->blocks);
