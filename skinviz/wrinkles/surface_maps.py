@@ -235,7 +235,8 @@ class SurfaceGenerator(WrinkleGenerator):
         need = tuple(k for k in (1, 2) if not (k in per and per[k][1] == sp and np.array_equal(per[k][0], d[k - 1])))
         if len(need) == 1 and layout is not None and self.surface_threads >= 2:
             k = need[0]
-            rec, h = trace_and_rasterize(self.surface, self.fields, sp, k, layout, cancel=cancel)
+            rec, h = trace_and_rasterize(self.surface, self.fields, sp, k, layout, cancel=cancel,
+                                         out=self._stale_raster(k, layout))
             per[k] = (d[k - 1].copy(), sp, rec)
             self._rasters[k] = (rec, layout, h)
         elif need:
@@ -308,9 +309,16 @@ class SurfaceGenerator(WrinkleGenerator):
         hit = self._rasters.get(k)
         if hit is not None and hit[0] is rec and hit[1] is lay:
             return hit[2]
-        h = rasterize_surface_furrows(rec, lay, threads=self.surface_threads, cancel=cancel)
+        h = rasterize_surface_furrows(rec, lay, threads=self.surface_threads, cancel=cancel,
+                                      out=self._stale_raster(k, lay))
         self._rasters[k] = (rec, lay, h)
         return h
+
+    def _stale_raster(self, k: int, lay: LayoutRaster) -> np.ndarray | None:
+        """Field ``k``'s kept raster, to be drawn over (it is about to be replaced), when it has
+        ``lay``'s shape: a new 64 MB buffer at 4096 costs about 20 ms of page faults."""
+        hit = self._rasters.pop(k, None)
+        return hit[2] if hit is not None and hit[2].shape == lay.shape else None
 
     def _field_result(self, fur, h0, faceid, params, stats, keep_fields, record_segments, cancel) -> FurrowResult:
         per = [None, None]
