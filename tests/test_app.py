@@ -310,6 +310,45 @@ def test_screenshot_of_the_window(window, qtbot, tmp_path):
     assert max(c.red() + c.green() + c.blue() for c in px) > 60
 
 
+def test_a_drag_step_is_drawn_before_its_preview_is_computed(window, qtbot, monkeypatch):
+    """With the worker idle, a step of a drag draws the moved glyph first and then asks for the
+    preview, so that llvmpipe's threads do not share the two cores with the preview's (the step took
+    139-150 ms, now 123-133); while the worker is busy (a continuous drag) the frame waits for the
+    event loop as before, so that the moves are not held up by drawing."""
+    from skinviz.widgets.interaction import world_to_display
+
+    s, view = window.session, window.view
+    s.set_mode("edit")
+    iren = window.plotter.iren
+    v = front_vertex(s)
+    x, y, _ = world_to_display(window.plotter.renderer, s.mesh.V[v])
+    iren._mouse_left_button_click(int(round(x)), int(round(y)))
+    qtbot.waitUntil(lambda: not window.worker.busy and not view._render_pending, timeout=20000)
+    order: list[str] = []
+    real_render, real_submit = window.plotter.render, window.worker.submit
+
+    def render(*a, **k):
+        order.append("render")
+        return real_render(*a, **k)
+
+    def submit(*a, **k):
+        order.append("submit")
+        return real_submit(*a, **k)
+    monkeypatch.setattr(window.plotter, "render", render)
+    monkeypatch.setattr(window.worker, "submit", submit)
+    t1, _ = view.tips()
+    tx, ty, _ = world_to_display(window.plotter.renderer, t1)
+    iren._mouse_left_button_press(int(round(tx)), int(round(ty)))
+    iren._mouse_move(int(round(tx + 12)), int(round(ty)))
+    assert order == ["render", "submit"]
+    busy = window.worker.busy  # the preview just asked for is being computed
+    iren._mouse_move(int(round(tx + 24)), int(round(ty)))
+    assert busy and order == ["render", "submit", "submit"]   # no frame drawn in between
+    qtbot.waitUntil(lambda: order.count("render") >= 2, timeout=5000)  # drawn on the next pass
+    iren._mouse_left_button_release()
+    wait_current(qtbot, window)
+
+
 def test_live_preview_does_not_block_the_gui(window, qtbot):
     """A generate runs in the worker while the GUI thread keeps ticking."""
     s = window.session

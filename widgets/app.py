@@ -379,6 +379,11 @@ class MainWindow(QMainWindow):
             self.generate()
         elif self.live:
             if ev.action in _CONTINUOUS:  # maybe one step of a drag: preview now, full when it ends
+                # the moved glyph drawn first when the worker is idle: llvmpipe's threads and the
+                # preview's two would share the two cores (during a continuous drag the worker is
+                # busy and the frame waits, as before, so that moves are not held up)
+                if not self.worker.busy:
+                    self.view.flush()
                 self.worker.submit(self.session.project, ("preview",))
                 self._full_timer.start()
             else:

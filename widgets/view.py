@@ -297,7 +297,12 @@ class SkinView:
         result, say) share one frame, which on llvmpipe costs tens of milliseconds."""
         if not self._render_pending:
             self._render_pending = True
-            QTimer.singleShot(0, self.render_now)
+            QTimer.singleShot(0, self.flush)
+
+    def flush(self) -> None:
+        """Render now if a render is pending (then the pending one is done)."""
+        if self._render_pending:
+            self.render_now()
 
     def render_now(self) -> None:
         """Render at once."""
