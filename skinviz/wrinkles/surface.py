@@ -337,8 +337,8 @@ def check_surface_params(surf: SurfaceMesh, params: SurfaceFurrowParams) -> None
         raise ParameterError(
             f"SurfaceFurrowParams: the band f_density falls to {dmin:.4g} at |d| = 0 or 2, below "
             f"{MIN_LENGTH_RATIO:g} x the mesh's diagonal ({diag:.4g}): a band that thin blocks no seed and every "
-            "seed would become a furrow; "
-            "raise density0 (spacing_mm), or scale the lengths if the mesh is in other units")
+            "seed would become a furrow; raise density0 (spacing_mm), or scale the lengths if the mesh is in other "
+            "units")
     rc = _furrows.surface_check(surf.capsule, params.core_params())
     if rc != 0:
         raise ParameterError(f"SurfaceFurrowParams {params!r} refused by the core (code {rc})")

@@ -196,7 +196,7 @@ int main(int argc, char **argv) {
                 skv_surf_furrows_free(fr2);
                 fr2 = NULL;
                 int stop2 = 1; /* cancelled: nothing returned, the height all 1 */
-                int rcx = skv_surf_trace_draw(m, d, tseed, &p, &l4, prof, 2, &stop2, &fr2, h2c);
+                int rcx = skv_surf_trace_draw(m, d, tseed, &p, &l4, prof, irange(1, 2), &stop2, &fr2, h2c);
                 if (rcx == SKV_SURF_OK && fr->n_furrows > 0) FAIL("trace_draw ignored a cancel");
                 if (rcx == SKV_SURF_ECANCEL)
                     for (int64_t t = 0; t < n2; t++) if (h2c[t] != 1.0f || fr2) FAIL("cancelled trace_draw left output");

@@ -692,6 +692,17 @@ static PyObject *py_surface_layout_index(PyObject *self, PyObject *args) {
     return out;
 }
 
+/* What surface_rasterize and surface_trace_draw draw into: the layout (with its index), the cancel
+ * flag and the height buffer (nothing is parsed after an earlier error). */
+static void parse_target(bufset *s, PyObject *lface, PyObject *lbary, PyObject *fp, double fps, Py_ssize_t lwidth,
+                         const skv_surf_layout_index *ix, PyObject *cancel, PyObject *out, skv_surf_layout *lay,
+                         volatile int **pc, float **ph, int *err) {
+    if (!*err) parse_layout(s, lface, lbary, fp, fps, lwidth, lay, err);
+    lay->index = ix;
+    *pc = cancel_ptr(s, cancel, err);
+    *ph = (float *)take(s, out, 'f', 4, 1, lay->n, "out", 0, err);
+}
+
 /* surface_rasterize(mesh, start, face, pos, width, depth, lay_face, lay_bary, footprint|None,
  *                   footprint_scalar, lay_width, lay_index|None, profile, threads, cancel|None, out) */
 static PyObject *py_surface_rasterize(PyObject *self, PyObject *args) {
@@ -719,10 +730,9 @@ static PyObject *py_surface_rasterize(PyObject *self, PyObject *args) {
     r.width = (const double *)take(&s, width, 'f', 8, 0, np, "width", 0, &err);
     r.depth = (const double *)take(&s, depth, 'f', 8, 0, np, "depth", 0, &err);
     skv_surf_layout lay = {0, NULL, NULL, NULL, fps, 0, NULL};
-    if (!err) parse_layout(&s, lface, lbary, fp, fps, lwidth, &lay, &err);
-    lay.index = ix;
-    volatile int *pc = cancel_ptr(&s, cancel, &err);
-    float *ph = (float *)take(&s, out, 'f', 4, 1, lay.n, "out", 0, &err);
+    volatile int *pc = NULL;
+    float *ph = NULL;
+    parse_target(&s, lface, lbary, fp, fps, lwidth, ix, cancel, out, &lay, &pc, &ph, &err);
     if (err) { release_all(&s); return NULL; }
     int rc;
     Py_BEGIN_ALLOW_THREADS
@@ -756,10 +766,9 @@ static PyObject *py_surface_trace_draw(PyObject *self, PyObject *args) {
     int err = 0;
     const double *pd = (const double *)take(&s, d, 'f', 8, 0, 3 * (Py_ssize_t)skv_surf_mesh_vertices(m), "d", 0, &err);
     skv_surf_layout lay = {0, NULL, NULL, NULL, fps, 0, NULL};
-    if (!err) parse_layout(&s, lface, lbary, fp, fps, lwidth, &lay, &err);
-    lay.index = ix;
-    volatile int *pc = cancel_ptr(&s, cancel, &err);
-    float *ph = (float *)take(&s, out, 'f', 4, 1, lay.n, "out", 0, &err);
+    volatile int *pc = NULL;
+    float *ph = NULL;
+    parse_target(&s, lface, lbary, fp, fps, lwidth, ix, cancel, out, &lay, &pc, &ph, &err);
     if (err) { release_all(&s); return NULL; }
     skv_surf_furrows *r = NULL;
     int rc;

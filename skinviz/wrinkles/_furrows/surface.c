@@ -1,5 +1,5 @@
 /* skinviz surface furrows: mesh precompute and the tracer (see surface.h). The rasteriser is in
- * surface_raster.c. This file is about 850 lines, over the usual 500: the precompute (adjacency,
+ * surface_raster.c. This file is about 930 lines, over the usual 500: the precompute (adjacency,
  * face frames, pieces, searches, large work arrays) and the tracer share those structures; the
  * precompute can move to its own file when phase 2 adds to it.
  *
@@ -910,6 +910,8 @@ int skv_surf_trace_draw(const skv_surf_mesh *m, const double *d, uint64_t seed, 
     int rc = trace_args(m, d, p, out);
     if (rc != SKV_SURF_OK) return rc;
     if (threads < 2) { /* one after the other: the same records and height */
+        rc = skv_layout_reset(lay, height);  /* a bad layout refused before the trace; height all 1 */
+        if (rc != SKV_SURF_OK) return rc;
         rc = trace_run(m, d, seed, p, cancel, NULL, out);
         if (rc != SKV_SURF_OK) return rc;
         skv_surf_records r = {(*out)->n_furrows, (*out)->n_points, (*out)->start, (*out)->face, (*out)->pos,

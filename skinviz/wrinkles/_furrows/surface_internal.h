@@ -40,6 +40,8 @@ int skv_drawer_start(const skv_surf_mesh *m, const skv_surf_layout *lay, int32_t
 int skv_drawer_push(skv_drawer *d, int64_t npts, const double *pos, const double *width, const double *depth,
                     const int32_t *face);
 int skv_drawer_finish(skv_drawer *d, int abort);
+/* SKV_SURF_EINVAL when lay is not a valid layout (or height is NULL with texels), else height all 1. */
+int skv_layout_reset(const skv_surf_layout *lay, float *height);
 
 /* A breadth-first search over faces within a radius (see gather_faces). */
 typedef struct face_search {

@@ -1,5 +1,7 @@
-/* skinviz surface furrows: the rasteriser into any layout (see surface.h). About 750 lines, over the
- * usual 500: the layout index and the two drawing phases share the per-face map and its bounds.
+/* skinviz surface furrows: the rasteriser into any layout (see surface.h). About 1000 lines, over the
+ * usual 500: the layout index, the two drawing phases and the streaming drawer (the end of the file:
+ * furrows drawn while they are traced) share the per-face map, its bounds and the per-pair drawing;
+ * the drawer can move to a file of its own once the index's types are in surface_internal.h.
  *
  * Per layout (skv_surf_layout_index_new, once): each face's texels, their box in the raster and
  * their first and last column in each of its rows, and the affine map from the face's plane to
@@ -695,6 +697,12 @@ static void run_two(void *(*fn)(void *), raster_job *jobs, int nt) {
     fn(&jobs[0]);
     if (started) pthread_join(th, NULL);
     else if (nt == 2) fn(&jobs[1]);
+}
+
+int skv_layout_reset(const skv_surf_layout *lay, float *height) {
+    if (!lay || !layout_ok(lay) || (lay->n > 0 && !height)) return SKV_SURF_EINVAL;
+    for (int64_t i = 0; i < lay->n; i++) height[i] = 1.0f;
+    return SKV_SURF_OK;
 }
 
 /* The checks and set-up shared by the rasteriser and the drawer: the layout's index (lay's, or a new
