@@ -309,6 +309,30 @@ def test_gutters_hold_the_nearest_chart_texel_and_nothing_beyond(hand):
     assert planar.gutter == 0 and np.array_equal(fill_gutters(p, np.zeros((128, 128)) - 1), np.zeros((128, 128)) - 1)
 
 
+def test_float32_maps_are_filled_by_the_c_gather_as_numpy_fills_them(hand):
+    """The maps (float32, 1 or 3 channels) are filled in one C pass: the same values as NumPy's
+    gather; the core skips index pairs outside the image and refuses a bad texel size."""
+    from skinviz.wrinkles import _furrows
+    from skinviz.wrinkles.prepared import fill_gutters, prepare_mesh
+
+    prep = prepare_mesh(atlas_tex(hand, 512))
+    dst, src = prep.gutter_index()
+    rng = np.random.default_rng(2)
+    for shape in ((prep.height, prep.width), (prep.height, prep.width, 3)):
+        img = rng.random(shape, dtype=np.float32)
+        ref = img.copy()
+        flat = ref.reshape(prep.height * prep.width, -1)
+        flat[dst] = flat[src]
+        out = fill_gutters(prep, img.copy())
+        assert np.array_equal(out, ref) and not np.array_equal(out, img)
+    a = np.arange(6, dtype=np.float32)
+    _furrows.gather_texels(a, 1, np.array([0, 7, -1, 5]), np.array([5, 0, 0, 99]))
+    assert a.tolist() == [5, 1, 2, 3, 4, 5]
+    for k in (0, 4):
+        with pytest.raises(ValueError):
+            _furrows.gather_texels(a, k, np.array([0]), np.array([1]))
+
+
 def test_seams_sample_the_same_surface_value_from_both_sides_at_every_mip_level_the_gutter_serves(hand):
     """A texel's value is a function of its surface point; a seam point sampled bilinearly in either
     chart, at mip levels up to log2(gutter), reads that function, not the background."""

@@ -158,6 +158,9 @@ def fill_gutters(prep: PreparedMesh, image: np.ndarray) -> np.ndarray:
     dst, src = prep.gutter_index()
     if dst.size:
         flat = image.reshape(prep.height * prep.width, -1)
+        if image.dtype == np.float32 and image.flags.c_contiguous:  # the maps: one C pass (4x NumPy's gather)
+            _furrows.gather_texels(image, flat.shape[1], dst, src)
+            return image
         if image.flags.c_contiguous:  # each texel's values as one item: a 1-D gather (about twice as fast)
             flat = flat.view(np.dtype((np.void, flat.shape[1] * flat.itemsize))).reshape(-1)
         flat[dst] = flat[src]

@@ -137,6 +137,22 @@ int main(int argc, char **argv) {
         skv_apply_noise(h0, img, fid, n, val(0.0, 1.0, sp), rnd(), irange(1, 2));
         skv_apply_noise(img, img, fid, n, val(0.0, 1.0, sp), rnd(), irange(1, 2)); /* in place */
         float *base = xmalloc(sizeof(float) * 3 * n), *w3 = xmalloc(sizeof(float) * 3 * n), *t3 = xmalloc(sizeof(float) * 3 * n);
+        { /* gutters: random (also out-of-range) index pairs, 1 and 3 floats a texel, against a plain copy loop */
+            int64_t gm = irange(0, (int)(2 * n + 3));
+            int64_t *gd = xmalloc(sizeof(int64_t) * (gm ? gm : 1)), *gs = xmalloc(sizeof(int64_t) * (gm ? gm : 1));
+            for (int64_t j = 0; j < gm; j++) { gd[j] = irange(-3, (int)n + 3); gs[j] = irange(-3, (int)n + 3); }
+            int gk = rnd() % 2 ? 1 : 3;
+            float *g = gk == 1 ? img : w3, *gref = xmalloc(sizeof(float) * 3 * (n ? n : 1));
+            for (size_t i = 0; i < gk * n; i++) g[i] = (float)val(-1, 1, sp);
+            memcpy(gref, g, sizeof(float) * gk * n);
+            for (int64_t j = 0; j < gm; j++)
+                if (gd[j] >= 0 && gd[j] < (int64_t)n && gs[j] >= 0 && gs[j] < (int64_t)n)
+                    for (int c = 0; c < gk; c++) gref[gk * gd[j] + c] = gref[gk * gs[j] + c];
+            if (skv_gather_texels(g, (int64_t)n, gk, gm, gd, gs) != 0) { fprintf(stderr, "gather rc\n"); return 1; }
+            if (memcmp(g, gref, sizeof(float) * gk * n) != 0) { fprintf(stderr, "gather differs\n"); return 1; }
+            if (skv_gather_texels(g, (int64_t)n, 0, gm, gd, gs) == 0) { fprintf(stderr, "gather k 0 accepted\n"); return 1; }
+            free(gd); free(gs); free(gref);
+        }
         volatile int *cf = with_cancel ? (volatile int *)&cancel_flag : NULL;
         rc = skv_base_normals(&m, fid, nrm, base, cf);
         if (rc == SKV_ECANCELED && cancel_flag) rc = skv_base_normals(&m, fid, nrm, base, NULL);

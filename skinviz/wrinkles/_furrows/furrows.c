@@ -1346,6 +1346,26 @@ void skv_min_merge(float *h, const float *img, size_t n) {
     for (size_t i = 0; i < n; i++) h[i] = img[i] < h[i] ? img[i] : h[i];
 }
 
+int skv_gather_texels(float *img, int64_t n, int32_t k, int64_t m, const int64_t *dst, const int64_t *src) {
+    if (k < 1 || n < 0 || m < 0 || (m > 0 && (!img || !dst || !src))) return SKV_EINVAL;
+    if (k == 1) { /* the height: one float a texel */
+        for (int64_t j = 0; j < m; j++)
+            if ((uint64_t)dst[j] < (uint64_t)n && (uint64_t)src[j] < (uint64_t)n) img[dst[j]] = img[src[j]];
+    } else if (k == 3) { /* a normal map */
+        for (int64_t j = 0; j < m; j++)
+            if ((uint64_t)dst[j] < (uint64_t)n && (uint64_t)src[j] < (uint64_t)n) {
+                float *o = img + 3 * dst[j];
+                const float *i = img + 3 * src[j];
+                o[0] = i[0]; o[1] = i[1]; o[2] = i[2];
+            }
+    } else {
+        for (int64_t j = 0; j < m; j++)
+            if ((uint64_t)dst[j] < (uint64_t)n && (uint64_t)src[j] < (uint64_t)n)
+                memmove(img + (size_t)k * (size_t)dst[j], img + (size_t)k * (size_t)src[j], sizeof(float) * (size_t)k);
+    }
+    return 0;
+}
+
 typedef struct { const float *h0; float *out; const int32_t *faceid; size_t i0, i1; uint64_t key; float k; } noise_task;
 
 static void noise_run(void *p) {

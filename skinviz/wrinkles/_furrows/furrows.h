@@ -146,6 +146,11 @@ int skv_rasterize(const skv_mesh *mesh, const skv_params *params, int32_t *facei
 /* h[i] = min(h[i], img[i]) (step 8). */
 void skv_min_merge(float *h, const float *img, size_t n);
 
+/* Gutters: for j = 0 .. m-1 in order, texel dst[j] of img (n texels of k floats each) takes the k
+ * values of texel src[j]; pairs with an index outside 0 .. n-1 are skipped. Returns 0, or
+ * SKV_EINVAL for k < 1, n < 0 or m < 0 (or NULL arrays with texels to copy). */
+int skv_gather_texels(float *img, int64_t n, int32_t k, int64_t m, const int64_t *dst, const int64_t *src);
+
 /* Step 9: out[i] = clamp(h0[i] - r_i k_noise, 0, 1) inside the mesh (faceid >= 0), h0[i]
  * elsewhere; r_i uniform in [0,1) from a counter-based hash of (seed, i). out may equal h0. */
 void skv_apply_noise(const float *h0, float *out, const int32_t *faceid, size_t n, double k_noise,

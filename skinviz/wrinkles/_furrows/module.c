@@ -325,6 +325,33 @@ static PyObject *py_min_merge(PyObject *self, PyObject *args) {
     Py_RETURN_NONE;
 }
 
+static Py_ssize_t buf_items(PyObject *obj, int kind, Py_ssize_t itemsize, const char *name);
+
+/* gather_texels(img, k, dst, src): img (n x k float32, in place) texel dst[j] = texel src[j], in order. */
+static PyObject *py_gather_texels(PyObject *self, PyObject *args) {
+    (void)self;
+    PyObject *img, *dst, *src;
+    int k;
+    if (!PyArg_ParseTuple(args, "OiOO", &img, &k, &dst, &src)) return NULL;
+    if (k < 1) { PyErr_SetString(PyExc_ValueError, "gather_texels: k must be >= 1"); return NULL; }
+    Py_ssize_t nf = buf_items(img, 'f', 4, "img"), m = buf_items(dst, 'i', 8, "dst");
+    if (nf < 0 || m < 0) return NULL;
+    if (nf % k) { PyErr_Format(PyExc_ValueError, "gather_texels: %zd floats are not texels of %d", nf, k); return NULL; }
+    bufset s = {.n = 0};
+    int err = 0;
+    float *pi = (float *)take(&s, img, 'f', 4, 1, nf, "img", 0, &err);
+    const int64_t *pd = (const int64_t *)take(&s, dst, 'i', 8, 0, m, "dst", 0, &err);
+    const int64_t *ps = (const int64_t *)take(&s, src, 'i', 8, 0, m, "src", 0, &err);
+    if (err) { release_all(&s); return NULL; }
+    int rc;
+    Py_BEGIN_ALLOW_THREADS
+    rc = skv_gather_texels(pi, (int64_t)(nf / k), k, (int64_t)m, pd, ps);
+    Py_END_ALLOW_THREADS
+    release_all(&s);
+    if (rc) { PyErr_SetString(PyExc_ValueError, "gather_texels: bad arguments"); return NULL; }
+    Py_RETURN_NONE;
+}
+
 static PyObject *py_apply_noise(PyObject *self, PyObject *args) {
     (void)self;
     PyObject *h0, *out, *faceid;
@@ -816,6 +843,8 @@ static PyMethodDef methods[] = {
      "rasterize(locator, faceid, compute_faceid, params, h0, fields, threads=1) -> stats: "
      "steps 1-8 of thesis sec. 3.3; fields = ((dir, mag, face_scale, seed, img, ids, mark, seeds), ...)."},
     {"min_merge", py_min_merge, METH_VARARGS, "min_merge(h, img): h = min(h, img) in place."},
+    {"gather_texels", py_gather_texels, METH_VARARGS,
+     "gather_texels(img, k, dst, src): texel dst[j] of img (texels of k float32) = texel src[j], in order."},
     {"apply_noise", py_apply_noise, METH_VARARGS, "apply_noise(h0, out, faceid, k_noise, seed, threads=1): step 9."},
     {"interpolate_vertices", py_interpolate_vertices, METH_VARARGS,
      "interpolate_vertices(uv, faces, W, H, periodic, faceid, values, k, out): per-vertex values at texel centres"},
