@@ -184,6 +184,7 @@ class SurfaceGenerator(WrinkleGenerator):
         self._per_field: dict[int, tuple[np.ndarray, SurfaceFurrowParams, SurfaceFurrows]] = (
             {} if trace_cache is None else trace_cache)
         self._rasters: dict[int, tuple[SurfaceFurrows, LayoutRaster, np.ndarray]] = {}
+        self._inside: tuple[LayoutRaster, int] | None = None   # a layout and its count of texels on the mesh
         self._set_tex(tex)
         self.fields = fields
 
@@ -281,7 +282,9 @@ class SurfaceGenerator(WrinkleGenerator):
         t4 = time.perf_counter()
         nw = self._normals(h, params, cancel)
         t5 = time.perf_counter()
-        n_inside = int(np.count_nonzero(lay.face >= 0))
+        if self._inside is None or self._inside[0] is not lay:   # (per layout: 16M texels to count at 4096)
+            self._inside = (lay, int(np.count_nonzero(lay.face >= 0)))
+        n_inside = self._inside[1]
         per_field = {str(f): {"furrows": int(np.sum(fur.field == f)),
                               "segments": int(np.sum(np.diff(fur.start)[fur.field == f] - 1).clip(0)),
                               **fur.stats.get(str(f), {})} for f in sorted(set(fields))}
