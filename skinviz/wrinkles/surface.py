@@ -7,7 +7,9 @@ once, and raises errors that name the bad parameter or shape.
 The trace sees only the surface: furrow records are points (face, barycentrics, 3D position) with
 a width and depth, the same for every texture layout and resolution. :func:`rasterize_surface_furrows`
 then draws them into any layout's raster (:func:`layout_raster` builds one from a
-:class:`~skinviz.geometry.texture.TextureMesh`: planar, cylindrical, LSCM).
+:class:`~skinviz.geometry.texture.TextureMesh`: planar, cylindrical, LSCM, atlas);
+:func:`trace_and_rasterize` does both for one field at once, drawing each furrow on a second thread
+while the next is traced (a field edit), with the same records and height.
 
 The thesis's functions 5.1-5.6 keep their shape in ``x = |d|`` (0 to 2), scaled to millimetres::
 
