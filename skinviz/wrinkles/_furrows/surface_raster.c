@@ -811,6 +811,7 @@ struct skv_drawer {
     int handed;                   /* the drawer has stopped streaming and set split (mu) */
     int finished, abort;          /* no more segments; stop now (mu) */
     int64_t split;                /* from the finish on: the first segment drawn in two bands (mu) */
+    int rest_err;                 /* the drawer's part of that (read after the join) */
     pthread_t th;
     int started;
 };
@@ -880,10 +881,7 @@ static void *drawer_main(void *arg) {
     pthread_cond_broadcast(&d->cv);
     pthread_mutex_unlock(&d->mu);
     if (ok) face_search_free(&fs);
-    if (rest) {
-        int rc = draw_rest(d, 0, j->ix->split_row);
-        if (rc != SKV_SURF_OK) j->err = rc;
-    }
+    if (rest) d->rest_err = draw_rest(d, 0, j->ix->split_row); /* (read after the join) */
     return NULL;
 }
 
@@ -956,7 +954,7 @@ int skv_drawer_finish(skv_drawer *d, int abort) {
     pthread_mutex_unlock(&d->mu);
     if (!abort && !err) rc = draw_rest(d, d->started ? d->job.ix->split_row : 0, d->job.ix->height);
     if (d->started) pthread_join(d->th, NULL);
-    if (rc == SKV_SURF_OK) rc = abort ? SKV_SURF_ECANCEL : d->job.err;
+    if (rc == SKV_SURF_OK) rc = abort ? SKV_SURF_ECANCEL : (d->job.err != SKV_SURF_OK ? d->job.err : d->rest_err);
     if (rc != SKV_SURF_OK) for (int64_t i = 0; i < d->job.lay->n; i++) d->job.height[i] = 1.0f;
     for (int64_t b = 0; b < d->nblock; b++) free(d->blocks[b]);
     free(d->blocks);
