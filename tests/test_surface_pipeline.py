@@ -269,3 +269,13 @@ def test_info_states_the_furrow_sizes_in_mm():
     b = json.loads(r.stdout)
     assert a["furrows"]["exclusion_width_mm"] == pytest.approx(2 * b["furrows"]["exclusion_width_mm"], rel=1e-3)
 
+
+
+def test_the_peak_memory_row_measures_a_first_generate_in_a_fresh_process():
+    """`skinviz bench`'s memory row (the issue's "peak memory at most 3x the outputs", at 4096 there)
+    runs a real first generate in a fresh process; at 256 its outputs are 2 MiB."""
+    from skinviz.bench.surface import peak_row
+
+    row = peak_row(256)
+    assert "3x the 2 MiB of outputs" in row.task and row.target_ms == pytest.approx(6.0)
+    assert 2.0 < row.ours_ms < 2000.0   # the generate's own buffers at least; nothing absurd

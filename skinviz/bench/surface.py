@@ -115,6 +115,45 @@ def bench_part(part: str, resolutions: tuple[int, ...], repeat: int = 5) -> list
     return rows
 
 
+def peak_memory(resolution: int) -> dict:
+    """In this process (run it fresh): how much a first generate of the hand preset at ``resolution``
+    raises the peak resident memory above the resident memory before it (the layout, its index, the
+    texel precompute, the trace, the rasters, the maps and the tangent-space map; C allocations
+    included), and the outputs' size, MiB. Linux and macOS (``ru_maxrss``)."""
+    import resource
+
+    import psutil
+
+    from skinviz.pipeline import Pipeline
+    from skinviz.project import load_preset
+
+    pr = load_preset("hand")
+    pipe = Pipeline(pr.replace(projection=pr.projection.replace(resolution=int(resolution))))
+    pipe.texture()
+    pipe.generator()
+    before = psutil.Process().memory_info().rss
+    maps = pipe.maps()
+    tangent = maps.tangent_normal
+    scale = 1 if sys.platform == "darwin" else 1024   # ru_maxrss: bytes on macOS, KiB on Linux
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * scale
+    out = maps.height.nbytes + maps.height0.nbytes + maps.normal.nbytes + tangent.nbytes
+    return {"peak_mib": (peak - before) / 2**20, "outputs_mib": out / 2**20}
+
+
+def peak_row(resolution: int = 4096):
+    """:func:`peak_memory` measured in a fresh process, as a benchmark row against 3x the outputs."""
+    import json
+    import subprocess
+
+    from skinviz.bench import Row
+
+    out = subprocess.run([sys.executable, "-m", "skinviz.bench.surface", "--peak", str(int(resolution))],
+                         capture_output=True, text=True, check=True).stdout
+    d = json.loads(out.strip().splitlines()[-1])
+    return Row(f"hand {resolution} surface: peak memory of a first generate over the memory before it, MiB (target: "
+               f"3x the {d['outputs_mib']:.0f} MiB of outputs)", d["peak_mib"], 3 * d["outputs_mib"])
+
+
 def bench_rows(quick: bool = False) -> list:
     """``skinviz bench``'s rows: the surface method's total per field edit (trace + rasterise +
     normal map) against the issue's target, beside the thesis method's height + normal map and VTK's
@@ -144,6 +183,8 @@ def bench_rows(quick: bool = False) -> list:
     run, nlines = vtk_streamlines_runner(tex, 7.0)
     vtk_ms, _ = median_cpu_ms(run, 3)
     out.append(Row(f"VTK EvenlySpacedStreamlines2D on the hand's 1024 texels (1 field, {nlines} lines)", vtk_ms))
+    if not quick and sys.platform != "win32":
+        out.append(peak_row(4096))
     return out
 
 
@@ -160,6 +201,11 @@ def print_rows(rows: list[dict]) -> None:
 
 def main(argv: list[str] | None = None) -> None:
     args = sys.argv[1:] if argv is None else argv
+    if args[:1] == ["--peak"]:   # (a fresh process: see peak_row)
+        import json
+
+        print(json.dumps(peak_memory(int(args[1]) if len(args) > 1 else 4096)))
+        return
     cases = [(a, dict(CASES).get(a, (1024,))) for a in args] if args else list(CASES)
     rows = []
     for part, res in cases:
