@@ -119,7 +119,9 @@ def peak_memory(resolution: int) -> dict:
     """In this process (run it fresh): how much a first generate of the hand preset at ``resolution``
     raises the peak resident memory above the resident memory before it (the layout, its index, the
     texel precompute, the trace, the rasters, the maps and the tangent-space map; C allocations
-    included), and the outputs' size, MiB. Linux and macOS (``ru_maxrss``)."""
+    included), and the outputs' size, MiB. Linux: the peak is reset to the current use before the
+    generate (``/proc/self/clear_refs``) and read back as ``VmHWM``; elsewhere ``ru_maxrss`` (which
+    may also hold the peak of the process that started this one)."""
     import resource
 
     import psutil
@@ -132,10 +134,20 @@ def peak_memory(resolution: int) -> dict:
     pipe.texture()
     pipe.generator()
     before = psutil.Process().memory_info().rss
+    try:
+        with open("/proc/self/clear_refs", "w") as fh:
+            fh.write("5")   # the high-water mark := the current resident memory
+        linux = True
+    except OSError:
+        linux = False
     maps = pipe.maps()
     tangent = maps.tangent_normal
-    scale = 1 if sys.platform == "darwin" else 1024   # ru_maxrss: bytes on macOS, KiB on Linux
-    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * scale
+    if linux:
+        with open("/proc/self/status") as fh:
+            peak = next(int(line.split()[1]) * 1024 for line in fh if line.startswith("VmHWM:"))
+    else:
+        scale = 1 if sys.platform == "darwin" else 1024   # ru_maxrss: bytes on macOS, KiB elsewhere
+        peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * scale
     out = maps.height.nbytes + maps.height0.nbytes + maps.normal.nbytes + tangent.nbytes
     return {"peak_mib": (peak - before) / 2**20, "outputs_mib": out / 2**20}
 
