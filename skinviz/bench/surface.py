@@ -14,7 +14,9 @@ and the normal map, with the project's own furrow parameters; and the same ``gen
 fields changed (a whole generate: both traced, then drawn). Median wall / CPU ms of repeats; CPU
 time is this process's, so on a shared machine it shows what the code costs, the wall time what a
 user waits. ``skinviz bench --only surface`` prints the same as a table beside the thesis method and VTK's
-evenly spaced streamlines (the furrow benchmark's peer) on the same texels.
+evenly spaced streamlines (the furrow benchmark's peer) on the same texels, and the peak memory of a
+first generate at 4096 against 3x its outputs (:func:`peak_row`, in a fresh process:
+``python -m skinviz.bench.surface --peak 4096``).
 """
 from __future__ import annotations
 
