@@ -20,13 +20,14 @@ trap 'rm -rf "$out"' EXIT
 "$cc" -std=c99 -O1 -g -fno-omit-frame-pointer -Wall -Wextra -pthread \
   -fsanitize=address,undefined,float-cast-overflow -fno-sanitize-recover=all \
   -I"$root/skinviz/wrinkles/_furrows" "$root/skinviz/wrinkles/_furrows/surface.c" \
-  "$root/skinviz/wrinkles/_furrows/surface_raster.c" "$here/fuzz_surface.c" -lm -o "$out/fuzz_surface"
+  "$root/skinviz/wrinkles/_furrows/surface_trace.c" "$root/skinviz/wrinkles/_furrows/surface_raster.c" \
+  "$here/fuzz_surface.c" -lm -o "$out/fuzz_surface"
 # ThreadSanitizer on the surface driver too (the drawer's two threads: skv_surf_trace_draw), where the
 # compiler has its runtime; a fifth of the time
 tsan=0
 if "$cc" -std=c99 -O1 -g -pthread -fsanitize=thread -I"$root/skinviz/wrinkles/_furrows" \
-     "$root/skinviz/wrinkles/_furrows/surface.c" "$root/skinviz/wrinkles/_furrows/surface_raster.c" \
-     "$here/fuzz_surface.c" -lm -o "$out/fuzz_surface_tsan" 2>/dev/null; then tsan=$((secs / 5)); fi
+     "$root/skinviz/wrinkles/_furrows/surface.c" "$root/skinviz/wrinkles/_furrows/surface_trace.c" \
+     "$root/skinviz/wrinkles/_furrows/surface_raster.c" "$here/fuzz_surface.c" -lm -o "$out/fuzz_surface_tsan" 2>/dev/null; then tsan=$((secs / 5)); fi
 half=$(((secs - tsan) / 2))
 export ASAN_OPTIONS="detect_leaks=1:abort_on_error=0:halt_on_error=1"
 export UBSAN_OPTIONS="print_stacktrace=1:halt_on_error=1"
