@@ -439,6 +439,27 @@ def test_faces_far_larger_than_the_spacing_are_refused_up_front():
     assert _furrows.surface_check(prepare_surface(fine).capsule, sp.core_params()) == 0
 
 
+def test_a_band_wider_than_a_finely_meshed_part_is_refused_up_front():
+    """The other end: a 0.3 mm square of 79k faces (a part in metres read as millimetres) under the
+    default 1.4 mm spacing. Every seed's band test and every step's search would read nearly every
+    face (about 1e10 face reads, minutes): refused before any work, naming the limit and the units to
+    declare. The same square at 300 mm needs under a hundredth of the limit and is accepted."""
+    sp = SurfaceFurrowParams()
+    V, F = grid_mesh(200, size=0.3)
+    tiny = make_mesh(V, F, "square0.3")
+    t = time.perf_counter()
+    with pytest.raises(ParameterError, match=r"face reads \(limit 4e\+09\).*--units m"):
+        trace_surface_furrows(tiny, constant_fields(tiny.n_vertices, (1.0, 0.0, 0.0)), sp)
+    assert time.perf_counter() - t < 2.0
+    surf = prepare_surface(tiny)
+    assert _furrows.surface_check(surf.capsule, sp.core_params()) == -4  # the core's own check
+    nf = F.shape[0]
+    assert _furrows.surface_search_work(surf.capsule, sp.core_params()) == pytest.approx(2 * (nf + 1) * nf)
+    big = prepare_surface(make_mesh(V * 1000.0, F, "square300"))
+    assert _furrows.surface_check(big.capsule, sp.core_params()) == 0
+    assert _furrows.surface_search_work(big.capsule, sp.core_params()) < 4e9 / 100
+
+
 def test_surface_parameter_record_agrees_with_the_c_core():
     assert SURF_PARAMS_DTYPE.itemsize == _furrows.SURF_PARAMS_SIZE
     assert set(SURF_PARAMS_DTYPE.names) == set(_furrows.SURF_PARAMS_LAYOUT)

@@ -67,6 +67,7 @@ MAX_SEEDS = 20_000_000
 MAX_WIDTH_RATIO = 1.0
 MIN_LENGTH_RATIO = 1e-4
 MAX_FACE_WORK = 2e8
+MAX_SEARCH_WORK = 4e9
 #: Footprints are capped at this many nominal texels (faces seen edge-on in a projection).
 MAX_FOOTPRINT_TEXELS = 4.0
 
@@ -341,6 +342,15 @@ def check_surface_params(surf: SurfaceMesh, params: SurfaceFurrowParams) -> None
             f"{MIN_LENGTH_RATIO:g} x the mesh's diagonal ({diag:.4g}): a band that thin blocks no seed and every "
             "seed would become a furrow; raise density0 (spacing_mm), or scale the lengths if the mesh is in other "
             "units")
+    reads = _furrows.surface_search_work(surf.capsule, cp)
+    if not reads <= MAX_SEARCH_WORK:
+        dmax = float(max(cp["density0"], cp["density0"] + 2 * cp["density1"]))
+        raise ParameterError(
+            f"SurfaceFurrowParams.spacing_mm = {params.spacing_mm:.4g}: the band f_density, up to {dmax:.4g} wide, "
+            f"spans much of this mesh ({diag:.4g} across, {surf.F.shape[0]} faces), so each seed's test and each "
+            f"step's search would read a large part of it: about {reads:.3g} face reads (limit {MAX_SEARCH_WORK:g}). "
+            "The mesh is probably in other units: declare them (--units m, or --set mesh.units=m), or lower "
+            "spacing_mm, or use a mesh with fewer faces")
     rc = _furrows.surface_check(surf.capsule, params.core_params())
     if rc != 0:
         raise ParameterError(f"SurfaceFurrowParams {params!r} refused by the core (code {rc})")

@@ -78,6 +78,9 @@ int main(int argc, char **argv) {
         double area = scale * scale * nv * 4.0;
         if (p.seed_density * area > 3000) p.seed_density = 3000 / area;
         int chk = skv_surf_check_params(m, &p);
+        double sw = skv_surf_search_work(m, &p);
+        if (!(sw >= 0.0)) FAIL("search work %g", sw);
+        if (chk == SKV_SURF_OK && !(sw <= SKV_SURF_MAX_SEARCH_WORK)) FAIL("search work %g accepted", sw);
         volatile int cancel = rnd() % 8 == 0;
         skv_surf_furrows *fr = NULL;
         uint64_t tseed = rnd();

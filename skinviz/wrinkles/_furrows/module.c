@@ -622,6 +622,18 @@ static PyObject *py_surface_check(PyObject *self, PyObject *args) {
     return PyLong_FromLong(skv_surf_check_params(m, &p));
 }
 
+/* surface_search_work(mesh, params) -> float: the core's estimate of a trace's face reads. */
+static PyObject *py_surface_search_work(PyObject *self, PyObject *args) {
+    (void)self;
+    PyObject *cap, *prec;
+    skv_surf_params p;
+    if (!PyArg_ParseTuple(args, "OO", &cap, &prec)) return NULL;
+    if (read_record(prec, &p, sizeof p, "params (skv_surf_params)") < 0) return NULL;
+    skv_surf_mesh *m = (skv_surf_mesh *)PyCapsule_GetPointer(cap, SURF_NAME);
+    if (!m) return NULL;
+    return PyFloat_FromDouble(skv_surf_search_work(m, &p));
+}
+
 static PyObject *ba(const void *p, Py_ssize_t n) { return PyByteArray_FromStringAndSize((const char *)p, n); }
 
 /* The records of r as a dict of bytearrays + stats; r is freed. */
@@ -860,6 +872,8 @@ static PyMethodDef methods[] = {
     {"surface_mesh", py_surface_mesh, METH_VARARGS, "surface_mesh(V, F) -> capsule: adjacency and face frames."},
     {"surface_adjacency", py_surface_adjacency, METH_VARARGS, "surface_adjacency(mesh, out): (nf, 3) int32."},
     {"surface_check", py_surface_check, METH_VARARGS, "surface_check(mesh|None, params) -> core code (0: ok)."},
+    {"surface_search_work", py_surface_search_work, METH_VARARGS,
+     "surface_search_work(mesh, params) -> the core's estimate of a trace's face reads (SKV_SURF_MAX_SEARCH_WORK)."},
     {"surface_trace", py_surface_trace, METH_VARARGS,
      "surface_trace(mesh, d, seed, params, cancel|None) -> dict of record buffers and stats."},
     {"surface_trace_draw", py_surface_trace_draw, METH_VARARGS,

@@ -215,44 +215,68 @@ void face_search_free(face_search *s) {
     s->stamp = NULL; s->queue = NULL;
 }
 
-int32_t gather_faces(const skv_surf_mesh *m, face_search *s, int32_t f0, const double c[3], double r) {
+int32_t gather_begin(const skv_surf_mesh *m, face_search *s, int32_t f0) {
     if (f0 < 0 || f0 >= m->nf) return 0;
     if (++s->cur == 0) { /* stamp wrapped: clear */
         memset(s->stamp, 0, sizeof(uint32_t) * (size_t)m->nf);
         s->cur = 1;
     }
-    int32_t qh = 0, qt = 0;
-    s->queue[qt++] = f0;
+    s->queue[0] = f0;
     s->stamp[f0] = s->cur;
-    double r2 = r * r;
-    while (qh < qt) {
-        int32_t g = s->queue[qh++];
-        const int32_t *nb = m->nb + 3 * (size_t)g;
-        /* a bound from below first: the distance to the edge's line in g's plane is the barycentric
-         * coordinate over its gradient's length (the exact test only where the ball may reach) */
-        const double *fr = m->fr + (size_t)g * FR_SIZE;
-        double dc[3];
-        sub3(dc, c, fr + FR_C);
-        double rr = r * (1.0 + 1e-9) + 1e-12 * (fabs(dc[0]) + fabs(dc[1]) + fabs(dc[2]));
-        for (int k = 0; k < 3; k++) {
-            int32_t h = nb[k];
-            if (h < 0 || s->stamp[h] == s->cur) continue;
-            const double *gk = fr + FR_G + 3 * k;
-            double bk = 1.0 / 3.0 + dot3(gk, dc);
-            if (bk > 0.0 && bk * bk > rr * rr * dot3(gk, gk)) continue;
-            /* enter h only where the ball around c reaches the shared edge: along the surface */
-            const double *e0;
-            double ev[3];
-            face_edge(m, g, k, &e0, ev);
-            if (dist2_point_seg(c, e0, ev, dot3(ev, ev)) > r2) continue;
-            s->stamp[h] = s->cur;
-            s->queue[qt++] = h;
-        }
+    return 1;
+}
+
+int32_t gather_expand(const skv_surf_mesh *m, face_search *s, int32_t g, const double c[3], double r, int32_t qt) {
+    const int32_t *nb = m->nb + 3 * (size_t)g;
+    /* a bound from below first: the distance to the edge's line in g's plane is the barycentric
+     * coordinate over its gradient's length (the exact test only where the ball may reach) */
+    const double *fr = m->fr + (size_t)g * FR_SIZE;
+    double dc[3];
+    sub3(dc, c, fr + FR_C);
+    double rr = r * (1.0 + 1e-9) + 1e-12 * (fabs(dc[0]) + fabs(dc[1]) + fabs(dc[2]));
+    for (int k = 0; k < 3; k++) {
+        int32_t h = nb[k];
+        if (h < 0 || s->stamp[h] == s->cur) continue;
+        const double *gk = fr + FR_G + 3 * k;
+        double bk = 1.0 / 3.0 + dot3(gk, dc);
+        if (bk > 0.0 && bk * bk > rr * rr * dot3(gk, gk)) continue;
+        /* enter h only where the ball around c reaches the shared edge: along the surface */
+        const double *e0;
+        double ev[3];
+        face_edge(m, g, k, &e0, ev);
+        if (dist2_point_seg(c, e0, ev, dot3(ev, ev)) > r * r) continue;
+        s->stamp[h] = s->cur;
+        s->queue[qt++] = h;
     }
     return qt;
 }
 
+int32_t gather_faces(const skv_surf_mesh *m, face_search *s, int32_t f0, const double c[3], double r) {
+    int32_t qt = gather_begin(m, s, f0);
+    for (int32_t qh = 0; qh < qt; qh++) qt = gather_expand(m, s, s->queue[qh], c, r, qt);
+    return qt;
+}
+
 /* ------------------------------------------------------------------------- parameters ------ */
+
+double skv_surf_search_work(const skv_surf_mesh *m, const skv_surf_params *p) {
+    if (!m || !p) return 0.0;
+    double seeds = 0.0, area = 0.0, nf = (double)m->comp_start[m->ncomp];
+    for (int32_t c = 0; c < m->ncomp; c++) {
+        double a = 0.0;
+        for (int32_t i = m->comp_start[c]; i < m->comp_start[c + 1]; i++) a += m->fr[(size_t)m->comp_faces[i] * FR_SIZE + FR_A];
+        double k = ceil(p->seed_density * a);
+        seeds += k > 0.0 ? k : 0.0;
+        area += a;
+    }
+    if (!(nf > 0.0)) return 0.0;
+    if (!(area > 0.0) || !isfinite(area) || !isfinite(seeds)) return INFINITY;
+    double d0 = p->density0, d2 = p->density0 + 2.0 * p->density1, dmax = d0 > d2 ? d0 : d2;
+    double rbar = sqrt(area / nf), r = 0.5 * (dmax > 0.0 ? dmax : 0.0) + rbar;
+    double per = 1.0 + 3.141592653589793 * r * r * (nf / area);
+    if (!(per <= nf)) per = nf;
+    return 2.0 * ((p->centroids ? nf : 0.0) + seeds) * per;
+}
 
 static int all_finite(const skv_surf_params *p) {
     const double v[] = {p->angle0, p->angle1, p->length0, p->length1, p->density0, p->density1, p->width0,
@@ -282,6 +306,7 @@ int skv_surf_check_params(const skv_surf_mesh *m, const skv_surf_params *p) {
             seeds += ceil(p->seed_density * a);
         }
         if (!(seeds <= SKV_SURF_MAX_SEEDS)) return SKV_SURF_ELIMIT;
+        if (!(skv_surf_search_work(m, p) <= SKV_SURF_MAX_SEARCH_WORK)) return SKV_SURF_ELIMIT;
         /* at |d| = 1: f_density(1) apart, sub-steps of f_length(1) / substeps */
         double cell = (p->density0 + p->density1) * ((p->length0 + p->length1) / p->substeps), work = 0.0;
         for (int32_t f = 0; f < m->nf; f++) {

@@ -43,6 +43,12 @@
  * square of two triangles at the default spacing (about 20 ns per unit): 100 mm 3e7, 0.6 s; 200 mm
  * 5e8, 10 s; 400 mm 8e9, 174 s. The bundled parts and presets need 9e4 (hand) to 3e7 (forearm-child). */
 #define SKV_SURF_MAX_FACE_WORK 2e8
+/* The other end: a band f_density as wide as the mesh (its lengths in other units, say a hand in
+ * metres read as millimetres) makes every seed's band test, and every step's contact search, read
+ * nearly every face: skv_surf_search_work is at most this. Measured with 2 furrows, about 7 ns per
+ * unit: a 0.19 mm hand of 13k faces 3.4e8, 2.4 s; a 0.23 mm head of 33k faces 2.2e9. The bundled
+ * parts in mm need about 1e6 to 1e7. */
+#define SKV_SURF_MAX_SEARCH_WORK 4e9
 
 /* Furrow profiles: SKV_PROFILE_* of furrows.h (the same cross-sections as the thesis method). */
 /* The random rotation's distributions are the thesis method's: SKV_ANGLE_* of furrows.h. */
@@ -89,9 +95,14 @@ int skv_surf_mesh_adjacency(const skv_surf_mesh *m, int32_t *out);
  * negative seed density), SKV_SURF_ELIMIT (f_length <= 0 or below SKV_SURF_MIN_LENGTH_RATIO of the
  * mesh's diagonal, f_density <= 0 or below that ratio of the diagonal (a band that blocks no seed:
  * every seed becomes a furrow), f_width > SKV_SURF_MAX_WIDTH_RATIO f_density somewhere on
- * [0, 2], more than SKV_SURF_MAX_SEEDS random seeds, or faces so large for the spacing that the
- * search would exceed SKV_SURF_MAX_FACE_WORK). m may be NULL (then no size checks). */
+ * [0, 2], more than SKV_SURF_MAX_SEEDS random seeds, faces so large for the spacing that the
+ * search would exceed SKV_SURF_MAX_FACE_WORK, or a band so wide for the mesh that its searches would
+ * exceed SKV_SURF_MAX_SEARCH_WORK). m may be NULL (then no size checks). */
 int skv_surf_check_params(const skv_surf_mesh *m, const skv_surf_params *p);
+/* The trace's face reads, estimated: 2 x (its seeds, centroids included) x (the faces within half the
+ * widest band of a point: 1 + pi (dmax / 2 + rbar)^2 nf / area, at most nf, with nf the valid faces
+ * and rbar = sqrt(area / nf) a typical face's size). 0 for a NULL mesh or params. */
+double skv_surf_search_work(const skv_surf_mesh *m, const skv_surf_params *p);
 
 typedef struct skv_surf_stats {
     int64_t furrows, points, steps;

@@ -52,9 +52,15 @@ typedef struct face_search {
 
 int face_search_init(face_search *s, int32_t nf);
 void face_search_free(face_search *s);
-/* The faces reachable from f0 through neighbours whose bounding sphere comes within r of c
- * (f0 always first); returns their count, listed in s->queue. */
+/* The faces reachable from f0 through neighbours whose shared edge comes within r of c (f0 always
+ * first); returns their count, listed in s->queue. */
 int32_t gather_faces(const skv_surf_mesh *m, face_search *s, int32_t f0, const double c[3], double r);
+/* The same search a face at a time: gather_begin lists f0 (returns 1; 0 when f0 is out of range),
+ * gather_expand appends the unlisted neighbours of listed face g that the search enters after the
+ * qt listed so far and returns the new count. Expanding s->queue[0], [1], ... in turn until none is
+ * left lists what gather_faces does, in the same order. */
+int32_t gather_begin(const skv_surf_mesh *m, face_search *s, int32_t f0);
+int32_t gather_expand(const skv_surf_mesh *m, face_search *s, int32_t g, const double c[3], double r, int32_t qt);
 
 static inline double dot3(const double a[3], const double b[3]) { return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]; }
 static inline void sub3(double o[3], const double a[3], const double b[3]) {

@@ -194,17 +194,19 @@ static inline int band_hit(const bent_t *e, const double p[3], double tiny) {
     return dist2_point_seg(p, s->a, s->ab, s->abl2) <= e->hd * e->hd;
 }
 
-/* Is a seed at p (face f) inside B (within half the density of an earlier segment)? */
+/* Is a seed at p (face f) inside B (within half the density of an earlier segment)? The faces within
+ * the widest half density are read as the search reaches them, the seed's own first (where most
+ * hits are), and the search stops at the first hit. */
 static int in_band(tracer *t, int32_t f, const double p[3]) {
     double tiny = 1e-12 * (fabs(p[0]) + fabs(p[1]) + fabs(p[2]));
-    for (int32_t ch = t->head[f]; ch >= 0; ch = t->chunks[ch].next) /* most hits are in the seed's own face */
-        for (int32_t ei = 0; ei < t->chunks[ch].n; ei++)
-            if (band_hit(&t->chunks[ch].e[ei], p, tiny)) return 1;
-    int32_t nq = gather_faces(t->m, &t->fs, f, p, t->hd_max);
-    for (int32_t qi = 1; qi < nq; qi++) /* queue[0] is f, read above */
-        for (int32_t ch = t->head[t->fs.queue[qi]]; ch >= 0; ch = t->chunks[ch].next)
+    int32_t qt = gather_begin(t->m, &t->fs, f);
+    for (int32_t qi = 0; qi < qt; qi++) {
+        int32_t g = t->fs.queue[qi];
+        for (int32_t ch = t->head[g]; ch >= 0; ch = t->chunks[ch].next)
             for (int32_t ei = 0; ei < t->chunks[ch].n; ei++)
                 if (band_hit(&t->chunks[ch].e[ei], p, tiny)) return 1;
+        qt = gather_expand(t->m, &t->fs, g, p, t->hd_max, qt);
+    }
     return 0;
 }
 
