@@ -29,10 +29,9 @@ from skinviz.bench.furrows import median_cpu_ms
 
 #: (part, texel counts) measured by default: the issue's targets, and the app's live preview (256).
 CASES = (("hand", (256, 512, 1024, 4096)), ("head", (2048,)))
-#: The issue's targets for the surface total (trace + rasterise + normal map), ms.
+#: The issue's targets, ms: both fields' height and normal maps after a field edit. Printed beside
+#: the edit (one field traced and drawn again) and beside a whole generate (both fields again).
 TARGETS = {("hand", 1024): 40.0, ("hand", 4096): 800.0, ("head", 2048): 400.0}
-#: The issue's target for a generate after a field edit (one field traced and drawn again), ms.
-EDIT_TARGETS = {("hand", 1024): 40.0}
 #: Field 1's vectors are scaled by this for the edit rows (a one-field edit that changes its trace).
 EDIT_SCALE = 0.98
 
@@ -112,8 +111,7 @@ def bench_part(part: str, resolutions: tuple[int, ...], repeat: int = 5) -> list
                      "index_ms": iw, "trace_ms": tw, "raster_ms": rw, "normal_ms": nw, "surface_ms": total,
                      "surface_cpu_ms": tc + rc + nc, "target_ms": TARGETS.get((part, int(n)), float("nan")),
                      "thesis_ms": th_total, "thesis_cpu_ms": thc + tnc, "ratio": total / th_total,
-                     "edit_ms": ew, "edit_cpu_ms": ec, "generate_ms": gw, "generate_cpu_ms": gc,
-                     "edit_target_ms": EDIT_TARGETS.get((part, int(n)), float("nan"))})
+                     "edit_ms": ew, "edit_cpu_ms": ec, "generate_ms": gw, "generate_cpu_ms": gc})
     return rows
 
 
@@ -169,9 +167,11 @@ def peak_row(resolution: int = 4096):
 
 
 def bench_rows(quick: bool = False) -> list:
-    """``skinviz bench``'s rows: the surface method's total per field edit (trace + rasterise +
-    normal map) against the issue's target, beside the thesis method's height + normal map and VTK's
-    ``vtkEvenlySpacedStreamlines2D`` (one field) on the same mesh and texels, all in this run."""
+    """``skinviz bench``'s rows: the surface method's parts (trace + rasterise + normal map, both
+    fields) beside the thesis method's height + normal map on the same mesh and texels; a whole
+    generate (both fields again) and a generate after a field edit, each against the issue's target
+    (its targets are for after a field edit: the whole generate shows the other reading); VTK's
+    ``vtkEvenlySpacedStreamlines2D`` (one field) on the hand's 1024 texels, all in this run."""
     from skinviz.bench import Row
     from skinviz.bench.furrows import vtk_streamlines_runner
     from skinviz.pipeline import Pipeline
@@ -181,17 +181,15 @@ def bench_rows(quick: bool = False) -> list:
     out = []
     for part, res in cases:
         for r in bench_part(part, res, repeat=3 if quick else 5):
+            target = None if r["target_ms"] != r["target_ms"] else r["target_ms"]
             out.append(Row(f"{r['part']} {r['texels']} surface: trace {r['trace_ms']:.0f} + rasterise "
                            f"{r['raster_ms']:.0f} + normal map {r['normal_ms']:.0f} ms ({r['furrows']} furrows; "
-                           f"cpu {r['surface_cpu_ms']:.0f} ms)", r["surface_ms"],
-                           None if r["target_ms"] != r["target_ms"] else r["target_ms"],
+                           f"cpu {r['surface_cpu_ms']:.0f} ms)", r["surface_ms"], None,
                            "thesis method, height + normal map", r["thesis_ms"]))
             out.append(Row(f"{r['part']} {r['texels']} surface generate, both fields traced and drawn again, "
-                           f"noise + normal map (cpu {r['generate_cpu_ms']:.0f} ms)", r["generate_ms"],
-                           None if r["target_ms"] != r["target_ms"] else r["target_ms"]))
+                           f"noise + normal map (cpu {r['generate_cpu_ms']:.0f} ms)", r["generate_ms"], target))
             out.append(Row(f"{r['part']} {r['texels']} surface after a field edit: field 1 traced and drawn again, "
-                           f"field 2 kept, noise + normal map (cpu {r['edit_cpu_ms']:.0f} ms)", r["edit_ms"],
-                           None if r["edit_target_ms"] != r["edit_target_ms"] else r["edit_target_ms"]))
+                           f"field 2 kept, noise + normal map (cpu {r['edit_cpu_ms']:.0f} ms)", r["edit_ms"], target))
     pr = load_preset("hand")
     tex = Pipeline(pr.replace(projection=pr.projection.replace(resolution=1024))).texture()
     run, nlines = vtk_streamlines_runner(tex, 7.0)
