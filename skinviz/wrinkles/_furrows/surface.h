@@ -45,9 +45,9 @@
 #define SKV_SURF_MAX_FACE_WORK 2e8
 /* The other end: a band f_density as wide as the mesh (its lengths in other units, say a hand in
  * metres read as millimetres) makes every seed's band test, and every step's contact search, read
- * nearly every face: skv_surf_search_work is at most this. Measured with 2 furrows, about 7 ns per
- * unit: a 0.19 mm hand of 13k faces 3.4e8, 2.4 s; a 0.23 mm head of 33k faces 2.2e9. The bundled
- * parts in mm need about 1e6 to 1e7. */
+ * nearly every face: skv_surf_search_work is at most this (about 15 to 30 s). Measured, 2 furrows
+ * each: a 0.19 mm hand of 13k faces 3.4e8, traced in 2.4 s; a 0.23 mm head of 33k faces 2.2e9,
+ * 7.5 s. The bundled parts and presets in mm need 7e5 to 4e6. */
 #define SKV_SURF_MAX_SEARCH_WORK 4e9
 
 /* Furrow profiles: SKV_PROFILE_* of furrows.h (the same cross-sections as the thesis method). */
