@@ -469,10 +469,40 @@ def test_surface_parameter_record_agrees_with_the_c_core():
         _furrows.surface_check(None, np.zeros(3))
 
 
-def brute_force_height(fur, lay, profile="flat"):
-    """NumPy reference of the rasteriser: every texel against every segment within reach (3D
+def drawn_segments(fur, merge=True):
+    """(first, last) point of each segment the rasteriser draws: with ``merge``, the runs that
+    surface.h's rule (SKV_SURF_MERGE_*) draws as one, taken greedily from each furrow's first point."""
+    frac, wtol, run = _furrows.SURF_MERGE
+    pos, w, dep = fur.pos, fur.width, fur.depth
+
+    def draws(j):
+        return bool(np.isfinite(pos[j:j + 2]).all() and 0 < w[j] < 1e100 and 0 < dep[j] < np.inf)
+
+    out = []
+    for k in range(fur.n_furrows):
+        j, end = int(fur.start[k]), int(fur.start[k + 1])
+        while j + 1 < end:
+            if not draws(j):
+                j += 1
+                continue
+            e = j + 1
+            while merge and e + 1 < end and e + 1 - j <= run and draws(e) and \
+                    abs(w[e] - w[j]) <= wtol * w[j] and abs(dep[e] - dep[j]) <= wtol * dep[j]:
+                ab = pos[e + 1] - pos[j]
+                q = pos[j + 1:e + 1] - pos[j]
+                t = np.clip(q @ ab / (ab @ ab), 0.0, 1.0)
+                if ((q - t[:, None] * ab) ** 2).sum(axis=1).max() > (frac * w[j]) ** 2:
+                    break
+                e += 1
+            out.append((j, e))
+            j = e
+    return np.array(out, dtype=np.int64).reshape(-1, 2)
+
+
+def brute_force_height(fur, lay, profile="flat", merge=True):
+    """NumPy reference of the rasteriser: every texel against every drawn segment within reach (3D
     distance; on a mesh where nothing is near through the air and all faces have one footprint, the
-    surface search reaches the same segments)."""
+    surface search reaches the same segments). ``merge=False``: the records' own segments."""
     from scipy.spatial import cKDTree
 
     m = fur.surface
@@ -481,10 +511,8 @@ def brute_force_height(fur, lay, profile="flat"):
     fi = lay.face.ravel()[inside]
     x = np.einsum("tk,tkc->tc", lay.bary.reshape(-1, 3)[inside].astype(np.float64), P[fi])
     s = lay.footprint.ravel()[inside].astype(np.float64)
-    same = np.repeat(np.arange(fur.n_furrows), np.diff(fur.start))
-    j = np.flatnonzero(same[1:] == same[:-1])
-    j = j[(fur.width[j] > 0) & (fur.depth[j] > 0)]
-    a, ab = fur.pos[j], fur.pos[j + 1] - fur.pos[j]
+    j, e = drawn_segments(fur, merge).T
+    a, ab = fur.pos[j], fur.pos[e] - fur.pos[j]
     hw, dep = 0.5 * fur.width[j], np.minimum(fur.depth[j], 1.0)
     mid, half = a + 0.5 * ab, 0.5 * np.linalg.norm(ab, axis=1)
     near = cKDTree(mid).query_ball_point(x, hw.max() + 0.5 * s.max() + half.max() + 1e-9)
@@ -520,6 +548,10 @@ def test_rasteriser_matches_every_texel_against_every_segment_on_a_flat_square(p
     ref = brute_force_height(fur, lay, profile)
     assert (h < 0.99).mean() > 0.1
     assert np.abs(h - ref).max() < 1e-6
+    # the merged runs are drawn within 1 % of the furrow's width of the records' own segments
+    assert len(drawn_segments(fur)) < 0.8 * len(drawn_segments(fur, merge=False))
+    exact = brute_force_height(fur, lay, profile, merge=False)
+    assert np.abs(h - exact).max() < 0.05 * float(np.max(fur.depth))
 
 
 def test_rasteriser_matches_the_reference_across_a_periodic_seam():

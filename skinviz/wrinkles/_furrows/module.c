@@ -950,10 +950,14 @@ PyMODINIT_FUNC PyInit__furrows(void) {
     }
     /* the C enums, so that Python's names can be checked against them (tests/test_furrows.py) */
     PyObject *layout = params_layout(), *surf_layout = surf_params_layout();
-    int bad = !layout || !surf_layout || PyModule_AddObjectRef(m, "PARAMS_LAYOUT", layout) < 0 ||
-              PyModule_AddObjectRef(m, "SURF_PARAMS_LAYOUT", surf_layout) < 0;
+    /* the drawing's merge rule (surface.h), for the tests' reference of the rasteriser */
+    PyObject *merge = Py_BuildValue("(ddi)", SKV_SURF_MERGE_FRAC, SKV_SURF_MERGE_WTOL, SKV_SURF_MERGE_RUN);
+    int bad = !layout || !surf_layout || !merge || PyModule_AddObjectRef(m, "PARAMS_LAYOUT", layout) < 0 ||
+              PyModule_AddObjectRef(m, "SURF_PARAMS_LAYOUT", surf_layout) < 0 ||
+              PyModule_AddObjectRef(m, "SURF_MERGE", merge) < 0;
     Py_XDECREF(layout);
     Py_XDECREF(surf_layout);
+    Py_XDECREF(merge);
     if (bad ||
         PyModule_AddIntConstant(m, "SURF_PARAMS_SIZE", (long)sizeof(skv_surf_params)) < 0 ||
         PyModule_AddIntConstant(m, "PARAMS_SIZE", (long)sizeof(skv_params)) < 0 ||

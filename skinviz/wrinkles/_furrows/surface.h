@@ -50,6 +50,18 @@
  * 7.5 s. The bundled parts and presets in mm need 7e5 to 4e6. */
 #define SKV_SURF_MAX_SEARCH_WORK 4e9
 
+/* Drawing (the rasteriser and the streaming drawer alike) merges a run of consecutive segments of a
+ * furrow into one segment from the run's first point to its last where the points between lie
+ * within SKV_SURF_MERGE_FRAC of the first segment's width of that chord, and the widths and depths
+ * within SKV_SURF_MERGE_WTOL of the first's (which the merged segment takes); at most
+ * SKV_SURF_MERGE_RUN segments, each drawing (finite, with a width and a depth). Runs are taken
+ * greedily from each furrow's first point. The furrow drawn moves by at most 1 % of its width, the
+ * same at every resolution; the records are never changed. On the hand a third fewer segments are
+ * searched and drawn. */
+#define SKV_SURF_MERGE_FRAC 0.01
+#define SKV_SURF_MERGE_WTOL 0.02
+#define SKV_SURF_MERGE_RUN 4
+
 /* Furrow profiles: SKV_PROFILE_* of furrows.h (the same cross-sections as the thesis method). */
 /* The random rotation's distributions are the thesis method's: SKV_ANGLE_* of furrows.h. */
 /* Why a furrow end ended. */

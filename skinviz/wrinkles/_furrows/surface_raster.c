@@ -7,7 +7,8 @@
  * their first and last column in each of its rows, and the affine map from the face's plane to
  * texel coordinates, fitted to three of its texels' barycentrics, with its largest stretch and the
  * texels' largest distance from it (faces seen edge-on, whose texels fix no map, have their texels
- * listed instead). Per call, phase 1: each trace segment is handed to every face it can reach
+ * listed instead). Per call, phase 1: each trace segment (runs of nearly collinear ones merged into
+ * one, SKV_SURF_MERGE_* of surface.h) is handed to every face it can reach
  * within its half width plus half the largest texel footprint on that face, by a search over
  * neighbouring faces (so along the surface, as the tracer's B is); the result is a list of segment
  * numbers per face (the segments are read from the records, never copied). Phase 2, face by face:
@@ -374,14 +375,35 @@ static inline void seg_make(const double a[3], const double b[3], double w, doub
     g->depth = dep < 1.0 ? dep : 1.0;
 }
 
+/* The last point of the run of segments drawn as one from point j (segment j draws; the rule of
+ * SKV_SURF_MERGE_*, surface.h), among the furrow's points before e1. */
+static int64_t merge_end(const double *pos, const double *width, const double *depth, int64_t j, int64_t e1) {
+    int64_t e = j + 1;
+    double tol = SKV_SURF_MERGE_FRAC * width[j];
+    while (e + 1 < e1 && e + 1 - j <= SKV_SURF_MERGE_RUN) {
+        if (!seg_good(pos + 3 * e, pos + 3 * (e + 1), width[e], depth[e])) break;
+        if (!(fabs(width[e] - width[j]) <= SKV_SURF_MERGE_WTOL * width[j]) || !(fabs(depth[e] - depth[j]) <= SKV_SURF_MERGE_WTOL * depth[j]))
+            break;
+        double ab[3];
+        sub3(ab, pos + 3 * (e + 1), pos + 3 * j);
+        double l2 = dot3(ab, ab);
+        int ok = l2 > 0.0;
+        for (int64_t q = j + 1; ok && q <= e; q++) ok = dist2_point_seg(pos + 3 * q, pos + 3 * j, ab, l2) <= tol * tol;
+        if (!ok) break;
+        e++;
+    }
+    return e;
+}
+
 /* Segment j of r (points j and j + 1): does it draw anything? */
 static inline int seg_ok(const skv_surf_records *r, int64_t j) {
     return seg_good(r->pos + 3 * j, r->pos + 3 * (j + 1), r->width[j], r->depth[j]);
 }
 
-/* Segment j of r as drawn (read from the records where needed: nothing is copied per face). */
-static inline void seg_at(const skv_surf_records *r, int64_t j, rseg *g) {
-    seg_make(r->pos + 3 * j, r->pos + 3 * (j + 1), r->width[j], r->depth[j], g);
+/* The merged segment of r from point j to point e as drawn (read from the records where needed:
+ * nothing is copied per face). */
+static inline void seg_at(const skv_surf_records *r, int64_t j, int64_t e, rseg *g) {
+    seg_make(r->pos + 3 * j, r->pos + 3 * e, r->width[j], r->depth[j], g);
 }
 
 typedef struct pair_t { int32_t seg, face; } pair_t;
@@ -406,8 +428,8 @@ typedef struct raster_job {
     const skv_surf_layout *lay;
     const skv_surf_layout_index *ix;
     const skv_surf_records *r;
-    const int32_t *sj;      /* the segments that draw (their first point) */
-    int64_t s0, s1;         /* phase 1: sj[s0..s1) to hand to faces */
+    const int32_t *sj, *se; /* the merged segments that draw: their first and last points */
+    int64_t s0, s1;         /* phase 1: merged segments s0..s1-1 to hand to faces */
     pair_list pairs;        /* phase 1 output */
     const int64_t *pstart;  /* phase 2 input: the segments reaching face f are plist[pstart[f]..pstart[f+1]) */
     const int32_t *plist;
@@ -474,12 +496,11 @@ static void *hand_out(void *arg) {
     if (!j->pairs.p) { j->pairs.cap = 0; j->err = SKV_SURF_ENOMEM; face_search_free(&fs); return NULL; }
     for (int64_t k = j->s0; k < j->s1 && !j->err; k++) {
         if (((k - j->s0) & 1023) == 0 && j->cancel && *j->cancel) { j->err = SKV_SURF_ECANCEL; break; }
-        int32_t sk = j->sj[k];
         rseg seg;
-        seg_at(j->r, sk, &seg);
-        int32_t nq = reach_faces(m, fp, &fs, &seg, j->r->face[sk], j->r->face[sk + 1]);
+        seg_at(j->r, j->sj[k], j->se[k], &seg);
+        int32_t nq = reach_faces(m, fp, &fs, &seg, j->r->face[j->sj[k]], j->r->face[j->se[k]]);
         for (int32_t q = 0; q < nq; q++)
-            if (fp[fs.queue[q]] >= 0.0 && pair_push(&j->pairs, sk, fs.queue[q])) { j->err = SKV_SURF_ENOMEM; break; }
+            if (fp[fs.queue[q]] >= 0.0 && pair_push(&j->pairs, (int32_t)k, fs.queue[q])) { j->err = SKV_SURF_ENOMEM; break; }
     }
     face_search_free(&fs);
     return NULL;
@@ -671,7 +692,7 @@ static void *draw_band(void *arg) {
         for (int64_t q = j->pstart[f]; q < j->pstart[f + 1]; q++, done++) {
             if ((done & 1023) == 0 && j->cancel && *j->cancel) { j->err = SKV_SURF_ECANCEL; free(cache); return NULL; }
             rseg seg;
-            seg_at(j->r, j->plist[q], &seg);
+            seg_at(j->r, j->sj[j->plist[q]], j->se[j->plist[q]], &seg);
             draw_pair(j, &fc, &seg, f, fm, P, i0, i1, tlo, thi);
         }
     }
@@ -734,7 +755,7 @@ int skv_surf_rasterize(const skv_surf_mesh *m, const skv_surf_records *r, const 
     if (rc != SKV_SURF_OK) return rc;
     int64_t nseg = 0;
     for (int64_t k = 0; k < r->n_furrows; k++) nseg += r->start[k + 1] - r->start[k] > 0 ? r->start[k + 1] - r->start[k] - 1 : 0;
-    int32_t *sj = skv_big_alloc(sizeof(int32_t) * (size_t)(nseg ? nseg : 1));
+    int32_t *sj = skv_big_alloc(sizeof(int32_t) * 2 * (size_t)(nseg ? nseg : 1)), *se = sj ? sj + (nseg ? nseg : 1) : NULL;
     raster_job jobs[2];
     memset(jobs, 0, sizeof jobs);
     int64_t *pstart = NULL;
@@ -742,14 +763,19 @@ int skv_surf_rasterize(const skv_surf_mesh *m, const skv_surf_records *r, const 
     if (!sj) { rc = SKV_SURF_ENOMEM; goto out; }
     int64_t ns = 0;
     for (int64_t k = 0; k < r->n_furrows; k++)
-        for (int64_t j = r->start[k]; j + 1 < r->start[k + 1]; j++)
-            if (seg_ok(r, j)) sj[ns++] = (int32_t)j;
+        for (int64_t j = r->start[k]; j + 1 < r->start[k + 1];) {
+            if (!seg_ok(r, j)) { j++; continue; }
+            int64_t e = merge_end(r->pos, r->width, r->depth, j, r->start[k + 1]);
+            sj[ns] = (int32_t)j;
+            se[ns++] = (int32_t)e;
+            j = e;
+        }
     {
         int nt = threads > 2 ? 2 : threads;
         if (ns < 1024) nt = 1; /* the work is per segment (and texel): not worth a thread for a few */
         for (int t = 0; t < nt; t++) {
             raster_job *jb = &jobs[t];
-            jb->m = m; jb->lay = lay; jb->ix = ix; jb->r = r; jb->sj = sj;
+            jb->m = m; jb->lay = lay; jb->ix = ix; jb->r = r; jb->sj = sj; jb->se = se;
             jb->s0 = ns * t / nt; jb->s1 = ns * (t + 1) / nt;
             jb->profile = profile; jb->cancel = cancel; jb->height = height;
         }
@@ -909,7 +935,9 @@ int skv_drawer_start(const skv_surf_mesh *m, const skv_surf_layout *lay, int32_t
 
 int skv_drawer_push(skv_drawer *d, int64_t npts, const double *pos, const double *width, const double *depth,
                     const int32_t *face) {
-    for (int64_t k = 0; k + 1 < npts; k++) {
+    for (int64_t k = 0, e; k + 1 < npts; k = e) { /* the merged segments, as the rasteriser's */
+        if (!seg_good(pos + 3 * k, pos + 3 * (k + 1), width[k], depth[k])) { e = k + 1; continue; }
+        e = merge_end(pos, width, depth, k, npts);
         int64_t slot = d->filled % DBLOCK;
         if (slot == 0) { /* a new block */
             dseg *blk = malloc(sizeof(dseg) * DBLOCK);
@@ -927,11 +955,11 @@ int skv_drawer_push(skv_drawer *d, int64_t npts, const double *pos, const double
         }
         dseg *s = &d->blocks[d->filled / DBLOCK][slot]; /* (only this thread changes the array) */
         memcpy(s->a, pos + 3 * k, sizeof s->a);
-        memcpy(s->b, pos + 3 * (k + 1), sizeof s->b);
+        memcpy(s->b, pos + 3 * e, sizeof s->b);
         s->w = width[k];
         s->dep = depth[k];
         s->fa = face[k];
-        s->fb = face[k + 1];
+        s->fb = face[e];
         d->filled++;
     }
     pthread_mutex_lock(&d->mu);
