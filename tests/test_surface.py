@@ -489,6 +489,8 @@ def drawn_segments(fur, merge=True):
             while merge and e + 1 < end and e + 1 - j <= run and draws(e) and \
                     abs(w[e] - w[j]) <= wtol * w[j] and abs(dep[e] - dep[j]) <= wtol * dep[j]:
                 ab = pos[e + 1] - pos[j]
+                if not ab @ ab > 0:
+                    break
                 q = pos[j + 1:e + 1] - pos[j]
                 t = np.clip(q @ ab / (ab @ ab), 0.0, 1.0)
                 if ((q - t[:, None] * ab) ** 2).sum(axis=1).max() > (frac * w[j]) ** 2:

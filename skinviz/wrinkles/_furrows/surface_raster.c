@@ -382,7 +382,8 @@ static int64_t merge_end(const double *pos, const double *width, const double *d
     double tol = SKV_SURF_MERGE_FRAC * width[j];
     while (e + 1 < e1 && e + 1 - j <= SKV_SURF_MERGE_RUN) {
         if (!seg_good(pos + 3 * e, pos + 3 * (e + 1), width[e], depth[e])) break;
-        if (!(fabs(width[e] - width[j]) <= SKV_SURF_MERGE_WTOL * width[j]) || !(fabs(depth[e] - depth[j]) <= SKV_SURF_MERGE_WTOL * depth[j]))
+        if (!(fabs(width[e] - width[j]) <= SKV_SURF_MERGE_WTOL * width[j]) ||
+            !(fabs(depth[e] - depth[j]) <= SKV_SURF_MERGE_WTOL * depth[j]))
             break;
         double ab[3];
         sub3(ab, pos + 3 * (e + 1), pos + 3 * j);
@@ -755,7 +756,8 @@ int skv_surf_rasterize(const skv_surf_mesh *m, const skv_surf_records *r, const 
     if (rc != SKV_SURF_OK) return rc;
     int64_t nseg = 0;
     for (int64_t k = 0; k < r->n_furrows; k++) nseg += r->start[k + 1] - r->start[k] > 0 ? r->start[k + 1] - r->start[k] - 1 : 0;
-    int32_t *sj = skv_big_alloc(sizeof(int32_t) * 2 * (size_t)(nseg ? nseg : 1)), *se = sj ? sj + (nseg ? nseg : 1) : NULL;
+    size_t cap = (size_t)(nseg ? nseg : 1);
+    int32_t *sj = skv_big_alloc(sizeof(int32_t) * 2 * cap), *se = sj ? sj + cap : NULL; /* merged: first, last point */
     raster_job jobs[2];
     memset(jobs, 0, sizeof jobs);
     int64_t *pstart = NULL;
