@@ -293,6 +293,41 @@ def test_segment_topology_periodic_seam_and_touches():
     assert segment_topology(segs3, (40, 40), ids=ids)["touches"] == 1
 
 
+@pytest.mark.parametrize("periodic", [False, True])
+def test_segment_crossings_match_brute_force_with_a_few_long_segments(periodic):
+    """The pair search takes the common length, then each longer segment's own reach: the same
+    crossings as testing every pair, with many short segments and a few long ones."""
+    from skinviz.analysis.metrics.topology import _segment_crossings
+
+    rng = np.random.default_rng(3)
+    W = 60
+    n = 3000
+    P = rng.uniform(0, W, (n, 2))
+    Q = P + rng.normal(0, 0.5, (n, 2))
+    Q[:2] = P[:2] + np.array([[24.0, 9.0], [-7.0, 26.0]])   # two long ones
+    segs = np.column_stack([P, Q, np.arange(n), np.zeros(n)])
+    a, b, _ = _segment_crossings(segs, W, periodic, t_tol=0.0)
+    got = {tuple(sorted(p)) for p in zip(a.tolist(), b.tolist())}
+    want = set()
+    for i in range(n - 1):
+        j = np.arange(i + 1, n)
+        pb, qb = P[j].copy(), Q[j].copy()
+        if periodic:   # b in the period of a (by midpoints)
+            sh = np.round(((P[i, 0] + Q[i, 0]) - (pb[:, 0] + qb[:, 0])) / (2 * W)) * W
+            pb[:, 0] += sh
+            qb[:, 0] += sh
+        da, db, w = Q[i] - P[i], qb - pb, pb - P[i]
+        den = da[0] * db[:, 1] - da[1] * db[:, 0]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            u = (w[:, 0] * db[:, 1] - w[:, 1] * db[:, 0]) / den
+            v = (w[:, 0] * da[1] - w[:, 1] * da[0]) / den
+        hit = (np.abs(den) > 1e-12 * np.hypot(*da) * np.hypot(db[:, 0], db[:, 1])) & (u > 1e-9) & (u < 1 - 1e-9) \
+            & (v > 1e-9) & (v < 1 - 1e-9)
+        want |= {(i, int(k)) for k in j[hit]}
+    assert len(want) > 50 and any(i < 2 for i, _ in want)
+    assert got == want
+
+
 def _meeting_mesh():
     from _synth import grid_mesh
 

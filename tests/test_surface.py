@@ -100,17 +100,72 @@ def test_records_are_consistent_points_on_their_faces(hand, hand_furrows):
     pos = np.einsum("pk,pkc->pc", f.bary, m.V[m.F[f.face]])
     assert np.allclose(pos, f.pos, atol=1e-9)
     assert (np.diff(f.start) >= 1).all() and f.start[-1] == len(f.face)
-    # smooth: the turn between consecutive segments stays small (no kink per step)
-    turns = []
-    for k in range(f.n_furrows):   # all of them: a sample of every 7th moves the 99th percentile by 0.02
-        P = f.points(k)
-        d = np.diff(P, axis=0)
-        ln = np.linalg.norm(d, axis=1)
-        d = d[ln > 1e-3] / ln[ln > 1e-3, None]
-        if len(d) > 2:
-            turns.append(np.arccos(np.clip((d[1:] * d[:-1]).sum(1), -1, 1)))
-    turns = np.concatenate(turns)
-    assert np.quantile(turns, 0.99) < 0.35, np.quantile(turns, 0.99)
+    # smooth: the turn between consecutive segments along the surface stays small (no kink per step)
+    turns = surface_turns(f, m)   # all of them: a sample of every 7th moves the 99th percentile
+    assert np.quantile(turns, 0.9) < 0.15 and np.quantile(turns, 0.99) < 0.25, np.quantile(turns, [0.9, 0.99])
+
+
+def surface_turns(f, m):
+    """The turn (radians) at every joint of the furrows' polylines (segments of at least 1 um), along
+    the surface: both segments projected into the plane of the mean normal of the faces of the joint
+    and its two neighbours, so that a joint on an edge counts no fold of the mesh there (a straight
+    walk across an edge turns by 0)."""
+    V, F = np.asarray(m.V, float), np.asarray(m.F)
+    N = np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]])
+    N /= np.linalg.norm(N, axis=1)[:, None]
+    out = []
+    for k in range(f.n_furrows):
+        a, b = int(f.start[k]), int(f.start[k + 1])
+        d = np.diff(f.pos[a:b], axis=0)
+        idx = np.flatnonzero(np.linalg.norm(d, axis=1) > 1e-3)
+        if len(idx) < 2:
+            continue
+        j0, j1 = idx[:-1], idx[1:]
+        fa = f.face[a:b]
+        n = N[fa[j0]] + N[fa[j1]] + N[fa[j1 + 1]]
+        n /= np.linalg.norm(n, axis=1)[:, None]
+        u = [v - (v * n).sum(1)[:, None] * n for v in (d[j0], d[j1])]
+        u = [v / np.linalg.norm(v, axis=1)[:, None] for v in u]
+        out.append(np.arccos(np.clip((u[0] * u[1]).sum(1), -1, 1)))
+    return np.concatenate(out) if out else np.zeros(0)
+
+
+@pytest.mark.parametrize("max_turn_deg", [0.0, 2.0, 5.0, 12.0])
+def test_sub_steps_turn_by_at_most_max_turn_or_an_equal_part_of_the_step(max_turn_deg):
+    """On a flat square with a constant field, a step's turn is at most f_angle (the heading reaches
+    each step's random direction), so no joint turns by more than max(max_turn, angle / substeps);
+    fewer sub-steps where they may turn more: fewer points for the same furrows' reach."""
+    V, F = grid_mesh(81, 40.0)
+    m = make_mesh(V, F)
+    angle, sub = 0.6, 4
+    fl = constant_fields(len(V), (1.0, 0.3, 0))
+    p = SurfaceFurrowParams(angle=angle, limit=40, spacing_mm=4.0, substeps=sub, max_turn_deg=max_turn_deg)
+    fur = trace_surface_furrows(m, fl, p, which=(1,))
+    turns = surface_turns(fur, m)
+    bound = max(np.radians(max_turn_deg), angle / sub)
+    assert len(turns) > 500 and turns.max() <= bound + 1e-6, (np.degrees(turns.max()), np.degrees(bound))
+    fixed = trace_surface_furrows(m, fl, dataclasses.replace(p, max_turn_deg=0.0), which=(1,))
+    if max_turn_deg == 0.0:
+        assert same_records(fur, fixed)
+    else:   # fewer pieces (the edges crossed split them all alike), kinks up to the larger bound
+        assert len(fur.pos) < len(fixed.pos), (len(fur.pos), len(fixed.pos))
+        if np.radians(max_turn_deg) > angle / sub:
+            assert turns.max() > angle / sub + 1e-3
+
+
+def test_a_straight_step_is_one_piece():
+    """angle 0 and a constant field: every step is straight, so walked as one piece (a point per step
+    and per edge crossed), and the furrows are the same lines as with fixed sub-steps."""
+    V, F = grid_mesh(9, 40.0)   # 5 mm cells: few edges crossed per 1.9 mm step
+    m = make_mesh(V, F)
+    fl = constant_fields(len(V), (1.0, 0, 0))
+    p = SurfaceFurrowParams(angle=0.0, limit=10000, spacing_mm=4.0)
+    fur = trace_surface_furrows(m, fl, p, which=(1,))
+    fixed = trace_surface_furrows(m, fl, dataclasses.replace(p, max_turn_deg=0.0), which=(1,))
+    assert fur.n_furrows == fixed.n_furrows
+    assert np.allclose(fur.pos[fur.start[:-1]], fixed.pos[fixed.start[:-1]], atol=1e-9)  # the same ends
+    assert np.allclose(fur.pos[fur.start[1:] - 1], fixed.pos[fixed.start[1:] - 1], atol=1e-9)
+    assert len(fur.pos) < 0.5 * len(fixed.pos), (len(fur.pos), len(fixed.pos))
 
 
 def test_flat_square_gives_straight_parallel_furrows_at_spacing():

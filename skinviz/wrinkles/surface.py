@@ -57,7 +57,7 @@ THESIS_TEXEL_MM = 0.379
 #: One ``skv_surf_params`` record (surface.h) as NumPy lays it out (a test checks the offsets).
 SURF_PARAMS_DTYPE = np.dtype([(n, np.float64) for n in (
     "angle0", "angle1", "length0", "length1", "density0", "density1", "width0", "width1", "depth0", "depth1",
-    "depth2", "limit0", "limit1", "seed_density")]
+    "depth2", "limit0", "limit1", "seed_density", "max_turn")]
     + [(n, np.int32) for n in ("angle_dist", "substeps", "centroids", "max_steps")], align=True)
 #: The constants of functions 5.1-5.6 in the order of the core's record (lengths in mm).
 FUNCTION_NAMES = ("angle0", "angle1", "length0", "length1", "density0", "density1", "width0", "width1",
@@ -68,6 +68,11 @@ MAX_WIDTH_RATIO = 1.0
 MIN_LENGTH_RATIO = 1e-4
 MAX_FACE_WORK = 2e8
 MAX_SEARCH_WORK = 4e9
+#: Default largest turn of a furrow's heading per sub-step, degrees (``SurfaceFurrowParams.max_turn_deg``):
+#: the turns of a step on the bundled parts have a median of about 9.5 degrees and reach 30, so with 4
+#: sub-steps at most, a furrow kinks by at most 5 degrees, or a quarter of its step's turn, where
+#: 4 fixed sub-steps kink by up to 7.5 (and 2.4 at the median); it has a quarter fewer points.
+MAX_TURN_DEG = 5.0
 #: Footprints are capped at this many nominal texels (faces seen edge-on in a projection).
 MAX_FOOTPRINT_TEXELS = 4.0
 
@@ -80,7 +85,10 @@ class SurfaceFurrowParams:
     depth : f_depth(1) in height units (0 to 1).   angle : f_angle(1), radians (size of the turn).
     limit : f_limit(1) (N_limit).   seed : random seed.   profile : flat, v or round.
     angle_dist : how the turn of size ``a`` is drawn (uniform in [-a/2, a/2], ...; furrows.py).
-    substeps : sub-steps per step (the heading turns gradually: smooth curves).
+    substeps : the most sub-steps per step (the heading turns gradually: smooth curves).
+    max_turn_deg : the largest turn of the heading per sub-step, degrees: a step takes the fewest
+    sub-steps (at most ``substeps``) that turn by at most this each, so a straight step is one piece
+    and a sharp one ``substeps``; 0: always ``substeps``.
     seeds_per_cell : random seeds per band_mm^2 of area, after the face centroids.
     centroids : seed at face centroids first (thesis steps 2/6).   max_steps : cap per furrow half.
     """
@@ -95,6 +103,7 @@ class SurfaceFurrowParams:
     profile: str = "flat"
     angle_dist: str = "uniform"
     substeps: int = 4
+    max_turn_deg: float = MAX_TURN_DEG
     seeds_per_cell: float = 4.0
     centroids: bool = True
     max_steps: int = 100_000
@@ -103,7 +112,8 @@ class SurfaceFurrowParams:
     def __post_init__(self) -> None:
         owner = type(self).__name__
         for name, lo, hi in (("spacing_mm", 1e-9, 1e9), ("length_mm", 1e-9, 1e9), ("width_mm", 0.0, 1e9),
-                             ("depth", 0.0, 1.0), ("angle", 0.0, math.pi), ("seeds_per_cell", 1e-3, 64.0)):
+                             ("depth", 0.0, 1.0), ("angle", 0.0, math.pi), ("seeds_per_cell", 1e-3, 64.0),
+                             ("max_turn_deg", 0.0, 180.0)):
             check_range(owner, name, getattr(self, name), lo, hi)
         for name, lo, hi in (("limit", 1, 100_000), ("seed", 0, 2**63 - 1), ("substeps", 1, 64),
                              ("max_steps", 1, 1_000_000)):
@@ -162,7 +172,8 @@ class SurfaceFurrowParams:
         funcs = self.functions if self.functions is not None else (
             a * 1.0, a * -0.4, L * 4 / 5, L / 5, D / 7, D * 6 / 7, 0.0, W, 0.0, 0.0, self.depth, lim * 30.0,
             lim * -10.0)
-        values = (*funcs, self.seeds_per_cell / D**2, ANGLE_DISTRIBUTIONS.index(self.angle_dist),
+        values = (*funcs, self.seeds_per_cell / D**2, math.radians(self.max_turn_deg),
+                  ANGLE_DISTRIBUTIONS.index(self.angle_dist),
                   int(self.substeps), int(self.centroids), int(self.max_steps))
         return np.array(values, dtype=SURF_PARAMS_DTYPE)
 

@@ -41,7 +41,6 @@ from skinviz.wrinkles.furrows import (
 )
 from skinviz.wrinkles.prepared import PreparedMesh, default_threads, prepare_mesh
 from skinviz.wrinkles.surface import (
-    FUNCTION_NAMES,
     THESIS_TEXEL_MM,
     LayoutRaster,
     SurfaceFurrowParams,
@@ -58,7 +57,8 @@ __all__ = ["SurfaceGenerator", "surface_bump", "segment_records", "field_subset"
 #: The thesis rasterizer's end codes (segments' last column) for the surface tracer's
 #: (0 N_limit, 1 another furrow, 2 border, 3 no direction) -> (3 N_limit, 1 furrow, 2 border, 3).
 _END_CODES = np.array([3, 1, 2, 3], dtype=np.float64)
-#: Segments longer in the layout than this many times the longest step are across a cut.
+#: Segments longer in the layout than this many times their length on the surface (plus two texels)
+#: are across a cut.
 MAX_SEGMENT_STRETCH = 8.0
 
 
@@ -107,8 +107,6 @@ def segment_records(fur: SurfaceFurrows, tex: TextureMesh, k: int, capacity: int
     where the layout overlaps itself (the palm under the back of the hand in a planar projection).
     """
     sub = field_subset(fur, k)
-    c = dict(zip(FUNCTION_NAMES, fur.params.core_params().item()))
-    step_mm = max(c["length0"], c["length0"] + 2 * c["length1"]) / max(1, fur.params.substeps) * 2.0
     face_of = np.full(int(fur.surface.F.shape[0]), -1, dtype=np.int64)
     face_of[np.asarray(tex.face_map, dtype=np.int64)] = np.arange(tex.face_map.shape[0])
     tf = face_of[sub.face]
@@ -130,7 +128,8 @@ def segment_records(fur: SurfaceFurrows, tex: TextureMesh, k: int, capacity: int
         near = np.linalg.norm(there - sub.pos[inb], axis=1) <= 1.5 * layout.footprint[r_, c_] + 1e-9
         seen[np.flatnonzero(inb)] = (lf >= 0) & near
         st[~seen] = np.nan
-    rows = []
+    seg3 = np.linalg.norm(np.diff(sub.pos, axis=0), axis=1)   # each point to the next, mm (on the surface)
+    rows, lens = [], []
     for j in range(sub.n_furrows):
         a, b, s = int(sub.start[j]), int(sub.start[j + 1]), int(sub.start[j] + sub.seed_point[j])
         fid = j + 1
@@ -143,12 +142,15 @@ def segment_records(fur: SurfaceFurrows, tex: TextureMesh, k: int, capacity: int
             seg[:, 5] = 0.0
             seg[-1, 5] = _END_CODES[int(end)] if 0 <= int(end) < 4 else 3.0
             rows.append(seg)
+            lens.append(seg3[np.minimum(idx[:-1], idx[1:])])
     out = np.concatenate(rows) if rows else np.empty((0, 6))
     if tex.periodic:  # Q in the period of P (the two faces may lie on either side of the seam)
         out[:, 2] += np.round((out[:, 0] - out[:, 2]) / tex.width) * tex.width
-    # a segment whose ends lie in two charts (a layout's cut) is no segment in texture space
+    # a segment whose ends lie in two charts (a layout's cut) is no segment in texture space: it is
+    # far longer there than on the surface (a chart's own distortion stays well below the stretch)
     seg_mm = np.hypot(out[:, 2] - out[:, 0], out[:, 3] - out[:, 1]) * tex.texel_size
-    keep = np.isfinite(out[:, :4]).all(axis=1) & (seg_mm <= MAX_SEGMENT_STRETCH * step_mm)
+    len_mm = np.concatenate(lens) if lens else np.empty(0)
+    keep = np.isfinite(out[:, :4]).all(axis=1) & (seg_mm <= MAX_SEGMENT_STRETCH * len_mm + 2.0 * tex.texel_size)
     return out[keep][:capacity]
 
 

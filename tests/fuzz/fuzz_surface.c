@@ -73,6 +73,7 @@ int main(int argc, char **argv) {
         p.limit0 = weird ? val(-50, 100, 20) : 30; p.limit1 = weird ? val(-50, 50, 20) : -10;
         p.seed_density = weird ? val(-1, 4, 20) / (scale * scale) : 2.0 / (L * L);
         p.angle_dist = irange(-1, 4); p.substeps = irange(0, 8); p.centroids = irange(0, 1);
+        p.max_turn = rnd() % 4 == 0 ? 0.0 : val(-0.5, 4.0, weird ? 20 : 0);
         p.max_steps = irange(0, 300);
         /* keep each round small under the sanitizers: at most a few thousand seeds */
         double area = scale * scale * nv * 4.0;

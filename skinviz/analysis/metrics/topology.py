@@ -56,7 +56,20 @@ def _segment_crossings(segs: np.ndarray, W: int, periodic: bool, *, t_tol: float
         tree = cKDTree(pts, boxsize=[float(W), 2.0 * span + 4.0 * r + 1.0])  # no wrap in t
     else:
         tree = cKDTree(pts)
-    pairs = tree.query_pairs(r * (1 + 1e-9) + 1e-9, output_type="ndarray")
+    # two segments can meet only where their midpoints lie within the mean of their lengths: all
+    # pairs within the common length r0 (a high quantile), then each longer segment's own reach, so
+    # that a few long segments do not widen every search
+    Li = L[idx]
+    r0 = float(np.quantile(Li, 0.999))
+    grow = 1 + 1e-9
+    pairs = tree.query_pairs(r0 * grow + 1e-9, output_type="ndarray")
+    long_ = np.flatnonzero(Li > r0)
+    if long_.size:
+        near = tree.query_ball_point(pts[long_], 0.5 * (Li[long_] + r) * grow + 1e-9)
+        extra = [(i, j) for i, js in zip(long_, near) for j in js if j != i]
+        if extra:
+            e = np.sort(np.array(extra, dtype=np.int64), axis=1)
+            pairs = np.unique(np.concatenate([pairs.reshape(-1, 2), e]), axis=0)
     if pairs.size == 0:
         return empty
     a, b = idx[pairs[:, 0]], idx[pairs[:, 1]]

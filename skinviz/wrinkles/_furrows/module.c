@@ -929,7 +929,8 @@ static PyObject *surf_params_layout(void) {
     SKV_FIELD(skv_surf_params, density1); SKV_FIELD(skv_surf_params, width0); SKV_FIELD(skv_surf_params, width1);
     SKV_FIELD(skv_surf_params, depth0); SKV_FIELD(skv_surf_params, depth1); SKV_FIELD(skv_surf_params, depth2);
     SKV_FIELD(skv_surf_params, limit0); SKV_FIELD(skv_surf_params, limit1);
-    SKV_FIELD(skv_surf_params, seed_density); SKV_FIELD(skv_surf_params, angle_dist);
+    SKV_FIELD(skv_surf_params, seed_density); SKV_FIELD(skv_surf_params, max_turn);
+    SKV_FIELD(skv_surf_params, angle_dist);
     SKV_FIELD(skv_surf_params, substeps); SKV_FIELD(skv_surf_params, centroids);
     SKV_FIELD(skv_surf_params, max_steps);
     return d;

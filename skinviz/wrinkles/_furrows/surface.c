@@ -280,7 +280,7 @@ double skv_surf_search_work(const skv_surf_mesh *m, const skv_surf_params *p) {
 
 static int all_finite(const skv_surf_params *p) {
     const double v[] = {p->angle0, p->angle1, p->length0, p->length1, p->density0, p->density1, p->width0,
-                        p->width1, p->depth0, p->depth1, p->depth2, p->limit0, p->limit1, p->seed_density};
+                        p->width1, p->depth0, p->depth1, p->depth2, p->limit0, p->limit1, p->seed_density, p->max_turn};
     for (size_t i = 0; i < sizeof v / sizeof v[0]; i++)
         if (!isfinite(v[i]) || fabs(v[i]) > 1e100) return 0;
     return 1;
@@ -288,7 +288,8 @@ static int all_finite(const skv_surf_params *p) {
 
 int skv_surf_check_params(const skv_surf_mesh *m, const skv_surf_params *p) {
     if (!p || !all_finite(p)) return SKV_SURF_EINVAL;
-    if (p->substeps < 1 || p->substeps > 64 || p->max_steps < 1 || p->max_steps > 1000000 || p->seed_density < 0)
+    if (p->substeps < 1 || p->substeps > 64 || p->max_steps < 1 || p->max_steps > 1000000 || p->seed_density < 0 ||
+        !(p->max_turn >= 0.0 && p->max_turn <= 3.141592653589793))
         return SKV_SURF_EINVAL;
     for (int e = 0; e <= 2; e += 2) { /* linear functions: their extremes on [0, 2] are at the ends */
         double x = e, len = p->length0 + p->length1 * x, den = p->density0 + p->density1 * x;
@@ -307,7 +308,7 @@ int skv_surf_check_params(const skv_surf_mesh *m, const skv_surf_params *p) {
         }
         if (!(seeds <= SKV_SURF_MAX_SEEDS)) return SKV_SURF_ELIMIT;
         if (!(skv_surf_search_work(m, p) <= SKV_SURF_MAX_SEARCH_WORK)) return SKV_SURF_ELIMIT;
-        /* at |d| = 1: f_density(1) apart, sub-steps of f_length(1) / substeps */
+        /* at |d| = 1: f_density(1) apart, the shortest sub-steps (f_length(1) / substeps) */
         double cell = (p->density0 + p->density1) * ((p->length0 + p->length1) / p->substeps), work = 0.0;
         for (int32_t f = 0; f < m->nf; f++) {
             double e = m->valid[f] ? m->fr[(size_t)f * FR_SIZE + FR_A] / cell : 0.0;

@@ -76,8 +76,10 @@ enum { SKV_SURF_END_LIMIT = 0, SKV_SURF_END_FURROW = 1, SKV_SURF_END_BORDER = 2,
  *   f_depth(x)   = depth0 + depth1 x + depth2 x^2   (height units: drawn at 1 - f_depth)
  *   f_limit(x)   = floor(limit0 + limit1 x)   N_limit (ALGORITHM-NOTES reading)
  * seed_density: random seeds per unit area after the centroids (per connected piece: ceil(seed_density
- * * piece area)). substeps: sub-steps per step (>= 1): the heading turns by 1/substeps of the step's
- * turn before each, so a furrow is a curve of bounded curvature, not a polyline kinking per step. */
+ * * piece area)). substeps: the most sub-steps per step (>= 1): the heading turns by an equal part of
+ * the step's turn before each, so a furrow is a curve of bounded curvature, not a polyline kinking
+ * per step. max_turn (radians, 0 .. pi): a step takes the fewest sub-steps, at most substeps, that
+ * turn by at most max_turn each (a nearly straight step is one piece); 0: always substeps. */
 typedef struct skv_surf_params {
     double angle0, angle1;
     double length0, length1;
@@ -86,6 +88,7 @@ typedef struct skv_surf_params {
     double depth0, depth1, depth2;
     double limit0, limit1;
     double seed_density;
+    double max_turn;      /* 0 .. pi */
     int32_t angle_dist;   /* SKV_ANGLE_* (furrows.h) */
     int32_t substeps;     /* 1 .. 64 */
     int32_t centroids;    /* 1: seed at face centroids first (steps 2/6) */

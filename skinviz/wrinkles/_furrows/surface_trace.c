@@ -3,8 +3,9 @@
  *
  * One furrow (sec. 3.3, on the surface): a point lives on a face as barycentric coordinates; the
  * direction is the field interpolated over the face and projected into its plane, turned by a
- * random angle of size f_angle; a step of f_length is walked in `substeps` sub-steps, the heading
- * turning by 1/substeps of the step's turn before each (a curve of bounded curvature). A sub-step
+ * random angle of size f_angle; a step of f_length is walked in up to `substeps` sub-steps, as few as
+ * turn by at most max_turn each, the heading turning by an equal part of the step's turn before each
+ * (a curve of bounded curvature; a straight step is one piece). A sub-step
  * crosses edges by unfolding the heading over the shared edge. Each piece (a sub-step's part within
  * one face) is tested against the field's earlier segments: where the furrow's band first touches
  * another's (centre lines within the mean of the two widths) it ends there, so a meeting is always
@@ -290,13 +291,18 @@ static int cross_edge(const skv_surf_mesh *m, int32_t *f, int k, double b[3], do
 
 #define CHECK_CANCEL(t) do { if ((t)->cancel && *(t)->cancel) { (t)->err = SKV_SURF_ECANCEL; return -1; } } while (0)
 
-/* Trace one half from (f, b) along sign * field. Returns 0, or -1 on error/cancel (t->err). */
-static int trace_half(tracer *t, int32_t f, const double b0[3], double sign, int32_t furrow) {
+/* Trace one half from (f, b) along sign * field. h0 NULL: its first heading is its first step's
+ * direction (stored in h1 when h1 is not NULL); else it starts heading along h0 (the other half's
+ * first heading, reversed: the furrow does not kink at its seed) and turns from there. Returns 0, or
+ * -1 on error/cancel (t->err). */
+static int trace_half(tracer *t, int32_t f, const double b0[3], double sign, int32_t furrow, const double *h0,
+                      double *h1) {
     const skv_surf_params *p = t->p;
     const skv_surf_mesh *m = t->m;
     half_t hr = {t->npt, 0, furrow, SKV_SURF_END_LIMIT};
     double b[3] = {b0[0], b0[1], b0[2]}, h[3] = {0, 0, 0};
-    int have_h = 0;
+    int have_h = h0 != NULL;
+    if (h0) memcpy(h, h0, sizeof h);
     int64_t nlim = INT64_MAX;
     double arc = 0.0;
     if (add_point(t, f, b, 0.0, 0.0)) return -1;
@@ -319,16 +325,25 @@ static int trace_half(tracer *t, int32_t f, const double b0[3], double sign, int
         for (int c = 0; c < 3; c++) tg[c] = sign * d[c] / x;
         rotate_in_plane(tg, n, draw_angle(t, p->angle0 + p->angle1 * xc));
         double delta = 0.0;
-        if (!have_h) { memcpy(h, tg, sizeof h); have_h = 1; }
+        if (!have_h) {
+            memcpy(h, tg, sizeof h);
+            have_h = 1;
+            if (h1) memcpy(h1, tg, sizeof h);
+        }
         else {
             double hx[3];
             cross3(hx, h, tg);
             delta = atan2(dot3(n, hx), dot3(h, tg));
         }
-        double sub = L / p->substeps, excl = 4.0 * (hw + t->hw_max) + 2.0 * sub, eps = 1e-6 * L;
+        int32_t nsub = p->substeps; /* the fewest sub-steps that turn by at most max_turn each */
+        if (p->max_turn > 0.0) {
+            double q = ceil(fabs(delta) / p->max_turn);
+            if (q < nsub) nsub = q < 1.0 ? 1 : (int32_t)q;
+        }
+        double sub = L / nsub, excl = 4.0 * (hw + t->hw_max) + 2.0 * sub, eps = 1e-6 * L;
         t->st.steps++;
-        double dphi = delta / p->substeps, cphi = cos(dphi), sphi = sin(dphi);
-        for (int32_t si = 0; si < p->substeps; si++) {
+        double dphi = delta / nsub, cphi = cos(dphi), sphi = sin(dphi);
+        for (int32_t si = 0; si < nsub; si++) {
             rotate_cs(h, m->fr + (size_t)f * FR_SIZE + FR_N, cphi, sphi);
             double rem = sub;
             for (int cr = 0; rem > 0.0; cr++) {
@@ -495,8 +510,10 @@ static int try_seed(tracer *t, int32_t f, const double b[3], int32_t *nfur) {
     if (field_at(t, f, b, d) <= 0.0) return 0;
     if (in_band(t, f, p3)) { t->st.seeds_blocked++; return 0; }
     int32_t id = (*nfur)++;
-    if (trace_half(t, f, b, 1.0, id)) return -1;
-    if (trace_half(t, f, b, -1.0, id)) return -1;
+    double h1[3] = {0.0, 0.0, 0.0};
+    if (trace_half(t, f, b, 1.0, id, NULL, h1)) return -1;
+    double h0[3] = {-h1[0], -h1[1], -h1[2]};
+    if (trace_half(t, f, b, -1.0, id, dot3(h1, h1) > 0.0 ? h0 : NULL, NULL)) return -1;
     return join_furrow(t);
 }
 
