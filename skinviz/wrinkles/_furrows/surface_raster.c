@@ -747,6 +747,57 @@ static int raster_setup(const skv_surf_mesh *m, const skv_surf_layout *lay, int3
     return SKV_SURF_OK;
 }
 
+/* Draw the ns segments of r from point sj[k] to point se[k] into height (a minimum with what it holds),
+ * on threads (1 or 2): each segment's faces found (the segments shared out), then the pairs by face,
+ * each thread drawing its band of rows. */
+static int draw_segments(const skv_surf_mesh *m, const skv_surf_layout *lay, const skv_surf_layout_index *ix,
+                         const skv_surf_records *r, const int32_t *sj, const int32_t *se, int64_t ns, int32_t profile,
+                         int threads, volatile int *cancel, float *height) {
+    raster_job jobs[2];
+    memset(jobs, 0, sizeof jobs);
+    int64_t *pstart = NULL;
+    int32_t *plist = NULL;
+    int rc = SKV_SURF_OK;
+    int nt = threads > 2 ? 2 : threads;
+    if (ns < 1024) nt = 1; /* the work is per segment (and texel): not worth a thread for a few */
+    for (int t = 0; t < nt; t++) {
+        raster_job *jb = &jobs[t];
+        jb->m = m; jb->lay = lay; jb->ix = ix; jb->r = r; jb->sj = sj; jb->se = se;
+        jb->s0 = ns * t / nt; jb->s1 = ns * (t + 1) / nt;
+        jb->profile = profile; jb->cancel = cancel; jb->height = height;
+    }
+    run_two(hand_out, jobs, nt);
+    for (int t = 0; t < nt; t++) if (jobs[t].err) rc = jobs[t].err;
+    if (rc != SKV_SURF_OK) goto done;
+    /* the pairs by face, so that each face's texels are drawn into one after another */
+    pstart = calloc((size_t)m->nf + 1, sizeof(int64_t));
+    int64_t npair = jobs[0].pairs.n + (nt == 2 ? jobs[1].pairs.n : 0);
+    plist = skv_big_alloc(sizeof(int32_t) * (size_t)(npair ? npair : 1));
+    if (!pstart || !plist) { rc = SKV_SURF_ENOMEM; goto done; }
+    for (int t = 0; t < nt; t++)
+        for (int64_t q = 0; q < jobs[t].pairs.n; q++) pstart[jobs[t].pairs.p[q].face + 1]++;
+    for (int32_t f = 0; f < m->nf; f++) pstart[f + 1] += pstart[f];
+    for (int t = 0; t < nt; t++) {
+        for (int64_t q = 0; q < jobs[t].pairs.n; q++) plist[pstart[jobs[t].pairs.p[q].face]++] = jobs[t].pairs.p[q].seg;
+        free(jobs[t].pairs.p);
+        jobs[t].pairs.p = NULL;
+    }
+    for (int32_t f = m->nf; f > 0; f--) pstart[f] = pstart[f - 1];
+    pstart[0] = 0;
+    for (int t = 0; t < nt; t++) {
+        raster_job *jb = &jobs[t];
+        jb->pstart = pstart;
+        jb->plist = plist;
+        jb->r0 = nt == 2 && t == 1 ? ix->split_row : 0;
+        jb->r1 = nt == 2 && t == 0 ? ix->split_row : ix->height;
+    }
+    run_two(draw_band, jobs, nt);
+    for (int t = 0; t < nt; t++) if (jobs[t].err) rc = jobs[t].err;
+done:
+    free(jobs[0].pairs.p); free(jobs[1].pairs.p); free(pstart); free(plist);
+    return rc;
+}
+
 int skv_surf_rasterize(const skv_surf_mesh *m, const skv_surf_records *r, const skv_surf_layout *lay,
                        int32_t profile, int threads, volatile int *cancel, float *height) {
     if (!r || threads < 1 || !valid_records(r) || r->n_points > INT32_MAX) return SKV_SURF_EINVAL;
@@ -758,10 +809,6 @@ int skv_surf_rasterize(const skv_surf_mesh *m, const skv_surf_records *r, const 
     for (int64_t k = 0; k < r->n_furrows; k++) nseg += r->start[k + 1] - r->start[k] > 0 ? r->start[k + 1] - r->start[k] - 1 : 0;
     size_t cap = (size_t)(nseg ? nseg : 1);
     int32_t *sj = skv_big_alloc(sizeof(int32_t) * 2 * cap), *se = sj ? sj + cap : NULL; /* merged: first, last point */
-    raster_job jobs[2];
-    memset(jobs, 0, sizeof jobs);
-    int64_t *pstart = NULL;
-    int32_t *plist = NULL;
     if (!sj) { rc = SKV_SURF_ENOMEM; goto out; }
     int64_t ns = 0;
     for (int64_t k = 0; k < r->n_furrows; k++)
@@ -772,45 +819,9 @@ int skv_surf_rasterize(const skv_surf_mesh *m, const skv_surf_records *r, const 
             se[ns++] = (int32_t)e;
             j = e;
         }
-    {
-        int nt = threads > 2 ? 2 : threads;
-        if (ns < 1024) nt = 1; /* the work is per segment (and texel): not worth a thread for a few */
-        for (int t = 0; t < nt; t++) {
-            raster_job *jb = &jobs[t];
-            jb->m = m; jb->lay = lay; jb->ix = ix; jb->r = r; jb->sj = sj; jb->se = se;
-            jb->s0 = ns * t / nt; jb->s1 = ns * (t + 1) / nt;
-            jb->profile = profile; jb->cancel = cancel; jb->height = height;
-        }
-        run_two(hand_out, jobs, nt);
-        for (int t = 0; t < nt; t++) if (jobs[t].err) rc = jobs[t].err;
-        if (rc != SKV_SURF_OK) goto out;
-        /* the pairs by face, so that each face's texels are drawn into one after another */
-        pstart = calloc((size_t)m->nf + 1, sizeof(int64_t));
-        int64_t npair = jobs[0].pairs.n + (nt == 2 ? jobs[1].pairs.n : 0);
-        plist = skv_big_alloc(sizeof(int32_t) * (size_t)(npair ? npair : 1));
-        if (!pstart || !plist) { rc = SKV_SURF_ENOMEM; goto out; }
-        for (int t = 0; t < nt; t++)
-            for (int64_t q = 0; q < jobs[t].pairs.n; q++) pstart[jobs[t].pairs.p[q].face + 1]++;
-        for (int32_t f = 0; f < m->nf; f++) pstart[f + 1] += pstart[f];
-        for (int t = 0; t < nt; t++) {
-            for (int64_t q = 0; q < jobs[t].pairs.n; q++) plist[pstart[jobs[t].pairs.p[q].face]++] = jobs[t].pairs.p[q].seg;
-            free(jobs[t].pairs.p);
-            jobs[t].pairs.p = NULL;
-        }
-        for (int32_t f = m->nf; f > 0; f--) pstart[f] = pstart[f - 1];
-        pstart[0] = 0;
-        for (int t = 0; t < nt; t++) {
-            raster_job *jb = &jobs[t];
-            jb->pstart = pstart;
-            jb->plist = plist;
-            jb->r0 = nt == 2 && t == 1 ? ix->split_row : 0;
-            jb->r1 = nt == 2 && t == 0 ? ix->split_row : ix->height;
-        }
-        run_two(draw_band, jobs, nt);
-        for (int t = 0; t < nt; t++) if (jobs[t].err) rc = jobs[t].err;
-    }
+    rc = draw_segments(m, lay, ix, r, sj, se, ns, profile, threads, cancel, height);
 out:
-    free(sj); free(jobs[0].pairs.p); free(jobs[1].pairs.p); free(pstart); free(plist);
+    free(sj);
     skv_surf_layout_index_free(own);
     if (rc != SKV_SURF_OK) for (int64_t i = 0; i < lay->n; i++) height[i] = 1.0f;
     return rc;
@@ -820,8 +831,9 @@ out:
 
 /* Segments handed over by the tracer, in blocks that never move once allocated (the drawer reads
  * the published ones while the tracer fills the next). The drawer claims DCHUNK of them at a time
- * and draws them into every row. At the finish the rest is drawn by both threads, each into its
- * band of rows (the rasteriser's split), so the trace's thread helps with the drawing it left. */
+ * and draws them into every row. At the finish the rest is drawn as the rasteriser draws: both
+ * threads find its segments' faces (half each), then each draws the pairs face by face into its
+ * band of rows, so the trace's thread helps with the drawing it left. */
 #define DBLOCK 4096
 #define DCHUNK 64
 typedef struct dseg { double a[3], b[3], w, dep; int32_t fa, fb; } dseg;
@@ -838,8 +850,7 @@ struct skv_drawer {
     int64_t filled;               /* segments written (the tracer's; >= avail) */
     int handed;                   /* the drawer has stopped streaming and set split (mu) */
     int finished, abort;          /* no more segments; stop now (mu) */
-    int64_t split;                /* from the finish on: the first segment drawn in two bands (mu) */
-    int rest_err;                 /* the drawer's part of that (read after the join) */
+    int64_t split;                /* from the finish on: the first segment left to draw (mu) */
     pthread_t th;
     int started;
 };
@@ -868,17 +879,35 @@ static void draw_run(skv_drawer *d, face_search *fs, const dseg *s, int64_t n, i
     }
 }
 
-/* Segments split .. filled-1 into rows r0..r1-1, a block at a time (the pushing is over). */
-static int draw_rest(skv_drawer *d, int64_t r0, int64_t r1) {
-    face_search fs;
-    if (face_search_init(&fs, d->job.m->nf) != SKV_SURF_OK) return SKV_SURF_ENOMEM;
-    int rc = SKV_SURF_OK;
-    for (int64_t s = d->split; s < d->filled; s += DCHUNK - s % DCHUNK) {
-        if (d->job.cancel && *d->job.cancel) { rc = SKV_SURF_ECANCEL; break; }
-        int64_t e = s + DCHUNK - s % DCHUNK < d->filled ? s + DCHUNK - s % DCHUNK : d->filled;
-        draw_run(d, &fs, d->blocks[s / DBLOCK] + s % DBLOCK, e - s, r0, r1);
+/* Segments split .. filled-1 (the pushing and the streaming are over), drawn by draw_segments on two
+ * threads: copied into records of two points each (the segment's start and end). */
+static int draw_rest(skv_drawer *d) {
+    int64_t n = d->filled - d->split;
+    if (n <= 0) return SKV_SURF_OK;
+    if (n > INT32_MAX / 2) return SKV_SURF_ENOMEM;
+    size_t n2 = 2 * (size_t)n;
+    double *pos = skv_big_alloc(sizeof(double) * 5 * n2); /* 2 n points: 3 coordinates, then widths, depths */
+    int32_t *face = malloc(sizeof(int32_t) * 2 * n2);     /* 2 n faces, then the n firsts and n lasts */
+    if (!pos || !face) { free(pos); free(face); return SKV_SURF_ENOMEM; }
+    double *width = pos + 3 * n2, *depth = width + n2;
+    int32_t *sj = face + n2, *se = sj + n;
+    for (int64_t k = 0; k < n; k++) {
+        int64_t g = d->split + k;
+        const dseg *x = d->blocks[g / DBLOCK] + g % DBLOCK;
+        memcpy(pos + 6 * k, x->a, sizeof x->a);
+        memcpy(pos + 6 * k + 3, x->b, sizeof x->b);
+        width[2 * k] = width[2 * k + 1] = x->w;
+        depth[2 * k] = depth[2 * k + 1] = x->dep;
+        face[2 * k] = x->fa;
+        face[2 * k + 1] = x->fb;
+        sj[k] = (int32_t)(2 * k);
+        se[k] = (int32_t)(2 * k + 1);
     }
-    face_search_free(&fs);
+    skv_surf_records r = {n, (int64_t)n2, NULL, face, pos, width, depth};
+    raster_job *j = &d->job;
+    int rc = draw_segments(j->m, j->lay, j->ix, &r, sj, se, n, j->profile, 2, j->cancel, j->height);
+    free(pos);
+    free(face);
     return rc;
 }
 
@@ -903,13 +932,11 @@ static void *drawer_main(void *arg) {
         else draw_run(d, &fs, blk + c0 % DBLOCK, c1 - c0, 0, j->ix->height);
         pthread_mutex_lock(&d->mu);
     }
-    int rest = !d->abort && d->finished && !j->err;
-    d->split = d->next; /* nothing in flight: the rest from here is drawn in two bands */
+    d->split = d->next; /* nothing in flight: the rest from here is drawn at the finish */
     d->handed = 1;
     pthread_cond_broadcast(&d->cv);
     pthread_mutex_unlock(&d->mu);
     if (ok) face_search_free(&fs);
-    if (rest) d->rest_err = draw_rest(d, 0, j->ix->split_row); /* (read after the join) */
     return NULL;
 }
 
@@ -980,11 +1007,10 @@ int skv_drawer_finish(skv_drawer *d, int abort) {
     d->avail = d->filled;
     pthread_cond_broadcast(&d->cv);
     while (d->started && !d->handed) pthread_cond_wait(&d->cv, &d->mu); /* its chunk done: the rest is shared */
-    int err = d->job.err;
     pthread_mutex_unlock(&d->mu);
-    if (!abort && !err) rc = draw_rest(d, d->started ? d->job.ix->split_row : 0, d->job.ix->height);
     if (d->started) pthread_join(d->th, NULL);
-    if (rc == SKV_SURF_OK) rc = abort ? SKV_SURF_ECANCEL : (d->job.err != SKV_SURF_OK ? d->job.err : d->rest_err);
+    if (!abort && d->job.err == SKV_SURF_OK) rc = draw_rest(d);
+    if (rc == SKV_SURF_OK) rc = abort ? SKV_SURF_ECANCEL : d->job.err;
     if (rc != SKV_SURF_OK) for (int64_t i = 0; i < d->job.lay->n; i++) d->job.height[i] = 1.0f;
     for (int64_t b = 0; b < d->nblock; b++) free(d->blocks[b]);
     free(d->blocks);
