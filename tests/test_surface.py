@@ -439,6 +439,8 @@ def test_narrow_furrow_blurs_instead_of_vanishing():
 @pytest.mark.parametrize("kw, word", [
     ({"length_mm": 0.0}, "length_mm"), ({"spacing_mm": 0.0}, "spacing_mm"), ({"width_mm": 5.0}, "width_mm"),
     ({"depth": 1.5}, "depth"), ({"profile": "square"}, "profile"), ({"limit": 0}, "limit"),
+    ({"max_turn_deg": -1.0}, "max_turn_deg"), ({"max_turn_deg": float("nan")}, "max_turn_deg"),
+    ({"max_turn_deg": 200.0}, "max_turn_deg"),
 ])
 def test_bad_parameters_are_refused_naming_them(kw, word):
     with pytest.raises(ParameterError, match=word):
