@@ -70,8 +70,8 @@ MAX_FACE_WORK = 2e8
 MAX_SEARCH_WORK = 4e9
 #: Default largest turn of a furrow's heading per sub-step, degrees (``SurfaceFurrowParams.max_turn_deg``):
 #: the turns of a step on the bundled parts have a median of about 9.5 degrees and reach 30, so with 4
-#: sub-steps at most, a furrow kinks by at most 5 degrees, or a quarter of its step's turn, where
-#: 4 fixed sub-steps kink by up to 7.5 (and 2.4 at the median); it has a quarter fewer points.
+#: sub-steps at most a furrow kinks by at most the larger of 5 degrees and a quarter of its step's
+#: turn (4 sub-steps always: a quarter, 2.4 degrees at the median), with a quarter fewer points.
 MAX_TURN_DEG = 5.0
 #: Footprints are capped at this many nominal texels (faces seen edge-on in a projection).
 MAX_FOOTPRINT_TEXELS = 4.0
