@@ -103,6 +103,18 @@ def test_records_are_consistent_points_on_their_faces(hand, hand_furrows):
     # smooth: the turn between consecutive segments along the surface stays small (no kink per step)
     turns = surface_turns(f, m)   # all of them: a sample of every 7th moves the 99th percentile
     assert np.quantile(turns, 0.9) < 0.15 and np.quantile(turns, 0.99) < 0.25, np.quantile(turns, [0.9, 0.99])
+    # nor at the seed: the -F half leaves it along the +F half's line (two independent random
+    # directions there would turn by about 10 degrees at the median, up to f_angle = 34)
+    seed_turns = []
+    for k in range(f.n_furrows):
+        a, b = int(f.start[k]), int(f.start[k + 1])
+        s = a + int(f.seed_point[k])
+        if a < s < b - 1:
+            d1, d2 = f.pos[s] - f.pos[s - 1], f.pos[s + 1] - f.pos[s]
+            if min(np.linalg.norm(d1), np.linalg.norm(d2)) > 1e-3:
+                seed_turns.append(np.arccos(np.clip(d1 @ d2 / np.linalg.norm(d1) / np.linalg.norm(d2), -1, 1)))
+    assert len(seed_turns) > 500
+    assert np.median(seed_turns) < np.radians(6) and max(seed_turns) < 0.25, (np.median(seed_turns), max(seed_turns))
 
 
 def surface_turns(f, m):
