@@ -186,10 +186,15 @@ def bench_rows(quick: bool = False) -> list:
                            f"{r['raster_ms']:.0f} + normal map {r['normal_ms']:.0f} ms ({r['furrows']} furrows; "
                            f"cpu {r['surface_cpu_ms']:.0f} ms)", r["surface_ms"], None,
                            "thesis method, height + normal map", r["thesis_ms"]))
+            # beside the thesis method's maps in this run (the 40 ms is 1.3x its 31 ms on the hand
+            # at 1024): on a busy machine the ratio says more than the time
+            thesis = ("thesis method, height + normal map", r["thesis_ms"])
             out.append(Row(f"{r['part']} {r['texels']} surface generate, both fields traced and drawn again, "
-                           f"noise + normal map (cpu {r['generate_cpu_ms']:.0f} ms)", r["generate_ms"], target))
+                           f"noise + normal map (cpu {r['generate_cpu_ms']:.0f} ms)", r["generate_ms"], target,
+                           *thesis))
             out.append(Row(f"{r['part']} {r['texels']} surface after a field edit: field 1 traced and drawn again, "
-                           f"field 2 kept, noise + normal map (cpu {r['edit_cpu_ms']:.0f} ms)", r["edit_ms"], target))
+                           f"field 2 kept, noise + normal map (cpu {r['edit_cpu_ms']:.0f} ms)", r["edit_ms"], target,
+                           *thesis))
     pr = load_preset("hand")
     tex = Pipeline(pr.replace(projection=pr.projection.replace(resolution=1024))).texture()
     run, nlines = vtk_streamlines_runner(tex, 7.0)
