@@ -625,6 +625,31 @@ def test_rasteriser_matches_every_texel_against_every_segment_on_a_flat_square(p
     assert np.abs(h - exact).max() < 0.05 * float(np.max(fur.depth))
 
 
+@pytest.mark.parametrize("kind", ["planar", "cylindrical"])
+def test_stored_texel_points_draw_the_same_height_as_points_computed_per_texel(hand, hand_furrows, kind):
+    from skinviz.wrinkles.surface import PROFILES
+
+    m, fl, surf = hand
+    tex = project_mesh(m, fl, ProjectionParams(kind=kind, resolution=384))
+    lay = layout_raster(tex)
+    f = hand_furrows
+    args = (surf.capsule, lay.face, lay.bary, lay.footprint, 0.0, lay.shape[1], None)
+    heights = []
+    for store in (-1, 0):   # the index keeps every texel's point (the default at this size), or none
+        index = _furrows.surface_layout_index(*args, store)
+        for threads in (1, 2):
+            for prof in PROFILES:
+                h = np.empty(lay.shape, np.float32)
+                _furrows.surface_rasterize(surf.capsule, f.start, f.face, f.pos, f.width, f.depth, lay.face,
+                                           lay.bary, lay.footprint, 0.0, lay.shape[1], index, PROFILES.index(prof),
+                                           threads, None, h)
+                heights.append(h)
+    assert (heights[0] < 0.99).mean() > 0.05
+    n = len(heights) // 2
+    for a, b in zip(heights[:n], heights[n:]):
+        assert np.array_equal(a, b)
+
+
 def test_rasteriser_matches_the_reference_across_a_periodic_seam():
     m = cylinder()
     ang = np.arctan2(m.V[:, 0], m.V[:, 2])

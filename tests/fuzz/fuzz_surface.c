@@ -168,9 +168,10 @@ int main(int argc, char **argv) {
             skv_surf_layout l2 = {n2, fid2, lb2, rnd() % 4 ? fp2 : NULL, L / s2, W2, NULL};
             skv_surf_layout_index *ix = NULL;
             int stop = 1; /* a cancel set before the build: stopped at its first row, nothing returned */
-            int rcc = skv_surf_layout_index_new(m, &l2, &stop, &ix);
+            int rcc = skv_surf_layout_index_new(m, &l2, SKV_SURF_POINT_STORE, &stop, &ix);
             if (rcc != SKV_SURF_ECANCEL || ix) FAIL("layout_index ignored a cancel: rc %d", rcc);
-            int rci = skv_surf_layout_index_new(m, &l2, NULL, &ix);
+            /* with the texel points stored or not (at random): the same height as the temporary index's */
+            int rci = skv_surf_layout_index_new(m, &l2, rnd() % 2 ? SKV_SURF_POINT_STORE : (int64_t)irange(0, 64), NULL, &ix);
             if (rci != SKV_SURF_OK) FAIL("layout_index rc %d", rci);
             int prof = irange(0, 2);
             int ra = skv_surf_rasterize(m, &rec, &l2, prof, 1, NULL, h2a);

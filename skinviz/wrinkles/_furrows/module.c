@@ -702,15 +702,16 @@ static int parse_layout(bufset *s, PyObject *lface, PyObject *lbary, PyObject *f
     return *err ? -1 : 0;
 }
 
-/* surface_layout_index(mesh, lay_face, lay_bary, footprint|None, footprint_scalar, width, cancel|None)
- * -> capsule: where the layout's texels lie, per face (build once per layout; pass to
- * surface_rasterize). */
+/* surface_layout_index(mesh, lay_face, lay_bary, footprint|None, footprint_scalar, width, cancel|None,
+ * store=-1) -> capsule: where the layout's texels lie, per face (build once per layout; pass to
+ * surface_rasterize). store: how many texels' surface points it may keep (-1: SKV_SURF_POINT_STORE). */
 static PyObject *py_surface_layout_index(PyObject *self, PyObject *args) {
     (void)self;
     PyObject *cap, *lface, *lbary, *fp, *cancel = Py_None;
     double fps;
     Py_ssize_t width;
-    if (!PyArg_ParseTuple(args, "OOOOdn|O", &cap, &lface, &lbary, &fp, &fps, &width, &cancel)) return NULL;
+    long long store = -1;
+    if (!PyArg_ParseTuple(args, "OOOOdn|OL", &cap, &lface, &lbary, &fp, &fps, &width, &cancel, &store)) return NULL;
     skv_surf_mesh *m = (skv_surf_mesh *)PyCapsule_GetPointer(cap, SURF_NAME);
     if (!m) return NULL;
     bufset s = {.n = 0};
@@ -722,7 +723,7 @@ static PyObject *py_surface_layout_index(PyObject *self, PyObject *args) {
     skv_surf_layout_index *ix = NULL;
     int rc;
     Py_BEGIN_ALLOW_THREADS
-    rc = skv_surf_layout_index_new(m, &lay, pc, &ix);
+    rc = skv_surf_layout_index_new(m, &lay, store < 0 ? SKV_SURF_POINT_STORE : (int64_t)store, pc, &ix);
     Py_END_ALLOW_THREADS
     release_all(&s);
     if (raise_surf(rc)) return NULL;

@@ -93,6 +93,9 @@ static void face_frame(skv_surf_mesh *m, int32_t f) {
         sub3(e, p[(k + 2) % 3], p[(k + 1) % 3]);
         cross3(g, fr + FR_N, e);
         for (int c = 0; c < 3; c++) fr[FR_G + 3 * k + c] = g[c] / a2;
+        fr[FR_GG + k] = dot3(fr + FR_G + 3 * k, fr + FR_G + 3 * k);
+        for (int c = 0; c < 3; c++) fr[FR_P + 3 * k + c] = p[k][c];
+        fr[FR_EE + k] = dot3(e, e);
     }
     fr[FR_R] = r * (1.0 + 1e-9);
     fr[FR_A] = 0.5 * a2;
@@ -239,12 +242,12 @@ int32_t gather_expand(const skv_surf_mesh *m, face_search *s, int32_t g, const d
         if (h < 0 || s->stamp[h] == s->cur) continue;
         const double *gk = fr + FR_G + 3 * k;
         double bk = 1.0 / 3.0 + dot3(gk, dc);
-        if (bk > 0.0 && bk * bk > rr * rr * dot3(gk, gk)) continue;
+        if (bk > 0.0 && bk * bk > rr * rr * fr[FR_GG + k]) continue;
         /* enter h only where the ball around c reaches the shared edge: along the surface */
         const double *e0;
         double ev[3];
         face_edge(m, g, k, &e0, ev);
-        if (dist2_point_seg(c, e0, ev, dot3(ev, ev)) > r * r) continue;
+        if (dist2_point_seg(c, e0, ev, fr[FR_EE + k]) > r * r) continue;
         s->stamp[h] = s->cur;
         s->queue[qt++] = h;
     }

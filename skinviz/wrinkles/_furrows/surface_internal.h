@@ -6,9 +6,11 @@
 
 #include <math.h>
 
-/* Per-face frame: normal (unit), centroid, bounding radius about the centroid, area, and the
- * gradients of the three barycentric coordinates (g_k = n x (p_{k+2} - p_{k+1}) / 2A). */
-enum { FR_N = 0, FR_C = 3, FR_R = 6, FR_A = 7, FR_G = 8, FR_SIZE = 17 };
+/* Per-face frame: normal (unit), centroid, bounding radius about the centroid, area, the gradients
+ * of the three barycentric coordinates (g_k = n x (p_{k+2} - p_{k+1}) / 2A) and their squared
+ * lengths, the corners p_k, and the squared lengths of the edges (edge k: p_{k+1} to p_{k+2}). The
+ * searches over faces read one face's four cache lines, not the vertex array as well. */
+enum { FR_N = 0, FR_C = 3, FR_R = 6, FR_A = 7, FR_G = 8, FR_GG = 17, FR_P = 20, FR_EE = 29, FR_SIZE = 32 };
 
 struct skv_surf_mesh {
     int32_t nv, nf;
@@ -112,11 +114,12 @@ static inline double dist2_seg_seg(const double p[3], const double u[3], double 
     return dot3(d, d);
 }
 
-/* Edge k of face f (opposite corner k) as a start point and a vector. */
+/* Edge k of face f (opposite corner k) as a start point and a vector (its squared length is
+ * fr[FR_EE + k]). */
 static inline void face_edge(const skv_surf_mesh *m, int32_t f, int k, const double **e0, double ev[3]) {
-    const int32_t *t = m->F + 3 * (size_t)f;
-    *e0 = m->V + 3 * (size_t)t[(k + 1) % 3];
-    sub3(ev, m->V + 3 * (size_t)t[(k + 2) % 3], *e0);
+    const double *P = m->fr + (size_t)f * FR_SIZE + FR_P;
+    *e0 = P + 3 * (k == 2 ? 0 : k + 1);
+    sub3(ev, P + 3 * (k == 0 ? 2 : k - 1), *e0);
 }
 
 #endif

@@ -7,8 +7,9 @@
  * their first and last column in each of its rows, and the affine map from the face's plane to
  * texel coordinates, fitted to three of its texels' barycentrics, with its largest stretch and the
  * texels' largest distance from it (faces seen edge-on, whose texels fix no map, have their texels
- * listed instead). Per call, phase 1: each trace segment (runs of nearly collinear ones merged into
- * one, SKV_SURF_MERGE_* of surface.h) is handed to every face it can reach
+ * listed instead), and, up to a size, each fitted face's texel points row by row (the drawing then
+ * reads one block per face and row). Per call, phase 1: each trace segment (runs of nearly collinear
+ * ones merged into one, SKV_SURF_MERGE_* of surface.h) is handed to every face it can reach
  * within its half width plus half the largest texel footprint on that face, by a search over
  * neighbouring faces (so along the surface, as the tracer's B is); the result is a list of segment
  * numbers per face (the segments are read from the records, never copied). Phase 2, face by face:
@@ -96,11 +97,15 @@ struct skv_surf_layout_index {
                             * order, neighbouring faces reuse each other's rows in the cache */
     int32_t norder;
     int64_t split_row;     /* first row of the second thread's band: half the inside texels above */
+    double *xs;            /* NULL, or per fitted face and row of its box, for its columns span[0]..span[1]:
+                            * each texel's surface point and footprint (4 doubles, as texel_at gives them;
+                            * footprint -1: another face's texel), from xs + 4 * xoff[row's span index] */
+    int64_t *xoff;
 };
 
 void skv_surf_layout_index_free(skv_surf_layout_index *ix) {
     if (!ix) return;
-    free(ix->f); free(ix->tex); free(ix->span); free(ix->fp); free(ix->order);
+    free(ix->f); free(ix->tex); free(ix->span); free(ix->fp); free(ix->order); free(ix->xs); free(ix->xoff);
     free(ix);
 }
 
@@ -215,8 +220,58 @@ static int relist(const skv_surf_mesh *m, const skv_surf_layout *lay, int64_t W,
 /* Has the caller asked to stop? (polled once per row of texels, or per 1024 faces) */
 static inline int cancelled(volatile int *cancel) { return cancel && *cancel; }
 
-int skv_surf_layout_index_new(const skv_surf_mesh *m, const skv_surf_layout *lay, volatile int *cancel,
-                              skv_surf_layout_index **out) {
+/* Texel t's surface point (on the face with corners P) and footprint: xs[0..2], xs[3]. */
+static inline void texel_at(const skv_surf_layout *lay, const double P[9], int64_t t, double xs[4]) {
+    const float *bc = lay->bary + 3 * t;
+    for (int k = 0; k < 3; k++) xs[k] = bc[0] * P[k] + bc[1] * P[3 + k] + bc[2] * P[6 + k];
+    xs[3] = texel_footprint(lay, t);
+}
+
+/* Face f's corners (9 doubles: p_0, p_1, p_2). */
+static inline const double *face_corners(const skv_surf_mesh *m, int32_t f) { return m->fr + (size_t)f * FR_SIZE + FR_P; }
+
+/* The fitted faces' texel points, stored face by face and row by row (ix->xs): the drawing then reads
+ * one contiguous block per face and row instead of the layout's face, barycentric and footprint
+ * arrays at scattered rows (the streaming drawer visits faces in the trace's order). At most store
+ * of them: above that, ix->xs stays NULL and the points are computed as they are drawn (the same
+ * values). Out of memory is not an error. */
+static int store_points(const skv_surf_mesh *m, const skv_surf_layout *lay, int64_t store, volatile int *cancel,
+                        skv_surf_layout_index *ix) {
+    int64_t nspan = 0, total = 0, W = ix->width;
+    for (int32_t f = 0; f < m->nf; f++) {
+        const fmap *fm = &ix->f[f];
+        if (!fm->count || !fm->fit) continue;
+        int64_t e = fm->span + (int64_t)fm->i1 - fm->i0 + 1;
+        if (e > nspan) nspan = e;
+        for (int64_t r = fm->span; r < e; r++)
+            if (ix->span[2 * r] <= ix->span[2 * r + 1]) total += (int64_t)ix->span[2 * r + 1] - ix->span[2 * r] + 1;
+    }
+    if (total > store || nspan == 0) return SKV_SURF_OK;
+    ix->xoff = malloc(sizeof(int64_t) * (size_t)nspan);
+    ix->xs = skv_big_alloc(sizeof(double) * 4 * (size_t)(total ? total : 1));
+    if (!ix->xoff || !ix->xs) { free(ix->xoff); free(ix->xs); ix->xoff = NULL; ix->xs = NULL; return SKV_SURF_OK; }
+    int64_t o = 0;
+    for (int32_t f = 0; f < m->nf; f++) {
+        const fmap *fm = &ix->f[f];
+        if (!fm->count || !fm->fit) continue;
+        if ((f & 1023) == 0 && cancelled(cancel)) return SKV_SURF_ECANCEL;
+        const double *P = face_corners(m, f);
+        for (int64_t i = fm->i0; i <= fm->i1; i++) {
+            int64_t r = fm->span + i - fm->i0;
+            const int32_t *sp = ix->span + 2 * r;
+            ix->xoff[r] = o;
+            for (int64_t c = sp[0]; c <= sp[1]; c++, o++) {
+                int64_t t = i * W + (c >= W ? c - W : c);
+                if (lay->face[t] == f) texel_at(lay, P, t, ix->xs + 4 * o);
+                else ix->xs[4 * o + 3] = -1.0;
+            }
+        }
+    }
+    return SKV_SURF_OK;
+}
+
+int skv_surf_layout_index_new(const skv_surf_mesh *m, const skv_surf_layout *lay, int64_t store,
+                              volatile int *cancel, skv_surf_layout_index **out) {
     if (!out) return SKV_SURF_EINVAL;
     *out = NULL;
     if (!m || !lay || !layout_ok(lay)) return SKV_SURF_EINVAL;
@@ -356,6 +411,7 @@ int skv_surf_layout_index_new(const skv_surf_mesh *m, const skv_surf_layout *lay
         int rc = relist(m, lay, W, H, cancel, ix);
         if (rc != SKV_SURF_OK) { skv_surf_layout_index_free(ix); return rc; }
     }
+    if (store_points(m, lay, store, cancel, ix) == SKV_SURF_ECANCEL) { skv_surf_layout_index_free(ix); return SKV_SURF_ECANCEL; }
     *out = ix;
     return SKV_SURF_OK;
 }
@@ -472,11 +528,11 @@ static int32_t reach_faces(const skv_surf_mesh *m, const double *fp, face_search
             const double *ge = fr + FR_G + 3 * e;
             double ba = 1.0 / 3.0 + dot3(ge, da), bb = ba + dot3(ge, g->ab), bm = ba < bb ? ba : bb;
             double rr = reach * (1.0 + 1e-9) + tiny;
-            if (bm > 0.0 && bm * bm > rr * rr * dot3(ge, ge)) continue;
+            if (bm > 0.0 && bm * bm > rr * rr * fr[FR_GG + e]) continue;
             const double *e0;
             double ev[3];
             face_edge(m, f, e, &e0, ev);
-            if (dist2_seg_seg(g->a, g->ab, g->abl2, e0, ev, dot3(ev, ev)) > reach * reach) continue;
+            if (dist2_seg_seg(g->a, g->ab, g->abl2, e0, ev, fr[FR_EE + e]) > reach * reach) continue;
             fs->stamp[h] = fs->cur;
             fs->queue[qt++] = h;
         }
@@ -507,16 +563,18 @@ static void *hand_out(void *arg) {
     return NULL;
 }
 
-/* v (an integer-valued double) within [lo, hi]; NaN gives lo. */
-static inline int32_t clamp_i(double v, int32_t lo, int32_t hi) {
-    return v >= (double)lo ? (v <= (double)hi ? (int32_t)v : hi) : lo;
+/* ceil(x) and floor(x) within [lo, hi]; NaN gives lo (integer arithmetic: no libm call per pair). */
+static inline int32_t ceil_in(double x, int32_t lo, int32_t hi) {
+    if (!(x > (double)lo - 1.0)) return lo;
+    if (x > (double)hi) return hi;
+    int32_t i = (int32_t)x; /* lo - 1 < x <= hi: in range; truncated towards 0 */
+    return (double)i < x ? i + 1 : i;
 }
-
-/* Texel t's surface point (on the face with corners P) and footprint: xs[0..2], xs[3]. */
-static inline void texel_at(const skv_surf_layout *lay, const double P[9], int64_t t, double xs[4]) {
-    const float *bc = lay->bary + 3 * t;
-    for (int k = 0; k < 3; k++) xs[k] = bc[0] * P[k] + bc[1] * P[3 + k] + bc[2] * P[6 + k];
-    xs[3] = texel_footprint(lay, t);
+static inline int32_t floor_in(double x, int32_t lo, int32_t hi) {
+    if (!(x >= (double)lo)) return lo;
+    if (x >= (double)hi + 1.0) return hi;
+    int32_t i = (int32_t)x;
+    return (double)i > x ? i - 1 : i;
 }
 
 /* Draw segment g into texel t, whose point and footprint are xs. */
@@ -617,24 +675,26 @@ static void draw_pair(const raster_job *j, const face_cache *fc, const rseg *g, 
     /* the rows of the capsule, in each the columns of its slice (its texel centres within the
      * capsule, by a margin over rounding: rad holds 1e-3 texels of slack) that are the face's */
     double ylo = (pd[1] < 0 ? pa[1] + pd[1] : pa[1]) - rad, yhi = (pd[1] < 0 ? pa[1] : pa[1] + pd[1]) + rad;
-    int32_t a0 = clamp_i(ceil(H - 0.5 - yhi), i0, i1 + 1), a1 = clamp_i(floor(H - 0.5 - ylo), i0 - 1, i1);
+    int32_t a0 = ceil_in(H - 0.5 - yhi, i0, i1 + 1), a1 = floor_in(H - 0.5 - ylo, i0 - 1, i1);
     double dd = pd[0] * pd[0] + pd[1] * pd[1], radw = rad + 1e-6;
     double xlo = (pd[0] < 0 ? pa[0] + pd[0] : pa[0]) - rad, xhi = (pd[0] < 0 ? pa[0] : pa[0] + pd[0]) + rad;
     if (xhi - xlo < SLICE_MIN) { /* a small box: each texel centre tested against the capsule */
-        int32_t b0 = clamp_i(ceil(xlo - 0.5), fm->j0, fm->j1 + 1), b1 = clamp_i(floor(xhi - 0.5), fm->j0 - 1, fm->j1);
+        int32_t b0 = ceil_in(xlo - 0.5, fm->j0, fm->j1 + 1), b1 = floor_in(xhi - 0.5, fm->j0 - 1, fm->j1);
         double idd = dd > 0.0 ? 1.0 / dd : 0.0, rad2 = rad * rad;
         for (int32_t i = a0; i <= a1; i++) {
             const int32_t *sp = ix->span + 2 * (fm->span + i - fm->i0);
             const int32_t *face = j->lay->face + i * W;
             int32_t c0 = b0 > sp[0] ? b0 : sp[0], c1 = b1 < sp[1] ? b1 : sp[1];
             double dy = H - 0.5 - i - pa[1];
+            const double *xs = ix->xs ? ix->xs + 4 * (ix->xoff[fm->span + i - fm->i0] - sp[0]) : NULL;
             for (int32_t c = c0; c <= c1; c++) {
                 double dx = c + 0.5 - pa[0], t = (dx * pd[0] + dy * pd[1]) * idd;
                 t = t < 0.0 ? 0.0 : (t > 1.0 ? 1.0 : t);
                 double ex = dx - t * pd[0], ey = dy - t * pd[1];
                 if (ex * ex + ey * ey > rad2) continue;
                 int32_t cc = c >= W ? c - (int32_t)W : c;
-                if (face[cc] == f) draw_texel(j, fc, g, P, i * W + cc, i, c);
+                if (xs) { if (xs[4 * c + 3] >= 0.0) draw_at(j, g, xs + 4 * c, i * W + cc); }
+                else if (face[cc] == f) draw_texel(j, fc, g, P, i * W + cc, i, c);
             }
         }
         return;
@@ -643,19 +703,16 @@ static void draw_pair(const raster_job *j, const face_cache *fc, const rseg *g, 
         const int32_t *sp = ix->span + 2 * (fm->span + i - fm->i0);
         double xl, xr;
         if (sp[0] > sp[1] || !capsule_slice(pd[0], pd[1], dd, radw, H - 0.5 - i - pa[1], &xl, &xr)) continue;
-        int32_t c0 = clamp_i(ceil(pa[0] + xl - 0.5), sp[0], sp[1] + 1);
-        int32_t c1 = clamp_i(floor(pa[0] + xr - 0.5), sp[0] - 1, sp[1]);
+        int32_t c0 = ceil_in(pa[0] + xl - 0.5, sp[0], sp[1] + 1);
+        int32_t c1 = floor_in(pa[0] + xr - 0.5, sp[0] - 1, sp[1]);
         const int32_t *face = j->lay->face + i * W;
+        const double *xs = ix->xs ? ix->xs + 4 * (ix->xoff[fm->span + i - fm->i0] - sp[0]) : NULL;
         for (int32_t c = c0; c <= c1; c++) {
             int32_t cc = c >= W ? c - (int32_t)W : c;
-            if (face[cc] == f) draw_texel(j, fc, g, P, i * W + cc, i, c);
+            if (xs) { if (xs[4 * c + 3] >= 0.0) draw_at(j, g, xs + 4 * c, i * W + cc); }
+            else if (face[cc] == f) draw_texel(j, fc, g, P, i * W + cc, i, c);
         }
     }
-}
-
-static inline void face_corners(const skv_surf_mesh *m, int32_t f, double P[9]) {
-    const int32_t *tri = m->F + 3 * (size_t)f;
-    for (int k = 0; k < 3; k++) memcpy(P + 3 * k, m->V + 3 * (size_t)tri[k], sizeof(double) * 3);
 }
 
 /* Phase 2: every pair's segment drawn into its face's texels within rows r0..r1-1. */
@@ -670,8 +727,7 @@ static void *draw_band(void *arg) {
         const fmap *fm = &ix->f[f];
         int32_t i0 = fm->i0 > j->r0 ? fm->i0 : (int32_t)j->r0, i1 = fm->i1 < j->r1 - 1 ? fm->i1 : (int32_t)(j->r1 - 1);
         if (i0 > i1) continue;
-        double P[9];
-        face_corners(j->m, f, P);
+        const double *P = face_corners(j->m, f);
         const int64_t *tl = fm->fit ? NULL : ix->tex + fm->list, tlo = j->r0 * W, thi = j->r1 * W;
         face_cache fc = {NULL, 0, 0, 0};
         if (cache && j->pstart[f + 1] - j->pstart[f] > 1) { /* the face's texels in the band, once */
@@ -679,7 +735,7 @@ static void *draw_band(void *arg) {
                 fc = (face_cache){cache, 0, 0, 1};
                 for (int32_t q2 = 0; q2 < fm->count; q2++)
                     if (tl[q2] >= tlo && tl[q2] < thi) texel_at(j->lay, P, tl[q2], cache + 4 * q2);
-            } else if (fm->fit && ((int64_t)fm->j1 - fm->j0 + 1) * (i1 - i0 + 1) <= CACHE_TEXELS) {
+            } else if (fm->fit && !ix->xs && ((int64_t)fm->j1 - fm->j0 + 1) * (i1 - i0 + 1) <= CACHE_TEXELS) {
                 fc = (face_cache){cache, i0, fm->j0, (int64_t)fm->j1 - fm->j0 + 1};
                 for (int32_t i = i0; i <= i1; i++) {
                     const int32_t *sp = ix->span + 2 * (fm->span + i - fm->i0), *face = j->lay->face + i * W;
@@ -740,7 +796,7 @@ static int raster_setup(const skv_surf_mesh *m, const skv_surf_layout *lay, int3
     }
     for (int64_t i = 0; i < lay->n; i++) height[i] = 1.0f;
     if (!*ix) {
-        int rc = skv_surf_layout_index_new(m, lay, cancel, own);
+        int rc = skv_surf_layout_index_new(m, lay, SKV_SURF_POINT_STORE, cancel, own);
         if (rc != SKV_SURF_OK) return rc;
         *ix = *own;
     }
@@ -872,8 +928,7 @@ static void draw_run(skv_drawer *d, face_search *fs, const dseg *s, int64_t n, i
             const fmap *fm = &ix->f[f];
             int32_t i0 = fm->i0 > r0 ? fm->i0 : (int32_t)r0, i1 = fm->i1 < r1 - 1 ? fm->i1 : (int32_t)(r1 - 1);
             if (i0 > i1) continue;
-            double P[9];
-            face_corners(m, f, P);
+            const double *P = face_corners(m, f);
             draw_pair(j, &nocache, &g, f, fm, P, i0, i1, r0 * ix->width, r1 * ix->width);
         }
     }

@@ -76,16 +76,19 @@ typedef struct tracer {
         }                                                                                    \
     } while (0)
 
-static int add_point(tracer *t, int32_t f, const double b[3], double w, double d) {
+/* The point at barycentrics b of face f: sum_k b_k p_k (p_k its corners). */
+static inline void bary_point(const skv_surf_mesh *m, int32_t f, const double b[3], double x[3]) {
+    const double *P = m->fr + (size_t)f * FR_SIZE + FR_P;
+    for (int c = 0; c < 3; c++) x[c] = b[0] * P[c] + b[1] * P[3 + c] + b[2] * P[6 + c];
+}
+
+/* A point of the half being traced, at (f, b); pos: its bary_point when the caller has it, else NULL. */
+static int add_point(tracer *t, int32_t f, const double b[3], const double *pos, double w, double d) {
     GROW(t->pts, t->npt, t->cpt, raw_pt);
     raw_pt *q = &t->pts[t->npt++];
-    const int32_t *tri = t->m->F + 3 * (size_t)f;
-    for (int c = 0; c < 3; c++) {
-        q->bary[c] = b[c];
-        q->pos[c] = 0.0;
-    }
-    for (int k = 0; k < 3; k++)
-        for (int c = 0; c < 3; c++) q->pos[c] += b[k] * t->m->V[3 * (size_t)tri[k] + c];
+    memcpy(q->bary, b, sizeof q->bary);
+    if (pos) memcpy(q->pos, pos, sizeof q->pos);
+    else bary_point(t->m, f, b, q->pos);
     q->face = f; q->w = w; q->d = d;
     return 0;
 }
@@ -305,7 +308,7 @@ static int trace_half(tracer *t, int32_t f, const double b0[3], double sign, int
     if (h0) memcpy(h, h0, sizeof h);
     int64_t nlim = INT64_MAX;
     double arc = 0.0;
-    if (add_point(t, f, b, 0.0, 0.0)) return -1;
+    if (add_point(t, f, b, NULL, 0.0, 0.0)) return -1;
     int end = SKV_SURF_END_LIMIT;
     for (int32_t step = 0; step < p->max_steps; step++) {
         CHECK_CANCEL(t);
@@ -365,17 +368,14 @@ static int trace_half(tracer *t, int32_t f, const double b0[3], double sign, int
                 double sn = nbr[0] + nbr[1] + nbr[2];
                 for (int k = 0; k < 3; k++) nbr[k] /= sn;
                 memcpy(a3, t->pts[t->npt - 1].pos, sizeof a3);
-                const int32_t *tri = m->F + 3 * (size_t)f;
-                for (int c = 0; c < 3; c++)
-                    e3[c] = nbr[0] * m->V[3 * (size_t)tri[0] + c] + nbr[1] * m->V[3 * (size_t)tri[1] + c] +
-                            nbr[2] * m->V[3 * (size_t)tri[2] + c];
+                bary_point(m, f, nbr, e3);
                 double plen = sqrt((e3[0] - a3[0]) * (e3[0] - a3[0]) + (e3[1] - a3[1]) * (e3[1] - a3[1]) +
                                    (e3[2] - a3[2]) * (e3[2] - a3[2]));
                 double arc2 = arc + sign * plen;
                 double tc = first_contact(t, f, a3, e3, arc, arc2, hw, furrow, excl, eps);
                 if (tc <= 1.0) {
                     for (int k = 0; k < 3; k++) b[k] = b[k] + tc * (nbr[k] - b[k]);
-                    if (add_point(t, f, b, w, dep)) return -1;
+                    if (add_point(t, f, b, NULL, w, dep)) return -1;
                     if (add_seg(t, a3, t->pts[t->npt - 1].pos, t->pts[t->npt - 2].face, f, hw, hd, arc,
                                 arc + sign * tc * plen, furrow)) return -1;
                     end = SKV_SURF_END_FURROW;
@@ -385,12 +385,13 @@ static int trace_half(tracer *t, int32_t f, const double b0[3], double sign, int
                 int32_t f_prev = f, fa = t->pts[t->npt - 1].face;
                 int crossing = texit < rem;
                 if (crossing && !cross_edge(m, &f, kexit, b, h)) {
-                    if (add_point(t, f, b, w, dep)) return -1;
+                    if (add_point(t, f, b, e3, w, dep)) return -1;
                     if (add_seg(t, a3, e3, fa, f, hw, hd, arc, arc2, furrow)) return -1;
                     end = SKV_SURF_END_BORDER;
                     goto done;
                 }
-                if (add_point(t, f, b, w, dep)) return -1;
+                /* (after a crossing, the point in the new face's barycentrics) */
+                if (add_point(t, f, b, crossing ? NULL : e3, w, dep)) return -1;
                 if (add_seg(t, a3, e3, fa, f_prev, hw, hd, arc, arc2, furrow)) return -1;
                 arc = arc2;
                 rem -= tm;
@@ -502,10 +503,8 @@ static int join_furrow(tracer *t) {
 
 static int try_seed(tracer *t, int32_t f, const double b[3], int32_t *nfur) {
     CHECK_CANCEL(t);
-    double p3[3] = {0, 0, 0}, d[3];
-    const int32_t *tri = t->m->F + 3 * (size_t)f;
-    for (int k = 0; k < 3; k++)
-        for (int c = 0; c < 3; c++) p3[c] += b[k] * t->m->V[3 * (size_t)tri[k] + c];
+    double p3[3], d[3];
+    bary_point(t->m, f, b, p3);
     t->st.seeds_tested++;
     if (field_at(t, f, b, d) <= 0.0) return 0;
     if (in_band(t, f, p3)) { t->st.seeds_blocked++; return 0; }
