@@ -92,6 +92,18 @@ def test_same_seed_same_records_other_seed_differs(hand, hand_furrows):
     assert abs(other.n_furrows - hand_furrows.n_furrows) < 0.1 * hand_furrows.n_furrows
 
 
+def test_a_trace_after_others_on_the_same_mesh_gives_a_fresh_meshs_records(hand, hand_furrows):
+    # the mesh keeps the tracer's work arrays between traces: what an earlier trace left in them
+    # (other parameters, two fields at once) does not reach a later one
+    m, fl, surf = hand
+    trace_surface_furrows(surf, fl, SurfaceFurrowParams(spacing_mm=0.9, seed=5), threads=2)
+    trace_surface_furrows(surf, fl, SurfaceFurrowParams(spacing_mm=2.5, width_mm=0.5), which=(2,))
+    again = trace_surface_furrows(surf, fl, SurfaceFurrowParams(), threads=2)
+    assert same_records(again, hand_furrows)
+    fresh = trace_surface_furrows(prepare_surface(m), fl, SurfaceFurrowParams(), threads=1)
+    assert same_records(fresh, hand_furrows)
+
+
 def test_records_are_consistent_points_on_their_faces(hand, hand_furrows):
     m, fl, surf = hand
     f = hand_furrows

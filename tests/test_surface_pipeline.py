@@ -244,6 +244,9 @@ def test_an_edit_of_one_field_retraces_that_field_only():
     assert gen.prepared.locator() is loc and pipe.texture().frames is frames
     fresh_maps = Pipeline(edited).maps()
     assert all(np.array_equal(getattr(maps, k), getattr(fresh_maps, k)) for k in ("height", "normal", "faceid"))
+    # the edit's counts (from each field's records, not joined) are a fresh generate's
+    assert maps.stats["fields"]["1"]["furrows"] > 0 and maps.stats["fields"]["2"]["segments"] > 0
+    assert all(maps.stats[k] == fresh_maps.stats[k] for k in ("fields", "furrows", "segments", "coverage"))
     assert np.array_equal(pipe.texture().d1, Pipeline(edited).texture().d1)
     from skinviz.wrinkles.surface import rasterize_surface_furrows
 

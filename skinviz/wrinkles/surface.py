@@ -443,7 +443,8 @@ def _records(order: list[int], raw: list[dict], params: SurfaceFurrowParams, sur
         parts["width"].append(np.frombuffer(r["width"], dtype=np.float64))
         parts["depth"].append(np.frombuffer(r["depth"], dtype=np.float64))
         offset += int(start[-1])
-    cat = {k: np.ascontiguousarray(np.concatenate(v)) for k, v in parts.items()}
+    # (one field: its buffers as they came, not copied)
+    cat = {k: np.ascontiguousarray(v[0] if len(v) == 1 else np.concatenate(v)) for k, v in parts.items()}
     cat["start"] = np.concatenate([cat["start"], np.array([offset], dtype=np.int64)])
     stats = {str(k): r["stats"] for k, r in zip(order, raw)}
     return SurfaceFurrows(stats=stats, params=params, surface=surf, **cat)

@@ -233,6 +233,15 @@ class SurfaceGenerator(WrinkleGenerator):
         hit = self._trace
         if hit is not None and hit[0] is self.fields and hit[1] == sp:
             return hit[2]
+        per = self._traced_fields(params, cancel, layout)
+        fur = join_fields(per[1], per[2])
+        self._trace = (self.fields, sp, fur)
+        return fur
+
+    def _traced_fields(self, params: FurrowParams, cancel: CancelToken | None = None,
+                       layout: LayoutRaster | None = None) -> dict[int, SurfaceFurrows]:
+        """Each field's records for ``params`` (what :meth:`trace` joins; traced as it says)."""
+        sp = SurfaceFurrowParams.from_furrows(params)
         per = self._per_field
         d = (np.asarray(self.fields.d1), np.asarray(self.fields.d2))
         need = tuple(k for k in (1, 2) if not (k in per and per[k][1] == sp and np.array_equal(per[k][0], d[k - 1])))
@@ -247,9 +256,7 @@ class SurfaceGenerator(WrinkleGenerator):
                                         threads=min(2, self.surface_threads))
             for k in need:
                 per[k] = (d[k - 1].copy(), sp, field_subset(new, k) if len(need) > 1 else new)
-        fur = join_fields(per[1][2], per[2][2])
-        self._trace = (self.fields, sp, fur)
-        return fur
+        return {1: per[1][2], 2: per[2][2]}
 
     def generate(self, params: FurrowParams, *, fields: tuple[int, ...] = (1, 2), keep_fields: bool = False,
                  record_segments: int = 0, cancel: CancelToken | None = None) -> WrinkleMaps:
@@ -265,9 +272,13 @@ class SurfaceGenerator(WrinkleGenerator):
             raise GenerateCancelled("the generate was cancelled; nothing was written")
         t1 = time.perf_counter()
         both = tuple(sorted(fields)) == (1, 2)
-        fur = self.trace(params, cancel, layout=lay if both else None)   # an edited field drawn as traced
-        if not both:
+        if both:   # an edited field drawn as traced; both fields' records joined only where asked for
+            recs = self._traced_fields(params, cancel, layout=lay)
+            fur = self.trace(params, cancel) if keep_fields or record_segments else None
+        else:
+            fur = self.trace(params, cancel)
             fur = field_subset(fur, fields[0]) if len(fields) == 1 else fur
+            recs = {fields[0]: fur} if len(fields) == 1 else {k: field_subset(fur, k) for k in (1, 2)}
         t2 = time.perf_counter()
         prev = self.maps.height0 if self.maps is not None else None
         name = "h0b" if prev is not None and prev is self._bufs.get("h0a") else "h0a"
@@ -287,13 +298,13 @@ class SurfaceGenerator(WrinkleGenerator):
         if self._inside is None or self._inside[0] is not lay:   # (per layout: 16M texels to count at 4096)
             self._inside = (lay, int(np.count_nonzero(lay.face >= 0)))
         n_inside = self._inside[1]
-        per_field = {str(f): {"furrows": int(np.sum(fur.field == f)),
-                              "segments": int(np.sum(np.diff(fur.start)[fur.field == f] - 1).clip(0)),
-                              **fur.stats.get(str(f), {})} for f in sorted(set(fields))}
+        per_field = {str(f): {"furrows": int(np.sum(recs[f].field == f)),
+                              "segments": int(np.sum(np.diff(recs[f].start)[recs[f].field == f] - 1).clip(0)),
+                              **recs[f].stats.get(str(f), {})} for f in sorted(set(fields))}
         stats = {
             "method": "surface",
             "fields": per_field,
-            "furrows": int(fur.n_furrows),
+            "furrows": int(sum(v["furrows"] for v in per_field.values())),
             "segments": int(sum(v["segments"] for v in per_field.values())),
             "mesh_texels": n_inside,
             # (the height is 1 outside the mesh: the texels below 1 are inside)

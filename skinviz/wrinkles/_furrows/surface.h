@@ -122,7 +122,7 @@ double skv_surf_search_work(const skv_surf_mesh *m, const skv_surf_params *p);
 typedef struct skv_surf_stats {
     int64_t furrows, points, steps;
     int64_t end_limit, end_furrow, end_border, end_nodir; /* per half */
-    int64_t seeds_tested, seeds_blocked;
+    int64_t seeds_tested, seeds_blocked; /* blocked: inside B (tested first; then a seed without a field is dropped) */
 } skv_surf_stats;
 
 /* Furrow records, core-allocated (skv_surf_furrows_free). Furrow k has points start[k] ..

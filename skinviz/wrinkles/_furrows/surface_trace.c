@@ -175,7 +175,10 @@ static double first_contact(tracer *t, int32_t f, const double a[3], const doubl
                 for (int c = 0; c < 3; c++) pb[c] = a[c] + hi * u[c];
                 if (sqrt(dist2_point_seg(pb, s->a, s->ab, s->abl2)) > R) continue; /* grazing within rounding */
             }
-            if (lo >= best) continue;
+            if (best < hi) { /* d is convex and d(0) > R: no earlier contact than best unless d(best) <= R */
+                for (int c = 0; c < 3; c++) pb[c] = a[c] + best * u[c];
+                if (sqrt(dist2_point_seg(pb, s->a, s->ab, s->abl2)) > R) continue;
+            }
             for (int it = 0; it < 50; it++) {
                 double mdl = 0.5 * (lo + hi);
                 for (int c = 0; c < 3; c++) pb[c] = a[c] + mdl * u[c];
@@ -262,10 +265,10 @@ static int cross_edge(const skv_surf_mesh *m, int32_t *f, int k, double b[3], do
     double wa = b[ia], wb = b[ib], sw = wa + wb;
     if (!(sw > 0)) { wa = wb = 0.5; sw = 1.0; }
     wa /= sw; wb /= sw;
-    const double *pa = m->V + 3 * (size_t)tf[ia], *pb = m->V + 3 * (size_t)tf[ib];
-    const double *pk = m->V + 3 * (size_t)tf[k];
+    const double *P = m->fr + (size_t)*f * FR_SIZE + FR_P; /* the corners, in the faces' frames */
+    const double *pa = P + 3 * ia, *pb = P + 3 * ib, *pk = P + 3 * k;
     int kg = m->nbe[3 * (size_t)*f + k];
-    const double *pg = m->V + 3 * (size_t)tg[kg];
+    const double *pg = m->fr + (size_t)g * FR_SIZE + FR_P + 3 * kg;
     double e[3], po[3], pn[3], dk[3], dg[3];
     sub3(e, pb, pa);
     double el = sqrt(dot3(e, e));
@@ -506,14 +509,41 @@ static int try_seed(tracer *t, int32_t f, const double b[3], int32_t *nfur) {
     double p3[3], d[3];
     bary_point(t->m, f, b, p3);
     t->st.seeds_tested++;
+    if (in_band(t, f, p3)) { t->st.seeds_blocked++; return 0; } /* (most seeds: the field is not read) */
     if (field_at(t, f, b, d) <= 0.0) return 0;
-    if (in_band(t, f, p3)) { t->st.seeds_blocked++; return 0; }
     int32_t id = (*nfur)++;
     double h1[3] = {0.0, 0.0, 0.0};
     if (trace_half(t, f, b, 1.0, id, NULL, h1)) return -1;
     double h0[3] = {-h1[0], -h1[1], -h1[2]};
     if (trace_half(t, f, b, -1.0, id, dot3(h1, h1) > 0.0 ? h0 : NULL, NULL)) return -1;
     return join_furrow(t);
+}
+
+/* A random seed: a face drawn by area (cdf: the n faces' cumulative areas), a point uniform in it. The
+ * face's frame and bucket head are prefetched (it is tested SEED_AHEAD seeds later). */
+#define SEED_AHEAD 8
+typedef struct seed_pt { int32_t f; double b[3]; } seed_pt;
+static seed_pt draw_seed(tracer *t, uint64_t *rng, const int32_t *faces, const double *cdf, int32_t n, double area) {
+    double u = rng_unif(rng) * area, r1 = rng_unif(rng), r2 = rng_unif(rng);
+    int32_t lo = 0, hi = n - 1;
+    while (lo < hi) {
+        int32_t mid = lo + (hi - lo) / 2;
+        if (cdf[mid] > u) hi = mid; else lo = mid + 1;
+    }
+    double sq = sqrt(r1);
+    seed_pt s = {faces[lo], {1.0 - sq, sq * (1.0 - r2), sq * r2}};
+#if defined(__GNUC__)
+    const double *fr = t->m->fr + (size_t)s.f * FR_SIZE;
+    __builtin_prefetch(fr);
+    __builtin_prefetch(fr + 8);
+    __builtin_prefetch(fr + 16);
+    __builtin_prefetch(fr + 24);
+    __builtin_prefetch(t->m->F + 3 * (size_t)s.f);
+    __builtin_prefetch(t->head + s.f);
+#else
+    (void)t;
+#endif
+    return s;
 }
 
 static uint64_t mix_seed(uint64_t seed, uint64_t a, uint64_t b) {
@@ -524,7 +554,8 @@ static uint64_t mix_seed(uint64_t seed, uint64_t a, uint64_t b) {
 
 static void tracer_free(tracer *t) {
     face_search_free(&t->fs);
-    free(t->head); free(t->chunks); free(t->pts); free(t->halves);
+    skv_scratch_give(t->m, t->chunks, sizeof(bchunk_t) * (size_t)t->cchunk);
+    free(t->head); free(t->pts); free(t->halves);
     skv_surf_furrows_free(t->rec);
 }
 
@@ -542,7 +573,9 @@ static int presize(tracer *t) {
     t->cpt = 4096;
     t->cchunk = n / 4 + m->nf / 3 + 1;
     t->pts = malloc(sizeof(raw_pt) * (size_t)t->cpt);
-    t->chunks = skv_big_alloc(sizeof(bchunk_t) * (size_t)t->cchunk);
+    size_t got = 0;
+    t->chunks = skv_scratch_take(m, sizeof(bchunk_t) * (size_t)t->cchunk, &got);
+    t->cchunk = (int64_t)(got / sizeof(bchunk_t));
     skv_surf_furrows *r = t->rec = calloc(1, sizeof *r);
     if (!t->pts || !t->chunks || !r) return -1;
     t->crec_f = n / 32 + 16;
@@ -594,15 +627,14 @@ static int trace_run(const skv_surf_mesh *m, const double *d, uint64_t seed, con
         for (int32_t i = 0; i < n; i++) { area += m->fr[(size_t)faces[i] * FR_SIZE + FR_A]; cdf[i] = area; }
         double ns = ceil(p->seed_density * area);
         int64_t nseeds = ns > 0 && ns <= SKV_SURF_MAX_SEEDS ? (int64_t)ns : 0;
+        /* the random seeds do not depend on the trace: drawn SEED_AHEAD ahead, so that the memory of
+         * a seed's face is asked for while the seeds before it are tested (they land anywhere) */
+        seed_pt ring[SEED_AHEAD];
+        for (int64_t s = 0; s < nseeds && s < SEED_AHEAD; s++) ring[s] = draw_seed(&t, &rng_seed, faces, cdf, n, area);
         for (int64_t s = 0; s < nseeds && !t.err; s++) {
-            double u = rng_unif(&rng_seed) * area, r1 = rng_unif(&rng_seed), r2 = rng_unif(&rng_seed);
-            int32_t lo = 0, hi = n - 1;
-            while (lo < hi) {
-                int32_t mid = lo + (hi - lo) / 2;
-                if (cdf[mid] > u) hi = mid; else lo = mid + 1;
-            }
-            double sq = sqrt(r1), b[3] = {1.0 - sq, sq * (1.0 - r2), sq * r2};
-            if (try_seed(&t, faces[lo], b, &nfur)) break;
+            seed_pt sd = ring[s % SEED_AHEAD];
+            if (s + SEED_AHEAD < nseeds) ring[s % SEED_AHEAD] = draw_seed(&t, &rng_seed, faces, cdf, n, area);
+            if (try_seed(&t, sd.f, sd.b, &nfur)) break;
         }
     }
     free(cdf);
