@@ -93,8 +93,7 @@ def test_same_seed_same_records_other_seed_differs(hand, hand_furrows):
 
 
 def test_a_trace_after_others_on_the_same_mesh_gives_a_fresh_meshs_records(hand, hand_furrows):
-    # the mesh keeps the tracer's work arrays between traces: what an earlier trace left in them
-    # (other parameters, two fields at once) does not reach a later one
+    # nothing of an earlier trace on the mesh (other parameters, two fields at once) reaches a later one
     m, fl, surf = hand
     trace_surface_furrows(surf, fl, SurfaceFurrowParams(spacing_mm=0.9, seed=5), threads=2)
     trace_surface_furrows(surf, fl, SurfaceFurrowParams(spacing_mm=2.5, width_mm=0.5), which=(2,))

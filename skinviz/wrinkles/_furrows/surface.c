@@ -6,7 +6,6 @@
 #endif
 #include "surface_internal.h"
 
-#include <pthread.h>
 #include <stdlib.h>
 #include <string.h>
 #if defined(__linux__)
@@ -55,79 +54,10 @@ static int cmp_edge(const void *pa, const void *pb) {
     return a->edge - b->edge;
 }
 
-#define SCRATCH_SLOTS 2 /* two traces at once: both fields of a generate */
-struct skv_scratch {
-    pthread_mutex_t mu;
-    void *p[SCRATCH_SLOTS];
-    size_t bytes[SCRATCH_SLOTS];
-};
-
-static struct skv_scratch *scratch_new(void) {
-    struct skv_scratch *s = calloc(1, sizeof *s);
-    if (s && pthread_mutex_init(&s->mu, NULL) != 0) { free(s); s = NULL; }
-    return s; /* NULL: no pool, every take allocates */
-}
-
-static void scratch_free(struct skv_scratch *s) {
-    if (!s) return;
-    for (int k = 0; k < SCRATCH_SLOTS; k++) free(s->p[k]);
-    pthread_mutex_destroy(&s->mu);
-    free(s);
-}
-
-void *skv_scratch_take(const skv_surf_mesh *m, size_t bytes, size_t *got) {
-    struct skv_scratch *s = m ? m->scratch : NULL;
-    if (s) {
-        void *p = NULL;
-        pthread_mutex_lock(&s->mu);
-        int best = -1;
-        for (int k = 0; k < SCRATCH_SLOTS; k++) /* the smallest that is large enough */
-            if (s->p[k] && s->bytes[k] >= bytes && (best < 0 || s->bytes[k] < s->bytes[best])) best = k;
-        if (best >= 0) {
-            p = s->p[best];
-            *got = s->bytes[best];
-            s->p[best] = NULL;
-            s->bytes[best] = 0;
-        }
-        pthread_mutex_unlock(&s->mu);
-        if (p) return p;
-    }
-    *got = bytes;
-    return skv_big_alloc(bytes);
-}
-
-void skv_scratch_give(const skv_surf_mesh *m, void *p, size_t bytes) {
-    struct skv_scratch *s = m ? m->scratch : NULL;
-    if (!p) return;
-    if (s) {
-        pthread_mutex_lock(&s->mu);
-        int slot = -1; /* an empty slot, else the smallest kept if it is smaller than p */
-        for (int k = 0; k < SCRATCH_SLOTS && slot < 0; k++)
-            if (!s->p[k]) slot = k;
-        if (slot < 0) {
-            slot = 0;
-            for (int k = 1; k < SCRATCH_SLOTS; k++)
-                if (s->bytes[k] < s->bytes[slot]) slot = k;
-            if (s->bytes[slot] >= bytes) slot = -1;
-        }
-        void *drop = p;
-        if (slot >= 0) {
-            drop = s->p[slot];
-            s->p[slot] = p;
-            s->bytes[slot] = bytes;
-        }
-        pthread_mutex_unlock(&s->mu);
-        free(drop);
-        return;
-    }
-    free(p);
-}
-
 void skv_surf_mesh_free(skv_surf_mesh *m) {
     if (!m) return;
     free(m->V); free(m->F); free(m->valid); free(m->nb); free(m->nbe); free(m->fr);
     free(m->comp_start); free(m->comp_faces);
-    scratch_free(m->scratch);
     free(m);
 }
 
@@ -179,7 +109,6 @@ int skv_surf_mesh_new(int32_t nv, int32_t nf, const double *V, const int32_t *F,
     skv_surf_mesh *m = calloc(1, sizeof *m);
     if (!m) return SKV_SURF_ENOMEM;
     m->nv = nv; m->nf = nf;
-    m->scratch = scratch_new();
     size_t snv = (size_t)nv, snf = (size_t)nf;
     m->V = skv_big_alloc(sizeof(double) * 3 * (snv ? snv : 1));
     m->F = skv_big_alloc(sizeof(int32_t) * 3 * (snf ? snf : 1));

@@ -24,7 +24,6 @@ struct skv_surf_mesh {
     int32_t *comp_start; /* ncomp + 1 offsets into comp_faces */
     int32_t *comp_faces; /* valid faces, grouped by piece, ascending within a piece */
     double diag;      /* bounding-box diagonal of the valid faces' vertices */
-    struct skv_scratch *scratch; /* work arrays kept between traces (skv_scratch_take / give), or NULL */
 };
 
 /* Large work arrays (free with free()): from a few MB on, in huge pages where the system has them
@@ -32,12 +31,6 @@ struct skv_surf_mesh {
  * first old_bytes, as realloc does. NULL when out of memory. */
 void *skv_big_alloc(size_t bytes);
 void *skv_big_grow(void *p, size_t old_bytes, size_t new_bytes);
-/* A work array of at least bytes (its size in *got) from those the mesh keeps, else a new one: the
- * tracer's buckets are written all over at every trace, and a new array's pages are faulted in and
- * zeroed by the system each time (about 3 ms of a 1024 edit of the hand). Give it back when done
- * (the mesh keeps two; a larger one replaces the smaller); thread-safe. NULL when out of memory. */
-void *skv_scratch_take(const skv_surf_mesh *m, size_t bytes, size_t *got);
-void skv_scratch_give(const skv_surf_mesh *m, void *p, size_t bytes);
 
 /* The rasteriser as a consumer of furrows while they are traced (surface_raster.c): start it (it
  * draws on a thread of its own), push each finished furrow's points (copied: the caller may move

@@ -554,8 +554,7 @@ static uint64_t mix_seed(uint64_t seed, uint64_t a, uint64_t b) {
 
 static void tracer_free(tracer *t) {
     face_search_free(&t->fs);
-    skv_scratch_give(t->m, t->chunks, sizeof(bchunk_t) * (size_t)t->cchunk);
-    free(t->head); free(t->pts); free(t->halves);
+    free(t->head); free(t->chunks); free(t->pts); free(t->halves);
     skv_surf_furrows_free(t->rec);
 }
 
@@ -573,9 +572,7 @@ static int presize(tracer *t) {
     t->cpt = 4096;
     t->cchunk = n / 4 + m->nf / 3 + 1;
     t->pts = malloc(sizeof(raw_pt) * (size_t)t->cpt);
-    size_t got = 0;
-    t->chunks = skv_scratch_take(m, sizeof(bchunk_t) * (size_t)t->cchunk, &got);
-    t->cchunk = (int64_t)(got / sizeof(bchunk_t));
+    t->chunks = skv_big_alloc(sizeof(bchunk_t) * (size_t)t->cchunk);
     skv_surf_furrows *r = t->rec = calloc(1, sizeof *r);
     if (!t->pts || !t->chunks || !r) return -1;
     t->crec_f = n / 32 + 16;
