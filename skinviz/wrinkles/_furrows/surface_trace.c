@@ -519,33 +519,6 @@ static int try_seed(tracer *t, int32_t f, const double b[3], int32_t *nfur) {
     return join_furrow(t);
 }
 
-/* A random seed: a face drawn by area (cdf: the n faces' cumulative areas), a point uniform in it. The
- * face's frame and bucket head are prefetched (it is tested SEED_AHEAD seeds later). */
-#define SEED_AHEAD 8
-typedef struct seed_pt { int32_t f; double b[3]; } seed_pt;
-static seed_pt draw_seed(tracer *t, uint64_t *rng, const int32_t *faces, const double *cdf, int32_t n, double area) {
-    double u = rng_unif(rng) * area, r1 = rng_unif(rng), r2 = rng_unif(rng);
-    int32_t lo = 0, hi = n - 1;
-    while (lo < hi) {
-        int32_t mid = lo + (hi - lo) / 2;
-        if (cdf[mid] > u) hi = mid; else lo = mid + 1;
-    }
-    double sq = sqrt(r1);
-    seed_pt s = {faces[lo], {1.0 - sq, sq * (1.0 - r2), sq * r2}};
-#if defined(__GNUC__)
-    const double *fr = t->m->fr + (size_t)s.f * FR_SIZE;
-    __builtin_prefetch(fr);
-    __builtin_prefetch(fr + 8);
-    __builtin_prefetch(fr + 16);
-    __builtin_prefetch(fr + 24);
-    __builtin_prefetch(t->m->F + 3 * (size_t)s.f);
-    __builtin_prefetch(t->head + s.f);
-#else
-    (void)t;
-#endif
-    return s;
-}
-
 static uint64_t mix_seed(uint64_t seed, uint64_t a, uint64_t b) {
     uint64_t s = seed ^ (a * 0xD1B54A32D192ED03ull) ^ (b * 0xABC98388FB8FAC03ull);
     rng_next(&s);
@@ -624,14 +597,15 @@ static int trace_run(const skv_surf_mesh *m, const double *d, uint64_t seed, con
         for (int32_t i = 0; i < n; i++) { area += m->fr[(size_t)faces[i] * FR_SIZE + FR_A]; cdf[i] = area; }
         double ns = ceil(p->seed_density * area);
         int64_t nseeds = ns > 0 && ns <= SKV_SURF_MAX_SEEDS ? (int64_t)ns : 0;
-        /* the random seeds do not depend on the trace: drawn SEED_AHEAD ahead, so that the memory of
-         * a seed's face is asked for while the seeds before it are tested (they land anywhere) */
-        seed_pt ring[SEED_AHEAD];
-        for (int64_t s = 0; s < nseeds && s < SEED_AHEAD; s++) ring[s] = draw_seed(&t, &rng_seed, faces, cdf, n, area);
         for (int64_t s = 0; s < nseeds && !t.err; s++) {
-            seed_pt sd = ring[s % SEED_AHEAD];
-            if (s + SEED_AHEAD < nseeds) ring[s % SEED_AHEAD] = draw_seed(&t, &rng_seed, faces, cdf, n, area);
-            if (try_seed(&t, sd.f, sd.b, &nfur)) break;
+            double u = rng_unif(&rng_seed) * area, r1 = rng_unif(&rng_seed), r2 = rng_unif(&rng_seed);
+            int32_t lo = 0, hi = n - 1;
+            while (lo < hi) {
+                int32_t mid = lo + (hi - lo) / 2;
+                if (cdf[mid] > u) hi = mid; else lo = mid + 1;
+            }
+            double sq = sqrt(r1), b[3] = {1.0 - sq, sq * (1.0 - r2), sq * r2};
+            if (try_seed(&t, faces[lo], b, &nfur)) break;
         }
     }
     free(cdf);
