@@ -784,9 +784,10 @@ int skv_layout_reset(const skv_surf_layout *lay, float *height) {
 }
 
 /* The checks and set-up shared by the rasteriser and the drawer: the layout's index (lay's, or a new
- * one in *own) and height all 1. */
+ * one in *own) and, with reset, height all 1 (the drawer's thread does that itself, while the trace
+ * starts). */
 static int raster_setup(const skv_surf_mesh *m, const skv_surf_layout *lay, int32_t profile, volatile int *cancel,
-                        float *height, const skv_surf_layout_index **ix, skv_surf_layout_index **own) {
+                        float *height, int reset, const skv_surf_layout_index **ix, skv_surf_layout_index **own) {
     if (!m || !lay || !layout_ok(lay) || (lay->n > 0 && !height) || profile < 0 || profile > 2) return SKV_SURF_EINVAL;
     *ix = lay->index;
     *own = NULL;
@@ -794,7 +795,7 @@ static int raster_setup(const skv_surf_mesh *m, const skv_surf_layout *lay, int3
         int64_t W = lay->width > 0 ? lay->width : (lay->n > 0 ? lay->n : 1);
         if ((*ix)->m != m || (*ix)->nf != m->nf || (*ix)->n != lay->n || (*ix)->width != W) return SKV_SURF_EINVAL;
     }
-    for (int64_t i = 0; i < lay->n; i++) height[i] = 1.0f;
+    if (reset) for (int64_t i = 0; i < lay->n; i++) height[i] = 1.0f;
     if (!*ix) {
         int rc = skv_surf_layout_index_new(m, lay, SKV_SURF_POINT_STORE, cancel, own);
         if (rc != SKV_SURF_OK) return rc;
@@ -859,7 +860,7 @@ int skv_surf_rasterize(const skv_surf_mesh *m, const skv_surf_records *r, const 
     if (!r || threads < 1 || !valid_records(r) || r->n_points > INT32_MAX) return SKV_SURF_EINVAL;
     const skv_surf_layout_index *ix = NULL;
     skv_surf_layout_index *own = NULL;
-    int rc = raster_setup(m, lay, profile, cancel, height, &ix, &own);
+    int rc = raster_setup(m, lay, profile, cancel, height, 1, &ix, &own);
     if (rc != SKV_SURF_OK) return rc;
     int64_t nseg = 0;
     for (int64_t k = 0; k < r->n_furrows; k++) nseg += r->start[k + 1] - r->start[k] > 0 ? r->start[k + 1] - r->start[k] - 1 : 0;
@@ -971,6 +972,7 @@ static int draw_rest(skv_drawer *d) {
 static void *drawer_main(void *arg) {
     skv_drawer *d = arg;
     raster_job *j = &d->job;
+    for (int64_t i = 0; i < j->lay->n; i++) j->height[i] = 1.0f; /* (the tracer does not touch it) */
     face_search fs;
     int ok = face_search_init(&fs, j->m->nf) == SKV_SURF_OK;
     pthread_mutex_lock(&d->mu);
@@ -1002,14 +1004,17 @@ int skv_drawer_start(const skv_surf_mesh *m, const skv_surf_layout *lay, int32_t
     skv_drawer *d = calloc(1, sizeof *d);
     if (!d) return SKV_SURF_ENOMEM;
     const skv_surf_layout_index *ix = NULL;
-    int rc = raster_setup(m, lay, profile, cancel, height, &ix, &d->own);
-    if (rc != SKV_SURF_OK) { free(d); return rc; }
+    int rc = raster_setup(m, lay, profile, cancel, height, 0, &ix, &d->own);
+    if (rc != SKV_SURF_OK) { skv_layout_reset(lay, height); free(d); return rc; }
     raster_job *j = &d->job;
     j->m = m; j->lay = lay; j->ix = ix; j->profile = profile; j->cancel = cancel; j->height = height;
     j->r0 = 0; j->r1 = ix->height;
-    if (pthread_mutex_init(&d->mu, NULL) != 0) { skv_surf_layout_index_free(d->own); free(d); return SKV_SURF_ENOMEM; }
+    if (pthread_mutex_init(&d->mu, NULL) != 0) {
+        skv_layout_reset(lay, height); skv_surf_layout_index_free(d->own); free(d);
+        return SKV_SURF_ENOMEM;
+    }
     if (pthread_cond_init(&d->cv, NULL) != 0) {
-        pthread_mutex_destroy(&d->mu); skv_surf_layout_index_free(d->own); free(d);
+        pthread_mutex_destroy(&d->mu); skv_layout_reset(lay, height); skv_surf_layout_index_free(d->own); free(d);
         return SKV_SURF_ENOMEM;
     }
     d->started = pthread_create(&d->th, NULL, drawer_main, d) == 0; /* else: all drawn at the finish */
@@ -1064,6 +1069,7 @@ int skv_drawer_finish(skv_drawer *d, int abort) {
     while (d->started && !d->handed) pthread_cond_wait(&d->cv, &d->mu); /* its chunk done: the rest is shared */
     pthread_mutex_unlock(&d->mu);
     if (d->started) pthread_join(d->th, NULL);
+    else for (int64_t i = 0; i < d->job.lay->n; i++) d->job.height[i] = 1.0f; /* (no thread: all drawn here) */
     if (!abort && d->job.err == SKV_SURF_OK) rc = draw_rest(d);
     if (rc == SKV_SURF_OK) rc = abort ? SKV_SURF_ECANCEL : d->job.err;
     if (rc != SKV_SURF_OK) for (int64_t i = 0; i < d->job.lay->n; i++) d->job.height[i] = 1.0f;
