@@ -1370,7 +1370,7 @@ typedef struct { const float *h0; float *out; const int32_t *faceid; size_t i0, 
 
 static void noise_run(void *p) {
     const noise_task *t = (const noise_task *)p;
-    if (t->k == 0.0f && !signbit(t->k)) { /* no noise: the clamp alone (what the loop below gives, without the hashes) */
+    if (t->k == 0.0f && !signbit(t->k)) { /* no noise: the loop below's clamp alone, without the hashes */
         for (size_t i = t->i0; i < t->i1; i++) {
             float v = t->h0[i];
             if (t->faceid[i] >= 0) v = v < 0.0f ? 0.0f : (v > 1.0f ? 1.0f : (v != v ? 0.0f : v));

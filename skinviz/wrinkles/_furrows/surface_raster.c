@@ -686,14 +686,14 @@ static void draw_pair(const raster_job *j, const face_cache *fc, const rseg *g, 
             const int32_t *face = j->lay->face + i * W;
             int32_t c0 = b0 > sp[0] ? b0 : sp[0], c1 = b1 < sp[1] ? b1 : sp[1];
             double dy = H - 0.5 - i - pa[1];
-            const double *xs = ix->xs ? ix->xs + 4 * (ix->xoff[fm->span + i - fm->i0] - sp[0]) : NULL;
+            int64_t xb = ix->xs ? ix->xoff[fm->span + i - fm->i0] - sp[0] : 0; /* column c: stored point xb + c */
             for (int32_t c = c0; c <= c1; c++) {
                 double dx = c + 0.5 - pa[0], t = (dx * pd[0] + dy * pd[1]) * idd;
                 t = t < 0.0 ? 0.0 : (t > 1.0 ? 1.0 : t);
                 double ex = dx - t * pd[0], ey = dy - t * pd[1];
                 if (ex * ex + ey * ey > rad2) continue;
                 int32_t cc = c >= W ? c - (int32_t)W : c;
-                if (xs) { if (xs[4 * c + 3] >= 0.0) draw_at(j, g, xs + 4 * c, i * W + cc); }
+                if (ix->xs) { const double *x = ix->xs + 4 * (xb + c); if (x[3] >= 0.0) draw_at(j, g, x, i * W + cc); }
                 else if (face[cc] == f) draw_texel(j, fc, g, P, i * W + cc, i, c);
             }
         }
@@ -706,10 +706,10 @@ static void draw_pair(const raster_job *j, const face_cache *fc, const rseg *g, 
         int32_t c0 = ceil_in(pa[0] + xl - 0.5, sp[0], sp[1] + 1);
         int32_t c1 = floor_in(pa[0] + xr - 0.5, sp[0] - 1, sp[1]);
         const int32_t *face = j->lay->face + i * W;
-        const double *xs = ix->xs ? ix->xs + 4 * (ix->xoff[fm->span + i - fm->i0] - sp[0]) : NULL;
+        int64_t xb = ix->xs ? ix->xoff[fm->span + i - fm->i0] - sp[0] : 0;
         for (int32_t c = c0; c <= c1; c++) {
             int32_t cc = c >= W ? c - (int32_t)W : c;
-            if (xs) { if (xs[4 * c + 3] >= 0.0) draw_at(j, g, xs + 4 * c, i * W + cc); }
+            if (ix->xs) { const double *x = ix->xs + 4 * (xb + c); if (x[3] >= 0.0) draw_at(j, g, x, i * W + cc); }
             else if (face[cc] == f) draw_texel(j, fc, g, P, i * W + cc, i, c);
         }
     }
