@@ -382,6 +382,16 @@ def test_noise_only_deepens_and_is_scaled_by_k_noise():
     np.testing.assert_array_equal(apply_noise(h0, 0.0, 3), h0)
 
 
+def test_no_noise_is_the_clamp_alone_inside_the_mesh():
+    h0 = np.array([[-0.5, 0.3, 1.5, np.nan], [2.0, -1.0, 0.7, np.nan]], np.float32)
+    fid = np.array([[0, 0, 0, 0], [-1, -1, -1, -1]], np.int32)
+    out = apply_noise(h0, 0.0, 3, fid)
+    np.testing.assert_array_equal(out[0], np.array([0.0, 0.3, 1.0, 0.0], np.float32))
+    np.testing.assert_array_equal(out[1], h0[1])   # outside the mesh: as given
+    # the same as the pass with its hashes (a noise too small to change these values)
+    np.testing.assert_array_equal(out, apply_noise(h0, 1e-30, 3, fid))
+
+
 def test_memory_guard_states_the_bytes_needed():
     with pytest.raises(MemoryLimitError, match=r"bytes"):
         check_memory(8193, 100)
