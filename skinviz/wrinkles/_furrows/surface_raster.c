@@ -138,11 +138,12 @@ static inline void cand_update(fbuild *b, int64_t t, int64_t i, int64_t j, int f
     }
 }
 
-static inline void texel_point(const skv_surf_mesh *m, int32_t f, const float *bc, double x[3]) {
-    const int32_t *tri = m->F + 3 * (size_t)f;
-    for (int c = 0; c < 3; c++)
-        x[c] = bc[0] * m->V[3 * (size_t)tri[0] + c] + bc[1] * m->V[3 * (size_t)tri[1] + c] +
-               bc[2] * m->V[3 * (size_t)tri[2] + c];
+/* Face f's corners (9 doubles: p_0, p_1, p_2). */
+static inline const double *face_corners(const skv_surf_mesh *m, int32_t f) { return m->fr + (size_t)f * FR_SIZE + FR_P; }
+
+/* The surface point of barycentrics bc on the face with corners P. */
+static inline void texel_point(const double P[9], const float *bc, double x[3]) {
+    for (int k = 0; k < 3; k++) x[k] = bc[0] * P[k] + bc[1] * P[3 + k] + bc[2] * P[6 + k];
 }
 
 /* Fit face f's map to three of its candidate texels (the widest triangle); 0 when they are too
@@ -222,13 +223,9 @@ static inline int cancelled(volatile int *cancel) { return cancel && *cancel; }
 
 /* Texel t's surface point (on the face with corners P) and footprint: xs[0..2], xs[3]. */
 static inline void texel_at(const skv_surf_layout *lay, const double P[9], int64_t t, double xs[4]) {
-    const float *bc = lay->bary + 3 * t;
-    for (int k = 0; k < 3; k++) xs[k] = bc[0] * P[k] + bc[1] * P[3 + k] + bc[2] * P[6 + k];
+    texel_point(P, lay->bary + 3 * t, xs);
     xs[3] = texel_footprint(lay, t);
 }
-
-/* Face f's corners (9 doubles: p_0, p_1, p_2). */
-static inline const double *face_corners(const skv_surf_mesh *m, int32_t f) { return m->fr + (size_t)f * FR_SIZE + FR_P; }
 
 /* The fitted faces' texel points, stored face by face and row by row (ix->xs): the drawing then reads
  * one contiguous block per face and row instead of the layout's face, barycentric and footprint
@@ -374,7 +371,7 @@ int skv_surf_layout_index_new(const skv_surf_mesh *m, const skv_surf_layout *lay
             if (ju < sp[0]) sp[0] = (int32_t)ju;
             if (ju > sp[1]) sp[1] = (int32_t)ju;
             double x[3], dx[3];
-            texel_point(m, f, lay->bary + 3 * t, x);
+            texel_point(face_corners(m, f), lay->bary + 3 * t, x);
             if (!isfinite(x[0] + x[1] + x[2])) continue; /* never drawn into */
             sub3(dx, x, m->fr + (size_t)f * FR_SIZE + FR_C);
             double ex = fm->c[0] + dot3(fm->J, dx) - ((double)ju + 0.5);
