@@ -64,6 +64,14 @@ int32_t gather_faces(const skv_surf_mesh *m, face_search *s, int32_t f0, const d
 int32_t gather_begin(const skv_surf_mesh *m, face_search *s, int32_t f0);
 int32_t gather_expand(const skv_surf_mesh *m, face_search *s, int32_t g, const double c[3], double r, int32_t qt);
 
+/* A hint to fetch the cache line at p (no effect on results; nothing where the compiler has no such
+ * builtin). */
+#if defined(__GNUC__) || defined(__clang__)
+#define SKV_PREFETCH(p) __builtin_prefetch(p)
+#else
+#define SKV_PREFETCH(p) ((void)(p))
+#endif
+
 static inline double dot3(const double a[3], const double b[3]) { return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]; }
 static inline void sub3(double o[3], const double a[3], const double b[3]) {
     o[0] = a[0] - b[0]; o[1] = a[1] - b[1]; o[2] = a[2] - b[2];

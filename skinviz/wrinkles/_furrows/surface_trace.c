@@ -525,6 +525,30 @@ static uint64_t mix_seed(uint64_t seed, uint64_t a, uint64_t b) {
     return s;
 }
 
+/* A random seed: a face drawn by area (cdf: the n faces' cumulative areas) and a point uniform in it.
+ * Seeds are drawn SEED_AHEAD before their test, from the same stream in the same order: the memory
+ * of a seed's face (frame, neighbours, bucket head) is asked for when it is drawn, its bucket's first
+ * chunk half way (once the head is in), while the seeds before it are tested. */
+#define SEED_AHEAD 8
+typedef struct seed_t { double b[3]; int32_t f; } seed_t;
+
+static void draw_seed(const tracer *t, uint64_t *rng, const int32_t *faces, const double *cdf, int32_t n,
+                      double area, seed_t *q) {
+    double u = rng_unif(rng) * area, r1 = rng_unif(rng), r2 = rng_unif(rng);
+    int32_t lo = 0, hi = n - 1;
+    while (lo < hi) {
+        int32_t mid = lo + (hi - lo) / 2;
+        if (cdf[mid] > u) hi = mid; else lo = mid + 1;
+    }
+    double sq = sqrt(r1);
+    q->f = faces[lo];
+    q->b[0] = 1.0 - sq; q->b[1] = sq * (1.0 - r2); q->b[2] = sq * r2;
+    const char *fr = (const char *)(t->m->fr + (size_t)q->f * FR_SIZE);
+    for (int l = 0; l < (int)(FR_SIZE * sizeof(double)); l += 64) SKV_PREFETCH(fr + l);
+    SKV_PREFETCH(&t->m->nb[3 * (size_t)q->f]);
+    SKV_PREFETCH(&t->head[q->f]);
+}
+
 static void tracer_free(tracer *t) {
     face_search_free(&t->fs);
     free(t->head); free(t->chunks); free(t->pts); free(t->halves);
@@ -597,15 +621,17 @@ static int trace_run(const skv_surf_mesh *m, const double *d, uint64_t seed, con
         for (int32_t i = 0; i < n; i++) { area += m->fr[(size_t)faces[i] * FR_SIZE + FR_A]; cdf[i] = area; }
         double ns = ceil(p->seed_density * area);
         int64_t nseeds = ns > 0 && ns <= SKV_SURF_MAX_SEEDS ? (int64_t)ns : 0;
+        seed_t ring[SEED_AHEAD];
+        int64_t drawn = 0;
         for (int64_t s = 0; s < nseeds && !t.err; s++) {
-            double u = rng_unif(&rng_seed) * area, r1 = rng_unif(&rng_seed), r2 = rng_unif(&rng_seed);
-            int32_t lo = 0, hi = n - 1;
-            while (lo < hi) {
-                int32_t mid = lo + (hi - lo) / 2;
-                if (cdf[mid] > u) hi = mid; else lo = mid + 1;
+            for (; drawn < nseeds && drawn < s + SEED_AHEAD; drawn++)
+                draw_seed(&t, &rng_seed, faces, cdf, n, area, &ring[drawn % SEED_AHEAD]);
+            if (s + SEED_AHEAD / 2 < drawn) {
+                int32_t ch = t.head[ring[(s + SEED_AHEAD / 2) % SEED_AHEAD].f];
+                if (ch >= 0) for (int l = 0; l < 128; l += 64) SKV_PREFETCH((const char *)&t.chunks[ch] + l);
             }
-            double sq = sqrt(r1), b[3] = {1.0 - sq, sq * (1.0 - r2), sq * r2};
-            if (try_seed(&t, faces[lo], b, &nfur)) break;
+            const seed_t *q = &ring[s % SEED_AHEAD];
+            if (try_seed(&t, q->f, q->b, &nfur)) break;
         }
     }
     free(cdf);
