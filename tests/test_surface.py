@@ -644,21 +644,24 @@ def test_stored_texel_points_draw_the_same_height_as_points_computed_per_texel(h
     tex = project_mesh(m, fl, ProjectionParams(kind=kind, resolution=384))
     lay = layout_raster(tex)
     f = hand_furrows
-    args = (surf.capsule, lay.face, lay.bary, lay.footprint, 0.0, lay.shape[1], None)
-    heights = []
-    for store in (-1, 0):   # the index keeps every texel's point (the default at this size), or none
-        index = _furrows.surface_layout_index(*args, store)
-        for threads in (1, 2):
-            for prof in PROFILES:
-                h = np.empty(lay.shape, np.float32)
-                _furrows.surface_rasterize(surf.capsule, f.start, f.face, f.pos, f.width, f.depth, lay.face,
-                                           lay.bary, lay.footprint, 0.0, lay.shape[1], index, PROFILES.index(prof),
-                                           threads, None, h)
-                heights.append(h)
-    assert (heights[0] < 0.99).mean() > 0.05
-    n = len(heights) // 2
-    for a, b in zip(heights[:n], heights[n:]):
-        assert np.array_equal(a, b)
+    # the layout's own footprints, and one footprint for every texel: a double half way between two floats
+    med = np.float32(np.median(lay.footprint[lay.face >= 0]))
+    for footprint, scalar in ((lay.footprint, 0.0), (None, float(med) + 0.5 * float(np.spacing(med)))):
+        args = (surf.capsule, lay.face, lay.bary, footprint, scalar, lay.shape[1], None)
+        heights = []
+        for store in (-1, 0):   # the index keeps every texel (the default at this size), or none
+            index = _furrows.surface_layout_index(*args, store)
+            for threads in (1, 2):
+                for prof in PROFILES:
+                    h = np.empty(lay.shape, np.float32)
+                    _furrows.surface_rasterize(surf.capsule, f.start, f.face, f.pos, f.width, f.depth, lay.face,
+                                               lay.bary, footprint, scalar, lay.shape[1], index,
+                                               PROFILES.index(prof), threads, None, h)
+                    heights.append(h)
+        assert (heights[0] < 0.99).mean() > 0.05
+        n = len(heights) // 2
+        for a, b in zip(heights[:n], heights[n:]):
+            assert np.array_equal(a, b)
 
 
 def test_rasteriser_matches_the_reference_across_a_periodic_seam():

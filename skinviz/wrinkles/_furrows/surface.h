@@ -183,10 +183,10 @@ typedef struct skv_surf_layout {
 
 /* The index of lay (its index field is ignored) on mesh m; it stays valid while lay's arrays and m
  * are unchanged. cancel may be NULL (polled once per row of texels: SKV_SURF_ECANCEL). store: the
- * index also keeps the surface point of each texel of its fitted faces (32 bytes each; the drawing
- * then reads them in one block per face and row) when they are at most this many; 0: never. The
- * height drawn is the same either way, bit for bit. */
-#define SKV_SURF_POINT_STORE ((int64_t)1 << 22) /* 128 MB: a 2048 x 2048 layout at most */
+ * index also keeps the barycentrics and footprint of each texel of its fitted faces (16 bytes each;
+ * the drawing then reads them in one block per face and row) when they are at most this many; 0:
+ * never. The height drawn is the same either way, bit for bit. */
+#define SKV_SURF_POINT_STORE ((int64_t)1 << 22) /* 64 MB: a 2048 x 2048 layout at most */
 int skv_surf_layout_index_new(const skv_surf_mesh *m, const skv_surf_layout *lay, int64_t store,
                               volatile int *cancel, skv_surf_layout_index **out);
 void skv_surf_layout_index_free(skv_surf_layout_index *ix);

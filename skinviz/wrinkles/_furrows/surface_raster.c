@@ -97,9 +97,9 @@ struct skv_surf_layout_index {
                             * order, neighbouring faces reuse each other's rows in the cache */
     int32_t norder;
     int64_t split_row;     /* first row of the second thread's band: half the inside texels above */
-    double *xs;            /* NULL, or per fitted face and row of its box, for its columns span[0]..span[1]:
-                            * each texel's surface point and footprint (4 doubles, as texel_at gives them;
-                            * footprint -1: another face's texel), from xs + 4 * xoff[row's span index] */
+    struct xtex *xs;       /* NULL, or per fitted face and row of its box, for its columns span[0]..span[1]:
+                            * each texel's barycentrics and footprint (see xtex), from xs + xoff[row's span
+                            * index] */
     int64_t *xoff;
 };
 
@@ -227,6 +227,19 @@ static inline void texel_at(const skv_surf_layout *lay, const double P[9], int64
     xs[3] = texel_footprint(lay, t);
 }
 
+/* A stored texel of a fitted face's row: the layout's barycentrics and its footprint as texel_footprint
+ * gives it (a per-texel footprint is a float: exact in a double; with the layout's one footprint for all
+ * texels, 0 here and that one where drawn), or -1 for another face's texel. Its point is texel_point's
+ * of the face's corners, as drawn without the store: the same values, in 16 bytes (half of the point
+ * itself: the drawing's reads of them are mostly cache misses). */
+typedef struct xtex { float b[3], s; } xtex;
+
+/* A stored texel's point and footprint, as texel_at's. */
+static inline void xtex_at(const skv_surf_layout *lay, const xtex *x, const double P[9], double xs[4]) {
+    texel_point(P, x->b, xs);
+    xs[3] = lay->footprint ? (double)x->s : texel_footprint(lay, 0);
+}
+
 /* The fitted faces' texel points, stored face by face and row by row (ix->xs): the drawing then reads
  * one contiguous block per face and row instead of the layout's face, barycentric and footprint
  * arrays at scattered rows (the streaming drawer visits faces in the trace's order). At most store
@@ -245,22 +258,27 @@ static int store_points(const skv_surf_mesh *m, const skv_surf_layout *lay, int6
     }
     if (total > store || nspan == 0) return SKV_SURF_OK;
     ix->xoff = malloc(sizeof(int64_t) * (size_t)nspan);
-    ix->xs = skv_big_alloc(sizeof(double) * 4 * (size_t)(total ? total : 1));
+    ix->xs = skv_big_alloc(sizeof(xtex) * (size_t)(total ? total : 1));
     if (!ix->xoff || !ix->xs) { free(ix->xoff); free(ix->xs); ix->xoff = NULL; ix->xs = NULL; return SKV_SURF_OK; }
     int64_t o = 0;
     for (int32_t f = 0; f < m->nf; f++) {
         const fmap *fm = &ix->f[f];
         if (!fm->count || !fm->fit) continue;
         if ((f & 1023) == 0 && cancelled(cancel)) return SKV_SURF_ECANCEL;
-        const double *P = face_corners(m, f);
         for (int64_t i = fm->i0; i <= fm->i1; i++) {
             int64_t r = fm->span + i - fm->i0;
             const int32_t *sp = ix->span + 2 * r;
             ix->xoff[r] = o;
             for (int64_t c = sp[0]; c <= sp[1]; c++, o++) {
                 int64_t t = i * W + (c >= W ? c - W : c);
-                if (lay->face[t] == f) texel_at(lay, P, t, ix->xs + 4 * o);
-                else ix->xs[4 * o + 3] = -1.0;
+                xtex *x = ix->xs + o;
+                if (lay->face[t] == f) {
+                    memcpy(x->b, lay->bary + 3 * t, sizeof x->b);
+                    x->s = lay->footprint ? (float)texel_footprint(lay, t) : 0.0f;
+                } else {
+                    x->b[0] = x->b[1] = x->b[2] = 0.0f;
+                    x->s = -1.0f;
+                }
             }
         }
     }
@@ -588,6 +606,14 @@ static inline void draw_at(const raster_job *j, const rseg *g, const double xs[4
  * slot k for the k-th listed texel of the others. xs NULL: computed per segment. */
 typedef struct face_cache { double *xs; int64_t i0, j0, bw; } face_cache;
 
+/* Draw segment g into texel t, stored as x in the face with corners P (nothing for another face's). */
+static inline void draw_stored(const raster_job *j, const rseg *g, const double P[9], const xtex *x, int64_t t) {
+    if (!(x->s >= 0.0f)) return;
+    double xs[4];
+    xtex_at(j->lay, x, P, xs);
+    draw_at(j, g, xs, t);
+}
+
 /* Draw segment g into texel t of the face with corners P, in row i and (unwrapped) column c. */
 static inline void draw_texel(const raster_job *j, const face_cache *fc, const rseg *g, const double P[9], int64_t t,
                               int64_t i, int64_t c) {
@@ -683,14 +709,14 @@ static void draw_pair(const raster_job *j, const face_cache *fc, const rseg *g, 
             const int32_t *face = j->lay->face + i * W;
             int32_t c0 = b0 > sp[0] ? b0 : sp[0], c1 = b1 < sp[1] ? b1 : sp[1];
             double dy = H - 0.5 - i - pa[1];
-            int64_t xb = ix->xs ? ix->xoff[fm->span + i - fm->i0] - sp[0] : 0; /* column c: stored point xb + c */
+            int64_t xb = ix->xs ? ix->xoff[fm->span + i - fm->i0] - sp[0] : 0; /* column c: stored texel xb + c */
             for (int32_t c = c0; c <= c1; c++) {
                 double dx = c + 0.5 - pa[0], t = (dx * pd[0] + dy * pd[1]) * idd;
                 t = t < 0.0 ? 0.0 : (t > 1.0 ? 1.0 : t);
                 double ex = dx - t * pd[0], ey = dy - t * pd[1];
                 if (ex * ex + ey * ey > rad2) continue;
                 int32_t cc = c >= W ? c - (int32_t)W : c;
-                if (ix->xs) { const double *x = ix->xs + 4 * (xb + c); if (x[3] >= 0.0) draw_at(j, g, x, i * W + cc); }
+                if (ix->xs) draw_stored(j, g, P, ix->xs + xb + c, i * W + cc);
                 else if (face[cc] == f) draw_texel(j, fc, g, P, i * W + cc, i, c);
             }
         }
@@ -706,7 +732,7 @@ static void draw_pair(const raster_job *j, const face_cache *fc, const rseg *g, 
         int64_t xb = ix->xs ? ix->xoff[fm->span + i - fm->i0] - sp[0] : 0;
         for (int32_t c = c0; c <= c1; c++) {
             int32_t cc = c >= W ? c - (int32_t)W : c;
-            if (ix->xs) { const double *x = ix->xs + 4 * (xb + c); if (x[3] >= 0.0) draw_at(j, g, x, i * W + cc); }
+            if (ix->xs) draw_stored(j, g, P, ix->xs + xb + c, i * W + cc);
             else if (face[cc] == f) draw_texel(j, fc, g, P, i * W + cc, i, c);
         }
     }
