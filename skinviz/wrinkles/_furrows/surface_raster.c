@@ -240,11 +240,11 @@ static inline void xtex_at(const skv_surf_layout *lay, const xtex *x, const doub
     xs[3] = lay->footprint ? (double)x->s : texel_footprint(lay, 0);
 }
 
-/* The fitted faces' texel points, stored face by face and row by row (ix->xs): the drawing then reads
- * one contiguous block per face and row instead of the layout's face, barycentric and footprint
- * arrays at scattered rows (the streaming drawer visits faces in the trace's order). At most store
- * of them: above that, ix->xs stays NULL and the points are computed as they are drawn (the same
- * values). Out of memory is not an error. */
+/* The fitted faces' texels (barycentrics and footprints, see xtex), stored face by face and row by row
+ * (ix->xs): the drawing then reads one contiguous block per face and row instead of the layout's face,
+ * barycentric and footprint arrays at scattered rows (the streaming drawer visits faces in the trace's
+ * order). At most store of them: above that, ix->xs stays NULL and the layout's arrays are read as
+ * they are drawn (the same values). Out of memory is not an error. */
 static int store_points(const skv_surf_mesh *m, const skv_surf_layout *lay, int64_t store, volatile int *cancel,
                         skv_surf_layout_index *ix) {
     int64_t nspan = 0, total = 0, W = ix->width;
