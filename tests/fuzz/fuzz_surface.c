@@ -9,7 +9,7 @@
  * finding. */
 #define _POSIX_C_SOURCE 200809L
 #define FUZZ_NAME "fuzz_surface"
-#include "surface.h"
+#include "surface_internal.h" /* (skv_surf_whole_search) */
 #include "fuzz_common.h"
 
 #define FAIL(...) do { fprintf(stderr, "fuzz_surface: FINDING: " __VA_ARGS__); fputc('\n', stderr); return 1; } while (0)
@@ -88,6 +88,22 @@ int main(int argc, char **argv) {
         rc = skv_surf_trace(m, d, tseed, &p, rnd() % 2 ? &cancel : NULL, &fr);
         int traced = rc == SKV_SURF_OK;
         if (chk != SKV_SURF_OK && rc != chk) FAIL("trace rc %d but check %d", rc, chk);
+        if (rc == SKV_SURF_OK) { /* the searches over the piece's segments: the records of the face walks */
+            skv_surf_whole_search = 0;
+            skv_surf_furrows *fw = NULL;
+            int rw = skv_surf_trace(m, d, tseed, &p, NULL, &fw);
+            skv_surf_whole_search = 1;
+            if (rw != SKV_SURF_OK) FAIL("trace with face walks only: rc %d", rw);
+            if (fw->n_furrows != fr->n_furrows || fw->n_points != fr->n_points ||
+                memcmp(fw->start, fr->start, sizeof(int64_t) * (fr->n_furrows + 1)) ||
+                memcmp(fw->ends, fr->ends, sizeof(int32_t) * 2 * fr->n_furrows) ||
+                memcmp(fw->face, fr->face, sizeof(int32_t) * fr->n_points) ||
+                memcmp(fw->pos, fr->pos, sizeof(double) * 3 * fr->n_points) ||
+                memcmp(fw->width, fr->width, sizeof(double) * fr->n_points) ||
+                fw->stats.seeds_blocked != fr->stats.seeds_blocked)
+                FAIL("the searches over the piece's segments change the records");
+            skv_surf_furrows_free(fw);
+        }
         if (rc == SKV_SURF_OK) {
             furrows += fr->n_furrows; points += fr->n_points;
             if (fr->start[0] != 0 || fr->start[fr->n_furrows] != fr->n_points) FAIL("offsets");

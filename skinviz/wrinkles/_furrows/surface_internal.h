@@ -64,6 +64,18 @@ int32_t gather_faces(const skv_surf_mesh *m, face_search *s, int32_t f0, const d
 int32_t gather_begin(const skv_surf_mesh *m, face_search *s, int32_t f0);
 int32_t gather_expand(const skv_surf_mesh *m, face_search *s, int32_t g, const double c[3], double r, int32_t qt);
 
+/* 0: the tracer always walks the faces in its searches, never the piece's segments (the same records;
+ * for the fuzz driver's comparison). */
+extern int skv_surf_whole_search;
+
+/* A function inlined where it is called (a per-candidate test in a hot loop; the call would cost more
+ * than its common early return). */
+#if defined(__GNUC__) || defined(__clang__)
+#define SKV_HOT_INLINE inline __attribute__((always_inline))
+#else
+#define SKV_HOT_INLINE inline
+#endif
+
 /* A hint to fetch the cache line at p (no effect on results; nothing where the compiler has no such
  * builtin). */
 #if defined(__GNUC__) || defined(__clang__)

@@ -61,6 +61,12 @@ typedef struct tracer {
     int64_t crec_f, crec_p;              /* their capacities (furrows, points) */
     skv_drawer *drawer;                  /* NULL, or each finished furrow is handed to it */
     double hw_max, hd_max;
+    /* The connected piece being traced: its bounding box (centre, half diagonal) and its faces' bucket
+     * chunks (chunk0 on: allocated since its trace began). A search whose ball holds the whole box
+     * reaches every face of the piece, so it reads those chunks instead of walking the faces (a mesh
+     * small beside the furrows: a hand in metres read as millimetres). */
+    double box_c[3], box_h;
+    int64_t chunk0;
     uint64_t rng_angle;
     skv_surf_stats st;
     int err;
@@ -128,8 +134,69 @@ static int add_seg(tracer *t, const double a[3], const double b[3], int32_t fa, 
     return 0;
 }
 
+int skv_surf_whole_search = 1; /* (surface_internal.h) */
+
+/* Does the ball about c of radius r hold the whole piece being traced, so that a face search from any
+ * of its faces reaches all of them (every edge well within r of c, beyond rounding)? */
+static inline int ball_holds_piece(const tracer *t, const double c[3], double r) {
+    if (!(r > t->box_h) || !skv_surf_whole_search) return 0; /* (one comparison on a part of normal size) */
+    double d[3];
+    sub3(d, c, t->box_c);
+    double tiny = 1e-12 * (fabs(c[0]) + fabs(c[1]) + fabs(c[2]) + fabs(t->box_c[0]) + fabs(t->box_c[1]) +
+                           fabs(t->box_c[2]) + t->box_h);
+    return sqrt(dot3(d, d)) + t->box_h <= r * (1.0 - 1e-9) - tiny;
+}
+
 static inline double dist_seg_seg(const double p[3], const double u[3], double uu, const seg_t *s) {
     return sqrt(dist2_seg_seg(p, u, uu, s->a, s->ab, s->abl2));
+}
+
+/* The candidate segment of bucket entry be for first_contact's piece [a, b] (u = b - a, uu = |u|^2, its
+ * midpoint and half length, arc range lo_arc..hi_arc): lowers *best to the first parameter at which
+ * the piece comes within contact of it; returns 1 when that is at 0 (the piece starts in contact).
+ * The result of first_contact is the least over its candidates, in any order. */
+static SKV_HOT_INLINE int entry_contact(const bent_t *be, const double a[3], const double b[3], const double u[3],
+                                        double uu, const double mid[3], double half, double lo_arc, double hi_arc,
+                                        double hw, int32_t furrow, double excl, double eps, double *best) {
+    double R = hw + be->hw;
+    if (R < eps) R = eps;
+    double dm[3], lim = R + half + be->half;
+    sub3(dm, mid, be->mid);
+    if (dot3(dm, dm) > lim * lim) return 0; /* most entries end here */
+    if (be->furrow == furrow) {
+        double gap = be->arc_lo > hi_arc ? be->arc_lo - hi_arc : (lo_arc > be->arc_hi ? lo_arc - be->arc_hi : 0.0);
+        if (gap < excl) return 0;
+    }
+    const seg_t *s = &be->s;
+    if (dist_seg_seg(a, u, uu, s) > R) return 0;
+    /* d(t) is convex: bisect for the first t with d(t) <= R */
+    if (sqrt(dist2_point_seg(a, s->a, s->ab, s->abl2)) <= R) return 1;
+    double lo = 0.0, hi = 1.0;
+    double pb[3];
+    if (sqrt(dist2_point_seg(b, s->a, s->ab, s->abl2)) > R) { /* minimum inside: find it first */
+        double l = 0.0, h = 1.0;
+        for (int it = 0; it < 48; it++) {
+            double m1 = l + (h - l) / 3, m2 = h - (h - l) / 3, p1[3], p2[3];
+            for (int c = 0; c < 3; c++) { p1[c] = a[c] + m1 * u[c]; p2[c] = a[c] + m2 * u[c]; }
+            if (dist2_point_seg(p1, s->a, s->ab, s->abl2) < dist2_point_seg(p2, s->a, s->ab, s->abl2)) h = m2;
+            else l = m1;
+        }
+        hi = 0.5 * (l + h);
+        for (int c = 0; c < 3; c++) pb[c] = a[c] + hi * u[c];
+        if (sqrt(dist2_point_seg(pb, s->a, s->ab, s->abl2)) > R) return 0; /* grazing within rounding */
+    }
+    if (*best < hi) { /* d is convex and d(0) > R: no earlier contact than *best unless d(*best) <= R */
+        for (int c = 0; c < 3; c++) pb[c] = a[c] + *best * u[c];
+        if (sqrt(dist2_point_seg(pb, s->a, s->ab, s->abl2)) > R) return 0;
+    }
+    for (int it = 0; it < 50; it++) {
+        double mdl = 0.5 * (lo + hi);
+        for (int c = 0; c < 3; c++) pb[c] = a[c] + mdl * u[c];
+        if (sqrt(dist2_point_seg(pb, s->a, s->ab, s->abl2)) <= R) hi = mdl;
+        else lo = mdl;
+    }
+    if (hi < *best) *best = hi;
+    return 0;
 }
 
 /* First parameter in [0, 1] at which the piece [a, b] (in face f, arc a_lo..a_hi) comes within contact
@@ -141,53 +208,23 @@ static double first_contact(tracer *t, int32_t f, const double a[3], const doubl
     double uu = dot3(u, u), half = 0.5 * sqrt(uu);
     for (int c = 0; c < 3; c++) mid[c] = a[c] + 0.5 * u[c];
     double reach = half + hw + t->hw_max + eps;
-    int32_t nq = gather_faces(t->m, &t->fs, f, mid, reach);
     double lo_arc = arc_a < arc_b ? arc_a : arc_b, hi_arc = arc_a < arc_b ? arc_b : arc_a;
     double best = 2.0;
-    for (int32_t qi = 0; qi < nq; qi++) {
-        for (int32_t ch = t->head[t->fs.queue[qi]]; ch >= 0; ch = t->chunks[ch].next)
-        for (int32_t ei = 0; ei < t->chunks[ch].n; ei++) {
-            const bent_t *be = &t->chunks[ch].e[ei];
-            double R = hw + be->hw;
-            if (R < eps) R = eps;
-            double dm[3], lim = R + half + be->half;
-            sub3(dm, mid, be->mid);
-            if (dot3(dm, dm) > lim * lim) continue; /* most entries end here */
-            if (be->furrow == furrow) {
-                double gap = be->arc_lo > hi_arc ? be->arc_lo - hi_arc : (lo_arc > be->arc_hi ? lo_arc - be->arc_hi : 0.0);
-                if (gap < excl) continue;
-            }
-            const seg_t *s = &be->s;
-            if (dist_seg_seg(a, u, uu, s) > R) continue;
-            /* d(t) is convex: bisect for the first t with d(t) <= R */
-            if (sqrt(dist2_point_seg(a, s->a, s->ab, s->abl2)) <= R) return 0.0;
-            double lo = 0.0, hi = 1.0;
-            double pb[3];
-            if (sqrt(dist2_point_seg(b, s->a, s->ab, s->abl2)) > R) { /* minimum inside: find it first */
-                double l = 0.0, h = 1.0;
-                for (int it = 0; it < 48; it++) {
-                    double m1 = l + (h - l) / 3, m2 = h - (h - l) / 3, p1[3], p2[3];
-                    for (int c = 0; c < 3; c++) { p1[c] = a[c] + m1 * u[c]; p2[c] = a[c] + m2 * u[c]; }
-                    if (dist2_point_seg(p1, s->a, s->ab, s->abl2) < dist2_point_seg(p2, s->a, s->ab, s->abl2)) h = m2;
-                    else l = m1;
-                }
-                hi = 0.5 * (l + h);
-                for (int c = 0; c < 3; c++) pb[c] = a[c] + hi * u[c];
-                if (sqrt(dist2_point_seg(pb, s->a, s->ab, s->abl2)) > R) continue; /* grazing within rounding */
-            }
-            if (best < hi) { /* d is convex and d(0) > R: no earlier contact than best unless d(best) <= R */
-                for (int c = 0; c < 3; c++) pb[c] = a[c] + best * u[c];
-                if (sqrt(dist2_point_seg(pb, s->a, s->ab, s->abl2)) > R) continue;
-            }
-            for (int it = 0; it < 50; it++) {
-                double mdl = 0.5 * (lo + hi);
-                for (int c = 0; c < 3; c++) pb[c] = a[c] + mdl * u[c];
-                if (sqrt(dist2_point_seg(pb, s->a, s->ab, s->abl2)) <= R) hi = mdl;
-                else lo = mdl;
-            }
-            if (hi < best) best = hi;
-        }
+    if (ball_holds_piece(t, mid, reach)) { /* every bucket of the piece */
+        for (int64_t ch = t->chunk0; ch < t->nchunk; ch++)
+            for (int32_t ei = 0; ei < t->chunks[ch].n; ei++)
+                if (entry_contact(&t->chunks[ch].e[ei], a, b, u, uu, mid, half, lo_arc, hi_arc, hw, furrow, excl, eps,
+                                  &best))
+                    return 0.0;
+        return best;
     }
+    int32_t nq = gather_faces(t->m, &t->fs, f, mid, reach);
+    for (int32_t qi = 0; qi < nq; qi++)
+        for (int32_t ch = t->head[t->fs.queue[qi]]; ch >= 0; ch = t->chunks[ch].next)
+            for (int32_t ei = 0; ei < t->chunks[ch].n; ei++)
+                if (entry_contact(&t->chunks[ch].e[ei], a, b, u, uu, mid, half, lo_arc, hi_arc, hw, furrow, excl, eps,
+                                  &best))
+                    return 0.0;
     return best;
 }
 
@@ -206,6 +243,12 @@ static inline int band_hit(const bent_t *e, const double p[3], double tiny) {
  * hits are), and the search stops at the first hit. */
 static int in_band(tracer *t, int32_t f, const double p[3]) {
     double tiny = 1e-12 * (fabs(p[0]) + fabs(p[1]) + fabs(p[2]));
+    if (ball_holds_piece(t, p, t->hd_max)) { /* every bucket of the piece */
+        for (int64_t ch = t->chunk0; ch < t->nchunk; ch++)
+            for (int32_t ei = 0; ei < t->chunks[ch].n; ei++)
+                if (band_hit(&t->chunks[ch].e[ei], p, tiny)) return 1;
+        return 0;
+    }
     int32_t qt = gather_begin(t->m, &t->fs, f);
     for (int32_t qi = 0; qi < qt; qi++) {
         int32_t g = t->fs.queue[qi];
@@ -549,6 +592,21 @@ static void draw_seed(const tracer *t, uint64_t *rng, const int32_t *faces, cons
     SKV_PREFETCH(&t->head[q->f]);
 }
 
+/* The bounding box of the n faces' corners: its centre and half diagonal. */
+static void piece_box(const skv_surf_mesh *m, const int32_t *faces, int32_t n, double c[3], double *h) {
+    double lo[3] = {INFINITY, INFINITY, INFINITY}, hi[3] = {-INFINITY, -INFINITY, -INFINITY};
+    for (int32_t i = 0; i < n; i++) {
+        const double *P = m->fr + (size_t)faces[i] * FR_SIZE + FR_P;
+        for (int k = 0; k < 9; k++) {
+            if (P[k] < lo[k % 3]) lo[k % 3] = P[k];
+            if (P[k] > hi[k % 3]) hi[k % 3] = P[k];
+        }
+    }
+    double d2 = 0.0;
+    for (int k = 0; k < 3; k++) { c[k] = 0.5 * (lo[k] + hi[k]); d2 += (hi[k] - lo[k]) * (hi[k] - lo[k]); }
+    *h = n > 0 && isfinite(d2) ? 0.5 * sqrt(d2) : INFINITY;
+}
+
 static void tracer_free(tracer *t) {
     face_search_free(&t->fs);
     free(t->head); free(t->chunks); free(t->pts); free(t->halves);
@@ -611,6 +669,8 @@ static int trace_run(const skv_surf_mesh *m, const double *d, uint64_t seed, con
          * a piece's pattern does not depend on what else is in the mesh */
         const int32_t *faces = m->comp_faces + m->comp_start[c];
         int32_t n = m->comp_start[c + 1] - m->comp_start[c];
+        piece_box(m, faces, n, t.box_c, &t.box_h);
+        t.chunk0 = t.nchunk;
         t.rng_angle = mix_seed(seed, (uint64_t)n, 1);
         uint64_t rng_seed = mix_seed(seed, (uint64_t)n, 2);
         static const double third[3] = {1.0 / 3.0, 1.0 / 3.0, 1.0 / 3.0};
