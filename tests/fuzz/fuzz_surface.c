@@ -4,7 +4,9 @@
  * out-of-range, repeated and degenerate indices; non-manifold fans of one edge; tiny faces), random
  * fields (NaN/Inf/zero/huge), random parameters (valid, weird or refused), and calls every entry
  * point on buffers of exactly the documented size, including projected layouts (the rasteriser's
- * fitted per-face maps, with and without a prebuilt index, on one and two threads: the same heights).
+ * fitted per-face maps, with and without a prebuilt index, on one and two threads: the same heights),
+ * and traces each mesh again with face walks only in its searches (skv_surf_whole_search = 0: the same
+ * records).
  * Usage: fuzz_surface SECONDS [SEED]. Exit 0 = no
  * finding. */
 #define _POSIX_C_SOURCE 200809L
