@@ -57,7 +57,7 @@ static int cmp_edge(const void *pa, const void *pb) {
 void skv_surf_mesh_free(skv_surf_mesh *m) {
     if (!m) return;
     free(m->V); free(m->F); free(m->valid); free(m->nb); free(m->nbe); free(m->fr);
-    free(m->comp_start); free(m->comp_faces);
+    free(m->comp_start); free(m->comp_faces); free(m->comp_box);
     free(m);
 }
 
@@ -191,6 +191,21 @@ int skv_surf_mesh_new(int32_t nv, int32_t nf, const double *V, const int32_t *F,
     for (int32_t f = 0; f < nf; f++)
         if (label[f] >= 0) m->comp_faces[m->comp_start[label[f]] + count[label[f]]++] = f;
     free(label); free(queue); free(count);
+    m->comp_box = malloc(sizeof(double) * 4 * ((size_t)nc ? (size_t)nc : 1));
+    if (!m->comp_box) { skv_surf_mesh_free(m); return SKV_SURF_ENOMEM; }
+    for (int32_t c = 0; c < nc; c++) { /* (the tracer's searches over a whole piece) */
+        double blo[3] = {INFINITY, INFINITY, INFINITY}, bhi[3] = {-INFINITY, -INFINITY, -INFINITY}, d2 = 0.0;
+        for (int32_t i = m->comp_start[c]; i < m->comp_start[c + 1]; i++) {
+            const double *P = m->fr + (size_t)m->comp_faces[i] * FR_SIZE + FR_P;
+            for (int k = 0; k < 9; k++) {
+                if (P[k] < blo[k % 3]) blo[k % 3] = P[k];
+                if (P[k] > bhi[k % 3]) bhi[k % 3] = P[k];
+            }
+        }
+        double *b = m->comp_box + 4 * (size_t)c;
+        for (int k = 0; k < 3; k++) { b[k] = 0.5 * (blo[k] + bhi[k]); d2 += (bhi[k] - blo[k]) * (bhi[k] - blo[k]); }
+        b[3] = isfinite(d2) ? 0.5 * sqrt(d2) : INFINITY;
+    }
     *out = m;
     return SKV_SURF_OK;
 }

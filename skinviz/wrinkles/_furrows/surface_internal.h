@@ -23,6 +23,7 @@ struct skv_surf_mesh {
     int32_t ncomp;    /* connected pieces (through nb) of valid faces */
     int32_t *comp_start; /* ncomp + 1 offsets into comp_faces */
     int32_t *comp_faces; /* valid faces, grouped by piece, ascending within a piece */
+    double *comp_box;    /* ncomp x 4: the centre and half diagonal of each piece's corners' bounding box */
     double diag;      /* bounding-box diagonal of the valid faces' vertices */
 };
 

@@ -592,21 +592,6 @@ static void draw_seed(const tracer *t, uint64_t *rng, const int32_t *faces, cons
     SKV_PREFETCH(&t->head[q->f]);
 }
 
-/* The bounding box of the n faces' corners: its centre and half diagonal. */
-static void piece_box(const skv_surf_mesh *m, const int32_t *faces, int32_t n, double c[3], double *h) {
-    double lo[3] = {INFINITY, INFINITY, INFINITY}, hi[3] = {-INFINITY, -INFINITY, -INFINITY};
-    for (int32_t i = 0; i < n; i++) {
-        const double *P = m->fr + (size_t)faces[i] * FR_SIZE + FR_P;
-        for (int k = 0; k < 9; k++) {
-            if (P[k] < lo[k % 3]) lo[k % 3] = P[k];
-            if (P[k] > hi[k % 3]) hi[k % 3] = P[k];
-        }
-    }
-    double d2 = 0.0;
-    for (int k = 0; k < 3; k++) { c[k] = 0.5 * (lo[k] + hi[k]); d2 += (hi[k] - lo[k]) * (hi[k] - lo[k]); }
-    *h = n > 0 && isfinite(d2) ? 0.5 * sqrt(d2) : INFINITY;
-}
-
 static void tracer_free(tracer *t) {
     face_search_free(&t->fs);
     free(t->head); free(t->chunks); free(t->pts); free(t->halves);
@@ -669,7 +654,8 @@ static int trace_run(const skv_surf_mesh *m, const double *d, uint64_t seed, con
          * a piece's pattern does not depend on what else is in the mesh */
         const int32_t *faces = m->comp_faces + m->comp_start[c];
         int32_t n = m->comp_start[c + 1] - m->comp_start[c];
-        piece_box(m, faces, n, t.box_c, &t.box_h);
+        memcpy(t.box_c, m->comp_box + 4 * (size_t)c, sizeof t.box_c);
+        t.box_h = m->comp_box[4 * (size_t)c + 3];
         t.chunk0 = t.nchunk;
         t.rng_angle = mix_seed(seed, (uint64_t)n, 1);
         uint64_t rng_seed = mix_seed(seed, (uint64_t)n, 2);
