@@ -92,6 +92,18 @@ def test_same_seed_same_records_other_seed_differs(hand, hand_furrows):
     assert abs(other.n_furrows - hand_furrows.n_furrows) < 0.1 * hand_furrows.n_furrows
 
 
+def test_the_same_faces_in_another_order_give_the_same_furrows(hand, hand_furrows):
+    # the seeds follow the surface (the mesh's own order along a curve through the centroids), not
+    # the file's order of the faces: shuffled faces give the same furrows on the same faces
+    m, fl, surf = hand
+    perm = np.random.default_rng(3).permutation(m.n_faces)          # face k of the shuffle = face perm[k]
+    shuffled = trace_surface_furrows(type("M", (), {"V": m.V, "F": m.F[perm]})(), fl, SurfaceFurrowParams())
+    assert np.array_equal(perm[shuffled.face], hand_furrows.face)
+    assert all(np.array_equal(getattr(shuffled, k), getattr(hand_furrows, k)) for k in RECORD_FIELDS if k != "face")
+    adj = prepare_surface(type("M", (), {"V": m.V, "F": m.F[perm]})()).adjacency()
+    assert np.array_equal(np.where(adj >= 0, perm[adj], -1), surf.adjacency()[perm])
+
+
 def test_a_trace_after_others_on_the_same_mesh_gives_a_fresh_meshs_records(hand, hand_furrows):
     # nothing of an earlier trace on the mesh (other parameters, two fields at once) reaches a later one
     m, fl, surf = hand

@@ -56,7 +56,7 @@ static int cmp_edge(const void *pa, const void *pb) {
 
 void skv_surf_mesh_free(skv_surf_mesh *m) {
     if (!m) return;
-    free(m->V); free(m->F); free(m->valid); free(m->nb); free(m->nbe); free(m->fr);
+    free(m->V); free(m->F); free(m->ext); free(m->intl); free(m->valid); free(m->nb); free(m->nbe); free(m->fr);
     free(m->comp_start); free(m->comp_faces); free(m->comp_box);
     free(m);
 }
@@ -102,6 +102,68 @@ static void face_frame(skv_surf_mesh *m, int32_t f) {
     m->valid[f] = 1;
 }
 
+/* x's lowest 21 bits spread to every third bit. */
+static uint64_t spread3(uint64_t x) {
+    x &= 0x1fffff;
+    x = (x | x << 32) & 0x1f00000000ffffull;
+    x = (x | x << 16) & 0x1f0000ff0000ffull;
+    x = (x | x << 8) & 0x100f00f00f00f00full;
+    x = (x | x << 4) & 0x10c30c30c30c30c3ull;
+    x = (x | x << 2) & 0x1249249249249249ull;
+    return x;
+}
+
+typedef struct { uint64_t key; int32_t face; } zkey;
+static int cmp_zkey(const void *pa, const void *pb) {
+    const zkey *a = pa, *b = pb;
+    if (a->key != b->key) return a->key < b->key ? -1 : 1;
+    return (a->face > b->face) - (a->face < b->face);
+}
+
+/* The mesh's order of the caller's faces (see struct skv_surf_mesh): by the Morton code of their
+ * centroids in the centroids' bounding cube (21 bits an axis), the caller's order among equal codes;
+ * faces without a finite centroid (an index out of range, a coordinate not finite) last. ext[k]: the
+ * caller's number of the k-th. */
+static int face_order(int32_t nv, int32_t nf, const double *V, const int32_t *F, int32_t *ext) {
+    zkey *z = malloc(sizeof(zkey) * (size_t)(nf > 0 ? nf : 1));
+    double *c = malloc(sizeof(double) * 3 * (size_t)(nf > 0 ? nf : 1));
+    if (!z || !c) { free(z); free(c); return SKV_SURF_ENOMEM; }
+    double lo[3] = {INFINITY, INFINITY, INFINITY}, hi[3] = {-INFINITY, -INFINITY, -INFINITY};
+    for (int32_t f = 0; f < nf; f++) {
+        const int32_t *t = F + 3 * (size_t)f;
+        double *x = c + 3 * (size_t)f;
+        int ok = 1;
+        for (int k = 0; k < 3; k++) ok = ok && t[k] >= 0 && t[k] < nv;
+        for (int a = 0; a < 3; a++) {
+            x[a] = ok ? (V[3 * (size_t)t[0] + a] + V[3 * (size_t)t[1] + a] + V[3 * (size_t)t[2] + a]) / 3.0 : NAN;
+            ok = ok && isfinite(x[a]);
+        }
+        if (!ok) { x[0] = NAN; continue; }
+        for (int a = 0; a < 3; a++) { if (x[a] < lo[a]) lo[a] = x[a]; if (x[a] > hi[a]) hi[a] = x[a]; }
+    }
+    double ext3 = 0.0;
+    for (int a = 0; a < 3; a++) if (hi[a] - lo[a] > ext3) ext3 = hi[a] - lo[a];
+    double scale = ext3 > 0.0 && isfinite(ext3) ? 2097151.0 / ext3 : 0.0;
+    for (int32_t f = 0; f < nf; f++) {
+        const double *x = c + 3 * (size_t)f;
+        z[f].face = f;
+        z[f].key = UINT64_MAX;
+        if (!isfinite(x[0])) continue;
+        uint64_t key = 0;
+        for (int a = 0; a < 3; a++) {
+            double q = (x[a] - lo[a]) * scale;
+            uint64_t qi = q > 0.0 ? (q < 2097151.0 ? (uint64_t)q : 2097151u) : 0u;
+            key |= spread3(qi) << a;
+        }
+        z[f].key = key;
+    }
+    free(c);
+    qsort(z, (size_t)nf, sizeof *z, cmp_zkey);
+    for (int32_t k = 0; k < nf; k++) ext[k] = z[k].face;
+    free(z);
+    return SKV_SURF_OK;
+}
+
 int skv_surf_mesh_new(int32_t nv, int32_t nf, const double *V, const int32_t *F, skv_surf_mesh **out) {
     if (!out) return SKV_SURF_EINVAL;
     *out = NULL;
@@ -112,19 +174,25 @@ int skv_surf_mesh_new(int32_t nv, int32_t nf, const double *V, const int32_t *F,
     size_t snv = (size_t)nv, snf = (size_t)nf;
     m->V = skv_big_alloc(sizeof(double) * 3 * (snv ? snv : 1));
     m->F = skv_big_alloc(sizeof(int32_t) * 3 * (snf ? snf : 1));
+    m->ext = malloc(sizeof(int32_t) * (snf ? snf : 1));
+    m->intl = malloc(sizeof(int32_t) * (snf ? snf : 1));
     m->valid = malloc(snf ? snf : 1);
     m->nb = skv_big_alloc(sizeof(int32_t) * 3 * (snf ? snf : 1));
     m->nbe = malloc(3 * (snf ? snf : 1));
     m->fr = skv_big_alloc(sizeof(double) * FR_SIZE * (snf ? snf : 1));
     m->comp_faces = malloc(sizeof(int32_t) * (snf ? snf : 1));
     edge_rec *er = malloc(sizeof(edge_rec) * 3 * (snf ? snf : 1));
-    if (!m->V || !m->F || !m->valid || !m->nb || !m->nbe || !m->fr || !m->comp_faces || !er) {
+    if (!m->V || !m->F || !m->ext || !m->intl || !m->valid || !m->nb || !m->nbe || !m->fr || !m->comp_faces || !er ||
+        face_order(nv, nf, V, F, m->ext) != SKV_SURF_OK) {
         free(er);
         skv_surf_mesh_free(m);
         return SKV_SURF_ENOMEM;
     }
     if (nv) memcpy(m->V, V, sizeof(double) * 3 * snv);
-    if (nf) memcpy(m->F, F, sizeof(int32_t) * 3 * snf);
+    for (int32_t f = 0; f < nf; f++) {
+        m->intl[m->ext[f]] = f;
+        memcpy(m->F + 3 * (size_t)f, F + 3 * (size_t)m->ext[f], sizeof(int32_t) * 3);
+    }
     double lo[3] = {INFINITY, INFINITY, INFINITY}, hi[3] = {-INFINITY, -INFINITY, -INFINITY};
     size_t ne = 0;
     for (int32_t f = 0; f < nf; f++) {
@@ -161,7 +229,8 @@ int skv_surf_mesh_new(int32_t nv, int32_t nf, const double *V, const int32_t *F,
         double d[3] = {hi[0] - lo[0], hi[1] - lo[1], hi[2] - lo[2]};
         m->diag = sqrt(dot3(d, d));
     }
-    /* connected pieces, numbered by their lowest face; faces ascending within each piece */
+    /* connected pieces, numbered by their lowest face; faces ascending within each piece (in the
+     * mesh's order: the seeds' order) */
     int32_t *label = malloc(sizeof(int32_t) * (snf ? snf : 1));
     int32_t *queue = malloc(sizeof(int32_t) * (snf ? snf : 1));
     int32_t *count = NULL;
@@ -215,7 +284,11 @@ int32_t skv_surf_mesh_vertices(const skv_surf_mesh *m) { return m ? m->nv : 0; }
 
 int skv_surf_mesh_adjacency(const skv_surf_mesh *m, int32_t *out) {
     if (!m || (!out && m->nf)) return SKV_SURF_EINVAL;
-    if (m->nf) memcpy(out, m->nb, sizeof(int32_t) * 3 * (size_t)m->nf);
+    for (int32_t fe = 0; fe < m->nf; fe++)
+        for (int k = 0; k < 3; k++) {
+            int32_t h = m->nb[3 * (size_t)m->intl[fe] + k];
+            out[3 * (size_t)fe + k] = h >= 0 ? m->ext[h] : -1;
+        }
     return SKV_SURF_OK;
 }
 

@@ -95,7 +95,10 @@ typedef struct skv_surf_params {
     int32_t max_steps;    /* hard cap on the steps of one furrow half (>= 1) */
 } skv_surf_params;
 
-/* The mesh with its precompute (adjacency, face frames, components); copies V and F. */
+/* The mesh with its precompute (adjacency, face frames, components); copies V and F. Faces are
+ * numbered as in F in everything these functions take and give; the seeds are tried in an order of
+ * the surface's own (a space-filling curve through the face centroids), so the furrows do not depend
+ * on the order of F. */
 typedef struct skv_surf_mesh skv_surf_mesh;
 
 /* V: nv x 3 float64; F: nf x 3 int32. */

@@ -12,20 +12,33 @@
  * searches over faces read one face's four cache lines, not the vertex array as well. */
 enum { FR_N = 0, FR_C = 3, FR_R = 6, FR_A = 7, FR_G = 8, FR_GG = 17, FR_P = 20, FR_EE = 29, FR_SIZE = 32 };
 
+/* The mesh keeps its faces in an order of its own, along a space-filling curve through their
+ * centroids, so that faces near each other on the surface lie near each other in memory: the caller's
+ * order is often arbitrary (a scan's, a decimation's: neighbours thousands of faces apart), and the
+ * tracer's and rasteriser's walks from face to neighbour are then mostly cache misses. Everything
+ * inside numbers faces so; the functions of surface.h take and give the caller's numbers (ext, intl),
+ * and everything that depends on the order (the seeds' order, the pieces' numbering) follows the
+ * caller's, so the records are those of the caller's order, bit for bit. */
 struct skv_surf_mesh {
     int32_t nv, nf;
     double *V;        /* nv x 3 */
-    int32_t *F;       /* nf x 3 (as given) */
+    int32_t *F;       /* nf x 3: the caller's triangles, in the mesh's order */
+    int32_t *ext;     /* nf: the caller's number of each face */
+    int32_t *intl;    /* nf: the mesh's number of the caller's face k */
     uint8_t *valid;   /* nf: indices in range, finite, non-degenerate */
     int32_t *nb;      /* nf x 3: face across edge k (opposite corner k), -1 border */
     int8_t *nbe;      /* nf x 3: that edge's index in the neighbour */
     double *fr;       /* nf x FR_SIZE */
     int32_t ncomp;    /* connected pieces (through nb) of valid faces */
     int32_t *comp_start; /* ncomp + 1 offsets into comp_faces */
-    int32_t *comp_faces; /* valid faces, grouped by piece, ascending within a piece */
+    int32_t *comp_faces; /* valid faces, grouped by piece (numbered by their lowest face), ascending
+                          * within a piece (both by the caller's numbers) */
     double *comp_box;    /* ncomp x 4: the centre and half diagonal of each piece's corners' bounding box */
     double diag;      /* bounding-box diagonal of the valid faces' vertices */
 };
+
+/* The mesh's number of the caller's face fe, -1 when fe is out of range. */
+static inline int32_t mesh_face(const skv_surf_mesh *m, int32_t fe) { return fe >= 0 && fe < m->nf ? m->intl[fe] : -1; }
 
 /* Large work arrays (free with free()): from a few MB on, in huge pages where the system has them
  * (fewer page faults and TLB misses on the tracer's and rasteriser's arrays); skv_big_grow keeps the

@@ -94,7 +94,8 @@ struct skv_surf_layout_index {
                             * (unwrapped as j0..j1; first > last: none) */
     double *fp;            /* nf: fpmax of faces with texels, -1 for the others (dense, for the searches) */
     int32_t *order;        /* the faces with texels by bands of ORDER_ROWS rows, then by column: drawn in this
-                            * order, neighbouring faces reuse each other's rows in the cache */
+                            * order, neighbouring faces reuse each other's rows in the cache (the fitted
+                            * faces' span rows and stored texels are laid out in it too) */
     int32_t norder;
     int64_t split_row;     /* first row of the second thread's band: half the inside texels above */
     struct xtex *xs;       /* NULL, or per fitted face and row of its box, for its columns span[0]..span[1]:
@@ -209,8 +210,8 @@ static int relist(const skv_surf_mesh *m, const skv_surf_layout *lay, int64_t W,
     if (!tex || !fill) { free(tex); free(fill); return SKV_SURF_ENOMEM; }
     for (int64_t t = 0; t < W * H; t++) {
         if ((t & 4095) == 0 && cancel && *cancel) { free(tex); free(fill); return SKV_SURF_ECANCEL; }
-        int32_t f = lay->face[t];
-        if (f >= 0 && f < m->nf && m->valid[f] && !ix->f[f].fit) tex[ix->f[f].list + fill[f]++] = t;
+        int32_t f = mesh_face(m, lay->face[t]);
+        if (f >= 0 && m->valid[f] && !ix->f[f].fit) tex[ix->f[f].list + fill[f]++] = t;
     }
     free(fill);
     free(ix->tex);
@@ -240,11 +241,12 @@ static inline void xtex_at(const skv_surf_layout *lay, const xtex *x, const doub
     xs[3] = lay->footprint ? (double)x->s : texel_footprint(lay, 0);
 }
 
-/* The fitted faces' texels (barycentrics and footprints, see xtex), stored face by face and row by row
- * (ix->xs): the drawing then reads one contiguous block per face and row instead of the layout's face,
- * barycentric and footprint arrays at scattered rows (the streaming drawer visits faces in the trace's
- * order). At most store of them: above that, ix->xs stays NULL and the layout's arrays are read as
- * they are drawn (the same values). Out of memory is not an error. */
+/* The fitted faces' texels (barycentrics and footprints, see xtex), stored face by face in the drawing
+ * order (ix->order) and row by row (ix->xs): the rasteriser's face-by-face phase then reads the store
+ * from start to end, and any drawing reads one contiguous block per face and row instead of the
+ * layout's face, barycentric and footprint arrays at scattered rows (the streaming drawer visits
+ * faces in the trace's order). At most store of them: above that, ix->xs stays NULL and the layout's
+ * arrays are read as they are drawn (the same values). Out of memory is not an error. */
 static int store_points(const skv_surf_mesh *m, const skv_surf_layout *lay, int64_t store, volatile int *cancel,
                         skv_surf_layout_index *ix) {
     int64_t nspan = 0, total = 0, W = ix->width;
@@ -261,10 +263,11 @@ static int store_points(const skv_surf_mesh *m, const skv_surf_layout *lay, int6
     ix->xs = skv_big_alloc(sizeof(xtex) * (size_t)(total ? total : 1));
     if (!ix->xoff || !ix->xs) { free(ix->xoff); free(ix->xs); ix->xoff = NULL; ix->xs = NULL; return SKV_SURF_OK; }
     int64_t o = 0;
-    for (int32_t f = 0; f < m->nf; f++) {
+    for (int32_t k = 0; k < ix->norder; k++) {
+        int32_t f = ix->order[k];
         const fmap *fm = &ix->f[f];
         if (!fm->count || !fm->fit) continue;
-        if ((f & 1023) == 0 && cancelled(cancel)) return SKV_SURF_ECANCEL;
+        if ((k & 1023) == 0 && cancelled(cancel)) return SKV_SURF_ECANCEL;
         for (int64_t i = fm->i0; i <= fm->i1; i++) {
             int64_t r = fm->span + i - fm->i0;
             const int32_t *sp = ix->span + 2 * r;
@@ -272,7 +275,7 @@ static int store_points(const skv_surf_mesh *m, const skv_surf_layout *lay, int6
             for (int64_t c = sp[0]; c <= sp[1]; c++, o++) {
                 int64_t t = i * W + (c >= W ? c - W : c);
                 xtex *x = ix->xs + o;
-                if (lay->face[t] == f) {
+                if (lay->face[t] == m->ext[f]) {
                     memcpy(x->b, lay->bary + 3 * t, sizeof x->b);
                     x->s = lay->footprint ? (float)texel_footprint(lay, t) : 0.0f;
                 } else {
@@ -307,8 +310,8 @@ int skv_surf_layout_index_new(const skv_surf_mesh *m, const skv_surf_layout *lay
         if (cancelled(cancel)) { free(fb); free(rows); skv_surf_layout_index_free(ix); return SKV_SURF_ECANCEL; }
         for (int64_t j = 0; j < W; j++) {
             int64_t t = i * W + j;
-            int32_t f = lay->face[t];
-            if (f < 0 || f >= m->nf || !m->valid[f]) continue;
+            int32_t f = mesh_face(m, lay->face[t]);
+            if (f < 0 || !m->valid[f]) continue;
             fmap *fm = &ix->f[f];
             fbuild *b = &fb[f];
             int32_t sj = (int32_t)(2 * j < W ? j + W : j);
@@ -351,7 +354,7 @@ int skv_surf_layout_index_new(const skv_surf_mesh *m, const skv_surf_layout *lay
             for (int64_t i = fm->i0; i <= fm->i1; i++)
                 for (int64_t ju = fm->j0; ju <= fm->j1; ju++) {
                     int64_t t = i * W + (ju >= W ? ju - W : ju);
-                    if (lay->face[t] != f) continue;
+                    if (lay->face[t] != m->ext[f]) continue;
                     cand_update(bw, t, i, ju, first);
                     first = 0;
                 }
@@ -359,12 +362,27 @@ int skv_surf_layout_index_new(const skv_surf_mesh *m, const skv_surf_layout *lay
         fm->fit = fit_face(m, lay, W, H, f, b, wrap, fm);
     }
     free(fb);
+    /* the drawing order (the fitted faces' rows and stored texels are laid out in it too) */
+    okey *ok = malloc(sizeof(okey) * snf);
+    ix->order = malloc(sizeof(int32_t) * snf);
+    if (!ok || !ix->order) { free(ok); skv_surf_layout_index_free(ix); return SKV_SURF_ENOMEM; }
+    ix->norder = 0;
+    for (int32_t f = 0; f < m->nf; f++)
+        if (ix->f[f].count) {
+            ok[ix->norder].key = (int64_t)(ix->f[f].i0 / ORDER_ROWS) * ((int64_t)1 << 32) + ix->f[f].j0;
+            ok[ix->norder++].face = f;
+        }
+    qsort(ok, (size_t)ix->norder, sizeof(okey), cmp_okey);
+    for (int32_t k = 0; k < ix->norder; k++) ix->order[k] = ok[k].face;
+    free(ok);
     int64_t nlist = 0;
     for (int32_t f = 0; f < m->nf; f++)
         if (ix->f[f].count && !ix->f[f].fit) { ix->f[f].list = nlist; nlist += ix->f[f].count; }
     int64_t nspan = 0;
-    for (int32_t f = 0; f < m->nf; f++)
-        if (ix->f[f].count && ix->f[f].fit) { ix->f[f].span = nspan; nspan += (int64_t)ix->f[f].i1 - ix->f[f].i0 + 1; }
+    for (int32_t o = 0; o < ix->norder; o++) {
+        fmap *fm = &ix->f[ix->order[o]];
+        if (fm->fit) { fm->span = nspan; nspan += (int64_t)fm->i1 - fm->i0 + 1; }
+    }
     ix->tex = malloc(sizeof(int64_t) * (size_t)(nlist ? nlist : 1));
     ix->span = skv_big_alloc(sizeof(int32_t) * 2 * (size_t)(nspan ? nspan : 1));
     if (!ix->tex || !ix->span) { skv_surf_layout_index_free(ix); return SKV_SURF_ENOMEM; }
@@ -380,8 +398,8 @@ int skv_surf_layout_index_new(const skv_surf_mesh *m, const skv_surf_layout *lay
         if (cancelled(cancel)) { free(fill); skv_surf_layout_index_free(ix); return SKV_SURF_ECANCEL; }
         for (int64_t j = 0; j < W; j++) {
             int64_t t = i * W + j;
-            int32_t f = lay->face[t];
-            if (f < 0 || f >= m->nf || !m->valid[f]) continue;
+            int32_t f = mesh_face(m, lay->face[t]);
+            if (f < 0 || !m->valid[f]) continue;
             fmap *fm = &ix->f[f];
             if (!fm->fit) { ix->tex[fm->list + fill[f]++] = t; continue; }
             int64_t ju = j < fm->j0 ? j + W : j;
@@ -406,19 +424,6 @@ int skv_surf_layout_index_new(const skv_surf_mesh *m, const skv_surf_layout *lay
         fm->slack += 1e-3 + 1e-9 * (fabs(fm->c[0]) + fabs(fm->c[1]));
         if (!(fm->slack < 1e9)) { fm->fit = 0; fm->list = -1; }
     }
-    /* the drawing order */
-    okey *ok = malloc(sizeof(okey) * snf);
-    ix->order = malloc(sizeof(int32_t) * snf);
-    if (!ok || !ix->order) { free(ok); skv_surf_layout_index_free(ix); return SKV_SURF_ENOMEM; }
-    ix->norder = 0;
-    for (int32_t f = 0; f < m->nf; f++)
-        if (ix->f[f].count) {
-            ok[ix->norder].key = (int64_t)(ix->f[f].i0 / ORDER_ROWS) * ((int64_t)1 << 32) + ix->f[f].j0;
-            ok[ix->norder++].face = f;
-        }
-    qsort(ok, (size_t)ix->norder, sizeof(okey), cmp_okey);
-    for (int32_t k = 0; k < ix->norder; k++) ix->order[k] = ok[k].face;
-    free(ok);
     /* fits refused after all (their texels stray): list them too */
     int refused = 0;
     for (int32_t f = 0; f < m->nf; f++) refused |= ix->f[f].count && ix->f[f].list < 0;
@@ -500,6 +505,7 @@ typedef struct raster_job {
     const skv_surf_layout *lay;
     const skv_surf_layout_index *ix;
     const skv_surf_records *r;
+    int caller_faces;       /* r's faces are the caller's numbers (else the mesh's) */
     const int32_t *sj, *se; /* the merged segments that draw: their first and last points */
     int64_t s0, s1;         /* phase 1: merged segments s0..s1-1 to hand to faces */
     pair_list pairs;        /* phase 1 output */
@@ -570,7 +576,9 @@ static void *hand_out(void *arg) {
         if (((k - j->s0) & 1023) == 0 && j->cancel && *j->cancel) { j->err = SKV_SURF_ECANCEL; break; }
         rseg seg;
         seg_at(j->r, j->sj[k], j->se[k], &seg);
-        int32_t nq = reach_faces(m, fp, &fs, &seg, j->r->face[j->sj[k]], j->r->face[j->se[k]]);
+        int32_t fa = j->r->face[j->sj[k]], fb = j->r->face[j->se[k]];
+        if (j->caller_faces) { fa = mesh_face(m, fa); fb = mesh_face(m, fb); }
+        int32_t nq = reach_faces(m, fp, &fs, &seg, fa, fb);
         for (int32_t q = 0; q < nq; q++)
             if (fp[fs.queue[q]] >= 0.0 && pair_push(&j->pairs, (int32_t)k, fs.queue[q])) { j->err = SKV_SURF_ENOMEM; break; }
     }
@@ -627,10 +635,10 @@ static inline void draw_texel(const raster_job *j, const face_cache *fc, const r
 static inline void draw_span(const raster_job *j, const face_cache *fc, const rseg *g, int32_t f, const double P[9],
                              int64_t i, int32_t j0, int32_t j1) {
     int64_t W = j->ix->width;
-    const int32_t *face = j->lay->face + i * W;
+    const int32_t *face = j->lay->face + i * W, fe = j->m->ext[f]; /* (the layout has the caller's numbers) */
     for (int32_t c = j0; c <= j1; c++) {
         int32_t cc = c >= W ? c - (int32_t)W : c;
-        if (face[cc] == f) draw_texel(j, fc, g, P, i * W + cc, i, c);
+        if (face[cc] == fe) draw_texel(j, fc, g, P, i * W + cc, i, c);
     }
 }
 
@@ -680,6 +688,7 @@ static void draw_pair(const raster_job *j, const face_cache *fc, const rseg *g, 
     const skv_surf_layout_index *ix = j->ix;
     double H = (double)ix->height;
     int64_t W = ix->width;
+    int32_t fe = m->ext[f]; /* f in the layout (the caller's number) */
     if (!fm->fit) {
         const int64_t *tl = ix->tex + fm->list;
         for (int32_t q2 = 0; q2 < fm->count; q2++)
@@ -717,7 +726,7 @@ static void draw_pair(const raster_job *j, const face_cache *fc, const rseg *g, 
                 if (ex * ex + ey * ey > rad2) continue;
                 int32_t cc = c >= W ? c - (int32_t)W : c;
                 if (ix->xs) draw_stored(j, g, P, ix->xs + xb + c, i * W + cc);
-                else if (face[cc] == f) draw_texel(j, fc, g, P, i * W + cc, i, c);
+                else if (face[cc] == fe) draw_texel(j, fc, g, P, i * W + cc, i, c);
             }
         }
         return;
@@ -733,7 +742,7 @@ static void draw_pair(const raster_job *j, const face_cache *fc, const rseg *g, 
         for (int32_t c = c0; c <= c1; c++) {
             int32_t cc = c >= W ? c - (int32_t)W : c;
             if (ix->xs) draw_stored(j, g, P, ix->xs + xb + c, i * W + cc);
-            else if (face[cc] == f) draw_texel(j, fc, g, P, i * W + cc, i, c);
+            else if (face[cc] == fe) draw_texel(j, fc, g, P, i * W + cc, i, c);
         }
     }
 }
@@ -764,7 +773,7 @@ static void *draw_band(void *arg) {
                     const int32_t *sp = ix->span + 2 * (fm->span + i - fm->i0), *face = j->lay->face + i * W;
                     for (int32_t c = sp[0]; c <= sp[1]; c++) {
                         int32_t cc = c >= W ? c - (int32_t)W : c;
-                        if (face[cc] == f) texel_at(j->lay, P, i * W + cc, cache + 4 * ((i - i0) * fc.bw + (c - fc.j0)));
+                        if (face[cc] == j->m->ext[f]) texel_at(j->lay, P, i * W + cc, cache + 4 * ((i - i0) * fc.bw + (c - fc.j0)));
                     }
                 }
             }
@@ -829,10 +838,11 @@ static int raster_setup(const skv_surf_mesh *m, const skv_surf_layout *lay, int3
 
 /* Draw the ns segments of r from point sj[k] to point se[k] into height (a minimum with what it holds),
  * on threads (1 or 2): each segment's faces found (the segments shared out), then the pairs by face,
- * each thread drawing its band of rows. */
+ * each thread drawing its band of rows. r's faces are the caller's numbers with caller_faces, else
+ * the mesh's. */
 static int draw_segments(const skv_surf_mesh *m, const skv_surf_layout *lay, const skv_surf_layout_index *ix,
-                         const skv_surf_records *r, const int32_t *sj, const int32_t *se, int64_t ns, int32_t profile,
-                         int threads, volatile int *cancel, float *height) {
+                         const skv_surf_records *r, int caller_faces, const int32_t *sj, const int32_t *se, int64_t ns,
+                         int32_t profile, int threads, volatile int *cancel, float *height) {
     raster_job jobs[2];
     memset(jobs, 0, sizeof jobs);
     int64_t *pstart = NULL;
@@ -842,7 +852,7 @@ static int draw_segments(const skv_surf_mesh *m, const skv_surf_layout *lay, con
     if (ns < 1024) nt = 1; /* the work is per segment (and texel): not worth a thread for a few */
     for (int t = 0; t < nt; t++) {
         raster_job *jb = &jobs[t];
-        jb->m = m; jb->lay = lay; jb->ix = ix; jb->r = r; jb->sj = sj; jb->se = se;
+        jb->m = m; jb->lay = lay; jb->ix = ix; jb->r = r; jb->caller_faces = caller_faces; jb->sj = sj; jb->se = se;
         jb->s0 = ns * t / nt; jb->s1 = ns * (t + 1) / nt;
         jb->profile = profile; jb->cancel = cancel; jb->height = height;
     }
@@ -899,7 +909,7 @@ int skv_surf_rasterize(const skv_surf_mesh *m, const skv_surf_records *r, const 
             se[ns++] = (int32_t)e;
             j = e;
         }
-    rc = draw_segments(m, lay, ix, r, sj, se, ns, profile, threads, cancel, height);
+    rc = draw_segments(m, lay, ix, r, 1, sj, se, ns, profile, threads, cancel, height);
 out:
     free(sj);
     skv_surf_layout_index_free(own);
@@ -984,7 +994,7 @@ static int draw_rest(skv_drawer *d) {
     }
     skv_surf_records r = {n, (int64_t)n2, NULL, face, pos, width, depth};
     raster_job *j = &d->job;
-    int rc = draw_segments(j->m, j->lay, j->ix, &r, sj, se, n, j->profile, 2, j->cancel, j->height);
+    int rc = draw_segments(j->m, j->lay, j->ix, &r, 0, sj, se, n, j->profile, 2, j->cancel, j->height);
     free(pos);
     free(face);
     return rc;

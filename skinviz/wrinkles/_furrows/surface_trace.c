@@ -660,7 +660,7 @@ static int trace_run(const skv_surf_mesh *m, const double *d, uint64_t seed, con
         t.rng_angle = mix_seed(seed, (uint64_t)n, 1);
         uint64_t rng_seed = mix_seed(seed, (uint64_t)n, 2);
         static const double third[3] = {1.0 / 3.0, 1.0 / 3.0, 1.0 / 3.0};
-        if (p->centroids)
+        if (p->centroids) /* in the mesh's order: each furrow starts near the last (their faces in the cache) */
             for (int32_t i = 0; i < n && !t.err; i++)
                 if (try_seed(&t, faces[i], third, &nfur)) break;
         double area = 0.0;
@@ -684,6 +684,8 @@ static int trace_run(const skv_surf_mesh *m, const double *d, uint64_t seed, con
     if (t.err) { tracer_free(&t); return t.err; }
     skv_surf_furrows *r = t.rec;
     t.rec = NULL;
+    for (int64_t i = 0; i < r->n_points; i++) /* the caller's numbers */
+        if (r->face[i] >= 0 && r->face[i] < m->nf) r->face[i] = m->ext[r->face[i]];
     r->stats = t.st;
     r->stats.furrows = r->n_furrows;
     r->stats.points = r->n_points;
