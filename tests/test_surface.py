@@ -104,6 +104,20 @@ def test_the_same_faces_in_another_order_give_the_same_furrows(hand, hand_furrow
     assert np.array_equal(np.where(adj >= 0, perm[adj], -1), surf.adjacency()[perm])
 
 
+def test_shuffled_faces_of_a_mesh_over_65536_faces_give_the_same_furrows():
+    # the random seeds are sorted by face in blocks (by 16-bit digits: two passes above 65536 faces)
+    V, F = grid_mesh(183, 30.0)
+    assert len(F) > 65536
+    fl = constant_fields(len(V), (1.0, 0.3, 0), (-0.3, 1.0, 0))
+    p = SurfaceFurrowParams(spacing_mm=1.5, centroids=False)   # random seeds only
+    fur = trace_surface_furrows(type("M", (), {"V": V, "F": F})(), fl, p)
+    assert fur.n_furrows > 20
+    perm = np.random.default_rng(5).permutation(len(F))
+    shuffled = trace_surface_furrows(type("M", (), {"V": V, "F": F[perm]})(), fl, p)
+    assert np.array_equal(perm[shuffled.face], fur.face)
+    assert all(np.array_equal(getattr(shuffled, k), getattr(fur, k)) for k in RECORD_FIELDS if k != "face")
+
+
 def test_a_trace_after_others_on_the_same_mesh_gives_a_fresh_meshs_records(hand, hand_furrows):
     # nothing of an earlier trace on the mesh (other parameters, two fields at once) reaches a later one
     m, fl, surf = hand

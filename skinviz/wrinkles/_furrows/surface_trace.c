@@ -569,14 +569,17 @@ static uint64_t mix_seed(uint64_t seed, uint64_t a, uint64_t b) {
 }
 
 /* A random seed: a face drawn by area (cdf: the n faces' cumulative areas) and a point uniform in it.
- * Seeds are drawn SEED_AHEAD before their test, from the same stream in the same order: the memory
- * of a seed's face (frame, neighbours, bucket head) is asked for when it is drawn, its bucket's first
- * chunk half way (once the head is in), while the seeds before it are tested. */
+ * The seeds are drawn SEED_BLOCK at a time, from the same stream in the same order, and each block
+ * is tried in the mesh's order of their faces (then in the order drawn): a sweep over the surface, as
+ * the centroids are tried, so that a seed's face and its buckets are mostly in the cache after the
+ * seeds before it, and a furrow it starts lies near the last one. The seeds SEED_AHEAD ahead have
+ * their face's frame, neighbours and bucket head asked for, and half as far ahead their bucket's
+ * first chunk (once the head is in). */
+#define SEED_BLOCK 65536
 #define SEED_AHEAD 8
 typedef struct seed_t { double b[3]; int32_t f; } seed_t;
 
-static void draw_seed(const tracer *t, uint64_t *rng, const int32_t *faces, const double *cdf, int32_t n,
-                      double area, seed_t *q) {
+static void draw_seed(uint64_t *rng, const int32_t *faces, const double *cdf, int32_t n, double area, seed_t *q) {
     double u = rng_unif(rng) * area, r1 = rng_unif(rng), r2 = rng_unif(rng);
     int32_t lo = 0, hi = n - 1;
     while (lo < hi) {
@@ -586,6 +589,25 @@ static void draw_seed(const tracer *t, uint64_t *rng, const int32_t *faces, cons
     double sq = sqrt(r1);
     q->f = faces[lo];
     q->b[0] = 1.0 - sq; q->b[1] = sq * (1.0 - r2); q->b[2] = sq * r2;
+}
+
+/* The n seeds of in stably sorted by face into out (tmp: n more; cnt: 65537 counts), by 16-bit digits
+ * of the face number (one pass below 65536 faces). Returns the sorted array (out or tmp). */
+static seed_t *sort_seeds(const seed_t *in, seed_t *out, seed_t *tmp, int64_t n, int32_t nf, int64_t *cnt) {
+    const seed_t *src = in;
+    seed_t *dst = out;
+    for (int shift = 0; shift == 0 || (shift < 32 && (nf - 1) >> shift); shift += 16) {
+        memset(cnt, 0, sizeof(int64_t) * 65537);
+        for (int64_t k = 0; k < n; k++) cnt[(((uint32_t)src[k].f >> shift) & 0xffff) + 1]++;
+        for (int d = 0; d < 65536; d++) cnt[d + 1] += cnt[d];
+        for (int64_t k = 0; k < n; k++) dst[cnt[((uint32_t)src[k].f >> shift) & 0xffff]++] = src[k];
+        src = dst;
+        dst = dst == out ? tmp : out;
+    }
+    return (seed_t *)src;
+}
+
+static void ask_seed(const tracer *t, const seed_t *q) {
     const char *fr = (const char *)(t->m->fr + (size_t)q->f * FR_SIZE);
     for (int l = 0; l < (int)(FR_SIZE * sizeof(double)); l += 64) SKV_PREFETCH(fr + l);
     SKV_PREFETCH(&t->m->nb[3 * (size_t)q->f]);
@@ -641,13 +663,15 @@ static int trace_run(const skv_surf_mesh *m, const double *d, uint64_t seed, con
     for (int32_t c = 0; c < m->ncomp; c++)
         if (m->comp_start[c + 1] - m->comp_start[c] > maxc) maxc = m->comp_start[c + 1] - m->comp_start[c];
     double *cdf = malloc(sizeof(double) * (size_t)(maxc ? maxc : 1));
+    seed_t *sd = NULL; /* a block of seeds, and twice as many to sort it (csd each) */
+    int64_t csd = 0, *cnt = malloc(sizeof(int64_t) * 65537);
     t.head = malloc(sizeof(int32_t) * snf);
-    if (!cdf || !t.head || face_search_init(&t.fs, m->nf) != SKV_SURF_OK) {
-        free(cdf); tracer_free(&t);
+    if (!cdf || !cnt || !t.head || face_search_init(&t.fs, m->nf) != SKV_SURF_OK) {
+        free(cdf); free(sd); free(cnt); tracer_free(&t);
         return SKV_SURF_ENOMEM;
     }
     for (size_t i = 0; i < snf; i++) t.head[i] = -1;
-    if (presize(&t)) { free(cdf); tracer_free(&t); return SKV_SURF_ENOMEM; }
+    if (presize(&t)) { free(cdf); free(sd); free(cnt); tracer_free(&t); return SKV_SURF_ENOMEM; }
     int32_t nfur = 0;
     for (int32_t c = 0; c < m->ncomp && !t.err; c++) {
         /* each connected piece has its own streams, keyed by the seed and the piece's size only, so
@@ -667,20 +691,27 @@ static int trace_run(const skv_surf_mesh *m, const double *d, uint64_t seed, con
         for (int32_t i = 0; i < n; i++) { area += m->fr[(size_t)faces[i] * FR_SIZE + FR_A]; cdf[i] = area; }
         double ns = ceil(p->seed_density * area);
         int64_t nseeds = ns > 0 && ns <= SKV_SURF_MAX_SEEDS ? (int64_t)ns : 0;
-        seed_t ring[SEED_AHEAD];
-        int64_t drawn = 0;
-        for (int64_t s = 0; s < nseeds && !t.err; s++) {
-            for (; drawn < nseeds && drawn < s + SEED_AHEAD; drawn++)
-                draw_seed(&t, &rng_seed, faces, cdf, n, area, &ring[drawn % SEED_AHEAD]);
-            if (s + SEED_AHEAD / 2 < drawn) {
-                int32_t ch = t.head[ring[(s + SEED_AHEAD / 2) % SEED_AHEAD].f];
-                if (ch >= 0) for (int l = 0; l < 128; l += 64) SKV_PREFETCH((const char *)&t.chunks[ch] + l);
+        for (int64_t s0 = 0; s0 < nseeds && !t.err; s0 += SEED_BLOCK) {
+            int64_t nb = nseeds - s0 < SEED_BLOCK ? nseeds - s0 : SEED_BLOCK;
+            if (nb > csd) {
+                free(sd);
+                sd = malloc(sizeof(seed_t) * 3 * (size_t)nb);
+                csd = sd ? nb : 0;
+                if (!sd) { t.err = SKV_SURF_ENOMEM; break; }
             }
-            const seed_t *q = &ring[s % SEED_AHEAD];
-            if (try_seed(&t, q->f, q->b, &nfur)) break;
+            for (int64_t k = 0; k < nb; k++) draw_seed(&rng_seed, faces, cdf, n, area, &sd[k]);
+            const seed_t *q = sort_seeds(sd, sd + csd, sd + 2 * csd, nb, m->nf, cnt);
+            for (int64_t k = 0; k < nb && !t.err; k++) {
+                if (k + SEED_AHEAD < nb) ask_seed(&t, &q[k + SEED_AHEAD]);
+                if (k + SEED_AHEAD / 2 < nb) {
+                    int32_t ch = t.head[q[k + SEED_AHEAD / 2].f];
+                    if (ch >= 0) for (int l = 0; l < 128; l += 64) SKV_PREFETCH((const char *)&t.chunks[ch] + l);
+                }
+                if (try_seed(&t, q[k].f, q[k].b, &nfur)) break;
+            }
         }
     }
-    free(cdf);
+    free(cdf); free(sd); free(cnt);
     if (t.err) { tracer_free(&t); return t.err; }
     skv_surf_furrows *r = t.rec;
     t.rec = NULL;
