@@ -19,6 +19,7 @@ from skinviz.wrinkles.furrows import (
     core_params,
     estimate_bytes,
     face_id_image,
+    min_and_noise,
     rasterize_furrows,
 )
 
@@ -390,6 +391,32 @@ def test_no_noise_is_the_clamp_alone_inside_the_mesh():
     np.testing.assert_array_equal(out[1], h0[1])   # outside the mesh: as given
     # the same as the pass with its hashes (a noise too small to change these values)
     np.testing.assert_array_equal(out, apply_noise(h0, 1e-30, 3, fid))
+
+
+@pytest.mark.parametrize("threads", [1, 2])
+def test_min_and_noise_is_the_minimum_then_the_noise_with_its_count(threads):
+    rng = np.random.default_rng(7)
+    ha = rng.uniform(-0.2, 1.2, (33, 40)).astype(np.float32)
+    hb = rng.uniform(0.3, 1.0, (33, 40)).astype(np.float32)
+    hb[rng.random(hb.shape) < 0.3] = 1.0
+    ha[0, :3] = np.nan                              # a NaN in either gives a NaN (np.minimum)
+    hb[1, :3] = np.nan
+    fid = np.where(rng.random(ha.shape) < 0.7, 5, -1).astype(np.int32)
+    ref0 = np.minimum(ha, hb)
+    for noise in (0.0, 0.35):
+        h0, h, below = min_and_noise(ha, hb, noise, 11, fid, threads=threads)
+        np.testing.assert_array_equal(h0, ref0)
+        np.testing.assert_array_equal(h, apply_noise(ref0, noise, 11, fid, threads=1))
+        assert below == np.count_nonzero(ref0 < 1.0) and 0 < below < ha.size
+    out0, out = np.empty_like(ha), np.empty_like(ha)
+    r0, r, _ = min_and_noise(ha, hb, 0.1, 2, fid, out0=out0, out=out, threads=threads)
+    assert r0 is out0 and r is out
+    with pytest.raises(ValueError, match="distinct"):
+        min_and_noise(ha, hb, 0.1, 2, fid, out0=out0, out=out0)
+    with pytest.raises(ParameterError, match="noise"):
+        min_and_noise(ha, hb, 1.5, 2, fid)
+    with pytest.raises(ValueError, match="shape"):
+        min_and_noise(ha, hb[:-1], 0.1, 2, fid)
 
 
 def test_memory_guard_states_the_bytes_needed():

@@ -65,6 +65,31 @@ def test_matches_the_numpy_reference_on_a_tilted_surface(periodic):
     np.testing.assert_allclose(world, ref, atol=2e-6)
 
 
+@pytest.mark.parametrize("periodic", [False, True])
+@pytest.mark.parametrize("W", [23, 24, 5])
+def test_world_map_alone_is_the_world_map_drawn_with_the_tangent_map(periodic, W):
+    # the world map alone takes a four-texel loop; with the tangent map, the texel-by-texel one:
+    # the same values bit for bit, inside and outside the mesh, at the seam and the last column
+    H = 17
+    x0, x1 = (0.0, float(W)) if periodic else (1.0, W - 0.5)   # (periodic: inside on both sides of the seam)
+    tex = grid_mesh(W, H, n=3, x0=x0, y0=2, x1=x1, y1=H - 1, normal=(0.3, -0.2, 0.9), periodic=periodic)
+    rng = np.random.default_rng(W)
+    h = rng.uniform(0.0, 1.0, (H, W)).astype(np.float32)
+    h[4, 2], h[6, 3], h[8, W - 1], h[0, 1] = np.nan, np.inf, -np.inf, np.nan
+    fid = prepare_mesh(tex).faceid()
+    assert (fid < 0).any() and (fid >= 0).any()
+    for k, threads in ((0.7, 1), (0.7, 2), (1e6, 1)):
+        alone, none = normal_maps(tex, h, k, tangent=False, threads=threads)
+        both, _ = normal_maps(tex, h, k, threads=threads)
+        assert none is None
+        np.testing.assert_array_equal(alone, both)
+    clean = rng.uniform(0.0, 1.0, (H, W)).astype(np.float32)
+    alone, _ = normal_maps(tex, clean, 0.7, tangent=False)
+    inside = fid >= 0
+    ref = perturb_normals(base_normals(tex), clean, 0.7, periodic=periodic)
+    np.testing.assert_allclose(alone[inside], ref[inside], atol=2e-6)
+
+
 def test_sinusoid_height_matches_analytic_slopes():
     # h = A sin(w s): eq. 4.11's forward difference of the exact function, through eq. 4.10
     H, W = 8, 64

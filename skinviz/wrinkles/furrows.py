@@ -377,6 +377,30 @@ def apply_noise(h0: np.ndarray, noise: float, seed: int, faceid: np.ndarray | No
     return out
 
 
+def min_and_noise(ha: np.ndarray, hb: np.ndarray, noise: float, seed: int, faceid: np.ndarray, *,
+                  out0: np.ndarray | None = None, out: np.ndarray | None = None,
+                  threads: int | None = None) -> tuple[np.ndarray, np.ndarray, int]:
+    """``h0 = np.minimum(ha, hb)`` and ``h = apply_noise(h0, noise, seed, faceid)`` in one pass over
+    the texels (both fields' heights joined and noised: an edit reads and writes each texel once).
+    Returns ``(h0, h, np.count_nonzero(h0 < 1))``; ``h0`` and ``h`` are written into ``out0`` and
+    ``out`` when given (float32 (H, W) arrays, distinct from each other and from ``ha`` and ``hb``)."""
+    if not (0.0 <= float(noise) <= 1.0):
+        raise ParameterError(f"noise = {noise!r} is out of range [0.0, 1.0]")
+    shape = np.shape(ha)
+    if len(shape) != 2 or np.shape(hb) != shape or np.shape(faceid) != shape:
+        raise ValueError(f"ha {np.shape(ha)}, hb {np.shape(hb)} and faceid {np.shape(faceid)} must be one (H, W) shape")
+    out0 = np.empty(shape, dtype=np.float32) if out0 is None else out0
+    out = np.empty(shape, dtype=np.float32) if out is None else out
+    for name, a in (("out0", out0), ("out", out)):
+        if a.shape != shape or a.dtype != np.float32 or not a.flags.c_contiguous:
+            raise ValueError(f"{name} has shape {a.shape} and dtype {a.dtype}; expected {shape} float32")
+    a, b = (np.ascontiguousarray(x, dtype=np.float32) for x in (ha, hb))
+    fid = np.ascontiguousarray(faceid, dtype=np.int32)
+    nthreads = default_threads(shape[1], shape[0]) if threads is None else int(threads)
+    below = int(_furrows.min_noise(a, b, out0, out, fid, float(noise), noise_seed(seed), nthreads))
+    return out0, out, below
+
+
 # ----------------------------------------------------------------------------- generator ----
 
 @dataclass(eq=False)

@@ -37,6 +37,7 @@ from skinviz.wrinkles.furrows import (
     WrinkleMaps,
     apply_noise,
     keep_precompute,
+    min_and_noise,
     precompute,
 )
 from skinviz.wrinkles.prepared import PreparedMesh, default_threads, prepare_mesh
@@ -282,16 +283,22 @@ class SurfaceGenerator(WrinkleGenerator):
         t2 = time.perf_counter()
         prev = self.maps.height0 if self.maps is not None else None
         name = "h0b" if prev is not None and prev is self._bufs.get("h0a") else "h0a"
+        below = None   # texels of h0 below 1, when counted on the way
         if both:  # each field's raster kept: an edit of one field draws that one
             h1, h2 = (self._field_raster(k, lay, cancel) for k in (1, 2))
-            h0 = np.minimum(h1, h2, out=self._buf(name, (H, W)))   # = the joint raster (a minimum, bit for bit)
+            t3 = time.perf_counter()
+            if cancel is not None and cancel.cancelled:
+                raise GenerateCancelled("the generate was cancelled; nothing was written")
+            # the joint raster (their minimum, bit for bit) and its noise, in one pass
+            h0, h, below = min_and_noise(h1, h2, params.noise, params.seed, faceid, out0=self._buf(name, (H, W)),
+                                         out=self._buf("h", (H, W)), threads=self.threads)
         else:
             h0 = rasterize_surface_furrows(fur, lay, threads=self.surface_threads, cancel=cancel,
                                            out=self._buf(name, (H, W)))
-        t3 = time.perf_counter()
-        if cancel is not None and cancel.cancelled:
-            raise GenerateCancelled("the generate was cancelled; nothing was written")
-        h = apply_noise(h0, params.noise, params.seed, faceid, out=self._buf("h", (H, W)), threads=self.threads)
+            t3 = time.perf_counter()
+            if cancel is not None and cancel.cancelled:
+                raise GenerateCancelled("the generate was cancelled; nothing was written")
+            h = apply_noise(h0, params.noise, params.seed, faceid, out=self._buf("h", (H, W)), threads=self.threads)
         t4 = time.perf_counter()
         nw = self._normals(h, params, cancel)
         t5 = time.perf_counter()
@@ -308,7 +315,7 @@ class SurfaceGenerator(WrinkleGenerator):
             "segments": int(sum(v["segments"] for v in per_field.values())),
             "mesh_texels": n_inside,
             # (the height is 1 outside the mesh: the texels below 1 are inside)
-            "coverage": float(np.count_nonzero(h0 < 1.0) / n_inside) if n_inside else 0.0,
+            "coverage": float((np.count_nonzero(h0 < 1.0) if below is None else below) / n_inside) if n_inside else 0.0,
         }
         timings = {"layout": t1 - t0, "trace": t2 - t1, "furrows": t3 - t2, "noise": t4 - t3, "normal_map": t5 - t4,
                    "generate": t5 - t0}

@@ -136,6 +136,23 @@ int main(int argc, char **argv) {
         }
         skv_apply_noise(h0, img, fid, n, val(0.0, 1.0, sp), rnd(), irange(1, 2));
         skv_apply_noise(img, img, fid, n, val(0.0, 1.0, sp), rnd(), irange(1, 2)); /* in place */
+        { /* two heights' minimum and noise in one pass, against the minimum then skv_apply_noise */
+            float *m0 = xmalloc(sizeof(float) * (n ? n : 1)), *m1 = xmalloc(sizeof(float) * (n ? n : 1));
+            float *r0 = xmalloc(sizeof(float) * (n ? n : 1)), *r1 = xmalloc(sizeof(float) * (n ? n : 1));
+            double kn = val(0.0, 1.0, sp);
+            uint64_t ns = rnd();
+            int64_t below = skv_min_noise(h0, img, m0, m1, fid, n, kn, ns, irange(1, 2)), rb = 0;
+            for (size_t i = 0; i < n; i++) {
+                float a = h0[i], b = img[i];
+                r0[i] = a != a ? a : (b != b ? b : (a < b ? a : b));
+                rb += r0[i] < 1.0f;
+            }
+            skv_apply_noise(r0, r1, fid, n, kn, ns, 1);
+            if (below != rb || memcmp(m0, r0, sizeof(float) * n) || memcmp(m1, r1, sizeof(float) * n)) {
+                fprintf(stderr, "skv_min_noise differs\n"); return 1;
+            }
+            free(m0); free(m1); free(r0); free(r1);
+        }
         float *base = xmalloc(sizeof(float) * 3 * n), *w3 = xmalloc(sizeof(float) * 3 * n), *t3 = xmalloc(sizeof(float) * 3 * n);
         { /* gutters: random (also out-of-range) index pairs, 1 and 3 floats a texel, against a plain copy loop */
             int64_t gm = irange(0, (int)(2 * n + 3));
@@ -162,6 +179,17 @@ int main(int argc, char **argv) {
                                  rnd() % 3 ? w3 : NULL, rnd() % 3 ? t3 : NULL, irange(1, 2), cf);
         if (rc == SKV_ECANCELED && cancel_flag) rc = SKV_OK; /* stopped as asked; w3 and t3 are not read */
         if (rc != SKV_OK) { fprintf(stderr, "skv_perturb_normals rc %d\n", rc); return 1; }
+        { /* the world map alone (four texels at a time) against the world map drawn with the tangent map */
+            float *wa = xmalloc(sizeof(float) * 3 * (n ? n : 1)), *wb = xmalloc(sizeof(float) * 3 * (n ? n : 1));
+            double ks = val(-2, 2, sp), kt = val(-2, 2, sp);
+            int th = irange(1, 2);
+            if (skv_perturb_normals(W, H, periodic, fid, base, img, ks, kt, wa, NULL, th, NULL) != SKV_OK ||
+                skv_perturb_normals(W, H, periodic, fid, base, img, ks, kt, wb, t3, th, NULL) != SKV_OK ||
+                memcmp(wa, wb, sizeof(float) * 3 * n)) {
+                fprintf(stderr, "world map alone differs\n"); return 1;
+            }
+            free(wa); free(wb);
+        }
         /* to object space with random (also NaN, zero) per-vertex frames */
         double *frames = xmalloc(sizeof(double) * 9 * (size_t)(nv > 0 ? nv : 1));
         for (int64_t i = 0; i < 9 * (int64_t)nv; i++) frames[i] = val(-2, 2, sp);

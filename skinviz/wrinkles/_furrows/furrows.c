@@ -27,6 +27,9 @@
 #include <string.h>
 #if !defined(_WIN32)
 #include <pthread.h>
+#if defined(__SSE2__)
+#include <emmintrin.h>
+#endif
 #define SKV_HAVE_THREADS 1
 #else
 #define SKV_HAVE_THREADS 0
@@ -1366,41 +1369,68 @@ int skv_gather_texels(float *img, int64_t n, int32_t k, int64_t m, const int64_t
     return 0;
 }
 
-typedef struct { const float *h0; float *out; const int32_t *faceid; size_t i0, i1; uint64_t key; float k; } noise_task;
+typedef struct {
+    const float *h0, *hb;  /* hb: NULL, or the second height (h0 is then the minimum of the two) */
+    float *out, *min_out;  /* min_out: where that minimum goes (with hb) */
+    const int32_t *faceid;
+    size_t i0, i1;
+    uint64_t key;
+    float k;
+    int64_t below;         /* with hb: the minimum's texels below 1 */
+} noise_task;
+
+/* np.minimum's: a NaN in either gives a NaN. */
+static inline float min_nan(float a, float b) { return a != a ? a : (b != b ? b : (a < b ? a : b)); }
 
 static void noise_run(void *p) {
-    const noise_task *t = (const noise_task *)p;
-    if (t->k == 0.0f && !signbit(t->k)) { /* no noise: the loop below's clamp alone, without the hashes */
-        for (size_t i = t->i0; i < t->i1; i++) {
-            float v = t->h0[i];
-            if (t->faceid[i] >= 0) v = v < 0.0f ? 0.0f : (v > 1.0f ? 1.0f : (v != v ? 0.0f : v));
-            t->out[i] = v;
-        }
-        return;
-    }
+    noise_task *t = (noise_task *)p;
+    int64_t below = 0;
+    int hash = !(t->k == 0.0f && !signbit(t->k)); /* no noise: the clamp alone, without the hashes */
     for (size_t i = t->i0; i < t->i1; i++) {
         float v = t->h0[i];
+        if (t->hb) {
+            v = min_nan(v, t->hb[i]);
+            t->min_out[i] = v;
+            below += v < 1.0f;
+        }
         if (t->faceid[i] >= 0) {
-            float r = (float)(mix64(t->key + (uint64_t)i * UINT64_C(0x9E3779B97F4A7C15)) >> 40) * (1.0f / 16777216.0f);
-            v = v - r * t->k;
+            if (hash) {
+                float r = (float)(mix64(t->key + (uint64_t)i * UINT64_C(0x9E3779B97F4A7C15)) >> 40) * (1.0f / 16777216.0f);
+                v = v - r * t->k;
+            }
             if (v < 0.0f) v = 0.0f;
             if (v > 1.0f) v = 1.0f;
             if (v != v) v = 0.0f;
         }
         t->out[i] = v;
     }
+    t->below = below;
+}
+
+static int64_t noise_pair(const float *h0, const float *hb, float *min_out, float *out, const int32_t *faceid,
+                          size_t n, double k_noise, uint64_t seed, int threads) {
+    noise_task t[2];
+    t[0].h0 = h0; t[0].hb = hb; t[0].out = out; t[0].min_out = min_out; t[0].faceid = faceid;
+    t[0].key = mix64(seed ^ UINT64_C(0x2545F4914F6CDD1D));
+    t[0].k = (float)clampd(k_noise, -1e6, 1e6);
+    t[0].below = 0;
+    t[1] = t[0];
+    t[0].i0 = 0; t[0].i1 = threads > 1 ? n / 2 : n;
+    t[1].i0 = t[0].i1; t[1].i1 = n;
+    run_pair(noise_run, &t[0], threads > 1 ? &t[1] : NULL, threads);
+    return t[0].below + (threads > 1 ? t[1].below : 0);
 }
 
 void skv_apply_noise(const float *h0, float *out, const int32_t *faceid, size_t n, double k_noise,
                      uint64_t seed, int threads) {
     if (!h0 || !out || !faceid) return;
-    noise_task t[2];
-    t[0].h0 = h0; t[0].out = out; t[0].faceid = faceid; t[0].key = mix64(seed ^ UINT64_C(0x2545F4914F6CDD1D));
-    t[0].k = (float)clampd(k_noise, -1e6, 1e6);
-    t[1] = t[0];
-    t[0].i0 = 0; t[0].i1 = threads > 1 ? n / 2 : n;
-    t[1].i0 = t[0].i1; t[1].i1 = n;
-    run_pair(noise_run, &t[0], threads > 1 ? &t[1] : NULL, threads);
+    noise_pair(h0, NULL, NULL, out, faceid, n, k_noise, seed, threads);
+}
+
+int64_t skv_min_noise(const float *ha, const float *hb, float *h0, float *out, const int32_t *faceid, size_t n,
+                      double k_noise, uint64_t seed, int threads) {
+    if (!ha || !hb || !h0 || !out || !faceid) return -1;
+    return noise_pair(ha, hb, h0, out, faceid, n, k_noise, seed, threads);
 }
 
 /* ------------------------------------------------------------------ normal map ---- */
@@ -1525,8 +1555,108 @@ typedef struct {
     int cancelled;
 } perturb_task;
 
+/* One texel of the world-space map: base normal n, height differences hs (to the right) and ht (up),
+ * inside the mesh or not; the same operations as perturb_run's loop, without branches (an outside
+ * texel computes a value and takes (0, 0, 1)). */
+static inline void perturb_texel(const float *n, float hs, float ht, float ks, float kt, int in, float *out) {
+    hs = (hs >= -1e30f) & (hs <= 1e30f) ? hs : 0.0f; /* (NaN: 0; & not &&: no branch) */
+    ht = (ht >= -1e30f) & (ht <= 1e30f) ? ht : 0.0f;
+    hs *= ks; ht *= kt;
+    float nx = n[0], ny = n[1], nz = n[2];
+    float Nx = nx - hs * (ny * ny + nz * nz) + ht * (nx * ny);
+    float Ny = ny + hs * (nx * ny) - ht * (nx * nx + nz * nz);
+    float Nz = nz + hs * (nx * nz) + ht * (ny * nz);
+    float l2 = Nx * Nx + Ny * Ny + Nz * Nz;
+    int ok = (l2 > 1e-30f) & (l2 < 1e30f);
+    float r = 1.0f / sqrtf(ok ? l2 : 1.0f);
+    Nx = ok ? Nx * r : nx; Ny = ok ? Ny * r : ny; Nz = ok ? Nz * r : nz;
+    out[0] = in ? Nx : 0.0f;
+    out[1] = in ? Ny : 0.0f;
+    out[2] = in ? Nz : 1.0f;
+}
+
+#if defined(__SSE2__)
+/* sel(m, a, b): a where m is set, else b. */
+static inline __m128 sel4(__m128 m, __m128 a, __m128 b) { return _mm_or_ps(_mm_and_ps(m, a), _mm_andnot_ps(m, b)); }
+
+/* perturb_texel on texels j .. j + 3 at once (SSE: the same operations in the same order per lane,
+ * so the same values; the three components de-interleaved from and into (x, y, z) triples). */
+static inline void perturb_texel4(const float *n, const float *hr, const float *hu, __m128 up, __m128 ks, __m128 kt,
+                                  const int32_t *fid, float *out) {
+    __m128 a = _mm_loadu_ps(n), b = _mm_loadu_ps(n + 4), c = _mm_loadu_ps(n + 8);
+    __m128 t1 = _mm_shuffle_ps(b, c, _MM_SHUFFLE(0, 1, 0, 2));
+    __m128 nx = _mm_shuffle_ps(a, t1, _MM_SHUFFLE(2, 0, 3, 0));
+    t1 = _mm_shuffle_ps(a, b, _MM_SHUFFLE(0, 0, 0, 1));
+    __m128 t2 = _mm_shuffle_ps(b, c, _MM_SHUFFLE(0, 2, 0, 3));
+    __m128 ny = _mm_shuffle_ps(t1, t2, _MM_SHUFFLE(2, 0, 2, 0));
+    t1 = _mm_shuffle_ps(a, b, _MM_SHUFFLE(0, 1, 0, 2));
+    t2 = _mm_shuffle_ps(c, c, _MM_SHUFFLE(0, 3, 0, 0));
+    __m128 nz = _mm_shuffle_ps(t1, t2, _MM_SHUFFLE(2, 0, 2, 0));
+    __m128 hc = _mm_loadu_ps(hr), lo = _mm_set1_ps(-1e30f), hi = _mm_set1_ps(1e30f);
+    __m128 hs = _mm_sub_ps(_mm_loadu_ps(hr + 1), hc), ht = _mm_mul_ps(_mm_sub_ps(_mm_loadu_ps(hu), hc), up);
+    hs = _mm_and_ps(_mm_and_ps(_mm_cmpge_ps(hs, lo), _mm_cmple_ps(hs, hi)), hs);
+    ht = _mm_and_ps(_mm_and_ps(_mm_cmpge_ps(ht, lo), _mm_cmple_ps(ht, hi)), ht);
+    hs = _mm_mul_ps(hs, ks);
+    ht = _mm_mul_ps(ht, kt);
+    __m128 xy = _mm_mul_ps(nx, ny);
+    __m128 Nx = _mm_add_ps(_mm_sub_ps(nx, _mm_mul_ps(hs, _mm_add_ps(_mm_mul_ps(ny, ny), _mm_mul_ps(nz, nz)))),
+                           _mm_mul_ps(ht, xy));
+    __m128 Ny = _mm_sub_ps(_mm_add_ps(ny, _mm_mul_ps(hs, xy)),
+                           _mm_mul_ps(ht, _mm_add_ps(_mm_mul_ps(nx, nx), _mm_mul_ps(nz, nz))));
+    __m128 Nz = _mm_add_ps(_mm_add_ps(nz, _mm_mul_ps(hs, _mm_mul_ps(nx, nz))), _mm_mul_ps(ht, _mm_mul_ps(ny, nz)));
+    __m128 l2 = _mm_add_ps(_mm_add_ps(_mm_mul_ps(Nx, Nx), _mm_mul_ps(Ny, Ny)), _mm_mul_ps(Nz, Nz));
+    __m128 one = _mm_set1_ps(1.0f), zero = _mm_setzero_ps();
+    __m128 ok = _mm_and_ps(_mm_cmpgt_ps(l2, _mm_set1_ps(1e-30f)), _mm_cmplt_ps(l2, hi));
+    __m128 r = _mm_div_ps(one, _mm_sqrt_ps(sel4(ok, l2, one)));
+    Nx = sel4(ok, _mm_mul_ps(Nx, r), nx);
+    Ny = sel4(ok, _mm_mul_ps(Ny, r), ny);
+    Nz = sel4(ok, _mm_mul_ps(Nz, r), nz);
+    __m128 in = _mm_castsi128_ps(_mm_cmpgt_epi32(_mm_loadu_si128((const __m128i *)fid), _mm_set1_epi32(-1)));
+    Nx = sel4(in, Nx, zero);
+    Ny = sel4(in, Ny, zero);
+    Nz = sel4(in, Nz, one);
+    t1 = _mm_shuffle_ps(Nx, Ny, _MM_SHUFFLE(0, 0, 0, 0));
+    t2 = _mm_shuffle_ps(Nz, Nx, _MM_SHUFFLE(0, 1, 0, 0));
+    _mm_storeu_ps(out, _mm_shuffle_ps(t1, t2, _MM_SHUFFLE(2, 0, 2, 0)));
+    t1 = _mm_shuffle_ps(Ny, Nz, _MM_SHUFFLE(0, 1, 0, 1));
+    t2 = _mm_shuffle_ps(Nx, Ny, _MM_SHUFFLE(0, 2, 0, 2));
+    _mm_storeu_ps(out + 4, _mm_shuffle_ps(t1, t2, _MM_SHUFFLE(2, 0, 2, 0)));
+    t1 = _mm_shuffle_ps(Nz, Nx, _MM_SHUFFLE(0, 3, 0, 2));
+    t2 = _mm_shuffle_ps(Ny, Nz, _MM_SHUFFLE(0, 3, 0, 3));
+    _mm_storeu_ps(out + 8, _mm_shuffle_ps(t1, t2, _MM_SHUFFLE(2, 0, 2, 0)));
+}
+#endif
+
+/* Row i of the world-space map alone (no tangent map), four texels at a time where SSE2 is there:
+ * the same values as perturb_run's loop. */
+static void perturb_row_world(const perturb_task *q, int32_t i) {
+    int32_t W = q->W;
+    size_t row = (size_t)i * W;
+    const int32_t *fid = q->faceid + row;
+    const float *base = q->base + 3 * row, *hr = q->h + row, *hu = i > 0 ? hr - W : hr;
+    float *out = q->out_world + 3 * row, ks = q->ks, kt = q->kt, up = i > 0 ? 1.0f : 0.0f;
+    int32_t last = W - 1, j = 0;
+#if defined(__SSE2__)
+    __m128 up4 = _mm_set1_ps(up), ks4 = _mm_set1_ps(ks), kt4 = _mm_set1_ps(kt);
+    for (; j + 4 <= last; j += 4) /* (reads hr[j + 4] <= hr[last]) */
+        perturb_texel4(base + 3 * j, hr + j, hu + j, up4, ks4, kt4, fid + j, out + 3 * j);
+#endif
+    for (; j < last; j++)
+        perturb_texel(base + 3 * j, hr[j + 1] - hr[j], (hu[j] - hr[j]) * up, ks, kt, fid[j] >= 0, out + 3 * j);
+    /* the last column's right neighbour: across the seam (periodic), or none */
+    float hn = q->periodic ? hr[0] : hr[last];
+    perturb_texel(base + 3 * last, hn - hr[last], (hu[last] - hr[last]) * up, ks, kt, fid[last] >= 0, out + 3 * last);
+}
+
 static void perturb_run(void *p) {
     perturb_task *q = (perturb_task *)p;
+    if (q->out_world && !q->out_tangent) {
+        for (int32_t i = q->i0; i < q->i1; i++) {
+            if (((i - q->i0) & 63) == 0 && q->cancel && *q->cancel) { q->cancelled = 1; return; }
+            perturb_row_world(q, i);
+        }
+        return;
+    }
     int32_t W = q->W;
     const int32_t *faceid = q->faceid;
     const float *base = q->base, *h = q->h;

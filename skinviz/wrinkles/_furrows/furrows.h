@@ -155,6 +155,11 @@ int skv_gather_texels(float *img, int64_t n, int32_t k, int64_t m, const int64_t
  * elsewhere; r_i uniform in [0,1) from a counter-based hash of (seed, i). out may equal h0. */
 void skv_apply_noise(const float *h0, float *out, const int32_t *faceid, size_t n, double k_noise,
                      uint64_t seed, int threads);
+/* Two heights' minimum and its noise in one pass: h0[i] = min(ha[i], hb[i]) (a NaN in either gives a
+ * NaN, as np.minimum), then out as skv_apply_noise of h0 (h0 and out distinct from ha, hb and each
+ * other). Returns the count of h0 below 1 (-1 for a NULL array). */
+int64_t skv_min_noise(const float *ha, const float *hb, float *h0, float *out, const int32_t *faceid, size_t n,
+                      double k_noise, uint64_t seed, int threads);
 
 /* A reusable point-location structure for one projected mesh (copies uv and faces): build once,
  * rasterize many times (a generate after a parameter change needs no rebuild). */

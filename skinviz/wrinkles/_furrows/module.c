@@ -376,6 +376,38 @@ static PyObject *py_apply_noise(PyObject *self, PyObject *args) {
     Py_RETURN_NONE;
 }
 
+static PyObject *py_min_noise(PyObject *self, PyObject *args) {
+    (void)self;
+    PyObject *ha, *hb, *h0, *out, *faceid;
+    double k;
+    unsigned long long seed;
+    int threads = 1;
+    if (!PyArg_ParseTuple(args, "OOOOOdK|i", &ha, &hb, &h0, &out, &faceid, &k, &seed, &threads)) return NULL;
+    Py_buffer vh;
+    if (PyObject_GetBuffer(ha, &vh, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT) < 0) return NULL;
+    Py_ssize_t n = vh.len / 4;
+    PyBuffer_Release(&vh);
+    bufset s = {.n = 0};
+    int err = 0;
+    const float *pa = (const float *)take(&s, ha, 'f', 4, 0, n, "ha", 0, &err);
+    const float *pb = (const float *)take(&s, hb, 'f', 4, 0, n, "hb", 0, &err);
+    float *p0 = (float *)take(&s, h0, 'f', 4, 1, n, "h0", 0, &err);
+    float *po = (float *)take(&s, out, 'f', 4, 1, n, "out", 0, &err);
+    const int32_t *pf = (const int32_t *)take(&s, faceid, 'i', 4, 0, n, "faceid", 0, &err);
+    if (!err && (p0 == po || (const float *)p0 == pa || (const float *)p0 == pb || (const float *)po == pa ||
+                 (const float *)po == pb)) {
+        PyErr_SetString(PyExc_ValueError, "min_noise: h0 and out must be distinct arrays, and distinct from ha and hb");
+        err = 1;
+    }
+    if (err) { release_all(&s); return NULL; }
+    int64_t below;
+    Py_BEGIN_ALLOW_THREADS
+    below = skv_min_noise(pa, pb, p0, po, pf, (size_t)n, k, (uint64_t)seed, threads);
+    Py_END_ALLOW_THREADS
+    release_all(&s);
+    return PyLong_FromLongLong((long long)below);
+}
+
 static PyObject *py_interpolate_vertices(PyObject *self, PyObject *args) {
     (void)self;
     PyObject *uv, *faces, *faceid, *values, *out;
@@ -859,6 +891,9 @@ static PyMethodDef methods[] = {
     {"gather_texels", py_gather_texels, METH_VARARGS,
      "gather_texels(img, k, dst, src): texel dst[j] of img (texels of k float32) = texel src[j], in order."},
     {"apply_noise", py_apply_noise, METH_VARARGS, "apply_noise(h0, out, faceid, k_noise, seed, threads=1): step 9."},
+    {"min_noise", py_min_noise, METH_VARARGS,
+     "min_noise(ha, hb, h0, out, faceid, k_noise, seed, threads=1): h0 = minimum(ha, hb), out = its step 9; "
+     "returns the count of h0 below 1."},
     {"interpolate_vertices", py_interpolate_vertices, METH_VARARGS,
      "interpolate_vertices(uv, faces, W, H, periodic, faceid, values, k, out): per-vertex values at texel centres"},
     {"gutter_sources", py_gutter_sources, METH_VARARGS,
