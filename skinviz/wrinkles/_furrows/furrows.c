@@ -1583,6 +1583,13 @@ static inline __m128 sel4(__m128 m, __m128 a, __m128 b) { return _mm_or_ps(_mm_a
  * so the same values; the three components de-interleaved from and into (x, y, z) triples). */
 static inline void perturb_texel4(const float *n, const float *hr, const float *hu, __m128 up, __m128 ks, __m128 kt,
                                   const int32_t *fid, float *out) {
+    __m128 in = _mm_castsi128_ps(_mm_cmpgt_epi32(_mm_loadu_si128((const __m128i *)fid), _mm_set1_epi32(-1)));
+    if (_mm_movemask_ps(in) == 0) { /* all four outside the mesh: (0, 0, 1), their normals and heights unread */
+        _mm_storeu_ps(out, _mm_set_ps(0.0f, 1.0f, 0.0f, 0.0f));     /* (_mm_set_ps: the last lane first) */
+        _mm_storeu_ps(out + 4, _mm_set_ps(0.0f, 0.0f, 1.0f, 0.0f));
+        _mm_storeu_ps(out + 8, _mm_set_ps(1.0f, 0.0f, 0.0f, 1.0f));
+        return;
+    }
     __m128 a = _mm_loadu_ps(n), b = _mm_loadu_ps(n + 4), c = _mm_loadu_ps(n + 8);
     __m128 t1 = _mm_shuffle_ps(b, c, _MM_SHUFFLE(0, 1, 0, 2));
     __m128 nx = _mm_shuffle_ps(a, t1, _MM_SHUFFLE(2, 0, 3, 0));
@@ -1611,7 +1618,6 @@ static inline void perturb_texel4(const float *n, const float *hr, const float *
     Nx = sel4(ok, _mm_mul_ps(Nx, r), nx);
     Ny = sel4(ok, _mm_mul_ps(Ny, r), ny);
     Nz = sel4(ok, _mm_mul_ps(Nz, r), nz);
-    __m128 in = _mm_castsi128_ps(_mm_cmpgt_epi32(_mm_loadu_si128((const __m128i *)fid), _mm_set1_epi32(-1)));
     Nx = sel4(in, Nx, zero);
     Ny = sel4(in, Ny, zero);
     Nz = sel4(in, Nz, one);
