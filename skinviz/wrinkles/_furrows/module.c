@@ -352,6 +352,15 @@ static PyObject *py_gather_texels(PyObject *self, PyObject *args) {
     Py_RETURN_NONE;
 }
 
+/* The number of 4-byte items in obj's buffer (-1 with the Python error set when it has none). */
+static Py_ssize_t count_items4(PyObject *obj) {
+    Py_buffer vh;
+    if (PyObject_GetBuffer(obj, &vh, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT) < 0) return -1;
+    Py_ssize_t n = vh.len / 4;
+    PyBuffer_Release(&vh);
+    return n;
+}
+
 static PyObject *py_apply_noise(PyObject *self, PyObject *args) {
     (void)self;
     PyObject *h0, *out, *faceid;
@@ -359,10 +368,8 @@ static PyObject *py_apply_noise(PyObject *self, PyObject *args) {
     unsigned long long seed;
     int threads = 1;
     if (!PyArg_ParseTuple(args, "OOOdK|i", &h0, &out, &faceid, &k, &seed, &threads)) return NULL;
-    Py_buffer vh;
-    if (PyObject_GetBuffer(h0, &vh, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT) < 0) return NULL;
-    Py_ssize_t n = vh.len / 4;
-    PyBuffer_Release(&vh);
+    Py_ssize_t n = count_items4(h0);
+    if (n < 0) return NULL;
     bufset s = {.n = 0};
     int err = 0;
     const float *ph = (const float *)take(&s, h0, 'f', 4, 0, n, "h0", 0, &err);
@@ -383,10 +390,8 @@ static PyObject *py_min_noise(PyObject *self, PyObject *args) {
     unsigned long long seed;
     int threads = 1;
     if (!PyArg_ParseTuple(args, "OOOOOdK|i", &ha, &hb, &h0, &out, &faceid, &k, &seed, &threads)) return NULL;
-    Py_buffer vh;
-    if (PyObject_GetBuffer(ha, &vh, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT) < 0) return NULL;
-    Py_ssize_t n = vh.len / 4;
-    PyBuffer_Release(&vh);
+    Py_ssize_t n = count_items4(ha);
+    if (n < 0) return NULL;
     bufset s = {.n = 0};
     int err = 0;
     const float *pa = (const float *)take(&s, ha, 'f', 4, 0, n, "ha", 0, &err);
