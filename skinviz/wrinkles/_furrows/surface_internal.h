@@ -13,12 +13,12 @@
 enum { FR_N = 0, FR_C = 3, FR_R = 6, FR_A = 7, FR_G = 8, FR_GG = 17, FR_P = 20, FR_EE = 29, FR_SIZE = 32 };
 
 /* The mesh keeps its faces in an order of its own, along a space-filling curve through their
- * centroids, so that faces near each other on the surface lie near each other in memory: the caller's
- * order is often arbitrary (a scan's, a decimation's: neighbours thousands of faces apart), and the
- * tracer's and rasteriser's walks from face to neighbour are then mostly cache misses. Everything
- * inside numbers faces so; the functions of surface.h take and give the caller's numbers (ext, intl),
- * and everything that depends on the order (the seeds' order, the pieces' numbering) follows the
- * caller's, so the records are those of the caller's order, bit for bit. */
+ * centroids (a Morton order), so that faces near each other on the surface lie near each other in
+ * memory: the caller's order is often arbitrary (a scan's, a decimation's: neighbours thousands of
+ * faces apart). Everything inside numbers faces so, and the seeds are tried in this order (each
+ * furrow then starts near the last, its faces and buckets in the cache), so the records do not depend
+ * on the caller's order of the faces; the functions of surface.h take and give the caller's numbers
+ * (ext, intl). */
 struct skv_surf_mesh {
     int32_t nv, nf;
     double *V;        /* nv x 3 */
@@ -32,7 +32,7 @@ struct skv_surf_mesh {
     int32_t ncomp;    /* connected pieces (through nb) of valid faces */
     int32_t *comp_start; /* ncomp + 1 offsets into comp_faces */
     int32_t *comp_faces; /* valid faces, grouped by piece (numbered by their lowest face), ascending
-                          * within a piece (both by the caller's numbers) */
+                          * within a piece (both in the mesh's order) */
     double *comp_box;    /* ncomp x 4: the centre and half diagonal of each piece's corners' bounding box */
     double diag;      /* bounding-box diagonal of the valid faces' vertices */
 };
