@@ -92,14 +92,21 @@ def test_same_seed_same_records_other_seed_differs(hand, hand_furrows):
     assert abs(other.n_furrows - hand_furrows.n_furrows) < 0.1 * hand_furrows.n_furrows
 
 
+def assert_shuffle_gives_the_same_furrows(V, F, fl, p, fur, seed):
+    """The faces of (V, F) shuffled give ``fur``'s furrows on the same faces; returns the shuffle
+    (face k of the shuffle = face perm[k])."""
+    perm = np.random.default_rng(seed).permutation(len(F))
+    shuffled = trace_surface_furrows(type("M", (), {"V": V, "F": F[perm]})(), fl, p)
+    assert np.array_equal(perm[shuffled.face], fur.face)
+    assert all(np.array_equal(getattr(shuffled, k), getattr(fur, k)) for k in RECORD_FIELDS if k != "face")
+    return perm
+
+
 def test_the_same_faces_in_another_order_give_the_same_furrows(hand, hand_furrows):
     # the seeds follow the surface (the mesh's own order along a curve through the centroids), not
     # the file's order of the faces: shuffled faces give the same furrows on the same faces
     m, fl, surf = hand
-    perm = np.random.default_rng(3).permutation(m.n_faces)          # face k of the shuffle = face perm[k]
-    shuffled = trace_surface_furrows(type("M", (), {"V": m.V, "F": m.F[perm]})(), fl, SurfaceFurrowParams())
-    assert np.array_equal(perm[shuffled.face], hand_furrows.face)
-    assert all(np.array_equal(getattr(shuffled, k), getattr(hand_furrows, k)) for k in RECORD_FIELDS if k != "face")
+    perm = assert_shuffle_gives_the_same_furrows(m.V, m.F, fl, SurfaceFurrowParams(), hand_furrows, 3)
     adj = prepare_surface(type("M", (), {"V": m.V, "F": m.F[perm]})()).adjacency()
     assert np.array_equal(np.where(adj >= 0, perm[adj], -1), surf.adjacency()[perm])
 
@@ -112,10 +119,7 @@ def test_shuffled_faces_of_a_mesh_over_65536_faces_give_the_same_furrows():
     p = SurfaceFurrowParams(spacing_mm=1.5, centroids=False)   # random seeds only
     fur = trace_surface_furrows(type("M", (), {"V": V, "F": F})(), fl, p)
     assert fur.n_furrows > 20
-    perm = np.random.default_rng(5).permutation(len(F))
-    shuffled = trace_surface_furrows(type("M", (), {"V": V, "F": F[perm]})(), fl, p)
-    assert np.array_equal(perm[shuffled.face], fur.face)
-    assert all(np.array_equal(getattr(shuffled, k), getattr(fur, k)) for k in RECORD_FIELDS if k != "face")
+    assert_shuffle_gives_the_same_furrows(V, F, fl, p, fur, 5)
 
 
 def test_a_trace_after_others_on_the_same_mesh_gives_a_fresh_meshs_records(hand, hand_furrows):

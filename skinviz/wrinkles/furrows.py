@@ -359,8 +359,7 @@ def apply_noise(h0: np.ndarray, noise: float, seed: int, faceid: np.ndarray | No
     h0 = np.asarray(h0)
     if h0.ndim != 2:
         raise ValueError(f"h0 has shape {h0.shape}; expected (H, W)")
-    if not (0.0 <= float(noise) <= 1.0):
-        raise ParameterError(f"noise = {noise!r} is out of range [0.0, 1.0]")
+    _check_noise(noise)
     h0c = np.ascontiguousarray(h0, dtype=np.float32)
     if faceid is None:
         fid = np.zeros(h0c.shape, dtype=np.int32)
@@ -368,13 +367,24 @@ def apply_noise(h0: np.ndarray, noise: float, seed: int, faceid: np.ndarray | No
         fid = np.ascontiguousarray(faceid, dtype=np.int32)
         if fid.shape != h0c.shape:
             raise ValueError(f"faceid has shape {fid.shape}; expected {h0c.shape}")
-    if out is None:
-        out = np.empty_like(h0c)
-    elif out.shape != h0c.shape or out.dtype != np.float32 or not out.flags.c_contiguous:
-        raise ValueError(f"out has shape {out.shape} and dtype {out.dtype}; expected {h0c.shape} float32")
+    out = _height_buffer(out, h0c.shape, "out")
     nthreads = default_threads(h0c.shape[1], h0c.shape[0]) if threads is None else int(threads)
     _furrows.apply_noise(h0c, out, fid, float(noise), noise_seed(seed), nthreads)
     return out
+
+
+def _check_noise(noise: float) -> None:
+    if not (0.0 <= float(noise) <= 1.0):
+        raise ParameterError(f"noise = {noise!r} is out of range [0.0, 1.0]")
+
+
+def _height_buffer(a: np.ndarray | None, shape: tuple, name: str) -> np.ndarray:
+    """``a`` checked as a C-contiguous float32 height of ``shape`` (a new one when None)."""
+    if a is None:
+        return np.empty(shape, dtype=np.float32)
+    if a.shape != shape or a.dtype != np.float32 or not a.flags.c_contiguous:
+        raise ValueError(f"{name} has shape {a.shape} and dtype {a.dtype}; expected {shape} float32")
+    return a
 
 
 def min_and_noise(ha: np.ndarray, hb: np.ndarray, noise: float, seed: int, faceid: np.ndarray, *,
@@ -384,16 +394,11 @@ def min_and_noise(ha: np.ndarray, hb: np.ndarray, noise: float, seed: int, facei
     the texels (both fields' heights joined and noised: an edit reads and writes each texel once).
     Returns ``(h0, h, np.count_nonzero(h0 < 1))``; ``h0`` and ``h`` are written into ``out0`` and
     ``out`` when given (float32 (H, W) arrays, distinct from each other and from ``ha`` and ``hb``)."""
-    if not (0.0 <= float(noise) <= 1.0):
-        raise ParameterError(f"noise = {noise!r} is out of range [0.0, 1.0]")
+    _check_noise(noise)
     shape = np.shape(ha)
     if len(shape) != 2 or np.shape(hb) != shape or np.shape(faceid) != shape:
         raise ValueError(f"ha {np.shape(ha)}, hb {np.shape(hb)} and faceid {np.shape(faceid)} must be one (H, W) shape")
-    out0 = np.empty(shape, dtype=np.float32) if out0 is None else out0
-    out = np.empty(shape, dtype=np.float32) if out is None else out
-    for name, a in (("out0", out0), ("out", out)):
-        if a.shape != shape or a.dtype != np.float32 or not a.flags.c_contiguous:
-            raise ValueError(f"{name} has shape {a.shape} and dtype {a.dtype}; expected {shape} float32")
+    out0, out = _height_buffer(out0, shape, "out0"), _height_buffer(out, shape, "out")
     a, b = (np.ascontiguousarray(x, dtype=np.float32) for x in (ha, hb))
     fid = np.ascontiguousarray(faceid, dtype=np.int32)
     nthreads = default_threads(shape[1], shape[0]) if threads is None else int(threads)

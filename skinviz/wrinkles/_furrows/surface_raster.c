@@ -771,9 +771,9 @@ static void *draw_band(void *arg) {
                 fc = (face_cache){cache, i0, fm->j0, (int64_t)fm->j1 - fm->j0 + 1};
                 for (int32_t i = i0; i <= i1; i++) {
                     const int32_t *sp = ix->span + 2 * (fm->span + i - fm->i0), *face = j->lay->face + i * W;
-                    for (int32_t c = sp[0]; c <= sp[1]; c++) {
+                    for (int32_t c = sp[0], fe = j->m->ext[f]; c <= sp[1]; c++) {
                         int32_t cc = c >= W ? c - (int32_t)W : c;
-                        if (face[cc] == j->m->ext[f]) texel_at(j->lay, P, i * W + cc, cache + 4 * ((i - i0) * fc.bw + (c - fc.j0)));
+                        if (face[cc] == fe) texel_at(j->lay, P, i * W + cc, cache + 4 * ((i - i0) * fc.bw + (c - fc.j0)));
                     }
                 }
             }
