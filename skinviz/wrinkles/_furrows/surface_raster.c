@@ -97,7 +97,6 @@ struct skv_surf_layout_index {
                             * order, neighbouring faces reuse each other's rows in the cache (the fitted
                             * faces' span rows and stored texels are laid out in it too) */
     int32_t norder;
-    int64_t split_row;     /* first row of the second thread's band: half the inside texels above */
     struct xtex *xs;       /* NULL, or per fitted face and row of its box, for its columns span[0]..span[1]:
                             * each texel's barycentrics and footprint (see xtex), from xs + xoff[row's span
                             * index] */
@@ -297,17 +296,16 @@ int skv_surf_layout_index_new(const skv_surf_mesh *m, const skv_surf_layout *lay
     size_t snf = m->nf > 0 ? (size_t)m->nf : 1;
     skv_surf_layout_index *ix = calloc(1, sizeof *ix);
     fbuild *fb = malloc(sizeof(fbuild) * snf);
-    int64_t *rows = calloc((size_t)H + 1, sizeof(int64_t));
     if (ix) {
         ix->f = skv_big_alloc(sizeof(fmap) * snf);
         if (ix->f) memset(ix->f, 0, sizeof(fmap) * snf);
         ix->fp = malloc(sizeof(double) * snf);
     }
-    if (!ix || !ix->f || !ix->fp || !fb || !rows) { free(fb); free(rows); skv_surf_layout_index_free(ix); return SKV_SURF_ENOMEM; }
+    if (!ix || !ix->f || !ix->fp || !fb) { free(fb); skv_surf_layout_index_free(ix); return SKV_SURF_ENOMEM; }
     ix->m = m; ix->n = lay->n; ix->width = W; ix->height = H; ix->nf = m->nf;
     /* pass 1: count, boxes, candidates, largest footprint */
     for (int64_t i = 0; i < H; i++) {
-        if (cancelled(cancel)) { free(fb); free(rows); skv_surf_layout_index_free(ix); return SKV_SURF_ECANCEL; }
+        if (cancelled(cancel)) { free(fb); skv_surf_layout_index_free(ix); return SKV_SURF_ECANCEL; }
         for (int64_t j = 0; j < W; j++) {
             int64_t t = i * W + j;
             int32_t f = mesh_face(m, lay->face[t]);
@@ -315,7 +313,6 @@ int skv_surf_layout_index_new(const skv_surf_mesh *m, const skv_surf_layout *lay
             fmap *fm = &ix->f[f];
             fbuild *b = &fb[f];
             int32_t sj = (int32_t)(2 * j < W ? j + W : j);
-            rows[i + 1]++;
             int first = fm->count++ == 0;
             if (first) {
                 fm->i0 = (int32_t)i;
@@ -332,12 +329,6 @@ int skv_surf_layout_index_new(const skv_surf_mesh *m, const skv_surf_layout *lay
             if (s > fm->fpmax) fm->fpmax = s;
         }
     }
-    int64_t total = 0;
-    for (int64_t i = 0; i < H; i++) rows[i + 1] += rows[i];
-    total = rows[H];
-    ix->split_row = 0;
-    while (ix->split_row < H && 2 * rows[ix->split_row] < total) ix->split_row++;
-    free(rows);
     /* the fits */
     for (int32_t f = 0; f < m->nf; f++) {
         if ((f & 1023) == 0 && cancelled(cancel)) { free(fb); skv_surf_layout_index_free(ix); return SKV_SURF_ECANCEL; }
@@ -836,6 +827,34 @@ static int raster_setup(const skv_surf_mesh *m, const skv_surf_layout *lay, int3
     return SKV_SURF_OK;
 }
 
+/* The first row of the second thread's band: the row that halves the drawing of the pairs (pstart:
+ * each face's count), each face's share spread evenly over the rows of its texels. The segments of
+ * one call are often in one part of the layout (the last furrows of a trace, drawn at its end, lie
+ * near each other): half the layout's texels would leave one thread most of the work. */
+static int64_t split_pairs(const skv_surf_layout_index *ix, const int64_t *pstart) {
+    int64_t H = ix->height, best = H / 2;
+    double *w = calloc((size_t)H + 1, sizeof(double)); /* per row, from its differences */
+    if (!w) return best;
+    double total = 0.0;
+    for (int32_t f = 0; f < ix->nf; f++) {
+        int64_t n = pstart[f + 1] - pstart[f];
+        const fmap *fm = &ix->f[f];
+        if (n <= 0 || !fm->count) continue;
+        double per = (double)n / ((double)fm->i1 - fm->i0 + 1);
+        w[fm->i0] += per;
+        w[fm->i1 + 1] -= per;
+        total += (double)n;
+    }
+    double run = 0.0, acc = 0.0;
+    for (int64_t i = 0; i < H; i++) {
+        run += w[i];
+        if (2.0 * (acc + 0.5 * run) >= total) { best = i; break; } /* (half of row i to each side) */
+        acc += run;
+    }
+    free(w);
+    return best;
+}
+
 /* Draw the ns segments of r from point sj[k] to point se[k] into height (a minimum with what it holds),
  * on threads (1 or 2): each segment's faces found (the segments shared out), then the pairs by face,
  * each thread drawing its band of rows. r's faces are the caller's numbers with caller_faces, else
@@ -874,12 +893,13 @@ static int draw_segments(const skv_surf_mesh *m, const skv_surf_layout *lay, con
     }
     for (int32_t f = m->nf; f > 0; f--) pstart[f] = pstart[f - 1];
     pstart[0] = 0;
+    int64_t split = nt == 2 ? split_pairs(ix, pstart) : ix->height;
     for (int t = 0; t < nt; t++) {
         raster_job *jb = &jobs[t];
         jb->pstart = pstart;
         jb->plist = plist;
-        jb->r0 = nt == 2 && t == 1 ? ix->split_row : 0;
-        jb->r1 = nt == 2 && t == 0 ? ix->split_row : ix->height;
+        jb->r0 = t == 1 ? split : 0;
+        jb->r1 = nt == 2 && t == 0 ? split : ix->height;
     }
     run_two(draw_band, jobs, nt);
     for (int t = 0; t < nt; t++) if (jobs[t].err) rc = jobs[t].err;

@@ -579,13 +579,25 @@ static uint64_t mix_seed(uint64_t seed, uint64_t a, uint64_t b) {
 #define SEED_AHEAD 8
 typedef struct seed_t { double b[3]; int32_t f; } seed_t;
 
-static void draw_seed(uint64_t *rng, const int32_t *faces, const double *cdf, int32_t n, double area, seed_t *q) {
-    double u = rng_unif(rng) * area, r1 = rng_unif(rng), r2 = rng_unif(rng);
-    int32_t lo = 0, hi = n - 1;
-    while (lo < hi) {
-        int32_t mid = lo + (hi - lo) / 2;
-        if (cdf[mid] > u) hi = mid; else lo = mid + 1;
+/* guide[k] (k < n): the first face whose cumulative area passes k area / n, so that a draw starts its
+ * search there (a step or two, where a bisection of the cdf takes log2 n unpredictable ones). */
+static void seed_guide(const double *cdf, int32_t n, double area, int32_t *guide) {
+    int32_t j = 0;
+    for (int32_t k = 0; k < n; k++) {
+        double thr = area * ((double)k / (double)n);
+        while (j < n - 1 && !(cdf[j] > thr)) j++;
+        guide[k] = j;
     }
+}
+
+static void draw_seed(uint64_t *rng, const int32_t *faces, const double *cdf, const int32_t *guide, int32_t n,
+                      double area, seed_t *q) {
+    double u = rng_unif(rng) * area, r1 = rng_unif(rng), r2 = rng_unif(rng);
+    /* the first face whose cumulative area passes u (the last if none does), from the guide's start */
+    double g = u / area * (double)n;
+    int32_t lo = g >= 0.0 && g < (double)n ? guide[(int32_t)g] : n - 1;
+    while (lo > 0 && cdf[lo - 1] > u) lo--;
+    while (lo < n - 1 && !(cdf[lo] > u)) lo++;
     double sq = sqrt(r1);
     q->f = faces[lo];
     q->b[0] = 1.0 - sq; q->b[1] = sq * (1.0 - r2); q->b[2] = sq * r2;
@@ -663,15 +675,16 @@ static int trace_run(const skv_surf_mesh *m, const double *d, uint64_t seed, con
     for (int32_t c = 0; c < m->ncomp; c++)
         if (m->comp_start[c + 1] - m->comp_start[c] > maxc) maxc = m->comp_start[c + 1] - m->comp_start[c];
     double *cdf = malloc(sizeof(double) * (size_t)(maxc ? maxc : 1));
+    int32_t *guide = malloc(sizeof(int32_t) * (size_t)(maxc ? maxc : 1));
     seed_t *sd = NULL; /* a block of seeds, and twice as many to sort it (csd each) */
     int64_t csd = 0, *cnt = malloc(sizeof(int64_t) * 65537);
     t.head = malloc(sizeof(int32_t) * snf);
-    if (!cdf || !cnt || !t.head || face_search_init(&t.fs, m->nf) != SKV_SURF_OK) {
-        free(cdf); free(sd); free(cnt); tracer_free(&t);
+    if (!cdf || !guide || !cnt || !t.head || face_search_init(&t.fs, m->nf) != SKV_SURF_OK) {
+        free(cdf); free(guide); free(sd); free(cnt); tracer_free(&t);
         return SKV_SURF_ENOMEM;
     }
     for (size_t i = 0; i < snf; i++) t.head[i] = -1;
-    if (presize(&t)) { free(cdf); free(sd); free(cnt); tracer_free(&t); return SKV_SURF_ENOMEM; }
+    if (presize(&t)) { free(cdf); free(guide); free(sd); free(cnt); tracer_free(&t); return SKV_SURF_ENOMEM; }
     int32_t nfur = 0;
     for (int32_t c = 0; c < m->ncomp && !t.err; c++) {
         /* each connected piece has its own streams, keyed by the seed and the piece's size only, so
@@ -691,6 +704,7 @@ static int trace_run(const skv_surf_mesh *m, const double *d, uint64_t seed, con
         for (int32_t i = 0; i < n; i++) { area += m->fr[(size_t)faces[i] * FR_SIZE + FR_A]; cdf[i] = area; }
         double ns = ceil(p->seed_density * area);
         int64_t nseeds = ns > 0 && ns <= SKV_SURF_MAX_SEEDS ? (int64_t)ns : 0;
+        if (nseeds) seed_guide(cdf, n, area, guide);
         for (int64_t s0 = 0; s0 < nseeds && !t.err; s0 += SEED_BLOCK) {
             int64_t nb = nseeds - s0 < SEED_BLOCK ? nseeds - s0 : SEED_BLOCK;
             if (nb > csd) {
@@ -699,7 +713,7 @@ static int trace_run(const skv_surf_mesh *m, const double *d, uint64_t seed, con
                 csd = sd ? nb : 0;
                 if (!sd) { t.err = SKV_SURF_ENOMEM; break; }
             }
-            for (int64_t k = 0; k < nb; k++) draw_seed(&rng_seed, faces, cdf, n, area, &sd[k]);
+            for (int64_t k = 0; k < nb; k++) draw_seed(&rng_seed, faces, cdf, guide, n, area, &sd[k]);
             const seed_t *q = sort_seeds(sd, sd + csd, sd + 2 * csd, nb, m->nf, cnt);
             for (int64_t k = 0; k < nb && !t.err; k++) {
                 if (k + SEED_AHEAD < nb) ask_seed(&t, &q[k + SEED_AHEAD]);
@@ -711,7 +725,7 @@ static int trace_run(const skv_surf_mesh *m, const double *d, uint64_t seed, con
             }
         }
     }
-    free(cdf); free(sd); free(cnt);
+    free(cdf); free(guide); free(sd); free(cnt);
     if (t.err) { tracer_free(&t); return t.err; }
     skv_surf_furrows *r = t.rec;
     t.rec = NULL;
