@@ -97,6 +97,7 @@ struct skv_surf_layout_index {
                             * order, neighbouring faces reuse each other's rows in the cache (the fitted
                             * faces' span rows and stored texels are laid out in it too) */
     int32_t norder;
+    int32_t *rank;         /* nf: each face's place in order (-1: no texels) */
     struct xtex *xs;       /* NULL, or per fitted face and row of its box, for its columns span[0]..span[1]:
                             * each texel's barycentrics and footprint (see xtex), from xs + xoff[row's span
                             * index] */
@@ -105,7 +106,8 @@ struct skv_surf_layout_index {
 
 void skv_surf_layout_index_free(skv_surf_layout_index *ix) {
     if (!ix) return;
-    free(ix->f); free(ix->tex); free(ix->span); free(ix->fp); free(ix->order); free(ix->xs); free(ix->xoff);
+    free(ix->f); free(ix->tex); free(ix->span); free(ix->fp); free(ix->order); free(ix->rank); free(ix->xs);
+    free(ix->xoff);
     free(ix);
 }
 
@@ -356,7 +358,8 @@ int skv_surf_layout_index_new(const skv_surf_mesh *m, const skv_surf_layout *lay
     /* the drawing order (the fitted faces' rows and stored texels are laid out in it too) */
     okey *ok = malloc(sizeof(okey) * snf);
     ix->order = malloc(sizeof(int32_t) * snf);
-    if (!ok || !ix->order) { free(ok); skv_surf_layout_index_free(ix); return SKV_SURF_ENOMEM; }
+    ix->rank = malloc(sizeof(int32_t) * snf);
+    if (!ok || !ix->order || !ix->rank) { free(ok); skv_surf_layout_index_free(ix); return SKV_SURF_ENOMEM; }
     ix->norder = 0;
     for (int32_t f = 0; f < m->nf; f++)
         if (ix->f[f].count) {
@@ -364,7 +367,8 @@ int skv_surf_layout_index_new(const skv_surf_mesh *m, const skv_surf_layout *lay
             ok[ix->norder++].face = f;
         }
     qsort(ok, (size_t)ix->norder, sizeof(okey), cmp_okey);
-    for (int32_t k = 0; k < ix->norder; k++) ix->order[k] = ok[k].face;
+    for (int32_t f = 0; f < m->nf; f++) ix->rank[f] = -1;
+    for (int32_t k = 0; k < ix->norder; k++) { ix->order[k] = ok[k].face; ix->rank[ok[k].face] = k; }
     free(ok);
     int64_t nlist = 0;
     for (int32_t f = 0; f < m->nf; f++)
@@ -940,12 +944,16 @@ out:
 /* -------------------------------------------------------------------- streaming drawer ----- */
 
 /* Segments handed over by the tracer, in blocks that never move once allocated (the drawer reads
- * the published ones while the tracer fills the next). The drawer claims DCHUNK of them at a time
- * and draws them into every row. At the finish the rest is drawn as the rasteriser draws: both
- * threads find its segments' faces (half each), then each draws the pairs face by face into its
- * band of rows, so the trace's thread helps with the drawing it left. */
+ * the published ones while the tracer fills the next). The drawer claims what has been published, up
+ * to DBATCH at a time, and draws it as the rasteriser does, face by face in the drawing order (each
+ * face's rows read once for all its segments of the batch, and the next face's beside them: in the
+ * trace's order a face's rows are read again for each segment that reaches it, from the whole
+ * layout, which cost about 1.4 times as much per segment). At the finish the rest is drawn as the
+ * rasteriser draws: both threads find its segments' faces (half each), then each draws the pairs face
+ * by face into its band of rows, so the trace's thread helps with the drawing it left. (A batch in
+ * flight at the finish is drawn to its end first: DBATCH bounds that wait.) */
 #define DBLOCK 4096
-#define DCHUNK 64
+#define DBATCH 512
 typedef struct dseg { double a[3], b[3], w, dep; int32_t fa, fb; } dseg;
 
 struct skv_drawer {
@@ -963,29 +971,63 @@ struct skv_drawer {
     int64_t split;                /* from the finish on: the first segment left to draw (mu) */
     pthread_t th;
     int started;
+    pair_list pairs;              /* the drawer's batch: (segment in the batch, face's rank in the drawing order) */
+    pair_t *sorted;               /* room to sort them: csorted pairs */
+    int64_t csorted;
 };
 
-/* Draw the n segments from s into rows r0..r1-1 (search state fs). */
-static void draw_run(skv_drawer *d, face_search *fs, const dseg *s, int64_t n, int64_t r0, int64_t r1) {
+/* The n pairs of p sorted by rank (their .face), stably, by 8-bit digits (tmp: n more; nrank: the
+ * ranks' bound). Returns the sorted array (p or tmp). */
+static pair_t *sort_by_rank(pair_t *p, pair_t *tmp, int64_t n, int32_t nrank) {
+    int64_t cnt[257];
+    pair_t *src = p, *dst = tmp;
+    for (int shift = 0; shift == 0 || (shift < 32 && ((uint32_t)(nrank > 0 ? nrank - 1 : 0) >> shift)); shift += 8) {
+        memset(cnt, 0, sizeof cnt);
+        for (int64_t k = 0; k < n; k++) cnt[(((uint32_t)src[k].face >> shift) & 255) + 1]++;
+        for (int b = 0; b < 256; b++) cnt[b + 1] += cnt[b];
+        for (int64_t k = 0; k < n; k++) dst[cnt[((uint32_t)src[k].face >> shift) & 255]++] = src[k];
+        pair_t *x = src; src = dst; dst = x;
+    }
+    return src;
+}
+
+/* Draw the n segments from s into every row (search state fs): their faces found, then the pairs
+ * drawn face by face in the drawing order. 0, or -1 out of memory. */
+static int draw_batch(skv_drawer *d, face_search *fs, const dseg *s, int64_t n) {
     raster_job *j = &d->job;
     const skv_surf_mesh *m = j->m;
     const skv_surf_layout_index *ix = j->ix;
     const face_cache nocache = {NULL, 0, 0, 0};
-    for (int64_t k = 0; k < n; k++, s++) {
-        if (!seg_good(s->a, s->b, s->w, s->dep)) continue;
+    pair_list *pl = &d->pairs;
+    pl->n = 0;
+    for (int64_t k = 0; k < n; k++) {
+        const dseg *x = s + k;
+        if (!seg_good(x->a, x->b, x->w, x->dep)) continue;
         rseg g;
-        seg_make(s->a, s->b, s->w, s->dep, &g);
-        int32_t nq = reach_faces(m, ix->fp, fs, &g, s->fa, s->fb);
+        seg_make(x->a, x->b, x->w, x->dep, &g);
+        int32_t nq = reach_faces(m, ix->fp, fs, &g, x->fa, x->fb);
         for (int32_t q = 0; q < nq; q++) {
             int32_t f = fs->queue[q];
-            if (ix->fp[f] < 0.0) continue;
-            const fmap *fm = &ix->f[f];
-            int32_t i0 = fm->i0 > r0 ? fm->i0 : (int32_t)r0, i1 = fm->i1 < r1 - 1 ? fm->i1 : (int32_t)(r1 - 1);
-            if (i0 > i1) continue;
-            const double *P = face_corners(m, f);
-            draw_pair(j, &nocache, &g, f, fm, P, i0, i1, r0 * ix->width, r1 * ix->width);
+            if (ix->fp[f] >= 0.0 && pair_push(pl, (int32_t)k, ix->rank[f])) return -1;
         }
     }
+    if (pl->n == 0) return 0;
+    if (d->csorted < pl->n) {
+        free(d->sorted);
+        d->sorted = malloc(sizeof(pair_t) * (size_t)pl->cap);
+        d->csorted = d->sorted ? pl->cap : 0;
+        if (!d->sorted) return -1;
+    }
+    const pair_t *q = sort_by_rank(pl->p, d->sorted, pl->n, ix->norder);
+    for (int64_t k = 0; k < pl->n; k++) {
+        const dseg *x = s + q[k].seg;
+        int32_t f = ix->order[q[k].face];
+        rseg g;
+        seg_make(x->a, x->b, x->w, x->dep, &g);
+        const fmap *fm = &ix->f[f];
+        draw_pair(j, &nocache, &g, f, fm, face_corners(m, f), fm->i0, fm->i1, 0, ix->n);
+    }
+    return 0;
 }
 
 /* Segments split .. filled-1 (the pushing and the streaming are over), drawn by draw_segments on two
@@ -1033,13 +1075,14 @@ static void *drawer_main(void *arg) {
     while (ok && !j->err) {
         while (d->next == d->avail && !d->finished && !d->abort) pthread_cond_wait(&d->cv, &d->mu);
         if (d->finished || d->abort) break;
-        int64_t c0 = d->next, c1 = c0 + DCHUNK - c0 % DCHUNK; /* (a chunk stays within its block) */
+        int64_t c0 = d->next, c1 = c0 + DBLOCK - c0 % DBLOCK; /* (a batch stays within its block) */
+        if (c1 > c0 + DBATCH) c1 = c0 + DBATCH;
         if (c1 > d->avail) c1 = d->avail;
         d->next = c1;
         const dseg *blk = d->blocks[c0 / DBLOCK];
         pthread_mutex_unlock(&d->mu);
         if (j->cancel && *j->cancel) j->err = SKV_SURF_ECANCEL;
-        else draw_run(d, &fs, blk + c0 % DBLOCK, c1 - c0, 0, j->ix->height);
+        else if (draw_batch(d, &fs, blk + c0 % DBLOCK, c1 - c0)) j->err = SKV_SURF_ENOMEM;
         pthread_mutex_lock(&d->mu);
     }
     d->split = d->next; /* nothing in flight: the rest from here is drawn at the finish */
@@ -1128,6 +1171,8 @@ int skv_drawer_finish(skv_drawer *d, int abort) {
     if (rc != SKV_SURF_OK) for (int64_t i = 0; i < d->job.lay->n; i++) d->job.height[i] = 1.0f;
     for (int64_t b = 0; b < d->nblock; b++) free(d->blocks[b]);
     free(d->blocks);
+    free(d->pairs.p);
+    free(d->sorted);
     pthread_cond_destroy(&d->cv);
     pthread_mutex_destroy(&d->mu);
     skv_surf_layout_index_free(d->own);
