@@ -122,6 +122,27 @@ def test_shuffled_faces_of_a_mesh_over_65536_faces_give_the_same_furrows():
     assert_shuffle_gives_the_same_furrows(V, F, fl, p, fur, 5)
 
 
+def test_random_seeds_are_area_uniform_not_face_uniform():
+    # a square whose faces crowd into one side (70 % of them on 49 % of the area), its field zero
+    # there: a random seed that lands there starts no furrow and is dropped (the region holds no
+    # furrow to block it), so the dropped share of the seeds is that region's share of the area
+    V, F = grid_mesh(41, 1.0)
+    V = V.copy()
+    V[:, 0] = 20.0 * V[:, 0] ** 2
+    V[:, 1] *= 20.0
+    d = np.tile([1.0, 0.3, 0.0], (len(V), 1))
+    d[V[:, 0] < 10.5] = 0.0
+    fur = trace_surface_furrows(type("M", (), {"V": V, "F": F})(), DirectionFields(d, 0 * d),
+                                SurfaceFurrowParams(spacing_mm=0.4, centroids=False), which=(1,))
+    P = V[F]
+    area = 0.5 * np.linalg.norm(np.cross(P[:, 1] - P[:, 0], P[:, 2] - P[:, 0]), axis=1)
+    zero = np.abs(d[F]).sum(axis=(1, 2)) == 0
+    st = fur.stats["1"]
+    dropped = (st["seeds_tested"] - st["seeds_blocked"] - fur.n_furrows) / st["seeds_tested"]
+    assert st["seeds_tested"] > 2000 and np.mean(zero) > 0.65
+    assert abs(dropped - area[zero].sum() / area.sum()) < 0.06   # (by face count it would be about 0.7)
+
+
 def test_a_trace_after_others_on_the_same_mesh_gives_a_fresh_meshs_records(hand, hand_furrows):
     # nothing of an earlier trace on the mesh (other parameters, two fields at once) reaches a later one
     m, fl, surf = hand
