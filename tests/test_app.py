@@ -391,7 +391,7 @@ def test_app_without_a_display_says_what_to_do():
     assert r.returncode == 1 and "no display" in r.stderr and "xvfb-run" in r.stderr
 
 
-# --- issue 13: editing at the default zoom, feedback, files, layout, consistency ----------------
+# --- editing at the default zoom, feedback, files, layout, consistency ----------------
 
 
 def activate(qtbot, window):

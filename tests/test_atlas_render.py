@@ -1,4 +1,4 @@
-"""Rendering an atlas layout from every side: no face gets another face's normals (issue 11, part 3)."""
+"""Rendering an atlas layout from every side: no face gets another face's normals."""
 import numpy as np
 import pytest
 from scipy import ndimage

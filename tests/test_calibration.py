@@ -1,4 +1,4 @@
-"""The forearm calibrations (issue 10): the presets reach real skin's closed-cell density, the mean
+"""The forearm calibrations: the presets reach real skin's closed-cell density, the mean
 spacing they ask for and furrows 20-100 um deep, measured by the pattern metrics the CLI reports
 (on a central 1024 x 1024 window of the map, 55 to 110 mm of skin: thousands of cells)."""
 from __future__ import annotations

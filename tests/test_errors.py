@@ -1,4 +1,4 @@
-"""One exception base (issue 9/12) and the command line's single error path."""
+"""One exception base and the command line's single error path."""
 import errno
 import subprocess
 import sys

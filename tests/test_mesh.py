@@ -227,7 +227,7 @@ def test_vertex_normals_are_angle_weighted():
     assert np.allclose(vertex_normals(V, F)[0], expect)
 
 
-# --- bad inputs: each test is a bug that was fixed (issue 12) -----------------------------------
+# --- bad inputs: each test is a bug that was fixed -----------------------------------
 
 def test_obj_index_0_and_relative_indices(tmp_path):
     p = tmp_path / "m.obj"

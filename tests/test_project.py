@@ -148,7 +148,7 @@ def test_a_process_killed_while_saving_never_corrupts_the_previous_file(tmp_path
     assert not stale.exists() and fresh.exists()
 
 
-# --- bad inputs: each test is a bug that was fixed (issue 12) -----------------------------------
+# --- bad inputs: each test is a bug that was fixed -----------------------------------
 
 def _doc(**sections):
     return json.dumps({"format": "skinviz-project", "version": 1, "mesh": {"part": "hand"}, **sections})

@@ -1,4 +1,4 @@
-"""Clean cut ends of the bundled meshes (issue 13, item 6): each open end is one planar loop with no
+"""Clean cut ends of the bundled meshes: each open end is one planar loop with no
 spikes or notches and no slivers beside it, and the re-cut (skinviz.geometry.recut) that made them
 keeps the rest of the surface as it was.
 

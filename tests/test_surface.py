@@ -1,4 +1,4 @@
-"""Surface furrows (issue 10 phase 1): the trace on the mesh in mm and its rasteriser into layouts."""
+"""Surface furrows: the trace on the mesh in mm and its rasteriser into layouts."""
 from __future__ import annotations
 
 import dataclasses

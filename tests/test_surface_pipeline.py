@@ -1,4 +1,4 @@
-"""The surface method wired in (issue 10): the default furrow method of the pipeline, mesh units,
+"""The surface method wired in: the default furrow method of the pipeline, mesh units,
 bump in true slopes, the same furrows at every resolution, and the thesis method kept beside it."""
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Sweep reports a researcher can read (issue 14): the tidy table and its data dictionary, load(),
+"""Sweep reports a researcher can read: the tidy table and its data dictionary, load(),
 contact sheets, plots and report.html, from a small real sweep (resolution 128, 8 points)."""
 from __future__ import annotations
 

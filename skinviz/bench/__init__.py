@@ -215,11 +215,11 @@ def bench_wrinkles(quick: bool = False) -> list[Row]:
 
 
 GROUPS = {
-    "geometry": ("Geometry (issue 2): fields and texture space", bench_geometry),
-    "furrows": ("Furrows (issue 3): height field, noise and normal maps of the hand preset", bench_wrinkles),
-    "render": ("Rendering (issue 4): frame time; target 30 fps and 1.5x plain VTK", bench_rendering),
-    "sweep": ("Sweeps (issue 6): 16 points at 512, 1 vs 2 local workers", bench_sweeps),
-    "surface": ("Surface furrows (issue 10): per field edit, beside the thesis method and VTK", None),
+    "geometry": ("Geometry: fields and texture space", bench_geometry),
+    "furrows": ("Furrows: height field, noise and normal maps of the hand preset", bench_wrinkles),
+    "render": ("Rendering: frame time; target 30 fps and 1.5x plain VTK", bench_rendering),
+    "sweep": ("Sweeps: 16 points at 512, 1 vs 2 local workers", bench_sweeps),
+    "surface": ("Surface furrows: per field edit, beside the thesis method and VTK", None),
 }
 
 

@@ -1,4 +1,4 @@
-"""Benchmark of the furrow rasterizer (issue 3), for ``skinviz bench``.
+"""Benchmark of the furrow rasterizer, for ``skinviz bench``.
 
 Rows (median of repeated runs, all in one process so that the peer is measured moments apart):
 
@@ -43,7 +43,7 @@ def median_cpu_ms(fn: Callable[[], object], repeat: int, warmup: int = 1) -> tup
 
 def hand_texture(resolution: int, kind: str = "planar"):
     """The hand preset's TextureMesh and FurrowParams at ``resolution`` texels (square grid), in the
-    thesis's planar layout along +Z (what the figures of issue 3 were measured on) or ``kind``."""
+    thesis's planar layout along +Z (the thesis's own setting) or ``kind``."""
     from skinviz.pipeline import Pipeline
     from skinviz.project import load_preset
 
@@ -142,7 +142,7 @@ def bench_furrows(quick: bool = False, resolutions: tuple[int, ...] = (512, 4096
                             f"VTK EvenlySpacedStreamlines2D, 1 field, {nlines} lines, cpu {vtk_cpu:.1f} ms", vtk_ms))
             rows.append(Row("hand 512: generate vs VTK target (>= 9x faster)", gen_ms, vtk_ms / 9.0,
                             "thesis (Athlon 1 GHz, OpenGL)", THESIS_512_MS))
-            if tex_factory is hand_texture:  # the same texel count in the chart atlas (issue 11: within 1.2x)
+            if tex_factory is hand_texture:  # the same texel count in the chart atlas (target: within 1.2x)
                 atex, _ = hand_texture(res, "atlas")
                 ga = WrinkleGenerator(atex, threads=1)
                 ga.generate(params)
@@ -177,7 +177,7 @@ def bench_furrows(quick: bool = False, resolutions: tuple[int, ...] = (512, 4096
 
 def main(quick: bool = False) -> list[Row]:  # pragma: no cover - manual entry point
     rows = bench_furrows(quick)
-    print_table("Furrows (issue 3): height field, normal maps", rows)
+    print_table("Furrows: height field, normal maps", rows)
     return rows
 
 

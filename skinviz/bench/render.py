@@ -45,7 +45,7 @@ def hand_scene(mesh_path: str | None = None, *, texture_size: int = 1024, bump: 
     from skinviz.project import Project, load_preset
 
     project = load_preset("hand") if mesh_path is None else Project(part=None, mesh_path=str(mesh_path))
-    kind = "planar" if mesh_path is None else project.projection.kind  # the figures of issue 4: planar hand
+    kind = "planar" if mesh_path is None else project.projection.kind  # the thesis's planar layout of the hand
     project = dataclasses.replace(
         project, projection=project.projection.replace(kind=kind, resolution=int(texture_size)),
         furrows=project.furrows.replace(bump=bump))

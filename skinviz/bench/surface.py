@@ -1,4 +1,4 @@
-"""Benchmark of the surface furrows (issue 10) beside the thesis method, on the same mesh and texels.
+"""Benchmark of the surface furrows beside the thesis method, on the same mesh and texels.
 
 ``python -m skinviz.bench.surface [part ...]`` prints, per part and texel count, the surface
 method's trace (both fields, once per field edit, independent of the texel count), rasterise

@@ -1,4 +1,4 @@
-"""Wrinkle furrows traced on the mesh surface in millimetres (issue 10, phase 1): public API.
+"""Wrinkle furrows traced on the mesh surface in millimetres: public API.
 
 Three layers (DESIGN.md): the C core (``_furrows/surface.c``, ``surface_raster.c``) knows nothing of
 Python; the shim (``module.c``) checks buffers and drops the GIL; this module validates, converts
