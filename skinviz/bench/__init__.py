@@ -21,9 +21,14 @@ class Row:
     peer: str | None = None
     peer_ms: float | None = None
 
+    @property
+    def within(self) -> str:
+        """"yes" / "NO" against the target, "" without one."""
+        return "" if self.target_ms is None else ("yes" if self.ours_ms <= self.target_ms else "NO")
+
     def line(self) -> str:
         tgt = f"{self.target_ms:g}" if self.target_ms is not None else "-"
-        ok = "" if self.target_ms is None else ("yes" if self.ours_ms <= self.target_ms else "NO")
+        ok = self.within
         if self.peer_ms is not None:
             peer = f"{self.peer} {self.peer_ms:.2f} ms ({self.peer_ms / max(self.ours_ms, 1e-9):.1f}x)"
         else:
@@ -42,12 +47,15 @@ def median_ms(fn: Callable[[], object], repeat: int, warmup: int = 1) -> float:
     return 1e3 * statistics.median(times)
 
 
+def format_table(title: str, rows: list[Row]) -> str:
+    """The rows as a Markdown table under a level-3 heading."""
+    head = ["", f"### {title}", "", "| task | median ms | target ms | within | peer, same run (peer / ours) |",
+            "|---|---|---|---|---|"]
+    return "\n".join(head + [r.line() for r in rows])
+
+
 def print_table(title: str, rows: list[Row]) -> None:
-    print(f"\n### {title}\n")
-    print("| task | median ms | target ms | within | peer, same run (peer / ours) |")
-    print("|---|---|---|---|---|")
-    for r in rows:
-        print(r.line())
+    print(format_table(title, rows))
 
 
 def bench_geometry(quick: bool = False) -> list[Row]:
@@ -204,8 +212,16 @@ def bench_sweeps(quick: bool = False) -> list[Row]:
     """16-point sweep at 512 with 1 and 2 local workers, and the per-point overhead."""
     from skinviz.bench.sweep import bench_sweep
 
-    bench_sweep(quick=quick, print_table=True)
-    return []
+    res = bench_sweep(quick=quick, print_table=False)
+    one = next(r for r in res if r["workers"] == 1 and r["speedup"] is not None)
+    rows = []
+    for r in res:
+        label = (f"{r['case']}, {r['workers']} worker{'s' if r['workers'] > 1 else ''}: wall (work "
+                 f"{1e3 * r['work_s']:.0f} ms, overhead {r['overhead_ms_per_point']:.1f} ms a point)")
+        peer = r is not one and r["speedup"] is not None
+        rows.append(Row(label, 1e3 * r["wall_s"], None, "1 worker" if peer else None,
+                        1e3 * one["wall_s"] if peer else None))
+    return rows
 
 
 def bench_wrinkles(quick: bool = False) -> list[Row]:
@@ -223,9 +239,16 @@ GROUPS = {
 }
 
 
-def run_bench(quick: bool = False, only: str | None = None) -> dict[str, list[Row]]:
+def run_bench(quick: bool = False, only: str | None = None, markdown: str | None = None) -> dict[str, list[Row]]:
+    """Run the benchmark groups (all, or ``only`` one) and print their tables; with ``markdown``
+    (a path), also write them into that Markdown page (:func:`skinviz.bench.page.write_page`):
+    each group's section is replaced, the rest of the page kept."""
     import os
 
+    if markdown is not None:
+        from skinviz.bench.page import check_page_path
+
+        check_page_path(markdown)  # before minutes of timing
     os.environ.setdefault("PYVISTA_OFF_SCREEN", "true")
     out = {}
     groups = GROUPS
@@ -238,4 +261,9 @@ def run_bench(quick: bool = False, only: str | None = None) -> dict[str, list[Ro
         if rows:
             print_table(title, rows)
         out[key] = rows
+    if markdown is not None:
+        from skinviz.bench.page import write_page
+
+        write_page(markdown, {k: format_table(GROUPS[k][0], v) for k, v in out.items()}, quick=quick)
+        print(f"\nwrote {markdown}")
     return out

@@ -282,7 +282,7 @@ def cmd_export(args) -> int:
 def cmd_bench(args) -> int:
     from skinviz.bench import run_bench
 
-    run_bench(quick=args.quick, only=args.only)
+    run_bench(quick=args.quick, only=args.only, markdown=args.markdown)
     return 0
 
 
@@ -372,6 +372,9 @@ def build_parser() -> argparse.ArgumentParser:
     sp = add("bench", cmd_bench, "run the benchmarks (each beside its peers, in the same run)")
     sp.add_argument("--quick", action="store_true", help="fewer repeats (for a smoke test)")
     sp.add_argument("--only", choices=("geometry", "furrows", "render", "sweep", "surface"), help="run one group only")
+    sp.add_argument("--markdown", metavar="PAGE.md",
+                    help="also write the tables into this Markdown page (each group's section replaced, the rest kept;"
+                         " docs/performance.md is such a page)")
     return p
 
 
