@@ -275,7 +275,7 @@ def test_info_states_the_furrow_sizes_in_mm():
 
 
 def test_the_peak_memory_row_measures_a_first_generate_in_a_fresh_process():
-    """`skinviz bench`'s memory row (the issue's "peak memory at most 3x the outputs", at 4096 there)
+    """`skinviz bench`'s memory row (the target "peak memory at most 3x the outputs", at 4096 there)
     runs a real first generate in a fresh process; at 256 its outputs are 2 MiB."""
     from skinviz.bench.surface import peak_row
 

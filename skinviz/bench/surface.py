@@ -6,7 +6,7 @@ method's trace (both fields, once per field edit, independent of the texel count
 on that height) times and their total, which is what a field edit costs; the layout index (built
 once per layout: a new resolution or projection) on its own; and the thesis method's height map
 (``rasterize_furrows``, both fields, its mesh precompute cached) with the same normal map, its
-total, and the ratio of the two totals (surface / thesis). Then the issue's exact case, "after a
+total, and the ratio of the two totals (surface / thesis). Then the case the targets are for, "after a
 field edit": :class:`~skinviz.wrinkles.surface_maps.SurfaceGenerator` ``generate`` after one field's
 vectors changed (field 1 alternately as interpolated and 2 % shorter, each with its texture): field 1
 traced again and drawn while it is traced, the minimum with field 2's kept raster, noise, gutters
@@ -27,9 +27,9 @@ import numpy as np
 
 from skinviz.bench.furrows import median_cpu_ms
 
-#: (part, texel counts) measured by default: the issue's targets, and the app's live preview (256).
+#: (part, texel counts) measured by default: the targets' cases, and the app's live preview (256).
 CASES = (("hand", (256, 512, 1024, 4096)), ("head", (2048,)))
-#: The issue's targets, ms: both fields' height and normal maps after a field edit. Printed beside
+#: The targets, ms: both fields' height and normal maps after a field edit. Printed beside
 #: the edit (one field traced and drawn again) and beside a whole generate (both fields again).
 TARGETS = {("hand", 1024): 40.0, ("hand", 4096): 800.0, ("head", 2048): 400.0}
 #: Field 1's vectors are scaled by this for the edit rows (a one-field edit that changes its trace).
@@ -169,7 +169,7 @@ def peak_row(resolution: int = 4096):
 def bench_rows(quick: bool = False) -> list:
     """``skinviz bench``'s rows: the surface method's parts (trace + rasterise + normal map, both
     fields) beside the thesis method's height + normal map on the same mesh and texels; a whole
-    generate (both fields again) and a generate after a field edit, each against the issue's target
+    generate (both fields again) and a generate after a field edit, each against the target
     (its targets are for after a field edit: the whole generate shows the other reading); VTK's
     ``vtkEvenlySpacedStreamlines2D`` (one field) on the hand's 1024 texels, all in this run."""
     from skinviz.bench import Row
@@ -186,7 +186,7 @@ def bench_rows(quick: bool = False) -> list:
                            f"{r['raster_ms']:.0f} + normal map {r['normal_ms']:.0f} ms ({r['furrows']} furrows; "
                            f"cpu {r['surface_cpu_ms']:.0f} ms)", r["surface_ms"], None,
                            "thesis method, height + normal map", r["thesis_ms"]))
-            # beside the thesis method's maps in this run (the issue's 40 ms is 1.3x its 31 ms on the hand
+            # beside the thesis method's maps in this run (the 40 ms target is about 1.3x its time on the hand
             # at 1024): on a busy machine the ratio says more than the time
             thesis = ("thesis method, height + normal map", r["thesis_ms"])
             out.append(Row(f"{r['part']} {r['texels']} surface generate, both fields traced and drawn again, "
