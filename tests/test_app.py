@@ -349,6 +349,7 @@ def test_a_drag_step_is_drawn_before_its_preview_is_computed(window, qtbot, monk
     wait_current(qtbot, window)
 
 
+@pytest.mark.serial
 def test_live_preview_does_not_block_the_gui(window, qtbot):
     """A generate runs in the worker while the GUI thread keeps ticking."""
     s = window.session
@@ -536,6 +537,7 @@ def test_long_job_shows_progress_and_cancels(window, qtbot):
     assert window.statusBar().currentMessage().startswith("Cancelled")
 
 
+@pytest.mark.serial
 def test_cancel_stops_a_running_generate_at_once(window, qtbot):
     import time
 
@@ -720,6 +722,7 @@ def test_export_maps(window, qtbot, tmp_path):
     assert window.statusBar().currentMessage().startswith("Exported")
 
 
+@pytest.mark.serial
 def test_exact_geodesic_never_blocks_the_gui(window, qtbot):
     """The exact geodesic method's slow solve runs in the window's process pool: while it runs the
     GUI thread's timer keeps ticking and a keyboard nudge (which needs the selected vertex's

@@ -77,6 +77,7 @@ def test_atlas_frames_follow_the_layout_also_in_mirrored_charts(hand):
     assert np.median(cos) > 0.99
 
 
+@pytest.mark.serial
 def test_atlas_is_deterministic_cached_and_the_same_at_every_resolution(tmp_path, monkeypatch):
     monkeypatch.setenv("SKINVIZ_CACHE_DIR", str(tmp_path))
     arm = load_part("arm")

@@ -99,6 +99,7 @@ def test_ctrl_c_stops_a_generate_on_the_main_thread():
     (dict(width0=100.0, width1=100.0, density0=0.0, density1=0.0, scale=2.0), "f_width"),
     (dict(length0=0.1, length1=0.0), "at least 0.5"),
 ])
+@pytest.mark.serial
 def test_parameters_whose_work_would_explode_are_refused_up_front(changes, match):
     tex = grid_mesh(128, 128, d1=(1.0, 0.0), n=4)
     t0 = time.perf_counter()

@@ -388,6 +388,7 @@ def test_hand_in_metres_gives_the_same_pattern(hand, hand_furrows):
     assert np.allclose(fur_m.width * 1000.0, hand_furrows.width, rtol=1e-9)
 
 
+@pytest.mark.serial
 @pytest.mark.parametrize("drawn", [False, True])
 def test_cancel_from_another_thread_stops_within_100_ms(drawn):
     """A long trace (the head at a quarter-millimetre spacing) stops within 100 ms of a cancel, and
@@ -464,6 +465,7 @@ def test_trace_drawn_while_traced_is_the_trace_then_its_raster(hand, threads):
         trace_and_rasterize(surf, fl, SurfaceFurrowParams(), 1, lay, out=np.zeros((3, 3), np.float32))
 
 
+@pytest.mark.serial
 def test_layout_index_build_stops_within_100_ms_of_a_cancel(hand, hand_furrows):
     from skinviz.wrinkles import _furrows
     from skinviz.wrinkles import surface as surface_mod

@@ -133,6 +133,7 @@ def test_one_and_one_point_zero_are_one_point():
     assert a[0].id == b[0].id and a[0].project["furrows"]["scale"] == 1.0
 
 
+@pytest.mark.serial
 def test_grid_size_limit_is_checked_before_expansion():
     doc = {"axes": {"seed": {"start": 0, "stop": 999}, "scale": {"linspace": [0.5, 2.0, 1000]},
                     "bump": {"linspace": [0, 1, 1000]}}}

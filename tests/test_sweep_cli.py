@@ -224,6 +224,7 @@ def test_timeout_cancels_the_generate():
     assert t_full > t_cut
 
 
+@pytest.mark.serial
 def test_unreachable_scheduler_fails_within_10_s(tmp_path):
     (tmp_path / "s.toml").write_text(TWO)
     t0 = time.monotonic()
