@@ -24,6 +24,7 @@ from typing import Any, Callable
 
 import numpy as np
 
+from skinviz.blas import single_blas
 from skinviz.geometry.fields import DirectionFields, FieldInterpolator, check_constraints
 from skinviz.geometry.mesh import Mesh
 from skinviz.geometry.projection import project_mesh, with_fields
@@ -135,7 +136,8 @@ class Pipeline:
         hit = self._cache.get(stage)
         if hit is not None and hit[0] == key:
             return hit[1]
-        value = make()
+        with single_blas():
+            value = make()
         self._cache[stage] = (key, value)
         return value
 
@@ -229,10 +231,11 @@ class Pipeline:
         hit = self._cache.get("maps")
         if hit is not None and hit[0] == key and _has(hit[1], keep_fields, record_segments):
             return hit[1]
-        if keep_fields or record_segments or gen.maps is None or not _has(gen.maps, keep_fields, record_segments):
-            maps = gen.generate(params, keep_fields=keep_fields, record_segments=record_segments, cancel=cancel)
-        else:
-            maps = gen.update(params, cancel=cancel)
+        with single_blas():
+            if keep_fields or record_segments or gen.maps is None or not _has(gen.maps, keep_fields, record_segments):
+                maps = gen.generate(params, keep_fields=keep_fields, record_segments=record_segments, cancel=cancel)
+            else:
+                maps = gen.update(params, cancel=cancel)
         self._cache["maps"] = (key, maps)
         return maps
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
-from typing import Any
+from typing import Any, Iterable
 
 from skinviz.params import PROJECT_SECTIONS, ParameterError
 from skinviz.project import Project
@@ -26,15 +26,34 @@ def parse_value(text: str) -> Any:
 def apply_settings(project: Project, settings: list[str]) -> Project:
     """Apply ``name=value`` settings; ``name`` is ``section.field`` or a field name unique to one
     section (``scale``, ``resolution``, ``method``, ``melanin`` ...)."""
-    changes: dict[str, dict[str, Any]] = {s: {} for s in SECTIONS}
+    values = []
     for item in settings:
         if "=" not in item:
             raise ParameterError(f"--set {item!r}: expected name=value, e.g. --set scale=1.2")
         name, value = item.split("=", 1)
-        section, key = parameter_key(project, name, item)
-        changes[section][key] = parse_value(value.strip())
+        values.append((name, parse_value(value.strip()), item))
+    return apply_values(project, values)
+
+
+def apply_values(project: Project, values: Iterable[tuple[str, Any, str]], what: str = "--set") -> Project:
+    """Apply ``(name, value, item)`` triples: ``name`` as in :func:`apply_settings`, ``value`` the
+    parameter's value (validated by its section), ``item`` the words an error quotes after
+    ``what``. The one path of ``--set``, a sweep's settings and :func:`skinviz.open`'s keywords."""
+    changes: dict[str, dict[str, Any]] = {s: {} for s in SECTIONS}
+    for name, value, item in values:
+        section, key = parameter_key(project, name, item, what)
+        changes[section][key] = value
     updated = {s: getattr(project, s).replace(**c) for s, c in changes.items() if c}
     return dataclasses.replace(project, **updated)
+
+
+def with_units(project: Project, units: str, what: str = "--units") -> Project:
+    """``project`` with its mesh file's length units set (:data:`~skinviz.params.MESH_UNITS`); a
+    bundled part is in millimetres and takes none."""
+    if project.part is not None:
+        raise ParameterError(f"{what} {units}: the bundled part {project.part!r} is in millimetres; {what}"
+                             " applies to mesh files and projects that name one")
+    return dataclasses.replace(project, mesh=project.mesh.replace(units=units))
 
 
 def parameter_key(project: Project, name: str, item: str | None = None, what: str = "--set") -> tuple[str, str]:

@@ -731,11 +731,18 @@ def test_renderer_accepts_a_plotter_like_object():
         pl.close()
 
 
-def test_headless_environment_is_configured_on_import():
-    env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY", "VTK_DEFAULT_OPENGL_WINDOW")}
-    code = "import os, skinviz.render; print(os.environ['VTK_DEFAULT_OPENGL_WINDOW'])"
+def test_headless_environment_is_configured_before_vtk_is_imported():
+    """No display: the renderer's import sets up EGL; importing skinviz, its pipeline or the render
+    package's VTK-free modules leaves the environment alone."""
+    drop = ("DISPLAY", "WAYLAND_DISPLAY", "VTK_DEFAULT_OPENGL_WINDOW", "PYVISTA_OFF_SCREEN")
+    env = {k: v for k, v in os.environ.items() if k not in drop}
+    code = ("import os; before = dict(os.environ)\n"
+            "import skinviz, skinviz.render, skinviz.pipeline, skinviz.api\n"
+            "same = before == dict(os.environ)\n"
+            "import skinviz.render.renderer\n"
+            "print(same, os.environ['VTK_DEFAULT_OPENGL_WINDOW'], os.environ['PYVISTA_OFF_SCREEN'])")
     out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True)
-    assert out.stdout.strip() == "vtkEGLRenderWindow"
+    assert out.stdout.split() == ["True", "vtkEGLRenderWindow", "true"]
 
 
 def test_render_image_takes_a_lafortune_file(tmp_path):

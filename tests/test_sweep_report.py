@@ -68,6 +68,23 @@ def test_table_columns_unique_and_documented(swept):
     assert info["furrows.scale"]["constant"] is False and info["projection.resolution"]["constant"] is True
 
 
+def test_parquet_file_carries_the_units_itself(swept):
+    """The units travel inside results.parquet: read with pyarrow alone (no pandas, no columns.json),
+    each field's metadata and the schema's data dictionary agree with columns.json."""
+    import pyarrow.parquet as pq
+
+    out = swept / "out"
+    schema = pq.read_schema(out / "results.parquet")
+    info = json.loads((out / "columns.json").read_text())
+    assert schema.names == list(info)
+    units = {f.name: f.metadata[b"unit"].decode() for f in schema}
+    assert units == {c: v["unit"] for c, v in info.items()}
+    assert units["spacing_mm"] == "mm" and units["time.total"] == "s" and units["cells_per_mm2"] == "1/mm^2"
+    assert all(f.metadata[b"description"] and f.metadata[b"kind"].decode() == info[f.name]["kind"] for f in schema)
+    assert json.loads(schema.metadata[b"skinviz.columns"]) == info
+    assert b"pandas" in schema.metadata  # pandas still reads its own dtypes back
+
+
 def test_table_covers_every_grid_run_into_the_folder(swept, tmp_path):
     out = tmp_path / "out"
     shutil.copytree(swept / "out", out)

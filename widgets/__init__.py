@@ -31,6 +31,8 @@ def add_app_parser(subparsers: Any) -> argparse.ArgumentParser:
 
 def cmd_app(args: argparse.Namespace) -> int:
     """Run ``skinviz app`` (imports Qt now)."""
+    from skinviz.blas import single_blas
     from skinviz.widgets.app import cmd_app as run
 
-    return run(args)
+    with single_blas():  # the application's process: BLAS on one thread while it runs (skinviz.blas)
+        return run(args)

@@ -795,8 +795,11 @@ def freeze_heap() -> None:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """``skinviz app [PART_OR_PROJECT]``: open the window and run the Qt event loop."""
+    from skinviz.blas import single_blas
+
     args = _parser().parse_args(["app", *(list(argv) if argv is not None else sys.argv[1:])])
-    return cmd_app(args)
+    with single_blas():  # the application's process: BLAS on one thread while it runs (skinviz.blas)
+        return cmd_app(args)
 
 
 def _parser() -> argparse.ArgumentParser:

@@ -27,7 +27,7 @@ from skinviz.params import (
     ParameterError,
 )
 from skinviz.project import PRESETS, Project, open_target
-from skinviz.settings import apply_settings, key_in, parse_value  # noqa: F401  (public here too)
+from skinviz.settings import apply_settings, key_in, parse_value, with_units  # noqa: F401  (public here too)
 
 SECTIONS = PROJECT_SECTIONS
 
@@ -39,10 +39,7 @@ TARGET_HELP = (f"a bundled part ({', '.join(PARTS)}; {', '.join(p for p in PRESE
 def _load(args) -> Project:
     project = open_target(args.target)
     if getattr(args, "units", None) is not None:
-        if project.part is not None:
-            raise ParameterError(f"--units {args.units}: the bundled part {project.part!r} is in millimetres; --units"
-                                 " applies to mesh files and projects that name one")
-        project = dataclasses.replace(project, mesh=project.mesh.replace(units=args.units))
+        project = with_units(project, args.units)
     if getattr(args, "resolution", None) is not None:
         project = dataclasses.replace(project, projection=project.projection.replace(resolution=args.resolution))
     if getattr(args, "seed", None) is not None:
@@ -390,8 +387,11 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _run(args) -> int:
+    from skinviz.blas import single_blas
+
     try:
-        return int(args.func(args) or 0)
+        with single_blas():  # the command's process: BLAS on one thread throughout (skinviz.blas)
+            return int(args.func(args) or 0)
     except BrokenPipeError:  # `skinviz params | head`: the reader left; nothing to say to anyone
         return _quiet_broken_pipe()
     except (SkinvizError, OSError, MemoryError) as exc:  # OSError: the user's paths; MemoryError: their sizes

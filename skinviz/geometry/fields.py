@@ -38,6 +38,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from skinviz.blas import blas_limited
 from skinviz.geometry.mesh import Mesh
 from skinviz.params import MAGNITUDE_RANGE, WEIGHT_RANGE, InterpolationParams, ParameterError, check_range
 
@@ -144,6 +145,7 @@ class FieldInterpolator:
     one heat solve. ``harmonic`` keeps the factorisation for the current set of edited vertices.
     """
 
+    @blas_limited
     def __init__(self, mesh: Mesh, params: InterpolationParams = InterpolationParams()):
         self.mesh = mesh
         self.params = params
@@ -171,6 +173,7 @@ class FieldInterpolator:
             self._components = vertex_components(mesh)
 
     # -- distances ----------------------------------------------------------------------------
+    @blas_limited
     def distances(self, vertices: Sequence[int]) -> np.ndarray:
         """(nV, k) distance from every vertex to each of ``vertices`` (per the method).
 
@@ -222,6 +225,7 @@ class FieldInterpolator:
         return d
 
     # -- solve --------------------------------------------------------------------------------
+    @blas_limited
     def solve(self, constraints: Iterable[Constraint]) -> DirectionFields:
         """The interpolated fields for ``constraints`` (an empty list gives the initial fields)."""
         cons = check_constraints(self.mesh, constraints)

@@ -49,6 +49,7 @@ import math
 
 import numpy as np
 
+from skinviz.blas import blas_limited
 from skinviz.errors import warn_user
 from skinviz.geometry.fields import DirectionFields
 from skinviz.geometry.mesh import Mesh, MeshError
@@ -175,6 +176,7 @@ def _check_fields(mesh: Mesh, fields: DirectionFields) -> None:
         )
 
 
+@blas_limited
 def project_mesh(mesh: Mesh, fields: DirectionFields, params: ProjectionParams = ProjectionParams()) -> TextureMesh:
     """Map ``mesh`` and ``fields`` to a texel grid of ``params.resolution`` texels (longer side)."""
     _check_fields(mesh, fields)

@@ -1,9 +1,10 @@
 """VTK rendering: the only package that imports VTK / PyVista.
 
-Importing this package prepares headless rendering before VTK is imported: with no ``DISPLAY`` (and
-no ``WAYLAND_DISPLAY``) it sets ``VTK_DEFAULT_OPENGL_WINDOW=vtkEGLRenderWindow`` and
-``PYVISTA_OFF_SCREEN=true`` unless they are set already, so the command line renders on a machine
-with no X server (Mesa llvmpipe through EGL). VTK itself is imported lazily, on first use of
+Importing this package changes nothing and loads no VTK. The modules that import VTK
+(``actors``, and ``renderer`` through it) prepare headless rendering first: with no ``DISPLAY``
+(and no ``WAYLAND_DISPLAY``) they set ``VTK_DEFAULT_OPENGL_WINDOW=vtkEGLRenderWindow`` and
+``PYVISTA_OFF_SCREEN=true`` unless they are set already, so skinviz renders on a machine with no X
+server (Mesa llvmpipe through EGL). VTK itself is imported lazily, on first use of
 :class:`SkinRenderer` and friends.
 
 Modules, in the order of the data flow: ``arrays`` (the VTK-free :class:`SkinScene`), ``shading``
@@ -21,8 +22,6 @@ def _configure_headless() -> None:
         os.environ.setdefault("VTK_DEFAULT_OPENGL_WINDOW", "vtkEGLRenderWindow")
         os.environ.setdefault("PYVISTA_OFF_SCREEN", "true")
 
-
-_configure_headless()
 
 #: The public names, and the module that holds each (imported on first use: VTK is heavy).
 _LAZY = {

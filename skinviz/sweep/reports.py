@@ -340,6 +340,30 @@ def column_info(df, swept: Iterable[str] = ()) -> dict[str, dict[str, Any]]:
     return info
 
 
+#: The key of the Parquet file's schema metadata that holds the data dictionary (``columns.json``).
+PARQUET_COLUMNS_KEY = b"skinviz.columns"
+
+
+def parquet_bytes(df, info: dict[str, dict[str, Any]]) -> bytes:
+    """The results table as a Parquet file that carries its own data dictionary: each field's
+    metadata has ``unit``, ``kind`` and ``description`` (bytes, UTF-8), and the schema metadata
+    has ``skinviz.columns``, the whole of ``columns.json`` (JSON), beside pandas' own key."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    table = pa.Table.from_pandas(df, preserve_index=False)
+    fields = []
+    for f in table.schema:
+        d = info.get(f.name, {})
+        meta = {k: str(d.get(k, "")) for k in ("unit", "kind", "description")}
+        fields.append(f.with_metadata(meta))
+    schema = pa.schema(fields, metadata={**(table.schema.metadata or {}),
+                                         PARQUET_COLUMNS_KEY: json.dumps(info).encode()})
+    buf = io.BytesIO()
+    pq.write_table(pa.Table.from_arrays(table.columns, schema=schema), buf)
+    return buf.getvalue()
+
+
 def swept_columns(out_dir: str | os.PathLike[str], df=None) -> list[str]:
     """The swept parameters (full names) of the grids whose points are in the table, in order."""
     out = Path(out_dir)
@@ -996,9 +1020,7 @@ def write_reports(out_dir: str | os.PathLike[str], points: list[Point] | None = 
     files: dict[str, Path] = {}
     atomic_write_bytes(out / "results.csv", df.to_csv(index=False).encode())
     files["csv"] = out / "results.csv"
-    buf = io.BytesIO()
-    df.to_parquet(buf, index=False)
-    atomic_write_bytes(out / "results.parquet", buf.getvalue())
+    atomic_write_bytes(out / "results.parquet", parquet_bytes(df, info))
     files["parquet"] = out / "results.parquet"
     atomic_write_bytes(out / "columns.json", (json.dumps(info, indent=1) + "\n").encode())
     files["columns"] = out / "columns.json"

@@ -33,7 +33,7 @@ from typing import Any
 
 import numpy as np
 
-from skinviz.blas import limit_blas
+from skinviz.blas import blas_limited
 from skinviz.geometry.texture import TextureMesh
 from skinviz.params import ANGLE_DISTRIBUTIONS, PROFILES, SEED_ORDERS, FurrowParams, ParameterError
 from skinviz.wrinkles import _furrows
@@ -469,8 +469,8 @@ class WrinkleGenerator:
     between two buffers, so ``new.height0 is old.height0`` holds exactly after a remake.
     """
 
+    @blas_limited
     def __init__(self, tex: TextureMesh, *, reuse_buffers: bool = True, threads: int | None = None) -> None:
-        limit_blas()
         self.tex = tex
         self.threads = default_threads(tex.width, tex.height) if threads is None else int(threads)
         self._prep = prepare_mesh(tex)
@@ -502,6 +502,7 @@ class WrinkleGenerator:
     def prepared(self) -> PreparedMesh:
         return self._prep
 
+    @blas_limited
     def generate(self, params: FurrowParams, *, fields: tuple[int, ...] = (1, 2), keep_fields: bool = False,
                  record_segments: int = 0, cancel: CancelToken | None = None) -> WrinkleMaps:
         """Steps 1-9 and the normal maps.
@@ -538,6 +539,7 @@ class WrinkleGenerator:
         self._fields = fields
         return self.maps
 
+    @blas_limited
     def remake(self, params: FurrowParams, *, cancel: CancelToken | None = None) -> WrinkleMaps:
         """Step 9 and the normal maps again on the cached noise-free height (only noise/bump changed;
         ``cancel`` stops the normal map)."""

@@ -26,7 +26,7 @@ import time
 
 import numpy as np
 
-from skinviz.blas import limit_blas
+from skinviz.blas import blas_limited
 from skinviz.geometry.fields import DirectionFields
 from skinviz.geometry.texture import TextureMesh
 from skinviz.params import FurrowParams
@@ -174,9 +174,9 @@ class SurfaceGenerator(WrinkleGenerator):
         The per-field traces, shared with other generators of the same mesh (any layout).
     """
 
+    @blas_limited
     def __init__(self, surface: SurfaceMesh, tex: TextureMesh, fields: DirectionFields, *,
                  reuse_buffers: bool = True, threads: int | None = None, trace_cache: dict | None = None) -> None:
-        limit_blas()
         self.surface = surface
         self.reuse_buffers = reuse_buffers
         self._bufs: dict = {}
@@ -218,6 +218,7 @@ class SurfaceGenerator(WrinkleGenerator):
         self.maps = None
         return same
 
+    @blas_limited
     def trace(self, params: FurrowParams, cancel: CancelToken | None = None,
               layout: LayoutRaster | None = None) -> SurfaceFurrows:
         """The furrows on the surface for ``params``: kept while the fields and parameters stay the
@@ -259,6 +260,7 @@ class SurfaceGenerator(WrinkleGenerator):
                 per[k] = (d[k - 1].copy(), sp, field_subset(new, k) if len(need) > 1 else new)
         return {1: per[1][2], 2: per[2][2]}
 
+    @blas_limited
     def generate(self, params: FurrowParams, *, fields: tuple[int, ...] = (1, 2), keep_fields: bool = False,
                  record_segments: int = 0, cancel: CancelToken | None = None) -> WrinkleMaps:
         """Trace (or reuse the trace), rasterise, noise (step 9) and normal maps."""
