@@ -296,8 +296,7 @@ class Skin:
             ``(height, width, 3)`` uint8 through ``np.asarray``.
         """
         opts = self._render_options(view, zoom, size, mode, lighting, light)
-        from skinviz.render.renderer import render_image
-
+        render_image = _renderer().render_image
         with single_blas():
             scene = self.pipeline.scene(wrinkles=mode in ("wrinkles", "height"))
             return Image(render_image(scene, parallel=not perspective, only_edited=bool(only_edited), **opts))
@@ -345,9 +344,8 @@ class Skin:
         opts = self._render_options(view, zoom, size, mode, lighting, light)
         if show and jupyter_backend in ("trame", "server", "client") and _in_notebook():
             _require_trame()
+        SkinRenderer = _renderer().SkinRenderer
         import pyvista as pv
-
-        from skinviz.render.renderer import SkinRenderer
 
         with single_blas():
             scene = self.pipeline.scene(wrinkles=mode in ("wrinkles", "height"))
@@ -385,6 +383,17 @@ class Skin:
         return f"<b>skinviz.Skin</b> {html.escape(self.source)}<table>{rows}</table>"
 
 
+def _renderer():
+    """:mod:`skinviz.render.renderer`, imported without the progress-bar warning that PyVista's
+    import of ``tqdm.auto`` gives in a notebook without ipywidgets."""
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message="IProgress not found")
+        from skinviz.render import renderer
+    return renderer
+
+
 def _in_notebook() -> bool:
     """Whether this runs in a Jupyter kernel (IPython's ZMQ shell)."""
     import sys
@@ -395,9 +404,10 @@ def _in_notebook() -> bool:
 
 
 def _require_trame() -> None:
-    import importlib.util
-
-    missing = [m for m in ("trame", "trame_vtk", "trame_vuetify", "ipywidgets") if importlib.util.find_spec(m) is None]
-    if missing:
-        raise SkinvizError(f"Skin.plot() in Jupyter needs {', '.join(missing)}: {JUPYTER_EXTRA}, or pass"
-                           " jupyter_backend='static' for a still picture")
+    """Raise a clear error when PyVista's Jupyter backend (trame) is not installed."""
+    try:
+        import ipywidgets  # noqa: F401
+        import pyvista.trame  # noqa: F401
+    except ImportError as exc:
+        raise SkinvizError(f"Skin.plot() in Jupyter needs trame and ipywidgets ({exc.name or exc} is missing):"
+                           f" {JUPYTER_EXTRA}; or pass jupyter_backend='static' for a still picture") from None
