@@ -342,9 +342,9 @@ class Skin:
         screenshots without a window).
         """
         opts = self._render_options(view, zoom, size, mode, lighting, light)
+        SkinRenderer = _renderer().SkinRenderer
         if show and jupyter_backend in ("trame", "server", "client") and _in_notebook():
             _require_trame()
-        SkinRenderer = _renderer().SkinRenderer
         import pyvista as pv
 
         with single_blas():
@@ -405,9 +405,17 @@ def _in_notebook() -> bool:
 
 def _require_trame() -> None:
     """Raise a clear error when PyVista's Jupyter backend (trame) is not installed."""
+    import importlib.util
+
+    import pyvista
+
+    needed = ["trame", "trame_vtk", "trame_vuetify", "ipywidgets"]
     try:
-        import ipywidgets  # noqa: F401
-        import pyvista.trame  # noqa: F401
-    except ImportError as exc:
-        raise SkinvizError(f"Skin.plot() in Jupyter needs trame and ipywidgets ({exc.name or exc} is missing):"
-                           f" {JUPYTER_EXTRA}; or pass jupyter_backend='static' for a still picture") from None
+        if tuple(int(x) for x in pyvista.__version__.split(".")[:2]) >= (0, 49):
+            needed.append("trame_pyvista")  # where PyVista 0.49 and later keep their trame backend
+    except ValueError:
+        pass
+    missing = [m for m in needed if importlib.util.find_spec(m) is None]
+    if missing:
+        raise SkinvizError(f"Skin.plot() in Jupyter needs {', '.join(missing)}: {JUPYTER_EXTRA}; or pass"
+                           " jupyter_backend='static' for a still picture")

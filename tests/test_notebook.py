@@ -96,7 +96,8 @@ def test_plot_in_a_kernel_shows_the_trame_view_or_says_what_to_install(tmp_path)
                             resources={"metadata": {"path": str(tmp_path)}}).execute()
     outputs = nb.cells[0].outputs
     errors = [o for o in outputs if o.output_type == "error"]
-    if importlib.util.find_spec("trame") is None or importlib.util.find_spec("ipywidgets") is None:
+    assert not [o for o in outputs if o.output_type == "stream" and o["name"] == "stderr"], outputs
+    if any(importlib.util.find_spec(m) is None for m in ("trame_vtk", "trame_vuetify", "ipywidgets")):
         assert len(errors) == 1 and errors[0]["ename"] == "SkinvizError", outputs
         assert "pip install 'skinviz[jupyter]'" in errors[0]["evalue"]
     else:
