@@ -64,7 +64,9 @@ finished or failed point of any grid run into it, and the latest grid's pending 
 ``grid`` column naming the sweep definition each came from (``grids.json`` keeps them), one column
 per parameter under its full dotted name (``furrows.scale``), per metric, rasterizer statistic
 (``stat.*``), timing (``time.*``) and image (``image.*``); ``columns.json``, the data dictionary
-(kind, unit, description; swept, empty and constant columns are flagged, not dropped);
+(kind, unit, description; swept, empty and constant columns are flagged, not dropped), which
+``results.parquet`` carries too (each field's ``unit``, ``kind`` and ``description`` metadata, and
+the whole dictionary under the schema's ``skinviz.columns`` key);
 ``sheets/*.png``, a contact sheet per pair of swept axes (height tiles cropped to one region of the
 skin and on one grey range for the sweep, stated on the sheet; render tiles zoomed; the first also
 as ``contact_sheet.png``); ``plots/<parameter>.png`` (each metric of ``PLOT_METRICS`` against that

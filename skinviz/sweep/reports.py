@@ -8,7 +8,9 @@ definitions, keyed by a hash of the definition). Parameters are columns of full 
 (``furrows.scale``), metrics keep :func:`~skinviz.analysis.metrics.pattern_metrics`'s names,
 ``stat.*`` the rasterizer's statistics, ``time.*`` timings (s) and ``image.*`` the points' image
 files (relative to the folder). ``columns.json`` gives each column's kind, unit and description,
-and says which are swept, empty (all NaN) or constant: such columns are kept, not dropped.
+and says which are swept, empty (all NaN) or constant: such columns are kept, not dropped. The
+Parquet file carries the same dictionary itself (:func:`parquet_bytes`), so that a reader with
+pyarrow alone finds the units.
 """
 from __future__ import annotations
 
