@@ -4,7 +4,9 @@ the sizes asked for, the printed figures are those of the skin, the export wrote
 from __future__ import annotations
 
 import base64
+import json
 import re
+import sys
 import time
 from pathlib import Path
 
@@ -22,12 +24,28 @@ BUDGET_S = 60.0
 
 
 @pytest.fixture(scope="module")
-def executed(tmp_path_factory):
+def kernel(tmp_path_factory):
+    """A kernel spec of this interpreter, first on JUPYTER_PATH: the kernel is the Python that has
+    skinviz (not a ``python3`` kernel some other Jupyter installed)."""
+    root = tmp_path_factory.mktemp("jupyter")
+    spec = root / "kernels" / "skinviz-test"
+    spec.mkdir(parents=True)
+    spec.joinpath("kernel.json").write_text(json.dumps({
+        "argv": [sys.executable, "-m", "ipykernel_launcher", "-f", "{connection_file}"],
+        "display_name": "skinviz test", "language": "python"}))
+    mp = pytest.MonkeyPatch()
+    mp.setenv("JUPYTER_PATH", str(root))
+    yield "skinviz-test"
+    mp.undo()
+
+
+@pytest.fixture(scope="module")
+def executed(tmp_path_factory, kernel):
     nb = nbformat.read(NOTEBOOK, as_version=4)
     assert not any(c.get("outputs") for c in nb.cells if c.cell_type == "code"), "commit the notebook without outputs"
     folder = tmp_path_factory.mktemp("notebook")
     t0 = time.perf_counter()
-    nbclient.NotebookClient(nb, kernel_name="python3", timeout=BUDGET_S,
+    nbclient.NotebookClient(nb, kernel_name=kernel, timeout=BUDGET_S,
                             resources={"metadata": {"path": str(folder)}}).execute()
     return nb, time.perf_counter() - t0, folder
 
@@ -84,7 +102,7 @@ def test_notebook_prints_the_skins_figures(executed):
     assert "['hand.glb'] True" in text
 
 
-def test_plot_in_a_kernel_shows_the_trame_view_or_says_what_to_install(tmp_path):
+def test_plot_in_a_kernel_shows_the_trame_view_or_says_what_to_install(tmp_path, kernel):
     """``s.plot()`` in Jupyter: with the jupyter extra installed, a trame widget; without it, one
     error naming the extra (this checks whichever of the two this environment has)."""
     import importlib.util
@@ -92,7 +110,7 @@ def test_plot_in_a_kernel_shows_the_trame_view_or_says_what_to_install(tmp_path)
     nb = nbformat.v4.new_notebook()
     nb.cells = [nbformat.v4.new_code_cell("import skinviz\ns = skinviz.open('hand', resolution=64)\n"
                                           "s.plot(size=(64, 48))")]
-    nbclient.NotebookClient(nb, kernel_name="python3", timeout=BUDGET_S, allow_errors=True,
+    nbclient.NotebookClient(nb, kernel_name=kernel, timeout=BUDGET_S, allow_errors=True,
                             resources={"metadata": {"path": str(tmp_path)}}).execute()
     outputs = nb.cells[0].outputs
     errors = [o for o in outputs if o.output_type == "error"]
