@@ -57,19 +57,24 @@ def _segment_crossings(segs: np.ndarray, W: int, periodic: bool, *, t_tol: float
     else:
         tree = cKDTree(pts)
     # two segments can meet only where their midpoints lie within the mean of their lengths: all
-    # pairs within the common length r0 (a high quantile), then each longer segment's own reach, so
-    # that a few long segments do not widen every search
+    # pairs within the common length r0 (the 95th percentile), then each longer segment's own
+    # reach, so that the longer segments do not widen every search
     Li = L[idx]
-    r0 = float(np.quantile(Li, 0.999))
+    r0 = float(np.quantile(Li, 0.95))
     grow = 1 + 1e-9
-    pairs = tree.query_pairs(r0 * grow + 1e-9, output_type="ndarray")
+    reach0 = r0 * grow + 1e-9
+    pairs = tree.query_pairs(reach0, output_type="ndarray").reshape(-1, 2)
     long_ = np.flatnonzero(Li > r0)
     if long_.size:
         near = tree.query_ball_point(pts[long_], 0.5 * (Li[long_] + r) * grow + 1e-9)
-        extra = [(i, j) for i, js in zip(long_, near) for j in js if j != i]
-        if extra:
-            e = np.sort(np.array(extra, dtype=np.int64), axis=1)
-            pairs = np.unique(np.concatenate([pairs.reshape(-1, 2), e]), axis=0)
+        ii = np.repeat(long_, [len(js) for js in near])
+        jj = np.fromiter((j for js in near for j in js), dtype=np.int64, count=len(ii))
+        e = np.sort(np.stack([ii, jj], 1), axis=1)
+        e = e[e[:, 0] != e[:, 1]]
+        if e.size:  # merged with the common pairs, each pair once (by a scalar key: a fast sort)
+            both = np.concatenate([pairs.astype(np.int64), e])
+            key = both[:, 0] * len(idx) + both[:, 1]
+            pairs = both[np.unique(key, return_index=True)[1]]
     if pairs.size == 0:
         return empty
     a, b = idx[pairs[:, 0]], idx[pairs[:, 1]]

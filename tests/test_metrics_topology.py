@@ -1,0 +1,134 @@
+"""The segment-record topology: the crossing search against testing every pair."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from skinviz.analysis.metrics.topology import _segment_crossings
+
+
+def brute_force_crossings(segs: np.ndarray, W: int, periodic: bool) -> set[tuple[int, int]]:
+    """Every pair tested: proper intersections (strictly inside both segments, not parallel)."""
+    P, Q = segs[:, 0:2], segs[:, 2:4]
+    n = len(segs)
+    out: set[tuple[int, int]] = set()
+    for i in range(n - 1):
+        j = np.arange(i + 1, n)
+        pb, qb = P[j].copy(), Q[j].copy()
+        if periodic:  # b in the period of a (by midpoints)
+            sh = np.round(((P[i, 0] + Q[i, 0]) - (pb[:, 0] + qb[:, 0])) / (2 * W)) * W
+            pb[:, 0] += sh
+            qb[:, 0] += sh
+        da, db, w = Q[i] - P[i], qb - pb, pb - P[i]
+        den = da[0] * db[:, 1] - da[1] * db[:, 0]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            u = (w[:, 0] * db[:, 1] - w[:, 1] * db[:, 0]) / den
+            v = (w[:, 0] * da[1] - w[:, 1] * da[0]) / den
+        hit = (np.abs(den) > 1e-12 * np.hypot(*da) * np.hypot(db[:, 0], db[:, 1])) & (u > 1e-9) & (u < 1 - 1e-9) \
+            & (v > 1e-9) & (v < 1 - 1e-9)
+        out |= {(i, int(k)) for k in j[hit]}
+    return out
+
+
+def _pairs(a: np.ndarray, b: np.ndarray) -> set[tuple[int, int]]:
+    return {(min(i, j), max(i, j)) for i, j in zip(a.tolist(), b.tolist())}
+
+
+def _records(P: np.ndarray, Q: np.ndarray) -> np.ndarray:
+    n = len(P)
+    return np.column_stack([P, Q, np.arange(1, n + 1), np.zeros(n)])
+
+
+def _edge_cases(rng: np.random.Generator, W: float) -> tuple[np.ndarray, np.ndarray]:
+    """Segments that touch without crossing: chains sharing end points, an end on another's
+    interior (a T), collinear overlaps, duplicates, zero-length segments, and a proper cross."""
+    P, Q = [], []
+    for _ in range(40):
+        c = rng.uniform(5, W - 5, 2)
+        d = rng.normal(0, 1, 2)
+        e = rng.normal(0, 1, 2)
+        P += [c, c + d, c + 0.5 * d, c, c, c - d]   # chain, T on the interior, collinear overlap
+        Q += [c + d, c + d + e, c + 0.5 * d + e, c + 1.5 * d, c + d, c + d]  # duplicate, overlap through
+        P.append(c + e)                               # zero length
+        Q.append(c + e)
+        P.append(c + 0.5 * d - 0.5 * e)               # crosses the first properly
+        Q.append(c + 0.5 * d + 0.5 * e)
+    return np.array(P), np.array(Q)
+
+
+@pytest.mark.parametrize("periodic", [False, True])
+def test_crossings_match_every_pair_with_touching_and_collinear_segments(periodic):
+    rng = np.random.default_rng(11)
+    W = 48
+    n = 1500
+    P = rng.uniform(0, W, (n, 2))
+    Q = P + rng.normal(0, 0.6, (n, 2))
+    Q[:3] = P[:3] + np.array([[20.0, 7.0], [-9.0, 18.0], [30.0, -2.0]])   # a few long ones
+    EP, EQ = _edge_cases(rng, W)
+    P, Q = np.concatenate([P, EP]), np.concatenate([Q, EQ])
+    if periodic:  # some across the seam
+        Q[5:40, 0] = P[5:40, 0] + W * 0.02 + rng.uniform(0, 1.5, 35)
+        P[5:40, 0] = W - 0.3
+    segs = _records(P, Q)
+    a, b, x = _segment_crossings(segs, W, periodic, t_tol=0.0)
+    want = brute_force_crossings(segs, W, periodic)
+    got = _pairs(a, b)
+    assert len(got) == len(a)                       # each crossing once
+    assert len(want) > 100
+    assert got == want
+    # the edge cases: exactly the designed proper crossings among them, no touch or overlap
+    k = np.arange(n, len(P))
+    designed = {(int(i), int(i) + 7) for i in k[(k - n) % 8 == 0]}
+    among = {p for p in got if p[0] >= n and p[1] >= n}
+    assert designed <= among
+    # the points lie on both segments
+    for (i, j), pt in zip(zip(a.tolist(), b.tolist()), x):
+        for s in (i, j):
+            p0, q0 = P[s].copy(), Q[s].copy()
+            if periodic:
+                sh = np.round((pt[0] - 0.5 * (p0[0] + q0[0])) / W) * W
+                p0[0] += sh
+                q0[0] += sh
+            d = q0 - p0
+            t = np.clip(np.dot(pt - p0, d) / np.dot(d, d), 0, 1)
+            assert np.hypot(*(p0 + t * d - pt)) < 1e-6
+
+
+@pytest.fixture(scope="module")
+def hand_segments():
+    from skinviz.analysis.metrics import segment_capacity
+    from skinviz.pipeline import Pipeline
+    from skinviz.project import open_target
+
+    pipe = Pipeline(open_target("hand"), reuse_buffers=False)
+    tex = pipe.texture()
+    res = pipe.maps(keep_fields=True, record_segments=segment_capacity(tex.width, tex.height)).furrows
+    return tex, res
+
+
+def test_crossings_of_the_hand_match_every_pair(hand_segments):
+    """Both fields' records of the hand at its own resolution together (the fields cross each
+    other thousands of times): the search finds, in a window, the pairs that testing every pair
+    of the window finds."""
+    tex, res = hand_segments
+    s1, s2 = res.segments
+    s2 = s2.copy()
+    s2[:, 4] = np.sign(s2[:, 4]) * (np.abs(s2[:, 4]) + 10 ** 6)
+    segs = np.concatenate([s1, s2])
+    W = tex.width
+    a, b, _ = _segment_crossings(segs, W, bool(tex.periodic), t_tol=0.0)
+    assert len(a) > 1000
+    mid = 0.5 * (segs[:, 0:2] + segs[:, 2:4])
+    # a window with the most segments
+    cs, ct = np.median(mid[:, 0]), np.median(mid[:, 1])
+    inside = np.flatnonzero((np.abs(mid[:, 0] - cs) < 24) & (np.abs(mid[:, 1] - ct) < 24))
+    assert len(inside) > 300
+    sub = segs[inside]
+    want = {(int(inside[i]), int(inside[j])) for i, j in brute_force_crossings(sub, W, bool(tex.periodic))}
+    keep = np.isin(a, inside) & np.isin(b, inside)
+    got = _pairs(a[keep], b[keep])
+    assert len(want) > 50
+    assert got == want
+    # per field: none (the rasterizer stops a furrow where it meets another of its field)
+    for sg in res.segments:
+        assert len(_segment_crossings(sg, W, bool(tex.periodic), t_tol=1.5)[0]) == 0
