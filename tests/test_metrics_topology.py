@@ -132,3 +132,80 @@ def test_crossings_of_the_hand_match_every_pair(hand_segments):
     # per field: none (the rasterizer stops a furrow where it meets another of its field)
     for sg in res.segments:
         assert len(_segment_crossings(sg, W, bool(tex.periodic), t_tol=1.5)[0]) == 0
+
+
+# ------------------------------------------------------------------ skeleton junctions ---
+
+def _drawn(H, W, pieces, width):
+    """Mask of straight pieces ((s0, t0), (s1, t1)) drawn with ``width`` (t up)."""
+    i, j = np.mgrid[0:H, 0:W]
+    s, t = j + 0.5, H - i - 0.5
+    m = np.zeros((H, W), dtype=bool)
+    for p0, p1 in pieces:
+        p0, p1 = np.asarray(p0, float), np.asarray(p1, float)
+        v = p1 - p0
+        u = np.clip(((s - p0[0]) * v[0] + (t - p0[1]) * v[1]) / (v @ v), 0, 1)
+        m |= (s - p0[0] - u * v[0]) ** 2 + (t - p0[1] - u * v[1]) ** 2 < (width / 2) ** 2
+    return m
+
+
+@pytest.mark.parametrize("width", [2.0, 3.0])
+def test_brick_pattern_ts_and_free_ends_exact(width):
+    """Rows of furrows with staggered rungs ending on them (two T's each) and stubs that end
+    freely (one T and one end each): the counts are those drawn."""
+    from skinviz.analysis.metrics import pattern_metrics
+
+    H = W = 160
+    rows = list(range(10, H - 9, 14))
+    pieces = [((0.0, r), (float(W), r)) for r in rows]
+    n_rung = n_stub = 0
+    for k, (r0, r1) in enumerate(zip(rows[:-1], rows[1:])):
+        for j, s in enumerate(range(12 + 9 * (k % 2), W - 10, 18)):
+            if j % 3 == 2:       # a stub: from the lower row half-way up
+                pieces.append(((s, r0), (s, r0 + 7.0)))
+                n_stub += 1
+            else:
+                pieces.append(((s, r0), (s, r1)))
+                n_rung += 1
+    m = _drawn(H, W, pieces, width)
+    r = pattern_metrics(np.where(m, 0.7, 1.0))
+    assert (r["endpoints"], r["t_junctions"], r["crossings"], r["junctions_other"]) == \
+        (n_stub, 2 * n_rung + n_stub, 0, 0)
+
+
+def _lattice(H, W, angles, S, offsets):
+    """Pieces of two families of parallel lines (angles in degrees, centre to centre ``S``) and
+    their intersection points (s, t)."""
+    fams = []
+    for a, off in zip(angles, offsets):
+        d = np.array([np.cos(np.radians(a)), np.sin(np.radians(a))])
+        n = np.array([-d[1], d[0]])
+        ks = np.arange(-int(2 * (H + W) / S), int(2 * (H + W) / S) + 1)
+        fams.append((n, d, off + ks * S))
+    pieces = [(tuple(n * c - 3 * (H + W) * d), tuple(n * c + 3 * (H + W) * d))
+              for n, d, cs in fams for c in cs]
+    (n1, _, c1), (n2, _, c2) = fams
+    A = np.stack([n1, n2])
+    pts = np.linalg.solve(A, np.stack(np.broadcast_arrays(c1[:, None], c2[None, :]), 0).reshape(2, -1)).T
+    return pieces, pts
+
+
+@pytest.mark.parametrize("angles,S,width", [((0, 90), 7, 2.0), ((30, 120), 9, 3.5), ((30, 120), 8, 3.0),
+                                            ((20, 100), 9, 3.0), ((45, 135), 10, 4.0)])
+def test_dense_lattice_every_crossing_once(angles, S, width):
+    """Crossings a few texels apart along every furrow (a thinned wide crossing is two 3-way
+    points joined by a short branch, as are two neighbouring crossings): each crossing is one,
+    none merged with its neighbours into a junction of higher degree."""
+    from skinviz.analysis.metrics import pattern_metrics
+
+    H = W = 150
+    pieces, pts = _lattice(H, W, angles, S, (0.37, 0.21))
+    m = _drawn(H, W, pieces, width)
+    r = pattern_metrics(np.where(m, 0.7, 1.0))
+
+    def inside(margin):
+        return int(np.count_nonzero(np.all((pts > margin) & (pts < W - margin), axis=1)))
+
+    lo, hi = inside(3 + width), inside(2)   # crossings near the border band may be cut off
+    assert lo <= r["crossings"] <= hi
+    assert r["t_junctions"] <= hi - lo and r["junctions_other"] == 0 and r["endpoints"] == 0

@@ -139,30 +139,65 @@ def _crossing_numbers(sk: np.ndarray) -> np.ndarray:
     return cn
 
 
+def _cluster_branches(lab: np.ndarray, branches: np.ndarray) -> tuple[np.ndarray, int, np.ndarray]:
+    """Label the branches (skeleton pixels outside the clusters ``lab`` > 0) and pair them with the
+    clusters they touch: ``(branch labels, number of branches, (k, 2) unique rows (cluster, branch))``."""
+    big = np.iinfo(np.int32).max
+    blab, nb = ndi.label(branches, structure=_EIGHT)
+    if nb == 0 or not lab.any():
+        return blab, nb, np.empty((0, 2), dtype=np.int64)
+    near_hi = ndi.grey_dilation(lab, footprint=_EIGHT)
+    near_lo = ndi.grey_erosion(np.where(lab > 0, lab, big).astype(np.int32), footprint=_EIGHT)
+    adj = branches & (near_hi > 0)
+    pairs = np.concatenate([np.stack([near_hi[adj], blab[adj]], 1),
+                            np.stack([near_lo[adj], blab[adj]], 1)]).astype(np.int64)
+    pairs = pairs[pairs[:, 0] != big]
+    key = np.unique(pairs[:, 0] * (nb + 1) + pairs[:, 1])
+    return blab, nb, np.stack([key // (nb + 1), key % (nb + 1)], 1)
+
+
 def _junction_zones(sk: np.ndarray, merge_px: float) -> tuple[np.ndarray, np.ndarray]:
     """Merged junction zones (bool) and their labels (8-connected).
 
-    Junction candidates are merged along the skeleton, not across the background: a branch of at
-    most ``merge_px`` pixels between candidates (without a free end) joins them, as thinning turns a
-    wide crossing into two 3-way points linked by a short branch; in a dense pattern, neighbouring
-    junctions a few texels apart across a cell stay apart.
+    Junction candidates (8-connected clusters of pixels with a crossing number >= 3 or 3 or more
+    neighbours) are merged in pairs along the skeleton, not across the background: two 3-way
+    clusters linked by a branch of at most ``merge_px`` pixels (without a free end) are one 4-way
+    junction, as thinning turns a wide crossing into two 3-way points linked by a short branch.
+    Each cluster joins at most one other (the nearest along the skeleton), so in a dense pattern
+    junctions a few texels apart along a furrow stay apart instead of chaining into one zone.
     """
     cn = _crossing_numbers(sk)
     nbrs = ndi.correlate(sk.astype(np.int8), _EIGHT.astype(np.int8), mode="constant") - sk
     zone = (cn >= 3) | (sk & (nbrs >= 3))
-    if zone.any() and merge_px > 0:
+    lab, nc = ndi.label(zone, structure=_EIGHT)
+    if nc > 1 and merge_px > 0:
         branches = sk & ~zone
-        blab, nb = ndi.label(branches, structure=_EIGHT)
-        if nb:
+        blab, nb, pairs = _cluster_branches(lab, branches)
+        if len(pairs):
             sizes = np.bincount(blab.ravel(), minlength=nb + 1)
-            touches = np.zeros(nb + 1, dtype=bool)
-            touches[blab[branches & ndi.binary_dilation(zone, structure=_EIGHT)]] = True
+            n_adj = np.bincount(pairs[:, 1], minlength=nb + 1)
+            speck = (sizes[pairs[:, 1]] <= 2) & (n_adj[pairs[:, 1]] == 1)
+            degree = np.bincount(pairs[~speck, 0], minlength=nc + 1)
             free = np.zeros(nb + 1, dtype=bool)
             free[blab[branches & (cn == 1)]] = True
-            short = touches & ~free & (sizes <= merge_px)
-            short[0] = False
-            zone = zone | short[blab]
-    lab, _ = ndi.label(zone, structure=_EIGHT)
+            bridge = (n_adj == 2) & ~free & (sizes <= merge_px)
+            bridge[0] = False
+            sel = pairs[bridge[pairs[:, 1]]]
+            if len(sel):
+                order = np.lexsort((sel[:, 0], sel[:, 1]))
+                sel = sel[order]  # rows in pairs: (c1, b), (c2, b) for each bridge b
+                b_ids, c1, c2 = sel[0::2, 1], sel[0::2, 0], sel[1::2, 0]
+                ok = (degree[c1] == 3) & (degree[c2] == 3)
+                b_ids, c1, c2 = b_ids[ok], c1[ok], c2[ok]
+                used = np.zeros(nc + 1, dtype=bool)
+                join = np.zeros(nb + 1, dtype=bool)
+                for k in np.argsort(sizes[b_ids], kind="stable"):
+                    if not (used[c1[k]] or used[c2[k]]):
+                        used[c1[k]] = used[c2[k]] = True
+                        join[b_ids[k]] = True
+                if join.any():
+                    zone = zone | join[blab]
+                    lab, _ = ndi.label(zone, structure=_EIGHT)
     return zone, lab
 
 
