@@ -78,10 +78,17 @@ def _segment_crossings(segs: np.ndarray, W: int, periodic: bool, *, t_tol: float
     if pairs.size == 0:
         return empty
     a, b = idx[pairs[:, 0]], idx[pairs[:, 1]]
+    # bounding boxes that overlap (with b in the period of a): the few pairs worth the exact test
+    lo, hi = np.minimum(P, Q), np.maximum(P, Q)
+    shift = np.round((mid[a, 0] - mid[b, 0]) / W) * W if periodic else 0.0
+    tol = 1e-9 * (1.0 + r)
+    box = ((lo[a, 0] <= hi[b, 0] + shift + tol) & (lo[b, 0] + shift <= hi[a, 0] + tol)
+           & (lo[a, 1] <= hi[b, 1] + tol) & (lo[b, 1] <= hi[a, 1] + tol))
+    a, b = a[box], b[box]
     pa, da = P[a], Q[a] - P[a]
     pb, db = P[b].copy(), Q[b] - P[b]
     if periodic:  # bring b to the period of a
-        pb[:, 0] += np.round((mid[a, 0] - mid[b, 0]) / W) * W
+        pb[:, 0] += shift[box]
     den = da[:, 0] * db[:, 1] - da[:, 1] * db[:, 0]
     w = pb - pa
     with np.errstate(divide="ignore", invalid="ignore"):
