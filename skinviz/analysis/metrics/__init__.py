@@ -97,6 +97,7 @@ from skinviz.analysis.metrics.orientation import _axial_error, _check_field, _sp
 from skinviz.analysis.metrics.skeleton import (
     _EIGHT,
     _disk,
+    _junction_zones,
     _prune,
     furrow_mask,
     junctions,
@@ -244,15 +245,22 @@ def pattern_metrics(
         valid = ndi.binary_erosion(valid, structure=_EIGHT, iterations=border_px)
     valid = valid[1:-1, 1:-1]
 
-    def analyse(m: np.ndarray, img: np.ndarray, fields: list[np.ndarray], suffix: str, need_cells: bool):
+    def analyse(m: np.ndarray, img: np.ndarray, fields: list[np.ndarray], suffix: str,
+                topo: dict[str, Any] | None = None):
+        """Skeleton statistics of mask ``m``; the junction counts from ``topo`` when given."""
         sk0 = skeletonize(m)
         n_sk0 = int(np.count_nonzero(sk0))
         length = skeleton_length(sk0)
         width = int(np.count_nonzero(m)) / length if length > 0 else 0.0
         mp = max(2.0, 1.5 * width) if merge_px is None else float(merge_px)
         pp = max(3.0, 1.5 * width) if prune_px is None else float(prune_px)
-        sk = _prune(sk0, pp, mp)
-        jn = junctions(sk, merge_px=mp, valid=valid)
+        sk, zones = _prune(sk0, pp, mp)
+        if topo is None:
+            jn = junctions(sk, merge_px=mp, valid=valid, zones=zones)
+            zone = jn["zone"]
+        else:  # exact counts from the segment records: the skeleton's zones only
+            jn = topo
+            zone = (zones if zones is not None else _junction_zones(sk, mp))[0]
         res: dict[str, float | int] = {
             f"endpoints{suffix}": jn["endpoints"],
             f"t_junctions{suffix}": jn["t_junctions"],
@@ -261,8 +269,8 @@ def pattern_metrics(
         }
         theta, coh = structure_orientation(img, sigma=sigma, rho=rho)
         away = sk & valid
-        if jn["zone"].any():
-            away &= ~ndi.binary_dilation(jn["zone"], structure=_disk(1 + rho))
+        if zone.any():
+            away &= ~ndi.binary_dilation(zone, structure=_disk(1 + rho))
         pix = np.argwhere(away)
         if len(pix) > max_samples:
             pix = pix[np.linspace(0, len(pix) - 1, max_samples).astype(np.int64)]
@@ -295,27 +303,31 @@ def pattern_metrics(
             res["skeleton_px"] = n_sk0
         return res
 
+    topos: list[dict[str, Any] | None] = [None, None]
+    if segments is not None:
+        if len(segments) != 2:
+            raise ValueError("segments must be a pair (records of field 1, records of field 2)")
+        for k, sg in enumerate(segments, 1):
+            if sg is None:
+                continue
+            idk = None if ids is None else ids[k - 1]
+            if idk is not None and np.shape(idk) != shape:
+                raise ValueError(f"ids[{k - 1}] has shape {np.shape(idk)}; expected {shape}")
+            topos[k - 1] = segment_topology(sg, shape, periodic=periodic, valid=valid, ids=idk)
     fields = [f for f in (f1, f2) if f is not None]
-    out.update(analyse(mask, np.where(region, h, 1.0), fields, "", True))
+    out.update(analyse(mask, np.where(region, h, 1.0), fields, ""))
     if masks is not None:
         for k, (m, f) in enumerate(zip(masks, (f1, f2)), 1):
-            out.update(analyse(m, np.where(m, 0.0, 1.0), [f] if f is not None else [], f"_{k}", False))
+            out.update(analyse(m, np.where(m, 0.0, 1.0), [f] if f is not None else [], f"_{k}", topos[k - 1]))
     if masks is not None or segments is not None:
         exact = segments is not None and len(segments) == 2 and all(sg is not None for sg in segments)
-        if segments is not None:
-            if len(segments) != 2:
-                raise ValueError("segments must be a pair (records of field 1, records of field 2)")
-            for k, sg in enumerate(segments, 1):
-                if sg is None:
-                    continue
-                idk = None if ids is None else ids[k - 1]
-                if idk is not None and np.shape(idk) != shape:
-                    raise ValueError(f"ids[{k - 1}] has shape {np.shape(idk)}; expected {shape}")
-                topo = segment_topology(sg, shape, periodic=periodic, valid=valid, ids=idk)
-                for key in ("endpoints", "t_junctions", "crossings", "junctions_other", "self_crossings",
-                            "border_ends", "touches"):
-                    if key in topo:
-                        out[f"{key}_{k}"] = topo[key]
+        for k, topo in enumerate(topos, 1):
+            if topo is None:
+                continue
+            for key in ("endpoints", "t_junctions", "crossings", "junctions_other", "self_crossings",
+                        "border_ends", "touches"):
+                if key in topo:
+                    out[f"{key}_{k}"] = topo[key]
         out["topology_exact"] = int(exact)
 
     labels, n_cells = closed_cells(mask, region, min_cell_px=min_cell_px)

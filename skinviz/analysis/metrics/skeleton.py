@@ -201,19 +201,23 @@ def _junction_zones(sk: np.ndarray, merge_px: float) -> tuple[np.ndarray, np.nda
     return zone, lab
 
 
-def _prune(sk: np.ndarray, prune_px: float, merge_px: float) -> np.ndarray:
-    """Remove free branches of at most ``prune_px`` pixels that hang off a junction."""
+def _prune(sk: np.ndarray, prune_px: float, merge_px: float
+           ) -> tuple[np.ndarray, tuple[np.ndarray, np.ndarray] | None]:
+    """Remove free branches of at most ``prune_px`` pixels that hang off a junction.
+
+    Returns the pruned skeleton and, when known, its junction zones and their labels (those of
+    :func:`_junction_zones` with ``merge_px``; ``None`` when they are still to be computed)."""
     if prune_px <= 0:
-        return sk
+        return sk, None
     sk = sk.copy()
     for _ in range(3):
         zone, lab = _junction_zones(sk, merge_px)
         if not zone.any():
-            return sk
+            return sk, (zone, lab)
         branches = sk & ~zone
         blab, nb = ndi.label(branches, structure=_EIGHT)
         if nb == 0:
-            return sk
+            return sk, (zone, lab)
         cn = _crossing_numbers(sk)
         ends = (cn == 1) & branches
         sizes = np.bincount(blab.ravel(), minlength=nb + 1)
@@ -225,14 +229,14 @@ def _prune(sk: np.ndarray, prune_px: float, merge_px: float) -> np.ndarray:
         spur = has_end & touching & (sizes <= prune_px)
         spur[0] = False
         if not spur.any():
-            return sk
+            return sk, (zone, lab)
         sk &= ~spur[blab]
         sk = skeletonize(sk)
-    return sk
+    return sk, None
 
 
-def junctions(skeleton: np.ndarray, *, merge_px: float = 2.0, valid: np.ndarray | None = None
-              ) -> dict[str, Any]:
+def junctions(skeleton: np.ndarray, *, merge_px: float = 2.0, valid: np.ndarray | None = None,
+              zones: tuple[np.ndarray, np.ndarray] | None = None) -> dict[str, Any]:
     """Endpoints and junctions of an 8-connected skeleton.
 
     Parameters
@@ -243,6 +247,9 @@ def junctions(skeleton: np.ndarray, *, merge_px: float = 2.0, valid: np.ndarray 
         Junction candidates linked by a skeleton branch of at most this many pixels are one junction.
     valid : (H, W) bool, optional
         Only features with a pixel here are counted (default: everywhere).
+    zones : pair of (H, W) bool and (H, W) int, optional
+        The skeleton's merged junction zones and their labels, when already computed with
+        ``merge_px``.
 
     Returns
     -------
@@ -255,7 +262,7 @@ def junctions(skeleton: np.ndarray, *, merge_px: float = 2.0, valid: np.ndarray 
     valid = np.ones(sk.shape, dtype=bool) if valid is None else np.asarray(valid, dtype=bool)
     cn = _crossing_numbers(sk)
     ends = (cn == 1) & valid
-    zone, lab = _junction_zones(sk, merge_px)
+    zone, lab = _junction_zones(sk, merge_px) if zones is None else zones
     big = np.iinfo(np.int32).max
     near_hi = ndi.grey_dilation(lab, footprint=_EIGHT)
     near_lo = ndi.grey_erosion(np.where(lab > 0, lab, big).astype(np.int32), footprint=_EIGHT)
