@@ -2,6 +2,8 @@
 triangle shape classification."""
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from scipy import ndimage as ndi
 
@@ -44,19 +46,19 @@ def _hull(points: np.ndarray) -> np.ndarray:
     pts = np.asarray(points)  # distinct points (pixel centres)
     if len(pts) < 3:
         return pts
-    pts = pts[np.lexsort((pts[:, 1], pts[:, 0]))]
+    ps = pts[np.lexsort((pts[:, 1], pts[:, 0]))].tolist()  # a cell's few points: plain floats
 
-    def half(ps):
+    def half(seq):
         h: list = []
-        for p in ps:
+        for p in seq:
             while len(h) >= 2 and ((h[-1][0] - h[-2][0]) * (p[1] - h[-2][1])
                                    - (h[-1][1] - h[-2][1]) * (p[0] - h[-2][0])) <= 0:
                 h.pop()
             h.append(p)
         return h
 
-    lower = half(pts)
-    upper = half(pts[::-1])
+    lower = half(ps)
+    upper = half(ps[::-1])
     return np.array(lower[:-1] + upper[:-1], dtype=np.float64)
 
 
@@ -65,14 +67,15 @@ def _lattice_count(hull: np.ndarray) -> float:
     n = len(hull)
     if n == 0:
         return 0.0
+    pts = [(int(round(x)), int(round(y))) for x, y in np.asarray(hull).tolist()]
     if n < 3:
-        d = np.abs(np.diff(hull, axis=0)).astype(np.int64)
-        return float(1 + (np.gcd(d[:, 0], d[:, 1]).sum() if len(d) else 0))
-    x, y = hull[:, 0], hull[:, 1]
-    area = 0.5 * abs(float(np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1))))
-    d = np.abs(np.roll(hull, -1, axis=0) - hull).astype(np.int64)
-    b = float(np.gcd(d[:, 0], d[:, 1]).sum())
-    return area + b / 2 + 1
+        return float(1 + sum(math.gcd(abs(q[0] - p[0]), abs(q[1] - p[1])) for p, q in zip(pts, pts[1:])))
+    area2 = 0
+    b = 0
+    for (x0, y0), (x1, y1) in zip(pts, pts[1:] + pts[:1]):
+        area2 += x0 * y1 - y0 * x1
+        b += math.gcd(abs(x1 - x0), abs(y1 - y0))
+    return 0.5 * abs(area2) + b / 2 + 1
 
 
 def cell_shape(hull: np.ndarray) -> tuple[float, float, float]:
@@ -86,7 +89,8 @@ def cell_shape(hull: np.ndarray) -> tuple[float, float, float]:
     if n < 3:
         return 0.0, 0.0, 0.0
     x, y = hull[:, 0], hull[:, 1]
-    area = 0.5 * float(np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1)))
+    xl, yl = x.tolist(), y.tolist()
+    area = 0.5 * sum(xl[i - 1] * yl[i] - yl[i - 1] * xl[i] for i in range(n))
     if area <= 0:
         return 0.0, 0.0, 0.0
     # S[i, j, k] = signed area of triangle (i, j, k)

@@ -133,10 +133,40 @@ def skeleton_length(skeleton: np.ndarray) -> float:
     return float(horiz + vert + math.sqrt(2.0) * diag)
 
 
+_POPCOUNT = np.array([bin(c).count("1") for c in range(256)], dtype=np.int8)
+_OFFSETS = [(dr, dc) for dr in (-1, 0, 1) for dc in (-1, 0, 1)]
+
+
 def _crossing_numbers(sk: np.ndarray) -> np.ndarray:
     cn = _CROSSING[_codes(sk)]
     cn[~sk] = 0
     return cn
+
+
+def _crossings_and_neighbours(sk: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Crossing numbers (0 off the skeleton) and 8-neighbour counts of skeleton pixels."""
+    code = _codes(sk)
+    cn = _CROSSING[code]
+    cn[~sk] = 0
+    return cn, _POPCOUNT[code]
+
+
+def _neighbour_labels(lab: np.ndarray, at: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Largest label and smallest positive label (``int32`` max where none) in the 3 x 3
+    neighbourhoods of the pixels ``at`` (bool image): the grey dilation / erosion, at those pixels."""
+    H, W = lab.shape
+    big = np.iinfo(np.int32).max
+    pad = np.pad(lab.astype(np.int32, copy=False), 1)
+    r, c = np.nonzero(at)
+    flat = (r + 1) * (W + 2) + (c + 1)
+    pf = pad.ravel()
+    hi = np.zeros(r.shape, dtype=np.int32)
+    lo = np.full(r.shape, big, dtype=np.int32)
+    for dr, dc in _OFFSETS:
+        v = pf[flat + dr * (W + 2) + dc]
+        np.maximum(hi, v, out=hi)
+        np.minimum(lo, np.where(v > 0, v, big), out=lo)
+    return hi, lo
 
 
 def _cluster_branches(lab: np.ndarray, branches: np.ndarray) -> tuple[np.ndarray, int, np.ndarray]:
@@ -146,11 +176,11 @@ def _cluster_branches(lab: np.ndarray, branches: np.ndarray) -> tuple[np.ndarray
     blab, nb = ndi.label(branches, structure=_EIGHT)
     if nb == 0 or not lab.any():
         return blab, nb, np.empty((0, 2), dtype=np.int64)
-    near_hi = ndi.grey_dilation(lab, footprint=_EIGHT)
-    near_lo = ndi.grey_erosion(np.where(lab > 0, lab, big).astype(np.int32), footprint=_EIGHT)
-    adj = branches & (near_hi > 0)
-    pairs = np.concatenate([np.stack([near_hi[adj], blab[adj]], 1),
-                            np.stack([near_lo[adj], blab[adj]], 1)]).astype(np.int64)
+    near_hi, near_lo = _neighbour_labels(lab, branches)
+    bl = blab[branches]
+    adj = near_hi > 0
+    pairs = np.concatenate([np.stack([near_hi[adj], bl[adj]], 1),
+                            np.stack([near_lo[adj], bl[adj]], 1)]).astype(np.int64)
     pairs = pairs[pairs[:, 0] != big]
     key = np.unique(pairs[:, 0] * (nb + 1) + pairs[:, 1])
     return blab, nb, np.stack([key // (nb + 1), key % (nb + 1)], 1)
@@ -166,8 +196,7 @@ def _junction_zones(sk: np.ndarray, merge_px: float) -> tuple[np.ndarray, np.nda
     Each cluster joins at most one other (the nearest along the skeleton), so in a dense pattern
     junctions a few texels apart along a furrow stay apart instead of chaining into one zone.
     """
-    cn = _crossing_numbers(sk)
-    nbrs = ndi.correlate(sk.astype(np.int8), _EIGHT.astype(np.int8), mode="constant") - sk
+    cn, nbrs = _crossings_and_neighbours(sk)
     zone = (cn >= 3) | (sk & (nbrs >= 3))
     lab, nc = ndi.label(zone, structure=_EIGHT)
     if nc > 1 and merge_px > 0:
@@ -263,18 +292,11 @@ def junctions(skeleton: np.ndarray, *, merge_px: float = 2.0, valid: np.ndarray 
     cn = _crossing_numbers(sk)
     ends = (cn == 1) & valid
     zone, lab = _junction_zones(sk, merge_px) if zones is None else zones
-    big = np.iinfo(np.int32).max
-    near_hi = ndi.grey_dilation(lab, footprint=_EIGHT)
-    near_lo = ndi.grey_erosion(np.where(lab > 0, lab, big).astype(np.int32), footprint=_EIGHT)
     branches = sk & ~zone
-    blab, nb = ndi.label(branches, structure=_EIGHT)
     n_j = int(lab.max())
     degree = np.zeros(n_j + 1, dtype=np.int64)
-    adj = branches & (near_hi > 0)
-    if nb and adj.any():
-        pairs = np.concatenate([np.stack([near_hi[adj], blab[adj]], 1),
-                                np.stack([near_lo[adj], blab[adj]], 1)])
-        pairs = np.unique(pairs[pairs[:, 0] != big], axis=0)
+    blab, nb, pairs = _cluster_branches(lab, branches)
+    if nb and len(pairs):
         # a branch of one or two pixels that touches a single junction is a bridge inside it (the
         # two 3-way points of a thinned crossing) or a thinning speck, not a branch
         sizes = np.bincount(blab.ravel(), minlength=nb + 1)
@@ -285,7 +307,8 @@ def junctions(skeleton: np.ndarray, *, merge_px: float = 2.0, valid: np.ndarray 
     # the border would lower its degree)
     counted = np.zeros(n_j + 1, dtype=bool)
     counted[lab[zone & sk]] = True
-    counted[near_hi[~valid]] = False
+    if n_j:
+        counted[_neighbour_labels(lab, ~valid)[0]] = False
     counted[lab[~valid]] = False
     counted[0] = False
     counted &= degree >= 3  # a thick spot on a line (degree 2) is no junction

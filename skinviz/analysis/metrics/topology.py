@@ -2,6 +2,7 @@
 segment crossings and T-junctions (a furrow that ended on another of its field)."""
 from __future__ import annotations
 
+import itertools
 from typing import Any
 
 import numpy as np
@@ -68,7 +69,7 @@ def _segment_crossings(segs: np.ndarray, W: int, periodic: bool, *, t_tol: float
     if long_.size:
         near = tree.query_ball_point(pts[long_], 0.5 * (Li[long_] + r) * grow + 1e-9)
         ii = np.repeat(long_, [len(js) for js in near])
-        jj = np.fromiter((j for js in near for j in js), dtype=np.int64, count=len(ii))
+        jj = np.fromiter(itertools.chain.from_iterable(near), dtype=np.int64, count=len(ii))
         e = np.sort(np.stack([ii, jj], 1), axis=1)
         e = e[e[:, 0] != e[:, 1]]
         if e.size:  # merged with the common pairs, each pair once (by a scalar key: a fast sort)
