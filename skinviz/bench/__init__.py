@@ -214,12 +214,19 @@ def bench_wrinkles(quick: bool = False) -> list[Row]:
     return bench_furrows(quick=quick)
 
 
+def bench_metric(quick: bool = False) -> list[Row]:
+    from skinviz.bench.metrics import bench_metrics
+
+    return bench_metrics(quick=quick)
+
+
 GROUPS = {
     "geometry": ("Geometry: fields and texture space", bench_geometry),
     "furrows": ("Furrows: height field, noise and normal maps of the hand preset", bench_wrinkles),
     "render": ("Rendering: frame time; target 30 fps and 1.5x plain VTK", bench_rendering),
     "sweep": ("Sweeps: 16 points at 512, 1 vs 2 local workers", bench_sweeps),
     "surface": ("Surface furrows: per field edit, beside the thesis method and VTK", None),
+    "metrics": ("Metrics: the pattern metrics of the hand beside its generation, whole commands", bench_metric),
 }
 
 
