@@ -371,7 +371,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     sp = add("bench", cmd_bench, "run the benchmarks (each beside its peers, in the same run)")
     sp.add_argument("--quick", action="store_true", help="fewer repeats (for a smoke test)")
-    sp.add_argument("--only", choices=("geometry", "furrows", "render", "sweep", "surface", "metrics"), help="run one group only")
+    sp.add_argument("--only", choices=("geometry", "furrows", "render", "sweep", "surface", "metrics"),
+                    help="run one group only")
     return p
 
 
