@@ -2,7 +2,6 @@
 segment crossings and T-junctions (a furrow that ended on another of its field)."""
 from __future__ import annotations
 
-import itertools
 from typing import Any
 
 import numpy as np
@@ -26,6 +25,67 @@ def _point_pixels(s: np.ndarray, t: np.ndarray, shape: tuple[int, int], periodic
     return row, col
 
 
+def _candidate_pairs(lo: np.ndarray, hi: np.ndarray, W: int, periodic: bool
+                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Pairs of segments whose bounding boxes ``[lo, hi]`` (m, 2) overlap, each pair once.
+
+    A uniform grid hash: every segment is entered in the cells its box covers, pairs are formed
+    within each cell, and a pair is kept only in the cell that holds the lower-left corner of the
+    two boxes' intersection (so it is found once, with no sort of the pairs). Returns ``(a, b,
+    shift)``: indices into the rows, and the multiple of ``W`` that brings ``b`` into ``a``'s period
+    (0 unless ``periodic``: by their midpoints).
+    """
+    m = len(lo)
+    ext = np.maximum(hi - lo, 0.0).max(axis=1)
+    g = max(2.0 * float(np.median(ext)), 0.5)
+    if periodic:
+        ncols = max(1, int(W // g))
+        g = W / ncols
+    ix0, ix1 = np.floor(lo[:, 0] / g).astype(np.int64), np.floor(hi[:, 0] / g).astype(np.int64)
+    iy0, iy1 = np.floor(lo[:, 1] / g).astype(np.int64), np.floor(hi[:, 1] / g).astype(np.int64)
+    nx = ix1 - ix0 + 1
+    if periodic:
+        nx = np.minimum(nx, ncols)
+    ny = iy1 - iy0 + 1
+    cnt = nx * ny
+    total = int(cnt.sum())
+    seg = np.repeat(np.arange(m), cnt)
+    k = np.arange(total) - np.repeat(np.cumsum(cnt) - cnt, cnt)
+    cx = ix0[seg] + k % nx[seg]
+    cy = iy0[seg] + k // nx[seg] - iy0.min()
+    if periodic:
+        cx, span = np.mod(cx, ncols), ncols
+    else:
+        cx, span = cx - ix0.min(), int(ix1.max() - ix0.min() + 1)
+    cell = cy * span + cx
+    order = np.argsort(cell, kind="stable")
+    cell, seg = cell[order], seg[order]
+    # pairs of entries within each cell: entry e with every later entry of its cell
+    starts = np.flatnonzero(np.r_[True, cell[1:] != cell[:-1]])
+    ends = np.r_[starts[1:], total]
+    end_e = np.repeat(ends, np.diff(np.r_[starts, total]))
+    later = end_e - np.arange(total) - 1
+    first = np.repeat(np.arange(total), later)
+    second = first + 1 + (np.arange(len(first)) - np.repeat(np.cumsum(later) - later, later))
+    a, b, c = seg[first], seg[second], cell[first]
+    if periodic:
+        mid = 0.5 * (lo[:, 0] + hi[:, 0])
+        turns = np.round((mid[a] - mid[b]) / W).astype(np.int64)
+        shift = turns * float(W)
+    else:
+        turns = np.zeros(len(a), dtype=np.int64)
+        shift = np.zeros(len(a))
+    # the box intersection's lower-left corner, in cells (from the cells the boxes were entered in)
+    ccx = np.where(lo[a, 0] >= lo[b, 0] + shift, ix0[a], ix0[b] + turns * (ncols if periodic else 0))
+    ccy = np.where(lo[a, 1] >= lo[b, 1], iy0[a], iy0[b]) - iy0.min()
+    ccx = np.mod(ccx, ncols) if periodic else ccx - ix0.min()
+    tol = 1e-9 * (1.0 + float(ext.max()))
+    keep = ((ccy * span + ccx == c)
+            & (lo[a, 0] <= hi[b, 0] + shift + tol) & (lo[b, 0] + shift <= hi[a, 0] + tol)
+            & (lo[a, 1] <= hi[b, 1] + tol) & (lo[b, 1] <= hi[a, 1] + tol))
+    return a[keep], b[keep], shift[keep]
+
+
 def _segment_crossings(segs: np.ndarray, W: int, periodic: bool, *, t_tol: float
                        ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Proper intersections of the segments of one field that are not a T-junction.
@@ -35,61 +95,25 @@ def _segment_crossings(segs: np.ndarray, W: int, periodic: bool, *, t_tol: float
     the two halves at the seed) do not intersect properly; the last segment of a half that ended
     on another furrow (code 1) stops within the hit pixel, so it may cut the other furrow's centre
     line by up to a pixel: an intersection within ``t_tol`` texels of its end is that T-junction.
+    Candidate pairs come from a grid hash of the segments' bounding boxes
+    (:func:`_candidate_pairs`); the result is that of testing every pair.
     """
-    from scipy.spatial import cKDTree
-
     empty = (np.empty(0, np.int64), np.empty(0, np.int64), np.empty((0, 2)))
     P, Q = segs[:, 0:2], segs[:, 2:4]
     ok = np.all(np.isfinite(segs[:, :4]), axis=1)
     if np.count_nonzero(ok) < 2:
         return empty
     L = np.hypot(Q[:, 0] - P[:, 0], Q[:, 1] - P[:, 1])
-    mid = 0.5 * (P + Q)
-    r = float(L[ok].max())
-    if not r > 0:
+    if not float(L[ok].max()) > 0:
         return empty
     idx = np.flatnonzero(ok)
-    pts = mid[idx].copy()
-    if periodic:
-        pts[:, 0] = np.mod(pts[:, 0], W)
-        span = float(pts[:, 1].max() - pts[:, 1].min())
-        pts[:, 1] -= pts[:, 1].min()
-        tree = cKDTree(pts, boxsize=[float(W), 2.0 * span + 4.0 * r + 1.0])  # no wrap in t
-    else:
-        tree = cKDTree(pts)
-    # two segments can meet only where their midpoints lie within the mean of their lengths: all
-    # pairs within the common length r0 (the 95th percentile), then each longer segment's own
-    # reach, so that the longer segments do not widen every search
-    Li = L[idx]
-    r0 = float(np.quantile(Li, 0.95))
-    grow = 1 + 1e-9
-    reach0 = r0 * grow + 1e-9
-    pairs = tree.query_pairs(reach0, output_type="ndarray").reshape(-1, 2)
-    long_ = np.flatnonzero(Li > r0)
-    if long_.size:
-        near = tree.query_ball_point(pts[long_], 0.5 * (Li[long_] + r) * grow + 1e-9)
-        ii = np.repeat(long_, [len(js) for js in near])
-        jj = np.fromiter(itertools.chain.from_iterable(near), dtype=np.int64, count=len(ii))
-        e = np.sort(np.stack([ii, jj], 1), axis=1)
-        e = e[e[:, 0] != e[:, 1]]
-        if e.size:  # merged with the common pairs, each pair once (by a scalar key: a fast sort)
-            both = np.concatenate([pairs.astype(np.int64), e])
-            key = both[:, 0] * len(idx) + both[:, 1]
-            pairs = both[np.unique(key, return_index=True)[1]]
-    if pairs.size == 0:
+    ca, cb, shift = _candidate_pairs(np.minimum(P[idx], Q[idx]), np.maximum(P[idx], Q[idx]), W, periodic)
+    if ca.size == 0:
         return empty
-    a, b = idx[pairs[:, 0]], idx[pairs[:, 1]]
-    # bounding boxes that overlap (with b in the period of a): the few pairs worth the exact test
-    lo, hi = np.minimum(P, Q), np.maximum(P, Q)
-    shift = np.round((mid[a, 0] - mid[b, 0]) / W) * W if periodic else 0.0
-    tol = 1e-9 * (1.0 + r)
-    box = ((lo[a, 0] <= hi[b, 0] + shift + tol) & (lo[b, 0] + shift <= hi[a, 0] + tol)
-           & (lo[a, 1] <= hi[b, 1] + tol) & (lo[b, 1] <= hi[a, 1] + tol))
-    a, b = a[box], b[box]
+    a, b = idx[ca], idx[cb]
     pa, da = P[a], Q[a] - P[a]
     pb, db = P[b].copy(), Q[b] - P[b]
-    if periodic:  # bring b to the period of a
-        pb[:, 0] += shift[box]
+    pb[:, 0] += shift  # b in the period of a
     den = da[:, 0] * db[:, 1] - da[:, 1] * db[:, 0]
     w = pb - pa
     with np.errstate(divide="ignore", invalid="ignore"):
