@@ -209,3 +209,45 @@ def test_dense_lattice_every_crossing_once(angles, S, width):
     lo, hi = inside(3 + width), inside(2)   # crossings near the border band may be cut off
     assert lo <= r["crossings"] <= hi
     assert r["t_junctions"] <= hi - lo and r["junctions_other"] == 0 and r["endpoints"] == 0
+
+
+def test_hand_image_junctions_agree_with_the_records():
+    """The hand where its furrows are resolved (1024 texels, k_scale 2: spacing about 10 texels,
+    furrows about 3 wide): the junctions read off the merged height image agree with those of the
+    rasterizer's segment records, an independent reading of the same pattern: T-junctions (halves
+    that ended on a furrow of their field) and crossings (a segment of one field properly crossing
+    one of the other) within a stated tolerance. The image reads somewhat fewer of both: where a
+    T-junction and a crossing lie within a furrow width, the skeleton sees one junction of degree 5."""
+    import dataclasses
+
+    from scipy import ndimage as ndi
+
+    from skinviz.analysis.metrics import pattern_metrics, segment_capacity, segment_topology
+    from skinviz.analysis.metrics.topology import _point_pixels
+    from skinviz.pipeline import Pipeline
+    from skinviz.project import open_target
+    from skinviz.settings import apply_settings
+
+    project = open_target("hand")
+    project = apply_settings(dataclasses.replace(project, projection=project.projection.replace(resolution=1024)),
+                             ["scale=2"])
+    pipe = Pipeline(project, reuse_buffers=False)
+    tex = pipe.texture()
+    res = pipe.maps(keep_fields=True, record_segments=segment_capacity(tex.width, tex.height)).furrows
+    H, W = res.height0.shape
+    periodic = bool(tex.periodic)
+    region = res.faceid >= 0
+    valid = ndi.binary_erosion(np.pad(region, 1), structure=np.ones((3, 3), bool), iterations=3)[1:-1, 1:-1]
+    image = pattern_metrics(res.height0, region=region)
+    # the records: T-junctions per field, crossings between the fields
+    s1, s2 = res.segments
+    tees = sum(segment_topology(sg, (H, W), periodic=periodic, valid=valid)["t_junctions"] for sg in (s1, s2))
+    s2 = s2.copy()
+    s2[:, 4] = np.sign(s2[:, 4]) * (np.abs(s2[:, 4]) + 10 ** 6)
+    a, b, x = _segment_crossings(np.concatenate([s1, s2]), W, periodic, t_tol=0.0)
+    xr, xc = _point_pixels(x[:, 0], x[:, 1], (H, W), periodic)
+    crossings = int(np.count_nonzero(((a < len(s1)) != (b < len(s1))) & valid[xr, xc]))
+    assert crossings > 1000 and tees > 300
+    assert 0.75 * crossings <= image["crossings"] <= 1.05 * crossings
+    assert 0.6 * tees <= image["t_junctions"] <= 1.1 * tees
+    assert image["junctions_other"] <= 0.1 * (crossings + tees)
