@@ -35,9 +35,11 @@ skeleton
 endpoints, t_junctions, crossings, junctions_other
     On the skeleton: an *endpoint* is a pixel whose 8-neighbourhood, read as a cycle, has exactly one
     0 -> 1 transition (the crossing number; a staircase is one branch). Pixels with a crossing number
-    >= 3 or with 3 or more neighbours are junction candidates; candidates linked by a skeleton branch
-    of at most ``merge_px`` pixels form one junction (thinning turns a wide "+" into two 3-way
-    points joined by a short branch). The *degree* of a junction is the number of skeleton branches
+    >= 3 or with 3 or more neighbours are junction candidates (8-connected clusters of them); two
+    3-way clusters linked by a skeleton branch of at most ``merge_px`` pixels form one junction
+    (thinning turns a wide "+" into two 3-way points joined by a short branch), each cluster joining
+    at most one other, nearest first (so junctions a few texels apart along a furrow of a dense
+    pattern stay apart). The *degree* of a junction is the number of skeleton branches
     that leave it (a thick spot of a line has degree 2 and is no junction): 3 is a T-junction (a
     furrow ending at another; Y-shapes included), 4 a crossing, more ``junctions_other``. Only
     features whose neighbourhood lies at least ``border_px`` texels inside the region and the image
