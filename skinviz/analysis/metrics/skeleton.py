@@ -133,52 +133,120 @@ def skeleton_length(skeleton: np.ndarray) -> float:
     return float(horiz + vert + math.sqrt(2.0) * diag)
 
 
+_POPCOUNT = np.array([bin(c).count("1") for c in range(256)], dtype=np.int8)
+_OFFSETS = [(dr, dc) for dr in (-1, 0, 1) for dc in (-1, 0, 1)]
+
+
 def _crossing_numbers(sk: np.ndarray) -> np.ndarray:
     cn = _CROSSING[_codes(sk)]
     cn[~sk] = 0
     return cn
 
 
+def _crossings_and_neighbours(sk: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Crossing numbers (0 off the skeleton) and 8-neighbour counts of skeleton pixels."""
+    code = _codes(sk)
+    cn = _CROSSING[code]
+    cn[~sk] = 0
+    return cn, _POPCOUNT[code]
+
+
+def _neighbour_labels(lab: np.ndarray, at: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Largest label and smallest positive label (``int32`` max where none) in the 3 x 3
+    neighbourhoods of the pixels ``at`` (bool image): the grey dilation / erosion, at those pixels."""
+    H, W = lab.shape
+    big = np.iinfo(np.int32).max
+    pad = np.pad(lab.astype(np.int32, copy=False), 1)
+    r, c = np.nonzero(at)
+    flat = (r + 1) * (W + 2) + (c + 1)
+    pf = pad.ravel()
+    hi = np.zeros(r.shape, dtype=np.int32)
+    lo = np.full(r.shape, big, dtype=np.int32)
+    for dr, dc in _OFFSETS:
+        v = pf[flat + dr * (W + 2) + dc]
+        np.maximum(hi, v, out=hi)
+        np.minimum(lo, np.where(v > 0, v, big), out=lo)
+    return hi, lo
+
+
+def _cluster_branches(lab: np.ndarray, branches: np.ndarray) -> tuple[np.ndarray, int, np.ndarray]:
+    """Label the branches (skeleton pixels outside the clusters ``lab`` > 0) and pair them with the
+    clusters they touch: ``(branch labels, number of branches, (k, 2) unique rows (cluster, branch))``."""
+    big = np.iinfo(np.int32).max
+    blab, nb = ndi.label(branches, structure=_EIGHT)
+    if nb == 0 or not lab.any():
+        return blab, nb, np.empty((0, 2), dtype=np.int64)
+    near_hi, near_lo = _neighbour_labels(lab, branches)
+    bl = blab[branches]
+    adj = near_hi > 0
+    pairs = np.concatenate([np.stack([near_hi[adj], bl[adj]], 1),
+                            np.stack([near_lo[adj], bl[adj]], 1)]).astype(np.int64)
+    pairs = pairs[pairs[:, 0] != big]
+    key = np.unique(pairs[:, 0] * (nb + 1) + pairs[:, 1])
+    return blab, nb, np.stack([key // (nb + 1), key % (nb + 1)], 1)
+
+
 def _junction_zones(sk: np.ndarray, merge_px: float) -> tuple[np.ndarray, np.ndarray]:
     """Merged junction zones (bool) and their labels (8-connected).
 
-    Junction candidates are merged along the skeleton, not across the background: a branch of at
-    most ``merge_px`` pixels between candidates (without a free end) joins them, as thinning turns a
-    wide crossing into two 3-way points linked by a short branch; in a dense pattern, neighbouring
-    junctions a few texels apart across a cell stay apart.
+    Junction candidates (8-connected clusters of pixels with a crossing number >= 3 or 3 or more
+    neighbours) are merged in pairs along the skeleton, not across the background: two 3-way
+    clusters linked by a branch of at most ``merge_px`` pixels (without a free end) are one 4-way
+    junction, as thinning turns a wide crossing into two 3-way points linked by a short branch.
+    Each cluster joins at most one other (the nearest along the skeleton), so in a dense pattern
+    junctions a few texels apart along a furrow stay apart instead of chaining into one zone.
     """
-    cn = _crossing_numbers(sk)
-    nbrs = ndi.correlate(sk.astype(np.int8), _EIGHT.astype(np.int8), mode="constant") - sk
+    cn, nbrs = _crossings_and_neighbours(sk)
     zone = (cn >= 3) | (sk & (nbrs >= 3))
-    if zone.any() and merge_px > 0:
+    lab, nc = ndi.label(zone, structure=_EIGHT)
+    if nc > 1 and merge_px > 0:
         branches = sk & ~zone
-        blab, nb = ndi.label(branches, structure=_EIGHT)
-        if nb:
+        blab, nb, pairs = _cluster_branches(lab, branches)
+        if len(pairs):
             sizes = np.bincount(blab.ravel(), minlength=nb + 1)
-            touches = np.zeros(nb + 1, dtype=bool)
-            touches[blab[branches & ndi.binary_dilation(zone, structure=_EIGHT)]] = True
+            n_adj = np.bincount(pairs[:, 1], minlength=nb + 1)
+            speck = (sizes[pairs[:, 1]] <= 2) & (n_adj[pairs[:, 1]] == 1)
+            degree = np.bincount(pairs[~speck, 0], minlength=nc + 1)
             free = np.zeros(nb + 1, dtype=bool)
             free[blab[branches & (cn == 1)]] = True
-            short = touches & ~free & (sizes <= merge_px)
-            short[0] = False
-            zone = zone | short[blab]
-    lab, _ = ndi.label(zone, structure=_EIGHT)
+            bridge = (n_adj == 2) & ~free & (sizes <= merge_px)
+            bridge[0] = False
+            sel = pairs[bridge[pairs[:, 1]]]
+            if len(sel):
+                order = np.lexsort((sel[:, 0], sel[:, 1]))
+                sel = sel[order]  # rows in pairs: (c1, b), (c2, b) for each bridge b
+                b_ids, c1, c2 = sel[0::2, 1], sel[0::2, 0], sel[1::2, 0]
+                ok = (degree[c1] == 3) & (degree[c2] == 3)
+                b_ids, c1, c2 = b_ids[ok], c1[ok], c2[ok]
+                used = np.zeros(nc + 1, dtype=bool)
+                join = np.zeros(nb + 1, dtype=bool)
+                for k in np.argsort(sizes[b_ids], kind="stable"):
+                    if not (used[c1[k]] or used[c2[k]]):
+                        used[c1[k]] = used[c2[k]] = True
+                        join[b_ids[k]] = True
+                if join.any():
+                    zone = zone | join[blab]
+                    lab, _ = ndi.label(zone, structure=_EIGHT)
     return zone, lab
 
 
-def _prune(sk: np.ndarray, prune_px: float, merge_px: float) -> np.ndarray:
-    """Remove free branches of at most ``prune_px`` pixels that hang off a junction."""
+def _prune(sk: np.ndarray, prune_px: float, merge_px: float
+           ) -> tuple[np.ndarray, tuple[np.ndarray, np.ndarray] | None]:
+    """Remove free branches of at most ``prune_px`` pixels that hang off a junction.
+
+    Returns the pruned skeleton and, when known, its junction zones and their labels (those of
+    :func:`_junction_zones` with ``merge_px``; ``None`` when they are still to be computed)."""
     if prune_px <= 0:
-        return sk
+        return sk, None
     sk = sk.copy()
     for _ in range(3):
         zone, lab = _junction_zones(sk, merge_px)
         if not zone.any():
-            return sk
+            return sk, (zone, lab)
         branches = sk & ~zone
         blab, nb = ndi.label(branches, structure=_EIGHT)
         if nb == 0:
-            return sk
+            return sk, (zone, lab)
         cn = _crossing_numbers(sk)
         ends = (cn == 1) & branches
         sizes = np.bincount(blab.ravel(), minlength=nb + 1)
@@ -190,14 +258,14 @@ def _prune(sk: np.ndarray, prune_px: float, merge_px: float) -> np.ndarray:
         spur = has_end & touching & (sizes <= prune_px)
         spur[0] = False
         if not spur.any():
-            return sk
+            return sk, (zone, lab)
         sk &= ~spur[blab]
         sk = skeletonize(sk)
-    return sk
+    return sk, None
 
 
-def junctions(skeleton: np.ndarray, *, merge_px: float = 2.0, valid: np.ndarray | None = None
-              ) -> dict[str, Any]:
+def junctions(skeleton: np.ndarray, *, merge_px: float = 2.0, valid: np.ndarray | None = None,
+              zones: tuple[np.ndarray, np.ndarray] | None = None) -> dict[str, Any]:
     """Endpoints and junctions of an 8-connected skeleton.
 
     Parameters
@@ -208,6 +276,9 @@ def junctions(skeleton: np.ndarray, *, merge_px: float = 2.0, valid: np.ndarray 
         Junction candidates linked by a skeleton branch of at most this many pixels are one junction.
     valid : (H, W) bool, optional
         Only features with a pixel here are counted (default: everywhere).
+    zones : pair of (H, W) bool and (H, W) int, optional
+        The skeleton's merged junction zones and their labels, when already computed with
+        ``merge_px``.
 
     Returns
     -------
@@ -220,19 +291,12 @@ def junctions(skeleton: np.ndarray, *, merge_px: float = 2.0, valid: np.ndarray 
     valid = np.ones(sk.shape, dtype=bool) if valid is None else np.asarray(valid, dtype=bool)
     cn = _crossing_numbers(sk)
     ends = (cn == 1) & valid
-    zone, lab = _junction_zones(sk, merge_px)
-    big = np.iinfo(np.int32).max
-    near_hi = ndi.grey_dilation(lab, footprint=_EIGHT)
-    near_lo = ndi.grey_erosion(np.where(lab > 0, lab, big).astype(np.int32), footprint=_EIGHT)
+    zone, lab = _junction_zones(sk, merge_px) if zones is None else zones
     branches = sk & ~zone
-    blab, nb = ndi.label(branches, structure=_EIGHT)
     n_j = int(lab.max())
     degree = np.zeros(n_j + 1, dtype=np.int64)
-    adj = branches & (near_hi > 0)
-    if nb and adj.any():
-        pairs = np.concatenate([np.stack([near_hi[adj], blab[adj]], 1),
-                                np.stack([near_lo[adj], blab[adj]], 1)])
-        pairs = np.unique(pairs[pairs[:, 0] != big], axis=0)
+    blab, nb, pairs = _cluster_branches(lab, branches)
+    if nb and len(pairs):
         # a branch of one or two pixels that touches a single junction is a bridge inside it (the
         # two 3-way points of a thinned crossing) or a thinning speck, not a branch
         sizes = np.bincount(blab.ravel(), minlength=nb + 1)
@@ -243,7 +307,8 @@ def junctions(skeleton: np.ndarray, *, merge_px: float = 2.0, valid: np.ndarray 
     # the border would lower its degree)
     counted = np.zeros(n_j + 1, dtype=bool)
     counted[lab[zone & sk]] = True
-    counted[near_hi[~valid]] = False
+    if n_j:
+        counted[_neighbour_labels(lab, ~valid)[0]] = False
     counted[lab[~valid]] = False
     counted[0] = False
     counted &= degree >= 3  # a thick spot on a line (degree 2) is no junction
