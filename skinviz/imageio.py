@@ -6,6 +6,10 @@ Images are written as they are indexed, row 0 at the top (largest ``t``). Format
   32-bit float TIFF (exact);
 * normal maps: 16-bit RGB PNG of ``(n + 1) / 2`` (see :mod:`skinviz.wrinkles.normalmap` for the tangent-space
   convention), optionally 16-bit RGB TIFF; the float values themselves go to EXR on request.
+
+Heights and normal maps are data, not colour: they are written with ``data=True``, which leaves out
+the colour-space tags (PNG's ``sRGB``, ``gAMA`` and ``cHRM`` chunks) so that other programs do not
+decode them as sRGB colour. Rendered images keep the sRGB tags.
 """
 from __future__ import annotations
 
@@ -62,23 +66,26 @@ def _pixels(pixels: np.ndarray, dtype: str):
     return np.ascontiguousarray(data), fmt
 
 
-def write_image(path: str | os.PathLike, pixels: np.ndarray, dtype: str = "uint16") -> Path:
+def write_image(path: str | os.PathLike, pixels: np.ndarray, dtype: str = "uint16", *, data: bool = False) -> Path:
     """Write an (H, W) or (H, W, C) array (format from the extension). ``dtype``: ``uint16``
     (values in [0, 1] are scaled to 0..65535 and rounded), ``uint8``, ``float`` (32-bit) or
-    ``half``; an array already of the integer ``dtype`` is written as it is. This and
-    :func:`encode_image` are skinviz's only image writers."""
+    ``half``; an array already of the integer ``dtype`` is written as it is. ``data``: the pixels
+    are data (heights, normals), written without colour-space tags (no sRGB / gAMA / cHRM chunks
+    in a PNG). This and :func:`encode_image` are skinviz's only image writers."""
     oiio = _oiio()
     path = Path(path)
-    data, fmt = _pixels(pixels, dtype)
-    h, w, c = data.shape
+    buf, fmt = _pixels(pixels, dtype)
+    h, w, c = buf.shape
     path.parent.mkdir(parents=True, exist_ok=True)
     out = oiio.ImageOutput.create(str(path))
     if out is None:
         raise ImageIOError(f"OpenImageIO cannot write {path}: {oiio.geterror()}")
     spec = oiio.ImageSpec(w, h, c, fmt)
+    if data:
+        spec.attribute("oiio:ColorSpace", "raw")  # OpenImageIO's name for untagged data
     if not out.open(str(path), spec):
         raise ImageIOError(f"OpenImageIO cannot open {path} for writing: {out.geterror()}")
-    ok = out.write_image(data)
+    ok = out.write_image(buf)
     ok = out.close() and ok
     # a short write (full disk, file-size limit) shows only in the error text, as "Write error at
     # position ..."; other text can be benign (TIFF's Exif directory), so only that one counts
@@ -88,14 +95,14 @@ def write_image(path: str | os.PathLike, pixels: np.ndarray, dtype: str = "uint1
     return path
 
 
-def encode_image(pixels: np.ndarray, ext: str = "png", dtype: str = "uint16") -> bytes:
+def encode_image(pixels: np.ndarray, ext: str = "png", dtype: str = "uint16", *, data: bool = False) -> bytes:
     """The bytes of the file :func:`write_image` would write with extension ``ext`` (``png``,
     ``exr``, ``tif``, ...), for sending over the wire (sweep workers) instead of writing here."""
     ext = ext.lstrip(".")
     fd, tmp = tempfile.mkstemp(suffix=f".{ext}")
     os.close(fd)
     try:
-        write_image(tmp, pixels, dtype)
+        write_image(tmp, pixels, dtype, data=data)
         return Path(tmp).read_bytes()
     finally:
         os.unlink(tmp)
@@ -135,9 +142,9 @@ def write_height(path: str | os.PathLike, h: np.ndarray) -> Path:
     if h.ndim != 2:
         raise ValueError(f"height field has shape {h.shape}; expected (H, W)")
     if suffix == ".png":
-        return write_image(path, h, "uint16")
+        return write_image(path, h, "uint16", data=True)
     if suffix in (".exr", ".tif", ".tiff"):
-        return write_image(path, h, "float")
+        return write_image(path, h, "float", data=True)
     raise ValueError(f"height format {suffix!r} not supported; use .png, .exr or .tif")
 
 
@@ -148,9 +155,9 @@ def write_normals(path: str | os.PathLike, n: np.ndarray) -> Path:
         raise ValueError(f"normal map has shape {n.shape}; expected (H, W, 3)")
     suffix = Path(path).suffix.lower()
     if suffix in (".png", ".tif", ".tiff"):
-        return write_image(path, np.clip((n.astype(np.float64) + 1.0) * 0.5, 0.0, 1.0), "uint16")
+        return write_image(path, np.clip((n.astype(np.float64) + 1.0) * 0.5, 0.0, 1.0), "uint16", data=True)
     if suffix == ".exr":
-        return write_image(path, n, "float")
+        return write_image(path, n, "float", data=True)
     raise ValueError(f"normal map format {suffix!r} not supported; use .png, .tif or .exr")
 
 

@@ -1,12 +1,15 @@
 """Run inside Blender's Python (bpy) by tests/test_export.py: import a .glb as Blender does, and report.
 
-Usage: python blender_check.py FILE.glb|FILE.obj OUT.npz [render]
+Usage: python blender_check.py FILE.glb|FILE.obj OUT.npz [render HEIGHT.png METRES_PER_UNIT MIDLEVEL]
 
 Writes OUT.npz with what the test checks: a JSON summary (vertex and face counts, UV layers, how the
-material's nodes are linked), the mesh's vertex positions, and per loop (face corner) its vertex,
-Blender's own MikkTSpace tangent and bitangent sign, and its normal; with ``render``, two small
-Cycles CPU renders looking at the palm, with and without the normal map. Imports nothing of
-skinviz (this interpreter has Blender's numpy 1.x).
+material's nodes are linked, the colour space of every image the importer loaded), the mesh's
+vertex positions, and per loop (face corner) its vertex, Blender's own MikkTSpace tangent and
+bitangent sign, and its normal; with ``render``, three small Cycles CPU renders looking at the palm:
+with the normal map (its image set to Non-Color first, as the docs tell users to), with a Bump node
+fed by the height map at its recorded scale (an independent route from the height to the shading:
+furrows inward), and with neither. Imports nothing of skinviz (this interpreter has Blender's numpy
+1.x).
 """
 import json
 import sys
@@ -15,7 +18,7 @@ import bpy
 import numpy as np
 
 
-def main(src: str, out: str, render: bool) -> None:
+def main(src: str, out: str, render: list | None) -> None:
     bpy.ops.wm.read_factory_settings(use_empty=True)
     if src.lower().endswith(".obj"):
         bpy.ops.wm.obj_import(filepath=src)
@@ -38,6 +41,10 @@ def main(src: str, out: str, render: bool) -> None:
         if img_node is not None and img_node.image is not None:
             summary["normal_image_size"] = list(img_node.image.size)
             summary["normal_image_colorspace"] = img_node.image.colorspace_settings.name
+            summary["normal_image_file"] = bpy.path.basename(img_node.image.filepath)
+    summary["image_colorspaces"] = {bpy.path.basename(i.filepath) or i.name: i.colorspace_settings.name
+                                    for i in bpy.data.images}
+    summary["custom_properties"] = {k: (v if isinstance(v, (int, float, str)) else str(v)) for k, v in mat.items()}
     summary["base_color"] = list(bsdf.inputs["Base Color"].default_value)
     me.calc_tangents(uvmap=me.uv_layers[0].name)
     n = len(me.loops)
@@ -54,13 +61,14 @@ def main(src: str, out: str, render: bool) -> None:
     arrays = {"co": co.reshape(-1, 3), "loop_vertex": vidx, "loop_tangent": tan.reshape(-1, 3),
               "loop_sign": sign, "loop_normal": nor.reshape(-1, 3)}
     if render:
-        arrays["with_map"], arrays["without_map"] = renders(obj, mat, bsdf)
+        arrays["with_map"], arrays["with_bump"], arrays["without_map"] = renders(obj, mat, bsdf, *render)
     np.savez(out, summary=json.dumps(summary), **arrays)
 
 
-def renders(obj, mat, bsdf):
-    """Two 96 x 96 Cycles CPU renders of the palm side under a grazing sun: with the normal map
-    linked, and with the link removed."""
+def renders(obj, mat, bsdf, height_png, metres_per_unit, midlevel):
+    """Three 96 x 96 Cycles CPU renders of the palm side under a grazing sun: with the normal map
+    linked (its image Non-Color), with a Bump node on the height map (Non-Color, height
+    ``(h - midlevel) * metres_per_unit``), and with nothing on the Normal input."""
     scene = bpy.context.scene
     lo = np.array([min(v[i] for v in obj.bound_box) for i in range(3)])
     hi = np.array([max(v[i] for v in obj.bound_box) for i in range(3)])
@@ -84,12 +92,34 @@ def renders(obj, mat, bsdf):
     scene.render.resolution_x = scene.render.resolution_y = 96
     scene.render.resolution_percentage = 100
     scene.render.image_settings.file_format = "PNG"
+    tree = mat.node_tree
+    normal_link = bsdf.inputs["Normal"].links[0]
+    normal_map = normal_link.from_node
+    normal_map.inputs["Color"].links[0].from_node.image.colorspace_settings.name = "Non-Color"
+    himg = bpy.data.images.load(height_png)
+    himg.colorspace_settings.name = "Non-Color"
+    htex = tree.nodes.new("ShaderNodeTexImage")
+    htex.image = himg
+    uvn = tree.nodes.new("ShaderNodeUVMap")
+    uvn.uv_map = obj.data.uv_layers[0].name
+    tree.links.new(uvn.outputs["UV"], htex.inputs["Vector"])
+    sub = tree.nodes.new("ShaderNodeMath")
+    sub.operation = "SUBTRACT"
+    tree.links.new(htex.outputs["Color"], sub.inputs[0])
+    sub.inputs[1].default_value = float(midlevel)
+    bump = tree.nodes.new("ShaderNodeBump")
+    bump.inputs["Strength"].default_value = 1.0
+    bump.inputs["Distance"].default_value = float(metres_per_unit)
+    tree.links.new(sub.outputs["Value"], bump.inputs["Height"])
     out = []
-    for keep in (True, False):
-        if not keep:
-            for link in list(bsdf.inputs["Normal"].links):
-                mat.node_tree.links.remove(link)
-        path = bpy.app.tempdir + f"render_{int(keep)}.png"
+    for mode in ("map", "bump", "none"):
+        for link in list(bsdf.inputs["Normal"].links):
+            tree.links.remove(link)
+        if mode == "map":
+            tree.links.new(normal_map.outputs["Normal"], bsdf.inputs["Normal"])
+        elif mode == "bump":
+            tree.links.new(bump.outputs["Normal"], bsdf.inputs["Normal"])
+        path = bpy.app.tempdir + f"render_{mode}.png"
         scene.render.filepath = path
         bpy.ops.render.render(write_still=True)
         img = bpy.data.images.load(path)
@@ -100,4 +130,4 @@ def renders(obj, mat, bsdf):
 
 if __name__ == "__main__":
     argv = sys.argv[sys.argv.index("--") + 1:] if "--" in sys.argv else sys.argv[1:]
-    main(argv[0], argv[1], len(argv) > 2 and argv[2] == "render")
+    main(argv[0], argv[1], argv[3:6] if len(argv) > 2 and argv[2] == "render" else None)

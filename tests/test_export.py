@@ -10,7 +10,7 @@ import pytest
 from scipy import ndimage
 
 from skinviz.cli import main
-from skinviz.export import check_export_path, vertex_tangents
+from skinviz.export import check_export_path, export_tangents, height_relief_mm
 from skinviz.geometry.mesh import load_mesh
 from skinviz.imageio import read_image
 from skinviz.pipeline import Pipeline
@@ -98,44 +98,66 @@ def test_tangent_space_map_is_flat_at_bump_0_and_decodes_to_the_renderers_normal
     from skinviz.export import tangent_space_normals
 
     pipe = atlas_pipeline(512, bump=0.0)
-    tex = pipe.texture()
-    st = tex.uv / [tex.width, tex.height]
-    T = vertex_tangents(pipe.mesh.V[tex.vertex_map], pipe.mesh.N[tex.vertex_map], st, tex.faces.astype(np.int64))
-    assert np.allclose(np.linalg.norm(T[:, :3], axis=1), 1) and set(np.unique(T[:, 3])) == {-1.0, 1.0}
-    flat = tangent_space_normals(pipe, T)
+    source, faces, T = export_tangents(pipe)
+    assert np.allclose(np.linalg.norm(T[:, :3], axis=1), 1) and set(np.unique(T[:, 3])) == {1.0}
+    flat = tangent_space_normals(pipe, source, faces, T)
     inside = pipe.prepared().faceid() >= 0
     ang = np.degrees(np.arccos(np.clip(flat[inside][:, 2], -1, 1)))
     assert np.quantile(ang, 0.99) < 0.5
     bumped = atlas_pipeline(512)
-    tn = tangent_space_normals(bumped, T)
+    tn = tangent_space_normals(bumped, source, faces, T)
     ang = np.degrees(np.arccos(np.clip(tn[inside][:, 2], -1, 1)))
     assert np.quantile(ang, 0.9) > 3  # the wrinkles tilt it
 
 
+def glb_height(glb, pipe=None):
+    """The height PNG, its metres per unit and midlevel, as the .glb's material records them."""
+    import pygltflib
+
+    g = pygltflib.GLTF2().load(str(glb))
+    ex = g.materials[0].extras
+    img = g.images[g.textures[ex["skinviz_height_texture"]].source]
+    view = g.bufferViews[img.bufferView]
+    p = glb.with_name("height_from_glb.png")
+    p.write_bytes(g.binary_blob()[view.byteOffset: view.byteOffset + view.byteLength])
+    return p, float(ex["skinviz_height_metres_per_unit"]), float(ex["skinviz_height_midlevel"])
+
+
+def grooves(z):
+    """How the normal-map render's change (against no map) matches the Bump-from-height render's:
+    +1 the same shading (furrows inward), -1 mirrored (ridges)."""
+    g = {k: z[k].mean(axis=2) for k in ("with_map", "with_bump", "without_map")}
+    a, b = (g["with_map"] - g["without_map"]).ravel(), (g["with_bump"] - g["without_map"]).ravel()
+    return float(np.corrcoef(a, b)[0, 1])
+
+
 def test_blender_imports_the_glb_with_uvs_a_tangent_space_normal_map_and_our_tangents(glb, tmp_path):
-    summary, z = blender([glb, tmp_path / "report.npz", "render"])
+    height, scale, mid = glb_height(glb)
+    summary, z = blender([glb, tmp_path / "report.npz", "render", height, scale, mid])
     pipe = atlas_pipeline(1024)
     tex = pipe.texture()
-    assert summary["vertices"] == tex.uv.shape[0] and summary["faces"] == tex.faces.shape[0]
+    source, faces, ours = export_tangents(pipe)
+    assert summary["vertices"] == source.size and summary["faces"] == tex.faces.shape[0]
     assert summary["triangles"] and summary["uv_layers"]
     assert summary["normal_linked"] and summary["normal_node"] == "NORMAL_MAP"
     assert summary["normal_space"] == "TANGENT" and summary["normal_uv_map"] == summary["uv_layers"][0]
     assert summary["normal_image_size"] == [1024, 1024] and summary["normal_image_colorspace"] == "Non-Color"
+    # the height's scale reaches Blender too, as the material's custom properties (glTF extras)
+    assert summary["custom_properties"]["skinviz_height_metres_per_unit"] == pytest.approx(scale)
     # Blender's own MikkTSpace tangents agree with ours (glTF +Y up is Blender's +Z: (x, y, z) -> (x, -z, y))
     conv = np.array([[1, 0, 0], [0, 0, -1], [0, 1, 0]], float)
-    pts = pipe.mesh.V[tex.vertex_map] * 1e-3
+    pts = pipe.mesh.V[tex.vertex_map[source]] * 1e-3
     assert np.allclose(z["co"], pts @ conv.T, atol=1e-6)  # same vertices, same order
-    st = tex.uv / [tex.width, tex.height]
-    ours = vertex_tangents(pipe.mesh.V[tex.vertex_map], pipe.mesh.N[tex.vertex_map], st, tex.faces.astype(np.int64))
     v = z["loop_vertex"]
     t_ours = ours[v, :3] @ conv.T
     t_bl = z["loop_tangent"]
     cos = np.einsum("ij,ij->i", t_ours, t_bl) / np.linalg.norm(t_bl, axis=1)
     angle = np.degrees(np.arccos(np.clip(cos, -1, 1)))
-    print(f"tangent angle to Blender mean {angle.mean():.3f} p99 {np.quantile(angle, 0.99):.3f} deg")
-    assert angle.mean() <= 1.0, angle.mean()
-    assert (z["loop_sign"] == ours[v, 3]).mean() > 0.999
-    # a Cycles CPU render of the palm with and without the normal map: the wrinkles show
+    print(f"tangent angle to Blender mean {angle.mean():.4f} max {angle.max():.3f} deg")
+    assert (angle < 1.0).mean() >= 0.9999, np.sort(angle)[-10:]
+    assert np.all(z["loop_sign"] == 1) and np.all(ours[:, 3] == 1)  # no mirrored frames
+    # Cycles renders of the palm: the normal map shows the wrinkles, and shades them as a Bump
+    # node fed by the height map at its recorded scale does (grooves, not ridges)
     a, b = z["with_map"], z["without_map"]
 
     def contrast(img):
@@ -143,8 +165,9 @@ def test_blender_imports_the_glb_with_uvs_a_tangent_space_normal_map_and_our_tan
         return float(np.abs(g - ndimage.uniform_filter(g, 5)).mean())
 
     assert a.mean() > 0.1  # lit, not black
-    print(f"Cycles local contrast with map {contrast(a):.4f} without {contrast(b):.4f}")
+    print(f"Cycles local contrast with map {contrast(a):.4f} without {contrast(b):.4f}; grooves {grooves(z):.3f}")
     assert contrast(a) > 2 * contrast(b), (contrast(a), contrast(b))
+    assert grooves(z) > 0.5
 
 
 def test_obj_export_writes_obj_mtl_and_maps_that_read_back_as_the_same_layout(tmp_path):

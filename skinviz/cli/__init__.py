@@ -264,7 +264,7 @@ def cmd_generate(args) -> int:
 
 def cmd_export(args) -> int:
     """Generate the wrinkles and write the part for other programs (glTF binary or OBJ + MTL + maps)."""
-    from skinviz.export import check_export_path, export_pipeline, exportable
+    from skinviz.export import check_export_path, export_pipeline, exportable, mirrored_note
     from skinviz.pipeline import Pipeline
 
     check_export_path(args.output)
@@ -272,8 +272,10 @@ def cmd_export(args) -> int:
     note = f"; {note}" if note else ""
     t0 = time.perf_counter()
     pipe = Pipeline(project)
-    files = export_pipeline(pipe, args.output)
+    files = export_pipeline(pipe, args.output, units=args.obj_units)
     tex = pipe.texture()
+    mirrored = mirrored_note(pipe)
+    note += f"; {mirrored}" if mirrored else ""
     print(f"wrote {', '.join(str(f) for f in files)} ({project.projection.kind} {tex.width}x{tex.height},"
           f" {tex.uv.shape[0]} vertices, {tex.faces.shape[0]} triangles; {time.perf_counter() - t0:.1f} s{note})")
     return 0
@@ -357,6 +359,9 @@ def build_parser() -> argparse.ArgumentParser:
                                    " map) or .obj (OBJ + MTL + maps)")
     target(sp)
     sp.add_argument("-o", "--output", required=True, type=Path, help="file to write: NAME.glb or NAME.obj")
+    sp.add_argument("--obj-units", choices=("m", "mm"), default="m",
+                    help="length unit of an OBJ export: m (default, what Blender and three.js assume) or mm"
+                         " (the mesh's own); glTF is always in metres")
     sp.add_argument("--resolution", type=int, help="texels along the longer side of the maps (64 to 8192)")
     sp.add_argument("--seed", type=int, help="random seed of the wrinkle pattern")
 

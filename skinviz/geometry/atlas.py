@@ -13,7 +13,11 @@
     else ``$XDG_CACHE_HOME/skinviz``, else ``~/.cache/skinviz``), keyed by a hash of the vertex
     and face arrays, the xatlas version and the options below; an unwritable cache folder only
     costs the cache. The atlas does not depend on the texel resolution: every resolution scales the
-    same layout, so a preview and the final image agree.
+    same layout, so a preview and the final image agree. No chart is mirrored: xatlas flattens
+    some charts with their orientation reversed (signed UV area negative, a left-handed tangent
+    frame, MikkTSpace's ``w = -1``); each such chart is reflected in ``u`` about the middle of its
+    own bounding box, so it keeps its place in the packing and every chart maps the surface with
+    its orientation (``w = +1``, which readers that ignore ``w`` also shade right).
 ``mesh_uv_layout``
     The UVs that came with the mesh file (OBJ ``vt``, PLY per-vertex ``s, t`` / ``u, v`` /
     ``texture_u, texture_v`` or a per-face ``texcoord`` list). Refused with what is wrong when they
@@ -41,7 +45,7 @@ from skinviz.geometry.mesh import Mesh, MeshError
 RESOLUTION_REF = 1024
 PADDING_REF = 16
 #: Bump when the atlas options or post-processing change (old cache files are then ignored).
-ATLAS_FORMAT = 3
+ATLAS_FORMAT = 4
 #: Largest fraction of overlapping UV area accepted in a mesh's own UVs (rounding at shared edges).
 OVERLAP_TOLERANCE = 1e-3
 
@@ -204,6 +208,7 @@ def _build(mesh: Mesh) -> ChartAtlas:
     uv = np.asarray(uv01, dtype=np.float64) * np.array([atlas.width, atlas.height]) / atlas.texels_per_unit
     uv[:, 1] = uv[:, 1].max() - uv[:, 1] + uv[:, 1].min()  # xatlas's v runs down the image; ours runs up
     chart = uv_components(faces, uv.shape[0])
+    uv = unmirror_charts(uv, faces, chart)
     uv, spread = _equalise_charts(mesh, uv, faces, chart)
     gap = _chart_gap(uv, faces, chart, 2.0 / atlas.texels_per_unit)  # 2-texel raster: 6x faster, a little short
     return ChartAtlas(vmap=vmap, faces=faces, uv=uv, chart=chart, gap=gap, chart_texel_spread=spread,
@@ -225,6 +230,27 @@ def uv_components(faces: np.ndarray, n_uv: int) -> np.ndarray:
     rank = np.empty_like(first)
     rank[np.argsort(first)] = np.arange(first.size)
     return rank[lab].astype(np.int32)
+
+
+def unmirror_charts(uv: np.ndarray, faces: np.ndarray, chart: np.ndarray) -> np.ndarray:
+    """(Vt, 2) ``uv`` with every chart whose total signed area is negative (mirrored: its faces
+    run clockwise in ``uv`` while they run counter-clockwise on the surface) reflected in ``u``
+    about the middle of its own bounding box: the chart covers the same box, now with the
+    surface's orientation."""
+    n = int(chart.max()) + 1
+    mirrored = np.bincount(chart, weights=_signed_areas(uv, faces), minlength=n) < 0
+    if not mirrored.any():
+        return uv
+    vchart = np.zeros(uv.shape[0], dtype=np.int64)
+    vchart[faces.ravel()] = np.repeat(chart, 3)
+    lo = np.full(n, np.inf)
+    hi = np.full(n, -np.inf)
+    np.minimum.at(lo, vchart, uv[:, 0])
+    np.maximum.at(hi, vchart, uv[:, 0])
+    out = uv.copy()
+    flip = mirrored[vchart]
+    out[flip, 0] = lo[vchart[flip]] + hi[vchart[flip]] - uv[flip, 0]
+    return out
 
 
 def _signed_areas(uv: np.ndarray, faces: np.ndarray) -> np.ndarray:

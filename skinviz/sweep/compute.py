@@ -129,11 +129,11 @@ def compute_point(project_doc: dict[str, Any], base_dir: str | None, outputs: It
         renders = [o.split(":", 1)[1] for o in outputs if o.startswith("render:")]
         files: dict[str, bytes] = {}
         if "height" in outputs:
-            files["height.png"] = encode_image(h, "png", "uint16")
+            files["height.png"] = encode_image(h, "png", "uint16", data=True)
         if "height0" in outputs:
-            files["height0.png"] = encode_image(maps.height0, "png", "uint16")
+            files["height0.png"] = encode_image(maps.height0, "png", "uint16", data=True)
         if "normal" in outputs:
-            files["normal.png"] = encode_image(encode_normals(maps.tangent_normal), "png", "uint16")
+            files["normal.png"] = encode_image(encode_normals(maps.tangent_normal), "png", "uint16", data=True)
         t3 = time.perf_counter()
         met: dict[str, Any] = {}
         if want_metrics:
