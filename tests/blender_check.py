@@ -70,8 +70,11 @@ def renders(obj, mat, bsdf, height_png, metres_per_unit, midlevel):
     linked (its image Non-Color), with a Bump node on the height map (Non-Color, height
     ``(h - midlevel) * metres_per_unit``), and with nothing on the Normal input."""
     scene = bpy.context.scene
-    lo = np.array([min(v[i] for v in obj.bound_box) for i in range(3)])
-    hi = np.array([max(v[i] for v in obj.bound_box) for i in range(3)])
+    from mathutils import Vector
+
+    box = [obj.matrix_world @ Vector(v) for v in obj.bound_box]  # the OBJ importer turns Y up in the object's matrix
+    lo = np.array([min(v[i] for v in box) for i in range(3)])
+    hi = np.array([max(v[i] for v in box) for i in range(3)])
     c, size = (lo + hi) / 2, float((hi - lo).max())
     cam = bpy.data.objects.new("cam", bpy.data.cameras.new("cam"))
     cam.data.type = "ORTHO"

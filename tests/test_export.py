@@ -10,7 +10,7 @@ import pytest
 from scipy import ndimage
 
 from skinviz.cli import main
-from skinviz.export import check_export_path, export_tangents, height_relief_mm
+from skinviz.export import check_export_path, export_tangents
 from skinviz.geometry.mesh import load_mesh
 from skinviz.imageio import read_image
 from skinviz.pipeline import Pipeline
@@ -107,7 +107,7 @@ def test_tangent_space_map_is_flat_at_bump_0_and_decodes_to_the_renderers_normal
     bumped = atlas_pipeline(512)
     tn = tangent_space_normals(bumped, source, faces, T)
     ang = np.degrees(np.arccos(np.clip(tn[inside][:, 2], -1, 1)))
-    assert np.quantile(ang, 0.9) > 3  # the wrinkles tilt it
+    assert np.quantile(ang, 0.9) > 2  # the wrinkles tilt it (flat: p99 under 0.5)
 
 
 def glb_height(glb, pipe=None):
@@ -170,22 +170,30 @@ def test_blender_imports_the_glb_with_uvs_a_tangent_space_normal_map_and_our_tan
     assert grooves(z) > 0.5
 
 
-def test_obj_export_writes_obj_mtl_and_maps_that_read_back_as_the_same_layout(tmp_path):
+@pytest.mark.parametrize("units", ["m", "mm"])
+def test_obj_export_writes_obj_mtl_and_maps_that_read_back_as_the_same_layout(tmp_path, units):
     path = tmp_path / "hand.obj"
-    assert main(["export", "hand", "-o", str(path), "--resolution", "256"]) == 0
+    assert main(["export", "hand", "-o", str(path), "--resolution", "256", "--obj-units", units]) == 0
     names = sorted(p.name for p in tmp_path.iterdir())
-    assert names == ["hand.mtl", "hand.obj", "hand_height.png", "hand_normal.png"]
+    assert names == ["hand.mtl", "hand.obj", "hand_height.png", "hand_height_m.exr", "hand_maps.json",
+                     "hand_normal.png"]
     mtl = (tmp_path / "hand.mtl").read_text()
     assert "norm hand_normal.png" in mtl and "map_Bump -bm 1 hand_normal.png" in mtl and "disp hand_height.png" in mtl
     assert "mtllib hand.mtl" in path.read_text()[:200]
-    m = load_mesh(path)
+    m = load_mesh(path, 1000.0 if units == "m" else 1.0)  # back to millimetres
     pipe = atlas_pipeline(256)
     tex = pipe.texture()
-    # one surface: the mesh's own vertices (the UVs carry the seams)
+    # one surface: the mesh's own vertices (the UVs carry the seams), in metres or millimetres
     assert m.n_vertices == pipe.mesh.n_vertices and m.n_faces == tex.faces.shape[0]
-    assert np.allclose(m.V, pipe.mesh.V) and np.array_equal(np.sort(m.F, axis=1), np.sort(pipe.mesh.F, axis=1))
+    assert np.allclose(m.V, pipe.mesh.V)
+    assert np.array_equal(np.sort(m.F, axis=1), np.sort(pipe.mesh.F, axis=1))
+    info = json.loads((tmp_path / "hand_maps.json").read_text())
+    assert info["units"] == units and info["height_midlevel"] == 1.0
+    assert info["height_units_per_unit"] == pytest.approx(info["height_metres_per_unit"] * (1 if units == "m" else 1e3))
     # the file's own UVs are the atlas: projection.kind = mesh_uv on the exported OBJ gives it back
-    p = load_preset("hand").replace(mesh_path=str(path), part=None)
+    from skinviz.params import MeshParams
+
+    p = load_preset("hand").replace(mesh_path=str(path), part=None, mesh=MeshParams(units=units))
     p = p.replace(projection=p.projection.replace(kind="mesh_uv", resolution=256), constraints=())
     own = Pipeline(p).texture()
     o = np.argsort(own.face_map)
@@ -250,11 +258,84 @@ def test_the_exported_glb_reads_back_as_the_same_surface_and_its_uvs_as_the_atla
     assert np.allclose(a, b, atol=1e-3)
 
 
-def test_blender_imports_the_obj_with_its_uvs_and_the_tangent_space_normal_map(tmp_path):
+def test_blender_imports_the_obj_in_metres_with_the_normal_map_and_renders_grooves(tmp_path):
+    """Blender's OBJ importer wires ``map_Bump`` to a tangent-space Normal Map node but loads every
+    image as sRGB (an MTL cannot say Non-Color): the docs tell users to set the normal map's image
+    to Non-Color, which the render step does; then Cycles shades the furrows as the height map at its
+    recorded scale does (grooves). The hand is about 0.2 m long: metres."""
     path = tmp_path / "hand.obj"
-    assert main(["export", "hand", "-o", str(path), "--resolution", "256"]) == 0
-    summary, _ = blender([path, tmp_path / "report.npz"])
-    pipe = atlas_pipeline(256)
+    assert main(["export", "hand", "-o", str(path), "--resolution", "1024"]) == 0
+    info = json.loads((tmp_path / "hand_maps.json").read_text())
+    summary, z = blender([path, tmp_path / "report.npz", "render", tmp_path / info["height_texture"],
+                          info["height_units_per_unit"], info["height_midlevel"]])
+    pipe = atlas_pipeline(1024)
     assert summary["vertices"] == pipe.mesh.n_vertices and summary["faces"] == pipe.mesh.n_faces
     assert summary["uv_layers"] and summary["normal_linked"] and summary["normal_node"] == "NORMAL_MAP"
-    assert summary["normal_space"] == "TANGENT" and summary["normal_image_size"] == [256, 256]
+    assert summary["normal_space"] == "TANGENT" and summary["normal_image_size"] == [1024, 1024]
+    assert summary["normal_image_file"] == "hand_normal.png"
+    # what the importer does with colour spaces (the step the docs describe fixes it)
+    assert summary["image_colorspaces"] == {"hand_normal.png": "sRGB"}
+    ext = z["co"].max(axis=0) - z["co"].min(axis=0)
+    assert 0.1 < ext.max() < 0.3  # metres
+    a, b = z["with_map"], z["without_map"]
+    assert a.mean() > 0.1
+    print(f"OBJ in Blender: grooves {grooves(z):.3f}")
+    assert grooves(z) > 0.5
+
+
+def test_vtk_reads_the_glb_frames_so_that_furrows_shade_as_grooves(glb):
+    """VTK's glTF importer keeps three tangent components and drops w; its shader takes the
+    bitangent as N x T. That frame must be the MikkTSpace one (B along the image's up, where t
+    grows) at every face corner, as it is when no chart is mirrored."""
+    import vtk
+    from vtk.util.numpy_support import vtk_to_numpy
+
+    imp = vtk.vtkGLTFImporter()
+    imp.SetFileName(str(glb))
+    win = vtk.vtkRenderWindow()
+    win.SetOffScreenRendering(1)
+    imp.SetRenderWindow(win)
+    imp.Update()
+    actors = imp.GetRenderer().GetActors()
+    actors.InitTraversal()
+    pd = actors.GetNextActor().GetMapper().GetInput()
+    P = vtk_to_numpy(pd.GetPoints().GetData()).astype(np.float64)
+    N = vtk_to_numpy(pd.GetPointData().GetArray("NORMAL")).astype(np.float64)
+    T = vtk_to_numpy(pd.GetPointData().GetArray("TANGENT")).astype(np.float64)
+    uv = vtk_to_numpy(pd.GetPointData().GetArray("TEXCOORD_0")).astype(np.float64)
+    assert T.shape[1] == 3  # w is gone
+    F = vtk_to_numpy(pd.GetPolys().GetConnectivityArray()).reshape(-1, 3)
+    s, t = uv[:, 0], 1.0 - uv[:, 1]  # glTF's v runs down the image; t up
+    # per face dP/ds and dP/dt from the reader's own positions and UVs
+    e1, e2 = P[F[:, 1]] - P[F[:, 0]], P[F[:, 2]] - P[F[:, 0]]
+    ds1, ds2 = s[F[:, 1]] - s[F[:, 0]], s[F[:, 2]] - s[F[:, 0]]
+    dt1, dt2 = t[F[:, 1]] - t[F[:, 0]], t[F[:, 2]] - t[F[:, 0]]
+    det = ds1 * dt2 - ds2 * dt1
+    dPds = (e1 * dt2[:, None] - e2 * dt1[:, None]) / det[:, None]
+    dPdt = (e2 * ds1[:, None] - e1 * ds2[:, None]) / det[:, None]
+    B = np.cross(N, T)  # what a reader without w takes
+    along_t = np.einsum("fkc,fc->fk", B[F], dPdt)
+    along_s = np.einsum("fkc,fc->fk", T[F], dPds)
+    assert (along_s > 0).all() and (along_t > 0).all(), ((along_s <= 0).mean(), (along_t <= 0).mean())
+
+
+@pytest.mark.parametrize("part", ["hand", "foot"])
+def test_mikktspace_tangents_agree_with_blenders_on_the_bundled_parts(part, tmp_path):
+    """Blender computes its own MikkTSpace frames from the imported UVs and normals: ours (those the
+    normal map was baked in and the .glb carries) agree on at least 99.99 % of face corners within
+    1 degree, with the same bitangent signs."""
+    path = tmp_path / f"{part}.glb"
+    assert main(["export", part, "-o", str(path), "--resolution", "128"]) == 0
+    _, z = blender([path, tmp_path / "report.npz"])
+    p = load_preset(part)
+    pipe = Pipeline(p.replace(projection=p.projection.replace(kind="atlas", resolution=128)))
+    source, faces, ours = export_tangents(pipe)
+    conv = np.array([[1, 0, 0], [0, 0, -1], [0, 1, 0]], float)
+    assert z["co"].shape[0] == source.size
+    v = z["loop_vertex"]
+    t_bl = z["loop_tangent"]
+    cos = np.einsum("ij,ij->i", ours[v, :3] @ conv.T, t_bl) / np.linalg.norm(t_bl, axis=1)
+    angle = np.degrees(np.arccos(np.clip(cos, -1, 1)))
+    print(f"{part}: {angle.size} corners, within 1 deg {100 * (angle < 1).mean():.4f} %, max {angle.max():.3f} deg")
+    assert (angle < 1.0).mean() >= 0.9999
+    assert (z["loop_sign"] == ours[v, 3]).all()

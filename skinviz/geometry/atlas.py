@@ -208,7 +208,12 @@ def _build(mesh: Mesh) -> ChartAtlas:
     uv = np.asarray(uv01, dtype=np.float64) * np.array([atlas.width, atlas.height]) / atlas.texels_per_unit
     uv[:, 1] = uv[:, 1].max() - uv[:, 1] + uv[:, 1].min()  # xatlas's v runs down the image; ours runs up
     chart = uv_components(faces, uv.shape[0])
-    uv = unmirror_charts(uv, faces, chart)
+    flipped = unmirror_charts(uv, faces, chart)
+    if flipped is not uv:  # a reflected chart no longer nests where it was packed: pack again
+        vmap, faces, uv = _repack(vmap, faces, flipped, pack)
+        if not np.array_equal(vmap[faces], mesh.F):
+            raise RuntimeError("xatlas changed the faces' corner order")
+        chart = uv_components(faces, uv.shape[0])
     uv, spread = _equalise_charts(mesh, uv, faces, chart)
     gap = _chart_gap(uv, faces, chart, 2.0 / atlas.texels_per_unit)  # 2-texel raster: 6x faster, a little short
     return ChartAtlas(vmap=vmap, faces=faces, uv=uv, chart=chart, gap=gap, chart_texel_spread=spread,
@@ -230,6 +235,28 @@ def uv_components(faces: np.ndarray, n_uv: int) -> np.ndarray:
     rank = np.empty_like(first)
     rank[np.argsort(first)] = np.arange(first.size)
     return rank[lab].astype(np.int32)
+
+
+def _repack(vmap: np.ndarray, faces: np.ndarray, uv: np.ndarray, ref):
+    """xatlas's packing of the charts ``uv[faces]`` as they are: ``(vmap, faces, uv)`` with ``uv``
+    in the input's units. Its chart rotations are off: xatlas turns a chart by swapping ``u`` and
+    ``v`` (a reflection) and aligns it to its axes with a basis that may be one."""
+    import xatlas
+
+    pack = xatlas.PackOptions()
+    pack.resolution, pack.padding, pack.bilinear = ref.resolution, ref.padding, ref.bilinear
+    pack.rotate_charts = False
+    pack.rotate_charts_to_axis = False
+    atlas = xatlas.Atlas()
+    lo = uv.min(axis=0)
+    atlas.add_uv_mesh(np.ascontiguousarray(uv - lo, dtype=np.float32), np.ascontiguousarray(faces, dtype=np.uint32))
+    atlas.generate(xatlas.ChartOptions(), pack)
+    if atlas.atlas_count != 1:
+        raise MeshError(f"the atlas did not fit one image ({atlas.atlas_count}); use lscm or planar")
+    vmap2, idx, uv01 = atlas.get_mesh(0)
+    vmap2 = np.asarray(vmap2, dtype=np.int64)
+    out = np.asarray(uv01, dtype=np.float64) * np.array([atlas.width, atlas.height]) / atlas.texels_per_unit
+    return vmap[vmap2], np.asarray(idx, dtype=np.int64), out
 
 
 def unmirror_charts(uv: np.ndarray, faces: np.ndarray, chart: np.ndarray) -> np.ndarray:
