@@ -50,15 +50,27 @@ def test_atlas_covers_the_hand_one_to_one_with_one_texel_size(hand):
     assert np.isfinite(tex.d1).all() and np.isfinite(tex.frames).all()
 
 
-def test_atlas_frames_follow_the_layout_also_in_mirrored_charts(hand):
+@pytest.mark.parametrize("part", ["hand", "foot", "arm"])
+def test_no_atlas_chart_is_mirrored(part):
+    """xatlas flattens and packs some charts mirrored; the atlas reflects them back: every face
+    runs counter-clockwise in (s, t) as on the surface (MikkTSpace's w = +1 everywhere), and the
+    charts still cover the surface one to one."""
+    mesh = load_part(part)
+    tex = atlas_tex(mesh, 512)
+    assert (A._signed_areas(tex.uv, tex.faces) > 0).all()
+    count, _ = A.coverage(tex.uv, tex.faces, tex.width, tex.height)
+    assert count.max() == 1
+    n = mesh.N[tex.vertex_map]
+    assert (np.einsum("vi,vi->v", tex.frames[:, 2], n) > 0).all()
+
+
+def test_atlas_frames_follow_the_layout(hand):
     tex = atlas_tex(hand)
     n = hand.N[tex.vertex_map]
     fr = tex.frames
-    # e_n is the normal or (mirrored charts) its opposite; frames orthonormal and right-handed
-    assert np.allclose(np.abs(np.einsum("vi,vi->v", fr[:, 2], n)), 1, atol=1e-9)
+    # e_n is the normal (no chart is mirrored); frames orthonormal and right-handed
+    assert np.allclose(np.einsum("vi,vi->v", fr[:, 2], n), 1, atol=1e-9)
     assert np.allclose(np.cross(fr[:, 0], fr[:, 1]), fr[:, 2], atol=1e-9)
-    mirrored = np.einsum("vi,vi->v", fr[:, 2], n) < 0
-    assert 0 < mirrored.mean() < 1  # the packing mirrors some charts: both kinds are exercised
     # e_s and e_t point where s and t grow on the surface (face Jacobians' rows, corner by corner)
     Fm = hand.F[tex.face_map]
     E1, E2 = hand.V[Fm[:, 1]] - hand.V[Fm[:, 0]], hand.V[Fm[:, 2]] - hand.V[Fm[:, 0]]
@@ -335,7 +347,8 @@ def test_float32_maps_are_filled_by_the_c_gather_as_numpy_fills_them(hand):
 
 def test_seams_sample_the_same_surface_value_from_both_sides_at_every_mip_level_the_gutter_serves(hand):
     """A texel's value is a function of its surface point; a seam point sampled bilinearly in either
-    chart, at mip levels up to log2(gutter), reads that function, not the background."""
+    chart, at mip levels up to log2(gutter + 1) - 1, reads that function, not the background (bilinear
+    sampling at level L reads level-L texels up to two 2^L-texel blocks beyond a chart's edge)."""
     from skinviz.wrinkles.prepared import fill_gutters, prepare_mesh
     from skinviz.wrinkles.surface import layout_raster
 
@@ -368,8 +381,8 @@ def test_seams_sample_the_same_surface_value_from_both_sides_at_every_mip_level_
                     pts.append((1 - w) * hand.V[a] + w * hand.V[b])
     st, true = np.array(st), fn(np.array(pts))
     assert len(st) > 1000
-    levels = int(np.floor(np.log2(tex.gutter)))
-    assert levels >= 3  # 1024 texels: bilinear and three mip levels
+    levels = int(np.floor(np.log2(tex.gutter + 1))) - 1
+    assert levels >= 2  # 1024 texels: bilinear and two mip levels
     for level in range(levels + 1):
         err = np.abs(bilinear(mip(filled, level), st / 2**level) - true)
         err_raw = np.abs(bilinear(mip(raw, level), st / 2**level) - true)

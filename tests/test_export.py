@@ -277,8 +277,7 @@ def test_blender_imports_the_obj_in_metres_with_the_normal_map_and_renders_groov
     assert summary["image_colorspaces"] == {"hand_normal.png": "sRGB"}
     ext = z["co"].max(axis=0) - z["co"].min(axis=0)
     assert 0.1 < ext.max() < 0.3  # metres
-    a, b = z["with_map"], z["without_map"]
-    assert a.mean() > 0.1
+    assert z["with_map"].mean() > 0.1  # lit, not black
     print(f"OBJ in Blender: grooves {grooves(z):.3f}")
     assert grooves(z) > 0.5
 
@@ -339,3 +338,81 @@ def test_mikktspace_tangents_agree_with_blenders_on_the_bundled_parts(part, tmp_
     print(f"{part}: {angle.size} corners, within 1 deg {100 * (angle < 1).mean():.4f} %, max {angle.max():.3f} deg")
     assert (angle < 1.0).mean() >= 0.9999
     assert (z["loop_sign"] == ours[v, 3]).all()
+
+
+def png_chunks(path) -> list[str]:
+    """The chunk types of a PNG file, in order."""
+    import struct
+
+    b = Path(path).read_bytes()
+    assert b[:8] == b"\x89PNG\r\n\x1a\n"
+    out, i = [], 8
+    while i < len(b):
+        (n,) = struct.unpack(">I", b[i:i + 4])
+        out.append(b[i + 4:i + 8].decode("ascii"))
+        i += 12 + n
+    return out
+
+
+def test_data_pngs_carry_no_colour_space_tags_in_exports_and_generate(tmp_path, glb):
+    """Normal and height maps are data: no sRGB, gAMA or cHRM chunk (nor iCCP), so no program
+    decodes them as sRGB colour; a rendered image keeps its sRGB tag."""
+    from skinviz.imageio import write_image
+
+    colour = {"sRGB", "gAMA", "cHRM", "iCCP"}
+    assert main(["export", "hand", "-o", str(tmp_path / "hand.obj"), "--resolution", "128"]) == 0
+    assert main(["generate", "hand", "-o", str(tmp_path / "gen"), "--resolution", "128"]) == 0
+    pngs = sorted(tmp_path.glob("*.png")) + sorted((tmp_path / "gen").glob("*.png"))
+    assert {p.name for p in pngs} >= {"hand_normal.png", "hand_height.png", "height.png", "normal.png",
+                                     "normal_tangent.png"}
+    glb_png, _, _ = glb_height(glb)
+    for p in [*pngs, glb_png]:
+        chunks = png_chunks(p)
+        assert "IDAT" in chunks and not colour & set(chunks), (p.name, chunks)
+    write_image(tmp_path / "render.png", np.zeros((4, 4, 3)), "uint8")
+    assert "sRGB" in png_chunks(tmp_path / "render.png")
+
+
+@pytest.mark.parametrize("umask", [0o022, 0o027])
+def test_exported_files_get_the_mode_of_a_new_file(tmp_path, umask):
+    old = os.umask(umask)
+    try:
+        assert main(["export", "hand", "-o", str(tmp_path / "hand.obj"), "--resolution", "64"]) == 0
+    finally:
+        os.umask(old)
+    modes = {p.name: p.stat().st_mode & 0o777 for p in tmp_path.iterdir()}
+    assert len(modes) == 6 and set(modes.values()) == {0o666 & ~umask}, modes
+
+
+def test_the_height_maps_scale_puts_furrows_inward_at_the_normal_maps_depth(glb):
+    """From the .glb alone: the displacement ``(h - midlevel) * metres_per_unit`` is 0 on the skin
+    and negative in the furrows, the sidecar EXR holds it in metres, and its slopes are the ones the
+    tangent-space normal map shows (a surface displaced by it has the normal map's normals)."""
+    import pygltflib
+
+    from skinviz.wrinkles.normalmap import decode_normals
+
+    png, scale, mid = glb_height(glb)
+    pipe = atlas_pipeline(1024)
+    h = read_image(png, "float").astype(np.float64)
+    d = (h - mid) * scale
+    inside = pipe.prepared().faceid() >= 0
+    assert mid == 1.0 and abs(d[inside].max()) < 1e-12  # the skin between the furrows: 0
+    assert (d[inside] < 0).mean() > 0.05 and d[inside].min() < -1e-6  # furrows: inward, micrometres deep
+    print(f"furrow depth: deepest {-d[inside].min() * 1e6:.1f} um, median of the furrows'"
+          f" {-np.median(d[inside][d[inside] < 0]) * 1e6:.1f} um")
+    exr = read_image(glb.with_name("hand_height_m.exr"))
+    assert exr.dtype == np.float32 and np.allclose(exr, (pipe.maps().height - 1.0) * scale, atol=1e-9)
+    # the normal map's slopes against the displacement's: along s, tan = -n_x / n_z
+    g = pygltflib.GLTF2().load(str(glb))
+    view = g.bufferViews[g.images[0].bufferView]
+    npng = glb.with_name("normal_for_slopes.png")
+    npng.write_bytes(g.binary_blob()[view.byteOffset: view.byteOffset + view.byteLength])
+    n = decode_normals(read_image(npng, "float"))
+    texel_m = pipe.texture().texel_size * 1e-3
+    slope_d = (d[:, 1:] - d[:, :-1]) / texel_m  # forward difference, as the normal map's eq. 4.11
+    slope_n = -n[:, :-1, 0] / n[:, :-1, 2]
+    ok = inside[:, 1:] & inside[:, :-1] & (np.abs(slope_d) > 0.05)
+    ratio = np.median(slope_n[ok] / slope_d[ok])
+    print(f"normal-map slope / height slope: median {ratio:.3f} over {ok.sum()} texels")
+    assert 0.8 < ratio < 1.25

@@ -70,7 +70,7 @@ class TextureMesh:
     gutter : int
         Texels round every chart that the maps fill from the nearest texel of a chart (layouts of
         several charts: ``atlas``, ``mesh_uv``), so that filtered sampling at a chart's border reads
-        no background: bilinear sampling and mip levels up to ``floor(log2(gutter))`` (each level a
+        no background: bilinear sampling and mip levels up to ``floor(log2(gutter + 1)) - 1`` (each level a
         2 x 2 box average) show no seam line. 0 for the projections, which leave the background.
     charts : (Ft,) int32 or None
         Chart of each texture face (layouts of several charts), else ``None``.
