@@ -16,7 +16,8 @@ What is written (``skinviz export PART_OR_PROJECT -o hand.glb``, or ``-o hand.ob
   (float, 0 = skin surface, negative = into the skin). glTF has no slot for a height map: it is
   ``images[1]`` / ``textures[1]``, named with its scale in the material's ``extras``
   (``skinviz_height_texture``, ``skinviz_height_metres_per_unit``, ``skinviz_height_midlevel``);
-  the OBJ's are in ``NAME_maps.json``. The MTL names the normal map as ``map_Bump -bm 1`` (the key
+  beside either asset ``NAME_maps.json`` records them too (with ``height_units_per_unit``, the same
+  scale in the asset's length unit). The MTL names the normal map as ``map_Bump -bm 1`` (the key
   Blender's importer wires to a Normal Map node) and ``norm``, the height as ``disp``.
 
 Tangent space is MikkTSpace (:mod:`skinviz.geometry.tangents`, the reference algorithm that
@@ -217,22 +218,23 @@ def export_pipeline(pipe, path: str | os.PathLike, *, units: str = "m") -> list[
     names = {"normal": f"{stem}_normal.png", "height": f"{stem}_height.png", "height_m": f"{stem}_height_m.exr"}
     height = height_info(relief_m, names)
     if path.suffix.lower() == ".glb":
-        files = {path: _glb_bytes(pts * METRES_PER_UNIT, nrm, st, tangents, faces, normal_png, height_png, albedo,
-                                  name=pipe.mesh.name, height=height),
-                 path.with_name(names["height_m"]): height_exr}
+        units = "m"
+    scale = METRES_PER_UNIT if units == "m" else 1.0
+    info = {"format": "skinviz-export-maps", "version": 1, "asset": path.name, "units": units, **height,
+            "height_units_per_unit": relief_m / METRES_PER_UNIT * scale}
+    files = {path.with_name(names["height_m"]): height_exr,
+             path.with_name(f"{stem}_maps.json"): (json.dumps(info, indent=2) + "\n").encode()}
+    if path.suffix.lower() == ".glb":
+        files[path] = _glb_bytes(pts * METRES_PER_UNIT, nrm, st, tangents, faces, normal_png, height_png, albedo,
+                                 name=pipe.mesh.name, height=height)
     else:
-        scale = METRES_PER_UNIT if units == "m" else 1.0
-        info = {**height, "format": "skinviz-export-maps", "version": 1, "obj": path.name, "units": units,
-                "height_units_per_unit": relief_m / METRES_PER_UNIT * scale}
-        files = {
+        files.update({
             path.with_name(names["normal"]): normal_png,
             path.with_name(names["height"]): height_png,
-            path.with_name(names["height_m"]): height_exr,
-            path.with_name(f"{stem}_maps.json"): (json.dumps(info, indent=2) + "\n").encode(),
             path.with_suffix(".mtl"): _mtl(stem, albedo, names).encode(),
             path: _obj(pipe.mesh, tex.uv / np.array([tex.width, tex.height], dtype=np.float64),
                        tex.faces.astype(np.int64), tex.vertex_map, stem, scale, units).encode(),
-        }
+        })
     _write_all(files)
     return list(files)
 

@@ -10,7 +10,7 @@ import pytest
 from scipy import ndimage
 
 from skinviz.cli import main
-from skinviz.export import check_export_path, export_tangents
+from skinviz.export import check_export_path, export_tangents, height_relief_mm
 from skinviz.geometry.mesh import load_mesh
 from skinviz.imageio import read_image
 from skinviz.pipeline import Pipeline
@@ -401,6 +401,15 @@ def test_the_height_maps_scale_puts_furrows_inward_at_the_normal_maps_depth(glb)
     assert (d[inside] < 0).mean() > 0.05 and d[inside].min() < -1e-6  # furrows: inward, micrometres deep
     print(f"furrow depth: deepest {-d[inside].min() * 1e6:.1f} um, median of the furrows'"
           f" {-np.median(d[inside][d[inside] < 0]) * 1e6:.1f} um")
+    side = json.loads(glb.with_name("hand_maps.json").read_text())
+    assert side["asset"] == "hand.glb" and side["units"] == "m" and side["height_metres_exr"] == "hand_height_m.exr"
+    assert side["height_metres_per_unit"] == side["height_units_per_unit"] == pytest.approx(scale, rel=1e-12)
+    # the scale is the normal map's: k_bump times a relief of THESIS_TEXEL_MM per unit (surface method, px units)
+    from skinviz.wrinkles.surface import THESIS_TEXEL_MM
+
+    fp = pipe.project.furrows
+    assert scale == pytest.approx(fp.bump * THESIS_TEXEL_MM * 1e-3, rel=1e-9)
+    assert height_relief_mm(pipe) == pytest.approx(scale * 1e3, rel=1e-9)
     exr = read_image(glb.with_name("hand_height_m.exr"))
     assert exr.dtype == np.float32 and np.allclose(exr, (pipe.maps().height - 1.0) * scale, atol=1e-9)
     # the normal map's slopes against the displacement's: along s, tan = -n_x / n_z
