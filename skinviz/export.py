@@ -153,7 +153,8 @@ def mirrored_note(pipe) -> str:
     frac = float((tangents[faces.reshape(-1), 3] < 0).mean())
     if frac == 0:
         return ""
-    return (f"{100 * frac:.3g} % of the face corners have mirrored tangent frames (w = -1, mirrored UV charts);"
+    return (f"{100 * frac:.3g} % of the face corners have mirrored tangent frames (w = -1: mirrored UV charts or"
+            " flipped triangles);"
             " readers that ignore w (VTK, ParaView) shade their furrows as ridges: export with"
             " --set projection.kind=atlas for frames without mirroring")
 

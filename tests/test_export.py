@@ -425,3 +425,28 @@ def test_the_height_maps_scale_puts_furrows_inward_at_the_normal_maps_depth(glb)
     ratio = np.median(slope_n[ok] / slope_d[ok])
     print(f"normal-map slope / height slope: median {ratio:.3f} over {ok.sum()} texels")
     assert 0.8 < ratio < 1.25
+
+
+def test_a_mirrored_layout_of_the_meshs_own_uvs_is_exported_with_w_minus_1_and_a_note(tmp_path, capsys):
+    """The mesh's own UVs cannot be rearranged: a mirrored layout keeps MikkTSpace's w = -1 (what
+    readers that honour w, Blender and three.js, need), and the export says what readers that drop
+    w will show."""
+    import pygltflib
+
+    src = tmp_path / "hand.obj"
+    assert main(["export", "hand", "-o", str(src), "--resolution", "64", "--obj-units", "mm"]) == 0
+    lines = src.read_text().splitlines()
+    mirrored = tmp_path / "mirrored.obj"
+    mirrored.write_text("\n".join(
+        f"vt {1.0 - float(ln.split()[1])!r} {ln.split()[2]}" if ln.startswith("vt ") else ln for ln in lines) + "\n")
+    capsys.readouterr()
+    out = tmp_path / "mirrored.glb"
+    assert main(["export", str(mirrored), "-o", str(out), "--resolution", "64",
+                 "--set", "projection.kind=mesh_uv"]) == 0
+    text = capsys.readouterr().out
+    assert "100 % of the face corners have mirrored tangent frames" in text and "projection.kind=atlas" in text
+    g = pygltflib.GLTF2().load(str(out))
+    acc = g.accessors[g.meshes[0].primitives[0].attributes.TANGENT]
+    view = g.bufferViews[acc.bufferView]
+    t = np.frombuffer(g.binary_blob()[view.byteOffset: view.byteOffset + view.byteLength], np.float32).reshape(-1, 4)
+    assert np.all(t[:, 3] == -1)
