@@ -354,7 +354,7 @@ def png_chunks(path) -> list[str]:
     return out
 
 
-def test_data_pngs_carry_no_colour_space_tags_in_exports_and_generate(tmp_path, glb):
+def test_data_pngs_carry_no_colour_space_tags_in_exports_generate_and_sweeps(tmp_path, glb):
     """Normal and height maps are data: no sRGB, gAMA or cHRM chunk (nor iCCP), so no program
     decodes them as sRGB colour; a rendered image keeps its sRGB tag."""
     from skinviz.imageio import write_image
@@ -362,9 +362,17 @@ def test_data_pngs_carry_no_colour_space_tags_in_exports_and_generate(tmp_path, 
     colour = {"sRGB", "gAMA", "cHRM", "iCCP"}
     assert main(["export", "hand", "-o", str(tmp_path / "hand.obj"), "--resolution", "128"]) == 0
     assert main(["generate", "hand", "-o", str(tmp_path / "gen"), "--resolution", "128"]) == 0
-    pngs = sorted(tmp_path.glob("*.png")) + sorted((tmp_path / "gen").glob("*.png"))
-    assert {p.name for p in pngs} >= {"hand_normal.png", "hand_height.png", "height.png", "normal.png",
-                                     "normal_tangent.png"}
+    from skinviz.project import Project
+    from skinviz.sweep import run_point
+
+    proj = Project(part="hand")
+    run_point(proj.replace(projection=proj.projection.replace(resolution=64)), ["height", "height0", "normal"],
+              tmp_path / "pt")
+    pngs = sorted(tmp_path.glob("*.png")) + sorted((tmp_path / "gen").glob("*.png")) + sorted(
+        (tmp_path / "pt").glob("*.png"))
+    assert {p.name for p in pngs} >= {"hand_normal.png", "hand_height.png", "height.png", "height0.png",
+                                     "normal.png", "normal_tangent.png"}
+    assert len(pngs) >= 8
     glb_png, _, _ = glb_height(glb)
     for p in [*pngs, glb_png]:
         chunks = png_chunks(p)
