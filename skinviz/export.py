@@ -218,14 +218,17 @@ def export_pipeline(pipe, path: str | os.PathLike, *, units: str = "m") -> list[
     stem = path.stem
     names = {"normal": f"{stem}_normal.png", "height": f"{stem}_height.png", "height_m": f"{stem}_height_m.exr"}
     height = height_info(relief_m, names)
-    if path.suffix.lower() == ".glb":
+    glb = path.suffix.lower() == ".glb"
+    if glb:  # the maps are inside the .glb
         units = "m"
+        height = {**height, "height_texture": f"{path.name}: textures[1] (images[1])",
+                  "normal_texture": f"{path.name}: the material's normalTexture (textures[0])"}
     scale = METRES_PER_UNIT if units == "m" else 1.0
     info = {"format": "skinviz-export-maps", "version": 1, "asset": path.name, "units": units, **height,
             "height_units_per_unit": relief_m / METRES_PER_UNIT * scale}
     files = {path.with_name(names["height_m"]): height_exr,
              path.with_name(f"{stem}_maps.json"): (json.dumps(info, indent=2) + "\n").encode()}
-    if path.suffix.lower() == ".glb":
+    if glb:
         files[path] = _glb_bytes(pts * METRES_PER_UNIT, nrm, st, tangents, faces, normal_png, height_png, albedo,
                                  name=pipe.mesh.name, height=height)
     else:

@@ -411,6 +411,7 @@ def test_the_height_maps_scale_puts_furrows_inward_at_the_normal_maps_depth(glb)
           f" {-np.median(d[inside][d[inside] < 0]) * 1e6:.1f} um")
     side = json.loads(glb.with_name("hand_maps.json").read_text())
     assert side["asset"] == "hand.glb" and side["units"] == "m" and side["height_metres_exr"] == "hand_height_m.exr"
+    assert side["height_texture"].startswith("hand.glb: textures[1]")
     assert side["height_metres_per_unit"] == side["height_units_per_unit"] == pytest.approx(scale, rel=1e-12)
     # the scale is the normal map's: k_bump times a relief of THESIS_TEXEL_MM per unit (surface method, px units)
     from skinviz.wrinkles.surface import THESIS_TEXEL_MM
