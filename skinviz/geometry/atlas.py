@@ -13,7 +13,11 @@
     else ``$XDG_CACHE_HOME/skinviz``, else ``~/.cache/skinviz``), keyed by a hash of the vertex
     and face arrays, the xatlas version and the options below; an unwritable cache folder only
     costs the cache. The atlas does not depend on the texel resolution: every resolution scales the
-    same layout, so a preview and the final image agree.
+    same layout, so a preview and the final image agree. No chart is mirrored: xatlas flattens
+    some charts with their orientation reversed (signed UV area negative, a left-handed tangent
+    frame, MikkTSpace's ``w = -1``); each such chart is reflected in ``u`` about the middle of its
+    own bounding box, so it keeps its place in the packing and every chart maps the surface with
+    its orientation (``w = +1``, which readers that ignore ``w`` also shade right).
 ``mesh_uv_layout``
     The UVs that came with the mesh file (OBJ ``vt``, PLY per-vertex ``s, t`` / ``u, v`` /
     ``texture_u, texture_v`` or a per-face ``texcoord`` list). Refused with what is wrong when they
@@ -41,7 +45,7 @@ from skinviz.geometry.mesh import Mesh, MeshError
 RESOLUTION_REF = 1024
 PADDING_REF = 16
 #: Bump when the atlas options or post-processing change (old cache files are then ignored).
-ATLAS_FORMAT = 3
+ATLAS_FORMAT = 4
 #: Largest fraction of overlapping UV area accepted in a mesh's own UVs (rounding at shared edges).
 OVERLAP_TOLERANCE = 1e-3
 
@@ -204,6 +208,12 @@ def _build(mesh: Mesh) -> ChartAtlas:
     uv = np.asarray(uv01, dtype=np.float64) * np.array([atlas.width, atlas.height]) / atlas.texels_per_unit
     uv[:, 1] = uv[:, 1].max() - uv[:, 1] + uv[:, 1].min()  # xatlas's v runs down the image; ours runs up
     chart = uv_components(faces, uv.shape[0])
+    flipped = unmirror_charts(uv, faces, chart)
+    if flipped is not uv:  # a reflected chart no longer nests where it was packed: pack again
+        vmap, faces, uv = _repack(vmap, faces, flipped, pack)
+        if not np.array_equal(vmap[faces], mesh.F):
+            raise RuntimeError("xatlas changed the faces' corner order")
+        chart = uv_components(faces, uv.shape[0])
     uv, spread = _equalise_charts(mesh, uv, faces, chart)
     gap = _chart_gap(uv, faces, chart, 2.0 / atlas.texels_per_unit)  # 2-texel raster: 6x faster, a little short
     return ChartAtlas(vmap=vmap, faces=faces, uv=uv, chart=chart, gap=gap, chart_texel_spread=spread,
@@ -225,6 +235,49 @@ def uv_components(faces: np.ndarray, n_uv: int) -> np.ndarray:
     rank = np.empty_like(first)
     rank[np.argsort(first)] = np.arange(first.size)
     return rank[lab].astype(np.int32)
+
+
+def _repack(vmap: np.ndarray, faces: np.ndarray, uv: np.ndarray, ref):
+    """xatlas's packing of the charts ``uv[faces]`` as they are: ``(vmap, faces, uv)`` with ``uv``
+    in the input's units. Its chart rotations are off: xatlas turns a chart by swapping ``u`` and
+    ``v`` (a reflection) and aligns it to its axes with a basis that may be one."""
+    import xatlas
+
+    pack = xatlas.PackOptions()
+    pack.resolution, pack.padding, pack.bilinear = ref.resolution, ref.padding, ref.bilinear
+    pack.rotate_charts = False
+    pack.rotate_charts_to_axis = False
+    atlas = xatlas.Atlas()
+    lo = uv.min(axis=0)
+    atlas.add_uv_mesh(np.ascontiguousarray(uv - lo, dtype=np.float32), np.ascontiguousarray(faces, dtype=np.uint32))
+    atlas.generate(xatlas.ChartOptions(), pack)
+    if atlas.atlas_count != 1:
+        raise MeshError(f"the atlas did not fit one image ({atlas.atlas_count}); use lscm or planar")
+    vmap2, idx, uv01 = atlas.get_mesh(0)
+    vmap2 = np.asarray(vmap2, dtype=np.int64)
+    out = np.asarray(uv01, dtype=np.float64) * np.array([atlas.width, atlas.height]) / atlas.texels_per_unit
+    return vmap[vmap2], np.asarray(idx, dtype=np.int64), out
+
+
+def unmirror_charts(uv: np.ndarray, faces: np.ndarray, chart: np.ndarray) -> np.ndarray:
+    """(Vt, 2) ``uv`` with every chart whose total signed area is negative (mirrored: its faces
+    run clockwise in ``uv`` while they run counter-clockwise on the surface) reflected in ``u``
+    about the middle of its own bounding box: the chart covers the same box, now with the
+    surface's orientation."""
+    n = int(chart.max()) + 1
+    mirrored = np.bincount(chart, weights=_signed_areas(uv, faces), minlength=n) < 0
+    if not mirrored.any():
+        return uv
+    vchart = np.zeros(uv.shape[0], dtype=np.int64)
+    vchart[faces.ravel()] = np.repeat(chart, 3)
+    lo = np.full(n, np.inf)
+    hi = np.full(n, -np.inf)
+    np.minimum.at(lo, vchart, uv[:, 0])
+    np.maximum.at(hi, vchart, uv[:, 0])
+    out = uv.copy()
+    flip = mirrored[vchart]
+    out[flip, 0] = lo[vchart[flip]] + hi[vchart[flip]] - uv[flip, 0]
+    return out
 
 
 def _signed_areas(uv: np.ndarray, faces: np.ndarray) -> np.ndarray:
