@@ -320,17 +320,19 @@ class Skin:
         return {"view": _finite(view, 2, "view"), "zoom": float(zoom), "size": (int(w), int(h)), "mode": mode,
                 "shading": shading, "light": lt}
 
-    def export(self, path: str | os.PathLike[str]) -> list[Path]:
+    def export(self, path: str | os.PathLike[str], *, units: str = "m") -> list[Path]:
         """Write the wrinkled part for other programs, as ``skinviz export``: ``NAME.glb`` (glTF 2.0
-        binary) or ``NAME.obj`` (OBJ + MTL + maps). A planar layout is exported on the atlas.
-        Returns the files written."""
+        binary) or ``NAME.obj`` (OBJ + MTL + maps), each with the height in metres beside it
+        (``NAME_height_m.exr``, ``NAME_maps.json``). A planar layout is exported on the atlas.
+        ``units`` are an OBJ's position units (``"m"`` or ``"mm"``, as ``--obj-units``; glTF is
+        always in metres). Returns the files written."""
         from skinviz.export import check_export_path, export_pipeline, exportable
 
         check_export_path(path)
         project, _note = exportable(self.project)
         pipe = self.pipeline if project == self.project else Pipeline(project, mesh=self.mesh, reuse_buffers=False)
         with single_blas():
-            return export_pipeline(pipe, path)
+            return export_pipeline(pipe, path, units=units)
 
     def plot(self, *, mode: str = "wrinkles", view: Sequence[float] = (0.0, 0.0), zoom: float = 1.0,
              size: Sequence[int] = (800, 600), lighting: str | None = None, light: Sequence[float] = (0.0, 0.0, 1.0),

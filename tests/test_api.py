@@ -109,8 +109,12 @@ def test_render_is_the_image_skinviz_render_writes(hand, tmp_path):
 def test_export_writes_what_skinviz_export_writes(hand, tmp_path):
     assert main(["export", "hand", *RES, "-o", str(tmp_path / "cli.glb")]) == 0
     files = hand.export(tmp_path / "api.glb")
-    assert files == [tmp_path / "api.glb"]
-    assert (tmp_path / "api.glb").read_bytes() == (tmp_path / "cli.glb").read_bytes()
+    assert tmp_path / "api.glb" in files
+    cli = sorted(f.name.replace("cli", "api") for f in tmp_path.iterdir() if f.name.startswith("cli"))
+    assert sorted(f.name for f in files) == cli  # the same files beside the asset
+    api = (tmp_path / "api.glb").read_bytes().replace(b"api_height_m.exr", b"cli_height_m.exr")  # its sidecar
+    assert api == (tmp_path / "cli.glb").read_bytes()
+    assert (tmp_path / "api_height_m.exr").read_bytes() == (tmp_path / "cli_height_m.exr").read_bytes()
 
 
 def test_set_changes_parameters_in_place_and_reuses_the_stages_before():
