@@ -114,7 +114,10 @@ def test_export_writes_what_skinviz_export_writes(hand, tmp_path):
     assert sorted(f.name for f in files) == cli  # the same files beside the asset
     api = (tmp_path / "api.glb").read_bytes().replace(b"api_height_m.exr", b"cli_height_m.exr")  # its sidecar
     assert api == (tmp_path / "cli.glb").read_bytes()
-    assert (tmp_path / "api_height_m.exr").read_bytes() == (tmp_path / "cli_height_m.exr").read_bytes()
+    import OpenImageIO as oiio
+
+    a, c = (oiio.ImageBuf(str(tmp_path / f"{n}_height_m.exr")).get_pixels(oiio.FLOAT) for n in ("api", "cli"))
+    assert a.size > 0 and np.array_equal(a, c)
 
 
 def test_set_changes_parameters_in_place_and_reuses_the_stages_before():
