@@ -2,6 +2,7 @@
 contact sheets, plots and report.html, from a small real sweep (resolution 128, 8 points)."""
 from __future__ import annotations
 
+import html
 import json
 import os
 import re
@@ -211,7 +212,45 @@ def test_report_html_loads_in_headless_chromium(swept, tmp_path):
     assert "00000000deadbeef" in dom and "made to fail: test" in dom
     for section in ("definition", "summary", "heatmaps", "sheets", "plots", "ranking", "points", "failed"):
         assert f'id="{section}"' in dom
-    assert dom.count('class="heat"') == len([c for c in df.columns if c in _plot_metrics(df)])
+    done = df[df["status"] == "done"]
+    varied = [m for m in _plot_metrics(df) if done[m].astype(float).nunique() > 1]
+    assert 0 < len(varied) < len(_plot_metrics(df))  # this sweep has constant metrics: a note, no heatmap
+    assert dom.count('<table class="heat"') == len(varied)
+    note = re.search(r'id="constant-metrics">([^<]*)<', dom).group(1)
+    assert all(m in note for m in _plot_metrics(df) if m not in varied)
+    # every tile of the contact sheets links to its point's full-size image, inside the sheet
+    links = re.findall(r'<a class="tile" href="([^"]+)"', dom)
+    sheets = contact_sheets(out, df, swept_columns(out, df), ["render:wrinkles"])
+    assert len(links) == sum(len(s.tiles) for s in sheets) == 24
+    assert all((out / h).is_file() and re.fullmatch(r"points/[^/]+/(height|render_wrinkles)\.png", h) for h in links)
+    assert re.search(r'data-tile-links="(\d+)"', dom).group(1) == "24"  # laid out over their sheet's image
+    assert all(f'<a href="{r}"><img src="{r}"' in dom for r in done["image.height"])  # the points' maps too
+    # the flags: explained once, and a badge on every flagged point of the ranking
+    from skinviz.sweep.report_flags import FLAG_RULES, point_flags
+
+    flags = point_flags(done, swept_columns(out, df))
+    assert 'id="flags-table"' in dom and all(r.meaning in html.unescape(dom) for r in FLAG_RULES)
+    ranking = dom[dom.index('id="ranking-table"'):dom.index('id="points"')]
+    assert ranking.count('class="flagged"') == len(flags) > 0
+
+
+def test_wide_ranking_scrolls_inside_its_box(swept, tmp_path):
+    browser = _chromium()
+    if browser is None:
+        if os.environ.get("CI"):
+            pytest.fail("chromium is not installed; .ci/setup installs it")
+        pytest.skip("no chromium (bash .ci/setup installs it)")
+    page = swept / "out" / "report.html"
+    proc = subprocess.run([browser, "--headless", "--disable-gpu", "--no-sandbox", "--window-size=700,900",
+                           f"--user-data-dir={tmp_path / 'profile'}", "--dump-dom", page.as_uri()],
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    dom = proc.stdout
+    page_w = int(re.search(r'data-page-width="(\d+)"', dom).group(1))
+    view_w = int(re.search(r'data-viewport-width="(\d+)"', dom).group(1))
+    inner, box = (int(v) for v in re.search(r'data-ranking-scroll="(\d+) (\d+)"', dom).groups())
+    assert inner > view_w  # the ranking is wider than the window ...
+    assert box <= view_w and page_w <= view_w  # ... and scrolls in its box: the page is no wider than the window
 
 
 def _plot_metrics(df):

@@ -66,11 +66,16 @@ per parameter under its full dotted name (``furrows.scale``), per metric, raster
 (``stat.*``), timing (``time.*``) and image (``image.*``); ``columns.json``, the data dictionary
 (kind, unit, description; swept, empty and constant columns are flagged, not dropped);
 ``sheets/*.png``, a contact sheet per pair of swept axes (height tiles cropped to one region of the
-skin and on one grey range for the sweep, stated on the sheet; render tiles zoomed; the first also
-as ``contact_sheet.png``); ``plots/<parameter>.png`` (each metric of ``PLOT_METRICS`` against that
-parameter, the other axes as lines, means and standard deviations over the seeds, units on the
-axes); and ``report.html`` (static: definition, summary per parameter, heatmaps, ranking, every
-point's maps, failures). In a notebook, :func:`load` gives the table of finished points as a
+skin and on one grey range for the sweep, stated on the sheet; render tiles zoomed to the same
+piece of skin, which each point's worker records in ``result.json`` as ``region``,
+:mod:`skinviz.sweep.regions`; the first sheet also as ``contact_sheet.png``);
+``plots/<parameter>.png`` (each metric of ``PLOT_METRICS`` against that parameter, the other axes
+as lines with a marker each, means and standard deviations over the seeds, units on the axes;
+lines that coincide drawn side by side and named in a note, a metric constant over all points a
+note instead of a panel, flagged points marked); and ``report.html`` (static, from a Jinja2
+template: definition, the flags of degenerate points (:mod:`skinviz.sweep.report_flags`),
+summary per parameter, heatmaps, contact sheets whose every tile links to its full-size image,
+ranking with the flags, every point's maps, failures; wide tables scroll inside their box). In a notebook, :func:`load` gives the table of finished points as a
 DataFrame indexed by the swept parameters.
 
 Execution
@@ -89,9 +94,10 @@ worker. Results are bit-identical either way (the rasterizer is deterministic).
 
 Modules
 -------
-``spec`` (the sweep file), ``points`` (expansion, ids), ``compute`` (the worker side), ``store``
-(the folder on disk), ``executors`` (running the points), ``reports`` (table, contact sheet,
-plots). The benchmark is :func:`skinviz.bench.sweep.bench_sweep`.
+``spec`` (the sweep file), ``points`` (expansion, ids), ``compute`` (the worker side), ``regions``
+(the piece of skin the sheets show), ``store`` (the folder on disk), ``executors`` (running the
+points), ``results`` (the table), ``report_sheets``, ``report_plots``, ``report_flags`` and
+``reports`` (the reports; ``templates/report.html.j2``). The benchmark is :func:`skinviz.bench.sweep.bench_sweep`.
 """
 from __future__ import annotations
 

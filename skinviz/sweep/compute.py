@@ -11,6 +11,8 @@ import time
 import traceback
 from typing import Any, Iterable
 
+import numpy as np
+
 from skinviz.imageio import encode_image
 from skinviz.project import Project
 
@@ -74,6 +76,35 @@ def _render_options(mode: str, project: Project, opts: dict[str, Any]) -> dict[s
         if k in opts:
             kw[k] = opts[k]
     return kw
+
+
+def _renders(scene: Any, modes: list[str], project: Project, opts: dict[str, Any]):
+    """Render ``scene`` in each of ``modes`` (one off-screen window): yields ``(mode, image,
+    camera)``, ``camera`` for the first mode only: its world-to-device matrix (4, 4) and depth
+    buffer (H, W), row 0 at the top, for :func:`~skinviz.sweep.regions.view_region`."""
+    from vtkmodules.util.numpy_support import vtk_to_numpy
+    from vtkmodules.vtkCommonCore import vtkFloatArray
+
+    from skinviz.render import SkinRenderer
+
+    kw = _render_options(modes[0], project, opts)
+    view = {k: kw.pop(k) for k in ("view", "parallel", "zoom") if k in kw}
+    with SkinRenderer(scene, **kw) as r:
+        r.set_view(view.get("view", (0.0, 0.0)), parallel=view.get("parallel", True), zoom=view.get("zoom", 1.0))
+        for k, mode in enumerate(modes):
+            r.set_mode(mode)
+            img = r.render()
+            camera = None
+            if k == 0:
+                w, h = r.size
+                cam = r.renderer.GetActiveCamera()
+                m = cam.GetCompositeProjectionTransformMatrix(w / h, -1, 1)
+                matrix = np.array([[m.GetElement(i, j) for j in range(4)] for i in range(4)])
+                buf = vtkFloatArray()
+                r.render_window.GetZbufferData(0, 0, w - 1, h - 1, buf)
+                depth = vtk_to_numpy(buf).reshape(h, w)[::-1].astype(np.float64)
+                camera = (matrix, depth)
+            yield mode, img, camera
 
 
 def compute_point(project_doc: dict[str, Any], base_dir: str | None, outputs: Iterable[str],
@@ -151,13 +182,15 @@ def compute_point(project_doc: dict[str, Any], base_dir: str | None, outputs: It
             met.update(relief_metrics(maps.height, maps.normal, flat, maps.faceid >= 0))
         check_time()
         t4 = time.perf_counter()
+        region = None
         if renders:
-            from skinviz.render import render_image
-
             scene = pipe.scene()
-            for mode in renders:
-                img = render_image(scene, **_render_options(mode, project, render or {}))
+            for mode, img, camera in _renders(scene, renders, project, render or {}):
                 files[f"render_{mode}.png"] = encode_image(img, "png", "uint8")
+                if camera is not None:
+                    from skinviz.sweep.regions import view_region
+
+                    region = view_region(tex, maps.faceid, scene.points, *camera)
                 check_time()
         t5 = time.perf_counter()
         stats = {"furrows": maps.stats["furrows"], "segments": maps.stats["segments"],
@@ -165,7 +198,8 @@ def compute_point(project_doc: dict[str, Any], base_dir: str | None, outputs: It
                  "texel_size": tex.texel_size}
         timings = {"texture": t1 - t0, "furrows": t2 - t1, "images": t3 - t2, "metrics": t4 - t3,
                    "render": t5 - t4, "total": t5 - t0}
-        return {"files": files, "metrics": met, "stats": stats, "timings": timings, "worker": os.getpid()}
+        return {"files": files, "metrics": met, "stats": stats, "timings": timings, "worker": os.getpid(),
+                "region": region}
     except Exception as exc:  # recorded, never raised: one bad point must not stop a sweep
         _WORKER_CACHE.pop("pipeline", None)  # a stage may have stopped half-way: start afresh
         if isinstance(exc, PointTimeout) or (isinstance(exc, GenerateCancelled) and timeout is not None):

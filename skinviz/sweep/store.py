@@ -71,7 +71,7 @@ def _dump(obj: Any) -> bytes:
 def _result_record(values: dict[str, Any], outputs: tuple[str, ...], out: dict[str, Any], run_id: str) -> dict:
     return {"status": "done", "values": values, "outputs": list(outputs), "files": sorted(out["files"]),
             "metrics": out["metrics"], "stats": out["stats"], "timings": out["timings"], "run": run_id,
-            "worker": out.get("worker"), "finished": time.time()}
+            "worker": out.get("worker"), "finished": time.time(), "region": out.get("region")}
 
 
 def _is_done(folder: Path, outputs: tuple[str, ...]) -> bool:
