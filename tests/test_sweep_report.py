@@ -275,3 +275,127 @@ def test_grid_of_a_point_run_without_reports_is_its_run(tmp_path):
     assert re.fullmatch(r"sweep@[0-9a-f]{8}", df["grid"][0]) and df["in_latest_grid"][0]
     info = json.loads((out / "columns.json").read_text())
     assert info["furrows.scale"]["swept"] and "image.height" in info
+
+
+def _names(flags, idx):
+    return {r.name for r in flags.get(idx, [])}
+
+
+def test_flags_follow_their_rules(swept):
+    from skinviz.sweep.report_flags import FLAG_RULES, point_flags
+    from skinviz.sweep.reports import axis_plot
+
+    out = swept / "out"
+    df = collect_results(out)
+    axes = swept_columns(out, df)
+    done = df[df["status"] == "done"]
+    flags = point_flags(done, axes)
+    for idx, r in done.iterrows():
+        assert ("saturated" in _names(flags, idx)) == (r["coverage"] > 0.8)
+        assert ("no-furrows" in _names(flags, idx)) == (r["coverage"] < 0.002)
+    for _, g in done.groupby(["furrows.seed", "furrows.bump"]):  # spacing along scale, the rest equal
+        lo, hi = g.sort_values("furrows.scale").index
+        drops = any(done.loc[hi, c] < 0.99 * done.loc[lo, c] for c in ("spacing_px", "spacing_mm")
+                    if np.isfinite(done.loc[[lo, hi], c].astype(float)).all())
+        assert ("spacing-not-monotonic" in _names(flags, hi)) == drops
+        assert "spacing-not-monotonic" not in _names(flags, lo)
+    # each rule turns on and off with its metric
+    d = done.copy()
+    i0, i1, i2 = d.index[:3]
+    d.loc[i0, "coverage"], d.loc[i1, "coverage"], d.loc[i2, "spacing_px"] = 0.5, 0.001, np.nan
+    f2 = point_flags(d, axes)
+    assert not _names(f2, i0) & {"saturated", "no-furrows"} and "no-furrows" in _names(f2, i1)
+    assert "saturated" not in _names(f2, i1) and "no-spacing" in _names(f2, i2)
+    for sign in (1, -1):
+        for c in ("spacing_px", "spacing_mm"):
+            d[c] = 10 + sign * 5 * d["furrows.scale"].astype(float)
+        f3 = point_flags(d, axes)
+        got = {i for i in d.index if "spacing-not-monotonic" in _names(f3, i)}
+        assert got == (set(d.index[d["furrows.scale"] == 1.2]) if sign < 0 else set())
+    # the plots mark flagged points with the flag's marker
+    used = {r.name for v in flags.values() for r in v}
+    assert used
+    fig = axis_plot(df, "furrows.scale", axes, column_info(df, axes), flags=flags).figure
+    markers = {ln.get_marker() for ax in fig.axes for ln in ax.get_lines() if ln.get_markeredgecolor() == "#d00000"}
+    assert markers == {r.marker for r in FLAG_RULES if r.name in used}
+
+
+def test_coinciding_lines_are_drawn_apart_and_constant_metrics_are_notes(swept):
+    from skinviz.sweep.reports import axis_plot
+
+    out = swept / "out"
+    df = collect_results(out)
+    axes = swept_columns(out, df)
+    done = df[df["status"] == "done"]
+    plot = axis_plot(df, "furrows.scale", axes, column_info(df, axes))
+    texts = [t.get_text() for t in plot.figure.texts]
+    for m in plot.metrics:
+        means = done.groupby(["furrows.bump", "furrows.scale"])[m].mean().unstack().to_numpy()
+        span = means.max() - means.min()
+        same = bool(np.all(np.abs(means[0] - means[1]) <= max(1e-3 * span, 1e-9 * np.abs(means).max())))
+        assert (m in plot.coincide) == same, m
+        ax = next(a for a in plot.figure.axes if a.get_ylabel().split(" ")[0] == m)
+        data = [c.lines[0] for c in ax.containers]
+        assert len(data) == 2 and data[0].get_marker() != data[1].get_marker()  # a marker per line
+        x0, x1 = (np.asarray(ln.get_xdata(), dtype=float) for ln in data)
+        assert (not np.allclose(x0, x1)) == same  # coinciding lines side by side, the others where they are
+        if not same:
+            assert np.allclose(x0, [0.8, 1.2])
+    assert plot.coincide and any("bump=0.3 and bump=0.8 coincide" in t and all(m in t for m in plot.coincide)
+                                 for t in texts)
+    assert plot.coincide.get("coverage") == [["bump=0.3", "bump=0.8"]]  # bump does not move the furrows
+    constant = [m for m in _plot_metrics(df) if done[m].astype(float).nunique() == 1]
+    assert constant and sorted(plot.constant) == sorted(constant)
+    ylabels = {a.get_ylabel().split(" ")[0] for a in plot.figure.axes if a.has_data()}
+    assert ylabels == set(plot.metrics) and not ylabels & set(constant)
+    assert any("constant over all points" in t and all(f"{m} = " in t for m in constant) for t in texts)
+
+
+def test_render_tiles_show_the_height_crops_piece_of_skin(swept):
+    """The crop's centre texel lies on a surface point that projects (by VTK's own camera) into the
+    central half of the render tile's box, and is the surface VTK picks there (not hidden)."""
+    from vtkmodules.vtkRenderingCore import vtkCellPicker
+
+    from skinviz.pipeline import Pipeline
+    from skinviz.project import Project
+    from skinviz.render import SkinRenderer
+
+    out = swept / "out"
+    df = collect_results(out)
+    sheets = contact_sheets(out, df, swept_columns(out, df), ["render:wrinkles"])
+    for name in sorted(df["point"])[:2]:
+        rec = json.loads((out / "points" / name / "result.json").read_text())
+        crop, box = rec["region"]["crop"], rec["region"]["render_box"]
+        doc = json.loads((out / "points" / name / "point.json").read_text())["project"]
+        pipe = Pipeline(Project.from_dict(doc, source="point"))
+        tex, maps, scene = pipe.texture(), pipe.maps(), pipe.scene()
+        H, W = maps.faceid.shape
+        side = crop[2] * min(H, W)
+        row, col = rec["region"]["centre_texel"]
+        assert abs(row + 0.5 - (crop[1] * H + side / 2)) <= side / 4
+        assert abs(col + 0.5 - (crop[0] * W + side / 2)) <= side / 4
+        f = maps.faceid[row, col]
+        assert f >= 0
+        tri = tex.faces[f]
+        a, b, c = tex.uv[tri]
+        s, t = col + 0.5, H - row - 0.5
+        m = np.array([[b[0] - a[0], c[0] - a[0]], [b[1] - a[1], c[1] - a[1]]])
+        l1, l2 = np.linalg.solve(m, [s - a[0], t - a[1]])
+        p = (1 - l1 - l2) * scene.points[tri[0]] + l1 * scene.points[tri[1]] + l2 * scene.points[tri[2]]
+        with SkinRenderer(scene, size=(128, 128)) as r:
+            r.set_view((0.0, 0.0))
+            r.render()
+            r.renderer.SetWorldPoint(*p, 1.0)
+            r.renderer.WorldToDisplay()
+            x, y, _ = r.renderer.GetDisplayPoint()
+            picker = vtkCellPicker()
+            picker.SetTolerance(0.0005)
+            assert picker.Pick(x, y, 0, r.renderer)
+            hit = np.array(picker.GetPickPosition())
+        row_px = 128 - y
+        bx, by, bs = box[0] * 128, box[1] * 128, box[2] * 128
+        assert abs(x - (bx + bs / 2)) <= bs / 4 and abs(row_px - (by + bs / 2)) <= bs / 4, (x, row_px, box)
+        assert np.linalg.norm(hit - p) < 0.02 * scene.diagonal  # the surface seen there is the crop's
+    boxes = {tuple(json.loads((out / "points" / n / "result.json").read_text())["region"]["render_box"])
+             for n in df["point"]}
+    assert all(s.crop in boxes for s in sheets if s.kind == "render")  # the sheets crop by the recorded boxes

@@ -75,8 +75,9 @@ lines that coincide drawn side by side and named in a note, a metric constant ov
 note instead of a panel, flagged points marked); and ``report.html`` (static, from a Jinja2
 template: definition, the flags of degenerate points (:mod:`skinviz.sweep.report_flags`),
 summary per parameter, heatmaps, contact sheets whose every tile links to its full-size image,
-ranking with the flags, every point's maps, failures; wide tables scroll inside their box). In a notebook, :func:`load` gives the table of finished points as a
-DataFrame indexed by the swept parameters.
+ranking with the flags, every point's maps, failures; wide tables scroll inside their box). In a
+notebook, :func:`load` gives the table of finished points as a DataFrame indexed by the swept
+parameters.
 
 Execution
 ---------

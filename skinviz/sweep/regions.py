@@ -17,13 +17,17 @@ import numpy as np
 
 __all__ = ["texel_points", "best_window", "project", "view_region"]
 
+#: Texels along the longer side of the texture that :func:`view_region` samples at most.
+SAMPLES = 384
 #: Depth (of the 0-1 depth buffer) a texel's surface point may lie behind the nearest surface at
 #: its pixel and still count as seen there.
 DEPTH_TOLERANCE = 0.01
 
 
-def texel_points(tex: Any, faceid: np.ndarray, points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The surface point under every texel centre that lies in a texture face.
+def texel_points(tex: Any, faceid: np.ndarray, points: np.ndarray,
+                 step: int = 1) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The surface point under every texel centre (every ``step``-th row and column) that lies in
+    a texture face.
 
     Parameters
     ----------
@@ -34,6 +38,8 @@ def texel_points(tex: Any, faceid: np.ndarray, points: np.ndarray) -> tuple[np.n
     points : (Vt, 3) float
         Object-space position of each texture vertex (a :class:`~skinviz.render.arrays.SkinScene`'s
         ``points``).
+    step : int
+        Take every ``step``-th texel of every ``step``-th row.
 
     Returns
     -------
@@ -44,7 +50,8 @@ def texel_points(tex: Any, faceid: np.ndarray, points: np.ndarray) -> tuple[np.n
         the face's corners.
     """
     H, W = faceid.shape
-    rows, cols = np.nonzero(faceid >= 0)
+    rows, cols = np.nonzero(faceid[::step, ::step] >= 0)
+    rows, cols = rows * step, cols * step
     f = faceid[rows, cols].astype(np.int64)
     tri = np.asarray(tex.faces, dtype=np.int64)[f]
     uv = np.asarray(tex.uv, dtype=np.float64)[tri]  # (N, 3, 2)
@@ -131,20 +138,22 @@ def view_region(tex: Any, faceid: np.ndarray, points: np.ndarray, matrix: np.nda
     """
     H, W = faceid.shape
     h, w = depth.shape
-    rows, cols, pos = texel_points(tex, faceid, points)
+    k = max(1, int(math.ceil(max(H, W) / SAMPLES)))
+    rows, cols, pos = texel_points(tex, faceid, points, k)
     if not len(rows):
         return None
     xy, z = project(matrix, pos, (w, h))
     px = np.floor(xy).astype(np.int64)
     inside = (px[:, 0] >= 0) & (px[:, 0] < w) & (px[:, 1] >= 0) & (px[:, 1] < h)
     seen = np.zeros(len(rows), dtype=bool)
-    k = np.nonzero(inside)[0]
-    seen[k] = z[k] <= depth[px[k, 1], px[k, 0]] + DEPTH_TOLERANCE
+    ins = np.nonzero(inside)[0]
+    seen[ins] = z[ins] <= depth[px[ins, 1], px[ins, 0]] + DEPTH_TOLERANCE
     if not seen.any():
         return None
-    skin = np.zeros((H, W), dtype=bool)
-    skin[rows[seen], cols[seen]] = True
-    x0, y0, side = best_window(skin, frac)
+    skin = np.zeros(((H + k - 1) // k, (W + k - 1) // k), dtype=bool)
+    skin[rows[seen] // k, cols[seen] // k] = True
+    x0, y0, side = (v * k for v in best_window(skin, frac))
+    side = min(side, H - y0, W - x0)
     inwin = seen & (cols >= x0) & (cols < x0 + side) & (rows >= y0) & (rows < y0 + side)
     if not inwin.any():
         return None
@@ -165,4 +174,4 @@ def view_region(tex: Any, faceid: np.ndarray, points: np.ndarray, matrix: np.nda
                            min(2 * half, min(w, h)) / min(w, h)],
             "centre_px": [float(centre[0]), float(centre[1])],
             "centre_texel": [int(rows[c]), int(cols[c])],
-            "visible": float(inwin.sum()) / float(max(1, ((faceid[y0:y0 + side, x0:x0 + side]) >= 0).sum()))}
+            "visible": float(inwin.sum()) / float(max(1, (faceid[y0:y0 + side:k, x0:x0 + side:k] >= 0).sum()))}

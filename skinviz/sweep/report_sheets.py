@@ -15,6 +15,7 @@ import numpy as np
 
 from skinviz.project import atomic_write_bytes
 from skinviz.sweep.points import _NAME_OK, _fmt
+from skinviz.sweep.regions import best_window
 from skinviz.sweep.results import SHEET_LIMIT, SHEET_PAIRS, _sorted_values, _varying
 
 # ------------------------------------------------------------------------------ images ---
@@ -55,8 +56,8 @@ def choose_crop(height: np.ndarray, frac: float = 1 / 3, threshold: float = 0.99
     """A square region of the skin for every tile of a sweep: ``(x0, y0, side)`` as fractions of
     the image's width, height and shorter side. The skin is where furrows are (texels within a few
     texels of a furrow texel: a chart atlas's background and the space between its charts are
-    not); of the windows (side ``frac`` of the shorter side) whose least-covered quarter is the
-    most covered by skin (those within 2 % of the best), the one nearest the image's centre."""
+    not); the window :func:`~skinviz.sweep.regions.best_window` picks on it. The sheets use it for
+    points whose worker recorded no region."""
     from scipy import ndimage
 
     h = _grey(height)
@@ -66,18 +67,7 @@ def choose_crop(height: np.ndarray, frac: float = 1 / 3, threshold: float = 0.99
     fur = h < threshold
     reach = max(2, side // 24)
     skin = ndimage.binary_dilation(fur, iterations=reach).astype(np.float64) if fur.any() else np.ones((H, W))
-    ii = np.pad(skin.cumsum(0).cumsum(1), ((1, 0), (1, 0)))
-    step = max(1, side // 8)
-    q = side // 2
-    best: list[tuple[float, float, int, int]] = []
-    for y in range(0, H - side + 1, step):
-        for x in range(0, W - side + 1, step):
-            s = min((ii[y0 + q, x0 + q] - ii[y0, x0 + q] - ii[y0 + q, x0] + ii[y0, x0]) / (q * q)
-                    for y0 in (y, y + q) for x0 in (x, x + q))
-            d = math.hypot(x + side / 2 - W / 2, y + side / 2 - H / 2)
-            best.append((s, d, x, y))
-    top = max(b[0] for b in best)
-    s, d, x, y = min((b for b in best if b[0] >= 0.98 * top), key=lambda b: b[1])
+    x, y, side = best_window(skin, frac)
     return x / W, y / H, side / min(H, W)
 
 
