@@ -143,7 +143,7 @@ def axis_plot(df, axis: str, swept: list[str], info: dict[str, dict[str, Any]],
         for grp in groups_c:
             coincide.setdefault(m, []).append([series[i][0] for i in grp])
             for r, i in enumerate(grp):  # small offsets along x, centred on the true position
-                shift[i] = 0.012 * xspan * (r - (len(grp) - 1) / 2)
+                shift[i] = 0.025 * xspan * (r - (len(grp) - 1) / 2)
         for i, (label, xv, mean, sd, cnt, marks) in enumerate(series):
             x = [v + shift.get(i, 0.0) for v in xv]
             n = f" (n={min(cnt)}" + (f"-{max(cnt)}" if max(cnt) != min(cnt) else "") + ")" if seeds else ""
@@ -154,8 +154,8 @@ def axis_plot(df, axis: str, swept: list[str], info: dict[str, dict[str, Any]],
                 at = [(xx, yy) for xx, yy, mk in zip(x, mean, marks) if rule.name in mk]
                 if at:
                     used_flags[rule.name] = rule
-                    ax.plot(*zip(*at), linestyle="none", marker=rule.marker, ms=11, mfc="none", mec="#d00000",
-                            mew=1.6, zorder=5)
+                    ax.plot(*zip(*at), linestyle="none", marker=rule.marker, ms=13, mfc="none", mec="#d00000",
+                            mew=1.2, zorder=1)  # behind the line's own marker
         ax.set_xlabel(_label(axis, info), fontsize=9)
         ax.set_ylabel(_label(m, info), fontsize=9)
         ax.tick_params(labelsize=8)
