@@ -134,8 +134,9 @@ class MeshParams(_Validated):
 WEIGHT_RANGE = (0.0, 10.0)
 MAGNITUDE_RANGE = (0.0, 2.0)
 
-INTERPOLATION_METHODS = ("inverse_distance", "geodesic_heat", "geodesic_exact", "harmonic")
-INTERPOLATION_LABELS = {"inverse_distance": "Inverse distance (thesis)", "geodesic_heat": "Geodesic (heat)",
+INTERPOLATION_METHODS = ("transport", "inverse_distance", "geodesic_heat", "geodesic_exact", "harmonic")
+INTERPOLATION_LABELS = {"transport": "Parallel transport", "inverse_distance": "Inverse distance (thesis)",
+                        "geodesic_heat": "Geodesic (heat)",
                         "geodesic_exact": "Geodesic (exact)", "harmonic": "Harmonic"}
 
 
@@ -144,7 +145,9 @@ class InterpolationParams(_Validated):
     """How the edited vectors are spread over the mesh.
 
     method
-        ``inverse_distance`` (eq. 3.1 on Euclidean distance, the thesis), ``geodesic_heat``
+        ``transport`` (the default: edited vectors carried along the surface by the vector heat
+        method, each keeping its angle to the surface's frame; local, with a default field beyond
+        the edits' reach), ``inverse_distance`` (eq. 3.1 on Euclidean distance, the thesis), ``geodesic_heat``
         (eq. 3.1's weights on heat-method geodesic distance), ``geodesic_exact`` (on exact
         geodesics), ``harmonic`` (cotangent-Laplacian harmonic interpolation).
     power
@@ -154,14 +157,23 @@ class InterpolationParams(_Validated):
     tangent_projection
         Project interpolated vectors back onto the tangent plane and interpolate magnitudes
         separately (beyond the thesis; ``False`` is the thesis's raw weighted average).
+    reach_mm
+        ``transport``: distance along the surface (mm) at which an edit's influence has fallen to
+        half; beyond it the default field (along the long axis's circumference) takes over.
+    min_crossing_deg
+        ``transport``: the smallest angle between the two fields' lines that the solver keeps
+        (both turned apart about their bisector), except near edits that cross at less.
     """
 
-    method: str = "inverse_distance"
+    method: str = "transport"
     power: float = 1.0
     heat_time: float = 1.0
     tangent_projection: bool = True
+    reach_mm: float = 40.0
+    min_crossing_deg: float = 30.0
 
-    _ranges = {"power": (0.25, 8.0), "heat_time": (0.01, 100.0)}
+    _ranges = {"power": (0.25, 8.0), "heat_time": (0.01, 100.0), "reach_mm": (1.0, 10000.0),
+               "min_crossing_deg": (0.0, 90.0)}
     _choices = {"method": INTERPOLATION_METHODS}
 
 

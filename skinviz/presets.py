@@ -5,7 +5,10 @@ foot and the arm): the edited vertices are spread evenly over the skin that the 
 (farthest-point sampling), and each gets two vectors from a simple description of how skin lines
 run on that part: crossing at roughly +-40 degrees about the long axis on the back of the hand and
 the top of the foot, turning more transverse (and deeper) towards the wrist and the ankle, finer
-on fingers and toes; on the forearm two helical directions about 30 degrees off the circumference.
+on fingers and toes; on the forearm two helical directions about 30 degrees off the circumference. The presets
+interpolate by parallel transport (``interpolation.method = "transport"``), so that the edited
+vectors keep their angle to the surface wherever they spread: on the forearm both families stay
+30 degrees off the circumference all round (``tests/test_fields.py`` measures it).
 
 Every preset of a part uses the chart atlas (``projection.kind = "atlas"``: the whole surface one
 to one, so the wrinkles are right from every side) and keeps the thesis's projection axis, so that
@@ -30,11 +33,13 @@ import numpy as np
 
 from skinviz.geometry.fields import constraint_from_tangent
 from skinviz.geometry.mesh import Mesh, load_part
-from skinviz.params import FurrowParams, ProjectionParams, ShadingParams
+from skinviz.params import FurrowParams, InterpolationParams, ProjectionParams, ShadingParams
 from skinviz.project import PRESETS, Project, preset_path, save_project
 
 SPACING_ADULT = 0.75
 SPACING_CHILD = 0.42
+#: The arm's edits' reach (mm) for the default interpolation, parallel transport.
+ARM_REACH_MM = 80.0
 
 
 def farthest_points(V: np.ndarray, candidates: np.ndarray, k: int) -> list[int]:
@@ -128,19 +133,22 @@ def make_preset(name: str) -> Project:
                                                        relief_um=200.0))
     mesh = load_part(name)
     shading = ShadingParams(lighting="blinn", melanin=0.2, blood=0.5, specular=0.2, shininess=100.0)
+    interp = InterpolationParams()
     if name == "hand":
         edits, proj, scale = _hand(mesh), ProjectionParams(kind="atlas", axis=(0, 0, 1)), 1.1
     elif name == "foot":
         edits, proj, scale = _foot(mesh), ProjectionParams(kind="atlas", axis=(0, 1, 0)), 1.0
     elif name == "arm":
         edits, proj, scale = _arm(mesh), ProjectionParams(kind="atlas", axis=(0, 1, 0)), 0.8
+        # its nine edits stand 60 mm apart along the arm and 70 mm around it: a reach that spans them
+        interp = InterpolationParams(reach_mm=ARM_REACH_MM)
     else:
         raise ValueError(f"no preset recipe for {name!r}")
     cons = [constraint_from_tangent(mesh, v, d1, d2) for v, d1, d2 in edits]
     cons = [c.__class__(vertex=c.vertex, d1=tuple(round(x, 6) for x in c.d1), d2=tuple(round(x, 6) for x in c.d2),
                         weight=1.0) for c in cons]
-    return Project(part=name, projection=proj, furrows=FurrowParams(scale=scale, noise=0.0, bump=0.5),
-                   shading=shading, constraints=tuple(cons))
+    return Project(part=name, projection=proj, interpolation=interp,
+                   furrows=FurrowParams(scale=scale, noise=0.0, bump=0.5), shading=shading, constraints=tuple(cons))
 
 
 def write_presets() -> list[Path]:

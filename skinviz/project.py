@@ -14,7 +14,8 @@ A project is a JSON document (human-readable, diff-friendly), for example::
     }
 
 A relative mesh path is relative to the project file's folder. Missing parameter sections or
-fields take their defaults; unknown fields are an error (a typo would otherwise be silently
+fields take their defaults (except ``interpolation.method``: a file that names none is read as
+``inverse_distance``, what it meant when it was written); unknown fields are an error (a typo would otherwise be silently
 ignored). Floats are written with Python's shortest round-tripping repr, so save then load gives
 back exactly the same project.
 
@@ -156,7 +157,8 @@ class Project:
                 mesh=_params_from(MeshParams, {k: v for k, v in mesh.items() if k not in ("part", "path")}, source,
                                   "mesh"),
                 projection=_params_from(ProjectionParams, doc.get("projection", {}), source, "projection"),
-                interpolation=_params_from(InterpolationParams, doc.get("interpolation", {}), source, "interpolation"),
+                interpolation=_params_from(InterpolationParams, _interpolation_section(doc.get("interpolation", {})),
+                                           source, "interpolation"),
                 furrows=_params_from(FurrowParams, doc.get("furrows", {}), source, "furrows"),
                 shading=_params_from(ShadingParams, doc.get("shading", {}), source, "shading"),
                 constraints=tuple(constraints), base_dir=base_dir,
@@ -165,6 +167,14 @@ class Project:
             raise ProjectError(f"{source}: {exc}") from exc
         except TypeError as exc:
             raise ProjectError(f"{source}: malformed value ({exc})") from exc
+
+
+def _interpolation_section(d: Any) -> Any:
+    """A file that names no interpolation method was written when inverse distance was the
+    default, so it keeps that meaning (new projects default to ``transport``)."""
+    if isinstance(d, dict) and "method" not in d:
+        return {**d, "method": "inverse_distance"}
+    return d
 
 
 def _short(value: Any, limit: int = 60) -> str:

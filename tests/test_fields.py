@@ -12,6 +12,8 @@ from skinviz.geometry.fields import (
 from skinviz.geometry.mesh import load_part, make_mesh
 from skinviz.params import InterpolationParams, ParameterError
 
+IDW = InterpolationParams(method="inverse_distance")  # the thesis's eq. 3.1
+
 
 def tilted_triangle_mesh():
     # two separate triangles: one flat in z = 0, one in the plane x = z (normal (1, 0, -1)/sqrt2)
@@ -39,7 +41,7 @@ def test_eq_3_1_inverse_distance_by_hand():
     m = make_mesh(*grid_mesh(3, size=2.0))  # vertices at 0, 1, 2 in x and y, all normals +z
     c0 = Constraint(vertex=0, d1=(1.0, 0, 0), d2=(0, 1.0, 0), weight=1.0)   # at (0, 0)
     c8 = Constraint(vertex=8, d1=(0, 2.0, 0), d2=(-0.5, 0, 0), weight=3.0)  # at (2, 2)
-    raw = interpolate_fields(m, [c0, c8], InterpolationParams(tangent_projection=False))
+    raw = interpolate_fields(m, [c0, c8], InterpolationParams(method="inverse_distance", tangent_projection=False))
     # vertex 1 at (1, 0): distances 1 and sqrt(5); w = 1/1, 3/sqrt(5)
     w0, w8 = 1.0, 3.0 / np.sqrt(5.0)
     expect_d1 = (w0 * np.array([1, 0, 0]) + w8 * np.array([0, 2, 0])) / (w0 + w8)
@@ -49,7 +51,7 @@ def test_eq_3_1_inverse_distance_by_hand():
     # constrained vertices keep their vectors exactly
     assert tuple(raw.d1[0]) == c0.d1 and tuple(raw.d2[8]) == c8.d2
     # default: same direction (already tangent here) with the interpolated magnitude
-    f = interpolate_fields(m, [c0, c8])
+    f = interpolate_fields(m, [c0, c8], IDW)
     mag = (w0 * 1.0 + w8 * 2.0) / (w0 + w8)
     assert np.allclose(f.d1[1], expect_d1 / np.linalg.norm(expect_d1) * mag, atol=1e-12)
     assert tuple(f.d1[8]) == c8.d1
@@ -66,18 +68,18 @@ def test_tangent_projection_on_a_curved_mesh():
         assert f.m1.max() <= max(np.linalg.norm(c.d1) for c in cons) + 1e-9
         for c in cons:
             assert tuple(f.d1[c.vertex]) == c.d1 and tuple(f.d2[c.vertex]) == c.d2
-    raw = interpolate_fields(m, cons, InterpolationParams(tangent_projection=False))
+    raw = interpolate_fields(m, cons, InterpolationParams(method="inverse_distance", tangent_projection=False))
     assert np.abs(np.einsum("ij,ij->i", raw.d1, m.N)).max() > 1e-3  # the thesis's average is not tangent
 
 
 def test_weight_zero_has_no_influence_and_no_edits_give_initial_fields(flat_grid):
     a = Constraint(vertex=0, d1=(1.0, 0, 0), d2=(0, 1.0, 0))
     b = Constraint(vertex=24, d1=(0, 1.0, 0), d2=(1.0, 0, 0), weight=0.0)
-    f = interpolate_fields(flat_grid, [a, b])
+    f = interpolate_fields(flat_grid, [a, b], IDW)
     assert np.allclose(f.d1[1:24], [1, 0, 0])
     assert tuple(f.d1[24]) == b.d1  # but it keeps its own vectors
     init = initial_fields(flat_grid)
-    g = interpolate_fields(flat_grid, [])
+    g = interpolate_fields(flat_grid, [], IDW)
     assert np.array_equal(g.d1, init.d1) and np.array_equal(g.d2, init.d2)
 
 
@@ -190,7 +192,7 @@ def test_constraint_past_the_mesh_and_duplicates(flat_grid):
 
 def test_zero_vectors_are_allowed_and_stay_finite(flat_grid):
     z = Constraint(vertex=12, d1=(0, 0, 0), d2=(0, 0, 0))
-    f = interpolate_fields(flat_grid, [z])
+    f = interpolate_fields(flat_grid, [z], IDW)
     assert np.isfinite(f.d1).all() and np.allclose(f.d1, 0)
 
 

@@ -82,12 +82,12 @@ def bench_geometry(quick: bool = False) -> list[Row]:
     ours = median_ms(lambda: idw.solve(cons), rep)  # distances cached: what a vector edit costs
     rows.append(Row(f"inverse-distance fields per vector edit, hand ({hand.n_vertices} v, {len(cons)} edits)",
                     ours, 2.0, "scipy RBFInterpolator (linear)", peer))
-    cold = median_ms(lambda: FieldInterpolator(hand).solve(cons), rep)
+    cold = median_ms(lambda: FieldInterpolator(hand, InterpolationParams(method="inverse_distance")).solve(cons), rep)
     rows.append(Row("inverse-distance fields from scratch (all distances), hand", cold, None,
                     "scipy RBFInterpolator (linear)", peer))
 
-    def geodesic_rows(mesh, label, target, rep, exact_peer=True):
-        gi = FieldInterpolator(mesh, InterpolationParams(method="geodesic_heat"))
+    def geodesic_rows(mesh, label, target, rep, exact_peer=True, method="geodesic_heat"):
+        gi = FieldInterpolator(mesh, InterpolationParams(method=method))
         gi.solve(cons)  # distances from the edited vertices, as after the user's first edits
         k = [0]
 
@@ -103,7 +103,7 @@ def bench_geometry(quick: bool = False) -> list[Row]:
         rng = np.random.default_rng(0)
         fresh = iter(rng.choice(mesh.n_vertices, 200, replace=False).tolist())
 
-        def new_vertex():  # the user edits a vertex never edited before: one heat solve
+        def new_vertex():  # the user edits a vertex never edited before: one heat solve (or two)
             v = next(fresh)
             gi.solve(cons + [constraint_from_tangent(mesh, v, (0, 0.5, 0), (0.5, 0, 0))])
 
@@ -121,14 +121,23 @@ def bench_geometry(quick: bool = False) -> list[Row]:
                 igl.heat_geodesics_solve(d, np.array([cons[0].vertex], dtype=np.int64))
 
             peer_name, peer = "heat geodesics without precompute, 1 source", median_ms(heat_from_scratch, 1, 0)
-        rows.append(Row(f"geodesic fields per vector edit, {label} ({mesh.n_vertices} v)", ours, target,
+        what = "transported" if method == "transport" else "geodesic"
+        rows.append(Row(f"{what} fields per vector edit, {label} ({mesh.n_vertices} v)", ours, target,
                         peer_name, peer))
-        rows.append(Row(f"geodesic fields, newly edited vertex, {label}", ours_new, None, peer_name, peer))
+        rows.append(Row(f"{what} fields, newly edited vertex, {label}", ours_new, None, peer_name, peer))
 
     geodesic_rows(hand, "hand", 20.0, rep)
+    geodesic_rows(hand, "hand", 2.0, rep, method="transport")
     V2, F2 = igl.upsample(hand.V, hand.F, 2)
     big = make_mesh(V2, F2, name="hand x16")
     geodesic_rows(big, "upsampled hand", 200.0, max(3, rep // 3), exact_peer=False)
+    geodesic_rows(big, "upsampled hand", 200.0, max(3, rep // 3), exact_peer=False, method="transport")
+    big_idw = FieldInterpolator(big, InterpolationParams(method="inverse_distance"))
+    big_cons = [constraint_from_tangent(big, c.vertex, c.d1, c.d2) for c in cons]
+    big_idw.solve(big_cons)
+    rows.append(Row(f"inverse-distance fields per vector edit, upsampled hand ({big.n_vertices} v)",
+                    median_ms(lambda: big_idw.solve(big_cons), max(3, rep // 3)), 200.0,
+                    None, None))
 
     f = idw.solve(cons)
     planar = preset.projection.replace(kind="planar")  # the thesis's (the preset's own layout is the atlas)

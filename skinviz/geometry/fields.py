@@ -161,13 +161,19 @@ class FieldInterpolator:
         self._harmonic_solve = None
         self._harmonic_free = None
         self._initial = initial_fields(mesh)
+        self._transport = None
+        if params.method == "transport":
+            from skinviz.geometry.transport import TransportSolver
+
+            self._transport = TransportSolver(mesh, params.reach_mm, params.min_crossing_deg)
+            self._initial = DirectionFields(*(np.ascontiguousarray(d) for d in self._transport.default_fields()))
         if params.method == "geodesic_heat":
             import igl
 
             self._heat = igl.HeatGeodesicsData()
             t = params.heat_time * mesh.mean_edge_length() ** 2
             igl.heat_geodesics_precompute(mesh.V, mesh.F, t, self._heat)
-        if params.method in ("geodesic_heat", "geodesic_exact", "harmonic"):
+        if params.method in ("transport", "geodesic_heat", "geodesic_exact", "harmonic"):
             self._components = vertex_components(mesh)
 
     # -- distances ----------------------------------------------------------------------------
@@ -231,6 +237,8 @@ class FieldInterpolator:
         D1 = np.array([c.d1 for c in cons], dtype=np.float64)
         D2 = np.array([c.d2 for c in cons], dtype=np.float64)
         lam = np.array([c.weight for c in cons], dtype=np.float64)
+        if self._transport is not None:
+            return self._solve_transport(idx, D1, D2, lam)
         if self.params.method == "harmonic":
             v1, v2, mg1, mg2, covered = self._solve_harmonic(idx, D1, D2)
         else:
@@ -248,6 +256,14 @@ class FieldInterpolator:
             v[idx] = (D1, D2)[k]  # a constrained vertex keeps its vectors exactly
             out.append(np.ascontiguousarray(v))
         return DirectionFields(d1=out[0], d2=out[1])
+
+    def _solve_transport(self, idx, D1, D2, lam):
+        comps = self._components
+        has = np.zeros(comps.max() + 1, dtype=bool)
+        has[comps[idx[lam > 0]] if (lam > 0).any() else comps[idx]] = True
+        v1, v2 = self._transport.solve(idx, D1, D2, np.maximum(lam, _EPS), has[comps])
+        v1[idx], v2[idx] = D1, D2  # a constrained vertex keeps its vectors exactly
+        return DirectionFields(d1=np.ascontiguousarray(v1), d2=np.ascontiguousarray(v2))
 
     def _inverse_distances(self, idx):
         """``1 / d^p`` to the edited vertices, cached for the current set of edited vertices (an
