@@ -36,8 +36,8 @@ from skinviz.geometry.mesh import Mesh, load_part
 from skinviz.params import FurrowParams, InterpolationParams, ProjectionParams, ShadingParams
 from skinviz.project import PRESETS, Project, preset_path, save_project
 
-SPACING_ADULT = 0.75
-SPACING_CHILD = 0.42
+SPACING_ADULT = 0.88
+SPACING_CHILD = 0.51
 #: The arm's edits' reach (mm) for the default interpolation, parallel transport.
 ARM_REACH_MM = 80.0
 

@@ -1,8 +1,17 @@
 """The two direction fields over a mesh (thesis sec. 3.1).
 
-Initially ``d1`` is ``(0, 1, 0)`` projected onto each vertex's tangent plane and ``d2 = d1 x n``.
 The user edits both vectors at a few vertices (:class:`Constraint`: direction and magnitude 0 to 2,
-weight lambda 0 to 10); the rest are interpolated by one of four methods:
+weight lambda 0 to 10); the rest are interpolated by one of five methods:
+
+``transport`` (the default)
+    Parallel transport by the vector heat method (:mod:`skinviz.geometry.transport`): an edited
+    vector keeps its angle to the surface's frame wherever it spreads, so a vector 30 degrees off
+    a limb's circumference stays so all round the limb. Each edit reaches
+    ``InterpolationParams.reach_mm`` along the surface; beyond, and on a mesh with no edits, the
+    default field runs along the circumference of the mesh's long axis (magnitude 1, never
+    vanishing), and the two fields' lines cross at no less than ``min_crossing_deg``. Weights
+    lambda scale each edit's pull. A vector edit costs a sum of cached solves; a newly edited
+    vertex, two sparse back-substitutions.
 
 ``inverse_distance``  (the thesis, eq. 3.1)
     ``d(v) = sum w_i d(v_i) / sum w_i`` with ``w_i = lambda_i / |p(v) - p(v_i)|``. Predictable and
@@ -24,6 +33,8 @@ weight lambda 0 to 10); the rest are interpolated by one of four methods:
     not used (a harmonic interpolant has none); lambda = 0 still keeps the vertex's own vectors.
     The choice when the field must be smooth, e.g. for rendering close-ups.
 
+With the other four methods the fields of a mesh with no edits are the thesis's: ``d1`` is
+``(0, 1, 0)`` projected onto each vertex's tangent plane and ``d2 = d1 x n`` (:func:`initial_fields`).
 Beyond the thesis, by default the interpolated vector is projected back onto the vertex's tangent
 plane (an average of tangent vectors at other vertices is not tangent here), and its magnitude is
 interpolated separately with the same weights (averaging vectors that disagree in direction would

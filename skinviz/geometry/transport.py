@@ -36,7 +36,7 @@ import math
 
 import numpy as np
 
-from skinviz.geometry.mesh import Mesh
+from skinviz.geometry.mesh import Mesh, MeshError
 
 _EPS = 1e-300
 #: Reach over the Green's function's length scale sqrt(t).
@@ -71,9 +71,15 @@ class TransportSolver:
         self.min_crossing = math.radians(min_crossing_deg)
         V = np.ascontiguousarray(mesh.V, dtype=np.float64)
         F = np.ascontiguousarray(mesh.F, dtype=np.int64)
-        solver = pp3d.MeshVectorHeatSolver(V, F)
-        self._X, self._Y, _ = (np.ascontiguousarray(b) for b in solver.get_tangent_frames())
-        Lc = solver.get_connection_laplacian().tocsc()
+        try:
+            solver = pp3d.MeshVectorHeatSolver(V, F)
+            self._X, self._Y, _ = (np.ascontiguousarray(b) for b in solver.get_tangent_frames())
+            Lc = solver.get_connection_laplacian().tocsc()
+        except (RuntimeError, ValueError) as exc:
+            raise MeshError(
+                f"{mesh.name}: parallel transport cannot be set up on this mesh ({exc}); repair the mesh"
+                " or choose another interpolation method (--set interpolation.method=inverse_distance)"
+            ) from exc
         M = igl.massmatrix(V, F, igl.MASSMATRIX_TYPE_VORONOI).tocsc()
         L = (-igl.cotmatrix(V, F)).tocsc()
         self.t = (reach_mm / _KAPPA) ** 2
@@ -86,6 +92,7 @@ class TransportSolver:
         self._stack_key = None
         self._stack = None
         self._default = self._default_field(M)
+        self._default_rows = (np.ascontiguousarray(self._default.real), np.ascontiguousarray(self._default.imag))
 
     # -- frames -------------------------------------------------------------------------------
     def to_complex(self, d: np.ndarray, rows: np.ndarray | None = None) -> np.ndarray:
@@ -120,8 +127,9 @@ class TransportSolver:
         return self.to_3d(z), self.to_3d(z * 1j)
 
     # -- solve --------------------------------------------------------------------------------
-    def _columns(self, idx: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(nV, k) complex vector and real scalar Green's functions of the edited vertices."""
+    def _columns(self, idx: np.ndarray) -> np.ndarray:
+        """(3k, nV) rows: the real and imaginary parts of the edited vertices' vector Green's
+        functions, then their scalar Green's functions."""
         key = tuple(idx.tolist())
         if key == self._stack_key:
             return self._stack
@@ -136,44 +144,56 @@ class TransportSolver:
                 self._green[v] = (G[:, j], S[:, j])
         if len(self._green) > 4096:
             self._green = {v: self._green[v] for v in key}
-        G = np.stack([self._green[v][0] for v in key], axis=1)
-        S = np.stack([self._green[v][1] for v in key], axis=1)
-        self._stack_key, self._stack = key, (G, S)
-        return G, S
+        H = np.empty((3 * len(key), self.mesh.n_vertices))
+        for j, v in enumerate(key):
+            g, sc = self._green[v]
+            H[j], H[len(key) + j], H[2 * len(key) + j] = g.real, g.imag, sc
+        self._stack_key, self._stack = key, H
+        return H
 
     def solve(self, idx: np.ndarray, D1: np.ndarray, D2: np.ndarray, lam: np.ndarray,
               covered: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Both fields for edits at vertices ``idx`` (k,) with vectors ``D1``, ``D2`` (k, 3) and
         weights ``lam`` (k,); ``covered`` (nV,) marks the vertices that the edits reach (their
         connected components); elsewhere the default field. Returns (nV, 3) ``d1``, ``d2``."""
-        G, S = self._columns(idx)
+        H = self._columns(idx)
+        k = idx.size
         z = np.column_stack([self.to_complex(D1, idx), self.to_complex(D2, idx)])  # (k, 2)
         mag = np.abs(z)
-        unit = z / np.where(mag > 0, mag, 1.0)
+        c = lam[:, None] * z / np.where(mag > 0, mag, 1.0)  # lambda times the unit vectors
         zb = self._default[idx]
         # the background is a line field: its sign follows the edits'
-        sgn = np.where(np.sum(lam[:, None] * mag * (unit * np.conj(np.column_stack([zb, zb * 1j]))).real, axis=0)
-                       >= 0, 1.0, -1.0)
+        sgn = np.where(np.sum((c * np.conj(np.column_stack([zb, zb * 1j]))).real * mag, axis=0) >= 0, 1.0, -1.0)
         r = z[:, 1] * np.conj(z[:, 0])  # each edit's own crossing: an edit crossing at less keeps it nearby
         own = np.where(np.abs(r) > 0, np.abs(np.angle(r * np.where(r.real < 0, -1.0, 1.0))), self.min_crossing)
         own = np.minimum(own, self.min_crossing)
-        Z = G @ (lam[:, None] * unit)  # (nV, 2)
-        W = S @ np.column_stack([lam, lam * mag[:, 0], lam * mag[:, 1], lam * own])  # (nV, 4)
+        C = np.zeros((8, 3 * k))
+        for f in range(2):  # Re and Im of sum_j G_j c_j from the real and imaginary rows
+            C[2 * f, :k], C[2 * f, k:2 * k] = c[:, f].real, -c[:, f].imag
+            C[2 * f + 1, :k], C[2 * f + 1, k:2 * k] = c[:, f].imag, c[:, f].real
+        C[4, 2 * k:], C[5, 2 * k:], C[6, 2 * k:], C[7, 2 * k:] = lam, lam * mag[:, 0], lam * mag[:, 1], lam * own
+        R = C @ H  # (8, nV)
         b = self.beta
-        wsum = W[:, 0] + b
-        bg = self._default
-        u = []
-        for k in range(2):
-            bk = (sgn[k] if k == 0 else 1j * sgn[k]) * bg
-            Zk = Z[:, k] + b * bk
-            n = np.abs(Zk)
-            u.append(np.where(n > 1e-12 * wsum, Zk / np.maximum(n, 1e-300), bk))
-        u1, u2 = u
+        wsum = R[4] + b
+        br, bi = self._default_rows
+        # d1's background is the default d1, d2's the default turned by 90 degrees
+        x1, y1 = R[0] + b * sgn[0] * br, R[1] + b * sgn[0] * bi
+        x2, y2 = R[2] - b * sgn[1] * bi, R[3] + b * sgn[1] * br
+        for x, y, fx, fy in ((x1, y1, sgn[0] * br, sgn[0] * bi), (x2, y2, -sgn[1] * bi, sgn[1] * br)):
+            n = np.hypot(x, y)
+            gone = n <= 1e-12 * wsum  # contributions cancel: the background's direction
+            if gone.any():
+                x[gone], y[gone] = fx[gone], fy[gone]
+                n[gone] = 1.0
+            x /= n
+            y /= n
         if self.min_crossing > 0:
-            u1, u2 = self._keep_crossing(u1, u2, (W[:, 3] + b * self.min_crossing) / wsum)
-        m1 = (W[:, 1] + b) / wsum
-        m2 = (W[:, 2] + b) / wsum
-        d1, d2 = self.to_3d(u1 * m1), self.to_3d(u2 * m2)
+            self._keep_crossing(x1, y1, x2, y2, (R[7] + b * self.min_crossing) / wsum)
+        m1 = (R[5] + b) / wsum
+        m2 = (R[6] + b) / wsum
+        X, Y = self._X, self._Y
+        d1 = X * (x1 * m1)[:, None] + Y * (y1 * m1)[:, None]
+        d2 = X * (x2 * m2)[:, None] + Y * (y2 * m2)[:, None]
         if not covered.all():
             b1, b2 = self.default_fields()
             d1 = np.where(covered[:, None], d1, b1)
@@ -181,19 +201,20 @@ class TransportSolver:
         return d1, d2
 
     @staticmethod
-    def _keep_crossing(u1: np.ndarray, u2: np.ndarray, phi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Turn unit ``u1``, ``u2`` (nV,) apart about their bisector where their lines cross at
-        less than ``phi`` (nV,) radians."""
+    def _keep_crossing(x1, y1, x2, y2, phi) -> None:
+        """Turn the unit vectors ``(x1, y1)``, ``(x2, y2)`` (nV,) apart about their bisector, in
+        place, where their lines cross at less than ``phi`` (nV,) radians."""
+        low = np.abs(x1 * y2 - y1 * x2) < np.sin(phi) - 1e-12
+        if not low.any():
+            return
+        u1 = x1[low] + 1j * y1[low]
+        u2 = x2[low] + 1j * y2[low]
+        ph = phi[low]
         r = u2 * np.conj(u1)
         s = np.where(r.real < 0, -1.0, 1.0)  # d2 as the line nearer d1
         delta = np.angle(r * s)  # signed angle from d1 to that line, in (-pi/2, pi/2]
-        low = np.abs(delta) < phi - 1e-9
-        if not low.any():
-            return u1, u2
-        sig = np.where(delta[low] >= 0, 1.0, -1.0)
-        mid = u1[low] * np.exp(0.5j * delta[low])
-        u1 = u1.copy()
-        u2 = u2.copy()
-        u1[low] = mid * np.exp(-0.5j * phi[low] * sig)
-        u2[low] = s[low] * mid * np.exp(0.5j * phi[low] * sig)
-        return u1, u2
+        sig = np.where(delta >= 0, 1.0, -1.0)
+        mid = u1 * np.exp(0.5j * delta)
+        u1 = mid * np.exp(-0.5j * ph * sig)
+        u2 = s * mid * np.exp(0.5j * ph * sig)
+        x1[low], y1[low], x2[low], y2[low] = u1.real, u1.imag, u2.real, u2.imag
