@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from skinviz.geometry.mesh import MeshWarning, check_mesh_size, load_mesh, load_part
-from skinviz.params import FurrowParams, MeshParams, ParameterError
+from skinviz.params import FurrowParams, InterpolationParams, MeshParams, ParameterError
 from skinviz.pipeline import Pipeline
 from skinviz.project import Project, ProjectError, load_preset, load_project, save_project
 from skinviz.wrinkles.furrows import prepare_mesh, rasterize_furrows
@@ -219,7 +219,10 @@ def test_an_edit_of_one_field_retraces_that_field_only():
     values) and the joined records equal a fresh trace of both fields."""
     from skinviz.geometry.fields import Constraint
 
+    # inverse distance: its fields are independent (parallel transport keeps a minimum crossing
+    # angle, so there an edit of field 1 may turn field 2 where the two meet)
     hand = load_preset("hand")
+    hand = dataclasses.replace(hand, interpolation=InterpolationParams(method="inverse_distance"))
     pipe = Pipeline(hand)
     gen = pipe.generator()
     before = gen.trace(hand.furrows)
@@ -263,7 +266,9 @@ def test_info_states_the_furrow_sizes_in_mm():
                        text=True)
     assert r.returncode == 0, r.stderr
     fur = json.loads(r.stdout)["furrows"]
-    assert fur["method"] == "surface" and fur["spacing_mm"] == pytest.approx(0.75)
+    from skinviz.presets import SPACING_ADULT
+
+    assert fur["method"] == "surface" and fur["spacing_mm"] == pytest.approx(SPACING_ADULT)
     r = subprocess.run([sys.executable, "-m", "skinviz", "info", "hand", "--json", "--set", "scale=2",
                         "--set", "furrows.method=thesis"], capture_output=True, text=True)
     a = json.loads(r.stdout)
