@@ -173,6 +173,7 @@ class FieldInterpolator:
         self._harmonic_free = None
         self._initial = initial_fields(mesh)
         self._transport = None
+        self._covered = None
         if params.method == "transport":
             from skinviz.geometry.transport import TransportSolver
 
@@ -269,10 +270,13 @@ class FieldInterpolator:
         return DirectionFields(d1=out[0], d2=out[1])
 
     def _solve_transport(self, idx, D1, D2, lam):
-        comps = self._components
-        has = np.zeros(comps.max() + 1, dtype=bool)
-        has[comps[idx[lam > 0]] if (lam > 0).any() else comps[idx]] = True
-        v1, v2 = self._transport.solve(idx, D1, D2, np.maximum(lam, _EPS), has[comps])
+        key = (tuple(idx.tolist()), tuple((lam > 0).tolist()))
+        if self._covered is None or self._covered[0] != key:  # the pieces of the mesh that edits reach
+            comps = self._components
+            has = np.zeros(comps.max() + 1, dtype=bool)
+            has[comps[idx[lam > 0]] if (lam > 0).any() else comps[idx]] = True
+            self._covered = (key, has[comps])
+        v1, v2 = self._transport.solve(idx, D1, D2, np.maximum(lam, _EPS), self._covered[1])
         v1[idx], v2[idx] = D1, D2  # a constrained vertex keeps its vectors exactly
         return DirectionFields(d1=np.ascontiguousarray(v1), d2=np.ascontiguousarray(v2))
 

@@ -167,12 +167,15 @@ class TransportSolver:
         r = z[:, 1] * np.conj(z[:, 0])  # each edit's own crossing: an edit crossing at less keeps it nearby
         own = np.where(np.abs(r) > 0, np.abs(np.angle(r * np.where(r.real < 0, -1.0, 1.0))), self.min_crossing)
         own = np.minimum(own, self.min_crossing)
-        C = np.zeros((8, 3 * k))
+        lower = bool((own < self.min_crossing).any())  # else the minimum is the same everywhere
+        C = np.zeros((8 if lower else 7, 3 * k))
         for f in range(2):  # Re and Im of sum_j G_j c_j from the real and imaginary rows
             C[2 * f, :k], C[2 * f, k:2 * k] = c[:, f].real, -c[:, f].imag
             C[2 * f + 1, :k], C[2 * f + 1, k:2 * k] = c[:, f].imag, c[:, f].real
-        C[4, 2 * k:], C[5, 2 * k:], C[6, 2 * k:], C[7, 2 * k:] = lam, lam * mag[:, 0], lam * mag[:, 1], lam * own
-        R = C @ H  # (8, nV)
+        C[4, 2 * k:], C[5, 2 * k:], C[6, 2 * k:] = lam, lam * mag[:, 0], lam * mag[:, 1]
+        if lower:
+            C[7, 2 * k:] = lam * own
+        R = C @ H  # (7 or 8, nV)
         b = self.beta
         wsum = R[4] + b
         br, bi = self._default_rows
@@ -188,12 +191,16 @@ class TransportSolver:
             x /= n
             y /= n
         if self.min_crossing > 0:
-            self._keep_crossing(x1, y1, x2, y2, (R[7] + b * self.min_crossing) / wsum)
-        m1 = (R[5] + b) / wsum
-        m2 = (R[6] + b) / wsum
+            phi = (R[7] + b * self.min_crossing) / wsum if lower else self.min_crossing
+            self._keep_crossing(x1, y1, x2, y2, phi)
         X, Y = self._X, self._Y
-        d1 = X * (x1 * m1)[:, None] + Y * (y1 * m1)[:, None]
-        d2 = X * (x2 * m2)[:, None] + Y * (y2 * m2)[:, None]
+        out = []
+        for x, y, row in ((x1, y1, R[5]), (x2, y2, R[6])):
+            m = (row + b) / wsum
+            d = X * (x * m)[:, None]
+            d += Y * (y * m)[:, None]
+            out.append(d)
+        d1, d2 = out
         if not covered.all():
             b1, b2 = self.default_fields()
             d1 = np.where(covered[:, None], d1, b1)
@@ -203,13 +210,13 @@ class TransportSolver:
     @staticmethod
     def _keep_crossing(x1, y1, x2, y2, phi) -> None:
         """Turn the unit vectors ``(x1, y1)``, ``(x2, y2)`` (nV,) apart about their bisector, in
-        place, where their lines cross at less than ``phi`` (nV,) radians."""
+        place, where their lines cross at less than ``phi`` (nV,) or (scalar) radians."""
         low = np.abs(x1 * y2 - y1 * x2) < np.sin(phi) - 1e-12
         if not low.any():
             return
         u1 = x1[low] + 1j * y1[low]
         u2 = x2[low] + 1j * y2[low]
-        ph = phi[low]
+        ph = phi[low] if np.ndim(phi) else phi
         r = u2 * np.conj(u1)
         s = np.where(r.real < 0, -1.0, 1.0)  # d2 as the line nearer d1
         delta = np.angle(r * s)  # signed angle from d1 to that line, in (-pi/2, pi/2]
