@@ -171,3 +171,18 @@ def test_new_projects_transport_old_files_keep_their_method(tmp_path):
     doc["interpolation"]["method"] = "harmonic"
     path.write_text(json.dumps(doc))
     assert load_project(path).interpolation.method == "harmonic"
+
+
+def test_a_mesh_transport_cannot_carry_is_a_clear_error():
+    import warnings
+
+    from skinviz.geometry.mesh import MeshError
+
+    V = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1.0]])
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        m = make_mesh(V, [[0, 1, 2], [1, 0, 3], [0, 1, 4]])  # three triangles on one edge
+    with pytest.raises(MeshError, match="interpolation.method=inverse_distance"):
+        FieldInterpolator(m)
+    f = FieldInterpolator(m, InterpolationParams(method="inverse_distance")).solve([])
+    assert np.isfinite(f.d1).all()

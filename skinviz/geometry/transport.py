@@ -29,6 +29,12 @@ Crossing angle
     Where the two fields' lines cross at less than ``min_crossing_deg`` (default 30 degrees), both
     are turned apart symmetrically about their bisector to that angle, so no region gets two
     nearly parallel families unless an edit sets them so (an edited vertex keeps its vectors).
+
+The tangent frames are potpourri3d's, whose angles at a vertex are scaled so that its corners sum
+to 360 degrees (180 on the boundary): on smooth meshes a few degrees at most, but at a sharp corner
+of the boundary (a grid's corner, a cut's kink) transported directions turn by that scaling. A
+mesh that is not manifold (an edge of three triangles) cannot carry transport: a clear error
+names another method.
 """
 from __future__ import annotations
 
