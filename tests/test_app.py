@@ -102,7 +102,9 @@ def test_panel_controls_change_the_model_once(window, qtbot):
                                           (window.panel.noise, "furrows", "noise", 0.3),
                                           (window.panel.bump, "furrows", "bump", 0.8),
                                           (window.panel.melanin, "shading", "melanin", 0.6),
-                                          (window.panel.shininess, "shading", "shininess", 32.0)):
+                                          (window.panel.shininess, "shading", "shininess", 32.0),
+                                          (window.panel.reach, "interpolation", "reach_mm", 25.0),
+                                          (window.panel.min_crossing, "interpolation", "min_crossing_deg", 45.0)):
         ev = count_events(s)
         control.spin.setValue(value)
         assert getattr(getattr(s.project, section), name) == pytest.approx(value)
@@ -113,6 +115,9 @@ def test_panel_controls_change_the_model_once(window, qtbot):
     ev = count_events(s)
     window.panel.method.setCurrentIndex(window.panel.method.findData("geodesic_heat"))
     assert s.project.interpolation.method == "geodesic_heat" and len(ev) == 1
+    assert not window.panel.reach.isEnabled() and not window.panel.min_crossing.isEnabled()  # transport's only
+    window.panel.method.setCurrentIndex(window.panel.method.findData("transport"))
+    assert window.panel.reach.isEnabled() and window.panel.reach.value() == pytest.approx(25.0)
     # the slider moves of one control make one undo step
     ev = count_events(s)
     for i in (100, 200, 500):

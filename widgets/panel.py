@@ -2,7 +2,7 @@
 
 (1) Body part + Read. (2) Reset view / Reset light. (3) Display: Overview, Edit vectors, Height
 field, Wrinkles. (4) Direction vectors: Only edited, Initialize, Interpolate (+ the interpolation
-method). (5) Quit. (6) Weight of the selected vertex, 0 to 10. (7) Wrinkles: Scale 0.5 to 2,
+method, and for parallel transport each edit's reach in mm and the minimum crossing angle). (5) Quit. (6) Weight of the selected vertex, 0 to 10. (7) Wrinkles: Scale 0.5 to 2,
 Generate, Noise 0 to 1, Bump 0 to 1, Remake (+ the texture resolution and *Live preview*, beyond
 the thesis). (8) Skin material: BRDF1, BRDF2 or Blinn ("Use parameters below") with Melanin,
 Blood, Specular 0 to 1 and Shininess 0 to 128.
@@ -33,10 +33,14 @@ from skinviz.params import (
     INTERPOLATION_METHODS,
     WEIGHT_RANGE,
     FurrowParams,
+    InterpolationParams,
     ShadingParams,
     param_range,
 )
 from skinviz.session import Session, SessionEvent
+
+#: The panel's range of the transport reach (mm; a project may name more, up to the parameter's range).
+REACH_RANGE = (5.0, 500.0)
 
 __all__ = ["FloatControl", "ControlPanel", "DISPLAY_MODES", "LIGHTINGS", "RESOLUTIONS", "FILE_ENTRY"]
 
@@ -215,6 +219,22 @@ class ControlPanel(QWidget):
         self.method.currentIndexChanged.connect(
             lambda i: self.session.set_interpolation(method=self.method.itemData(i)))
         form.addRow("Method", self.method)
+        ip = s.interpolation
+        self.reach = FloatControl(*REACH_RANGE, ip.reach_mm, decimals=1)
+        self.min_crossing = FloatControl(*param_range(InterpolationParams, "min_crossing_deg"), ip.min_crossing_deg,
+                                         decimals=1)
+        self._bind(self.reach, lambda v: self.session.set_interpolation(reach_mm=v, group=("interpolation", "reach")))
+        self._bind(self.min_crossing, lambda v: self.session.set_interpolation(
+            min_crossing_deg=v, group=("interpolation", "min_crossing")))
+        self.reach.setToolTip(_range_tip("Reach (mm)", "parallel transport, beyond the thesis: the distance along the"
+                                         " surface at which an edit's pull has fallen to half; beyond it the default"
+                                         " field", *REACH_RANGE))
+        self.min_crossing.setToolTip(_range_tip("Min crossing (°)", "parallel transport, beyond the thesis: the"
+                                                " smallest angle between the two families kept away from edits that"
+                                                " cross at less", *param_range(InterpolationParams,
+                                                                               "min_crossing_deg")))
+        form.addRow("Reach (mm)", self.reach)
+        form.addRow("Min crossing (°)", self.min_crossing)
         row = QHBoxLayout()
         self.initialize_button = QPushButton("Initialize")
         self.interpolate_button = QPushButton("Interpolate")
@@ -406,6 +426,10 @@ class ControlPanel(QWidget):
         finally:
             for w in widgets:
                 w.blockSignals(False)
+        self.reach.set_value(p.interpolation.reach_mm)
+        self.min_crossing.set_value(p.interpolation.min_crossing_deg)
+        for w in (self.reach, self.min_crossing):
+            w.setEnabled(p.interpolation.method == "transport")
         self.scale.set_value(p.furrows.scale)
         self.noise.set_value(p.furrows.noise)
         self.bump.set_value(p.furrows.bump)
