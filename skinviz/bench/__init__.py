@@ -108,7 +108,16 @@ def bench_geometry(quick: bool = False) -> list[Row]:
             gi.solve(cons + [constraint_from_tangent(mesh, v, (0, 0.5, 0), (0.5, 0, 0))])
 
         ours_new = median_ms(new_vertex, max(3, rep // 3))
-        if exact_peer:
+        if method == "transport":  # potpourri3d's own transport (prefactored), both fields: two calls
+            import potpourri3d as pp3d
+
+            solver = pp3d.MeshVectorHeatSolver(mesh.V, mesh.F)
+            ids = np.array([c.vertex for c in cons], dtype=np.int64)
+            vecs = np.tile([1.0, 0.0], (ids.size, 1))
+            solver.transport_tangent_vectors(ids, vecs)
+            peer_name, peer = "potpourri3d transport_tangent_vectors, both fields", median_ms(
+                lambda: [solver.transport_tangent_vectors(ids, vecs) for _ in range(2)], max(3, rep // 3))
+        elif exact_peer:
             src = np.array([cons[0].vertex], dtype=np.int64)
             vt = np.arange(mesh.n_vertices, dtype=np.int64)
             e = np.zeros(0, dtype=np.int64)
