@@ -1,8 +1,17 @@
 """The two direction fields over a mesh (thesis sec. 3.1).
 
-Initially ``d1`` is ``(0, 1, 0)`` projected onto each vertex's tangent plane and ``d2 = d1 x n``.
 The user edits both vectors at a few vertices (:class:`Constraint`: direction and magnitude 0 to 2,
-weight lambda 0 to 10); the rest are interpolated by one of four methods:
+weight lambda 0 to 10); the rest are interpolated by one of five methods:
+
+``transport`` (the default)
+    Parallel transport by the vector heat method (:mod:`skinviz.geometry.transport`): an edited
+    vector keeps its angle to the surface's frame wherever it spreads, so a vector 30 degrees off
+    a limb's circumference stays so all round the limb. Each edit reaches
+    ``InterpolationParams.reach_mm`` along the surface; beyond, and on a mesh with no edits, the
+    default field runs along the circumference of the mesh's long axis (magnitude 1, never
+    vanishing), and the two fields' lines cross at no less than ``min_crossing_deg``. Weights
+    lambda scale each edit's pull. A vector edit costs a sum of cached solves; a newly edited
+    vertex, two sparse back-substitutions.
 
 ``inverse_distance``  (the thesis, eq. 3.1)
     ``d(v) = sum w_i d(v_i) / sum w_i`` with ``w_i = lambda_i / |p(v) - p(v_i)|``. Predictable and
@@ -24,6 +33,8 @@ weight lambda 0 to 10); the rest are interpolated by one of four methods:
     not used (a harmonic interpolant has none); lambda = 0 still keeps the vertex's own vectors.
     The choice when the field must be smooth, e.g. for rendering close-ups.
 
+With the other four methods the fields of a mesh with no edits are the thesis's: ``d1`` is
+``(0, 1, 0)`` projected onto each vertex's tangent plane and ``d2 = d1 x n`` (:func:`initial_fields`).
 Beyond the thesis, by default the interpolated vector is projected back onto the vertex's tangent
 plane (an average of tangent vectors at other vertices is not tangent here), and its magnitude is
 interpolated separately with the same weights (averaging vectors that disagree in direction would
@@ -163,13 +174,20 @@ class FieldInterpolator:
         self._harmonic_solve = None
         self._harmonic_free = None
         self._initial = initial_fields(mesh)
+        self._transport = None
+        self._covered = None
+        if params.method == "transport":
+            from skinviz.geometry.transport import TransportSolver
+
+            self._transport = TransportSolver(mesh, params.reach_mm, params.min_crossing_deg)
+            self._initial = DirectionFields(*(np.ascontiguousarray(d) for d in self._transport.default_fields()))
         if params.method == "geodesic_heat":
             import igl
 
             self._heat = igl.HeatGeodesicsData()
             t = params.heat_time * mesh.mean_edge_length() ** 2
             igl.heat_geodesics_precompute(mesh.V, mesh.F, t, self._heat)
-        if params.method in ("geodesic_heat", "geodesic_exact", "harmonic"):
+        if params.method in ("transport", "geodesic_heat", "geodesic_exact", "harmonic"):
             self._components = vertex_components(mesh)
 
     # -- distances ----------------------------------------------------------------------------
@@ -235,6 +253,8 @@ class FieldInterpolator:
         D1 = np.array([c.d1 for c in cons], dtype=np.float64)
         D2 = np.array([c.d2 for c in cons], dtype=np.float64)
         lam = np.array([c.weight for c in cons], dtype=np.float64)
+        if self._transport is not None:
+            return self._solve_transport(idx, D1, D2, lam)
         if self.params.method == "harmonic":
             v1, v2, mg1, mg2, covered = self._solve_harmonic(idx, D1, D2)
         else:
@@ -252,6 +272,17 @@ class FieldInterpolator:
             v[idx] = (D1, D2)[k]  # a constrained vertex keeps its vectors exactly
             out.append(np.ascontiguousarray(v))
         return DirectionFields(d1=out[0], d2=out[1])
+
+    def _solve_transport(self, idx, D1, D2, lam):
+        key = (tuple(idx.tolist()), tuple((lam > 0).tolist()))
+        if self._covered is None or self._covered[0] != key:  # the pieces of the mesh that edits reach
+            comps = self._components
+            has = np.zeros(comps.max() + 1, dtype=bool)
+            has[comps[idx[lam > 0]] if (lam > 0).any() else comps[idx]] = True
+            self._covered = (key, has[comps])
+        v1, v2 = self._transport.solve(idx, D1, D2, np.maximum(lam, _EPS), self._covered[1])
+        v1[idx], v2[idx] = D1, D2  # a constrained vertex keeps its vectors exactly
+        return DirectionFields(d1=np.ascontiguousarray(v1), d2=np.ascontiguousarray(v2))
 
     def _inverse_distances(self, idx):
         """``1 / d^p`` to the edited vertices, cached for the current set of edited vertices (an
