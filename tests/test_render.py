@@ -29,6 +29,7 @@ from scipy import ndimage  # noqa: E402
 
 from skinviz.params import ShadingParams  # noqa: E402
 from skinviz.render import shading as sh  # noqa: E402
+from skinviz.render.colour import display_colour  # noqa: E402
 from skinviz.render.shading import HEIGHT_DEEP, HEIGHT_SKIN, height_colors, height_low  # noqa: E402
 
 pytest.importorskip("vtk")
@@ -233,7 +234,7 @@ def cylinder_silhouette(cam: Camera) -> np.ndarray:
 def reference(shade_normals: np.ndarray, mask: np.ndarray, L, V, shading: ShadingParams, brdf1=None) -> np.ndarray:
     out = np.zeros(mask.shape + (3,))
     n = shade_normals[mask]
-    out[mask] = np.clip(sh.shade(n, np.asarray(L, float), V[mask], shading, brdf1=brdf1), 0.0, 1.0)
+    out[mask] = display_colour(sh.shade(n, np.asarray(L, float), V[mask], shading, brdf1=brdf1))
     return out
 
 
@@ -445,7 +446,7 @@ def test_brdf2_fresnel_and_beckmann_at_grazing_light(quad_renderer):
         L = light / np.linalg.norm(light)
         V = cam.view_vector(p)
         ref = np.zeros(mask.shape + (3,))
-        ref[mask] = np.clip(sh.shade_kelemen(n_view[mask], L, V[mask], strong), 0, 1)
+        ref[mask] = display_colour(sh.shade_kelemen(n_view[mask], L, V[mask], strong))
         compare(img, ref, inside(mask), "brdf2 grazing")
         spec = sh.kelemen_specular(n_view[mask], L, V[mask], strong)
         assert spec.max() * 0.7 > 0.1  # the specular term is really exercised
@@ -480,7 +481,7 @@ def test_overview_flat_quad_is_eq_4_12(quad_renderer):
     r.set_view((0.0, 0.0))
     img = r.render()
     mask, _ = hit_plane(Camera(r))
-    want = np.round(np.clip(sh.shade_blinn([0, 0, 1.0], [0, 0, 1.0], [0, 0, 1.0], shading), 0, 1) * 255)
+    want = np.round(display_colour(sh.shade_blinn([0, 0, 1.0], [0, 0, 1.0], [0, 0, 1.0], shading)) * 255)
     got = img[inside(mask)].astype(float)
     assert np.abs(got - want).max() <= 1.0, (got.mean(axis=0), want)
 
@@ -501,7 +502,7 @@ def test_user_lafortune_file(tmp_path, quad_renderer):
         img = r.render()
         mask, _ = hit_plane(Camera(r))
         d = np.array([0.6, 0.4, 0.2])
-        want = np.round((0.3 * d + 0.7 * d * 0.8) * 255)
+        want = np.round(display_colour(0.3 * d + 0.7 * d * 0.8) * 255)
         assert np.abs(img[inside(mask)].astype(float) - want).max() <= 1.0
     finally:
         r.set_brdf(sh.default_lafortune())
@@ -676,20 +677,50 @@ def test_wrinkles_differs_from_overview_and_modes_differ(quad_renderer):
             assert not np.array_equal(imgs[keys[i]], imgs[keys[j]]), (keys[i], keys[j])
 
 
-def test_plain_vtk_overview_is_close_to_the_skin_shader(cylinder_renderer):
-    r = cylinder_renderer
-    r.set_shading(ShadingParams(specular=0.0))
-    r.set_light((0.0, 0.0, 1.0))
-    r.set_view((0.0, 0.0))
-    r.set_mode("overview")
-    ours = r.render().astype(int)
-    r.actors.set_overview_shading("vtk")
-    try:
+def test_plain_vtk_overview_is_close_to_the_skin_shader():
+    """VTK's own lighting (the benchmark's baseline, linear output) is the skin shader's maths
+    with ``output='linear'``."""
+    with rs.SkinRenderer(cylinder_scene(cylinder_normal_map()), size=SIZE, output="linear") as r:
+        r.set_shading(ShadingParams(specular=0.0))
+        r.set_light((0.0, 0.0, 1.0))
+        r.set_view((0.0, 0.0))
+        r.set_mode("overview")
+        ours = r.render().astype(int)
+        r.actors.set_overview_shading("vtk")
         vtk_img = r.render().astype(int)
-    finally:
-        r.actors.set_overview_shading("skin")
-    mask, _ = hit_cylinder(Camera(r))
+        mask, _ = hit_cylinder(Camera(r))
     assert np.abs(ours - vtk_img)[inside(mask)].max() <= 2  # same diffuse/ambient maths
+
+
+@pytest.mark.parametrize("mode", ["wrinkles", "overview"])
+def test_output_is_the_srgb_encoding_of_the_linear_shading(mode):
+    """The default output is the IEC 61966-2-1 encoding of what ``output='linear'`` writes (up to
+    the 8-bit rounding of the linear frame), so the shading itself is linear; the height field
+    (display colours) is the same either way."""
+    imgs = {}
+    for output in ("linear", "srgb"):
+        with rs.SkinRenderer(quad_scene(quad_normal_map(), height=np.full((8, 8), 0.5, np.float32)),
+                             size=SIZE, output=output) as r:
+            r.set_shading(ShadingParams(melanin=0.3, blood=0.4))
+            r.set_light((0.3, 0.5, 0.81))
+            r.set_mode(mode)
+            imgs[output] = r.render().astype(float)
+            r.set_mode("height")
+            imgs[output + "_height"] = r.render()
+            mask, _ = hit_plane(Camera(r))
+    ok = inside(mask)
+    lin, enc = imgs["linear"][ok] / 255, imgs["srgb"][ok] / 255
+    # the slope of the curve bounds what half a grey level of linear rounding becomes
+    slope = np.where(lin <= 0.0031308, 12.92, 1.055 / 2.4 * np.maximum(lin, 1e-3) ** (1 / 2.4 - 1))
+    err = np.abs(enc - display_colour(lin))
+    assert (err <= (0.5 * slope + 0.6) / 255).all(), err.max() * 255
+    assert enc.mean() > lin.mean() + 0.1  # really encoded: brighter
+    assert np.array_equal(imgs["linear_height"], imgs["srgb_height"])
+
+
+def test_output_must_be_srgb_or_linear():
+    with pytest.raises(ValueError, match="output"):
+        rs.SkinRenderer(quad_scene(quad_normal_map()), size=(32, 24), output="gamma")
 
 
 # --- off-screen output ----------------------------------------------------------------------------------------
@@ -744,7 +775,7 @@ def test_render_image_takes_a_lafortune_file(tmp_path):
     s = quad_scene(np.tile(np.array([0.0, 0.0, 1.0], np.float32), (4, 4, 1)))
     img = rs.render_image(s, shading=ShadingParams(lighting="brdf1"), size=(64, 48), brdf1=path)
     b = sh.load_lafortune(path)
-    want = np.round(np.clip(sh.shade_lafortune([0, 0, 1.0], [0, 0, 1.0], [0, 0, 1.0], b), 0, 1) * 255)
+    want = np.round(display_colour(sh.shade_lafortune([0, 0, 1.0], [0, 0, 1.0], [0, 0, 1.0], b)) * 255)
     assert np.abs(img[24, 32].astype(float) - want).max() <= 1.0
     assert img[24, 32, 0] == img[24, 32, 1] == img[24, 32, 2]
 

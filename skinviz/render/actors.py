@@ -22,7 +22,9 @@ own (``blinn.glsl``, ``lafortune.glsl``, ``kelemen.glsl``), inserted after ``//V
 (after VTK's sampler declarations, so that a model may read a texture); the display mode's body
 (``wrinkles.glsl``, ``overview.glsl``, ``height.glsl``) replaces ``//VTK::Light::Impl``. The maths
 is that of :mod:`skinviz.render.shading`, whose functions are the reference the tests compare pixels with.
-Material and light are uniforms.
+Material and light are uniforms. The shading is linear; the mode's body writes it through
+``skinDisplay`` (``srgb.glsl``), which clamps and sRGB-encodes it for the display
+(:mod:`skinviz.render.colour`; ``output='linear'`` leaves it unencoded).
 
 BRDF1 (Lafortune) has two paths in the one shader. With the default orthographic camera the light
 and view vectors are the same for every fragment (``L`` = the light uniform, ``V = (0, 0, 1)``, both
@@ -63,7 +65,8 @@ from skinviz.params import DISPLAY_MODES, ShadingParams
 from skinviz.render import _configure_headless
 from skinviz.render import shading as _sh
 from skinviz.render.arrays import SkinScene, _as
-from skinviz.render.glsl import _LIGHTING_GLSL, ShaderError, lafortune_glsl, load_glsl
+from skinviz.render.colour import OUTPUTS
+from skinviz.render.glsl import _LIGHTING_GLSL, ShaderError, lafortune_glsl, load_glsl, output_glsl
 
 _configure_headless()
 
@@ -203,6 +206,11 @@ class SkinActors:
         with the same material (ambient 0.3 r, diffuse 0.7 r, specular 0.7 r_specular, power n).
     vertex_size, glyph_width : float
         Edit vectors mode: size of the vertex dots and width of the vector lines, in pixels.
+    output : 'srgb' or 'linear'
+        Encoding of the shaded modes' colour (Wrinkles, and Overview in the skin shader): shaded in
+        linear light, then sRGB-encoded for the display (the default, as Blender and glTF viewers
+        show the same material), or written linear (the thesis's figures). Height field and Edit
+        vectors modes draw display colours and are not affected. See :mod:`skinviz.render.colour`.
     """
 
     def __init__(
@@ -222,9 +230,13 @@ class SkinActors:
         lafortune_lut: bool = True,
         vertex_size: float = 3.0,
         glyph_width: float = 2.0,
+        output: str = "srgb",
     ) -> None:
         if overview_shading not in ("skin", "vtk"):
             raise ValueError(f"overview_shading = {overview_shading!r} is not one of skin, vtk")
+        if output not in OUTPUTS:
+            raise ValueError(f"output = {output!r} is not one of {', '.join(OUTPUTS)}")
+        self.output = output
         self.plotter = plotter
         self.scene = scene
         self._mipmap = bool(mipmap)
@@ -341,11 +353,11 @@ class SkinActors:
         self._add_replacements(a.GetShaderProperty(), code, body)
         return a
 
-    @staticmethod
-    def _add_replacements(sp: Any, model_code: str | None, body: str) -> None:
+    def _add_replacements(self, sp: Any, model_code: str | None, body: str) -> None:
         if model_code is not None:
             # After the sampler declarations (TCoord::Dec), so that the model may read textures.
-            sp.AddFragmentShaderReplacement("//VTK::TCoord::Dec", True, "//VTK::TCoord::Dec\n" + model_code, False)
+            code = "//VTK::TCoord::Dec\n" + output_glsl(self.output) + "\n" + model_code
+            sp.AddFragmentShaderReplacement("//VTK::TCoord::Dec", True, code, False)
         sp.AddFragmentShaderReplacement("//VTK::Light::Impl", True, load_glsl(body), False)
         # Without this VTK multiplies the colour by the texture a second time.
         sp.AddFragmentShaderReplacement("//VTK::TCoord::Impl", True, "", False)

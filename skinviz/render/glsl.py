@@ -35,3 +35,12 @@ def lafortune_glsl(lobes: int, table: bool = False) -> str:
     )
     return text.replace(_LOBES_MARKER, lines or "// no lobes")
 
+
+def output_glsl(output: str = "srgb") -> str:
+    """``srgb.glsl``: ``vec3 skinDisplay(vec3)``, the output encoding of the shaded modes
+    (``'srgb'``: IEC 61966-2-1, ``'linear'``: clamped only; :mod:`skinviz.render.colour`)."""
+    if output not in ("srgb", "linear"):
+        raise ValueError(f"output = {output!r} is not one of srgb, linear")
+    text = load_glsl("srgb")
+    return ("#define SKIN_SRGB_OUTPUT\n" + text) if output == "srgb" else text
+

@@ -3,7 +3,8 @@
 // RGB = xyz; it is rotated with the model by VTK's normal matrix (the thesis's M n, sec. 5.3).
 // Texels with no normal (zero vectors, outside the mapped mesh), or whose normal faces away from
 // the fragment's surface, fall back to the interpolated vertex normal. The light is parallel, skinLightDir in view space (towards the light); the view
-// vector is (0,0,1) for a parallel projection and towards the eye otherwise.
+// vector is (0,0,1) for a parallel projection and towards the eye otherwise. The colour is
+// shaded in linear light and written through skinDisplay (srgb.glsl: sRGB for the display).
   vec3 skinNObj = texture(normalmap, tcoordVCVSOutput).xyz;
   vec3 skinN = normalMatrix * skinNObj;
   float skinLen = length(skinN);
@@ -13,4 +14,4 @@
   // faces away from the surface, so that side keeps its smooth vertex normal.
   if (dot(skinN, normalVCVSOutput) < 0.0) skinN = normalVCVSOutput;
   vec3 skinV = cameraParallel != 0 ? vec3(0.0, 0.0, 1.0) : normalize(-vertexVC.xyz);
-  fragOutput0 = vec4(clamp(skinShade(skinN, skinLightDir, skinV), 0.0, 1.0), opacity);
+  fragOutput0 = vec4(skinDisplay(skinShade(skinN, skinLightDir, skinV)), opacity);
