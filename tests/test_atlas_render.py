@@ -34,8 +34,8 @@ def renders(kind, resolution, part="hand"):
     out = {}
     for b in (0.0, bump):
         pipe.update(p.replace(furrows=p.furrows.replace(bump=b)))
-        # linear output: these tests are about which texels each face gets, measured in linear light
-        with rs.SkinRenderer(pipe.scene(), size=SIZE, output="linear") as r:
+        # which texels each face gets: one bilinear texel per point (no prefilter), in linear light
+        with rs.SkinRenderer(pipe.scene(), size=SIZE, output="linear", mipmap=False) as r:
             for name, view in VIEWS.items():
                 r.set_view(view)
                 r.set_mode("overview")

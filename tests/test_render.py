@@ -261,14 +261,14 @@ def check_silhouette(img: np.ndarray, mask: np.ndarray) -> None:
 
 @pytest.fixture(scope="module")
 def quad_renderer():
-    r = rs.SkinRenderer(quad_scene(quad_normal_map()), size=SIZE)
+    r = rs.SkinRenderer(quad_scene(quad_normal_map()), size=SIZE, mipmap=False)  # the reference samples bilinearly
     yield r
     r.close()
 
 
 @pytest.fixture(scope="module")
 def cylinder_renderer():
-    r = rs.SkinRenderer(cylinder_scene(cylinder_normal_map()), size=SIZE)
+    r = rs.SkinRenderer(cylinder_scene(cylinder_normal_map()), size=SIZE, mipmap=False)
     yield r
     r.close()
 
@@ -568,7 +568,8 @@ def test_height_mode_shows_the_height_field():
     U, V = texel_uv(H, W)
     height = (0.5 + 0.4 * np.sin(2 * np.pi * U) * np.cos(2 * np.pi * 2 * V)).astype(np.float32)
     height[: H // 4] = np.minimum(height[: H // 4], 0.2)  # a dark band at the top rows = large t
-    with rs.SkinRenderer(quad_scene(quad_normal_map(), height=height), size=SIZE, mode="height") as r:
+    with rs.SkinRenderer(quad_scene(quad_normal_map(), height=height), size=SIZE, mode="height",
+                         mipmap=False) as r:  # the reference samples bilinearly
         img = r.render()
         cam = Camera(r)
     mask, p = hit_plane(cam)
@@ -589,7 +590,8 @@ def test_height_mode_makes_shallow_furrows_readable():
     H, W = 48, 64
     height = np.ones((H, W), np.float32)
     height[:, W // 2 - 6:W // 2 + 6] = 0.9
-    with rs.SkinRenderer(quad_scene(quad_normal_map(), height=height), size=SIZE, mode="height") as r:
+    with rs.SkinRenderer(quad_scene(quad_normal_map(), height=height), size=SIZE, mode="height",
+                         mipmap=False) as r:  # the reference samples bilinearly
         img = r.render().astype(np.float64) / 255.0
         cam = Camera(r)
     mask, p = hit_plane(cam)
@@ -791,9 +793,9 @@ def test_benchmark_smoke():
 
 def test_mipmapped_sampling_renders_and_stays_close():
     s = quad_scene(quad_normal_map())
-    plain = rs.render_image(s, size=SIZE)
-    with rs.SkinRenderer(quad_scene(quad_normal_map()), size=SIZE, mipmap=True) as r:
-        mip = r.render()
+    with rs.SkinRenderer(s, size=SIZE, mipmap=False) as r:
+        plain = r.render()
+    mip = rs.render_image(quad_scene(quad_normal_map()), size=SIZE)  # prefiltered: the default
     # the map is magnified here (128 texels over 160 pixels), so mipmapping changes little
     assert np.abs(mip.astype(int) - plain.astype(int)).mean() < 1.0
 

@@ -119,7 +119,10 @@ def _float_image(arr: np.ndarray) -> vtkImageData:
     """
     arr = np.asarray(arr, dtype=np.float32)
     if arr.ndim == 3 and arr.shape[2] == 3:
-        arr = np.concatenate([arr, np.zeros(arr.shape[:2] + (1,), np.float32)], axis=2)
+        # alpha 1 where the texel holds a vector: a mip level's rgb / alpha is then the mean of the
+        # vectors it covers, not diluted by the empty texels around the charts
+        alpha = (np.abs(arr).max(axis=2, keepdims=True) > 0).astype(np.float32)
+        arr = np.concatenate([arr, alpha], axis=2)
     h, w = arr.shape[:2]
     c = 1 if arr.ndim == 2 else arr.shape[2]
     img = vtkImageData()
@@ -130,13 +133,14 @@ def _float_image(arr: np.ndarray) -> vtkImageData:
     return img
 
 
-def _float_texture(arr: np.ndarray, *, mipmap: bool) -> vtkTexture:
+def _float_texture(arr: np.ndarray, *, mipmap: bool, anisotropy: float = 1.0) -> vtkTexture:
     tex = vtkTexture()
     tex.SetColorModeToDirectScalars()  # float texels straight to the shader, no lookup table
     tex.InterpolateOn()
     tex.RepeatOn()  # REPEAT in s (and t): seam triangles of cylindrical maps have u > 1
     tex.EdgeClampOff()
     tex.SetMipmap(mipmap)
+    tex.SetMaximumAnisotropicFiltering(float(anisotropy) if mipmap else 1.0)
     tex.SetInputData(_float_image(arr))
     return tex
 
@@ -194,8 +198,15 @@ class SkinActors:
         vectors mode and ``overview_shading='vtk'``; the GLSL modes take the light from a uniform).
         The custom shaders need at least one VTK light in the renderer either way.
     mipmap : bool
-        Mipmapped (trilinear) sampling of the normal map and height field. Off by default: the
-        thesis samples one texel per point, and the reference tests assume bilinear sampling.
+        Prefiltered sampling of the normal map and height field (the default): mipmaps, trilinear
+        (and, with ``anisotropy``, anisotropic) filtering, and the spread of the normals a pixel
+        covers moved into the specular lobe (Toksvig: a mip texel's mean normal is shorter than 1
+        by as much as the normals under it disagree, ``sigma^2 = (1 - |n|) / |n|``, which widens
+        Blinn's exponent to ``n / (1 + n sigma^2)`` at the same reflected energy and BRDF2's
+        Beckmann roughness to ``sqrt(m^2 + sigma^2)``; BRDF1's table is not widened). So a
+        furrow narrower than a pixel shows as a duller, broader highlight instead of shimmering
+        texels. ``False``: bilinear sampling of the full-resolution maps (the thesis's one texel
+        per point; what the pixel-exact reference tests use).
     lafortune_lut : bool
         BRDF1 with an orthographic camera: look ``f_r`` up in a table of ``(N.L)(N.V)``, recomputed
         when the light or the BRDF changes, instead of evaluating the lobes' ``pow`` per fragment
@@ -206,6 +217,10 @@ class SkinActors:
         with the same material (ambient 0.3 r, diffuse 0.7 r, specular 0.7 r_specular, power n).
     vertex_size, glyph_width : float
         Edit vectors mode: size of the vertex dots and width of the vector lines, in pixels.
+    anisotropy : float
+        Most mip samples averaged along the longer axis of a pixel's footprint (1 to 16; 1:
+        trilinear only, the default). 8 or 16 keeps grazing views sharp on a GPU, where it costs
+        little; Mesa's llvmpipe takes about twice the frame time with any value above 1.
     output : 'srgb' or 'linear'
         Encoding of the shaded modes' colour (Wrinkles, and Overview in the skin shader): shaded in
         linear light, then sRGB-encoded for the display (the default, as Blender and glTF viewers
@@ -225,18 +240,22 @@ class SkinActors:
         brdf1: _sh.LafortuneBRDF | None = None,
         brdf2: _sh.KelemenSkinBRDF | None = None,
         own_light: bool = True,
-        mipmap: bool = False,
+        mipmap: bool = True,
         overview_shading: str = "skin",
         lafortune_lut: bool = True,
         vertex_size: float = 3.0,
         glyph_width: float = 2.0,
         output: str = "srgb",
+        anisotropy: float = 1.0,
     ) -> None:
         if overview_shading not in ("skin", "vtk"):
             raise ValueError(f"overview_shading = {overview_shading!r} is not one of skin, vtk")
         if output not in OUTPUTS:
             raise ValueError(f"output = {output!r} is not one of {', '.join(OUTPUTS)}")
         self.output = output
+        if not (isinstance(anisotropy, (int, float)) and 1.0 <= anisotropy <= 16.0):
+            raise ValueError(f"anisotropy = {anisotropy!r} must be a number from 1 to 16")
+        self._anisotropy = float(anisotropy)
         self.plotter = plotter
         self.scene = scene
         self._mipmap = bool(mipmap)
@@ -289,8 +308,8 @@ class SkinActors:
 
         nm = scene.normal_map if scene.normal_map is not None else np.zeros((1, 1, 3), np.float32)
         hf = scene.height if scene.height is not None else np.ones((1, 1), np.float32)
-        self.normal_texture = _float_texture(nm, mipmap=self._mipmap)
-        self.height_texture = _float_texture(hf, mipmap=self._mipmap)
+        self.normal_texture = _float_texture(nm, mipmap=self._mipmap, anisotropy=self._anisotropy)
+        self.height_texture = _float_texture(hf, mipmap=self._mipmap, anisotropy=self._anisotropy)
 
         self.actors: dict[str, vtkActor] = {}
         self.lafortune_texture = _table_texture(np.zeros((2, 3), np.float32))
@@ -356,7 +375,8 @@ class SkinActors:
     def _add_replacements(self, sp: Any, model_code: str | None, body: str) -> None:
         if model_code is not None:
             # After the sampler declarations (TCoord::Dec), so that the model may read textures.
-            code = "//VTK::TCoord::Dec\n" + output_glsl(self.output) + "\n" + model_code
+            prefilter = "#define SKIN_PREFILTER\n" if self._mipmap else ""
+            code = "//VTK::TCoord::Dec\n" + prefilter + output_glsl(self.output) + "\n" + model_code
             sp.AddFragmentShaderReplacement("//VTK::TCoord::Dec", True, code, False)
         sp.AddFragmentShaderReplacement("//VTK::Light::Impl", True, load_glsl(body), False)
         # Without this VTK multiplies the colour by the texture a second time.

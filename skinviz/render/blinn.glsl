@@ -3,7 +3,9 @@
 //
 //   c = I_ambient r_ambient + I_light r_diffuse cos(theta) + I_light r_specular cos^n(gamma)
 //   cos(theta) = max(0, L.N), cos(gamma) = max(0, H.N), H = (L+V)/|L+V|,
-//   no specular term where L.N <= 0.
+//   no specular term where L.N <= 0. With a spread of normals sigma^2 = skinSlopeVar
+//   (prefiltered maps), n becomes n' = n / (1 + n sigma^2) and the term is scaled by (n'+1)/(n+1);
+//   the diffuse term is that of the mean normal, |n| = 1 / (1 + sigma^2) times that of its direction.
 //
 // Uniforms (set by skinviz.render.actors, declared by VTK):
 //   vec3 skinAmbient (r_ambient = r_diffuse, eq. 5.7), vec3 skinDiffuse (r_diffuse),
@@ -18,8 +20,10 @@ vec3 skinShade(vec3 N, vec3 L, vec3 V)
   float spec = 0.0;
   if (cosTheta > 0.0 && cosGamma > 0.0)
   {
-    spec = pow(cosGamma, skinShininess);
+    // Toksvig: n' = n / (1 + n sigma^2), scaled by (n' + 1) / (n + 1) to keep the lobe's energy
+    float n = skinShininess / (1.0 + skinShininess * skinSlopeVar);
+    spec = pow(cosGamma, n) * (n + 1.0) / (skinShininess + 1.0);
   }
   return skinIAmbient * skinAmbient
-    + skinILight * (skinDiffuse * max(cosTheta, 0.0) + vec3(skinSpecular * spec));
+    + skinILight * (skinDiffuse * (max(cosTheta, 0.0) / (1.0 + skinSlopeVar)) + vec3(skinSpecular * spec));
 }

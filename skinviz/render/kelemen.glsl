@@ -24,7 +24,7 @@ vec3 skinShade(vec3 N, vec3 L, vec3 V)
       if (ndoth > 0.0)
       {
         float c2 = ndoth * ndoth;
-        float m2 = ksRoughness * ksRoughness;
+        float m2 = ksRoughness * ksRoughness + skinSlopeVar;  // widened by the normals' spread
         float ph = exp(-((1.0 - c2) / c2) / m2) / (m2 * c2 * c2);
         float base = clamp(1.0 - dot(V, H), 0.0, 1.0);
         float b2 = base * base;
@@ -33,7 +33,8 @@ vec3 skinShade(vec3 N, vec3 L, vec3 V)
         spec = max(ph * F / hh, 0.0);
       }
     }
-    c += skinILight * (skinDiffuse + vec3(ksRhoS * spec)) * cosTheta;
+    // the diffuse term of the mean normal (length 1 / (1 + sigma^2)): Lambert is linear in N
+    c += skinILight * (skinDiffuse / (1.0 + skinSlopeVar) + vec3(ksRhoS * spec)) * cosTheta;
   }
   return c;
 }

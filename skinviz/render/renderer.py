@@ -38,7 +38,7 @@ class SkinRenderer:
         :meth:`close`).
     **actor_options
         Passed to :class:`SkinActors` (mode, shading, light, only_edited, brdf1, brdf2, mipmap,
-        overview_shading, lafortune_lut, vertex_size, glyph_width, output).
+        overview_shading, lafortune_lut, vertex_size, glyph_width, output, anisotropy).
 
     Examples
     --------

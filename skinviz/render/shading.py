@@ -81,6 +81,7 @@ __all__ = [
     "LafortuneBRDF",
     "KelemenSkinBRDF",
     "skin_diffuse_color",
+    "toksvig_variance",
     "shade_blinn",
     "lafortune_brdf",
     "lafortune_brdf_products",
@@ -185,7 +186,18 @@ def _half_vector(L: np.ndarray, V: np.ndarray) -> np.ndarray:
     return np.divide(h, n, out=np.zeros_like(h), where=n > 0)
 
 
-def shade_blinn(N: Any, L: Any, V: Any, params: ShadingParams = ShadingParams()) -> np.ndarray:
+def toksvig_variance(mean_normal: Any) -> np.ndarray:
+    """Toksvig's spread of the normals under a filtered sample: ``sigma^2 = (1 - |n|) / |n|`` for
+    the mean ``n`` of unit normals (``|n| <= 1``; 0 where ``|n|`` is 1 or below 1e-3).
+    ``(..., 3)`` to ``(...)`` float64. The renderer's prefiltered maps feed it to the models'
+    ``slope_var`` (wrinkles.glsl)."""
+    m = np.minimum(np.linalg.norm(_vec(mean_normal), axis=-1), 1.0)
+    return np.where(m > 1e-3, (1.0 - m) / np.maximum(m, 1e-3), 0.0)
+
+
+def shade_blinn(
+    N: Any, L: Any, V: Any, params: ShadingParams = ShadingParams(), *, slope_var: Any = 0.0
+) -> np.ndarray:
     """Blinn's lighting with the skin material (eq. 4.12-4.14, sec. 5.3).
 
     Parameters
@@ -195,6 +207,12 @@ def shade_blinn(N: Any, L: Any, V: Any, params: ShadingParams = ShadingParams())
     params : ShadingParams
         ``melanin`` and ``blood`` give ``r_diffuse = r_ambient`` (eq. 5.7); ``specular`` is
         ``r_specular`` and ``shininess`` is ``n``. ``params.lighting`` is ignored.
+
+    slope_var : array_like (...)
+        Toksvig's ``sigma^2`` (:func:`toksvig_variance`): the exponent becomes
+        ``n' = n / (1 + n sigma^2)`` and the specular term is scaled by ``(n' + 1) / (n + 1)``
+        (the lobe keeps its energy); the diffuse term is that of the mean normal, whose length is
+        ``1 / (1 + sigma^2)`` (Lambert is linear in ``N``). 0: the thesis's formula.
 
     Returns
     -------
@@ -206,8 +224,9 @@ def shade_blinn(N: Any, L: Any, V: Any, params: ShadingParams = ShadingParams())
     cos_theta = _dot(L, N)
     cos_gamma = np.maximum(_dot(_half_vector(L, V), N), 0.0)
     lit = (cos_theta > 0.0) & (cos_gamma > 0.0)
-    spec = np.where(lit, np.power(np.where(lit, cos_gamma, 1.0), params.shininess), 0.0)
-    cos_theta = np.maximum(cos_theta, 0.0)
+    n = params.shininess / (1.0 + params.shininess * np.asarray(slope_var, dtype=np.float64))
+    spec = np.where(lit, np.power(np.where(lit, cos_gamma, 1.0), n), 0.0) * (n + 1.0) / (params.shininess + 1.0)
+    cos_theta = np.maximum(cos_theta, 0.0) / (1.0 + np.asarray(slope_var, dtype=np.float64))
     return I_AMBIENT * r + I_LIGHT * (r * cos_theta[..., None] + params.specular * spec[..., None])
 
 
@@ -574,9 +593,12 @@ def schlick_fresnel(v_dot_h: Any, f0: float) -> np.ndarray:
     return e + f0 * (1.0 - e)
 
 
-def kelemen_specular(N: Any, L: Any, V: Any, brdf: KelemenSkinBRDF = KelemenSkinBRDF()) -> np.ndarray:
+def kelemen_specular(
+    N: Any, L: Any, V: Any, brdf: KelemenSkinBRDF = KelemenSkinBRDF(), *, slope_var: Any = 0.0
+) -> np.ndarray:
     """``rho_s P_H(N.H) F(V.H) / |L+V|^2``: pi times the specular BRDF (GPU Gems 3, ``KS_Skin_Specular``
-    without its ``N.L`` factor). Zero where ``N.L <= 0`` or ``N.H <= 0``.
+    without its ``N.L`` factor). Zero where ``N.L <= 0`` or ``N.H <= 0``. ``slope_var``
+    (Toksvig's ``sigma^2``, ``(...)``) widens the roughness to ``sqrt(m^2 + sigma^2)``.
 
     Returns
     -------
@@ -586,19 +608,22 @@ def kelemen_specular(N: Any, L: Any, V: Any, brdf: KelemenSkinBRDF = KelemenSkin
     h = L + V
     hh = _dot(h, h)
     H = _half_vector(L, V)
-    ph = beckmann_ph(_dot(N, H), brdf.roughness)
+    ph = beckmann_ph(_dot(N, H), np.sqrt(brdf.roughness ** 2 + np.asarray(slope_var, dtype=np.float64)))
     F = schlick_fresnel(_dot(V, H), brdf.f0)
-    spec = np.divide(ph * F, hh, out=np.zeros_like(hh), where=hh > 0)
+    spec = np.where(hh > 0, ph * F / np.where(hh > 0, hh, 1.0), 0.0)
     return np.where(_dot(N, L) > 0.0, brdf.rho_s * np.maximum(spec, 0.0), 0.0)
 
 
-def shade_kelemen(N: Any, L: Any, V: Any, brdf: KelemenSkinBRDF = KelemenSkinBRDF()) -> np.ndarray:
+def shade_kelemen(
+    N: Any, L: Any, V: Any, brdf: KelemenSkinBRDF = KelemenSkinBRDF(), *, slope_var: Any = 0.0
+) -> np.ndarray:
     """BRDF2 colour: ``c = 0.3 albedo + 0.7 (albedo + kelemen_specular) max(0, N.L)`` (eq. 4.16)."""
     N, L = _vec(N), _vec(L)
     a = np.asarray(brdf.albedo)
     cos_theta = np.maximum(_dot(N, L), 0.0)[..., None]
-    spec = kelemen_specular(N, L, V, brdf)[..., None]
-    return I_AMBIENT * a + I_LIGHT * (a + spec) * cos_theta
+    spec = kelemen_specular(N, L, V, brdf, slope_var=slope_var)[..., None]
+    diffuse = a / (1.0 + np.asarray(slope_var, dtype=np.float64))[..., None]  # the mean normal's
+    return I_AMBIENT * a + I_LIGHT * (diffuse + spec) * cos_theta
 
 
 def shade(
@@ -609,10 +634,12 @@ def shade(
     *,
     brdf1: LafortuneBRDF | None = None,
     brdf2: KelemenSkinBRDF | None = None,
+    slope_var: Any = 0.0,
 ) -> np.ndarray:
-    """The colour of the lighting model ``params.lighting`` ('blinn', 'brdf1' or 'brdf2')."""
+    """The colour of the lighting model ``params.lighting`` ('blinn', 'brdf1' or 'brdf2');
+    ``slope_var`` (Toksvig's ``sigma^2``) widens the specular lobe of blinn and brdf2."""
     if params.lighting == "blinn":
-        return shade_blinn(N, L, V, params)
+        return shade_blinn(N, L, V, params, slope_var=slope_var)
     if params.lighting == "brdf1":
         return shade_lafortune(N, L, V, brdf1)
-    return shade_kelemen(N, L, V, KelemenSkinBRDF() if brdf2 is None else brdf2)
+    return shade_kelemen(N, L, V, KelemenSkinBRDF() if brdf2 is None else brdf2, slope_var=slope_var)

@@ -5,7 +5,16 @@
 // the fragment's surface, fall back to the interpolated vertex normal. The light is parallel, skinLightDir in view space (towards the light); the view
 // vector is (0,0,1) for a parallel projection and towards the eye otherwise. The colour is
 // shaded in linear light and written through skinDisplay (srgb.glsl: sRGB for the display).
-  vec3 skinNObj = texture(normalmap, tcoordVCVSOutput).xyz;
+  // Alpha is 1 where a texel holds a normal: rgb / alpha is the mean normal of the texels a
+  // (mip-)sample covers, and its length below 1 their spread (Toksvig): skinSlopeVar widens the
+  // specular lobe of the model (srgb.glsl declares it; 0 for unit normals). Only with the
+  // prefilter (SKIN_PREFILTER, mipmapped maps): a bilinear sample is the thesis's one texel.
+  vec4 skinT = texture(normalmap, tcoordVCVSOutput);
+  vec3 skinNObj = skinT.a > 1e-6 ? skinT.xyz / skinT.a : vec3(0.0);
+#ifdef SKIN_PREFILTER
+  float skinMean = min(length(skinNObj), 1.0);
+  skinSlopeVar = skinMean > 1e-3 ? (1.0 - skinMean) / skinMean : 0.0;
+#endif
   vec3 skinN = normalMatrix * skinNObj;
   float skinLen = length(skinN);
   skinN = skinLen > 1e-6 ? skinN / skinLen : normalVCVSOutput;
