@@ -43,11 +43,13 @@ set on the camera directly (the desktop app does) is followed too; each variant 
 (Mesa 22) executes both sides of such a branch, which costs more than the ``pow`` it would save.
 ``lafortune_lut=False`` (or :meth:`SkinActors.set_lafortune_lut`) forces the analytic path.
 
-Wrinkles mode samples the normal map per fragment (bilinear, REPEAT wrap, so texture coordinates of
-cylindrical seam triangles may exceed 1), rotates it with the model (VTK's ``normalMatrix``, the
-thesis's ``M n`` of sec. 5.3), and shades it with a parallel light whose direction is given in view
-space (default ``(0, 0, 1)``, towards the viewer). The view vector is ``(0, 0, 1)`` in view space
-for the default orthographic projection, the direction to the eye otherwise.
+Wrinkles mode samples the normal map per fragment (REPEAT wrap, so texture coordinates of
+cylindrical seam triangles may exceed 1; prefiltered by default: mipmapped and trilinear, the
+spread of the normals under a sample widening the specular lobe, see ``mipmap``), rotates it
+with the model (VTK's ``normalMatrix``, the thesis's ``M n`` of sec. 5.3), and shades it with a
+parallel light whose direction is given in view space (default ``(0, 0, 1)``, towards the
+viewer). The view vector is ``(0, 0, 1)`` in view space for the default orthographic projection,
+the direction to the eye otherwise.
 
 Overview mode is the same shading (Blinn with the skin material, as in the thesis: the BRDFs are
 for Wrinkles mode only) with the interpolated vertex normals. ``overview_shading='vtk'`` draws it
