@@ -205,9 +205,10 @@ class SkinActors:
         covers moved into the specular lobe (Toksvig: a mip texel's mean normal is shorter than 1
         by as much as the normals under it disagree, ``sigma^2 = (1 - |n|) / |n|``, which widens
         Blinn's exponent to ``n / (1 + n sigma^2)`` at the same reflected energy and BRDF2's
-        Beckmann roughness to ``sqrt(m^2 + sigma^2)``; BRDF1's table is not widened). So a
-        furrow narrower than a pixel shows as a duller, broader highlight instead of shimmering
-        texels. ``False``: bilinear sampling of the full-resolution maps (the thesis's one texel
+        Beckmann roughness to ``sqrt(m^2 + sigma^2)``; BRDF1's lobes are not widened; every
+        model's diffuse term is that of the mean normal, ``1 / (1 + sigma^2)`` of its
+        direction's). So a furrow narrower than a pixel shows as a duller, broader highlight
+        instead of shimmering texels. ``False``: bilinear sampling of the full-resolution maps (the thesis's one texel
         per point; what the pixel-exact reference tests use).
     lafortune_lut : bool
         BRDF1 with an orthographic camera: look ``f_r`` up in a table of ``(N.L)(N.V)``, recomputed

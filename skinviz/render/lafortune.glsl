@@ -50,6 +50,9 @@ vec3 skinShade(vec3 N, vec3 L, vec3 V)
     vec3 f = skinDiffuse * (1.0 / SKIN_PI);
     // @SKIN_LAFORTUNE_LOBES@
 #endif
+    // prefiltered maps: the diffuse part is that of the mean normal (length 1 / (1 + sigma^2));
+    // the lobes are not widened
+    f -= skinDiffuse * (1.0 / SKIN_PI) * (skinSlopeVar / (1.0 + skinSlopeVar));
     c += skinILight * skinLightScale * f * uz;
   }
   return c;

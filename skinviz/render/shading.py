@@ -522,17 +522,21 @@ def lafortune_table(
 
 
 def shade_lafortune(
-    N: Any, L: Any, V: Any, brdf: LafortuneBRDF | None = None, *, light_scale: float = LIGHT_SCALE
+    N: Any, L: Any, V: Any, brdf: LafortuneBRDF | None = None, *, light_scale: float = LIGHT_SCALE,
+    slope_var: Any = 0.0,
 ) -> np.ndarray:
     """Eq. 4.16 with a Lafortune BRDF: ``c = 0.3 D + 0.7 light_scale f_r(L, V) max(0, N.L)``.
 
     ``brdf`` defaults to :func:`default_lafortune`; ``r_ambient = D`` (sec. 5.3). See the module
-    docs for ``light_scale`` (pi by default).
+    docs for ``light_scale`` (pi by default). ``slope_var`` (Toksvig's ``sigma^2``, ``(...)``)
+    scales the diffuse part ``D / pi`` by ``1 / (1 + sigma^2)`` (the mean normal's length); the
+    lobes are not widened.
     """
     brdf = default_lafortune() if brdf is None else brdf
     N, L = _vec(N), _vec(L)
     cos_theta = np.maximum(_dot(N, L), 0.0)[..., None]
-    f = lafortune_brdf(N, L, V, brdf)
+    var = np.asarray(slope_var, dtype=np.float64)[..., None]
+    f = lafortune_brdf(N, L, V, brdf) - brdf.diffuse_albedo / math.pi * (var / (1.0 + var))
     return I_AMBIENT * brdf.diffuse_albedo + I_LIGHT * light_scale * f * cos_theta
 
 
@@ -637,9 +641,10 @@ def shade(
     slope_var: Any = 0.0,
 ) -> np.ndarray:
     """The colour of the lighting model ``params.lighting`` ('blinn', 'brdf1' or 'brdf2');
-    ``slope_var`` (Toksvig's ``sigma^2``) widens the specular lobe of blinn and brdf2."""
+    ``slope_var`` (Toksvig's ``sigma^2``) widens the specular lobe of blinn and brdf2 and dims the
+    diffuse term of all three as the mean normal does."""
     if params.lighting == "blinn":
         return shade_blinn(N, L, V, params, slope_var=slope_var)
     if params.lighting == "brdf1":
-        return shade_lafortune(N, L, V, brdf1)
+        return shade_lafortune(N, L, V, brdf1, slope_var=slope_var)
     return shade_kelemen(N, L, V, KelemenSkinBRDF() if brdf2 is None else brdf2, slope_var=slope_var)
