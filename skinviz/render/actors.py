@@ -22,7 +22,9 @@ own (``blinn.glsl``, ``lafortune.glsl``, ``kelemen.glsl``), inserted after ``//V
 (after VTK's sampler declarations, so that a model may read a texture); the display mode's body
 (``wrinkles.glsl``, ``overview.glsl``, ``height.glsl``) replaces ``//VTK::Light::Impl``. The maths
 is that of :mod:`skinviz.render.shading`, whose functions are the reference the tests compare pixels with.
-Material and light are uniforms.
+Material and light are uniforms. The shading is linear; the mode's body writes it through
+``skinDisplay`` (``srgb.glsl``), which clamps and sRGB-encodes it for the display
+(:mod:`skinviz.render.colour`; ``output='linear'`` leaves it unencoded).
 
 BRDF1 (Lafortune) has two paths in the one shader. With the default orthographic camera the light
 and view vectors are the same for every fragment (``L`` = the light uniform, ``V = (0, 0, 1)``, both
@@ -41,11 +43,13 @@ set on the camera directly (the desktop app does) is followed too; each variant 
 (Mesa 22) executes both sides of such a branch, which costs more than the ``pow`` it would save.
 ``lafortune_lut=False`` (or :meth:`SkinActors.set_lafortune_lut`) forces the analytic path.
 
-Wrinkles mode samples the normal map per fragment (bilinear, REPEAT wrap, so texture coordinates of
-cylindrical seam triangles may exceed 1), rotates it with the model (VTK's ``normalMatrix``, the
-thesis's ``M n`` of sec. 5.3), and shades it with a parallel light whose direction is given in view
-space (default ``(0, 0, 1)``, towards the viewer). The view vector is ``(0, 0, 1)`` in view space
-for the default orthographic projection, the direction to the eye otherwise.
+Wrinkles mode samples the normal map per fragment (REPEAT wrap, so texture coordinates of
+cylindrical seam triangles may exceed 1; prefiltered by default: mipmapped and trilinear, the
+spread of the normals under a sample widening the specular lobe, see ``mipmap``), rotates it
+with the model (VTK's ``normalMatrix``, the thesis's ``M n`` of sec. 5.3), and shades it with a
+parallel light whose direction is given in view space (default ``(0, 0, 1)``, towards the
+viewer). The view vector is ``(0, 0, 1)`` in view space for the default orthographic projection,
+the direction to the eye otherwise.
 
 Overview mode is the same shading (Blinn with the skin material, as in the thesis: the BRDFs are
 for Wrinkles mode only) with the interpolated vertex normals. ``overview_shading='vtk'`` draws it
@@ -63,7 +67,8 @@ from skinviz.params import DISPLAY_MODES, ShadingParams
 from skinviz.render import _configure_headless
 from skinviz.render import shading as _sh
 from skinviz.render.arrays import SkinScene, _as
-from skinviz.render.glsl import _LIGHTING_GLSL, ShaderError, lafortune_glsl, load_glsl
+from skinviz.render.colour import OUTPUTS
+from skinviz.render.glsl import _LIGHTING_GLSL, ShaderError, lafortune_glsl, load_glsl, output_glsl
 
 _configure_headless()
 
@@ -116,7 +121,10 @@ def _float_image(arr: np.ndarray) -> vtkImageData:
     """
     arr = np.asarray(arr, dtype=np.float32)
     if arr.ndim == 3 and arr.shape[2] == 3:
-        arr = np.concatenate([arr, np.zeros(arr.shape[:2] + (1,), np.float32)], axis=2)
+        # alpha 1 where the texel holds a vector: a mip level's rgb / alpha is then the mean of the
+        # vectors it covers, not diluted by the empty texels around the charts
+        alpha = (np.abs(arr).max(axis=2, keepdims=True) > 0).astype(np.float32)
+        arr = np.concatenate([arr, alpha], axis=2)
     h, w = arr.shape[:2]
     c = 1 if arr.ndim == 2 else arr.shape[2]
     img = vtkImageData()
@@ -127,13 +135,14 @@ def _float_image(arr: np.ndarray) -> vtkImageData:
     return img
 
 
-def _float_texture(arr: np.ndarray, *, mipmap: bool) -> vtkTexture:
+def _float_texture(arr: np.ndarray, *, mipmap: bool, anisotropy: float = 1.0) -> vtkTexture:
     tex = vtkTexture()
     tex.SetColorModeToDirectScalars()  # float texels straight to the shader, no lookup table
     tex.InterpolateOn()
     tex.RepeatOn()  # REPEAT in s (and t): seam triangles of cylindrical maps have u > 1
     tex.EdgeClampOff()
     tex.SetMipmap(mipmap)
+    tex.SetMaximumAnisotropicFiltering(float(anisotropy) if mipmap else 1.0)
     tex.SetInputData(_float_image(arr))
     return tex
 
@@ -191,8 +200,16 @@ class SkinActors:
         vectors mode and ``overview_shading='vtk'``; the GLSL modes take the light from a uniform).
         The custom shaders need at least one VTK light in the renderer either way.
     mipmap : bool
-        Mipmapped (trilinear) sampling of the normal map and height field. Off by default: the
-        thesis samples one texel per point, and the reference tests assume bilinear sampling.
+        Prefiltered sampling of the normal map and height field (the default): mipmaps, trilinear
+        (and, with ``anisotropy``, anisotropic) filtering, and the spread of the normals a pixel
+        covers moved into the specular lobe (Toksvig: a mip texel's mean normal is shorter than 1
+        by as much as the normals under it disagree, ``sigma^2 = (1 - |n|) / |n|``, which widens
+        Blinn's exponent to ``n / (1 + n sigma^2)`` at the same reflected energy and BRDF2's
+        Beckmann roughness to ``sqrt(m^2 + sigma^2)``; BRDF1's lobes are not widened; every
+        model's diffuse term is that of the mean normal, ``1 / (1 + sigma^2)`` of its
+        direction's). So a furrow narrower than a pixel shows as a duller, broader highlight
+        instead of shimmering texels. ``False``: bilinear sampling of the full-resolution maps (the thesis's one texel
+        per point; what the pixel-exact reference tests use).
     lafortune_lut : bool
         BRDF1 with an orthographic camera: look ``f_r`` up in a table of ``(N.L)(N.V)``, recomputed
         when the light or the BRDF changes, instead of evaluating the lobes' ``pow`` per fragment
@@ -203,6 +220,15 @@ class SkinActors:
         with the same material (ambient 0.3 r, diffuse 0.7 r, specular 0.7 r_specular, power n).
     vertex_size, glyph_width : float
         Edit vectors mode: size of the vertex dots and width of the vector lines, in pixels.
+    anisotropy : float
+        Most mip samples averaged along the longer axis of a pixel's footprint (1 to 16; 1:
+        trilinear only, the default). 8 or 16 keeps grazing views sharp on a GPU, where it costs
+        little; Mesa's llvmpipe takes about twice the frame time with any value above 1.
+    output : 'srgb' or 'linear'
+        Encoding of the shaded modes' colour (Wrinkles, and Overview in the skin shader): shaded in
+        linear light, then sRGB-encoded for the display (the default, as Blender and glTF viewers
+        show the same material), or written linear (the thesis's figures). Height field and Edit
+        vectors modes draw display colours and are not affected. See :mod:`skinviz.render.colour`.
     """
 
     def __init__(
@@ -217,14 +243,22 @@ class SkinActors:
         brdf1: _sh.LafortuneBRDF | None = None,
         brdf2: _sh.KelemenSkinBRDF | None = None,
         own_light: bool = True,
-        mipmap: bool = False,
+        mipmap: bool = True,
         overview_shading: str = "skin",
         lafortune_lut: bool = True,
         vertex_size: float = 3.0,
         glyph_width: float = 2.0,
+        output: str = "srgb",
+        anisotropy: float = 1.0,
     ) -> None:
         if overview_shading not in ("skin", "vtk"):
             raise ValueError(f"overview_shading = {overview_shading!r} is not one of skin, vtk")
+        if output not in OUTPUTS:
+            raise ValueError(f"output = {output!r} is not one of {', '.join(OUTPUTS)}")
+        self.output = output
+        if not (isinstance(anisotropy, (int, float)) and 1.0 <= anisotropy <= 16.0):
+            raise ValueError(f"anisotropy = {anisotropy!r} must be a number from 1 to 16")
+        self._anisotropy = float(anisotropy)
         self.plotter = plotter
         self.scene = scene
         self._mipmap = bool(mipmap)
@@ -277,8 +311,8 @@ class SkinActors:
 
         nm = scene.normal_map if scene.normal_map is not None else np.zeros((1, 1, 3), np.float32)
         hf = scene.height if scene.height is not None else np.ones((1, 1), np.float32)
-        self.normal_texture = _float_texture(nm, mipmap=self._mipmap)
-        self.height_texture = _float_texture(hf, mipmap=self._mipmap)
+        self.normal_texture = _float_texture(nm, mipmap=self._mipmap, anisotropy=self._anisotropy)
+        self.height_texture = _float_texture(hf, mipmap=self._mipmap, anisotropy=self._anisotropy)
 
         self.actors: dict[str, vtkActor] = {}
         self.lafortune_texture = _table_texture(np.zeros((2, 3), np.float32))
@@ -341,11 +375,12 @@ class SkinActors:
         self._add_replacements(a.GetShaderProperty(), code, body)
         return a
 
-    @staticmethod
-    def _add_replacements(sp: Any, model_code: str | None, body: str) -> None:
+    def _add_replacements(self, sp: Any, model_code: str | None, body: str) -> None:
         if model_code is not None:
             # After the sampler declarations (TCoord::Dec), so that the model may read textures.
-            sp.AddFragmentShaderReplacement("//VTK::TCoord::Dec", True, "//VTK::TCoord::Dec\n" + model_code, False)
+            prefilter = "#define SKIN_PREFILTER\n" if self._mipmap else ""
+            code = "//VTK::TCoord::Dec\n" + prefilter + output_glsl(self.output) + "\n" + model_code
+            sp.AddFragmentShaderReplacement("//VTK::TCoord::Dec", True, code, False)
         sp.AddFragmentShaderReplacement("//VTK::Light::Impl", True, load_glsl(body), False)
         # Without this VTK multiplies the colour by the texture a second time.
         sp.AddFragmentShaderReplacement("//VTK::TCoord::Impl", True, "", False)

@@ -3,8 +3,18 @@
 // RGB = xyz; it is rotated with the model by VTK's normal matrix (the thesis's M n, sec. 5.3).
 // Texels with no normal (zero vectors, outside the mapped mesh), or whose normal faces away from
 // the fragment's surface, fall back to the interpolated vertex normal. The light is parallel, skinLightDir in view space (towards the light); the view
-// vector is (0,0,1) for a parallel projection and towards the eye otherwise.
-  vec3 skinNObj = texture(normalmap, tcoordVCVSOutput).xyz;
+// vector is (0,0,1) for a parallel projection and towards the eye otherwise. The colour is
+// shaded in linear light and written through skinDisplay (srgb.glsl: sRGB for the display).
+  // Alpha is 1 where a texel holds a normal: rgb / alpha is the mean normal of the texels a
+  // (mip-)sample covers, and its length below 1 their spread (Toksvig): skinSlopeVar widens the
+  // specular lobe of the model (srgb.glsl declares it; 0 for unit normals). Only with the
+  // prefilter (SKIN_PREFILTER, mipmapped maps): a bilinear sample is the thesis's one texel.
+  vec4 skinT = texture(normalmap, tcoordVCVSOutput);
+  vec3 skinNObj = skinT.a > 1e-6 ? skinT.xyz / skinT.a : vec3(0.0);
+#ifdef SKIN_PREFILTER
+  float skinMean = min(length(skinNObj), 1.0);
+  skinSlopeVar = skinMean > 1e-3 ? (1.0 - skinMean) / skinMean : 0.0;
+#endif
   vec3 skinN = normalMatrix * skinNObj;
   float skinLen = length(skinN);
   skinN = skinLen > 1e-6 ? skinN / skinLen : normalVCVSOutput;
@@ -13,4 +23,4 @@
   // faces away from the surface, so that side keeps its smooth vertex normal.
   if (dot(skinN, normalVCVSOutput) < 0.0) skinN = normalVCVSOutput;
   vec3 skinV = cameraParallel != 0 ? vec3(0.0, 0.0, 1.0) : normalize(-vertexVC.xyz);
-  fragOutput0 = vec4(clamp(skinShade(skinN, skinLightDir, skinV), 0.0, 1.0), opacity);
+  fragOutput0 = vec4(skinDisplay(skinShade(skinN, skinLightDir, skinV)), opacity);
