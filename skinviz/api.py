@@ -270,7 +270,7 @@ class Skin:
     def render(self, *, view: Sequence[float] = (0.0, 0.0), zoom: float = 1.0,
                size: Sequence[int] = (1024, 768), mode: str = "wrinkles", lighting: str | None = None,
                light: Sequence[float] = (0.0, 0.0, 1.0), perspective: bool = False,
-               only_edited: bool = False) -> Image:
+               only_edited: bool = False, prefilter: bool = False) -> Image:
         """Render one view off-screen, as ``skinviz render`` does (the same options and defaults).
 
         Parameters
@@ -289,6 +289,9 @@ class Skin:
             Direction towards the light in view space.
         perspective, only_edited : bool
             A perspective camera; in ``edit`` mode, only the edited vectors.
+        prefilter : bool
+            Prefiltered maps, as ``--prefilter``: mipmaps, and the spread of the normals under a
+            pixel widening the highlight, so the look does not change with the texture resolution.
 
         Returns
         -------
@@ -299,7 +302,8 @@ class Skin:
         render_image = _renderer().render_image
         with single_blas():
             scene = self.pipeline.scene(wrinkles=mode in ("wrinkles", "height"))
-            return Image(render_image(scene, parallel=not perspective, only_edited=bool(only_edited), **opts))
+            return Image(render_image(scene, parallel=not perspective, only_edited=bool(only_edited),
+                                      mipmap=bool(prefilter), **opts))
 
     def _render_options(self, view, zoom, size, mode, lighting, light) -> dict[str, Any]:
         if mode not in DISPLAY_MODES:

@@ -88,6 +88,19 @@ def test_generate_gives_the_maps_skinviz_generate_writes(hand, tmp_path):
     assert img.shape == (*maps.shape, 3)
 
 
+def test_prefiltered_render_is_the_one_skinviz_render_prefilter_writes(tmp_path):
+    """``--prefilter`` and ``prefilter=True``: the maps mipmapped (a 1024 map seen over a few hundred
+    pixels), which changes the picture, and the same picture from both front ends."""
+    s = skinviz.open("hand", resolution=1024)
+    out = tmp_path / "cli.png"
+    args = ["render", "hand", "--resolution", "1024", "--size", "160x120", "-o", str(out)]
+    assert main([*args, "--prefilter"]) == 0
+    pre = np.asarray(s.render(size=(160, 120), prefilter=True))
+    assert np.array_equal(pre, read_image(out, "uint8"))
+    plain = np.asarray(s.render(size=(160, 120)))
+    assert np.abs(pre.astype(int) - plain.astype(int)).mean() > 0.2  # measured 0.56
+
+
 def test_render_is_the_image_skinviz_render_writes(hand, tmp_path):
     out = tmp_path / "cli.png"
     assert main(["render", "hand", *RES, "--size", "320x240", "--view", "30,10", "--zoom", "2", "-o", str(out)]) == 0

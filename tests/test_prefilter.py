@@ -102,7 +102,7 @@ def test_prefiltered_atlas_keeps_each_chart_to_itself(tmp_path, monkeypatch):
     monkeypatch.setenv("SKINVIZ_CACHE_DIR", str(tmp_path / "cache"))
     p = open_target("hand")
     p = p.replace(projection=p.projection.replace(kind="atlas", resolution=1024), furrows=p.furrows.replace(bump=0.0))
-    with rs.SkinRenderer(Pipeline(p).scene(), size=(256, 256)) as r:
+    with rs.SkinRenderer(Pipeline(p).scene(), size=(256, 256), mipmap=True) as r:
         r.set_mode("overview")
         over = r.render().astype(int)
         r.set_mode("wrinkles")
@@ -141,7 +141,7 @@ def test_toksvig_shading_matches_numpy(lighting):
     nm = (nm / np.linalg.norm(nm, axis=-1, keepdims=True)).astype(np.float32)
     shading = ShadingParams(lighting=lighting, specular=0.4, shininess=40.0)
     light = np.array([0.3, 0.2, 0.93]) / np.linalg.norm([0.3, 0.2, 0.93])
-    with rs.SkinRenderer(quad(nm), size=SIZE, shading=shading, light=light) as r:
+    with rs.SkinRenderer(quad(nm), size=SIZE, shading=shading, light=light, mipmap=True) as r:
         r.set_view((0.0, 0.0))
         img = r.render()
         cam = r.renderer.GetActiveCamera()
@@ -163,7 +163,7 @@ def test_toksvig_shading_matches_numpy(lighting):
 
 
 def test_anisotropic_filtering_renders_and_is_checked():
-    with rs.SkinRenderer(quad(fine_ridges(256, 192)), size=(64, 48), anisotropy=8.0) as r:
+    with rs.SkinRenderer(quad(fine_ridges(256, 192)), size=(64, 48), anisotropy=8.0, mipmap=True) as r:
         r.set_view((70.0, 0.0))  # grazing: the footprint is long in u
         assert r.render().max() > 0
     with pytest.raises(ValueError, match="anisotropy"):

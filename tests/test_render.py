@@ -802,7 +802,7 @@ def test_mipmapped_sampling_renders_and_stays_close():
     s = quad_scene(quad_normal_map())
     with rs.SkinRenderer(s, size=SIZE, mipmap=False) as r:
         plain = r.render()
-    mip = rs.render_image(quad_scene(quad_normal_map()), size=SIZE)  # prefiltered: the default
+    mip = rs.render_image(quad_scene(quad_normal_map()), size=SIZE, mipmap=True)
     # the map is magnified here (128 texels over 160 pixels), so mipmapping changes little
     assert np.abs(mip.astype(int) - plain.astype(int)).mean() < 1.0
 

@@ -220,7 +220,8 @@ def cmd_render(args) -> int:
     scene = Pipeline(project).scene(wrinkles=args.mode in ("wrinkles", "height"))
     t1 = time.perf_counter()
     save_screenshot(args.output, scene, mode=args.mode, shading=project.shading, size=size, light=light,
-                    view=view, parallel=not args.perspective, only_edited=args.only_edited, zoom=args.zoom)
+                    view=view, parallel=not args.perspective, only_edited=args.only_edited, zoom=args.zoom,
+                    mipmap=args.prefilter)
     t2 = time.perf_counter()
     print(f"wrote {args.output} ({size[0]}x{size[1]}, {args.mode}, {project.shading.lighting};"
           f" wrinkles {1e3 * (t1 - t0):.0f} ms, render {1e3 * (t2 - t1):.0f} ms)")
@@ -348,6 +349,9 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--zoom", type=float, default=1.0, help="camera zoom (default 1)")
     sp.add_argument("--perspective", action="store_true", help="perspective instead of orthographic projection")
     sp.add_argument("--only-edited", action="store_true", help="edit mode: show only the edited vectors")
+    sp.add_argument("--prefilter", action="store_true",
+                    help="prefiltered maps (mipmaps; the spread of normals under a pixel widens the highlight):"
+                         " the same look at every texture resolution, no shimmer of fine maps")
     sp.add_argument("--resolution", type=int, help="texels along the longer side of the texture (64 to 8192)")
     sp.add_argument("--seed", type=int, help="random seed of the wrinkle pattern")
 

@@ -44,7 +44,7 @@ set on the camera directly (the desktop app does) is followed too; each variant 
 ``lafortune_lut=False`` (or :meth:`SkinActors.set_lafortune_lut`) forces the analytic path.
 
 Wrinkles mode samples the normal map per fragment (REPEAT wrap, so texture coordinates of
-cylindrical seam triangles may exceed 1; prefiltered by default: mipmapped and trilinear, the
+cylindrical seam triangles may exceed 1; prefiltered on request: mipmapped and trilinear, the
 spread of the normals under a sample widening the specular lobe, see ``mipmap``), rotates it
 with the model (VTK's ``normalMatrix``, the thesis's ``M n`` of sec. 5.3), and shades it with a
 parallel light whose direction is given in view space (default ``(0, 0, 1)``, towards the
@@ -200,7 +200,7 @@ class SkinActors:
         vectors mode and ``overview_shading='vtk'``; the GLSL modes take the light from a uniform).
         The custom shaders need at least one VTK light in the renderer either way.
     mipmap : bool
-        Prefiltered sampling of the normal map and height field (the default): mipmaps, trilinear
+        Prefiltered sampling of the normal map and height field: mipmaps, trilinear
         (and, with ``anisotropy``, anisotropic) filtering, and the spread of the normals a pixel
         covers moved into the specular lobe (Toksvig: a mip texel's mean normal is shorter than 1
         by as much as the normals under it disagree, ``sigma^2 = (1 - |n|) / |n|``, which widens
@@ -208,8 +208,9 @@ class SkinActors:
         Beckmann roughness to ``sqrt(m^2 + sigma^2)``; BRDF1's lobes are not widened; every
         model's diffuse term is that of the mean normal, ``1 / (1 + sigma^2)`` of its
         direction's). So a furrow narrower than a pixel shows as a duller, broader highlight
-        instead of shimmering texels. ``False``: bilinear sampling of the full-resolution maps (the thesis's one texel
-        per point; what the pixel-exact reference tests use).
+        instead of shimmering texels. ``False`` (the default): bilinear sampling of the full-resolution
+        maps (the thesis's one texel per point). Prefiltering costs about a third more frame time
+        on Mesa's llvmpipe (trilinear fetches), little on a GPU.
     lafortune_lut : bool
         BRDF1 with an orthographic camera: look ``f_r`` up in a table of ``(N.L)(N.V)``, recomputed
         when the light or the BRDF changes, instead of evaluating the lobes' ``pow`` per fragment
@@ -243,7 +244,7 @@ class SkinActors:
         brdf1: _sh.LafortuneBRDF | None = None,
         brdf2: _sh.KelemenSkinBRDF | None = None,
         own_light: bool = True,
-        mipmap: bool = True,
+        mipmap: bool = False,
         overview_shading: str = "skin",
         lafortune_lut: bool = True,
         vertex_size: float = 3.0,

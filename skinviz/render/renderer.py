@@ -216,19 +216,21 @@ def render_image(
     brdf1: _sh.LafortuneBRDF | str | os.PathLike[str] | None = None,
     brdf2: _sh.KelemenSkinBRDF | None = None,
     output: str = "srgb",
+    mipmap: bool = False,
 ) -> np.ndarray:
     """Render ``scene`` off-screen once and return the image, ``(H, W, 3) uint8`` (row 0 at the top).
 
     ``view`` is ``(azimuth, elevation)`` in degrees, ``light`` the direction towards the parallel
     light in view space; ``brdf1`` may be a Lafortune JSON file; ``output``: ``'srgb'`` (display
-    colours, the default) or ``'linear'`` (:mod:`skinviz.render.colour`). For many frames keep a
+    colours, the default) or ``'linear'`` (:mod:`skinviz.render.colour`); ``mipmap``: prefiltered
+    sampling of the maps (see :class:`~skinviz.render.actors.SkinActors`). For many frames keep a
     :class:`SkinRenderer` instead (the first frame of a window costs about half a second).
     """
     if brdf1 is not None and not isinstance(brdf1, _sh.LafortuneBRDF):
         brdf1 = _sh.load_lafortune(brdf1)
     with SkinRenderer(
         scene, size=size, background=background, mode=mode, shading=shading, light=light,
-        only_edited=only_edited, brdf1=brdf1, brdf2=brdf2, output=output,
+        only_edited=only_edited, brdf1=brdf1, brdf2=brdf2, output=output, mipmap=mipmap,
     ) as r:
         r.set_view(view, parallel=parallel, zoom=zoom)
         return r.render()
