@@ -99,7 +99,7 @@ def test_notebook_prints_the_skins_figures(executed):
     share = float(re.search(r"texels in a furrow: ([\d.]+)%", text).group(1))
     assert 1.0 < share < 100.0, text
     assert "(384, 512, 3) uint8" in text
-    assert "['hand.glb'] True" in text
+    assert "['hand.glb', 'hand_height_m.exr', 'hand_maps.json'] True" in text  # the asset and its height in metres
 
 
 def test_plot_in_a_kernel_shows_the_trame_view_or_says_what_to_install(tmp_path, kernel):

@@ -173,16 +173,21 @@ def test_new_projects_transport_old_files_keep_their_method(tmp_path):
     assert load_project(path).interpolation.method == "harmonic"
 
 
-def test_a_mesh_transport_cannot_carry_is_a_clear_error():
+def test_a_mesh_transport_cannot_carry_falls_back_to_inverse_distance_with_a_warning():
+    """A non-manifold mesh from elsewhere (three triangles on one edge) still gets its fields: by
+    eq. 3.1's inverse distance, the same as asked for by name, with a warning that says so."""
     import warnings
 
-    from skinviz.geometry.mesh import MeshError
+    from skinviz.geometry.mesh import MeshWarning
 
     V = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1.0]])
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         m = make_mesh(V, [[0, 1, 2], [1, 0, 3], [0, 1, 4]])  # three triangles on one edge
-    with pytest.raises(MeshError, match="interpolation.method=inverse_distance"):
-        FieldInterpolator(m)
-    f = FieldInterpolator(m, InterpolationParams(method="inverse_distance")).solve([])
-    assert np.isfinite(f.d1).all()
+    cons = []
+    with pytest.warns(MeshWarning, match="parallel transport cannot be set up.*inverse distance"):
+        fi = FieldInterpolator(m)
+    assert fi.params.method == "inverse_distance"
+    f = fi.solve(cons)
+    ref = FieldInterpolator(m, InterpolationParams(method="inverse_distance")).solve(cons)
+    assert np.isfinite(f.d1).all() and np.array_equal(f.d1, ref.d1) and np.array_equal(f.d2, ref.d2)

@@ -50,7 +50,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from skinviz.blas import blas_limited
-from skinviz.geometry.mesh import Mesh
+from skinviz.errors import warn_user
+from skinviz.geometry.mesh import Mesh, MeshError, MeshWarning
 from skinviz.params import MAGNITUDE_RANGE, WEIGHT_RANGE, InterpolationParams, ParameterError, check_range
 
 _EPS = 1e-12
@@ -179,8 +180,13 @@ class FieldInterpolator:
         if params.method == "transport":
             from skinviz.geometry.transport import TransportSolver
 
-            self._transport = TransportSolver(mesh, params.reach_mm, params.min_crossing_deg)
-            self._initial = DirectionFields(*(np.ascontiguousarray(d) for d in self._transport.default_fields()))
+            try:
+                self._transport = TransportSolver(mesh, params.reach_mm, params.min_crossing_deg)
+            except MeshError as exc:  # a mesh from elsewhere that is not manifold: still usable
+                warn_user(f"{exc}; its fields are interpolated by inverse distance (eq. 3.1) instead", MeshWarning)
+                params = self.params = params.replace(method="inverse_distance")
+            else:
+                self._initial = DirectionFields(*(np.ascontiguousarray(d) for d in self._transport.default_fields()))
         if params.method == "geodesic_heat":
             import igl
 

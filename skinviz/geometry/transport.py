@@ -83,7 +83,7 @@ class TransportSolver:
             Lc = solver.get_connection_laplacian().tocsc()
         except (RuntimeError, ValueError) as exc:
             raise MeshError(
-                f"{mesh.name}: parallel transport cannot be set up on this mesh ({exc}); repair the mesh"
+                f"{mesh.name}: parallel transport cannot be set up on this mesh ({exc}): repair the mesh"
                 " or choose another interpolation method (--set interpolation.method=inverse_distance)"
             ) from exc
         M = igl.massmatrix(V, F, igl.MASSMATRIX_TYPE_VORONOI).tocsc()
