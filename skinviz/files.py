@@ -16,7 +16,7 @@ from pathlib import Path
 
 from skinviz.errors import SkinvizError
 
-__all__ = ["check_readable", "read_input_file", "kind_of_file"]
+__all__ = ["check_readable", "read_input_file", "kind_of_file", "memory_available", "read_head"]
 
 _KINDS = ((stat.S_ISDIR, "a folder"), (stat.S_ISFIFO, "a named pipe"), (stat.S_ISCHR, "a character device"),
           (stat.S_ISBLK, "a block device"), (stat.S_ISSOCK, "a socket"))
@@ -53,6 +53,8 @@ def check_readable(path: str | os.PathLike[str], *, what: str, error: type[Skinv
     A folder is always refused; FIFOs, devices and sockets unless ``regular_only`` is false.
     """
     path = Path(path)
+    if "\0" in str(path):
+        raise error(f"{str(path)!r}: a file name cannot contain a NUL byte; give the right {what}")
     try:
         st = os.stat(path)
     except OSError as exc:
@@ -118,3 +120,58 @@ def _too_big(path: Path, what: str, limit: int, size: int | None) -> str:
     size_words = f"{size / 2**20:.1f} MiB, " if size is not None else ""
     return (f"{path}: {size_words}larger than the {limit / 2**20:g} MiB a {what} may have; give the right file"
             " (a device such as /dev/zero or an endless pipe is not one)")
+
+
+def read_head(path: str | os.PathLike[str], nbytes: int) -> bytes:
+    """The first ``nbytes`` of the regular file ``path`` (checked with :func:`check_readable` first);
+    ``b""`` if it cannot be read (the full read says why)."""
+    try:
+        fd = os.open(path, os.O_RDONLY | getattr(os, "O_CLOEXEC", 0) | os.O_NONBLOCK)
+    except (OSError, ValueError):
+        return b""
+    try:
+        if not stat.S_ISREG(os.fstat(fd).st_mode):
+            return b""
+        return os.read(fd, nbytes)
+    except OSError:
+        return b""
+    finally:
+        os.close(fd)
+
+
+def _read_number(path: str, key: str | None = None) -> int | None:
+    try:
+        with open(path, encoding="ascii") as fh:
+            text = fh.read()
+    except (OSError, UnicodeDecodeError):
+        return None
+    if key is None:
+        text = text.strip()
+        return int(text) if text.isdigit() else None
+    for line in text.splitlines():
+        parts = line.split()
+        if len(parts) >= 2 and parts[0] == key and parts[1].isdigit():
+            return int(parts[1]) * (1024 if parts[2:3] == ["kB"] else 1)
+    return None
+
+
+def memory_available() -> int | None:
+    """Bytes this process may still allocate: the least of the system's available memory, the
+    control group's remaining limit and the address-space and data limits (``None`` if unknown)."""
+    known = []
+    avail = _read_number("/proc/meminfo", "MemAvailable:")
+    if avail is not None:
+        known.append(avail)
+    cg_max, cg_cur = _read_number("/sys/fs/cgroup/memory.max"), _read_number("/sys/fs/cgroup/memory.current")
+    if cg_max is not None and cg_cur is not None:
+        known.append(max(0, cg_max - cg_cur))
+    try:
+        import resource
+    except ImportError:  # pragma: no cover - not POSIX
+        return min(known) if known else None
+    for limit, key in ((resource.RLIMIT_AS, "VmSize:"), (resource.RLIMIT_DATA, "VmData:")):
+        soft = resource.getrlimit(limit)[0]
+        if soft != resource.RLIM_INFINITY and soft > 0:
+            used = _read_number("/proc/self/status", key) or 0
+            known.append(max(0, soft - used))
+    return min(known) if known else None

@@ -13,6 +13,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from skinviz.errors import SkinvizError
+from skinviz.numbers import check_number
 
 
 class ParameterError(SkinvizError, ValueError):
@@ -42,14 +43,11 @@ def param_range(cls: type, name: str) -> tuple[float, float]:
 
 
 def check_range(owner: str, name: str, value: Any, lo: float, hi: float, *, integer: bool = False) -> None:
-    """Raise :class:`ParameterError` unless ``lo <= value <= hi`` (and finite; integral if asked)."""
-    kind = "an integer" if integer else "a number"
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise ParameterError(f"{owner}.{name} = {value!r} is not {kind}; expected {kind} in [{lo}, {hi}]")
-    if integer and not float(value).is_integer():
-        raise ParameterError(f"{owner}.{name} = {value!r} is not an integer; expected an integer in [{lo}, {hi}]")
-    if not math.isfinite(value) or not (lo <= value <= hi):
-        raise ParameterError(f"{owner}.{name} = {value!r} is out of range [{lo}, {hi}]")
+    """Raise :class:`ParameterError` unless ``lo <= value <= hi`` (and finite; integral if asked).
+
+    Integers of any size are compared exactly (:func:`skinviz.numbers.check_number`).
+    """
+    check_number(value, f"{owner}.{name}", lo, hi, integer=integer, error=ParameterError)
 
 
 def check_choice(owner: str, name: str, value: Any, choices: tuple[str, ...]) -> None:
@@ -91,6 +89,11 @@ class _Validated:
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)  # type: ignore[call-overload]
+
+
+#: Largest coordinate of a mesh vertex or a point in model space (products stay far from float64's
+#: overflow); :mod:`skinviz.geometry.mesh` refuses meshes beyond it.
+COORDINATE_LIMIT = 1e30
 
 
 # --- Mesh units -------------------------------------------------------------------------------
@@ -216,6 +219,9 @@ class ProjectionParams(_Validated):
                     or not all(isinstance(c, (int, float)) and not isinstance(c, bool) and math.isfinite(c)
                                for c in v)):
                 raise ParameterError(f"ProjectionParams.{name} = {v!r} must be three finite numbers")
+            if any(abs(c) > COORDINATE_LIMIT for c in v):
+                raise ParameterError(f"ProjectionParams.{name} = {v!r} is out of range: coordinates must be within"
+                                     f" +-{COORDINATE_LIMIT:g}, as a mesh's are")
             object.__setattr__(self, name, tuple(float(c) for c in v))
         if math.hypot(*self.axis) < 1e-12:
             raise ParameterError(f"ProjectionParams.axis = {self.axis!r} is the zero vector; give a direction")

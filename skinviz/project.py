@@ -39,6 +39,7 @@ from skinviz.errors import SkinvizError
 from skinviz.files import kind_of_file, read_input_file
 from skinviz.geometry.fields import Constraint
 from skinviz.geometry.mesh import PARTS, Mesh, load_mesh, load_part
+from skinviz.numbers import is_number, loads_json
 from skinviz.params import (
     FurrowParams,
     InterpolationParams,
@@ -203,7 +204,7 @@ def _check_field_type(cls, name: str, value: Any, source: str, section: str) -> 
     elif isinstance(default, str):
         ok, want = isinstance(value, str), "a string"
     elif isinstance(default, (int, float)):
-        ok, want = isinstance(value, (int, float)) and not isinstance(value, bool), "a number"
+        ok, want = is_number(value), "a number"
     else:
         return
     if not ok:
@@ -245,7 +246,7 @@ def load_project(path: str | Path) -> Project:
     except UnicodeDecodeError as exc:
         raise ProjectError(f"{path}: not a project file: byte {exc.start} is not UTF-8 text") from None
     try:
-        doc = json.loads(text)
+        doc = loads_json(text)
     except json.JSONDecodeError as exc:
         hint = "" if path.suffix.lower() == ".json" else "; a mesh file must be named with its format's suffix"
         raise ProjectError(f"{path}: corrupt project file, not valid JSON (line {exc.lineno}, column {exc.colno}:"

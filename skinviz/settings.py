@@ -7,6 +7,7 @@ import dataclasses
 import json
 from typing import Any
 
+from skinviz.numbers import loads_json
 from skinviz.params import PROJECT_SECTIONS, ParameterError
 from skinviz.project import Project
 
@@ -18,9 +19,11 @@ def parse_value(text: str) -> Any:
     if "," in text:
         return tuple(parse_value(t) for t in text.split(","))
     try:
-        return json.loads(text)
+        return loads_json(text)
     except json.JSONDecodeError:
         return text
+    except RecursionError:
+        raise ParameterError(f"--set value {text[:40]!r}...: nested too deeply") from None
 
 
 def apply_settings(project: Project, settings: list[str]) -> Project:

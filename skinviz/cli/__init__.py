@@ -15,6 +15,7 @@ import warnings
 from pathlib import Path
 
 from skinviz import __version__
+from skinviz.cli.options import INT_ARG, SEED_ARG, number_arg, path_arg
 from skinviz.errors import SkinvizError
 from skinviz.geometry.mesh import PARTS
 from skinviz.params import (
@@ -127,10 +128,20 @@ def _stats(x) -> dict[str, float]:
     return {"min": round(float(np.min(x)), 4), "mean": round(float(np.mean(x)), 4), "max": round(float(np.max(x)), 4)}
 
 
+#: What ``skinviz fields -o`` writes (matplotlib's formats).
+FIELD_PICTURE_SUFFIXES = (".png", ".pdf", ".svg", ".jpg", ".jpeg", ".tif", ".tiff", ".webp", ".eps")
+
+
 def cmd_fields(args) -> int:
     from skinviz.analysis.plots import plot_fields
     from skinviz.pipeline import Pipeline
 
+    suffix = args.output.suffix.lower()
+    if suffix not in FIELD_PICTURE_SUFFIXES:
+        raise ParameterError(f"-o {args.output}: unknown picture type {suffix or '(none)'!r}; use one of"
+                             f" {', '.join(FIELD_PICTURE_SUFFIXES)}")
+    if args.output.is_dir():
+        raise ParameterError(f"-o {args.output} is a folder; give a picture file name such as fields.png")
     project = _load(args)
     pipe = Pipeline(project)
     tex = pipe.texture()
@@ -190,8 +201,11 @@ def _check_render_options(args, light, view) -> None:
         raise ParameterError(f"--zoom = {args.zoom!r}: expected a number from {lo:g} to {hi:g}")
     if not all(math.isfinite(v) for v in view):
         raise ParameterError(f"--view = {args.view}: azimuth and elevation must be finite numbers (degrees)")
-    if not all(math.isfinite(v) for v in light) or math.hypot(*light) < 1e-12:
-        raise ParameterError(f"--light = {args.light}: expected a non-zero direction x,y,z of finite numbers")
+    if not all(math.isfinite(v) and abs(v) <= 1e15 for v in light) or math.hypot(*light) < 1e-12:
+        raise ParameterError(f"--light = {args.light}: expected a non-zero direction x,y,z of finite numbers"
+                             " (each within +-1e15)")
+    if not all(abs(v) <= 1e15 for v in view):
+        raise ParameterError(f"--view = {args.view}: azimuth and elevation must be within +-1e15 degrees")
     out = Path(args.output)
     if out.suffix.lower() not in IMAGE_OUTPUT_SUFFIXES:
         raise ParameterError(f"-o {args.output}: unknown image type {out.suffix or '(none)'!r}; use one of"
@@ -317,21 +331,22 @@ def build_parser() -> argparse.ArgumentParser:
 
     sp = add("fields", cmd_fields, "write a picture of the fields in texture space (field 1 red, field 2 green)")
     target(sp)
-    sp.add_argument("-o", "--output", required=True, type=Path, help="output PNG")
-    sp.add_argument("--resolution", type=int, help="texels along the longer side (64 to 8192)")
-    sp.add_argument("--spacing", type=float, default=10.0, help="texels between drawn vectors (default 10)")
+    sp.add_argument("-o", "--output", required=True, type=path_arg, help="output PNG")
+    sp.add_argument("--resolution", type=INT_ARG, help="texels along the longer side (64 to 8192)")
+    sp.add_argument("--spacing", type=number_arg(0.0, 10000.0, lo_open=True), default=10.0,
+                    help="texels between drawn vectors (default 10)")
 
     add("params", cmd_params, "list every parameter with its default and range")
 
     sp = add("save", cmd_save, "write a project file for a part, preset or project with --set overrides")
     target(sp)
-    sp.add_argument("-o", "--output", required=True, type=Path, help="project file to write (.json)")
+    sp.add_argument("-o", "--output", required=True, type=path_arg, help="project file to write (.json)")
 
     sp = add("generate", cmd_generate, "generate the height field and normal maps and export them with a JSON report")
     target(sp)
-    sp.add_argument("-o", "--output", required=True, type=Path, metavar="DIR", help="output folder")
-    sp.add_argument("--resolution", type=int, help="texels along the longer side (64 to 8192)")
-    sp.add_argument("--seed", type=int, help="random seed of the wrinkle pattern")
+    sp.add_argument("-o", "--output", required=True, type=path_arg, metavar="DIR", help="output folder")
+    sp.add_argument("--resolution", type=INT_ARG, help="texels along the longer side (64 to 8192)")
+    sp.add_argument("--seed", type=SEED_ARG, help="random seed of the wrinkle pattern")
     sp.add_argument("--formats", default="png,exr",
                     help="height formats: png (16-bit), exr (float), tif (default png,exr)")
     sp.add_argument("--tiff", action="store_true", help="also write TIFFs")
@@ -339,7 +354,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     sp = add("render", cmd_render, "generate the wrinkles and render an image off-screen (no display needed)")
     target(sp)
-    sp.add_argument("-o", "--output", required=True, type=Path, help="image to write (.png, .tif, .exr, .jpg)")
+    sp.add_argument("-o", "--output", required=True, type=path_arg, help="image to write (.png, .tif, .exr, .jpg)")
     sp.add_argument("--mode", default="wrinkles", choices=DISPLAY_MODES,
                     help="display mode of thesis sec. 5.1 (default wrinkles)")
     sp.add_argument("--lighting", choices=LIGHTING_MODELS, help="skin material (default: the project's)")
@@ -349,16 +364,16 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--zoom", type=float, default=1.0, help="camera zoom (default 1)")
     sp.add_argument("--perspective", action="store_true", help="perspective instead of orthographic projection")
     sp.add_argument("--only-edited", action="store_true", help="edit mode: show only the edited vectors")
-    sp.add_argument("--resolution", type=int, help="texels along the longer side of the texture (64 to 8192)")
-    sp.add_argument("--seed", type=int, help="random seed of the wrinkle pattern")
+    sp.add_argument("--resolution", type=INT_ARG, help="texels along the longer side of the texture (64 to 8192)")
+    sp.add_argument("--seed", type=SEED_ARG, help="random seed of the wrinkle pattern")
 
     sp = add("export", cmd_export, "write the wrinkled part for other programs: .glb (glTF 2.0 binary: mesh, UVs,"
                                    " normals, tangents, PBR material with the tangent-space normal map, height"
                                    " map) or .obj (OBJ + MTL + maps)")
     target(sp)
-    sp.add_argument("-o", "--output", required=True, type=Path, help="file to write: NAME.glb or NAME.obj")
-    sp.add_argument("--resolution", type=int, help="texels along the longer side of the maps (64 to 8192)")
-    sp.add_argument("--seed", type=int, help="random seed of the wrinkle pattern")
+    sp.add_argument("-o", "--output", required=True, type=path_arg, help="file to write: NAME.glb or NAME.obj")
+    sp.add_argument("--resolution", type=INT_ARG, help="texels along the longer side of the maps (64 to 8192)")
+    sp.add_argument("--seed", type=SEED_ARG, help="random seed of the wrinkle pattern")
 
     from skinviz.cli.sweep import add_metrics_parser, add_sweep_parser
 

@@ -10,15 +10,17 @@ import math
 import sys
 from pathlib import Path
 
+from skinviz.cli.options import INT_ARG, SEED_ARG, number_arg, path_arg, threshold_arg
+
 
 def add_sweep_parser(subparsers) -> argparse.ArgumentParser:
     """Add ``sweep SWEEP_FILE -o DIR`` to an argparse subparsers object."""
     help_ = "run a parameter sweep (TOML file) on local worker processes or a Dask cluster"
     sp = subparsers.add_parser("sweep", help=help_, description=help_ + "; see skinviz.sweep for the file format")
-    sp.add_argument("sweep_file", type=Path, metavar="SWEEP_FILE", help="the sweep file (.toml)")
-    sp.add_argument("-o", "--output", required=True, type=Path, metavar="DIR",
+    sp.add_argument("sweep_file", type=path_arg, metavar="SWEEP_FILE", help="the sweep file (.toml)")
+    sp.add_argument("-o", "--output", required=True, type=path_arg, metavar="DIR",
                     help="results folder (a re-run into it skips finished points)")
-    sp.add_argument("--workers", type=int, help="local worker processes (default: the number of CPUs)")
+    sp.add_argument("--workers", type=INT_ARG, help="local worker processes (default: the number of CPUs)")
     sp.add_argument("--scheduler", metavar="ADDRESS", help="run on this dask.distributed scheduler instead")
     sp.add_argument("--no-progress", action="store_true", help="no progress bar")
     again = sp.add_mutually_exclusive_group()
@@ -28,9 +30,9 @@ def add_sweep_parser(subparsers) -> argparse.ArgumentParser:
     sp.add_argument("--only", action="append", metavar="FILTER",
                     help="run only the points with these values, e.g. --only scale=1.5 or"
                          " --only furrows.scale=1.5,seed=2 (repeatable: any of them)")
-    sp.add_argument("--timeout", type=float, metavar="SECONDS",
+    sp.add_argument("--timeout", type=number_arg(), metavar="SECONDS",
                     help="a point that takes longer fails ('timeout after N s') and the run goes on")
-    sp.add_argument("--max-points", type=int, metavar="N", default=None,
+    sp.add_argument("--max-points", type=INT_ARG, metavar="N", default=None,
                     help="run sweeps of up to N points (default 10000; larger ones are refused before any work)")
     sp.add_argument("--list", action="store_true", help="print the points (and invalid ones) and exit")
     sp.add_argument("--report-only", action="store_true",
@@ -50,12 +52,13 @@ def add_metrics_parser(subparsers) -> argparse.ArgumentParser:
     sp.add_argument("target", metavar="HEIGHT_IMAGE|TARGET",
                     help="height field image (1 = skin, furrows darker), or a part / preset name, project "
                          "file (.json) or mesh file to generate")
-    sp.add_argument("--threshold", default="0.999", help="furrow texels are below this (or 'otsu'; default 0.999)")
-    sp.add_argument("--texel-size-mm", type=float,
+    sp.add_argument("--threshold", type=threshold_arg, default=0.999,
+                    help="furrow texels are below this height in (0, 1], or 'otsu' (default 0.999)")
+    sp.add_argument("--texel-size-mm", type=number_arg(0.0, 1e6, lo_open=True),
                     help="mm per texel: adds densities per mm^2 and mm spacings (a generated target in "
                          "units=mm has its own)")
-    sp.add_argument("--resolution", type=int, help="generated target: texels along the longer side")
-    sp.add_argument("--seed", type=int, help="generated target: random seed of the wrinkle pattern")
+    sp.add_argument("--resolution", type=INT_ARG, help="generated target: texels along the longer side")
+    sp.add_argument("--seed", type=SEED_ARG, help="generated target: random seed of the wrinkle pattern")
     sp.add_argument("--set", action="append", metavar="NAME=VALUE",
                     help="generated target: set a parameter (repeatable), e.g. --set scale=2")
     sp.add_argument("--claims", action="store_true", help="print only the thesis's claims")
@@ -109,6 +112,9 @@ def cmd_sweep(args) -> int:
                 print(f"{p.name}  {json.dumps(p.values)}" + (f"  INVALID: {p.error}" if p.error else ""))
             return 2 if any(p.error for p in pts) else 0
         if args.report_only:
+            if not args.output.is_dir():
+                raise SweepError(f"-o {args.output}: no such sweep folder; --report-only rewrites the reports of"
+                                 " a sweep that ran into it (run the sweep first)")
             files = write_reports(args.output, None, sweep)
             for _k, v in files.items():
                 print(f"wrote {v}")
@@ -171,10 +177,6 @@ def cmd_metrics(args) -> int:
     from skinviz.analysis.metrics import format_claims, pattern_metrics, read_height_image, thesis_claims
 
     thr: float | str = args.threshold
-    try:
-        thr = float(thr)
-    except ValueError:
-        pass
     header: list[str] = []
     if _is_image(args.target):
         if args.resolution is not None or args.seed is not None or args.set:

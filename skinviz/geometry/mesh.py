@@ -18,6 +18,7 @@ import numpy as np
 
 from skinviz.errors import warn_user
 from skinviz.geometry.mesh_formats import MESH_SUFFIXES, MeshError  # noqa: F401  (defined with the readers)
+from skinviz.params import COORDINATE_LIMIT as _COORDINATE_LIMIT
 
 #: Bundled body parts: name -> (file in skinviz.data/meshes, description).
 PARTS = {
@@ -168,7 +169,7 @@ def make_mesh(V, F, name: str = "mesh", *, area_tol: float = 1e-12, uv=None) -> 
 
 #: Largest coordinate magnitude accepted: products of up to four coordinates (squared areas, the heat
 #: method's time step) must stay far from float64's overflow at about 1.8e308.
-COORDINATE_LIMIT = 1e30
+COORDINATE_LIMIT = _COORDINATE_LIMIT
 
 
 def _check_coordinate_range(V: np.ndarray, name: str) -> None:

@@ -20,6 +20,7 @@ import numpy as np
 
 from skinviz.errors import SkinvizError
 from skinviz.files import check_readable, read_input_file
+from skinviz.geometry.mesh_limits import MAX_MESH_BYTES, check_mesh_size, check_vtk_header
 
 __all__ = ["MESH_SUFFIXES", "MeshError", "mesh_suffix", "read_mesh_file"]
 
@@ -65,24 +66,24 @@ def read_mesh_file(path: str | Path, *, uv: bool = False):
 def _read_any(path: str | Path):
     path = Path(path)
     suffix = mesh_suffix(path)
-    if suffix in (".vtk", ".vtp"):  # VTK opens the file itself
-        if check_readable(path, what="mesh file", error=MeshError).st_size == 0:
-            raise MeshError(f"{path}: the file is empty")
-        data = b""
-        if not os.access(path, os.R_OK):
-            raise MeshError(f"{path}: permission denied; check the permissions of the file and its folders")
-    else:
-        data = read_input_file(path, what="mesh file", error=MeshError)
-        if not data.strip():
-            raise MeshError(f"{path}: the file is empty")
+    st = check_readable(path, what="mesh file", error=MeshError)
+    check_mesh_size(path, suffix, st.st_size, MeshError)
+    data = read_input_file(path, what="mesh file", error=MeshError, limit=MAX_MESH_BYTES)
+    if not data.strip():
+        raise MeshError(f"{path}: the file is empty")
     reader = {".obj": _read_obj, ".off": _read_off, ".ply": _read_ply, ".stl": _read_stl, ".glb": _read_gltf,
               ".gltf": _read_gltf}.get(suffix, _read_vtk)
     try:
         return reader(data, path)
     except MeshError:
         raise
-    except (ValueError, IndexError, struct.error, UnicodeDecodeError, OverflowError) as exc:
+    except (ValueError, IndexError, TypeError, struct.error, UnicodeDecodeError, OverflowError) as exc:
         raise MeshError(f"{path}: malformed {suffix[1:].upper()} file ({exc})") from exc
+
+
+def _text(data: bytes) -> str:
+    """A text format's bytes as text: UTF-8 (a byte-order mark dropped), undecodable bytes replaced."""
+    return data.decode("utf-8-sig", errors="replace")
 
 
 def _fan(polys: list[list[int]]) -> np.ndarray:
@@ -92,7 +93,7 @@ def _fan(polys: list[list[int]]) -> np.ndarray:
 
 def _read_obj(data: bytes, path: Path):
     verts, polys, lines, tex, tpolys = [], [], [], [], []
-    for lineno, raw in enumerate(data.decode("utf-8", errors="replace").splitlines(), 1):
+    for lineno, raw in enumerate(_text(data).splitlines(), 1):
         parts = raw.split()
         if not parts:
             continue
@@ -152,7 +153,7 @@ def _obj_indices(idx: list[int], n: int, path: Path, lineno: int, raw: str) -> l
 
 
 def _tokens_no_comments(data: bytes) -> list[str]:
-    text = data.decode("utf-8", errors="replace")
+    text = _text(data)
     return [ln.split("#", 1)[0] for ln in text.splitlines()]
 
 
@@ -218,6 +219,8 @@ _PLY_UV_NAMES = (("s", "t"), ("u", "v"), ("texture_u", "texture_v"), ("texture_s
 
 def _ply_header(data: bytes, path: Path):
     """``(format, [[name, count, properties]], body bytes)`` of a PLY file."""
+    if data.startswith(b"\xef\xbb\xbf"):
+        data = data[3:]
     end = data.find(b"end_header")
     if not data.startswith(b"ply") or end < 0:
         raise MeshError(f"{path}: not a PLY file (missing 'ply' magic or 'end_header')")
@@ -232,14 +235,21 @@ def _ply_header(data: bytes, path: Path):
         if p[0] == "format":
             fmt = p[1] if len(p) > 1 else None
         elif p[0] == "element":
-            if len(p) < 3 or not p[2].isdigit():
+            if len(p) < 3 or not p[2].isdigit() or len(p[2]) > 15:
                 raise MeshError(f"{path}: header line {lineno}: expected 'element NAME COUNT', got {ln.strip()!r}")
+            if any(e[0] == p[1] for e in elements):
+                raise MeshError(f"{path}: header line {lineno}: a second element {p[1]!r}; a PLY file has one of"
+                                " each")
             elements.append([p[1], int(p[2]), []])
         elif p[0] == "property":
             if not elements:
                 raise MeshError(f"{path}: PLY property before any element")
             if len(p) < 3 or (p[1] == "list" and len(p) < 5):
                 raise MeshError(f"{path}: header line {lineno}: malformed property {ln.strip()!r}")
+            pname = p[4] if p[1] == "list" else p[2]
+            if any(q[0] == pname for q in elements[-1][2]):
+                raise MeshError(f"{path}: header line {lineno}: element {elements[-1][0]!r} has a second property"
+                                f" {pname!r}")
             if p[1] == "list":
                 elements[-1][2].append((p[4], "list", _ply_type(p[2], path), _ply_type(p[3], path)))
             else:
@@ -349,8 +359,8 @@ def _ply_binary_lists(body, off, count, props, order, path, name="face", counts=
         csize = np.dtype(ctype).itemsize
         if count > 0 and off + csize <= len(body):
             n = int(np.frombuffer(body, dtype=order + ctype, count=1, offset=off)[0])
-            dt = np.dtype([("n", order + ctype), ("i", order + itype, (n,))])
-            if n >= 3 and off + count * dt.itemsize <= len(body):
+            dt = np.dtype([("n", order + ctype), ("i", order + itype, (max(n, 1),))])
+            if 3 <= n <= len(body) and off + count * dt.itemsize <= len(body):
                 arr = np.frombuffer(body, dtype=dt, count=count, offset=off)
                 if np.all(arr["n"] == n):
                     idx = arr["i"].astype(np.int64)
@@ -390,24 +400,69 @@ def _read_stl(data: bytes, path: Path):
         dt = np.dtype([("n", "<f4", 3), ("v", "<f4", (3, 3)), ("a", "<u2")])
         tri = np.frombuffer(data, dtype=dt, count=n, offset=84)["v"].astype(np.float64)
         return _weld(tri.reshape(-1, 3))
-    text = data.decode("ascii", errors="replace")
+    text = _text(data)
     if not text.lstrip().lower().startswith("solid"):
         size = f"a binary STL of {n} triangles has {84 + 50 * n} bytes, this file {len(data)}" if n is not None \
             else f"{len(data)} bytes is less than a binary STL's 84-byte header"
         raise MeshError(f"{path}: neither a binary STL ({size}) nor an ASCII STL (which starts with 'solid');"
                         " the file is truncated or not an STL")
-    nums = re.findall(r"^\s*vertex\s+(\S+)\s+(\S+)\s+(\S+)", text, flags=re.M)
-    if len(nums) % 3:
-        raise MeshError(f"{path}: ASCII STL has {len(nums)} vertices, not a multiple of 3 (truncated?)")
-    facets = len(re.findall(r"^\s*facet\b", text, flags=re.M))
-    if facets > len(re.findall(r"^\s*endfacet\b", text, flags=re.M)):
-        raise MeshError(f"{path}: ASCII STL ends inside facet {facets} (no 'endfacet'): the file is truncated")
-    try:
-        P = np.array(nums, dtype=np.float64).reshape(-1, 3)
-    except ValueError:
-        bad = next(v for row in nums for v in row if not _is_float(v))
-        raise MeshError(f"{path}: ASCII STL vertex coordinate {bad!r} is not a number") from None
-    return _weld(P)
+    return _weld(_stl_ascii(text, path))
+
+
+#: The order of an ASCII STL facet's keywords: after each keyword, the ones that may follow it.
+_STL_NEXT = {"solid": ("facet", "endsolid"), "facet": ("outer",), "outer": ("vertex",), "vertex": ("vertex", "endloop"),
+             "endloop": ("endfacet",), "endfacet": ("facet", "endsolid"), "endsolid": ("solid",)}
+_STL_WORDS = re.compile(r"^[ \t]*(solid|facet|outer|vertex|endloop|endfacet|endsolid)\b([^\n]*)", re.M | re.I)
+
+
+def _stl_ascii(text: str, path: Path) -> np.ndarray:
+    """The (3 nF, 3) corner positions of an ASCII STL; keywords in any case; each facet must have
+    exactly 3 vertices and every keyword its place (:class:`MeshError` with the line otherwise)."""
+    def line_of(pos: int) -> int:
+        return text.count("\n", 0, pos) + 1
+
+    words = list(_STL_WORDS.finditer(text))
+    coords, state, in_facet, facet_start = [], None, 0, 0
+    for m in words:
+        word = m.group(1).lower()
+        if state is None:
+            if word != "solid":
+                raise MeshError(f"{path}:{line_of(m.start())}: ASCII STL: expected 'solid', got {word!r}")
+        elif word not in _STL_NEXT[state]:
+            want = " or ".join(repr(w) for w in _STL_NEXT[state])
+            if word == "endloop" or (word != "vertex" and state == "vertex"):
+                raise MeshError(f"{path}:{line_of(m.start())}: ASCII STL facet {in_facet} has"
+                                f" {len(coords) - facet_start} vertices; a facet has exactly 3")
+            raise MeshError(f"{path}:{line_of(m.start())}: ASCII STL: {word!r} where {want} was expected")
+        if word == "facet":
+            in_facet += 1
+            facet_start = len(coords)
+        elif word == "vertex":
+            if len(coords) - facet_start >= 3:
+                raise MeshError(f"{path}:{line_of(m.start())}: ASCII STL facet {in_facet} has more than 3 vertices;"
+                                " a facet has exactly 3")
+            parts = m.group(2).split()
+            if len(parts) != 3:
+                raise MeshError(f"{path}:{line_of(m.start())}: ASCII STL vertex needs 3 coordinates:"
+                                f" {m.group(0).strip()[:80]!r}")
+            try:
+                coords.append([float(v) for v in parts])
+            except ValueError:
+                bad = next(v for v in parts if not _is_float(v))
+                raise MeshError(f"{path}:{line_of(m.start())}: ASCII STL vertex coordinate {bad[:40]!r} is not a"
+                                " number") from None
+        elif word == "endloop" and len(coords) - facet_start != 3:
+            raise MeshError(f"{path}:{line_of(m.start())}: ASCII STL facet {in_facet} has {len(coords) - facet_start}"
+                            " vertices; a facet has exactly 3")
+        state = word
+    if state not in ("endsolid", "endfacet", "solid"):
+        if state is None:
+            raise MeshError(f"{path}: ASCII STL has no facets")
+        if state == "vertex" and len(coords) - facet_start != 3:
+            raise MeshError(f"{path}: ASCII STL has {len(coords)} vertices, not a multiple of 3: facet {in_facet} ends"
+                            f" after {len(coords) - facet_start} (truncated?)")
+        raise MeshError(f"{path}: ASCII STL ends inside facet {in_facet} (no 'endfacet'): the file is truncated")
+    return np.array(coords, dtype=np.float64).reshape(-1, 3)
 
 
 def _is_float(text: str) -> bool:
@@ -433,6 +488,7 @@ def _read_vtk(data: bytes, path: Path):
     from vtkmodules.vtkIOLegacy import vtkPolyDataReader
     from vtkmodules.vtkIOXML import vtkXMLPolyDataReader
 
+    check_vtk_header(path, data, MeshError)
     vtkLogger.SetStderrVerbosity(vtkLogger.VERBOSITY_OFF)
     reader = vtkXMLPolyDataReader() if path.suffix.lower() == ".vtp" else vtkPolyDataReader()
     reader.SetFileName(str(path))
@@ -452,73 +508,10 @@ def _read_vtk(data: bytes, path: Path):
     return V, conn.reshape(-1, 3)
 
 
-#: glTF accessor component types and element sizes.
-_GLTF_COMPONENTS = {5120: "i1", 5121: "u1", 5122: "i2", 5123: "u2", 5125: "u4", 5126: "f4"}
-_GLTF_TYPES = {"SCALAR": 1, "VEC2": 2, "VEC3": 3, "VEC4": 4}
-#: glTF lengths are metres; skinviz's meshes are millimetres.
-_GLTF_MM_PER_M = 1000.0
-
-
 def _read_gltf(data: bytes, path: Path):
-    import pygltflib
+    from skinviz.geometry.gltf import GltfError, read_gltf
 
     try:
-        if path.suffix.lower() == ".glb":
-            g = pygltflib.GLTF2.load_from_bytes(data)
-        else:
-            g = pygltflib.GLTF2().from_json(data.decode("utf-8"))
-            g._path = path.parent  # external buffers are relative to the file
-            g.convert_buffers(pygltflib.BufferFormat.BINARYBLOB)
-    except MeshError:
-        raise
-    except Exception as exc:  # pygltflib raises whatever its parser meets
-        raise MeshError(f"{path}: not a readable glTF 2.0 file ({type(exc).__name__}: {exc})") from None
-    blob = g.binary_blob() or b""
-
-    def read(index: int, what: str) -> np.ndarray:
-        acc = g.accessors[index]
-        if acc.bufferView is None or acc.componentType not in _GLTF_COMPONENTS or acc.type not in _GLTF_TYPES:
-            raise MeshError(f"{path}: glTF accessor {index} ({what}) is sparse or of an unsupported type")
-        view = g.bufferViews[acc.bufferView]
-        k = _GLTF_TYPES[acc.type]
-        dt = np.dtype("<" + _GLTF_COMPONENTS[acc.componentType])
-        stride = view.byteStride or k * dt.itemsize
-        start = (view.byteOffset or 0) + (acc.byteOffset or 0)
-        if acc.count and start + stride * (acc.count - 1) + k * dt.itemsize > len(blob):
-            raise MeshError(f"{path}: glTF accessor {index} ({what}) reaches past the end of its buffer")
-        rows = np.lib.stride_tricks.as_strided(np.frombuffer(blob, dtype=np.uint8, offset=start),
-                                               shape=(acc.count, k * dt.itemsize), strides=(stride, 1))
-        out = np.ascontiguousarray(rows).view(dt).reshape(acc.count, k).astype(np.float64)
-        if acc.normalized and dt.kind == "u":
-            out /= float(np.iinfo(dt).max)
-        return out
-
-    Vs, Fs, UVs, n, any_uv = [], [], [], 0, False
-    for mesh in g.meshes:
-        for prim in mesh.primitives:
-            if prim.mode not in (None, 4):
-                raise MeshError(f"{path}: glTF primitive of mesh {mesh.name!r} has mode {prim.mode}; only"
-                                " triangles (mode 4) are read")
-            if prim.attributes.POSITION is None:
-                raise MeshError(f"{path}: glTF primitive of mesh {mesh.name!r} has no POSITION")
-            V = read(prim.attributes.POSITION, "POSITION")[:, :3] * _GLTF_MM_PER_M
-            F = (read(prim.indices, "indices").astype(np.int64).reshape(-1, 3) if prim.indices is not None
-                 else np.arange(V.shape[0] - V.shape[0] % 3, dtype=np.int64).reshape(-1, 3))
-            if F.size and F.max() >= V.shape[0]:
-                raise MeshError(f"{path}: glTF indices of mesh {mesh.name!r} reach past its {V.shape[0]} vertices")
-            if prim.attributes.TEXCOORD_0 is not None:
-                uv = read(prim.attributes.TEXCOORD_0, "TEXCOORD_0")[:, :2]
-                uv[:, 1] = 1.0 - uv[:, 1]  # glTF's v runs down the image, ours up
-                UVs.append(uv[F])
-                any_uv = True
-            else:
-                UVs.append(np.full((F.shape[0], 3, 2), np.nan))
-            Vs.append(V)
-            Fs.append(F + n)
-            n += V.shape[0]
-    if not Vs:
-        raise MeshError(f"{path}: the glTF file has no meshes")
-    # glTF splits vertices along UV seams; weld bit-identical positions back into one surface (the
-    # corners keep their UVs)
-    V, inv = np.unique(np.vstack(Vs), axis=0, return_inverse=True)
-    return V, inv.reshape(-1)[np.vstack(Fs)], (np.concatenate(UVs) if any_uv else None)
+        return read_gltf(data, path)
+    except GltfError as exc:
+        raise MeshError(str(exc)) from None

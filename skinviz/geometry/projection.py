@@ -416,8 +416,8 @@ def _assemble(mesh, fields, params, *, st, faces, vmap, frames, period, vector_m
         uv = st * k + off
     if charts is None:
         gutter = 0
-    elif gap is None:  # the file's own UVs: gaps unknown, the gutter fills whatever room there is
-        gutter = MAX_GUTTER
+    elif gap is None or not math.isfinite(gap):  # the file's own UVs (gaps unknown) or a single chart (no
+        gutter = MAX_GUTTER                          # neighbour): the gutter fills whatever room there is
     else:  # half the narrowest gap between charts, less a texel of rounding
         gutter = int(min(MAX_GUTTER, max(0, math.floor(gap * k / 2 - 1))))
     s1, s2 = face_singular_values(mesh.V, mesh.F, uv / k, faces)  # texture length per surface length

@@ -126,10 +126,16 @@ def _check_names(sweep: Sweep, cache: dict[str, Project]) -> None:
             project = _open_base(sweep, b, cache)
         except (SkinvizError, OSError) as exc:
             raise SweepError(f"{src}: base {b!r}: {error_message(exc)}") from None
+        if project.mesh_path is not None:  # the base's mesh must open: else every point would fail
+            try:
+                project.load_mesh()
+            except (SkinvizError, OSError, MemoryError) as exc:
+                raise SweepError(f"{src}: base {b!r}: its mesh cannot be loaded: {error_message(exc)}") from None
         try:
             apply_settings(project, list(sweep.settings))
         except (ParameterError, ProjectError, ValueError, TypeError) as exc:
             raise SweepError(f"{src}: set: {error_message(exc)}") from None
+        seen: dict[tuple[str, str], str] = {}
         for name in sweep.axes:
             if name == "base":
                 continue
@@ -139,6 +145,10 @@ def _check_names(sweep: Sweep, cache: dict[str, Project]) -> None:
                 raise SweepError(f"{src}: {exc}") from None
             if not key_in(getattr(project, section), key):
                 raise SweepError(f"{src}: axis {name!r}: {section} has no parameter {key!r}; see `skinviz params`")
+            if (section, key) in seen:
+                raise SweepError(f"{src}: axes {seen[section, key]!r} and {name!r} both name {section}.{key};"
+                                 " keep one axis per parameter")
+            seen[section, key] = name
 
 
 def count_points(sweep: Sweep) -> int:

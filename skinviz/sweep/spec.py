@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 import os
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -11,6 +12,8 @@ from typing import Any
 import numpy as np
 
 from skinviz.errors import SkinvizError
+from skinviz.files import read_input_file
+from skinviz.numbers import MAX_DIGITS, HugeInteger, is_number
 from skinviz.params import DISPLAY_MODES, PROJECT_SECTIONS, RENDER_SIZE_RANGE, RENDER_ZOOM_RANGE
 
 OUTPUT_KINDS = ("height", "height0", "normal", "metrics")
@@ -18,6 +21,8 @@ RENDER_MODES = DISPLAY_MODES
 _SECTIONS = PROJECT_SECTIONS
 #: Most values one axis may have (the whole grid's limit is ``max_points`` of the run).
 AXIS_LIMIT = 1_000_000
+#: Largest magnitude of a range's or a distribution's bounds and step (no parameter's range is wider).
+AXIS_BOUND = 1e15
 
 
 class SweepError(SkinvizError, ValueError):
@@ -63,18 +68,58 @@ class Sweep:
     source: str = "sweep"
 
 
+#: Largest sweep file read (a sweep file is a few lines; a device or an endless pipe is refused).
+MAX_SWEEP_BYTES = 4 * 2**20
+
+
 def load_sweep(path: str | os.PathLike[str]) -> Sweep:
-    """Read and validate a sweep file (TOML)."""
+    """Read and validate a sweep file (TOML); FIFOs, devices and folders are refused unopened."""
     import tomllib
 
     path = Path(path)
+    data = read_input_file(path, what="sweep file", error=SweepError, limit=MAX_SWEEP_BYTES)
     try:
-        doc = tomllib.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise SweepError(f"{path}: no such sweep file") from None
+        text = data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        line = data.count(b"\n", 0, exc.start) + 1
+        raise SweepError(f"{path}:{line}: not a sweep file: byte {exc.start} is not UTF-8 text") from None
+    try:
+        doc = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise SweepError(f"{path}: not valid TOML ({exc})") from exc
+    except (ValueError, OverflowError, RecursionError):  # an integer past Python's digit limit, nesting
+        raise SweepError(f"{path}: {_huge_literal(text)}") from None
     return parse_sweep(doc, base_dir=str(path.resolve().parent), source=str(path))
+
+
+def _huge_literal(text: str) -> str:
+    """Where ``text`` has an integer too long to read, for the message."""
+    for lineno, line in enumerate(text.splitlines(), 1):
+        m = re.search(r"[0-9][0-9_]{%d,}" % MAX_DIGITS, line)
+        if m:
+            key = re.match(r"\s*([^=\s]+)\s*=", line)
+            name = f" {key.group(1)!r}:" if key else ""
+            return (f"line {lineno}:{name} an integer of {len(m.group(0).replace('_', ''))} digits; no parameter"
+                    " takes such a number")
+    return "not readable as TOML (a value is too long or nested too deeply)"
+
+
+def _finite(v: Any) -> bool:
+    """Whether ``v`` is a number and finite (an int of any size is; a huge one is refused by range)."""
+    return is_number(v) and not isinstance(v, HugeInteger) and (not isinstance(v, float) or math.isfinite(v))
+
+
+def _num(v: Any, what: str) -> float:
+    """``v`` as a finite float of moderate size (axis bounds, steps), or :class:`SweepError`."""
+    if not is_number(v) or isinstance(v, HugeInteger):
+        raise SweepError(f"{what}: expected a number, got {v!r}")
+    try:
+        x = float(v)
+    except OverflowError:
+        x = math.inf
+    if not math.isfinite(x) or abs(x) > AXIS_BOUND:
+        raise SweepError(f"{what}: {v!r} is not a finite number within +-{AXIS_BOUND:g}")
+    return x
 
 
 def _round(x: float) -> float:
@@ -104,29 +149,32 @@ def _axis_values(name: str, spec: Any, source: str, sampling: str) -> Any:
             raise SweepError(f"{where}: linspace count must be a positive integer, got {n!r}")
         if n > AXIS_LIMIT:
             raise SweepError(f"{where}: linspace has {n} values, more than the {AXIS_LIMIT} an axis may have")
-        if not all(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in (a, b)):
+        if not all(_finite(v) for v in (a, b)):
             raise SweepError(f"{where}: linspace needs finite numbers start and stop, got {a!r}, {b!r}")
-        return tuple(_round(v) for v in np.linspace(float(a), float(b), n))
+        return tuple(_round(v) for v in np.linspace(_num(a, f"{where}: linspace"), _num(b, f"{where}: linspace"), n))
     if keys <= {"start", "stop", "step"} and {"start", "stop"} <= keys:
         a, b, st = spec["start"], spec["stop"], spec.get("step", 1)
-        if not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in (a, b, st)) or st == 0:
+        if not all(is_number(v) for v in (a, b, st)) or st == 0:
             raise SweepError(f"{where}: range needs numeric start, stop and a non-zero step; got {spec!r}")
-        if (b - a) / st < 0:
-            raise SweepError(f"{where}: range from {a} to {b} by {st} is empty")
-        if not all(math.isfinite(v) for v in (a, b, st)):
+        if not all(_finite(v) for v in (a, b, st)):
             raise SweepError(f"{where}: range needs finite numbers; got {spec!r}")
-        n = int(math.floor((b - a) / st + 1e-9)) + 1
-        if n > AXIS_LIMIT:
-            raise SweepError(f"{where}: range has {n} values, more than the {AXIS_LIMIT} an axis may have;"
+        fa, fb, fs = (_num(v, f"{where}: range") for v in (a, b, st))
+        count = (fb - fa) / fs
+        if count < 0:
+            raise SweepError(f"{where}: range from {a} to {b} by {st} is empty")
+        if not math.isfinite(count) or count + 1 > AXIS_LIMIT:
+            shown = f"{math.floor(count) + 1}" if math.isfinite(count) else "too many"
+            raise SweepError(f"{where}: range has {shown} values, more than the {AXIS_LIMIT} an axis may have;"
                              f" use a larger step")
+        n = int(math.floor(count + 1e-9)) + 1
         if all(isinstance(v, int) for v in (a, b, st)):
             return tuple(a + k * st for k in range(n))
-        return tuple(_round(a + k * st) for k in range(n))
+        return tuple(_round(fa + k * fs) for k in range(n))
     if {"low", "high"} <= keys <= {"low", "high", "log", "integer"}:
         if sampling != "random":
             raise SweepError(f"{where}: {{low, high}} is a distribution; it needs sampling = \"random\"")
         lo, hi = spec["low"], spec["high"]
-        if not (isinstance(lo, (int, float)) and isinstance(hi, (int, float)) and lo <= hi):
+        if not (is_number(lo) and is_number(hi)) or _num(lo, f"{where}: low") > _num(hi, f"{where}: high"):
             raise SweepError(f"{where}: needs numbers low <= high, got {spec!r}")
         if spec.get("log") and lo <= 0:
             raise SweepError(f"{where}: log sampling needs low > 0")
@@ -157,7 +205,7 @@ def _check_render(render: dict[str, Any], source: str) -> None:
             continue
         vals = [v] if n == 1 else v
         if (not isinstance(vals, list) or len(vals) != n
-                or not all(isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x) for x in vals)):
+                or not all(_finite(x) for x in vals)):
             raise SweepError(f"{where}: expected {'a number' if n == 1 else f'{n} finite numbers'} ({what})")
         if k == "size":
             lo, hi = RENDER_SIZE_RANGE
@@ -165,6 +213,8 @@ def _check_render(render: dict[str, Any], source: str) -> None:
                 raise SweepError(f"{where}: width and height must be integers from {lo} to {hi}")
         elif k == "zoom" and not RENDER_ZOOM_RANGE[0] <= v <= RENDER_ZOOM_RANGE[1]:
             raise SweepError(f"{where}: expected a number from {RENDER_ZOOM_RANGE[0]:g} to {RENDER_ZOOM_RANGE[1]:g}")
+        elif k in ("view", "light", "background", "zoom") and not all(abs(x) <= AXIS_BOUND for x in vals):
+            raise SweepError(f"{where}: expected numbers within +-{AXIS_BOUND:g} ({what})")
         elif k == "light" and math.hypot(*vals) < 1e-12:
             raise SweepError(f"{where}: expected a non-zero direction")
 

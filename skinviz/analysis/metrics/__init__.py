@@ -104,6 +104,7 @@ from skinviz.analysis.metrics.skeleton import (
     skeletonize,
 )
 from skinviz.analysis.metrics.topology import segment_topology
+from skinviz.errors import SkinvizError
 
 __all__ = [
     "pattern_metrics",
@@ -401,19 +402,42 @@ def measure_furrows(tex: Any, res: Any, *, field_images: tuple[np.ndarray, np.nd
                            region=res.faceid >= 0, **kwargs)
 
 
+class ImageError(SkinvizError, OSError):
+    """A height image that cannot be measured (not a regular file, unreadable, too large)."""
+
+
+#: Largest height image measured, in pixels: skinviz's largest grid (8192 x 8192).
+MAX_IMAGE_PIXELS = 8192 * 8192
+
+
 def read_height_image(path: str) -> np.ndarray:
-    """(H, W) float64 in [0, 1] from an image file (first channel; OpenImageIO reads every format)."""
+    """(H, W) float64 in [0, 1] from an image file (first channel; OpenImageIO reads every format).
+
+    The file must be a regular file (a FIFO, device or folder is refused unopened) and its header's
+    size at most :data:`MAX_IMAGE_PIXELS`, checked before any pixel is read; only the first channel
+    is read.
+    """
     import OpenImageIO as oiio
 
+    from skinviz.files import check_readable
+
+    check_readable(path, what="height image", error=ImageError)
     inp = oiio.ImageInput.open(str(path))
     if inp is None:
-        raise OSError(f"cannot read {path}: {oiio.geterror()}")
+        raise ImageError(f"{path}: not a readable image ({oiio.geterror().strip() or 'unknown format'})")
     try:
-        img = inp.read_image(format="float")
+        spec = inp.spec()
+        w, h, d = spec.width, spec.height, max(1, spec.depth)
+        if w <= 0 or h <= 0 or spec.nchannels <= 0:
+            raise ImageError(f"{path}: the image header gives a size of {w}x{h} with {spec.nchannels} channels")
+        if w * h * d > MAX_IMAGE_PIXELS:
+            raise ImageError(f"{path}: {w}x{h} pixels is more than the {MAX_IMAGE_PIXELS} a height image may have"
+                             " (8192 x 8192); scale it down")
+        img = inp.read_image(0, 0, 0, 1, format="float")
     finally:
         inp.close()
     if img is None:
-        raise OSError(f"cannot read {path}")
+        raise ImageError(f"{path}: cannot read the image ({oiio.geterror().strip() or 'truncated or corrupt'})")
     img = np.asarray(img, dtype=np.float64)
     if img.ndim == 3:
         img = img[..., 0]
