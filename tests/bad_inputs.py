@@ -99,6 +99,58 @@ def stl_binary(*, V=TRI_V, F=TRI_F, n: int | None = None, cut: int = 0) -> Build
     return make
 
 
+# glTF: the two triangles of TRI_V/TRI_F; the buffer is the 48 position bytes, then 12 index bytes
+GLTF_BIN = struct.pack("<12f", *(c / 1000 for v in TRI_V for c in v)) + struct.pack("<6H", *(i for f in TRI_F for i in f))
+
+
+def gltf_doc(**changes: Any) -> dict:
+    """A glTF document of the two triangles, buffer in ``m.bin``; ``changes`` are ``"path.to.key": value``
+    (``"bufferViews.0.byteStride": -12``) or top-level keys."""
+    doc = {"asset": {"version": "2.0"},
+           "buffers": [{"uri": "m.bin", "byteLength": 60}],
+           "bufferViews": [{"buffer": 0, "byteOffset": 0, "byteLength": 48},
+                           {"buffer": 0, "byteOffset": 48, "byteLength": 12}],
+           "accessors": [{"bufferView": 0, "componentType": 5126, "count": 4, "type": "VEC3"},
+                         {"bufferView": 1, "componentType": 5123, "count": 6, "type": "SCALAR"}],
+           "meshes": [{"primitives": [{"attributes": {"POSITION": 0}, "indices": 1}]}]}
+    for key, value in changes.items():
+        *parents, last = key.split(".")
+        node = doc
+        for k in parents:
+            node = node[int(k)] if isinstance(node, list) else node[k]
+        if isinstance(node, list):
+            node[int(last)] = value
+        else:
+            node[last] = value
+    return doc
+
+
+def gltf(**changes: Any) -> str:
+    """A .gltf text (see :func:`gltf_doc`); its ``m.bin`` is :data:`GLTF_BIN` (add it to the files)."""
+    return json.dumps(gltf_doc(**changes))
+
+
+def glb(doc: dict | None = None, bin: bytes = GLTF_BIN, tail: bytes = b"") -> bytes:
+    """A binary glTF of ``doc`` (default: the two triangles, buffer 0 the binary chunk), then ``tail``."""
+    doc = gltf_doc() if doc is None else doc
+    doc["buffers"] = [{"byteLength": len(bin)}]
+    js = json.dumps(doc).encode()
+    js += b" " * (-len(js) % 4)
+    bin += b"\0" * (-len(bin) % 4)
+    body = struct.pack("<II", len(js), 0x4E4F534A) + js + struct.pack("<II", len(bin), 0x004E4942) + bin
+    return struct.pack("<III", 0x46546C67, 2, 12 + len(body)) + body + tail
+
+
+def pgm(width: int, height: int) -> Builder:
+    """A binary PGM image of ``width`` x ``height`` black pixels that takes no disk space."""
+    def make(path: Path) -> None:
+        head = f"P5\n{width} {height}\n255\n".encode()
+        with open(path, "wb") as fh:
+            fh.write(head)
+            fh.truncate(len(head) + width * height)
+    return make
+
+
 def project(**sections: Any) -> str:
     """A project document: format, version 1 and ``mesh: {"part": "hand"}`` unless given."""
     doc = {"format": "skinviz-project", "version": 1, "mesh": {"part": "hand"}, **sections}
@@ -124,6 +176,10 @@ BOWTIE = "v 0 0 0\nv 1 0 0\nv 0 1 0\nv -1 0 0\nv 0 -1 0\nf 1 2 3\nf 1 4 5\n"
 DEEP = "[" * 200_000 + "]" * 200_000
 SWEEP = 'base = "hand"\nset = ["resolution=64"]\noutputs = ["height"]\n'  # + [axes] ...
 SWEEP_OK = SWEEP + "[axes]\nscale = [1.0, 1.5]\n"
+HUGE = "9" * 5000  # past Python's 4300-digit int conversion limit
+BIG = "9" * 300  # converts, but overflows a float
+STL_FACET = " facet normal 0 0 1\n  outer loop\n   vertex 0 0 0\n   vertex 1 0 0\n   vertex 0 1 0\n  endloop\n endfacet\n"
+PLY_HEAD = "ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\nproperty float y\nproperty float z\n"
 
 # --- the cases --------------------------------------------------------------------------------
 
@@ -351,4 +407,133 @@ CASES = [
     case("sweep-timeout-negative", {"s.toml": SWEEP_OK}, "sweep s.toml -o out --timeout -1", r"--timeout -1\.0: expected a positive number of seconds"),
     case("sweep-workers-zero", {"s.toml": SWEEP_OK}, "sweep s.toml -o out --workers 0", r"--workers 0: expected a positive number of worker processes"),
     case("sweep-rerun-and-no-retry", {"s.toml": SWEEP_OK}, "sweep s.toml -o out --rerun-failed --no-retry-failed", r"argument --no-retry-failed: not allowed with argument --rerun-failed"),
+    # -- hostile input: counts in headers that the file cannot hold (VTK would abort on them)
+    case("vtk-points-1e10", {"m.vtk": VTK.replace("POINTS 4", "POINTS 10000000000")}, "info m.vtk", r"m\.vtk: the VTK header declares POINTS \(line 5\) = 30000000000, more than a \d+-byte file can hold"),
+    case("vtk-polygons-1e10", {"m.vtk": VTK.replace("POLYGONS 2 8", "POLYGONS 10000000000 8")}, "info m.vtk", r"declares POLYGONS \(line 7\) = 10000000000"),
+    case("vtk-polygons-size-1e10", {"m.vtk": VTK.replace("POLYGONS 2 8", "POLYGONS 2 10000000000")}, "info m.vtk", r"declares POLYGONS \(line 7\) = 10000000000"),
+    case("vtk-point-data-1e10", {"m.vtk": VTK + "POINT_DATA 10000000000\n"}, "info m.vtk", r"declares POINT_DATA"),
+    case("vtk-count-not-number", {"m.vtk": VTK.replace("POINTS 4", "POINTS x4")}, "info m.vtk", r"m\.vtk:5: POINTS 'x4' is not a count"),
+    case("vtk-count-huge-digits", {"m.vtk": VTK.replace("POINTS 4", "POINTS " + HUGE)}, "info m.vtk", r"m\.vtk:5: POINTS '9+' is not a count"),
+    case("vtp-points-1e10", {"m.vtp": VTP.replace('NumberOfPoints="4"', 'NumberOfPoints="10000000000"')}, "info m.vtp", r"m\.vtp: the VTK header declares NumberOfPoints = 10000000000"),
+    case("vtp-polys-1e10", {"m.vtp": VTP.replace('NumberOfPolys="2"', 'NumberOfPolys="10000000000"')}, "info m.vtp", r"declares NumberOfPolys = 10000000000"),
+    case("vtp-components-huge", {"m.vtp": VTP.replace('NumberOfComponents="3"', 'NumberOfComponents="1000000000"')}, "info m.vtp", r"NumberOfComponents=1000000000"),
+    case("vtp-count-negative", {"m.vtp": VTP.replace('NumberOfPoints="4"', 'NumberOfPoints="-4"')}, "info m.vtp", r"NumberOfPoints=\"-4\" is not a count"),
+    # -- hostile input: glTF offsets, strides and counts
+    case("gltf-negative-stride", {"m.gltf": gltf(**{"bufferViews.0.byteStride": -12}), "m.bin": GLTF_BIN}, "info m.gltf", r"m\.gltf: glTF bufferView 0 byteStride = -12 is not an integer from 4 to 252"),
+    case("gltf-huge-stride", {"m.gltf": gltf(**{"bufferViews.0.byteStride": 2**62}), "m.bin": GLTF_BIN}, "info m.gltf", r"byteStride = \d+ is not an integer from 4 to 252"),
+    case("gltf-stride-too-small", {"m.gltf": gltf(**{"bufferViews.0.byteStride": 4}), "m.bin": GLTF_BIN}, "info m.gltf", r"byteStride 4 is less than an element's 12 bytes"),
+    case("gltf-count-past-view", {"m.gltf": gltf(**{"accessors.0.count": 5}), "m.bin": GLTF_BIN}, "info m.gltf", r"accessor 0 \(POSITION\) reaches past the end of its bufferView"),
+    case("gltf-count-huge", {"m.gltf": gltf(**{"accessors.0.count": 10**15}), "m.bin": GLTF_BIN}, "info m.gltf", r"claims 1000000000000000 elements"),
+    case("gltf-count-negative", {"m.gltf": gltf(**{"accessors.0.count": -1}), "m.bin": GLTF_BIN}, "info m.gltf", r"count = -1 is not an integer from 1"),
+    case("gltf-offset-negative", {"m.gltf": gltf(**{"accessors.0.byteOffset": -8}), "m.bin": GLTF_BIN}, "info m.gltf", r"byteOffset = -8 is not an integer from 0"),
+    case("gltf-offset-float", {"m.gltf": gltf(**{"bufferViews.1.byteOffset": 1.5}), "m.bin": GLTF_BIN}, "info m.gltf", r"bufferView 1 byteOffset = 1\.5 is not an integer"),
+    case("gltf-view-past-buffer", {"m.gltf": gltf(**{"bufferViews.1.byteLength": 100}), "m.bin": GLTF_BIN}, "info m.gltf", r"bufferView 1 \(read by accessor 1 \(indices\)\) reaches past the end of its buffer \(48 \+ 100 > 60 bytes\)"),
+    case("gltf-accessor-missing", {"m.gltf": gltf(**{"meshes.0.primitives.0.attributes.POSITION": 7}), "m.bin": GLTF_BIN}, "info m.gltf", r"glTF accessor \(POSITION\) 7 does not exist \(the file has 2\)"),
+    case("gltf-index-huge-int", {"m.gltf": gltf().replace('"POSITION": 0', '"POSITION": ' + HUGE), "m.bin": GLTF_BIN}, "info m.gltf", r"accessor \(POSITION\) index = inf is not an integer"),
+    case("gltf-indices-not-triangles", {"m.gltf": gltf(**{"accessors.1.count": 5}), "m.bin": GLTF_BIN}, "info m.gltf", r"5 indices is not a whole number of triangles"),
+    case("gltf-indices-past", {"m.gltf": gltf(**{"accessors.0.count": 2, "bufferViews.0.byteLength": 24}), "m.bin": GLTF_BIN}, "info m.gltf", r"indices of primitive 0 of mesh 0 reach past its 2 vertices"),
+    case("gltf-position-type", {"m.gltf": gltf(**{"accessors.0.type": "VEC2"}), "m.bin": GLTF_BIN}, "info m.gltf", r"accessor 0 \(POSITION\) has componentType 5126 and type 'VEC2'; expected one of 5126 and VEC3"),
+    case("gltf-no-attributes", {"m.gltf": gltf(**{"meshes.0.primitives.0": {"indices": 1}}), "m.bin": GLTF_BIN}, "info m.gltf", r"m\.gltf: glTF primitive 0 of mesh 0 has no POSITION attribute"),
+    case("gltf-attributes-list", {"m.gltf": gltf(**{"meshes.0.primitives.0.attributes": [0]}), "m.bin": GLTF_BIN}, "info m.gltf", r"has no POSITION attribute"),
+    case("gltf-primitives-missing", {"m.gltf": gltf(**{"meshes.0": {}}), "m.bin": GLTF_BIN}, "info m.gltf", r"glTF mesh 0 has no primitives"),
+    case("gltf-mesh-not-object", {"m.gltf": gltf(meshes=[5])}, "info m.gltf", r"glTF mesh 0 is not a JSON object"),
+    case("gltf-document-list", {"m.gltf": "[1, 2]"}, "info m.gltf", r"glTF document is not a JSON object"),
+    case("gltf-sparse-index-past", {"m.gltf": gltf(**{"accessors.0.sparse": {"count": 1, "indices": {"bufferView": 1, "byteOffset": 4, "componentType": 5123}, "values": {"bufferView": 0}}, "accessors.0.count": 2, "bufferViews.0.byteLength": 24}), "m.bin": GLTF_BIN}, "info m.gltf", r"sparse indices must increase and stay below the accessor's count 2"),
+    case("gltf-sparse-count-past", {"m.gltf": gltf(**{"accessors.0.sparse": {"count": 9, "indices": {"bufferView": 1, "componentType": 5123}, "values": {"bufferView": 0}}}), "m.bin": GLTF_BIN}, "info m.gltf", r"sparse count = 9 is not an integer from 1 to 4"),
+    case("gltf-sparse-bad-type", {"m.gltf": gltf(**{"accessors.0.sparse": {"count": 1, "indices": {"bufferView": 1, "componentType": 5126}, "values": {"bufferView": 0}}}), "m.bin": GLTF_BIN}, "info m.gltf", r"sparse indices have componentType 5126"),
+    case("glb-junk-after-magic", {"m.glb": b"glTF" + bytes(range(256)) * 4}, "info m.glb", r"m\.glb: not a readable glTF 2\.0 file"),
+    case("glb-length-past-end", {"m.glb": glb()[:-8]}, "info m.glb", r"the header gives a length of \d+ bytes, the file has \d+ \(truncated\?\)"),
+    case("glb-json-junk", {"m.glb": b"glTF" + struct.pack("<II", 2, 28) + struct.pack("<II", 8, 0x4E4F534A) + b"\xff{junk}!"}, "info m.glb", r"byte 0 of its JSON is not UTF-8"),
+    case("glb-version-1", {"m.glb": b"glTF" + struct.pack("<II", 1, 28) + bytes(16)}, "info m.glb", r"binary glTF version 1; only 2 is read"),
+    case("glb-no-bin-chunk", {"m.glb": glb()[:12 + 8 + len(json.dumps(gltf_doc(buffers=[{"byteLength": 60}])))]}, "info m.glb", r"m\.glb: not a readable glTF 2\.0 file"),
+    # -- hostile input: glTF buffers read only from the model's folder
+    case("gltf-uri-absolute", {"m.gltf": gltf(**{"buffers.0.uri": "/etc/passwd"})}, "info m.gltf", r"buffer 0 uri '/etc/passwd' is not a relative path: external buffers are read only from the model's folder"),
+    case("gltf-uri-file-url", {"m.gltf": gltf(**{"buffers.0.uri": "file:///etc/passwd"})}, "info m.gltf", r"uri 'file:///etc/passwd' is not a relative path"),
+    case("gltf-uri-climbs", {"m.gltf": gltf(**{"buffers.0.uri": "../../m.bin"})}, "info m.gltf", r"uri '\.\./\.\./m\.bin' leads out of the model's folder"),
+    case("gltf-uri-climbs-encoded", {"m.gltf": gltf(**{"buffers.0.uri": "%2e%2e/%2e%2e/m.bin"})}, "info m.gltf", r"leads out of the model's folder"),
+    case("gltf-uri-symlink-out", {"m.gltf": gltf(), "m.bin": link("/etc/passwd")}, "info m.gltf", r"uri 'm\.bin' leads out of the model's folder"),
+    case("gltf-uri-missing", {"m.gltf": gltf()}, "info m.gltf", r"m\.gltf: glTF buffer 0: its file 'm\.bin' cannot be read \(no such glTF buffer file"),
+    case("gltf-uri-folder", {"m.gltf": gltf(), "m.bin": FOLDER}, "info m.gltf", r"its file 'm\.bin' cannot be read \(not a regular file \(a folder\)"),
+    case("gltf-uri-fifo", {"m.gltf": gltf(), "m.bin": FIFO}, "info m.gltf", r"its file 'm\.bin' cannot be read \(not a regular file \(a named pipe\)"),
+    case("gltf-uri-short-file", {"m.gltf": gltf(), "m.bin": GLTF_BIN[:30]}, "info m.gltf", r"its file 'm\.bin' has 30 bytes, less than the buffer's byteLength 60"),
+    case("gltf-uri-nul", {"m.gltf": gltf(**{"buffers.0.uri": "m.bin\u0000x"}), "m.bin": GLTF_BIN}, "info m.gltf", r"contains a NUL byte"),
+    case("gltf-uri-not-string", {"m.gltf": gltf(**{"buffers.0.uri": 5})}, "info m.gltf", r"glTF buffer 0 uri is not a string"),
+    case("gltf-data-uri-bad", {"m.gltf": gltf(**{"buffers.0.uri": "data:application/octet-stream;base64,@@@"})}, "info m.gltf", r"the data: URI is not valid base64"),
+    # -- hostile input: files that would give a wrong mesh silently
+    case("stl-ascii-facet-2-vertices", {"m.stl": "solid t\n" + STL_FACET.replace("   vertex 0 1 0\n", "") + "endsolid t\n"}, "info m.stl", r"m\.stl:6: ASCII STL facet 1 has 2 vertices; a facet has exactly 3"),
+    case("stl-ascii-facet-4-vertices", {"m.stl": "solid t\n" + STL_FACET.replace("   vertex 0 1 0\n", "   vertex 0 1 0\n   vertex 1 1 0\n") + "endsolid t\n"}, "info m.stl", r"m\.stl:7: ASCII STL facet 1 has more than 3 vertices"),
+    case("stl-ascii-vertex-2-coordinates", {"m.stl": "solid t\n" + STL_FACET.replace("vertex 1 0 0", "vertex 1 0") + "endsolid t\n"}, "info m.stl", r"m\.stl:5: ASCII STL vertex needs 3 coordinates"),
+    case("stl-ascii-no-loop", {"m.stl": "solid t\n" + STL_FACET.replace("  outer loop\n", "") + "endsolid t\n"}, "info m.stl", r"m\.stl:3: ASCII STL: 'vertex' where 'outer' was expected"),
+    case("stl-ascii-no-facets", {"m.stl": "solid t\nendsolid t\n"}, "info m.stl", r"the mesh is empty"),
+    case("ply-duplicate-x", {"m.ply": PLY_HEAD.replace("property float z", "property float x") + "element face 1\nproperty list uchar int vertex_indices\nend_header\n0 0 0\n1 0 0\n0 1 0\n3 0 1 2\n"}, "info m.ply", r"m\.ply: header line 6: element 'vertex' has a second property 'x'"),
+    case("ply-two-vertex-elements", {"m.ply": PLY_HEAD + "element vertex 3\nproperty float x\nend_header\n"}, "info m.ply", r"m\.ply: header line 7: a second element 'vertex'; a PLY file has one of each"),
+    case("ply-count-huge-digits", {"m.ply": PLY_HEAD.replace("vertex 3", "vertex " + HUGE) + "end_header\n"}, "info m.ply", r"expected 'element NAME COUNT'"),
+    case("ply-binary-list-count-negative", {"m.ply": "ply\nformat binary_little_endian 1.0\nelement face 1\nproperty list char int vertex_indices\nend_header\n\xff"}, "info m.ply", r"PLY data ends early|fewer than 3"),
+    # -- hostile input: sizes refused before reading
+    case("obj-sparse-10g", {"m.obj": sparse(10 * 2**30)}, "info m.obj", r"m\.obj: 10\.0 GiB, larger than the 4 GiB a mesh file may have"),
+    case("obj-dev-zero", {"m.obj": link("/dev/zero")}, "info m.obj", r"m\.obj: not a regular file \(a character device\)"),
+    case("glb-dev-zero", {"m.glb": link("/dev/zero")}, "info m.glb", r"not a regular file \(a character device\)"),
+    case("metrics-image-12288", {"h.pgm": pgm(12288, 12288)}, "metrics h.pgm", r"h\.pgm: 12288x12288 pixels is more than the 67108864 a height image may have"),
+    case("metrics-image-dev-zero", {"h.png": link("/dev/zero")}, "metrics h.png", r"h\.png: not a regular file \(a character device\)"),
+    case("metrics-image-fifo", {"h.png": FIFO}, "metrics h.png", r"h\.png: not a regular file \(a named pipe\)"),
+    case("metrics-image-garbage", {"h.png": "not an image"}, "metrics h.png", r"h\.png: not a readable image"),
+    case("metrics-image-missing", {}, "metrics h.png", r"h\.png: no such height image"),
+    # -- hostile input: absurd numbers in project files, --set, sweep files and options
+    case("project-seed-5000-digits", {"p.json": project(furrows={"seed": "SEED"}).replace('"SEED"', HUGE)}, "info p.json", r"FurrowParams\.seed = <an integer of 5000 digits> is out of range"),
+    case("project-seed-300-digits", {"p.json": project(furrows={"seed": "SEED"}).replace('"SEED"', BIG)}, "info p.json", r"FurrowParams\.seed = <an integer of 300 digits> is out of range"),
+    case("project-scale-300-digits", {"p.json": project(furrows={"scale": "S"}).replace('"S"', BIG)}, "info p.json", r"FurrowParams\.scale = <an integer of 300 digits> is out of range"),
+    case("project-resolution-negative-huge", {"p.json": project(projection={"resolution": "R"}).replace('"R"', "-" + HUGE)}, "info p.json", r"ProjectionParams\.resolution = -<an integer of 5000 digits> is out of range"),
+    case("project-version-5000-digits", {"p.json": project().replace('"version": 1', '"version": ' + HUGE)}, "info p.json", r"no valid version number"),
+    case("project-vertex-5000-digits", {"p.json": project(constraints=[{"vertex": "V", "d1": [1, 0, 0], "d2": [0, 1, 0]}]).replace('"V"', HUGE)}, "info p.json", r"Constraint\.vertex = <an integer of 5000 digits> must be a non-negative integer"),
+    case("project-d1-300-digits", {"p.json": project(constraints=[{"vertex": 1, "d1": ["D", 0, 0], "d2": [0, 1, 0]}]).replace('"D"', BIG)}, "info p.json", r"Constraint\.d1 at vertex 1 = \(<an integer of 300 digits>, 0, 0\) must be three numbers"),
+    case("project-axis-5000-digits", {"p.json": project(projection={"axis": ["A", 0, 0]}).replace('"A"', HUGE)}, "info p.json", r"ProjectionParams\.axis = .* must be three finite numbers"),
+    case("project-center-1e308", {"p.json": project(projection={"kind": "cylindrical", "center": [1e308, 0, 0]})}, "info p.json", r"ProjectionParams\.center = .* is out of range: coordinates must be within \+-1e\+30"),
+    case("project-mesh-path-nul", {"p.json": project(mesh={"path": "m\u0000.obj"})}, "info p.json", r"a file name cannot contain a NUL byte"),
+    case("set-seed-5000-digits", {}, "info hand --set seed=" + HUGE, r"FurrowParams\.seed = <an integer of 5000 digits> is out of range"),
+    case("set-seed-300-digits", {}, "info hand --set seed=" + BIG, r"FurrowParams\.seed = <an integer of 300 digits> is out of range"),
+    case("set-margin-300-digits", {}, "info hand --set margin=" + BIG, r"ProjectionParams\.margin = <an integer of 300 digits> is out of range"),
+    case("set-center-1e308", {}, "info hand --set kind=cylindrical --set center=1e308,0,0", r"ProjectionParams\.center = .* is out of range"),
+    case("set-deep-nesting", {}, "info hand --set axis=" + "[" * 100000, r"nested too deeply"),
+    case("option-seed-5000-digits", {}, "generate hand -o out --seed " + HUGE, r"argument --seed: <an integer of 5000 digits> is out of range"),
+    case("option-resolution-300-digits", {}, "generate hand -o out --resolution " + BIG, r"argument --resolution: <an integer of 300 digits> is out of range"),
+    case("option-workers-300-digits", {"s.toml": SWEEP_OK}, "sweep s.toml -o out --workers " + BIG, r"--workers|workers"),
+    case("render-light-1e308", {}, "render hand -o r.png --light 1e308,0,0", r"--light = 1e308,0,0: expected a non-zero direction x,y,z of finite numbers \(each within \+-1e15\)"),
+    case("render-view-1e308", {}, "render hand -o r.png --view 1e308,0", r"--view = 1e308,0: azimuth and elevation must be within"),
+    case("render-size-300-digits", {}, "render hand -o r.png --size " + BIG + "x10", r"--size = 9+x10: width and height must be 16 to 8192 pixels"),
+    case("sweep-axis-5000-digits", {"s.toml": SWEEP + "[axes]\nseed = [" + HUGE + "]\n"}, "sweep s.toml -o out", r"s\.toml: line 5: 'seed': an integer of 5000 digits"),
+    case("sweep-axis-300-digits", {"s.toml": SWEEP + "[axes]\nseed = [1, " + BIG + "]\n"}, "sweep s.toml -o out", r"FurrowParams\.seed = <an integer of 300 digits> is out of range"),
+    case("sweep-range-300-digits", {"s.toml": SWEEP + "[axes]\nseed = {start = 0, stop = " + BIG + "}\n"}, "sweep s.toml -o out", r"axis 'seed': range: 9+ is not a finite number within \+-1e\+15"),
+    case("sweep-range-step-1e-300", {"s.toml": SWEEP + "[axes]\nbump = {start = 0, stop = 1e10, step = 1e-300}\n"}, "sweep s.toml -o out", r"axis 'bump': range has too many values, more than the 1000000"),
+    case("sweep-range-step-tiny", {"s.toml": SWEEP + "[axes]\nbump = {start = 0, stop = 1, step = 1e-300}\n"}, "sweep s.toml -o out", r"axis 'bump': range has \d+ values, more than the 1000000"),
+    case("sweep-linspace-300-digits", {"s.toml": SWEEP + "[axes]\nbump = {linspace = [0, " + BIG + ", 3]}\n"}, "sweep s.toml -o out", r"linspace: 9+ is not a finite number"),
+    case("sweep-random-300-digits", {"s.toml": 'sampling = "random"\nsamples = 2\n' + SWEEP + "[axes]\nbump = {low = 0, high = " + BIG + "}\n"}, "sweep s.toml -o out", r"high: 9+ is not a finite number"),
+    case("sweep-render-light-1e308", {"s.toml": SWEEP_OK + "[render]\nlight = [1e308, 0, 0]\n"}, "sweep s.toml -o out", r"\[render\] light = \[1e\+308, 0, 0\]: expected numbers within \+-1e\+15"),
+    case("sweep-render-size-300-digits", {"s.toml": SWEEP_OK + "[render]\nsize = [" + BIG + ", 10]\n"}, "sweep s.toml -o out", r"width and height must be integers from 16 to 8192"),
+    case("sweep-not-utf8", {"s.toml": b"base = \"h\xffand\"\n"}, "sweep s.toml -o out", r"s\.toml:1: not a sweep file: byte 9 is not UTF-8 text"),
+    case("sweep-center-1e308", {"s.toml": SWEEP + '[axes]\n"projection.center" = [[1e308, 0, 0]]\n'}, "sweep s.toml -o out", r"ProjectionParams\.center = .* is out of range"),
+    # -- hostile input: special files where a regular file is expected
+    case("sweep-fifo", {"s.toml": FIFO}, "sweep s.toml -o out", r"s\.toml: not a regular file \(a named pipe\); give a sweep file"),
+    case("sweep-dev-zero", {"s.toml": link("/dev/zero")}, "sweep s.toml -o out", r"s\.toml: not a regular file \(a character device\)"),
+    case("sweep-folder", {"s.toml": FOLDER}, "sweep s.toml -o out", r"s\.toml: not a regular file \(a folder\)"),
+    case("sweep-huge", {"s.toml": sparse(5 * 2**20)}, "sweep s.toml -o out", r"s\.toml: 5\.0 MiB, larger than the 4 MiB a sweep file may have"),
+    # -- hostile input: nonsense that must be refused
+    case("fields-spacing-0", {}, "fields hand -o f.png --spacing 0", r"argument --spacing: 0\.0 is out of range \(0\.0, 10000\.0\]"),
+    case("fields-spacing-negative", {}, "fields hand -o f.png --spacing -3", r"argument --spacing: -3\.0 is out of range"),
+    case("fields-spacing-nan", {}, "fields hand -o f.png --spacing nan", r"argument --spacing: nan is out of range"),
+    case("fields-bad-suffix", {}, "fields hand -o out.xyz", r"-o out\.xyz: unknown picture type '\.xyz'; use one of \.png"),
+    case("fields-onto-folder", {"f.png": FOLDER}, "fields hand -o f.png", r"-o f\.png is a folder"),
+    case("generate-output-empty", {}, "generate hand -o ''", r"argument -o/--output: the path is empty"),
+    case("render-output-empty", {}, "render hand -o ''", r"argument -o/--output: the path is empty"),
+    case("metrics-threshold-bogus", {}, "metrics hand --threshold bogus", r"argument --threshold: 'bogus' is not a number; give a height in \(0, 1\] or 'otsu'"),
+    case("metrics-threshold-nan", {}, "metrics hand --threshold nan", r"argument --threshold: nan is out of range"),
+    case("metrics-texel-size-0", {}, "metrics hand --texel-size-mm 0", r"argument --texel-size-mm: 0\.0 is out of range"),
+    case("metrics-texel-size-negative", {}, "metrics hand --texel-size-mm -1", r"argument --texel-size-mm: -1\.0 is out of range"),
+    case("sweep-axes-one-parameter", {"s.toml": SWEEP + "[axes]\nscale = [1.0]\n\"furrows.scale\" = [1.5]\n"}, "sweep s.toml -o out", r"s\.toml: axes 'scale' and 'furrows\.scale' both name furrows\.scale; keep one axis per parameter"),
+    case("sweep-report-only-missing", {"s.toml": SWEEP_OK}, "sweep s.toml -o out --report-only", r"-o out: no such sweep folder; --report-only rewrites the reports"),
+    case("sweep-base-bad-mesh", {"s.toml": SWEEP_OK.replace('"hand"', '"m.obj"'), "m.obj": OBJ.replace("f 1 2 3", "f 1 2 9")}, "sweep s.toml -o out", r"s\.toml: base 'm\.obj': its mesh cannot be loaded: .*m\.obj:5: face index 9"),
+    case("sweep-base-empty-mesh", {"s.toml": SWEEP_OK.replace('"hand"', '"m.stl"'), "m.stl": ""}, "sweep s.toml -o out", r"base 'm\.stl': its mesh cannot be loaded: .*m\.stl: the file is empty"),
+    case("app-size-bogus", {}, "app hand --size axb", r"--size 'axb': expected WxH"),
+    case("app-size-tiny", {}, "app hand --size 1x1", r"--size '1x1': expected WxH with whole numbers of pixels from 16 to 8192"),
+    case("app-screenshot-suffix", {}, "app hand --screenshot x.xyz", r"--screenshot x\.xyz: unknown picture type '\.xyz'"),
+    case("app-glb-junk", {"m.glb": b"glTF" + bytes(range(256))}, "app m.glb", r"m\.glb: not a readable glTF 2\.0 file"),
 ]

@@ -820,6 +820,7 @@ def cmd_app(args: argparse.Namespace) -> int:
     """Run the application for parsed arguments."""
     from skinviz.project import open_target
 
+    size, shot = _check_app_options(args)
     if not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY") or os.environ.get("QT_QPA_PLATFORM")):
         # Qt would abort the process with a message that blames missing libraries
         raise SystemExit("skinviz app: no display. Run it on a desktop, over `ssh -X`, or on a virtual screen:"
@@ -828,26 +829,68 @@ def cmd_app(args: argparse.Namespace) -> int:
     t = Path(str(args.target))
     path = t.resolve() if t.suffix.lower() == ".json" and t.exists() else None
     session = Session(project, path=path, autosave_dir=args.autosave_dir)
-    shot = Path(args.screenshot) if args.screenshot else None
-    try:
-        w, h = (int(v) for v in str(args.size or "1280x720").lower().split("x"))
-    except ValueError:
-        raise SystemExit(f"skinviz app: --size {args.size!r}: expected WxH, e.g. 1280x860") from None
     app = QApplication.instance() or QApplication(sys.argv[:1])
     app.setOrganizationName("skinviz")
     app.setApplicationName("skinviz")
-    win = MainWindow(session, size=(w, h) if args.size else None)
+    win = MainWindow(session, size=size)
     win.show()
+    failed: list[str] = []
     if shot is not None:
+
+        def take() -> None:
+            try:
+                win.screenshot(shot)
+            except OSError as exc:  # never leave the window open: the command would not end
+                failed.append(f"--screenshot {shot}: {exc}")
+            win.close()
 
         def done(r: JobResult) -> None:
             if r.stage == "full":
-                QTimer.singleShot(200, lambda: (win.screenshot(shot), win.close()))
+                QTimer.singleShot(200, take)
 
         win.resultApplied.connect(done)
     else:
         QTimer.singleShot(0, win.offer_recovery)
-    return int(app.exec())
+    code = int(app.exec())
+    if failed:
+        raise OSError(failed[0])
+    return code
+
+
+#: Picture types ``--screenshot`` writes (Qt's image writers).
+SCREENSHOT_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".ppm", ".tif", ".tiff", ".webp")
+
+
+def _check_app_options(args: argparse.Namespace) -> tuple[tuple[int, int] | None, Path | None]:
+    """``--size`` as (width, height) and ``--screenshot`` as a path, checked before any window."""
+    from skinviz.errors import SkinvizError
+    from skinviz.numbers import parse_number
+    from skinviz.params import RENDER_SIZE_RANGE, ParameterError
+
+    size = None
+    if args.size is not None:
+        parts = str(args.size).lower().split("x")
+        lo, hi = RENDER_SIZE_RANGE
+        if len(parts) != 2:
+            raise ParameterError(f"--size {args.size!r}: expected WxH, e.g. 1280x860")
+        try:
+            w, h = (int(parse_number(v, "--size", lo, hi, integer=True)) for v in parts)
+        except SkinvizError:
+            raise ParameterError(f"--size {args.size!r}: expected WxH with whole numbers of pixels from {lo} to {hi},"
+                                 " e.g. 1280x860") from None
+        size = (w, h)
+    shot = None
+    if args.screenshot is not None:
+        text = str(args.screenshot)
+        if not text.strip() or "\0" in text:
+            raise ParameterError(f"--screenshot {text!r}: give a picture file name such as shot.png")
+        shot = Path(text)
+        if shot.suffix.lower() not in SCREENSHOT_SUFFIXES:
+            raise ParameterError(f"--screenshot {text}: unknown picture type {shot.suffix or '(none)'!r}; use one of"
+                                 f" {', '.join(SCREENSHOT_SUFFIXES)}")
+        if shot.is_dir():
+            raise ParameterError(f"--screenshot {text} is a folder; give a picture file name such as shot.png")
+    return size, shot
 
 
 if __name__ == "__main__":  # pragma: no cover

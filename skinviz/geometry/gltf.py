@@ -193,7 +193,7 @@ class _Reader:
     def view(self, index: Any, what: str) -> tuple[bytes, int | None]:
         """The bytes of buffer view ``index`` and its stride."""
         path = self.path
-        v = _item(self.views, index, f"bufferView ({what})", path)
+        v = _item(self.views, index, "bufferView", path)
         data = self.buffers.get(v.get("buffer"))
         off = _int(v.get("byteOffset", 0), f"bufferView {index} byteOffset", path)
         n = _int(v.get("byteLength"), f"bufferView {index} byteLength", path, 1)
@@ -201,7 +201,7 @@ class _Reader:
         if stride is not None:
             stride = _int(stride, f"bufferView {index} byteStride", path, 4, 252)
         if off + n > len(data):
-            raise _error(path, f"glTF bufferView {index} ({what}) reaches past the end of its buffer"
+            raise _error(path, f"glTF bufferView {index} (read by {what}) reaches past the end of its buffer"
                                f" ({off} + {n} > {len(data)} bytes)")
         return data[off: off + n], stride
 
