@@ -497,6 +497,10 @@ def _read_vtk(data: bytes, path: Path):
     if poly is None or poly.GetPoints() is None or poly.GetNumberOfPolys() == 0:
         raise MeshError(f"{path}: VTK could not read any polygons from this file; is it a complete VTK"
                         " PolyData file?")
+    n_points = poly.GetNumberOfPoints()
+    for kind, cells in (("vertices", poly.GetVerts()), ("lines", poly.GetLines()), ("polygons", poly.GetPolys()),
+                        ("triangle strips", poly.GetStrips())):
+        _check_vtk_cells(path, kind, cells, n_points, vtk_to_numpy)
     tri = vtkTriangleFilter()
     tri.SetInputData(poly)
     tri.PassVertsOff()
@@ -506,6 +510,25 @@ def _read_vtk(data: bytes, path: Path):
     V = vtk_to_numpy(out.GetPoints().GetData()).astype(np.float64)
     conn = vtk_to_numpy(out.GetPolys().GetConnectivityArray()).astype(np.int64)
     return V, conn.reshape(-1, 3)
+
+
+def _check_vtk_cells(path: Path, kind: str, cells, n_points: int, vtk_to_numpy) -> None:
+    """Refuse a cell array whose offsets or indices do not fit its connectivity and points (VTK's
+    filters would read past them)."""
+    if cells is None or cells.GetNumberOfCells() == 0:
+        return
+    offsets = vtk_to_numpy(cells.GetOffsetsArray()).astype(np.int64)
+    conn = vtk_to_numpy(cells.GetConnectivityArray()).astype(np.int64)
+    if offsets.size == 0 or offsets[0] != 0 or offsets[-1] != conn.size or np.any(np.diff(offsets) < 0):
+        raise MeshError(f"{path}: the VTK {kind} do not match their point counts and indices (a cell's size"
+                        " reaches past the list); the file is corrupt")
+    if conn.size and (conn.min() < 0 or conn.max() >= n_points):
+        pos = int(np.flatnonzero((conn < 0) | (conn >= n_points))[0])
+        k = int(np.searchsorted(offsets, pos, side="right")) - 1
+        cell = conn[offsets[k]: offsets[k + 1]]
+        what = "face" if kind == "polygons" else f"VTK {kind[:-1]}"
+        shown = cell.tolist() if cell.size <= 12 else f"{cell[:12].tolist()[:-1]}..."
+        raise MeshError(f"{path}: {what} {k} = {shown} indexes past the {n_points} vertices")
 
 
 def _read_gltf(data: bytes, path: Path):

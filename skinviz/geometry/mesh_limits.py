@@ -89,6 +89,7 @@ def check_vtk_header(path: Path, data: bytes, error: type[Exception]) -> None:
         counts.append(("NumberOfPoints x NumberOfComponents", points * comps))
     else:
         limit = size // _MIN_BYTES
+        _check_legacy_cells(path, data, error)
         for lineno, raw in enumerate(data.split(b"\n"), 1):
             parts = raw.decode("latin-1").split()
             if not parts:
@@ -115,3 +116,49 @@ def check_vtk_header(path: Path, data: bytes, error: type[Exception]) -> None:
         if avail is not None and n * 16 > avail:
             raise error(f"{path}: the VTK header declares {name} = {n}, which needs more memory than the"
                         f" {avail / 2**30:.1f} GiB available")
+
+
+_CELL_LINE = re.compile(rb"^[ \t]*(VERTICES|LINES|POLYGONS|TRIANGLE_STRIPS)[ \t]+(\d{1,18})[ \t]+(\d{1,18})[ \t]*\r?$",
+                        re.M | re.I)
+_KEYWORD_LINE = re.compile(rb"^[ \t]*[A-Za-z]", re.M)
+
+
+def _check_legacy_cells(path: Path, data: bytes, error: type[Exception]) -> None:
+    """Walk the cell lists of a legacy ``.vtk`` file (``POLYGONS n size`` then ``size`` integers, each
+    cell its point count and that many indices) and refuse one whose counts run past the list or do
+    not add up: VTK's reader would read past its buffer. Files in the newer layout (``OFFSETS`` and
+    ``CONNECTIVITY`` arrays) are checked after VTK has read them."""
+    import numpy as np
+
+    binary = re.search(rb"^[ \t]*BINARY[ \t]*\r?$", data[:1024], re.M | re.I) is not None
+    for m in _CELL_LINE.finditer(data):
+        key, n, total = m.group(1).decode().upper(), int(m.group(2)), int(m.group(3))
+        start = m.end() + 1
+        if re.match(rb"\s*OFFSETS", data[start: start + 64]):
+            continue
+        if binary:
+            if start + 4 * total > len(data):
+                raise error(f"{path}: VTK could not read any polygons from this file; is it a complete VTK PolyData"
+                            f" file? ({key} {n} {total}: the file ends before the list's {total} integers)")
+            arr = np.frombuffer(data, dtype=">i4", count=total, offset=start).astype(np.int64)
+        else:
+            end = _KEYWORD_LINE.search(data, start)
+            chunk = data[start: end.start() if end else len(data)].split(None, total + 1)
+            if len(chunk) < total:
+                raise error(f"{path}: VTK could not read any polygons from this file; is it a complete VTK PolyData"
+                            f" file? ({key} {n} {total}: the list has only {len(chunk)} of its {total} integers;"
+                            " the file is truncated)")
+            try:
+                arr = np.array(chunk[:total], dtype=np.int64)
+            except (ValueError, OverflowError):
+                raise error(f"{path}: {key} {n} {total}: the cell list has entries that are not integers") from None
+        i = 0
+        for k in range(n):
+            if i >= total:
+                raise error(f"{path}: {key} {n} {total}: the list ends at cell {k} of {n}")
+            c = int(arr[i])
+            if c < 0 or i + 1 + c > total:
+                raise error(f"{path}: {key} {n} {total}: cell {k} claims {c} points, more than the list has left")
+            i += 1 + c
+        if i != total:
+            raise error(f"{path}: {key} {n} {total}: the {n} cells take {i} integers, not {total}")
