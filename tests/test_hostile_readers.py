@@ -169,3 +169,80 @@ def test_huge_integers_are_kept_unconverted_and_refused_by_name():
     for bad in ("nan", "inf", "-inf", "9" * 5000, "1.5"):
         with pytest.raises(ValueError):
             parse_number(bad, "--n", 0, 10, integer=True)
+
+
+_PEAK = """
+import sys
+from skinviz.errors import SkinvizError
+from skinviz.geometry.mesh_formats import read_mesh_file
+import vtkmodules.vtkIOLegacy, vtkmodules.vtkFiltersCore  # imported before the peak is taken
+
+
+def hwm():  # the peak resident size of this process image in KiB (ru_maxrss survives exec)
+    with open("/proc/self/status") as fh:
+        return next(int(ln.split()[1]) for ln in fh if ln.startswith("VmHWM:"))
+
+
+base = hwm()
+try:
+    read_mesh_file(sys.argv[1])
+    print("read", end=" ")
+except SkinvizError as exc:
+    print("refused", end=" ")
+print(hwm() - base)
+"""
+
+
+def _peak_kib(path: Path) -> tuple[str, int]:
+    import subprocess
+
+    out = subprocess.run([sys.executable, "-c", _PEAK, str(path)], capture_output=True, text=True, check=True,
+                         env={**os.environ, "OPENBLAS_NUM_THREADS": "1"}).stdout.split()
+    return out[0], int(out[1])
+
+
+def _binary_ply(path: Path, n: int, claim: int) -> None:
+    rng = np.random.default_rng(0)
+    V = rng.random((n, 3)).astype("<f4")
+    head = (f"ply\nformat binary_little_endian 1.0\nelement vertex {claim}\nproperty float x\nproperty float y\n"
+            f"property float z\nelement face {n}\nproperty list uchar int vertex_indices\nend_header\n").encode()
+    idx = rng.integers(0, n, (n, 3)).astype("<i4")
+    faces = np.zeros(n, dtype=[("c", "u1"), ("i", "<i4", 3)])
+    faces["c"], faces["i"] = 3, idx
+    path.write_bytes(head + V.tobytes() + faces.tobytes())
+
+
+@pytest.mark.parametrize("fmt", ["ply", "vtk", "glb"])
+def test_a_refused_input_peaks_at_most_1_5_times_the_valid_input_of_its_size(tmp_path, fmt):
+    """A header that claims 100 times the data: refused, with at most 1.5 x the peak memory of
+    reading the valid file of the same size (about 20 MB)."""
+    n = 800_000
+    valid, bad = tmp_path / f"ok.{fmt}", tmp_path / f"bad.{fmt}"
+    if fmt == "ply":
+        _binary_ply(valid, n, n)
+        _binary_ply(bad, n, 100 * n)
+    elif fmt == "vtk":
+        rng = np.random.default_rng(1)
+        pts = " ".join(f"{x:.5f}" for x in rng.random(3 * n // 4).tolist())
+        polys = "".join(f"3 {a} {b} {c}\n" for a, b, c in rng.integers(0, n // 4, (n // 8, 3)).tolist())
+        text = (f"# vtk DataFile Version 3.0\nt\nASCII\nDATASET POLYDATA\nPOINTS {n // 4} float\n{pts}\n"
+                f"POLYGONS {n // 8} {n // 2}\n{polys}")
+        valid.write_text(text)
+        bad.write_text(text.replace(f"POINTS {n // 4} float", f"POINTS {25 * n} float"))
+    else:
+        rng = np.random.default_rng(2)
+        pos = rng.random((n, 3)).astype("<f4").tobytes()
+        idx = rng.integers(0, n, 3 * n).astype("<u4").tobytes()
+        doc = gltf_doc(**{"bufferViews.0.byteLength": len(pos), "bufferViews.1.byteOffset": len(pos),
+                          "bufferViews.1.byteLength": len(idx), "accessors.0.count": n, "accessors.1.count": 3 * n,
+                          "accessors.1.componentType": 5125})
+        valid.write_bytes(glb(doc, pos + idx))
+        doc["accessors"][0]["count"] = 100 * n
+        bad.write_bytes(glb(doc, pos + idx))
+    assert abs(valid.stat().st_size - bad.stat().st_size) < 64
+    what_ok, ok_kib = _peak_kib(valid)
+    what_bad, bad_kib = _peak_kib(bad)
+    assert (what_ok, what_bad) == ("read", "refused")
+    print(f"{fmt}: {valid.stat().st_size / 2**20:.1f} MB; peak valid +{ok_kib / 1024:.0f} MiB,"
+          f" refused +{bad_kib / 1024:.0f} MiB")
+    assert bad_kib <= 1.5 * ok_kib, f"refused input peaked at {bad_kib} KiB, the valid one at {ok_kib} KiB"
