@@ -437,6 +437,8 @@ def open_target(target: str | Path) -> Project:
     from skinviz.geometry.mesh import MESH_SUFFIXES
 
     t = str(target)
+    if "\0" in t or not t.strip():
+        raise ProjectError(f"{t!r}: not a part, preset or file name (empty, or with a NUL byte)")
     if t in PRESETS:
         return load_preset(t)
     if t in PARTS:

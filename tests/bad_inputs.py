@@ -470,6 +470,8 @@ CASES = [
     case("stl-ascii-no-facets", {"m.stl": "solid t\nendsolid t\n"}, "info m.stl", r"the mesh is empty"),
     case("ply-duplicate-x", {"m.ply": PLY_HEAD.replace("property float z", "property float x") + "element face 1\nproperty list uchar int vertex_indices\nend_header\n0 0 0\n1 0 0\n0 1 0\n3 0 1 2\n"}, "info m.ply", r"m\.ply: header line 6: element 'vertex' has a second property 'x'"),
     case("ply-two-vertex-elements", {"m.ply": PLY_HEAD + "element vertex 3\nproperty float x\nend_header\n"}, "info m.ply", r"m\.ply: header line 7: a second element 'vertex'; a PLY file has one of each"),
+    case("ply-element-without-properties", {"m.ply": PLY_HEAD + "element face 4294967295\nend_header\n0 0 0\n1 0 0\n0 1 0\n"}, "info m.ply", r"m\.ply: PLY element 'face' has 4294967295 rows but no properties"),
+    case("ply-count-past-bytes", {"m.ply": ply(binary=True, nf=10**12)}, "info m.ply", r"PLY element 'face' claims 1000000000000 rows, more than the file's 74 bytes of data can hold"),
     case("ply-count-huge-digits", {"m.ply": PLY_HEAD.replace("vertex 3", "vertex " + HUGE) + "end_header\n"}, "info m.ply", r"expected 'element NAME COUNT'"),
     case("ply-binary-list-count-negative", {"m.ply": "ply\nformat binary_little_endian 1.0\nelement face 1\nproperty list char int vertex_indices\nend_header\n\xff"}, "info m.ply", r"PLY data ends early|fewer than 3"),
     # -- hostile input: sizes refused before reading
@@ -514,6 +516,9 @@ CASES = [
     case("sweep-render-size-300-digits", {"s.toml": SWEEP_OK + "[render]\nsize = [" + BIG + ", 10]\n"}, "sweep s.toml -o out", r"width and height must be integers from 16 to 8192"),
     case("sweep-not-utf8", {"s.toml": b"base = \"h\xffand\"\n"}, "sweep s.toml -o out", r"s\.toml:1: not a sweep file: byte 9 is not UTF-8 text"),
     case("sweep-center-1e308", {"s.toml": SWEEP + '[axes]\n"projection.center" = [[1e308, 0, 0]]\n'}, "sweep s.toml -o out", r"ProjectionParams\.center = .* is out of range"),
+    case("sweep-metrics-threshold-nan", {"s.toml": SWEEP_OK + "[metrics]\nthreshold = nan\n"}, "sweep s.toml -o out", r"s\.toml: \[metrics\] threshold = nan is out of range \(0\.0, 1\.0\]"),
+    case("sweep-metrics-not-integer", {"s.toml": SWEEP_OK + "[metrics]\nborder_px = 2.5\n"}, "sweep s.toml -o out", r"\[metrics\] border_px = 2\.5 is not an integer"),
+    case("sweep-base-nul", {"s.toml": SWEEP_OK.replace('"hand"', '"m\\u0000.obj"')}, "sweep s.toml -o out", r"base 'm\\x00\.obj': .*not a part, preset or file name \(empty, or with a NUL byte\)"),
     # -- hostile input: special files where a regular file is expected
     case("sweep-fifo", {"s.toml": FIFO}, "sweep s.toml -o out", r"s\.toml: not a regular file \(a named pipe\); give a sweep file"),
     case("sweep-dev-zero", {"s.toml": link("/dev/zero")}, "sweep s.toml -o out", r"s\.toml: not a regular file \(a character device\)"),

@@ -204,6 +204,12 @@ _PLY_TYPES = {
 def _read_ply(data: bytes, path: Path):
     fmt, elements, body = _ply_header(data, path)
     counts = ", ".join(f"{name} {count}" for name, count, _ in elements)
+    for name, count, props in elements:  # every row takes bytes of the file: bound the loops before them
+        if count and not props:
+            raise MeshError(f"{path}: PLY element {name!r} has {count} rows but no properties")
+        if count > len(body):
+            raise MeshError(f"{path}: PLY element {name!r} claims {count} rows, more than the file's {len(body)} bytes"
+                            f" of data can hold (the header's counts: {counts})")
     if fmt == "ascii":
         V, F, uv = _ply_ascii(body, elements, path, counts)
     else:

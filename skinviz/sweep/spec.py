@@ -13,7 +13,7 @@ import numpy as np
 
 from skinviz.errors import SkinvizError
 from skinviz.files import read_input_file
-from skinviz.numbers import MAX_DIGITS, HugeInteger, is_number
+from skinviz.numbers import MAX_DIGITS, HugeInteger, check_number, is_number
 from skinviz.params import DISPLAY_MODES, PROJECT_SECTIONS, RENDER_SIZE_RANGE, RENDER_ZOOM_RANGE
 
 OUTPUT_KINDS = ("height", "height0", "normal", "metrics")
@@ -219,6 +219,26 @@ def _check_render(render: dict[str, Any], source: str) -> None:
             raise SweepError(f"{where}: expected a non-zero direction")
 
 
+#: The ``[metrics]`` options' ranges: name -> (low, high, integer, low excluded).
+METRICS_RANGES = {"threshold": (0.0, 1.0, False, True), "sigma": (0.0, 100.0, False, True),
+                  "rho": (0.0, 100.0, False, True), "merge_px": (0.0, 1000.0, False, False),
+                  "prune_px": (0.0, 1000.0, False, False), "border_px": (0, 1000, True, False),
+                  "min_cell_px": (0, 10**6, True, False), "max_spacing": (0.0, 1e6, False, True),
+                  "max_samples": (1, 10**7, True, False), "solidity_min": (0.0, 1.0, False, False),
+                  "quad_min": (0.0, 1.0, False, False), "tri_max": (0.0, 1.0, False, False)}
+
+
+def _check_metrics(metrics: dict[str, Any], source: str) -> None:
+    """Refuse ``[metrics]`` values that are not finite numbers in their range (``threshold`` may be
+    ``"otsu"``)."""
+    for k, v in metrics.items():
+        if k == "threshold" and v == "otsu":
+            continue
+        if k in METRICS_RANGES:
+            lo, hi, integer, lo_open = METRICS_RANGES[k]
+            check_number(v, f"{source}: [metrics] {k}", lo, hi, integer=integer, lo_open=lo_open, error=SweepError)
+
+
 def parse_sweep(doc: dict[str, Any], *, base_dir: str = ".", source: str = "sweep") -> Sweep:
     """A :class:`Sweep` from the TOML document ``doc`` (see the module docstring)."""
     known = {"base", "set", "outputs", "sampling", "samples", "seed", "axes", "render", "metrics"}
@@ -285,6 +305,7 @@ def parse_sweep(doc: dict[str, Any], *, base_dir: str = ".", source: str = "swee
         bad = sorted(set(metrics) - ok)
         if bad:
             raise SweepError(f"{source}: unknown [metrics] options {', '.join(bad)}; known: {', '.join(sorted(ok))}")
+        _check_metrics(metrics, source)
     return Sweep(base=base, settings=tuple(settings), axes=axes, outputs=tuple(dict.fromkeys(outputs)),
                  sampling=sampling, samples=int(samples), seed=int(seed), render=dict(render),
                  metrics=dict(metrics), base_dir=base_dir, source=source)
