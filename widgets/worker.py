@@ -152,6 +152,21 @@ def display_height(height: np.ndarray) -> np.ndarray:
     return np.clip((h - lo) / (hi - lo), 0.0, 1.0)
 
 
+def _exit_with_parent(parent: int) -> None:
+    """In a pool process: end this process as soon as the app's process is gone (killed, crashed),
+    so that no worker outlives it computing for nobody."""
+    import os
+    import threading
+    import time
+
+    def watch() -> None:
+        while os.getppid() == parent:
+            time.sleep(0.5)
+        os._exit(0)
+
+    threading.Thread(target=watch, name="exit-with-parent", daemon=True).start()
+
+
 class LazyProcessPool:
     """A process pool (``spawn``: no fork of a process with Qt and VTK threads) started on the
     first :meth:`map`; the session's ``solve_executor`` for the exact geodesic distances, which
@@ -166,11 +181,13 @@ class LazyProcessPool:
 
     def map(self, fn: Callable, *iterables: Any) -> Any:
         import multiprocessing
+        import os
         from concurrent.futures import ProcessPoolExecutor
 
         with self._lock:
             if self._pool is None:
-                self._pool = ProcessPoolExecutor(self.workers, mp_context=multiprocessing.get_context("spawn"))
+                self._pool = ProcessPoolExecutor(self.workers, mp_context=multiprocessing.get_context("spawn"),
+                                                 initializer=_exit_with_parent, initargs=(os.getpid(),))
             pool = self._pool
         return pool.map(fn, *iterables)
 
