@@ -415,6 +415,8 @@ CASES = [
     case("vtk-cell-count-past-list", {"m.vtk": VTK.replace("3 1 3 2\n", "38\n3 0 1 2\n3 1 3 2\n")}, "info m.vtk", r"m\.vtk: POLYGONS 2 8: cell 1 claims 38 points, more than the list has left"),
     case("vtk-cell-counts-short", {"m.vtk": VTK.replace("POLYGONS 2 8", "POLYGONS 3 8")}, "info m.vtk", r"POLYGONS 3 8: the list ends at cell 2 of 3"),
     case("vtk-cell-negative-count", {"m.vtk": VTK.replace("3 1 3 2\n", "-3 1 3 2\n")}, "info m.vtk", r"cell 1 claims -3 points"),
+    case("vtp-offsets-1e10", {"m.vtp": VTP.replace(">3 6<", ">3 10000000000<")}, "info m.vtp", r"m\.vtp: VTK's reader (ran out of memory|crashed \(SIG\w+\)) on this file; the file is corrupt or declares more data than it holds|m\.vtp: the VTK polygons do not match"),
+    case("vtp-connectivity-past-points", {"m.vtp": VTP.replace(">0 1 2 1 3 2<", ">0 1 2 1 3 9<")}, "info m.vtp", r"m\.vtp: face 1 = \[1, 3, 9\] indexes past the 4 vertices"),
     case("vtk-count-not-number", {"m.vtk": VTK.replace("POINTS 4", "POINTS x4")}, "info m.vtk", r"m\.vtk:5: POINTS 'x4' is not a count"),
     case("vtk-count-huge-digits", {"m.vtk": VTK.replace("POINTS 4", "POINTS " + HUGE)}, "info m.vtk", r"m\.vtk:5: POINTS '9+' is not a count"),
     case("vtp-points-1e10", {"m.vtp": VTP.replace('NumberOfPoints="4"', 'NumberOfPoints="10000000000"')}, "info m.vtp", r"m\.vtp: the VTK header declares NumberOfPoints = 10000000000"),

@@ -3,11 +3,12 @@
 Small NumPy parsers of our own, so that a malformed file gives a :class:`MeshError` that names the
 file, the line or element and what is wrong (a count that does not match the data, an index out of
 range, a truncated file ...), never a crash inside a C++ reader; polygons are fan-triangulated.
-``.vtk`` and ``.vtp`` files are read with VTK, imported only when such a file is opened; glTF 2.0
-(``.glb``, ``.gltf``) with pygltflib: every triangle primitive of every mesh, node transforms not
-applied, positions converted from glTF's metres to millimetres and bit-identical positions welded
-(glTF splits vertices along UV seams), ``TEXCOORD_0`` as the UVs. Validation
-of the arrays read (NaN, ranges, degenerate triangles) is :func:`skinviz.geometry.mesh.make_mesh`'s.
+Before a file is read its size is checked against the memory its parse needs
+(:mod:`skinviz.geometry.mesh_limits`); FIFOs, devices and folders are refused unopened; text
+formats may start with a UTF-8 byte-order mark. ``.vtk`` and ``.vtp`` files have their header's
+counts checked, then are read by VTK in a child process (:mod:`skinviz.geometry.vtk_reader`);
+glTF 2.0 (``.glb``, ``.gltf``) by :mod:`skinviz.geometry.gltf`. Validation of the arrays read
+(NaN, ranges, degenerate triangles) is :func:`skinviz.geometry.mesh.make_mesh`'s.
 """
 from __future__ import annotations
 
@@ -488,53 +489,13 @@ def _weld(P: np.ndarray):
 
 
 def _read_vtk(data: bytes, path: Path):
-    from vtkmodules.util.numpy_support import vtk_to_numpy
-    from vtkmodules.vtkCommonCore import vtkLogger
-    from vtkmodules.vtkFiltersCore import vtkTriangleFilter
-    from vtkmodules.vtkIOLegacy import vtkPolyDataReader
-    from vtkmodules.vtkIOXML import vtkXMLPolyDataReader
+    from skinviz.geometry.vtk_reader import VtkError, read_vtk
 
     check_vtk_header(path, data, MeshError)
-    vtkLogger.SetStderrVerbosity(vtkLogger.VERBOSITY_OFF)
-    reader = vtkXMLPolyDataReader() if path.suffix.lower() == ".vtp" else vtkPolyDataReader()
-    reader.SetFileName(str(path))
-    reader.Update()
-    poly = reader.GetOutput()
-    if poly is None or poly.GetPoints() is None or poly.GetNumberOfPolys() == 0:
-        raise MeshError(f"{path}: VTK could not read any polygons from this file; is it a complete VTK"
-                        " PolyData file?")
-    n_points = poly.GetNumberOfPoints()
-    for kind, cells in (("vertices", poly.GetVerts()), ("lines", poly.GetLines()), ("polygons", poly.GetPolys()),
-                        ("triangle strips", poly.GetStrips())):
-        _check_vtk_cells(path, kind, cells, n_points, vtk_to_numpy)
-    tri = vtkTriangleFilter()
-    tri.SetInputData(poly)
-    tri.PassVertsOff()
-    tri.PassLinesOff()
-    tri.Update()
-    out = tri.GetOutput()
-    V = vtk_to_numpy(out.GetPoints().GetData()).astype(np.float64)
-    conn = vtk_to_numpy(out.GetPolys().GetConnectivityArray()).astype(np.int64)
-    return V, conn.reshape(-1, 3)
-
-
-def _check_vtk_cells(path: Path, kind: str, cells, n_points: int, vtk_to_numpy) -> None:
-    """Refuse a cell array whose offsets or indices do not fit its connectivity and points (VTK's
-    filters would read past them)."""
-    if cells is None or cells.GetNumberOfCells() == 0:
-        return
-    offsets = vtk_to_numpy(cells.GetOffsetsArray()).astype(np.int64)
-    conn = vtk_to_numpy(cells.GetConnectivityArray()).astype(np.int64)
-    if offsets.size == 0 or offsets[0] != 0 or offsets[-1] != conn.size or np.any(np.diff(offsets) < 0):
-        raise MeshError(f"{path}: the VTK {kind} do not match their point counts and indices (a cell's size"
-                        " reaches past the list); the file is corrupt")
-    if conn.size and (conn.min() < 0 or conn.max() >= n_points):
-        pos = int(np.flatnonzero((conn < 0) | (conn >= n_points))[0])
-        k = int(np.searchsorted(offsets, pos, side="right")) - 1
-        cell = conn[offsets[k]: offsets[k + 1]]
-        what = "face" if kind == "polygons" else f"VTK {kind[:-1]}"
-        shown = cell.tolist() if cell.size <= 12 else f"{cell[:12].tolist()[:-1]}..."
-        raise MeshError(f"{path}: {what} {k} = {shown} indexes past the {n_points} vertices")
+    try:
+        return read_vtk(path)
+    except VtkError as exc:
+        raise MeshError(str(exc)) from None
 
 
 def _read_gltf(data: bytes, path: Path):

@@ -89,7 +89,6 @@ def check_vtk_header(path: Path, data: bytes, error: type[Exception]) -> None:
         counts.append(("NumberOfPoints x NumberOfComponents", points * comps))
     else:
         limit = size // _MIN_BYTES
-        _check_legacy_cells(path, data, error)
         for lineno, raw in enumerate(data.split(b"\n"), 1):
             parts = raw.decode("latin-1").split()
             if not parts:
@@ -116,6 +115,8 @@ def check_vtk_header(path: Path, data: bytes, error: type[Exception]) -> None:
         if avail is not None and n * 16 > avail:
             raise error(f"{path}: the VTK header declares {name} = {n}, which needs more memory than the"
                         f" {avail / 2**30:.1f} GiB available")
+    if path.suffix.lower() != ".vtp":
+        _check_legacy_cells(path, data, error)
 
 
 _CELL_LINE = re.compile(rb"^[ \t]*(VERTICES|LINES|POLYGONS|TRIANGLE_STRIPS)[ \t]+(\d{1,18})[ \t]+(\d{1,18})[ \t]*\r?$",
