@@ -192,6 +192,9 @@ def worker(memory_mb: int) -> None:
                 if line.startswith("VmSize:"):
                     used = int(line.split()[1]) * 1024
         resource.setrlimit(resource.RLIMIT_AS, (used + memory_mb * 2**20, resource.RLIM_INFINITY))
+    import warnings
+
+    warnings.simplefilter("ignore")  # a reader's warnings about odd meshes are no findings
     import numpy as np  # noqa: F401  (imported before the first input, so that it is not timed)
     import vtkmodules.vtkIOXML  # noqa: F401
 
@@ -225,12 +228,20 @@ class Worker:
 
     def start(self) -> None:
         cmd = [sys.executable, str(Path(__file__).resolve()), "--worker", "--memory-mb", str(self.args.memory_mb)]
-        self.p = subprocess.Popen(cmd, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+        self.err = tempfile.TemporaryFile()  # a file, not a pipe: a full pipe would block the worker
+        self.p = subprocess.Popen(cmd, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=self.err,
                                   env=self.env, text=True, bufsize=1, start_new_session=True)
         line = self._line(120)
         if line is None or "ready" not in line:
-            err = self.p.stderr.read() if self.p.poll() is not None else ""
-            raise SystemExit(f"the fuzz worker did not start: {err[-2000:]}")
+            raise SystemExit(f"the fuzz worker did not start: {self._stderr()}")
+
+    def _stderr(self) -> str:
+        try:
+            self.err.seek(0, os.SEEK_END)
+            self.err.seek(max(0, self.err.tell() - 3000))
+            return self.err.read().decode("utf-8", "replace")
+        except (OSError, ValueError):
+            return ""
 
     def _line(self, timeout: float) -> str | None:
         ready, _, _ = select.select([self.p.stdout], [], [], timeout)
@@ -244,10 +255,9 @@ class Worker:
         except ProcessLookupError:
             pass
         self.p.wait()
-        try:
-            return self.p.stderr.read()[-3000:]
-        except (OSError, ValueError):
-            return ""
+        err = self._stderr()
+        self.err.close()
+        return err
 
     def run(self, path: Path, patience: float = 1.0) -> dict:
         try:
