@@ -8,6 +8,7 @@ import json
 import math
 import random
 import re
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Iterable, Iterator
@@ -121,16 +122,20 @@ def _check_names(sweep: Sweep, cache: dict[str, Project]) -> None:
     bases = sweep.axes.get("base", (sweep.base,))
     if isinstance(bases, dict):  # a distribution over bases is refused when the points are made
         bases = (sweep.base,)
-    for b in dict.fromkeys(str(b) for b in bases):
+    unloadable: dict[str, str] = {}
+    names = list(dict.fromkeys(str(b) for b in bases))
+    for b in names:
         try:
             project = _open_base(sweep, b, cache)
         except (SkinvizError, OSError) as exc:
             raise SweepError(f"{src}: base {b!r}: {error_message(exc)}") from None
-        if project.mesh_path is not None:  # the base's mesh must open: else every point would fail
+        if project.mesh_path is not None:
             try:
-                project.load_mesh()
+                with warnings.catch_warnings():  # its warnings come with the points that use it
+                    warnings.simplefilter("ignore")
+                    project.load_mesh()
             except (SkinvizError, OSError, MemoryError) as exc:
-                raise SweepError(f"{src}: base {b!r}: its mesh cannot be loaded: {error_message(exc)}") from None
+                unloadable.setdefault(b, error_message(exc))
         try:
             apply_settings(project, list(sweep.settings))
         except (ParameterError, ProjectError, ValueError, TypeError) as exc:
@@ -149,6 +154,9 @@ def _check_names(sweep: Sweep, cache: dict[str, Project]) -> None:
                 raise SweepError(f"{src}: axes {seen[section, key]!r} and {name!r} both name {section}.{key};"
                                  " keep one axis per parameter")
             seen[section, key] = name
+    if names and len(unloadable) == len(names):  # every point would fail: refuse up front (on a base
+        b = names[0]                              # axis with good bases too, a bad one's points fail alone)
+        raise SweepError(f"{src}: base {b!r}: its mesh cannot be loaded: {unloadable[b]}")
 
 
 def count_points(sweep: Sweep) -> int:
