@@ -318,7 +318,7 @@ def main(argv: list[str] | None = None) -> int:
     n = 0
     try:
         while time.monotonic() < t_end:
-            suffix, (name, data, companion) = flat[n % len(flat)] if n < len(flat) else rng.choice(flat)
+            suffix, (name, data, companion) = flat[n % len(flat)]  # in turn: every format as often
             case_dir = work / "case"
             shutil.rmtree(case_dir, ignore_errors=True)
             case_dir.mkdir()
