@@ -40,6 +40,7 @@ from skinviz.errors import SkinvizError
 from skinviz.files import kind_of_file, read_input_file
 from skinviz.geometry.fields import Constraint
 from skinviz.geometry.mesh import PARTS, Mesh, load_mesh, load_part
+from skinviz.numbers import is_number, loads_json
 from skinviz.params import (
     FurrowParams,
     InterpolationParams,
@@ -213,7 +214,7 @@ def _check_field_type(cls, name: str, value: Any, source: str, section: str) -> 
     elif isinstance(default, str):
         ok, want = isinstance(value, str), "a string"
     elif isinstance(default, (int, float)):
-        ok, want = isinstance(value, (int, float)) and not isinstance(value, bool), "a number"
+        ok, want = is_number(value), "a number"
     else:
         return
     if not ok:
@@ -255,7 +256,7 @@ def load_project(path: str | Path) -> Project:
     except UnicodeDecodeError as exc:
         raise ProjectError(f"{path}: not a project file: byte {exc.start} is not UTF-8 text") from None
     try:
-        doc = json.loads(text)
+        doc = loads_json(text)
     except json.JSONDecodeError as exc:
         hint = "" if path.suffix.lower() == ".json" else "; a mesh file must be named with its format's suffix"
         raise ProjectError(f"{path}: corrupt project file, not valid JSON (line {exc.lineno}, column {exc.colno}:"
@@ -446,6 +447,8 @@ def open_target(target: str | Path) -> Project:
     from skinviz.geometry.mesh import MESH_SUFFIXES
 
     t = str(target)
+    if "\0" in t or not t.strip():
+        raise ProjectError(f"{t!r}: not a part, preset or file name (empty, or with a NUL byte)")
     if t in PRESETS:
         return load_preset(t)
     if t in PARTS:
