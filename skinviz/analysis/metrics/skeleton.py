@@ -8,6 +8,8 @@ from typing import Any
 import numpy as np
 from scipy import ndimage as ndi
 
+from skinviz.wrinkles import _furrows
+
 _EIGHT = np.ones((3, 3), dtype=bool)
 _FOUR = ndi.generate_binary_structure(2, 1)
 # bit k of the neighbourhood code is neighbour P(k+2) of Zhang-Suen: N, NE, E, SE, S, SW, W, NW
@@ -36,6 +38,7 @@ def _build_luts() -> tuple[list[np.ndarray], np.ndarray]:
 
 
 _DELETE, _CROSSING = _build_luts()
+_DELETE_TABLES = np.ascontiguousarray(np.stack(_DELETE).astype(np.uint8))  # (4, 256), for the C core
 
 
 _SHIFTS = ((-1, 0, 1), (-1, 1, 2), (0, 1, 4), (1, 1, 8), (1, 0, 16), (1, -1, 32), (0, -1, 64), (-1, -1, 128))
@@ -43,6 +46,14 @@ _SHIFTS = ((-1, 0, 1), (-1, 1, 2), (0, 1, 4), (1, 1, 8), (1, 0, 16), (1, -1, 32)
 
 def _codes(mask: np.ndarray) -> np.ndarray:
     """(H, W) uint8 neighbourhood code (bits as in ``_CODE_KERNEL``; outside the image is 0)."""
+    m = np.ascontiguousarray(mask, dtype=bool).view(np.uint8)
+    code = np.empty(m.shape, dtype=np.uint8)
+    _furrows.neighbour_codes(m, m.shape[0], m.shape[1], code)
+    return code
+
+
+def _codes_reference(mask: np.ndarray) -> np.ndarray:
+    """:func:`_codes` in NumPy (the definition the C core's ``neighbour_codes`` is tested against)."""
     m = np.pad(np.asarray(mask, dtype=np.uint8), 1)
     H, W = m.shape[0] - 2, m.shape[1] - 2
     code = np.zeros((H, W), dtype=np.uint8)
@@ -109,11 +120,20 @@ def skeletonize(mask: np.ndarray, *, max_iter: int = 1000) -> np.ndarray:
     -------
     (H, W) bool
     """
+    sk = np.array(mask, dtype=bool, order="C")
+    if sk.ndim != 2:
+        raise ValueError(f"mask has shape {sk.shape}; expected (H, W)")
+    _furrows.thin(sk.view(np.uint8), sk.shape[0], sk.shape[1], _DELETE_TABLES, max(int(max_iter), 0))
+    return sk
+
+
+def _skeletonize_reference(mask: np.ndarray, *, max_iter: int = 1000) -> np.ndarray:
+    """:func:`skeletonize` in NumPy (the definition the C core's ``thin`` is tested against)."""
     sk = np.ascontiguousarray(mask, dtype=bool).copy()
     for _ in range(max_iter):
         changed = False
         for lut in _DELETE:
-            rm = sk & lut[_codes(sk)]
+            rm = sk & lut[_codes_reference(sk)]
             if rm.any():
                 sk &= ~rm
                 changed = True

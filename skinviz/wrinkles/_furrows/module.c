@@ -7,6 +7,7 @@
 #include <stddef.h>
 #include "furrows.h"
 #include "surface.h"
+#include "skeleton.h"
 
 /* Kind: 'f' float, 'i' signed int, 'u' unsigned int; 0 for anything else, including a byte order
  * other than the machine's (a big-endian array on a little-endian machine must not be read as native). */
@@ -882,6 +883,60 @@ static PyObject *py_surface_layout_bary(PyObject *self, PyObject *args) {
     Py_RETURN_NONE;
 }
 
+/* The pixel count of an H x W grid (-1 with the Python error set when a side is out of range). */
+static Py_ssize_t grid_items(int height, int width, const char *name) {
+    if (height < 0 || width < 0 || height > SKV_MAX_SIDE || width > SKV_MAX_SIDE) {
+        PyErr_Format(PyExc_ValueError, "%s: grid %d x %d is out of range [0, %d]", name, height, width, SKV_MAX_SIDE);
+        return -1;
+    }
+    return (Py_ssize_t)height * width;
+}
+
+/* neighbour_codes(img, height, width, out): img, out H x W uint8. */
+static PyObject *py_neighbour_codes(PyObject *self, PyObject *args) {
+    (void)self;
+    PyObject *img, *out;
+    int height, width;
+    if (!PyArg_ParseTuple(args, "OiiO", &img, &height, &width, &out)) return NULL;
+    Py_ssize_t n = grid_items(height, width, "neighbour_codes");
+    if (n < 0) return NULL;
+    bufset s = {.n = 0};
+    int err = 0;
+    const uint8_t *pi = (const uint8_t *)take(&s, img, 'u', 1, 0, n, "img", 0, &err);
+    uint8_t *po = (uint8_t *)take(&s, out, 'u', 1, 1, n, "out", 0, &err);
+    if (err) { release_all(&s); return NULL; }
+    int rc;
+    Py_BEGIN_ALLOW_THREADS
+    rc = skv_neighbour_codes(pi, (int32_t)height, (int32_t)width, po);
+    Py_END_ALLOW_THREADS
+    release_all(&s);
+    if (raise_rc(rc)) return NULL;
+    Py_RETURN_NONE;
+}
+
+/* thin(img, height, width, lut, max_iter) -> rounds: img H x W uint8 in place, lut 4 x 256 uint8. */
+static PyObject *py_thin(PyObject *self, PyObject *args) {
+    (void)self;
+    PyObject *img, *lut;
+    int height, width, max_iter;
+    if (!PyArg_ParseTuple(args, "OiiOi", &img, &height, &width, &lut, &max_iter)) return NULL;
+    Py_ssize_t n = grid_items(height, width, "thin");
+    if (n < 0) return NULL;
+    if (max_iter < 0) { PyErr_SetString(PyExc_ValueError, "thin: max_iter must be >= 0"); return NULL; }
+    bufset s = {.n = 0};
+    int err = 0;
+    uint8_t *pi = (uint8_t *)take(&s, img, 'u', 1, 1, n, "img", 0, &err);
+    const uint8_t *pl = (const uint8_t *)take(&s, lut, 'u', 1, 0, 4 * 256, "lut", 0, &err);
+    if (err) { release_all(&s); return NULL; }
+    int rc;
+    Py_BEGIN_ALLOW_THREADS
+    rc = skv_thin(pi, (int32_t)height, (int32_t)width, pl, (int32_t)max_iter);
+    Py_END_ALLOW_THREADS
+    release_all(&s);
+    if (rc < 0 && raise_rc(rc)) return NULL;
+    return PyLong_FromLong(rc);
+}
+
 static PyMethodDef methods[] = {
     {"abi_version", py_abi_version, METH_NOARGS, "ABI version of the C core."},
     {"face_ids", py_face_ids, METH_VARARGS,
@@ -929,6 +984,11 @@ static PyMethodDef methods[] = {
      "capsule: the layout's texels per face, for surface_rasterize."},
     {"surface_layout_bary", py_surface_layout_bary, METH_VARARGS,
      "surface_layout_bary(uv, faces, width, height, periodic, faceid, out): texel-centre barycentrics."},
+    {"neighbour_codes", py_neighbour_codes, METH_VARARGS,
+     "neighbour_codes(img, height, width, out): 8-neighbourhood codes of a uint8 image (skeleton.h)."},
+    {"thin", py_thin, METH_VARARGS,
+     "thin(img, height, width, lut, max_iter) -> rounds: parallel thinning of a uint8 image in place "
+     "with 4 x 256 deletion tables (skeleton.h)."},
     {NULL, NULL, 0, NULL},
 };
 
