@@ -101,6 +101,8 @@ from skinviz.analysis.metrics.skeleton import (
     _disk,
     _junction_zones,
     _prune,
+    dilate,
+    erode,
     furrow_mask,
     junctions,
     skeleton_length,
@@ -244,7 +246,7 @@ def pattern_metrics(
     }
     valid = np.pad(region, 1, constant_values=False)
     if border_px > 0:
-        valid = ndi.binary_erosion(valid, structure=_EIGHT, iterations=border_px)
+        valid = erode(valid, _EIGHT, border_px)
     valid = valid[1:-1, 1:-1]
 
     def analyse(m: np.ndarray, img: np.ndarray, fields: list[np.ndarray], suffix: str,
@@ -272,7 +274,7 @@ def pattern_metrics(
         theta, coh = structure_orientation(img, sigma=sigma, rho=rho)
         away = sk & valid
         if zone.any():
-            away &= ~ndi.binary_dilation(zone, structure=_disk(1 + rho))
+            away &= ~dilate(zone, _disk(1 + rho))
         pix = np.argwhere(away)
         if len(pix) > max_samples:
             pix = pix[np.linspace(0, len(pix) - 1, max_samples).astype(np.int64)]

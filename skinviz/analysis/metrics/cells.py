@@ -7,7 +7,7 @@ import math
 import numpy as np
 from scipy import ndimage as ndi
 
-from skinviz.analysis.metrics.skeleton import _FOUR
+from skinviz.analysis.metrics.skeleton import _FOUR, dilate
 
 # ----------------------------------------------------------------------------------- cells ---
 
@@ -32,7 +32,7 @@ def closed_cells(mask: np.ndarray, region: np.ndarray | None = None, *, min_cell
         open_[edge] = True
     outside = ~region
     if outside.any():
-        open_[lab[ndi.binary_dilation(outside, structure=_FOUR)]] = True
+        open_[lab[dilate(outside, _FOUR)]] = True
     sizes = np.bincount(lab.ravel(), minlength=n + 1)
     keep = ~open_ & (sizes >= min_cell_px)
     keep[0] = False

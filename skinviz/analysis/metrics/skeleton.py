@@ -68,6 +68,44 @@ def _disk(r: float) -> np.ndarray:
     return x * x + y * y <= r * r + 1e-9
 
 
+def _structure_offsets(structure: np.ndarray) -> tuple[int, int, np.ndarray]:
+    st = np.asarray(structure, dtype=bool)
+    if st.ndim != 2 or st.shape[0] % 2 == 0 or st.shape[1] % 2 == 0:
+        raise ValueError(f"structure has shape {st.shape}; expected odd sides (a centre)")
+    a, b = st.shape[0] // 2, st.shape[1] // 2
+    return a, b, np.argwhere(st) - (a, b)
+
+
+def dilate(mask: np.ndarray, structure: np.ndarray) -> np.ndarray:
+    """Binary dilation of ``mask`` (H, W) by ``structure`` (odd sides, centred): ``out[p]`` is set
+    where ``mask[p - o]`` is for an offset ``o`` of the structure (outside the image is off);
+    ``scipy.ndimage.binary_dilation``'s result, by shifted slices."""
+    m = np.asarray(mask, dtype=bool)
+    a, b, offs = _structure_offsets(structure)
+    H, W = m.shape
+    pad = np.pad(m, ((a, a), (b, b)))
+    out = np.zeros((H, W), dtype=bool)
+    for dr, dc in offs.tolist():
+        out |= pad[a - dr:a - dr + H, b - dc:b - dc + W]
+    return out
+
+
+def erode(mask: np.ndarray, structure: np.ndarray, iterations: int = 1) -> np.ndarray:
+    """Binary erosion of ``mask`` (H, W) by ``structure`` (odd sides, centred), ``iterations``
+    times: ``out[p]`` is set where ``mask[p + o]`` is for every offset ``o`` (outside the image is
+    off); ``scipy.ndimage.binary_erosion``'s result, by shifted slices."""
+    m = np.asarray(mask, dtype=bool)
+    a, b, offs = _structure_offsets(structure)
+    H, W = m.shape
+    for _ in range(iterations):
+        pad = np.pad(m, ((a, a), (b, b)))
+        out = np.ones((H, W), dtype=bool)
+        for dr, dc in offs.tolist():
+            out &= pad[a + dr:a + dr + H, b + dc:b + dc + W]
+        m = out
+    return m.copy() if iterations <= 0 else m
+
+
 # --------------------------------------------------------------------------------- masks ---
 
 def furrow_mask(height: np.ndarray, threshold: float | str = 0.999,
@@ -273,7 +311,7 @@ def _prune(sk: np.ndarray, prune_px: float, merge_px: float
         has_end = np.zeros(nb + 1, dtype=bool)
         has_end[blab[ends]] = True
         touching = np.zeros(nb + 1, dtype=bool)
-        near = ndi.binary_dilation(zone, structure=_EIGHT)
+        near = dilate(zone, _EIGHT)
         touching[blab[near & branches]] = True
         spur = has_end & touching & (sizes <= prune_px)
         spur[0] = False

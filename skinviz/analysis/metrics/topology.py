@@ -7,7 +7,7 @@ from typing import Any
 import numpy as np
 from scipy import ndimage as ndi
 
-from skinviz.analysis.metrics.skeleton import _EIGHT, _disk
+from skinviz.analysis.metrics.skeleton import _EIGHT, _disk, dilate
 
 # ------------------------------------------------------------------ rasterizer topology ---
 
@@ -242,7 +242,7 @@ def _touches(ids: np.ndarray, valid: np.ndarray, tr: np.ndarray, tc: np.ndarray,
     if tr.size:
         tees = np.zeros((H, W), dtype=bool)
         tees[tr, tc] = True
-        drop[lab[ndi.binary_dilation(tees, structure=_disk(radius))]] = True
+        drop[lab[dilate(tees, _disk(radius))]] = True
     inside = np.zeros(n + 1, dtype=bool)
     inside[lab[valid & contact]] = True
     return int(np.count_nonzero(inside & ~drop))
