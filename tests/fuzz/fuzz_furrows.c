@@ -9,6 +9,7 @@
 #define _POSIX_C_SOURCE 200809L
 #define FUZZ_NAME "fuzz_furrows"
 #include "furrows.h"
+#include "skeleton.h"
 #include "fuzz_common.h"
 
 int main(int argc, char **argv) {
@@ -240,6 +241,26 @@ int main(int argc, char **argv) {
         bad.height = SKV_MAX_SIDE + 1;
         if (skv_rasterize(&bad, &p, fid, 1, fd, nfields, h0, st) != SKV_EINVAL) { fprintf(stderr, "huge accepted\n"); return 1; }
         if (skv_rasterize(&m, &p, fid, 1, NULL, 1, h0, st) != SKV_EINVAL) { fprintf(stderr, "NULL fields accepted\n"); return 1; }
+
+        /* the skeleton kernels on a random binary image of this grid (values 0, 1 and others) */
+        {
+            size_t n = (size_t)W * (size_t)H;
+            uint8_t *bw = xmalloc(n), *codes = xmalloc(n), *lut = xmalloc(4 * 256);
+            int dens = irange(0, 100);
+            for (size_t i = 0; i < n; i++) bw[i] = (uint8_t)(irange(0, 99) < dens ? (rnd() % 4 ? 1 : irange(2, 255)) : 0);
+            for (int i = 0; i < 4 * 256; i++) lut[i] = (uint8_t)(rnd() % 3 == 0);
+            if (skv_neighbour_codes(bw, H, W, codes) != SKV_OK) { fprintf(stderr, "codes refused\n"); return 1; }
+            int rounds = skv_thin(bw, H, W, lut, irange(0, 50));
+            if (rounds < 0 && rounds != SKV_ENOMEM) { fprintf(stderr, "thin refused\n"); return 1; }
+            for (size_t i = 0; i < n; i++)
+                if (bw[i] > 1) { fprintf(stderr, "thin left a value other than 0 / 1\n"); return 1; }
+            if (skv_thin(bw, -H, W, lut, 1) != SKV_EINVAL || skv_thin(bw, H, W, lut, -1) != SKV_EINVAL ||
+                skv_neighbour_codes(NULL, H, W, codes) != SKV_EINVAL) {
+                fprintf(stderr, "bad skeleton arguments accepted\n");
+                return 1;
+            }
+            free(bw); free(codes); free(lut);
+        }
 
         free(base); free(w3); free(t3);
         free(uv); free(faces); free(d1); free(d2); free(m1); free(nrm); free(fsc);

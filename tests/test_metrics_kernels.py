@@ -1,0 +1,120 @@
+"""The skeleton analysis's kernels against their definitions: the C core's thinning and
+neighbourhood codes against the NumPy references, the shifted-slice dilation and erosion against
+scipy.ndimage, on random images and on the hand's furrow masks."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy import ndimage as ndi
+
+from skinviz.analysis.metrics import skeleton as S
+from skinviz.wrinkles import _furrows
+
+
+def _random_masks(seed: int, n: int):
+    rng = np.random.default_rng(seed)
+    for _ in range(n):
+        H, W = (int(v) for v in rng.integers(1, 70, 2))
+        kind = rng.integers(0, 3)
+        if kind == 0:  # salt and pepper of any density
+            m = rng.random((H, W)) < rng.random()
+        elif kind == 1:  # blobs and thick strokes: what thinning has to work on
+            m = ndi.gaussian_filter(rng.random((H, W)), 1.5) > 0.5
+        else:  # thick lines at random angles
+            y, x = np.mgrid[:H, :W]
+            a = rng.uniform(0, np.pi)
+            m = np.mod(x * np.cos(a) + y * np.sin(a), rng.uniform(4, 12)) < rng.uniform(1, 4)
+        yield m
+
+
+@pytest.fixture(scope="module")
+def hand_masks():
+    """The hand's merged and per-field furrow masks, as ``skinviz metrics hand`` measures them."""
+    from skinviz.analysis.metrics import segment_capacity
+    from skinviz.pipeline import Pipeline
+    from skinviz.project import open_target
+
+    pipe = Pipeline(open_target("hand"), reuse_buffers=False)
+    tex = pipe.texture()
+    res = pipe.maps(keep_fields=True, record_segments=segment_capacity(tex.width, tex.height)).furrows
+    region = res.faceid >= 0
+    return [(res.height0 < 0.999) & region] + [(f < 1.0) & region for f in res.fields]
+
+
+def test_codes_match_the_reference_on_random_images():
+    for m in _random_masks(1, 200):
+        assert np.array_equal(S._codes(m), S._codes_reference(m))
+
+
+def test_thinning_matches_the_reference_on_random_images():
+    for m in _random_masks(2, 200):
+        for it in (0, 1, 2, 1000):
+            got = S.skeletonize(m, max_iter=it)
+            assert got.dtype == bool and got.shape == m.shape
+            assert np.array_equal(got, S._skeletonize_reference(m, max_iter=it))
+
+
+def test_thinning_and_codes_match_the_reference_on_the_hand(hand_masks):
+    for m in hand_masks:
+        assert m.any()
+        sk = S.skeletonize(m)
+        assert np.array_equal(sk, S._skeletonize_reference(m))
+        assert np.count_nonzero(sk) < np.count_nonzero(m)
+        assert np.array_equal(S._codes(m), S._codes_reference(m))
+        assert np.array_equal(S._codes(sk), S._codes_reference(sk))
+
+
+def test_thinning_of_degenerate_grids():
+    for shape in ((0, 0), (0, 5), (5, 0), (1, 1), (1, 9), (9, 1)):
+        m = np.ones(shape, dtype=bool)
+        assert np.array_equal(S.skeletonize(m), S._skeletonize_reference(m))
+    # a non-contiguous view is read as it looks, and the input is left alone
+    m = np.ones((20, 30), dtype=bool)[:, ::2]
+    before = m.copy()
+    assert np.array_equal(S.skeletonize(m), S._skeletonize_reference(m))
+    assert np.array_equal(m, before)
+
+
+def test_core_rejects_wrong_buffers():
+    img = np.zeros((4, 5), dtype=np.uint8)
+    with pytest.raises(ValueError):
+        _furrows.thin(img, 5, 5, S._DELETE_TABLES, 10)  # fewer pixels than the grid
+    with pytest.raises(ValueError):
+        _furrows.thin(img, 4, 5, S._DELETE_TABLES[:2], 10)  # not 4 tables
+    with pytest.raises(ValueError):
+        _furrows.thin(img, 4, 5, S._DELETE_TABLES, -1)
+    with pytest.raises(ValueError):
+        _furrows.thin(img, -4, -5, S._DELETE_TABLES, 1)
+    with pytest.raises(TypeError):
+        _furrows.thin(img.astype(np.float32), 4, 5, S._DELETE_TABLES, 1)
+    with pytest.raises(BufferError):
+        _furrows.thin(bytes(20), 4, 5, S._DELETE_TABLES, 1)  # read-only
+    with pytest.raises(ValueError):
+        _furrows.neighbour_codes(img, 4, 5, np.zeros(19, dtype=np.uint8))
+
+
+def test_dilation_and_erosion_match_scipy():
+    rng = np.random.default_rng(3)
+    structures = [S._EIGHT, S._FOUR, S._disk(1.5), S._disk(3.0)]
+    for t, m in enumerate(_random_masks(4, 200)):
+        if t % 5:
+            st = structures[t % 4]
+        else:  # a random one, not symmetric
+            st = rng.random((2 * rng.integers(0, 3) + 1, 2 * rng.integers(0, 3) + 1)) < 0.6
+            st[st.shape[0] // 2, st.shape[1] // 2] = True
+        assert np.array_equal(S.dilate(m, st), ndi.binary_dilation(m, structure=st))
+        it = int(rng.integers(1, 4))
+        assert np.array_equal(S.erode(m, st, it), ndi.binary_erosion(m, structure=st, iterations=it))
+
+
+def test_dilation_and_erosion_match_scipy_on_the_hand(hand_masks):
+    for m in hand_masks:
+        for st in (S._EIGHT, S._FOUR, S._disk(3.0)):
+            assert np.array_equal(S.dilate(m, st), ndi.binary_dilation(m, structure=st))
+        valid = np.pad(m, 1)
+        assert np.array_equal(S.erode(valid, S._EIGHT, 3), ndi.binary_erosion(valid, structure=S._EIGHT, iterations=3))
+
+
+def test_dilation_needs_a_centred_structure():
+    with pytest.raises(ValueError, match="odd sides"):
+        S.dilate(np.ones((3, 3), dtype=bool), np.ones((2, 3), dtype=bool))
