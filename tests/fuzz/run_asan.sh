@@ -2,7 +2,8 @@
 # Build the furrow core with AddressSanitizer + UndefinedBehaviorSanitizer and fuzz it with random
 # meshes (and the metrics' skeleton kernels, skeleton.c, with random images) for a bounded time
 # (default 30 s, at most 60), split between the thesis rasterizer's driver (fuzz_furrows.c) and
-# the surface tracer/rasteriser's (fuzz_surface.c), the latter also under ThreadSanitizer. Usage: tests/fuzz/run_asan.sh [SECONDS] [SEED]
+# the surface tracer/rasteriser's (fuzz_surface.c), the latter also under ThreadSanitizer.
+# Usage: tests/fuzz/run_asan.sh [SECONDS] [SEED]
 # Exit status 0: no finding. Uses $CC (default: gcc, else clang; either needs its sanitizer runtime).
 set -euo pipefail
 here="$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)"

@@ -91,7 +91,6 @@ import math
 from typing import Any
 
 import numpy as np
-from scipy import ndimage as ndi
 
 from skinviz.analysis.metrics.cells import _cell_stats, cell_shape, closed_cells, shared_cell_areas
 from skinviz.analysis.metrics.claims import format_claims, thesis_claims
