@@ -1,6 +1,6 @@
-"""The skeleton analysis's kernels against their definitions: the C core's thinning and
-neighbourhood codes against the NumPy references, the shifted-slice dilation and erosion against
-scipy.ndimage, on random images and on the hand's furrow masks."""
+"""The skeleton analysis's kernels against their definitions: the C core's thinning,
+neighbourhood codes and neighbourhood labels against the NumPy references, the shifted-slice
+dilation and erosion against scipy.ndimage, on random images and on the hand's furrow masks."""
 from __future__ import annotations
 
 import numpy as np
@@ -64,6 +64,29 @@ def test_thinning_and_codes_match_the_reference_on_the_hand(hand_masks):
         assert np.array_equal(S._codes(sk), S._codes_reference(sk))
 
 
+def test_neighbour_labels_match_the_reference_on_random_images():
+    rng = np.random.default_rng(6)
+    for t, m in enumerate(_random_masks(7, 200)):
+        if t % 3:
+            lab = ndi.label(m, structure=S._EIGHT)[0]
+        else:  # any int32 labels, negative and huge ones too
+            lab = rng.integers(-5, 2**31 - 1, m.shape, dtype=np.int32) * (rng.random(m.shape) < 0.5)
+        at = rng.random(m.shape) < rng.random()
+        got, want = S._neighbour_labels(lab, at), S._neighbour_labels_reference(lab, at)
+        for g, w in zip(got, want):
+            assert g.dtype == w.dtype == np.int32 and np.array_equal(g, w)
+
+
+def test_neighbour_labels_match_the_reference_on_the_hand(hand_masks):
+    for m in hand_masks:
+        sk = S.skeletonize(m)
+        lab = ndi.label(S._crossing_numbers(sk) >= 3, structure=S._EIGHT)[0]
+        assert lab.max() > 0
+        for at in (sk & (lab == 0), ~m):
+            got, want = S._neighbour_labels(lab, at), S._neighbour_labels_reference(lab, at)
+            assert all(np.array_equal(g, w) for g, w in zip(got, want))
+
+
 def test_thinning_of_degenerate_grids():
     for shape in ((0, 0), (0, 5), (5, 0), (1, 1), (1, 9), (9, 1)):
         m = np.ones(shape, dtype=bool)
@@ -91,6 +114,13 @@ def test_core_rejects_wrong_buffers():
         _furrows.thin(bytes(20), 4, 5, S._DELETE_TABLES, 1)  # read-only
     with pytest.raises(ValueError):
         _furrows.neighbour_codes(img, 4, 5, np.zeros(19, dtype=np.uint8))
+    lab = np.zeros((4, 5), dtype=np.int32)
+    at = np.ones((4, 5), dtype=np.uint8)
+    with pytest.raises(ValueError, match="one entry per on pixel"):  # 20 on pixels, room for 19
+        _furrows.neighbour_labels(lab, at, 4, 5, np.zeros(19, dtype=np.int32), np.zeros(19, dtype=np.int32))
+    with pytest.raises(TypeError):
+        _furrows.neighbour_labels(lab.astype(np.int64), at, 4, 5, np.zeros(20, dtype=np.int32),
+                                  np.zeros(20, dtype=np.int32))
 
 
 def test_dilation_and_erosion_match_scipy():

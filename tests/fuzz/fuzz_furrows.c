@@ -254,6 +254,22 @@ int main(int argc, char **argv) {
             if (rounds < 0 && rounds != SKV_ENOMEM) { fprintf(stderr, "thin refused\n"); return 1; }
             for (size_t i = 0; i < n; i++)
                 if (bw[i] > 1) { fprintf(stderr, "thin left a value other than 0 / 1\n"); return 1; }
+            int32_t *lab = xmalloc(n * sizeof *lab), *hi = xmalloc(n * sizeof *hi + 4), *lo = xmalloc(n * sizeof *lo + 4);
+            size_t on = 0;
+            for (size_t i = 0; i < n; i++) {
+                lab[i] = (int32_t)(rnd() % 5 == 0 ? (int32_t)rnd() : irange(-2, 40));
+                on += codes[i] & 1; /* any image will do for at: the pixels whose north neighbour was on */
+            }
+            for (size_t i = 0; i < n; i++) codes[i] &= 1;
+            if (skv_neighbour_labels(lab, codes, H, W, hi, lo, on) != SKV_OK) { fprintf(stderr, "labels refused\n"); return 1; }
+            for (size_t i = 0; i < on; i++)
+                if (hi[i] < 0 || lo[i] <= 0) { fprintf(stderr, "neighbour label out of range\n"); return 1; }
+            if ((on > 0 && skv_neighbour_labels(lab, codes, H, W, hi, lo, on - 1) != SKV_EINVAL) ||
+                skv_neighbour_labels(lab, codes, H, W, hi, lo, on + 1) != SKV_EINVAL) {
+                fprintf(stderr, "wrong neighbour label count accepted\n");
+                return 1;
+            }
+            free(lab); free(hi); free(lo);
             if (skv_thin(bw, -H, W, lut, 1) != SKV_EINVAL || skv_thin(bw, H, W, lut, -1) != SKV_EINVAL ||
                 skv_neighbour_codes(NULL, H, W, codes) != SKV_EINVAL) {
                 fprintf(stderr, "bad skeleton arguments accepted\n");

@@ -210,8 +210,21 @@ def _crossings_and_neighbours(sk: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _neighbour_labels(lab: np.ndarray, at: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Largest label and smallest positive label (``int32`` max where none) in the 3 x 3
-    neighbourhoods of the pixels ``at`` (bool image): the grey dilation / erosion, at those pixels."""
+    """Largest label (at least 0) and smallest positive label (``int32`` max where none) in the
+    3 x 3 neighbourhoods of the pixels ``at`` (bool image), in row-major order: the grey dilation /
+    erosion, at those pixels."""
+    lab32 = np.ascontiguousarray(lab, dtype=np.int32)
+    at8 = np.ascontiguousarray(at, dtype=bool).view(np.uint8)
+    n = int(np.count_nonzero(at8))
+    hi = np.empty(n, dtype=np.int32)
+    lo = np.empty(n, dtype=np.int32)
+    _furrows.neighbour_labels(lab32, at8, lab32.shape[0], lab32.shape[1], hi, lo)
+    return hi, lo
+
+
+def _neighbour_labels_reference(lab: np.ndarray, at: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`_neighbour_labels` in NumPy (the definition the C core's ``neighbour_labels`` is
+    tested against)."""
     H, W = lab.shape
     big = np.iinfo(np.int32).max
     pad = np.pad(lab.astype(np.int32, copy=False), 1)

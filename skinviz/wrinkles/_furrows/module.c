@@ -937,6 +937,37 @@ static PyObject *py_thin(PyObject *self, PyObject *args) {
     return PyLong_FromLong(rc);
 }
 
+/* neighbour_labels(lab, at, height, width, hi, lo): lab H x W int32, at H x W uint8; hi, lo: one
+ * int32 per on pixel of at. */
+static PyObject *py_neighbour_labels(PyObject *self, PyObject *args) {
+    (void)self;
+    PyObject *lab, *at, *hi, *lo;
+    int height, width;
+    if (!PyArg_ParseTuple(args, "OOiiOO", &lab, &at, &height, &width, &hi, &lo)) return NULL;
+    Py_ssize_t n = grid_items(height, width, "neighbour_labels");
+    if (n < 0) return NULL;
+    Py_ssize_t m = buf_items(hi, 'i', 4, "hi");
+    if (m < 0) return NULL;
+    bufset s = {.n = 0};
+    int err = 0;
+    const int32_t *pl = (const int32_t *)take(&s, lab, 'i', 4, 0, n, "lab", 0, &err);
+    const uint8_t *pa = (const uint8_t *)take(&s, at, 'u', 1, 0, n, "at", 0, &err);
+    int32_t *ph = (int32_t *)take(&s, hi, 'i', 4, 1, m, "hi", 0, &err);
+    int32_t *po = (int32_t *)take(&s, lo, 'i', 4, 1, m, "lo", 0, &err);
+    if (err) { release_all(&s); return NULL; }
+    int rc;
+    Py_BEGIN_ALLOW_THREADS
+    rc = skv_neighbour_labels(pl, pa, (int32_t)height, (int32_t)width, ph, po, (size_t)m);
+    Py_END_ALLOW_THREADS
+    release_all(&s);
+    if (rc == SKV_EINVAL) {
+        PyErr_SetString(PyExc_ValueError, "neighbour_labels: hi and lo must have one entry per on pixel of at");
+        return NULL;
+    }
+    if (raise_rc(rc)) return NULL;
+    Py_RETURN_NONE;
+}
+
 static PyMethodDef methods[] = {
     {"abi_version", py_abi_version, METH_NOARGS, "ABI version of the C core."},
     {"face_ids", py_face_ids, METH_VARARGS,
@@ -989,6 +1020,9 @@ static PyMethodDef methods[] = {
     {"thin", py_thin, METH_VARARGS,
      "thin(img, height, width, lut, max_iter) -> rounds: parallel thinning of a uint8 image in place "
      "with 4 x 256 deletion tables (skeleton.h)."},
+    {"neighbour_labels", py_neighbour_labels, METH_VARARGS,
+     "neighbour_labels(lab, at, height, width, hi, lo): largest and smallest positive label around each "
+     "on pixel of at (skeleton.h)."},
     {NULL, NULL, 0, NULL},
 };
 

@@ -84,3 +84,30 @@ int skv_thin(uint8_t *img, int32_t height, int32_t width, const uint8_t *lut, in
     free(del);
     return rounds;
 }
+
+int skv_neighbour_labels(const int32_t *lab, const uint8_t *at, int32_t height, int32_t width, int32_t *hi,
+                         int32_t *lo, size_t n) {
+    if (!grid_ok(lab, at, height, width) || (n > 0 && (!hi || !lo))) return SKV_EINVAL;
+    size_t H = (size_t)height, W = (size_t)width, k = 0;
+    for (size_t r = 0; r < H; r++) {
+        size_t r0 = r > 0 ? r - 1 : 0, r1 = r + 1 < H ? r + 1 : r;
+        for (size_t c = 0; c < W; c++) {
+            if (!at[r * W + c]) continue;
+            if (k == n) return SKV_EINVAL;
+            size_t c0 = c > 0 ? c - 1 : 0, c1 = c + 1 < W ? c + 1 : c;
+            /* the neighbourhood's outside pixels count as 0: they lower no maximum below 0 and are
+             * no positive label */
+            int32_t h = 0, l = INT32_MAX;
+            for (size_t rr = r0; rr <= r1; rr++)
+                for (size_t cc = c0; cc <= c1; cc++) {
+                    int32_t v = lab[rr * W + cc];
+                    if (v > h) h = v;
+                    if (v > 0 && v < l) l = v;
+                }
+            hi[k] = h;
+            lo[k] = l;
+            k++;
+        }
+    }
+    return k == n ? SKV_OK : SKV_EINVAL;
+}

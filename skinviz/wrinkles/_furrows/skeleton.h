@@ -21,4 +21,12 @@ int skv_neighbour_codes(const uint8_t *img, int32_t height, int32_t width, uint8
  * Returns the rounds run (>= 0), or SKV_EINVAL (as above, or max_iter < 0) / SKV_ENOMEM. */
 int skv_thin(uint8_t *img, int32_t height, int32_t width, const uint8_t *lut, int32_t max_iter);
 
+/* For each on pixel p of at (H x W uint8), in row-major order: hi = the largest label of lab
+ * (H x W int32) in p's 3 x 3 neighbourhood, at least 0 (outside the image counts as 0), and lo =
+ * the smallest positive one (INT32_MAX where none). hi, lo: n entries, n = the on pixels of at.
+ * SKV_OK, or SKV_EINVAL for bad sides / NULL buffers or when at has other than n on pixels (then
+ * nothing past n entries is written). */
+int skv_neighbour_labels(const int32_t *lab, const uint8_t *at, int32_t height, int32_t width, int32_t *hi,
+                         int32_t *lo, size_t n);
+
 #endif
