@@ -1,6 +1,7 @@
-"""The skeleton analysis's kernels against their definitions: the C core's thinning,
+"""The metrics' kernels against their definitions: the C core's thinning,
 neighbourhood codes and neighbourhood labels against the NumPy references, the shifted-slice
-dilation and erosion against scipy.ndimage, on random images and on the hand's furrow masks."""
+dilation and erosion against scipy.ndimage, the batched cell shapes against the cell-by-cell
+reference, on random images and on the hand's furrow masks."""
 from __future__ import annotations
 
 import numpy as np
@@ -148,3 +149,47 @@ def test_dilation_and_erosion_match_scipy_on_the_hand(hand_masks):
 def test_dilation_needs_a_centred_structure():
     with pytest.raises(ValueError, match="odd sides"):
         S.dilate(np.ones((3, 3), dtype=bool), np.ones((2, 3), dtype=bool))
+
+
+def _kw():
+    return {"solidity_min": 0.8, "quad_min": 0.85, "tri_max": 0.8}
+
+
+def test_cell_stats_match_the_cell_by_cell_reference_on_random_cells():
+    from skinviz.analysis.metrics import cells as C
+
+    rng = np.random.default_rng(8)
+    for _ in range(80):
+        H, W = (int(v) for v in rng.integers(5, 80, 2))
+        free = ndi.gaussian_filter(rng.random((H, W)), rng.uniform(0.7, 3.0)) > rng.uniform(0.45, 0.55)
+        labels, n = ndi.label(free, structure=S._FOUR)
+        for kw in (_kw(), {"solidity_min": 0.0, "quad_min": 0.5, "tri_max": 0.9}):
+            areas, diamond = C._cell_stats(labels, n, **kw)
+            want_areas, want_diamond = C._cell_stats_reference(labels, n, **kw)
+            assert np.array_equal(areas, want_areas) and np.array_equal(diamond, want_diamond)
+
+
+def test_cell_stats_match_the_reference_on_the_hand(hand_masks):
+    from skinviz.analysis.metrics import cells as C
+
+    labels, n = C.closed_cells(hand_masks[0], None)
+    assert n > 100
+    areas, diamond = C._cell_stats(labels, n, **_kw())
+    want_areas, want_diamond = C._cell_stats_reference(labels, n, **_kw())
+    assert np.array_equal(areas, want_areas) and np.array_equal(diamond, want_diamond)
+    assert 0 < diamond.sum() < n
+
+
+def test_batched_shapes_equal_cell_shape_exactly():
+    from skinviz.analysis.metrics import cells as C
+
+    rng = np.random.default_rng(9)
+    hulls = []
+    for _ in range(300):
+        pts = np.unique(rng.integers(-30, 30, (int(rng.integers(1, 40)), 2)), axis=0).astype(np.float64)
+        hulls.append(C._simplify(C._hull(pts), 24))
+    hulls.append(np.array([[0.0, 0.0], [1.0, 0.0], [2.0, 0.0]]))  # degenerate: no area
+    quad, tri = C._shapes(hulls)
+    for h, q, t in zip(hulls, quad, tri):
+        _, q0, t0 = C.cell_shape(h)
+        assert q == q0 and t == t0

@@ -46,20 +46,7 @@ def _hull(points: np.ndarray) -> np.ndarray:
     pts = np.asarray(points)  # distinct points (pixel centres)
     if len(pts) < 3:
         return pts
-    ps = pts[np.lexsort((pts[:, 1], pts[:, 0]))].tolist()  # a cell's few points: plain floats
-
-    def half(seq):
-        h: list = []
-        for p in seq:
-            while len(h) >= 2 and ((h[-1][0] - h[-2][0]) * (p[1] - h[-2][1])
-                                   - (h[-1][1] - h[-2][1]) * (p[0] - h[-2][0])) <= 0:
-                h.pop()
-            h.append(p)
-        return h
-
-    lower = half(ps)
-    upper = half(ps[::-1])
-    return np.array(lower[:-1] + upper[:-1], dtype=np.float64)
+    return _hull_of([(p[0], p[1]) for p in pts.tolist()])
 
 
 def _lattice_count(hull: np.ndarray) -> float:
@@ -112,9 +99,92 @@ def _simplify(hull: np.ndarray, max_vertices: int) -> np.ndarray:
     return h
 
 
+def _cell_points(labels: np.ndarray, n: int) -> list[list[tuple[int, int]]]:
+    """Pixel centres ``(col, -row)`` of each cell 1..n, in row-major order (one sort for all)."""
+    flat = np.asarray(labels).ravel()
+    idx = np.flatnonzero(flat)
+    idx = idx[np.argsort(flat[idx], kind="stable")]
+    W = labels.shape[1]
+    xs, ys = (idx % W).tolist(), (-(idx // W)).tolist()
+    ends = np.cumsum(np.bincount(flat[idx], minlength=n + 1)[1:]).tolist()
+    out, start = [], 0
+    for end in ends:
+        out.append(list(zip(xs[start:end], ys[start:end])))
+        start = end
+    return out
+
+
+def _hull_of(points: list[tuple[float, float]]) -> np.ndarray:
+    """:func:`_hull` of distinct points given as a list of ``(x, y)``: sorted by ``x``, then ``y``,
+    then the lower and upper chains."""
+    if len(points) < 3:
+        return np.array(points, dtype=np.float64).reshape(-1, 2)
+    ps = sorted(points)  # a cell's few points: plain numbers
+
+    def half(seq):
+        h: list = []
+        for p in seq:
+            while len(h) >= 2 and ((h[-1][0] - h[-2][0]) * (p[1] - h[-2][1])
+                                   - (h[-1][1] - h[-2][1]) * (p[0] - h[-2][0])) <= 0:
+                h.pop()
+            h.append(p)
+        return h
+
+    lower = half(ps)
+    upper = half(ps[::-1])
+    return np.array(lower[:-1] + upper[:-1], dtype=np.float64)
+
+
+def _shapes(hulls: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`cell_shape`'s quadrilateral and triangle fractions of many hulls, those of a size
+    at a time (the same arithmetic, element by element)."""
+    quad = np.zeros(len(hulls))
+    tri = np.zeros(len(hulls))
+    by_size: dict[int, list[int]] = {}
+    for i, h in enumerate(hulls):
+        if len(h) >= 3:
+            by_size.setdefault(len(h), []).append(i)
+    for n, ids in by_size.items():
+        step = max(1, (1 << 20) // (n * n * n))
+        for j in range(0, len(ids), step):
+            part = ids[j:j + step]
+            hs = np.stack([hulls[i] for i in part])
+            area = np.array([0.5 * sum(xl[i - 1] * yl[i] - yl[i - 1] * xl[i] for i in range(n))
+                             for xl, yl in ((h[:, 0].tolist(), h[:, 1].tolist()) for h in hs)])
+            x, y = hs[:, :, 0], hs[:, :, 1]
+            dx = x[:, None, :] - x[:, :, None]
+            dy = y[:, None, :] - y[:, :, None]
+            S = 0.5 * (dx[:, :, :, None] * dy[:, :, None, :] - dy[:, :, :, None] * dx[:, :, None, :])
+            t = np.abs(S).max(axis=(1, 2, 3))
+            q = (np.clip(S, 0, None).max(axis=2) + np.clip(-S, 0, None).max(axis=2)).max(axis=(1, 2))
+            ok = area > 0
+            safe = np.where(ok, area, 1.0)
+            quad[part] = np.where(ok, q / safe, 0.0)
+            tri[part] = np.where(ok, t / safe, 0.0)
+    return quad, tri
+
+
 def _cell_stats(labels: np.ndarray, n: int, *, solidity_min: float, quad_min: float, tri_max: float
                 ) -> tuple[np.ndarray, np.ndarray]:
     """Per cell: area in texels and whether it is diamond-shaped."""
+    areas = np.bincount(labels.ravel(), minlength=n + 1)[1:].astype(np.float64)
+    shaped, hulls = [], []
+    for k, pts in enumerate(_cell_points(labels, n)):
+        hull = _hull_of(pts)
+        if len(hull) < 3 or areas[k] / _lattice_count(hull) < solidity_min:
+            continue
+        shaped.append(k)
+        hulls.append(_simplify(hull, 24))
+    diamond = np.zeros(n, dtype=bool)
+    if shaped:
+        q, t = _shapes(hulls)
+        diamond[shaped] = (q >= quad_min) & (t <= tri_max)
+    return areas, diamond
+
+
+def _cell_stats_reference(labels: np.ndarray, n: int, *, solidity_min: float, quad_min: float, tri_max: float
+                          ) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`_cell_stats` cell by cell with :func:`cell_shape` (its definition, for the tests)."""
     areas = np.bincount(labels.ravel(), minlength=n + 1)[1:].astype(np.float64)
     diamond = np.zeros(n, dtype=bool)
     for k, sl in enumerate(ndi.find_objects(labels)):
