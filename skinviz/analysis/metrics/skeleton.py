@@ -267,12 +267,21 @@ def _junction_zones(sk: np.ndarray, merge_px: float) -> tuple[np.ndarray, np.nda
     Each cluster joins at most one other (the nearest along the skeleton), so in a dense pattern
     junctions a few texels apart along a furrow stay apart instead of chaining into one zone.
     """
+    return _zones_of(sk, merge_px)[:2]
+
+
+def _zones_of(sk: np.ndarray, merge_px: float
+              ) -> tuple[np.ndarray, np.ndarray, np.ndarray, tuple[np.ndarray, int] | None]:
+    """:func:`_junction_zones` and what it found on the way: ``(zone, labels, crossing numbers,
+    (branch labels, number of branches) of ``sk & ~zone`` or None when not labelled)``."""
     cn, nbrs = _crossings_and_neighbours(sk)
     zone = (cn >= 3) | (sk & (nbrs >= 3))
     lab, nc = ndi.label(zone, structure=_EIGHT)
+    known = None
     if nc > 1 and merge_px > 0:
         branches = sk & ~zone
         blab, nb, pairs = _cluster_branches(lab, branches)
+        known = (blab, nb)
         if len(pairs):
             sizes = np.bincount(blab.ravel(), minlength=nb + 1)
             n_adj = np.bincount(pairs[:, 1], minlength=nb + 1)
@@ -298,7 +307,8 @@ def _junction_zones(sk: np.ndarray, merge_px: float) -> tuple[np.ndarray, np.nda
                 if join.any():
                     zone = zone | join[blab]
                     lab, _ = ndi.label(zone, structure=_EIGHT)
-    return zone, lab
+                    known = None
+    return zone, lab, cn, known
 
 
 def _prune(sk: np.ndarray, prune_px: float, merge_px: float
@@ -311,14 +321,13 @@ def _prune(sk: np.ndarray, prune_px: float, merge_px: float
         return sk, None
     sk = sk.copy()
     for _ in range(3):
-        zone, lab = _junction_zones(sk, merge_px)
+        zone, lab, cn, known = _zones_of(sk, merge_px)
         if not zone.any():
             return sk, (zone, lab)
         branches = sk & ~zone
-        blab, nb = ndi.label(branches, structure=_EIGHT)
+        blab, nb = known if known is not None else ndi.label(branches, structure=_EIGHT)
         if nb == 0:
             return sk, (zone, lab)
-        cn = _crossing_numbers(sk)
         ends = (cn == 1) & branches
         sizes = np.bincount(blab.ravel(), minlength=nb + 1)
         has_end = np.zeros(nb + 1, dtype=bool)
