@@ -62,7 +62,7 @@ def _spacing_samples(sk: np.ndarray, theta: np.ndarray, inside: np.ndarray, orig
     if origins.size == 0 or not sk.any():
         return np.empty(0)
     H, W = sk.shape
-    _, (near_r, near_c) = ndi.distance_transform_edt(~sk, return_indices=True)
+    near_r, near_c = ndi.distance_transform_edt(~sk, return_distances=False, return_indices=True)
     r0 = origins[:, 0].astype(np.float64)
     c0 = origins[:, 1].astype(np.float64)
     th0 = theta[origins[:, 0], origins[:, 1]]
