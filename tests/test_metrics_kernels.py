@@ -1,7 +1,7 @@
-"""The metrics' kernels against their definitions: the C core's thinning,
-neighbourhood codes and neighbourhood labels against the NumPy references, the shifted-slice
-dilation and erosion against scipy.ndimage, the batched cell shapes against the cell-by-cell
-reference, on random images and on the hand's furrow masks."""
+"""The metrics' kernels against their definitions: the C core's thinning, neighbourhood codes
+and neighbourhood labels against the NumPy references, the shifted-slice dilation and erosion and
+the C core's Gaussian filtering against scipy.ndimage, the batched cell shapes against the
+cell-by-cell reference; on random images and on the hand's furrow masks."""
 from __future__ import annotations
 
 import numpy as np
@@ -193,3 +193,41 @@ def test_batched_shapes_equal_cell_shape_exactly():
     for h, q, t in zip(hulls, quad, tri):
         _, q0, t0 = C.cell_shape(h)
         assert q == q0 and t == t0
+
+
+@pytest.mark.parametrize(("sigma", "order"),
+                         [(1.0, (0, 1)), (1.0, (1, 0)), (2.0, (0, 0)), (0.6, (1, 1)), (3.3, (0, 0))])
+def test_gaussian_equals_scipy_bit_for_bit(sigma, order):
+    from skinviz.analysis.metrics.orientation import _gaussian
+
+    rng = np.random.default_rng(10)
+    for t in range(40):
+        H, W = (int(v) for v in rng.integers(1, 60, 2))  # sides below the radius too
+        img = rng.normal(size=(H, W)) if t % 2 else (rng.random((H, W)) < 0.3).astype(np.float64)
+        want = ndi.gaussian_filter(img, sigma, order=order, mode="nearest")
+        assert np.array_equal(_gaussian(img, sigma, order), want)
+
+
+def test_structure_orientation_equals_the_scipy_reference_on_the_hand(hand_masks):
+    from skinviz.analysis.metrics.orientation import _structure_orientation_reference, structure_orientation
+
+    for m in hand_masks:
+        img = np.where(m, 0.0, 1.0)
+        for got, want in zip(structure_orientation(img), _structure_orientation_reference(img)):
+            assert np.array_equal(got, want)
+
+
+def test_correlation_rejects_wrong_buffers():
+    img = np.zeros((4, 5))
+    out = np.zeros((4, 5))
+    w = np.ones(3)
+    with pytest.raises(ValueError, match="odd"):
+        _furrows.correlate_axis(img, 4, 5, 0, np.ones(4), 1, out)
+    with pytest.raises(ValueError, match="axis"):
+        _furrows.correlate_axis(img, 4, 5, 2, w, 1, out)
+    with pytest.raises(ValueError, match="not"):
+        _furrows.correlate_axis(img, 4, 5, 0, w, 1, img)
+    with pytest.raises(ValueError):
+        _furrows.correlate_axis(img, 5, 5, 0, w, 1, out)
+    with pytest.raises(TypeError):
+        _furrows.correlate_axis(img.astype(np.float32), 4, 5, 0, w, 1, out)

@@ -10,6 +10,7 @@
 #define FUZZ_NAME "fuzz_furrows"
 #include "furrows.h"
 #include "skeleton.h"
+#include "gauss.h"
 #include "fuzz_common.h"
 
 int main(int argc, char **argv) {
@@ -276,6 +277,23 @@ int main(int argc, char **argv) {
                 return 1;
             }
             free(bw); free(codes); free(lut);
+        }
+        /* the metrics' separable correlation: any radius (wider than the image too), any weights */
+        {
+            size_t n = (size_t)W * (size_t)H;
+            int r = irange(0, 12);
+            double *in = xmalloc(n * sizeof *in), *outc = xmalloc(n * sizeof *outc), *wt = xmalloc((size_t)(2 * r + 1) * sizeof *wt);
+            for (size_t i = 0; i < n; i++) in[i] = val(-2.0, 2.0, sp);
+            for (int i = 0; i < 2 * r + 1; i++) wt[i] = val(-1.0, 1.0, sp);
+            int axis = irange(0, 1), sym = irange(-1, 1);
+            if (skv_correlate_axis(in, H, W, axis, wt, r, sym, outc) != SKV_OK) { fprintf(stderr, "correlate refused\n"); return 1; }
+            if (skv_correlate_axis(in, H, W, 2, wt, r, sym, outc) != SKV_EINVAL ||
+                skv_correlate_axis(in, H, W, axis, wt, -1, sym, outc) != SKV_EINVAL ||
+                skv_correlate_axis(NULL, H, W, axis, wt, r, sym, outc) != SKV_EINVAL) {
+                fprintf(stderr, "bad correlate arguments accepted\n");
+                return 1;
+            }
+            free(in); free(outc); free(wt);
         }
 
         free(base); free(w3); free(t3);

@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Build the furrow core with AddressSanitizer + UndefinedBehaviorSanitizer and fuzz it with random
-# meshes (and the metrics' skeleton kernels, skeleton.c, with random images) for a bounded time
+# meshes (and the metrics' kernels, skeleton.c and gauss.c, with random images) for a bounded time
 # (default 30 s, at most 60), split between the thesis rasterizer's driver (fuzz_furrows.c) and
 # the surface tracer/rasteriser's (fuzz_surface.c), the latter also under ThreadSanitizer.
 # Usage: tests/fuzz/run_asan.sh [SECONDS] [SEED]
@@ -18,7 +18,8 @@ trap 'rm -rf "$out"' EXIT
 "$cc" -std=c99 -O1 -g -fno-omit-frame-pointer -Wall -Wextra \
   -fsanitize=address,undefined,float-cast-overflow -fno-sanitize-recover=all \
   -I"$root/skinviz/wrinkles/_furrows" "$root/skinviz/wrinkles/_furrows/furrows.c" \
-  "$root/skinviz/wrinkles/_furrows/skeleton.c" "$here/fuzz_furrows.c" -lm -o "$out/fuzz_furrows"
+  "$root/skinviz/wrinkles/_furrows/skeleton.c" \
+  "$root/skinviz/wrinkles/_furrows/gauss.c" "$here/fuzz_furrows.c" -lm -o "$out/fuzz_furrows"
 "$cc" -std=c99 -O1 -g -fno-omit-frame-pointer -Wall -Wextra -pthread \
   -fsanitize=address,undefined,float-cast-overflow -fno-sanitize-recover=all \
   -I"$root/skinviz/wrinkles/_furrows" "$root/skinviz/wrinkles/_furrows/surface.c" \

@@ -8,6 +8,8 @@ from typing import Any
 import numpy as np
 from scipy import ndimage as ndi
 
+from skinviz.wrinkles import _furrows
+
 # --------------------------------------------------------------------------- orientation ---
 
 def structure_orientation(height: np.ndarray, *, sigma: float = 1.0, rho: float = 2.0
@@ -22,13 +24,60 @@ def structure_orientation(height: np.ndarray, *, sigma: float = 1.0, rho: float 
     coherence : (H, W) float64
         ``(l1 - l2) / (l1 + l2)`` in [0, 1] (0 where the image is flat).
     """
+    h = np.ascontiguousarray(height, dtype=np.float64)
+    if h.ndim != 2:
+        raise ValueError(f"height has shape {h.shape}; expected (H, W)")
+    g_col = _gaussian(h, sigma, (0, 1))
+    g_row = _gaussian(h, sigma, (1, 0))
+    return _orientation(g_col, g_row, lambda a: _gaussian(a, rho, (0, 0)))
+
+
+def _structure_orientation_reference(height: np.ndarray, *, sigma: float = 1.0, rho: float = 2.0
+                                     ) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`structure_orientation` with ``scipy.ndimage.gaussian_filter`` (the definition the C
+    core's filtering is tested against)."""
     h = np.asarray(height, dtype=np.float64)
     g_col = ndi.gaussian_filter(h, sigma, order=(0, 1), mode="nearest")
     g_row = ndi.gaussian_filter(h, sigma, order=(1, 0), mode="nearest")
+    return _orientation(g_col, g_row, lambda a: ndi.gaussian_filter(a, rho, mode="nearest"))
+
+
+def _gaussian_weights(sigma: float, order: int) -> np.ndarray:
+    """Correlation weights of the Gaussian of ``sigma`` (order 0) or its derivative (order 1),
+    radius ``int(4 sigma + 0.5)``: ``scipy.ndimage.gaussian_filter1d``'s, reversed for correlation."""
+    radius = int(4.0 * float(sigma) + 0.5)
+    sigma2 = float(sigma) * float(sigma)
+    x = np.arange(-radius, radius + 1)
+    phi = np.exp(-0.5 / sigma2 * x ** 2)
+    phi = phi / phi.sum()
+    if order == 0:
+        return phi[::-1].copy()
+    if order != 1:
+        raise ValueError(f"order = {order}; expected 0 or 1")
+    q = np.array([0.0, -1.0 / sigma2])  # the derivative's polynomial factor, -x / sigma^2
+    return ((x[:, None] ** np.arange(2)).dot(q) * phi)[::-1].copy()
+
+
+def _gaussian(img: np.ndarray, sigma: float, order: tuple[int, int]) -> np.ndarray:
+    """``scipy.ndimage.gaussian_filter(img, sigma, order, mode="nearest")`` of a float64 image,
+    bit for bit: axis 0, then axis 1, in the C core."""
+    x = np.ascontiguousarray(img, dtype=np.float64)
+    H, W = x.shape
+    if sigma <= 1e-15:
+        return x.copy()
+    for axis in (0, 1):
+        w = _gaussian_weights(sigma, order[axis])
+        out = np.empty_like(x)
+        _furrows.correlate_axis(x, H, W, axis, w, 1 if order[axis] == 0 else -1, out)
+        x = out
+    return x
+
+
+def _orientation(g_col: np.ndarray, g_row: np.ndarray, smooth: Any) -> tuple[np.ndarray, np.ndarray]:
     gs, gt = g_col, -g_row
-    j11 = ndi.gaussian_filter(gs * gs, rho, mode="nearest")
-    j22 = ndi.gaussian_filter(gt * gt, rho, mode="nearest")
-    j12 = ndi.gaussian_filter(gs * gt, rho, mode="nearest")
+    j11 = smooth(gs * gs)
+    j22 = smooth(gt * gt)
+    j12 = smooth(gs * gt)
     phi = 0.5 * np.arctan2(2.0 * j12, j11 - j22)
     theta = np.mod(phi + 0.5 * np.pi, np.pi)
     tr = j11 + j22

@@ -8,6 +8,7 @@
 #include "furrows.h"
 #include "surface.h"
 #include "skeleton.h"
+#include "gauss.h"
 
 /* Kind: 'f' float, 'i' signed int, 'u' unsigned int; 0 for anything else, including a byte order
  * other than the machine's (a big-endian array on a little-endian machine must not be read as native). */
@@ -968,6 +969,42 @@ static PyObject *py_neighbour_labels(PyObject *self, PyObject *args) {
     Py_RETURN_NONE;
 }
 
+/* correlate_axis(img, height, width, axis, w, sym, out): img, out H x W float64; w 2 r + 1 float64. */
+static PyObject *py_correlate_axis(PyObject *self, PyObject *args) {
+    (void)self;
+    PyObject *img, *w, *out;
+    int height, width, axis, sym;
+    if (!PyArg_ParseTuple(args, "OiiiOiO", &img, &height, &width, &axis, &w, &sym, &out)) return NULL;
+    Py_ssize_t n = grid_items(height, width, "correlate_axis");
+    if (n < 0) return NULL;
+    if (axis != 0 && axis != 1) { PyErr_SetString(PyExc_ValueError, "correlate_axis: axis must be 0 or 1"); return NULL; }
+    Py_ssize_t nw = buf_items(w, 'f', 8, "w");
+    if (nw < 0) return NULL;
+    if (nw % 2 == 0 || nw > 2 * (Py_ssize_t)SKV_MAX_SIDE + 1) {
+        PyErr_Format(PyExc_ValueError, "correlate_axis: %zd weights; expected an odd number", nw);
+        return NULL;
+    }
+    if (img == out) { PyErr_SetString(PyExc_ValueError, "correlate_axis: out must not be img"); return NULL; }
+    bufset s = {.n = 0};
+    int err = 0;
+    const double *pi = (const double *)take(&s, img, 'f', 8, 0, n, "img", 0, &err);
+    const double *pw = (const double *)take(&s, w, 'f', 8, 0, nw, "w", 0, &err);
+    double *po = (double *)take(&s, out, 'f', 8, 1, n, "out", 0, &err);
+    if (err) { release_all(&s); return NULL; }
+    if (n > 0 && (const void *)po < (const void *)(pi + n) && (const void *)pi < (const void *)(po + n)) {
+        release_all(&s);
+        PyErr_SetString(PyExc_ValueError, "correlate_axis: out must not overlap img");
+        return NULL;
+    }
+    int rc;
+    Py_BEGIN_ALLOW_THREADS
+    rc = skv_correlate_axis(pi, (int32_t)height, (int32_t)width, axis, pw, (int32_t)(nw / 2), sym, po);
+    Py_END_ALLOW_THREADS
+    release_all(&s);
+    if (raise_rc(rc)) return NULL;
+    Py_RETURN_NONE;
+}
+
 static PyMethodDef methods[] = {
     {"abi_version", py_abi_version, METH_NOARGS, "ABI version of the C core."},
     {"face_ids", py_face_ids, METH_VARARGS,
@@ -1023,6 +1060,9 @@ static PyMethodDef methods[] = {
     {"neighbour_labels", py_neighbour_labels, METH_VARARGS,
      "neighbour_labels(lab, at, height, width, hi, lo): largest and smallest positive label around each "
      "on pixel of at (skeleton.h)."},
+    {"correlate_axis", py_correlate_axis, METH_VARARGS,
+     "correlate_axis(img, height, width, axis, w, sym, out): correlation of a float64 image with 2 r + 1 "
+     "weights along one axis, edge values extended (gauss.h)."},
     {NULL, NULL, 0, NULL},
 };
 
