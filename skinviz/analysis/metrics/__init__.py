@@ -16,7 +16,8 @@ The claims of sec. 2 / 6 (Figure 6.4) and the numbers that test them:
    topology from the rasterizer's segment records (:func:`segment_topology`); images fall back
    to skeletons. :func:`thesis_claims` states with numbers whether each claim holds.
 
-Everything here is scipy.ndimage + numpy (no scikit-image). Conventions are those of
+Everything here is scipy.ndimage, NumPy and the C core's image kernels (thinning, neighbourhood codes and
+labels, Gaussian filtering; no scikit-image). Conventions are those of
 :mod:`skinviz.geometry.texture`: image row 0 at the top, ``s`` right and ``t`` **up**, so a direction
 ``(ds, dt)`` points towards increasing column and *decreasing* row.
 
