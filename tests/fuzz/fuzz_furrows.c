@@ -9,6 +9,8 @@
 #define _POSIX_C_SOURCE 200809L
 #define FUZZ_NAME "fuzz_furrows"
 #include "furrows.h"
+#include "skeleton.h"
+#include "gauss.h"
 #include "fuzz_common.h"
 
 int main(int argc, char **argv) {
@@ -240,6 +242,59 @@ int main(int argc, char **argv) {
         bad.height = SKV_MAX_SIDE + 1;
         if (skv_rasterize(&bad, &p, fid, 1, fd, nfields, h0, st) != SKV_EINVAL) { fprintf(stderr, "huge accepted\n"); return 1; }
         if (skv_rasterize(&m, &p, fid, 1, NULL, 1, h0, st) != SKV_EINVAL) { fprintf(stderr, "NULL fields accepted\n"); return 1; }
+
+        /* the skeleton kernels on a random binary image of this grid (values 0, 1 and others) */
+        {
+            size_t n = (size_t)W * (size_t)H;
+            uint8_t *bw = xmalloc(n), *codes = xmalloc(n), *lut = xmalloc(4 * 256);
+            int dens = irange(0, 100);
+            for (size_t i = 0; i < n; i++) bw[i] = (uint8_t)(irange(0, 99) < dens ? (rnd() % 4 ? 1 : irange(2, 255)) : 0);
+            for (int i = 0; i < 4 * 256; i++) lut[i] = (uint8_t)(rnd() % 3 == 0);
+            if (skv_neighbour_codes(bw, H, W, codes) != SKV_OK) { fprintf(stderr, "codes refused\n"); return 1; }
+            int rounds = skv_thin(bw, H, W, lut, irange(0, 50));
+            if (rounds < 0 && rounds != SKV_ENOMEM) { fprintf(stderr, "thin refused\n"); return 1; }
+            for (size_t i = 0; i < n; i++)
+                if (bw[i] > 1) { fprintf(stderr, "thin left a value other than 0 / 1\n"); return 1; }
+            int32_t *lab = xmalloc(n * sizeof *lab), *hi = xmalloc(n * sizeof *hi + 4), *lo = xmalloc(n * sizeof *lo + 4);
+            size_t on = 0;
+            for (size_t i = 0; i < n; i++) {
+                lab[i] = (int32_t)(rnd() % 5 == 0 ? (int32_t)rnd() : irange(-2, 40));
+                on += codes[i] & 1; /* any image will do for at: the pixels whose north neighbour was on */
+            }
+            for (size_t i = 0; i < n; i++) codes[i] &= 1;
+            if (skv_neighbour_labels(lab, codes, H, W, hi, lo, on) != SKV_OK) { fprintf(stderr, "labels refused\n"); return 1; }
+            for (size_t i = 0; i < on; i++)
+                if (hi[i] < 0 || lo[i] <= 0) { fprintf(stderr, "neighbour label out of range\n"); return 1; }
+            if ((on > 0 && skv_neighbour_labels(lab, codes, H, W, hi, lo, on - 1) != SKV_EINVAL) ||
+                skv_neighbour_labels(lab, codes, H, W, hi, lo, on + 1) != SKV_EINVAL) {
+                fprintf(stderr, "wrong neighbour label count accepted\n");
+                return 1;
+            }
+            free(lab); free(hi); free(lo);
+            if (skv_thin(bw, -H, W, lut, 1) != SKV_EINVAL || skv_thin(bw, H, W, lut, -1) != SKV_EINVAL ||
+                skv_neighbour_codes(NULL, H, W, codes) != SKV_EINVAL) {
+                fprintf(stderr, "bad skeleton arguments accepted\n");
+                return 1;
+            }
+            free(bw); free(codes); free(lut);
+        }
+        /* the metrics' separable correlation: any radius (wider than the image too), any weights */
+        {
+            size_t n = (size_t)W * (size_t)H;
+            int r = irange(0, 12);
+            double *in = xmalloc(n * sizeof *in), *outc = xmalloc(n * sizeof *outc), *wt = xmalloc((size_t)(2 * r + 1) * sizeof *wt);
+            for (size_t i = 0; i < n; i++) in[i] = val(-2.0, 2.0, sp);
+            for (int i = 0; i < 2 * r + 1; i++) wt[i] = val(-1.0, 1.0, sp);
+            int axis = irange(0, 1), sym = irange(-1, 1);
+            if (skv_correlate_axis(in, H, W, axis, wt, r, sym, outc) != SKV_OK) { fprintf(stderr, "correlate refused\n"); return 1; }
+            if (skv_correlate_axis(in, H, W, 2, wt, r, sym, outc) != SKV_EINVAL ||
+                skv_correlate_axis(in, H, W, axis, wt, -1, sym, outc) != SKV_EINVAL ||
+                skv_correlate_axis(NULL, H, W, axis, wt, r, sym, outc) != SKV_EINVAL) {
+                fprintf(stderr, "bad correlate arguments accepted\n");
+                return 1;
+            }
+            free(in); free(outc); free(wt);
+        }
 
         free(base); free(w3); free(t3);
         free(uv); free(faces); free(d1); free(d2); free(m1); free(nrm); free(fsc);

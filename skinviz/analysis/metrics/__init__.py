@@ -16,7 +16,8 @@ The claims of sec. 2 / 6 (Figure 6.4) and the numbers that test them:
    topology from the rasterizer's segment records (:func:`segment_topology`); images fall back
    to skeletons. :func:`thesis_claims` states with numbers whether each claim holds.
 
-Everything here is scipy.ndimage + numpy (no scikit-image). Conventions are those of
+Everything here is scipy.ndimage, NumPy and the C core's image kernels (thinning, neighbourhood codes and
+labels, Gaussian filtering; no scikit-image). Conventions are those of
 :mod:`skinviz.geometry.texture`: image row 0 at the top, ``s`` right and ``t`` **up**, so a direction
 ``(ds, dt)`` points towards increasing column and *decreasing* row.
 
@@ -91,7 +92,6 @@ import math
 from typing import Any
 
 import numpy as np
-from scipy import ndimage as ndi
 
 from skinviz.analysis.metrics.cells import _cell_stats, cell_shape, closed_cells, shared_cell_areas
 from skinviz.analysis.metrics.claims import format_claims, thesis_claims
@@ -101,6 +101,8 @@ from skinviz.analysis.metrics.skeleton import (
     _disk,
     _junction_zones,
     _prune,
+    dilate,
+    erode,
     furrow_mask,
     junctions,
     skeleton_length,
@@ -245,7 +247,7 @@ def pattern_metrics(
     }
     valid = np.pad(region, 1, constant_values=False)
     if border_px > 0:
-        valid = ndi.binary_erosion(valid, structure=_EIGHT, iterations=border_px)
+        valid = erode(valid, _EIGHT, border_px)
     valid = valid[1:-1, 1:-1]
 
     def analyse(m: np.ndarray, img: np.ndarray, fields: list[np.ndarray], suffix: str,
@@ -273,7 +275,7 @@ def pattern_metrics(
         theta, coh = structure_orientation(img, sigma=sigma, rho=rho)
         away = sk & valid
         if zone.any():
-            away &= ~ndi.binary_dilation(zone, structure=_disk(1 + rho))
+            away &= ~dilate(zone, _disk(1 + rho))
         pix = np.argwhere(away)
         if len(pix) > max_samples:
             pix = pix[np.linspace(0, len(pix) - 1, max_samples).astype(np.int64)]

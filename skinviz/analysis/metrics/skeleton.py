@@ -8,6 +8,8 @@ from typing import Any
 import numpy as np
 from scipy import ndimage as ndi
 
+from skinviz.wrinkles import _furrows
+
 _EIGHT = np.ones((3, 3), dtype=bool)
 _FOUR = ndi.generate_binary_structure(2, 1)
 # bit k of the neighbourhood code is neighbour P(k+2) of Zhang-Suen: N, NE, E, SE, S, SW, W, NW
@@ -36,6 +38,7 @@ def _build_luts() -> tuple[list[np.ndarray], np.ndarray]:
 
 
 _DELETE, _CROSSING = _build_luts()
+_DELETE_TABLES = np.ascontiguousarray(np.stack(_DELETE).astype(np.uint8))  # (4, 256), for the C core
 
 
 _SHIFTS = ((-1, 0, 1), (-1, 1, 2), (0, 1, 4), (1, 1, 8), (1, 0, 16), (1, -1, 32), (0, -1, 64), (-1, -1, 128))
@@ -43,6 +46,14 @@ _SHIFTS = ((-1, 0, 1), (-1, 1, 2), (0, 1, 4), (1, 1, 8), (1, 0, 16), (1, -1, 32)
 
 def _codes(mask: np.ndarray) -> np.ndarray:
     """(H, W) uint8 neighbourhood code (bits as in ``_CODE_KERNEL``; outside the image is 0)."""
+    m = np.ascontiguousarray(mask, dtype=bool).view(np.uint8)
+    code = np.empty(m.shape, dtype=np.uint8)
+    _furrows.neighbour_codes(m, m.shape[0], m.shape[1], code)
+    return code
+
+
+def _codes_reference(mask: np.ndarray) -> np.ndarray:
+    """:func:`_codes` in NumPy (the definition the C core's ``neighbour_codes`` is tested against)."""
     m = np.pad(np.asarray(mask, dtype=np.uint8), 1)
     H, W = m.shape[0] - 2, m.shape[1] - 2
     code = np.zeros((H, W), dtype=np.uint8)
@@ -55,6 +66,44 @@ def _disk(r: float) -> np.ndarray:
     n = int(math.ceil(r))
     y, x = np.mgrid[-n:n + 1, -n:n + 1]
     return x * x + y * y <= r * r + 1e-9
+
+
+def _structure_offsets(structure: np.ndarray) -> tuple[int, int, np.ndarray]:
+    st = np.asarray(structure, dtype=bool)
+    if st.ndim != 2 or st.shape[0] % 2 == 0 or st.shape[1] % 2 == 0:
+        raise ValueError(f"structure has shape {st.shape}; expected odd sides (a centre)")
+    a, b = st.shape[0] // 2, st.shape[1] // 2
+    return a, b, np.argwhere(st) - (a, b)
+
+
+def dilate(mask: np.ndarray, structure: np.ndarray) -> np.ndarray:
+    """Binary dilation of ``mask`` (H, W) by ``structure`` (odd sides, centred): ``out[p]`` is set
+    where ``mask[p - o]`` is for an offset ``o`` of the structure (outside the image is off);
+    ``scipy.ndimage.binary_dilation``'s result, by shifted slices."""
+    m = np.asarray(mask, dtype=bool)
+    a, b, offs = _structure_offsets(structure)
+    H, W = m.shape
+    pad = np.pad(m, ((a, a), (b, b)))
+    out = np.zeros((H, W), dtype=bool)
+    for dr, dc in offs.tolist():
+        out |= pad[a - dr:a - dr + H, b - dc:b - dc + W]
+    return out
+
+
+def erode(mask: np.ndarray, structure: np.ndarray, iterations: int = 1) -> np.ndarray:
+    """Binary erosion of ``mask`` (H, W) by ``structure`` (odd sides, centred), ``iterations``
+    times: ``out[p]`` is set where ``mask[p + o]`` is for every offset ``o`` (outside the image is
+    off); ``scipy.ndimage.binary_erosion``'s result, by shifted slices."""
+    m = np.asarray(mask, dtype=bool)
+    a, b, offs = _structure_offsets(structure)
+    H, W = m.shape
+    for _ in range(iterations):
+        pad = np.pad(m, ((a, a), (b, b)))
+        out = np.ones((H, W), dtype=bool)
+        for dr, dc in offs.tolist():
+            out &= pad[a + dr:a + dr + H, b + dc:b + dc + W]
+        m = out
+    return m.copy() if iterations <= 0 else m
 
 
 # --------------------------------------------------------------------------------- masks ---
@@ -109,11 +158,20 @@ def skeletonize(mask: np.ndarray, *, max_iter: int = 1000) -> np.ndarray:
     -------
     (H, W) bool
     """
+    sk = np.array(mask, dtype=bool, order="C")
+    if sk.ndim != 2:
+        raise ValueError(f"mask has shape {sk.shape}; expected (H, W)")
+    _furrows.thin(sk.view(np.uint8), sk.shape[0], sk.shape[1], _DELETE_TABLES, max(int(max_iter), 0))
+    return sk
+
+
+def _skeletonize_reference(mask: np.ndarray, *, max_iter: int = 1000) -> np.ndarray:
+    """:func:`skeletonize` in NumPy (the definition the C core's ``thin`` is tested against)."""
     sk = np.ascontiguousarray(mask, dtype=bool).copy()
     for _ in range(max_iter):
         changed = False
         for lut in _DELETE:
-            rm = sk & lut[_codes(sk)]
+            rm = sk & lut[_codes_reference(sk)]
             if rm.any():
                 sk &= ~rm
                 changed = True
@@ -152,8 +210,21 @@ def _crossings_and_neighbours(sk: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _neighbour_labels(lab: np.ndarray, at: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Largest label and smallest positive label (``int32`` max where none) in the 3 x 3
-    neighbourhoods of the pixels ``at`` (bool image): the grey dilation / erosion, at those pixels."""
+    """Largest label (at least 0) and smallest positive label (``int32`` max where none) in the
+    3 x 3 neighbourhoods of the pixels ``at`` (bool image), in row-major order: the grey dilation /
+    erosion, at those pixels."""
+    lab32 = np.ascontiguousarray(lab, dtype=np.int32)
+    at8 = np.ascontiguousarray(at, dtype=bool).view(np.uint8)
+    n = int(np.count_nonzero(at8))
+    hi = np.empty(n, dtype=np.int32)
+    lo = np.empty(n, dtype=np.int32)
+    _furrows.neighbour_labels(lab32, at8, lab32.shape[0], lab32.shape[1], hi, lo)
+    return hi, lo
+
+
+def _neighbour_labels_reference(lab: np.ndarray, at: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`_neighbour_labels` in NumPy (the definition the C core's ``neighbour_labels`` is
+    tested against)."""
     H, W = lab.shape
     big = np.iinfo(np.int32).max
     pad = np.pad(lab.astype(np.int32, copy=False), 1)
@@ -196,12 +267,21 @@ def _junction_zones(sk: np.ndarray, merge_px: float) -> tuple[np.ndarray, np.nda
     Each cluster joins at most one other (the nearest along the skeleton), so in a dense pattern
     junctions a few texels apart along a furrow stay apart instead of chaining into one zone.
     """
+    return _zones_of(sk, merge_px)[:2]
+
+
+def _zones_of(sk: np.ndarray, merge_px: float
+              ) -> tuple[np.ndarray, np.ndarray, np.ndarray, tuple[np.ndarray, int] | None]:
+    """:func:`_junction_zones` and what it found on the way: ``(zone, labels, crossing numbers,
+    (branch labels, number of branches) of ``sk & ~zone`` or None when not labelled)``."""
     cn, nbrs = _crossings_and_neighbours(sk)
     zone = (cn >= 3) | (sk & (nbrs >= 3))
     lab, nc = ndi.label(zone, structure=_EIGHT)
+    known = None
     if nc > 1 and merge_px > 0:
         branches = sk & ~zone
         blab, nb, pairs = _cluster_branches(lab, branches)
+        known = (blab, nb)
         if len(pairs):
             sizes = np.bincount(blab.ravel(), minlength=nb + 1)
             n_adj = np.bincount(pairs[:, 1], minlength=nb + 1)
@@ -227,7 +307,8 @@ def _junction_zones(sk: np.ndarray, merge_px: float) -> tuple[np.ndarray, np.nda
                 if join.any():
                     zone = zone | join[blab]
                     lab, _ = ndi.label(zone, structure=_EIGHT)
-    return zone, lab
+                    known = None
+    return zone, lab, cn, known
 
 
 def _prune(sk: np.ndarray, prune_px: float, merge_px: float
@@ -240,20 +321,19 @@ def _prune(sk: np.ndarray, prune_px: float, merge_px: float
         return sk, None
     sk = sk.copy()
     for _ in range(3):
-        zone, lab = _junction_zones(sk, merge_px)
+        zone, lab, cn, known = _zones_of(sk, merge_px)
         if not zone.any():
             return sk, (zone, lab)
         branches = sk & ~zone
-        blab, nb = ndi.label(branches, structure=_EIGHT)
+        blab, nb = known if known is not None else ndi.label(branches, structure=_EIGHT)
         if nb == 0:
             return sk, (zone, lab)
-        cn = _crossing_numbers(sk)
         ends = (cn == 1) & branches
         sizes = np.bincount(blab.ravel(), minlength=nb + 1)
         has_end = np.zeros(nb + 1, dtype=bool)
         has_end[blab[ends]] = True
         touching = np.zeros(nb + 1, dtype=bool)
-        near = ndi.binary_dilation(zone, structure=_EIGHT)
+        near = dilate(zone, _EIGHT)
         touching[blab[near & branches]] = True
         spur = has_end & touching & (sizes <= prune_px)
         spur[0] = False

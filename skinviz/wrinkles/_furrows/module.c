@@ -7,6 +7,8 @@
 #include <stddef.h>
 #include "furrows.h"
 #include "surface.h"
+#include "skeleton.h"
+#include "gauss.h"
 
 /* Kind: 'f' float, 'i' signed int, 'u' unsigned int; 0 for anything else, including a byte order
  * other than the machine's (a big-endian array on a little-endian machine must not be read as native). */
@@ -882,6 +884,127 @@ static PyObject *py_surface_layout_bary(PyObject *self, PyObject *args) {
     Py_RETURN_NONE;
 }
 
+/* The pixel count of an H x W grid (-1 with the Python error set when a side is out of range). */
+static Py_ssize_t grid_items(int height, int width, const char *name) {
+    if (height < 0 || width < 0 || height > SKV_MAX_SIDE || width > SKV_MAX_SIDE) {
+        PyErr_Format(PyExc_ValueError, "%s: grid %d x %d is out of range [0, %d]", name, height, width, SKV_MAX_SIDE);
+        return -1;
+    }
+    return (Py_ssize_t)height * width;
+}
+
+/* neighbour_codes(img, height, width, out): img, out H x W uint8. */
+static PyObject *py_neighbour_codes(PyObject *self, PyObject *args) {
+    (void)self;
+    PyObject *img, *out;
+    int height, width;
+    if (!PyArg_ParseTuple(args, "OiiO", &img, &height, &width, &out)) return NULL;
+    Py_ssize_t n = grid_items(height, width, "neighbour_codes");
+    if (n < 0) return NULL;
+    bufset s = {.n = 0};
+    int err = 0;
+    const uint8_t *pi = (const uint8_t *)take(&s, img, 'u', 1, 0, n, "img", 0, &err);
+    uint8_t *po = (uint8_t *)take(&s, out, 'u', 1, 1, n, "out", 0, &err);
+    if (err) { release_all(&s); return NULL; }
+    int rc;
+    Py_BEGIN_ALLOW_THREADS
+    rc = skv_neighbour_codes(pi, (int32_t)height, (int32_t)width, po);
+    Py_END_ALLOW_THREADS
+    release_all(&s);
+    if (raise_rc(rc)) return NULL;
+    Py_RETURN_NONE;
+}
+
+/* thin(img, height, width, lut, max_iter) -> rounds: img H x W uint8 in place, lut 4 x 256 uint8. */
+static PyObject *py_thin(PyObject *self, PyObject *args) {
+    (void)self;
+    PyObject *img, *lut;
+    int height, width, max_iter;
+    if (!PyArg_ParseTuple(args, "OiiOi", &img, &height, &width, &lut, &max_iter)) return NULL;
+    Py_ssize_t n = grid_items(height, width, "thin");
+    if (n < 0) return NULL;
+    if (max_iter < 0) { PyErr_SetString(PyExc_ValueError, "thin: max_iter must be >= 0"); return NULL; }
+    bufset s = {.n = 0};
+    int err = 0;
+    uint8_t *pi = (uint8_t *)take(&s, img, 'u', 1, 1, n, "img", 0, &err);
+    const uint8_t *pl = (const uint8_t *)take(&s, lut, 'u', 1, 0, 4 * 256, "lut", 0, &err);
+    if (err) { release_all(&s); return NULL; }
+    int rc;
+    Py_BEGIN_ALLOW_THREADS
+    rc = skv_thin(pi, (int32_t)height, (int32_t)width, pl, (int32_t)max_iter);
+    Py_END_ALLOW_THREADS
+    release_all(&s);
+    if (rc < 0 && raise_rc(rc)) return NULL;
+    return PyLong_FromLong(rc);
+}
+
+/* neighbour_labels(lab, at, height, width, hi, lo): lab H x W int32, at H x W uint8; hi, lo: one
+ * int32 per on pixel of at. */
+static PyObject *py_neighbour_labels(PyObject *self, PyObject *args) {
+    (void)self;
+    PyObject *lab, *at, *hi, *lo;
+    int height, width;
+    if (!PyArg_ParseTuple(args, "OOiiOO", &lab, &at, &height, &width, &hi, &lo)) return NULL;
+    Py_ssize_t n = grid_items(height, width, "neighbour_labels");
+    if (n < 0) return NULL;
+    Py_ssize_t m = buf_items(hi, 'i', 4, "hi");
+    if (m < 0) return NULL;
+    bufset s = {.n = 0};
+    int err = 0;
+    const int32_t *pl = (const int32_t *)take(&s, lab, 'i', 4, 0, n, "lab", 0, &err);
+    const uint8_t *pa = (const uint8_t *)take(&s, at, 'u', 1, 0, n, "at", 0, &err);
+    int32_t *ph = (int32_t *)take(&s, hi, 'i', 4, 1, m, "hi", 0, &err);
+    int32_t *po = (int32_t *)take(&s, lo, 'i', 4, 1, m, "lo", 0, &err);
+    if (err) { release_all(&s); return NULL; }
+    int rc;
+    Py_BEGIN_ALLOW_THREADS
+    rc = skv_neighbour_labels(pl, pa, (int32_t)height, (int32_t)width, ph, po, (size_t)m);
+    Py_END_ALLOW_THREADS
+    release_all(&s);
+    if (rc == SKV_EINVAL) {
+        PyErr_SetString(PyExc_ValueError, "neighbour_labels: hi and lo must have one entry per on pixel of at");
+        return NULL;
+    }
+    if (raise_rc(rc)) return NULL;
+    Py_RETURN_NONE;
+}
+
+/* correlate_axis(img, height, width, axis, w, sym, out): img, out H x W float64; w 2 r + 1 float64. */
+static PyObject *py_correlate_axis(PyObject *self, PyObject *args) {
+    (void)self;
+    PyObject *img, *w, *out;
+    int height, width, axis, sym;
+    if (!PyArg_ParseTuple(args, "OiiiOiO", &img, &height, &width, &axis, &w, &sym, &out)) return NULL;
+    Py_ssize_t n = grid_items(height, width, "correlate_axis");
+    if (n < 0) return NULL;
+    if (axis != 0 && axis != 1) { PyErr_SetString(PyExc_ValueError, "correlate_axis: axis must be 0 or 1"); return NULL; }
+    Py_ssize_t nw = buf_items(w, 'f', 8, "w");
+    if (nw < 0) return NULL;
+    if (nw % 2 == 0 || nw > 2 * (Py_ssize_t)SKV_MAX_SIDE + 1) {
+        PyErr_Format(PyExc_ValueError, "correlate_axis: %zd weights; expected an odd number", nw);
+        return NULL;
+    }
+    if (img == out) { PyErr_SetString(PyExc_ValueError, "correlate_axis: out must not be img"); return NULL; }
+    bufset s = {.n = 0};
+    int err = 0;
+    const double *pi = (const double *)take(&s, img, 'f', 8, 0, n, "img", 0, &err);
+    const double *pw = (const double *)take(&s, w, 'f', 8, 0, nw, "w", 0, &err);
+    double *po = (double *)take(&s, out, 'f', 8, 1, n, "out", 0, &err);
+    if (err) { release_all(&s); return NULL; }
+    if (n > 0 && (const void *)po < (const void *)(pi + n) && (const void *)pi < (const void *)(po + n)) {
+        release_all(&s);
+        PyErr_SetString(PyExc_ValueError, "correlate_axis: out must not overlap img");
+        return NULL;
+    }
+    int rc;
+    Py_BEGIN_ALLOW_THREADS
+    rc = skv_correlate_axis(pi, (int32_t)height, (int32_t)width, axis, pw, (int32_t)(nw / 2), sym, po);
+    Py_END_ALLOW_THREADS
+    release_all(&s);
+    if (raise_rc(rc)) return NULL;
+    Py_RETURN_NONE;
+}
+
 static PyMethodDef methods[] = {
     {"abi_version", py_abi_version, METH_NOARGS, "ABI version of the C core."},
     {"face_ids", py_face_ids, METH_VARARGS,
@@ -929,6 +1052,17 @@ static PyMethodDef methods[] = {
      "capsule: the layout's texels per face, for surface_rasterize."},
     {"surface_layout_bary", py_surface_layout_bary, METH_VARARGS,
      "surface_layout_bary(uv, faces, width, height, periodic, faceid, out): texel-centre barycentrics."},
+    {"neighbour_codes", py_neighbour_codes, METH_VARARGS,
+     "neighbour_codes(img, height, width, out): 8-neighbourhood codes of a uint8 image (skeleton.h)."},
+    {"thin", py_thin, METH_VARARGS,
+     "thin(img, height, width, lut, max_iter) -> rounds: parallel thinning of a uint8 image in place "
+     "with 4 x 256 deletion tables (skeleton.h)."},
+    {"neighbour_labels", py_neighbour_labels, METH_VARARGS,
+     "neighbour_labels(lab, at, height, width, hi, lo): largest and smallest positive label around each "
+     "on pixel of at (skeleton.h)."},
+    {"correlate_axis", py_correlate_axis, METH_VARARGS,
+     "correlate_axis(img, height, width, axis, w, sym, out): correlation of a float64 image with 2 r + 1 "
+     "weights along one axis, edge values extended (gauss.h)."},
     {NULL, NULL, 0, NULL},
 };
 
