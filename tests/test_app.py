@@ -507,6 +507,14 @@ def test_keyboard_nudge_and_undo(window, qtbot):
     # VTK's own keys do nothing (w would switch to wireframe)
     qtbot.keyClick(widget, Qt.Key.Key_W)
     assert view.actors.actors["edit_mesh"].GetProperty().GetRepresentation() == 2  # surface
+    # Delete removes the selected vertex's edit, as one undo step that Undo brings back
+    edited = s.constraint(v)
+    qtbot.keyClick(widget, Qt.Key.Key_Delete)
+    assert s.constraint(v) is None and s.undo_name == f"remove the edit at vertex {v}"
+    qtbot.keyClick(widget, Qt.Key.Key_Delete)  # nothing left to remove: no new undo step
+    assert s.undo_name == f"remove the edit at vertex {v}"
+    s.undo()
+    assert s.constraint(v) == edited
     # undo back to before the nudges
     while len(s._undo) > n_undo:
         s.undo()

@@ -256,7 +256,7 @@ class ControlPanel(QWidget):
         self.selected_label = QLabel("")
         form.addRow(self.selected_label)
         keys = QLabel("Keys in the view: Up/Down pick d1/d2, Left/Right rotate, +/- magnitude "
-                      f"({P.MAGNITUDE_RANGE[0]:g} to {P.MAGNITUDE_RANGE[1]:g}).")
+                      f"({P.MAGNITUDE_RANGE[0]:g} to {P.MAGNITUDE_RANGE[1]:g}), Delete removes the edit.")
         keys.setWordWrap(True)
         form.addRow(keys)
         self.tabs.addTab(box, "Vectors")

@@ -495,6 +495,10 @@ class SkinView:
             return self.nudge(magnitude=NUDGE_MAG) or True
         if key in (K.Key_Minus, K.Key_Underscore):
             return self.nudge(magnitude=-NUDGE_MAG) or True
+        if key in (K.Key_Delete, K.Key_Backspace):  # the selected vertex's edit, as one undo step
+            if self.session.selected is not None and self.session.constraint() is not None:
+                self.session.remove_constraint()
+            return True
         return False
 
     def close(self) -> None:
