@@ -473,6 +473,42 @@ def test_wheel_zooms_to_the_cursor(window, qtbot):
     np.testing.assert_allclose(display_ray(ren, x, y)[0][:2], before, atol=1e-6 * scale)
 
 
+def test_the_selected_handles_follow_undo_and_redo(window, qtbot):
+    """After an Undo (or Redo) of the selected vertex's edit, its large handles show the vectors
+    of the fields that the new result brings, not the removed edit."""
+    from PySide6.QtCore import Qt
+
+    s, view = window.session, window.view
+    v = select_front(window)
+    wait_current(qtbot, window)
+    widget = window.plotter.interactor
+    n_undo = len(s._undo)
+    for _ in range(6):  # 30 degrees: far from the interpolated vector
+        qtbot.keyClick(widget, Qt.Key.Key_Left)
+    view._end_nudge()
+    wait_current(qtbot, window)
+    steps = len(s._undo) - n_undo  # one, or more when the machine is slow between the keys
+
+    def drawn():
+        return np.array(view._sel_pd["tip1"].GetPoints().GetPoint(0))
+
+    def check():
+        wait_current(qtbot, window)
+        assert view.fields is view.last_result.fields
+        np.testing.assert_allclose(drawn(), view.tips()[0], atol=1e-9)
+
+    edited_tip = drawn()
+    for _ in range(steps):
+        s.undo()
+    check()
+    assert s.constraint(v) is None
+    assert np.linalg.norm(drawn() - edited_tip) > 1e-3 * view.handle_scale  # the removed edit is gone
+    for _ in range(steps):
+        s.redo()
+    check()
+    np.testing.assert_allclose(drawn(), edited_tip, atol=1e-9)
+
+
 def test_keyboard_nudge_and_undo(window, qtbot):
     from PySide6.QtCore import QEvent, Qt
     from PySide6.QtGui import QKeyEvent

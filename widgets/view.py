@@ -343,6 +343,9 @@ class SkinView:
         edited[[c.vertex for c in s.project.constraints]] = True
         self.fields = fields
         self.actors.set_glyphs(s.mesh.V, fields.d1, fields.d2, edited)
+        # the selected vertex's handles follow the new fields (after an undo, say, an unedited
+        # vertex's vectors are the interpolated ones, which the new result brings)
+        self.update_selection()
 
     # -- the selected vertex ------------------------------------------------------------------
     @property
