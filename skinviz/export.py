@@ -37,7 +37,6 @@ from __future__ import annotations
 
 import json
 import os
-import secrets
 from pathlib import Path
 
 import numpy as np
@@ -239,7 +238,7 @@ def export_pipeline(pipe, path: str | os.PathLike, *, units: str = "m") -> list[
             path: _obj(pipe.mesh, tex.uv / np.array([tex.width, tex.height], dtype=np.float64),
                        tex.faces.astype(np.int64), tex.vertex_map, stem, scale, units).encode(),
         })
-    _write_all(files)
+    _write_all(files, path)
     return list(files)
 
 
@@ -270,32 +269,20 @@ def _encode(pixels: np.ndarray, ext: str, dtype: str) -> bytes:
     return encode_image(pixels, ext, dtype, data=True)
 
 
-def _write_all(files: dict[Path, bytes]) -> None:
-    """Write every file under a temporary name, then rename them all; on error remove the temporaries.
-    The files get the mode a new file gets (``0666`` less the umask)."""
-    temps: list[tuple[str, Path]] = []
-    placed: list[Path] = []  # new files (no file of that name before) already renamed into place
-    try:
+def _write_all(files: dict[Path, bytes], index: Path) -> None:
+    """Replace the export's files together (:func:`skinviz.atomic.replace_set`: temporaries in the
+    folder, renamed into place when all are complete, ``index`` last; on error the temporaries are
+    removed and the previous files are unchanged). The files get the mode a new file gets (``0666``
+    less the umask)."""
+    from skinviz.atomic import replace_set
+
+    for target in files:
+        if target.is_dir():
+            raise ExportError(f"{target} is a folder; cannot write the export's file there")
+    with replace_set(index.parent, index=index.name) as fileset:
         for target, data in files.items():
-            if target.is_dir():
-                raise ExportError(f"{target} is a folder; cannot write the export's file there")
-            tmp = str(target.with_name(f".{target.name}.{secrets.token_hex(6)}.tmp"))
-            fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
-            temps.append((tmp, target))
-            with os.fdopen(fd, "wb") as fh:
+            with open(fileset.temp(target.name), "wb") as fh:
                 fh.write(data)
-        for tmp, target in temps:
-            existed = target.exists()
-            os.replace(tmp, target)
-            if not existed:
-                placed.append(target)
-    except BaseException:
-        for p in [Path(t) for t, _ in temps] + placed:
-            try:
-                p.unlink()
-            except OSError:
-                pass
-        raise
 
 
 def _glb_bytes(pts, nrm, st, tangents, faces, normal_png: bytes, height_png: bytes, albedo, *, name: str,

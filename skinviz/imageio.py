@@ -38,10 +38,15 @@ def _oiio():
     return oiio
 
 
-def _pixels(pixels: np.ndarray, dtype: str):
+_BLOCK_ROWS = 64  # rows converted at a time: the conversion's temporaries stay small
+
+
+def _pixels(pixels: np.ndarray, dtype: str, encode=None):
     """``(data, OpenImageIO format)`` of an (H, W) or (H, W, C) array for ``dtype``: ``uint16`` /
     ``uint8`` scale values in [0, 1] to the integer range and round (an array already of that
-    integer type is kept as it is), ``float`` (32-bit) and ``half`` convert."""
+    integer type is kept as it is), ``float`` (32-bit) and ``half`` convert. ``encode``, if given,
+    maps a block of rows (float64) to the values to store; integer conversions go a block of rows
+    at a time, so that their float temporaries stay small."""
     oiio = _oiio()
     a = np.asarray(pixels)
     if a.ndim == 2:
@@ -50,10 +55,19 @@ def _pixels(pixels: np.ndarray, dtype: str):
         raise ValueError(f"image array has shape {np.shape(pixels)}; expected (H, W) or (H, W, 1..4)")
     if dtype in ("uint16", "uint8"):
         int_type, top = (np.uint16, 65535.0) if dtype == "uint16" else (np.uint8, 255.0)
-        if a.dtype == int_type:
+        if a.dtype == int_type and encode is None:
             data = a
         else:
-            data = np.round(np.clip(np.nan_to_num(a.astype(np.float64), nan=0.0), 0.0, 1.0) * top).astype(int_type)
+            data = np.empty(a.shape, dtype=int_type)
+            for r in range(0, a.shape[0], _BLOCK_ROWS):
+                b = a[r:r + _BLOCK_ROWS].astype(np.float64)
+                if encode is not None:
+                    b = encode(b)
+                np.nan_to_num(b, copy=False, nan=0.0)
+                np.clip(b, 0.0, 1.0, out=b)
+                b *= top
+                np.round(b, out=b)
+                data[r:r + _BLOCK_ROWS] = b
         fmt = oiio.UINT16 if dtype == "uint16" else oiio.UINT8
     elif dtype == "float":
         data = np.ascontiguousarray(a, dtype=np.float32)
@@ -66,17 +80,33 @@ def _pixels(pixels: np.ndarray, dtype: str):
     return np.ascontiguousarray(data), fmt
 
 
-def write_image(path: str | os.PathLike, pixels: np.ndarray, dtype: str = "uint16", *, data: bool = False) -> Path:
+def write_image(path: str | os.PathLike, pixels: np.ndarray, dtype: str = "uint16", *, data: bool = False,
+                direct: bool = False, encode=None) -> Path:
     """Write an (H, W) or (H, W, C) array (format from the extension). ``dtype``: ``uint16``
     (values in [0, 1] are scaled to 0..65535 and rounded), ``uint8``, ``float`` (32-bit) or
     ``half``; an array already of the integer ``dtype`` is written as it is. ``data``: the pixels
     are data (heights, normals), written without colour-space tags (no sRGB / gAMA / cHRM chunks
-    in a PNG). This and :func:`encode_image` are skinviz's only image writers."""
-    oiio = _oiio()
+    in a PNG). This and :func:`encode_image` are skinviz's only image writers.
+
+    The file is written atomically (:func:`skinviz.atomic.atomic_path`: a temporary in the same
+    folder renamed into place when complete; on any failure the previous file is unchanged and a
+    full disk raises :class:`~skinviz.atomic.OutputError`). ``direct``: write ``path`` itself (a
+    temporary the caller renames). ``encode``: see :func:`_pixels`."""
     path = Path(path)
-    buf, fmt = _pixels(pixels, dtype)
+    buf, fmt = _pixels(pixels, dtype, encode)
+    if direct:
+        _write_oiio(path, buf, fmt, data)
+        return path
+    from skinviz.atomic import atomic_path
+
+    with atomic_path(path) as tmp:
+        _write_oiio(tmp, buf, fmt, data)
+    return path
+
+
+def _write_oiio(path: Path, buf: np.ndarray, fmt, data: bool) -> None:
+    oiio = _oiio()
     h, w, c = buf.shape
-    path.parent.mkdir(parents=True, exist_ok=True)
     out = oiio.ImageOutput.create(str(path))
     if out is None:
         raise ImageIOError(f"OpenImageIO cannot write {path}: {oiio.geterror()}")
@@ -92,7 +122,6 @@ def write_image(path: str | os.PathLike, pixels: np.ndarray, dtype: str = "uint1
     err = out.geterror()
     if not ok or "write error" in err.lower():
         raise ImageIOError(f"OpenImageIO failed writing {path}: {err.strip().splitlines()[0] if err else '?'}")
-    return path
 
 
 def encode_image(pixels: np.ndarray, ext: str = "png", dtype: str = "uint16", *, data: bool = False) -> bytes:
@@ -102,7 +131,7 @@ def encode_image(pixels: np.ndarray, ext: str = "png", dtype: str = "uint16", *,
     fd, tmp = tempfile.mkstemp(suffix=f".{ext}")
     os.close(fd)
     try:
-        write_image(tmp, pixels, dtype, data=data)
+        write_image(tmp, pixels, dtype, data=data, direct=True)
         return Path(tmp).read_bytes()
     finally:
         os.unlink(tmp)
@@ -135,29 +164,37 @@ def read_image(path: str | os.PathLike, dtype: str | None = None) -> np.ndarray:
     return a
 
 
-def write_height(path: str | os.PathLike, h: np.ndarray) -> Path:
-    """Height field: 16-bit PNG for ``.png``, float EXR / TIFF for ``.exr`` / ``.tif``."""
+def write_height(path: str | os.PathLike, h: np.ndarray, *, direct: bool = False) -> Path:
+    """Height field: 16-bit PNG for ``.png``, float EXR / TIFF for ``.exr`` / ``.tif`` (atomically,
+    or straight to ``path`` with ``direct``)."""
     suffix = Path(path).suffix.lower()
     h = np.asarray(h)
     if h.ndim != 2:
         raise ValueError(f"height field has shape {h.shape}; expected (H, W)")
     if suffix == ".png":
-        return write_image(path, h, "uint16", data=True)
+        return write_image(path, h, "uint16", data=True, direct=direct)
     if suffix in (".exr", ".tif", ".tiff"):
-        return write_image(path, h, "float", data=True)
+        return write_image(path, h, "float", data=True, direct=direct)
     raise ValueError(f"height format {suffix!r} not supported; use .png, .exr or .tif")
 
 
-def write_normals(path: str | os.PathLike, n: np.ndarray) -> Path:
-    """Normal map (H, W, 3) unit vectors: 16-bit PNG / TIFF of ``(n + 1) / 2``; EXR keeps floats."""
+def _encode_normals(block: np.ndarray) -> np.ndarray:
+    block += 1.0
+    block *= 0.5
+    return block
+
+
+def write_normals(path: str | os.PathLike, n: np.ndarray, *, direct: bool = False) -> Path:
+    """Normal map (H, W, 3) unit vectors: 16-bit PNG / TIFF of ``(n + 1) / 2``; EXR keeps floats
+    (atomically, or straight to ``path`` with ``direct``)."""
     n = np.asarray(n)
     if n.ndim != 3 or n.shape[2] != 3:
         raise ValueError(f"normal map has shape {n.shape}; expected (H, W, 3)")
     suffix = Path(path).suffix.lower()
     if suffix in (".png", ".tif", ".tiff"):
-        return write_image(path, np.clip((n.astype(np.float64) + 1.0) * 0.5, 0.0, 1.0), "uint16", data=True)
+        return write_image(path, n, "uint16", data=True, direct=direct, encode=_encode_normals)
     if suffix == ".exr":
-        return write_image(path, n, "float", data=True)
+        return write_image(path, n, "float", data=True, direct=direct)
     raise ValueError(f"normal map format {suffix!r} not supported; use .png, .tif or .exr")
 
 
@@ -227,31 +264,54 @@ def write_maps(
         The report written to ``report.json``: parameters, grid, timings, furrow count, coverage,
         memory estimate and the files written.
     """
-    from skinviz.wrinkles.furrows import estimate_bytes
+    from skinviz.atomic import replace_set
+    from skinviz.wrinkles.bounds import check_memory
 
     fmts = check_formats(formats, tiff)
     params = maps.params
     out = Path(outdir)
-    out.mkdir(parents=True, exist_ok=True)
+    check_memory(maps.height.shape[1], maps.height.shape[0], only_write=True, write_formats=fmts)
     tw = time.perf_counter()
     files: dict[str, str] = {}
+    index = f"{prefix}report.json"
+    with replace_set(out, index=index, remove=_previous_files(out / index)) as fileset:
 
-    def put(key: str, path: Path) -> None:
-        files[key] = path.name
+        def put(key: str, writer, value) -> None:
+            name = f"{prefix}{key}"
+            writer(fileset.temp(name), value, direct=True)
+            files[key] = name
 
-    for f in fmts:
-        put(f"height.{f}", write_height(out / f"{prefix}height.{f}", maps.height))
-    if "exr" in fmts:
-        put("height_noise_free.exr", write_height(out / f"{prefix}height_noise_free.exr", maps.height0))
-    put("normal.png", write_normals(out / f"{prefix}normal.png", maps.normal))
-    put("normal_tangent.png", write_normals(out / f"{prefix}normal_tangent.png", maps.tangent_normal))
-    if "tif" in fmts:
-        put("normal.tif", write_normals(out / f"{prefix}normal.tif", maps.normal))
-        put("normal_tangent.tif", write_normals(out / f"{prefix}normal_tangent.tif", maps.tangent_normal))
-    if "exr" in fmts:
-        put("normal.exr", write_normals(out / f"{prefix}normal.exr", maps.normal))
-        put("normal_tangent.exr", write_normals(out / f"{prefix}normal_tangent.exr", maps.tangent_normal))
-    write_s = time.perf_counter() - tw
+        for f in fmts:
+            put(f"height.{f}", write_height, maps.height)
+        if "exr" in fmts:
+            put("height_noise_free.exr", write_height, maps.height0)
+        put("normal.png", write_normals, maps.normal)
+        put("normal_tangent.png", write_normals, maps.tangent_normal)
+        if "tif" in fmts:
+            put("normal.tif", write_normals, maps.normal)
+            put("normal_tangent.tif", write_normals, maps.tangent_normal)
+        if "exr" in fmts:
+            put("normal.exr", write_normals, maps.normal)
+            put("normal_tangent.exr", write_normals, maps.tangent_normal)
+        report = _report(maps, grid, params, files, time.perf_counter() - tw, extra)
+        with open(fileset.temp(index), "w", encoding="utf-8") as fh:
+            fh.write(json.dumps(report, indent=2, default=_json_default) + "\n")
+    return report
+
+
+def _previous_files(report_path: Path) -> list[str]:
+    """The files a previous run's report names (removed when the new set is in place)."""
+    try:
+        doc = json.loads(report_path.read_bytes())
+        names = list(doc.get("files", {}).values()) if doc.get("format") == "skinviz-generate-report" else []
+    except (OSError, ValueError, AttributeError):
+        return []
+    return [n for n in names if isinstance(n, str) and n and "/" not in n and not n.startswith(".")]
+
+
+def _report(maps, grid, params, files: dict[str, str], write_s: float, extra) -> dict[str, Any]:
+    from skinviz.wrinkles.bounds import estimate_bytes
+
     H, W = maps.height.shape
     report: dict[str, Any] = {
         "format": "skinviz-generate-report",
@@ -264,7 +324,8 @@ def write_maps(
         "mesh_texels": maps.stats["mesh_texels"],
         "fields": maps.stats["fields"],
         "timings_s": {**maps.timings, "write": write_s},
-        "memory_estimate_bytes": estimate_bytes(W, H, normal_maps=2),
+        "memory_estimate_bytes": estimate_bytes(W, H, normal_maps=2,
+                                                write_formats=[k.rsplit(".", 1)[-1] for k in files]),
         "threads": grid["threads"],
         "normal_map_convention": "texture frame (e_s, e_t, e_n) and tangent space T=dP/ds, B=N x T (OpenGL/Blender Y+),"
                                  " encoded (n+1)/2, row 0 = top",
@@ -272,8 +333,4 @@ def write_maps(
     }
     if extra:
         report.update(extra)
-    text = json.dumps(report, indent=2, default=_json_default)
-    tmp = out / f".{prefix}report.json.tmp"
-    tmp.write_text(text + "\n")
-    os.replace(tmp, out / f"{prefix}report.json")
     return report

@@ -30,7 +30,6 @@ import json
 import os
 import re
 import stat
-import tempfile
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
@@ -374,45 +373,23 @@ def _cached_mesh(project: Project) -> Mesh:
 
 
 def atomic_write_bytes(path: str | Path, data: bytes) -> None:
-    """Replace ``path`` with ``data`` so that readers see the old or the new content, never a mix.
+    """Replace ``path`` with ``data`` so that readers see the old or the new content, never a mix
+    (:func:`skinviz.atomic.atomic_write_bytes`; an existing file keeps its permission bits).
 
     A symbolic link at ``path`` stays a link: its target is replaced, with the temporary file made
     next to the target (a rename cannot cross file systems).
     """
+    from skinviz.atomic import atomic_write_bytes as write
+
     path = Path(os.path.realpath(path))
-    folder = path.parent
-    folder.mkdir(parents=True, exist_ok=True)
-    try:
-        mode = stat.S_IMODE(os.stat(path).st_mode)
-    except FileNotFoundError:
-        umask = os.umask(0)
-        os.umask(umask)
-        mode = 0o666 & ~umask
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=folder)
-    try:
-        os.fchmod(fd, mode)
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        raise
-    dfd = os.open(folder, os.O_RDONLY)
-    try:
-        os.fsync(dfd)
-    finally:
-        os.close(dfd)
-    _remove_stale_temporaries(folder, path.name)
+    write(path, data, keep_mode=True)
+    _remove_stale_temporaries(path.parent, path.name)
 
 
 def _remove_stale_temporaries(folder: Path, name: str, age_s: float = 600.0) -> None:
-    """Remove temporaries of ``name`` left by saves that were killed mid-write (older than
-    ``age_s``, so that a save running in another process at this moment is never touched)."""
+    """Remove temporaries of ``name`` in the older ``.<name>.*.tmp`` pattern left by saves that
+    were killed mid-write (older than ``age_s``, so that a save running in another process at this
+    moment is never touched)."""
     import time
 
     now = time.time()

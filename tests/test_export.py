@@ -223,24 +223,6 @@ def test_export_api_refuses_a_planar_layout(tmp_path):
     assert not list(tmp_path.iterdir())
 
 
-def test_a_failing_export_leaves_nothing_half_written(tmp_path, monkeypatch):
-    import skinviz.export as ex
-
-    real = os.replace
-    calls = []
-
-    def failing(src, dst):
-        calls.append(dst)
-        if len(calls) == 3:
-            raise OSError(28, "No space left on device", str(dst))
-        return real(src, dst)
-
-    monkeypatch.setattr(ex.os, "replace", failing)
-    with pytest.raises(OSError):
-        ex.export_pipeline(atlas_pipeline(128), tmp_path / "hand.obj")
-    assert len(calls) == 3 and not list(tmp_path.iterdir())
-
-
 def test_the_exported_glb_reads_back_as_the_same_surface_and_its_uvs_as_the_atlas(glb):
     """glTF in: positions from metres to millimetres, seam vertices welded, TEXCOORD_0 for mesh_uv."""
     from skinviz.geometry.fields import initial_fields

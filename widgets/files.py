@@ -300,10 +300,12 @@ class FileActions:
         QApplication.processEvents()
         self.view.render_now()
         img = self.grab()
+        from skinviz.atomic import atomic_path
+
         path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        if not img.save(str(path)):
-            raise OSError(f"cannot write {path}")
+        with atomic_path(path) as tmp:  # the previous picture stays until the new one is complete
+            if not img.save(str(tmp)):
+                raise OSError(f"cannot write {path}")
         return path
 
     def screenshot_dialog(self) -> None:

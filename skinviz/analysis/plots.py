@@ -59,8 +59,12 @@ def plot_fields(tex: TextureMesh, path: str | Path, *, edited_vertices=(), spaci
     if title:
         ax.text(6, H - 6, title, color="white", fontsize=9, va="top", ha="left",
                 bbox=dict(facecolor="#000000a0", edgecolor="none"))
+    from skinviz.atomic import atomic_path
+
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=dpi, facecolor=fig.get_facecolor())
-    plt.close(fig)
+    try:
+        with atomic_path(path) as tmp:  # the previous picture stays until the new one is complete
+            fig.savefig(tmp, dpi=dpi, facecolor=fig.get_facecolor())
+    finally:
+        plt.close(fig)
     return path

@@ -246,6 +246,7 @@ def cmd_generate(args) -> int:
     """Generate the height field and normal maps and write them with a JSON report."""
     from skinviz.imageio import check_formats, write_maps
     from skinviz.pipeline import Pipeline
+    from skinviz.wrinkles.bounds import check_memory
 
     project = _load(args)
     formats = check_formats([f.strip() for f in args.formats.split(",") if f.strip()], args.tiff)
@@ -258,6 +259,8 @@ def cmd_generate(args) -> int:
     pipe = Pipeline(project)
     tex = pipe.texture()
     t1 = time.perf_counter()
+    # the whole command, the writing of the maps included, before anything is made or written
+    check_memory(tex.width, tex.height, normal_maps=2, threads=pipe.grid()["threads"], write_formats=formats)
     report = write_maps(pipe.maps(), pipe.grid(), args.output, formats=formats, tiff=args.tiff,
                         extra={"target": str(args.target), "mesh": project.mesh_label,
                                      "projection": project.projection.to_dict(),

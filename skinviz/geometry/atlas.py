@@ -151,18 +151,14 @@ def _load(path: Path, mesh: Mesh) -> ChartAtlas | None:
 
 def _save(path: Path, a: ChartAtlas) -> None:
     """Write the cache file atomically; a folder that cannot be written only costs the cache."""
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    from skinviz.atomic import atomic_path
+
     try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        with open(tmp, "wb") as fh:
+        with atomic_path(path) as tmp, open(tmp, "wb") as fh:
             np.savez(fh, vmap=a.vmap, faces=a.faces, uv=a.uv, chart=a.chart, gap=a.gap,
                      spread=a.chart_texel_spread, seconds=a.seconds)
-        os.replace(tmp, path)
     except OSError:
-        try:
-            tmp.unlink()
-        except OSError:
-            pass
+        pass
 
 
 def check_manifold(mesh: Mesh, what: str) -> None:

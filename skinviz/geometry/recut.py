@@ -337,8 +337,10 @@ def write_ply(path: str | Path, V: np.ndarray, F: np.ndarray, comment: str = "")
         f"element face {len(F)}", "property list uchar int vertex_indices", "end_header"]
     rows = np.zeros(len(F), dtype=[("n", "u1"), ("i", "<i4", (3,))])
     rows["n"], rows["i"] = 3, F
-    path.write_bytes(("\n".join(head) + "\n").encode("ascii") + np.asarray(V, dtype="<f4").tobytes()
-                     + rows.tobytes())
+    from skinviz.atomic import atomic_write_bytes
+
+    atomic_write_bytes(path, ("\n".join(head) + "\n").encode("ascii") + np.asarray(V, dtype="<f4").tobytes()
+                       + rows.tobytes())
     return path
 
 

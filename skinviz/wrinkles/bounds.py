@@ -3,8 +3,8 @@
 A :class:`CancelToken` is a one-element int32 buffer that the C core polls (the thesis rasterizer
 before every seed and segment, the surface tracer every step); :func:`run_cancellable` runs a C
 call so that Ctrl-C on the main thread sets it. :func:`estimate_bytes` counts every buffer a
-generate holds and :func:`check_memory` compares it with what the machine, the rlimits and the
-cgroup allow.
+generate holds (with ``write_formats``, also the writing of the maps: :func:`write_bytes`) and
+:func:`check_memory` compares it with what the machine, the rlimits and the cgroup allow.
 """
 from __future__ import annotations
 
@@ -19,7 +19,11 @@ from skinviz.wrinkles import _furrows
 from skinviz.wrinkles.prepared import MAX_SIDE
 
 __all__ = ["CancelToken", "GenerateCancelled", "MemoryLimitError", "check_memory", "estimate_bytes",
-           "run_cancellable"]
+           "run_cancellable", "write_bytes"]
+
+#: Address space the writing of the maps takes whatever the grid: OpenImageIO's format plugins
+#: (PNG, OpenEXR, TIFF), its thread pool and their buffers (measured: about 130 MiB).
+WRITE_OVERHEAD_BYTES = 150 << 20
 
 
 class MemoryLimitError(SkinvizError, MemoryError):
@@ -84,8 +88,26 @@ def run_cancellable(call, token: CancelToken):
 
 
 
+def write_bytes(width: int, height: int, formats=("png", "exr")) -> int:
+    """Bytes that writing a generate's maps (:func:`skinviz.imageio.write_maps`) adds to what the
+    generate holds, for the height-field ``formats`` (normal maps are always written as PNG).
+
+    Per texel: the tangent-space normal map, made when it is written (3 float32), the 16-bit
+    image of one map being encoded (3 uint16; the float to integer conversion goes a block of rows
+    at a time), 2 bytes for the encoders' row buffers, and with EXR or TIFF 6 more (the float
+    writers' buffers); plus :data:`WRITE_OVERHEAD_BYTES`. Measured by ``tests/test_atomic.py``
+    (the address space a 4096 x 4096 write adds: 384 MiB for PNG, 464 MiB with EXR; this gives
+    470 and 566 MiB).
+    """
+    n = int(width) * int(height)
+    fmts = {str(f).lower().lstrip(".") for f in formats}
+    per = 12 + 6 + 2 + (6 if fmts & {"exr", "tif", "tiff"} else 0)
+    return n * per + WRITE_OVERHEAD_BYTES
+
+
 def estimate_bytes(width: int, height: int, *, normal_maps: int = 2, keep_fields: bool = False,
-                   record_seeds: bool = False, threads: int = 2, generates: int = 2) -> int:
+                   record_seeds: bool = False, threads: int = 2, generates: int = 2,
+                   write_formats=None) -> int:
     """Peak bytes a generate needs on a ``height x width`` grid (what :class:`WrinkleGenerator`
     holds after ``generates`` generates; measured within 10 % by ``tests/test_furrows.py``).
 
@@ -95,6 +117,8 @@ def estimate_bytes(width: int, height: int, *, normal_maps: int = 2, keep_fields
     field image (float32), the furrow ids (int32), B and the outside mask (uint8 each); with two
     threads a second set of ids and B. Optional: per-field images, ids and B (``keep_fields``) and
     the seed records. The point-location grid and the mesh are not counted (a few MiB).
+    ``write_formats`` (the height-field formats of a generate that writes its maps, such as
+    ``("png", "exr")``): the whole command, the writing included (:func:`write_bytes`).
     """
     n = int(width) * int(height)
     per = 4 * (2 if generates > 1 else 1) + 4 + 12 * int(normal_maps) + 12 + 4 + 4 + 4 + 1 + 1
@@ -105,6 +129,8 @@ def estimate_bytes(width: int, height: int, *, normal_maps: int = 2, keep_fields
     total = n * per
     if record_seeds:
         total += 2 * _seed_cap(n) * 16
+    if write_formats is not None:
+        total += write_bytes(width, height, write_formats)
     return total
 
 
@@ -175,8 +201,20 @@ def _available_bytes() -> int | None:
     return avail
 
 
-def check_memory(width: int, height: int, **kw: Any) -> int:
-    """Raise :class:`MemoryLimitError` unless a ``height x width`` generate fits; return bytes."""
+def check_memory(width: int, height: int, *, only_write: bool = False, **kw: Any) -> int:
+    """Raise :class:`MemoryLimitError` unless a ``height x width`` generate fits; return bytes.
+
+    ``write_formats`` (see :func:`estimate_bytes`) counts the writing of the maps too; with
+    ``only_write`` just that (the maps are already made) is checked."""
+    if only_write:
+        need = write_bytes(width, height, kw.get("write_formats") or ("png",))
+        avail = _available_bytes() if need >= (256 << 20) else None
+        if avail is not None and need > avail:
+            raise MemoryLimitError(
+                f"writing the maps of grid {height} x {width} needs {need / 2**20:.0f} MiB ({need} bytes) more"
+                f" but only {avail / 2**20:.0f} MiB are available; nothing was written; close other programs"
+                " or choose a lower resolution")
+        return need
     if width > MAX_SIDE or height > MAX_SIDE:
         need = estimate_bytes(width, height, **kw)
         raise MemoryLimitError(
