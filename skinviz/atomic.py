@@ -235,10 +235,11 @@ def _owner_pid(name: str) -> int | None:
     return int(head) if head.isdigit() else None
 
 
-def remove_stale_temporaries(folder: str | os.PathLike[str]) -> list[Path]:
+def remove_stale_temporaries(folder: str | os.PathLike[str], *, min_age_s: float = 0.0) -> list[Path]:
     """Remove the temporaries in ``folder`` left by writes that were killed (their process no
-    longer runs, or they are over a day old); those of running writes are kept. Returns those
-    removed."""
+    longer runs, or they are over a day old); those of running writes are kept. ``min_age_s``:
+    keep those younger than this anyway (a folder that processes of other PID namespaces share,
+    such as the system's temporary folder). Returns those removed."""
     folder = Path(folder)
     removed = []
     now = time.time()
@@ -249,8 +250,10 @@ def remove_stale_temporaries(folder: str | os.PathLike[str]) -> list[Path]:
     for e in entries:
         pid = _owner_pid(e.name)
         try:
-            old = now - e.stat(follow_symlinks=False).st_mtime > _STALE_AGE_S
-            if pid is None or old or not _pid_alive(pid):
+            age = now - e.stat(follow_symlinks=False).st_mtime
+            if age < min_age_s:
+                continue
+            if pid is None or age > _STALE_AGE_S or not _pid_alive(pid):
                 if e.is_dir(follow_symlinks=False):
                     import shutil
 

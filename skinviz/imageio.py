@@ -10,6 +10,10 @@ Images are written as they are indexed, row 0 at the top (largest ``t``). Format
 Heights and normal maps are data, not colour: they are written with ``data=True``, which leaves out
 the colour-space tags (PNG's ``sRGB``, ``gAMA`` and ``cHRM`` chunks) so that other programs do not
 decode them as sRGB colour. Rendered images keep the sRGB tags.
+
+Every file is written atomically (:mod:`skinviz.atomic`): an image under a temporary name renamed
+into place when complete, a generate's maps and ``report.json`` replaced together (the previous
+run's files that the new one does not write are removed), so that a folder never mixes two runs.
 """
 from __future__ import annotations
 
@@ -127,14 +131,17 @@ def _write_oiio(path: Path, buf: np.ndarray, fmt, data: bool) -> None:
 def encode_image(pixels: np.ndarray, ext: str = "png", dtype: str = "uint16", *, data: bool = False) -> bytes:
     """The bytes of the file :func:`write_image` would write with extension ``ext`` (``png``,
     ``exr``, ``tif``, ...), for sending over the wire (sweep workers) instead of writing here."""
+    from skinviz.atomic import TMP_MARK, remove_stale_temporaries
+
     ext = ext.lstrip(".")
-    fd, tmp = tempfile.mkstemp(suffix=f".{ext}")
+    fd, tmp = tempfile.mkstemp(prefix=f".encode{TMP_MARK}{os.getpid()}-", suffix=f".{ext}")
     os.close(fd)
     try:
         write_image(tmp, pixels, dtype, data=data, direct=True)
         return Path(tmp).read_bytes()
     finally:
         os.unlink(tmp)
+        remove_stale_temporaries(Path(tmp).parent, min_age_s=3600.0)  # those of killed processes
 
 
 def read_image(path: str | os.PathLike, dtype: str | None = None) -> np.ndarray:

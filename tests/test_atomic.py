@@ -188,6 +188,22 @@ def test_a_full_disk_keeps_the_old_files_and_says_so(small_disk, command):
     assert leftovers(small_disk) == []
 
 
+def test_a_sweep_on_a_full_disk_fails_its_points_cleanly(small_disk, tmp_path):
+    sweep = tmp_path / "tiny.toml"
+    sweep.write_text('base = "hand"\nset = ["resolution=128"]\noutputs = ["height", "metrics"]\n'
+                     'sampling = "grid"\n[axes]\nscale = [0.8, 1.1]\n')
+    fill(small_disk, leave=32768)
+    r = cli("sweep", sweep, "-o", small_disk / "sw", "--workers", "1")
+    assert r.returncode == 3, r.stderr  # the points failed; the folder stays a sweep that resumes
+    assert "no space left on the device" in r.stderr and "Traceback" not in r.stderr, r.stderr
+    from skinviz.sweep.store import _is_done
+
+    for point in (small_disk / "sw" / "points").iterdir():  # no half-written point folder
+        assert _is_done(point, ("height", "metrics")), point
+    assert leftovers(small_disk) == [] and not [p for p in small_disk.rglob(".tmp-*")]
+    json.loads((small_disk / "sw" / "sweep.json").read_text())
+
+
 # ---------------------------------------------------------------------------- kill -9 and Ctrl-C ----
 
 def wait_for_temporary(proc: subprocess.Popen, folder: Path, timeout: float = 240.0) -> bool:
