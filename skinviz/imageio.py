@@ -242,6 +242,7 @@ def write_maps(
     tiff: bool = False,
     extra: dict[str, Any] | None = None,
     prefix: str = "",
+    files_extra: dict[str, bytes] | None = None,
 ) -> dict[str, Any]:
     """Write a generate's maps and ``report.json`` to ``outdir`` (nothing is computed here but the
     lazily made tangent-space normal map).
@@ -264,6 +265,9 @@ def write_maps(
         Merged into the report (e.g. the project path, the CLI's arguments).
     prefix : str
         Prefix of the file names.
+    files_extra : dict of str to bytes, optional
+        More files (name: content) written with the maps and listed in the report
+        (``project.json``).
 
     Returns
     -------
@@ -300,6 +304,10 @@ def write_maps(
         if "exr" in fmts:
             put("normal.exr", write_normals, maps.normal)
             put("normal_tangent.exr", write_normals, maps.tangent_normal)
+        for name, data in (files_extra or {}).items():
+            with open(fileset.temp(f"{prefix}{name}"), "wb") as fh:
+                fh.write(data)
+            files[name] = f"{prefix}{name}"
         report = _report(maps, grid, params, files, time.perf_counter() - tw, extra)
         with open(fileset.temp(index), "w", encoding="utf-8") as fh:
             fh.write(json.dumps(report, indent=2, default=_json_default) + "\n")
@@ -332,7 +340,8 @@ def _report(maps, grid, params, files: dict[str, str], write_s: float, extra) ->
         "fields": maps.stats["fields"],
         "timings_s": {**maps.timings, "write": write_s},
         "memory_estimate_bytes": estimate_bytes(W, H, normal_maps=2,
-                                                write_formats=[k.rsplit(".", 1)[-1] for k in files]),
+                                                write_formats=[k.rsplit(".", 1)[-1] for k in files
+                                                               if k.startswith(("height.", "normal"))]),
         "threads": grid["threads"],
         "normal_map_convention": "texture frame (e_s, e_t, e_n) and tangent space T=dP/ds, B=N x T (OpenGL/Blender Y+),"
                                  " encoded (n+1)/2, row 0 = top",

@@ -281,15 +281,20 @@ def save_project(project: Project, path: str | Path, *, check: bool = True) -> P
     link at ``path`` is kept and its target written; a folder is refused.
     """
     path = Path(path)
-    target = _write_target(path)
+    atomic_write_bytes(path, project_bytes(project, path, check=check))
+    return path
+
+
+def project_bytes(project: Project, path: str | Path, *, check: bool = True) -> bytes:
+    """What :func:`save_project` writes to ``path`` (checked the same way), for writing it with
+    other files (a generate's folder)."""
+    target = _write_target(Path(path))
     project = _rebase_mesh_path(project, target.parent)
     if check:  # the mesh as the written file will find it (its folder may not exist yet: no "x/..")
         seen = project if project.mesh_path is None else project.replace(
             mesh_path=os.path.abspath(os.path.join(target.parent, project.mesh_path)))
         check_project(seen)
-    data = dumps_project(project).encode("utf-8")
-    atomic_write_bytes(path, data)
-    return path
+    return dumps_project(project).encode("utf-8")
 
 
 def _write_target(path: Path) -> Path:

@@ -261,16 +261,17 @@ def cmd_generate(args) -> int:
     t1 = time.perf_counter()
     # the whole command, the writing of the maps included, before anything is made or written
     check_memory(tex.width, tex.height, normal_maps=2, threads=pipe.grid()["threads"], write_formats=formats)
-    report = write_maps(pipe.maps(), pipe.grid(), args.output, formats=formats, tiff=args.tiff,
+    more = {}
+    if args.save_project:  # written with the maps, so that the folder's project is this run's
+        from skinviz.project import project_bytes
+
+        more["project.json"] = project_bytes(project, out / "project.json")
+    report = write_maps(pipe.maps(), pipe.grid(), args.output, formats=formats, tiff=args.tiff, files_extra=more,
                         extra={"target": str(args.target), "mesh": project.mesh_label,
                                      "projection": project.projection.to_dict(),
                                      "interpolation": project.interpolation.to_dict(),
                                      "edited_vertices": len(project.constraints),
                                      "geometry_seconds": t1 - t0})
-    if args.save_project:
-        from skinviz.project import save_project
-
-        save_project(project, Path(args.output) / "project.json")
     files = report.get("files", [])
     print(f"wrote {len(files)} files to {args.output} ({tex.width}x{tex.height};"
           f" {report.get('furrows', report.get('stats', {}).get('furrows', '?'))} furrows)")
