@@ -230,4 +230,20 @@ def check_memory(width: int, height: int, *, only_write: bool = False, **kw: Any
             f"grid {height} x {width} needs {need / 2**20:.0f} MiB ({need} bytes) but only "
             f"{avail / 2**20:.0f} MiB are available; choose a lower resolution"
         )
+    if kw.get("write_formats") is not None:  # the whole command: its address space too
+        space = need + address_space_overhead(int(kw.get("threads", 2)))
+        left = _rlimit_bytes_left()
+        if left is not None and space > left:
+            raise MemoryLimitError(
+                f"grid {height} x {width} needs {space / 2**20:.0f} MiB of address space ({need / 2**20:.0f} MiB"
+                f" of buffers, the rest the threads' stacks and heaps) but the address-space limit (ulimit -v) leaves"
+                f" {left / 2**20:.0f} MiB; choose a lower resolution or raise the limit")
     return need
+
+
+def address_space_overhead(threads: int) -> int:
+    """Address space a generate takes beyond its buffers: the stacks and malloc heaps of the
+    rasterizer's and OpenImageIO's threads and the libraries loaded on first use (measured: about
+    430 MiB with 2 threads, whatever the grid). It counts against an address-space limit
+    (``RLIMIT_AS``, ``ulimit -v``) but hardly in memory actually used."""
+    return (256 << 20) + max(1, threads) * (96 << 20)
