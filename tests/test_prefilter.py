@@ -126,6 +126,7 @@ def bilinear_repeat(img: np.ndarray, u: np.ndarray, v: np.ndarray) -> np.ndarray
             + tex[y1, x0] * (1 - fx) * fy + tex[y1, x1] * fx * fy)
 
 
+@pytest.mark.serial  # once seen 9.5/255 off (the unwidened result) with other renders running beside it
 @pytest.mark.parametrize("lighting", ["blinn", "brdf1", "brdf2"])
 def test_toksvig_shading_matches_numpy(lighting):
     """A magnified map of strongly varying normals (mip level 0: each pixel a bilinear blend, whose
