@@ -126,27 +126,52 @@ def bilinear_repeat(img: np.ndarray, u: np.ndarray, v: np.ndarray) -> np.ndarray
             + tex[y1, x0] * (1 - fx) * fy + tex[y1, x1] * fx * fy)
 
 
-@pytest.mark.serial  # once seen 9.5/255 off (the unwidened result) with other renders running beside it
+def toksvig_map() -> np.ndarray:
+    rng = np.random.default_rng(3)
+    nm = rng.normal(size=(12, 16, 3)) * np.array([0.6, 0.6, 0.0]) + np.array([0.0, 0.0, 1.0])
+    return (nm / np.linalg.norm(nm, axis=-1, keepdims=True)).astype(np.float32)
+
+
+TOKSVIG_LIGHT = np.array([0.3, 0.2, 0.93]) / np.linalg.norm([0.3, 0.2, 0.93])
+
+
+def toksvig_shading(lighting: str) -> ShadingParams:
+    return ShadingParams(lighting=lighting, specular=0.4, shininess=40.0)
+
+
+def render_toksvig(lighting: str, out: str) -> None:
+    """The prefiltered render of :func:`toksvig_map` and its camera, saved to ``out`` (``.npz``)."""
+    with rs.SkinRenderer(quad(toksvig_map()), size=SIZE, shading=toksvig_shading(lighting), light=TOKSVIG_LIGHT,
+                         mipmap=True) as r:
+        r.set_view((0.0, 0.0))
+        img = r.render()
+        cam = r.renderer.GetActiveCamera()
+        np.savez(out, img=img, scale=cam.GetParallelScale(), focal=np.array(cam.GetFocalPoint()))
+
+
 @pytest.mark.parametrize("lighting", ["blinn", "brdf1", "brdf2"])
-def test_toksvig_shading_matches_numpy(lighting):
+def test_toksvig_shading_matches_numpy(lighting, tmp_path):
     """A magnified map of strongly varying normals (mip level 0: each pixel a bilinear blend, whose
     mean normal is shorter than 1): the GLSL's widened lobe and dimmed diffuse term equal the NumPy
     reference evaluated with ``toksvig_variance`` of the same blend. Tolerance: mean error
     <= 1.5/255, 99th percentile <= 8/255 (measured 1.0 and 5.7 for Blinn): the length of a
     blend is first-order sensitive to llvmpipe's 8-bit filter weights near the texel centres, and
     the exponent n / (1 + n sigma^2) amplifies that; the unwidened reference is 10/255 off."""
+    import subprocess
+    import sys
+
     from skinviz.render.colour import display_colour
 
-    rng = np.random.default_rng(3)
-    nm = rng.normal(size=(12, 16, 3)) * np.array([0.6, 0.6, 0.0]) + np.array([0.0, 0.0, 1.0])
-    nm = (nm / np.linalg.norm(nm, axis=-1, keepdims=True)).astype(np.float32)
-    shading = ShadingParams(lighting=lighting, specular=0.4, shininess=40.0)
-    light = np.array([0.3, 0.2, 0.93]) / np.linalg.norm([0.3, 0.2, 0.93])
-    with rs.SkinRenderer(quad(nm), size=SIZE, shading=shading, light=light, mipmap=True) as r:
-        r.set_view((0.0, 0.0))
-        img = r.render()
-        cam = r.renderer.GetActiveCamera()
-        scale, (fx, fy, _) = cam.GetParallelScale(), cam.GetFocalPoint()
+    # rendered in a process of its own: in one order of the whole suite's tests on a worker, the
+    # brdf2 render in the worker's own process came out as the unwidened shading (cause not found)
+    out = tmp_path / "render.npz"
+    code = (f"import sys; sys.path.insert(0, {str(os.path.dirname(__file__))!r}); import test_prefilter as t; "
+            f"t.render_toksvig({lighting!r}, {str(out)!r})")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    got = np.load(out)
+    img, scale, (fx, fy, _) = got["img"], float(got["scale"]), got["focal"]
+    nm, shading, light = toksvig_map(), toksvig_shading(lighting), TOKSVIG_LIGHT
     w, h = SIZE
     j, i = np.meshgrid((np.arange(w) + 0.5) / w * 2 - 1, 1 - (np.arange(h) + 0.5) / h * 2)
     x, y = fx + j * scale * w / h, fy + i * scale
