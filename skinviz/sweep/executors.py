@@ -124,6 +124,13 @@ def _abandon(ex: Executor) -> None:
     for p in procs:
         with contextlib.suppress(Exception):
             p.join(5)
+    # The pool's manager thread closes its wake-up pipe when it sees the workers gone; left running,
+    # it races the interpreter's exit hook, which writes to that pipe ("Bad file descriptor" on
+    # stderr after a clean SIGTERM). Wait for it here.
+    manager = getattr(ex, "_executor_manager_thread", None)
+    if manager is not None:
+        with contextlib.suppress(Exception):
+            manager.join(5)
 
 
 def run_points(open_executor: ExecutorFactory, tasks: list[tuple[Point, tuple]],
