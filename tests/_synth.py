@@ -44,3 +44,26 @@ def grid_mesh(width: int, height: int, d1=(1.0, 0.0), d2=(0.0, 1.0), *, n: int =
         height=height, texel_size=texel_size, periodic=periodic, face_scale=np.ones(nf),
         area_distortion=np.ones(nf), angle_distortion=np.ones(nf),
     )
+
+
+def brute_force_crossings(segs: np.ndarray, W: int, periodic: bool) -> set[tuple[int, int]]:
+    """Every pair tested: proper intersections (strictly inside both segments, not parallel)."""
+    P, Q = segs[:, 0:2], segs[:, 2:4]
+    n = len(segs)
+    out: set[tuple[int, int]] = set()
+    for i in range(n - 1):
+        j = np.arange(i + 1, n)
+        pb, qb = P[j].copy(), Q[j].copy()
+        if periodic:  # b in the period of a (by midpoints)
+            sh = np.round(((P[i, 0] + Q[i, 0]) - (pb[:, 0] + qb[:, 0])) / (2 * W)) * W
+            pb[:, 0] += sh
+            qb[:, 0] += sh
+        da, db, w = Q[i] - P[i], qb - pb, pb - P[i]
+        den = da[0] * db[:, 1] - da[1] * db[:, 0]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            u = (w[:, 0] * db[:, 1] - w[:, 1] * db[:, 0]) / den
+            v = (w[:, 0] * da[1] - w[:, 1] * da[0]) / den
+        hit = (np.abs(den) > 1e-12 * np.hypot(*da) * np.hypot(db[:, 0], db[:, 1])) & (u > 1e-9) & (u < 1 - 1e-9) \
+            & (v > 1e-9) & (v < 1 - 1e-9)
+        out |= {(i, int(k)) for k in j[hit]}
+    return out

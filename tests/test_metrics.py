@@ -5,6 +5,7 @@ import math
 
 import numpy as np
 import pytest
+from _synth import brute_force_crossings
 
 from skinviz.analysis.metrics import (
     cell_shape,
@@ -308,22 +309,7 @@ def test_segment_crossings_match_brute_force_with_a_few_long_segments(periodic):
     segs = np.column_stack([P, Q, np.arange(n), np.zeros(n)])
     a, b, _ = _segment_crossings(segs, W, periodic, t_tol=0.0)
     got = {tuple(sorted(p)) for p in zip(a.tolist(), b.tolist())}
-    want = set()
-    for i in range(n - 1):
-        j = np.arange(i + 1, n)
-        pb, qb = P[j].copy(), Q[j].copy()
-        if periodic:   # b in the period of a (by midpoints)
-            sh = np.round(((P[i, 0] + Q[i, 0]) - (pb[:, 0] + qb[:, 0])) / (2 * W)) * W
-            pb[:, 0] += sh
-            qb[:, 0] += sh
-        da, db, w = Q[i] - P[i], qb - pb, pb - P[i]
-        den = da[0] * db[:, 1] - da[1] * db[:, 0]
-        with np.errstate(divide="ignore", invalid="ignore"):
-            u = (w[:, 0] * db[:, 1] - w[:, 1] * db[:, 0]) / den
-            v = (w[:, 0] * da[1] - w[:, 1] * da[0]) / den
-        hit = (np.abs(den) > 1e-12 * np.hypot(*da) * np.hypot(db[:, 0], db[:, 1])) & (u > 1e-9) & (u < 1 - 1e-9) \
-            & (v > 1e-9) & (v < 1 - 1e-9)
-        want |= {(i, int(k)) for k in j[hit]}
+    want = brute_force_crossings(segs, W, periodic)
     assert len(want) > 50 and any(i < 2 for i, _ in want)
     assert got == want
 

@@ -3,31 +3,9 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from _synth import brute_force_crossings
 
 from skinviz.analysis.metrics.topology import _segment_crossings
-
-
-def brute_force_crossings(segs: np.ndarray, W: int, periodic: bool) -> set[tuple[int, int]]:
-    """Every pair tested: proper intersections (strictly inside both segments, not parallel)."""
-    P, Q = segs[:, 0:2], segs[:, 2:4]
-    n = len(segs)
-    out: set[tuple[int, int]] = set()
-    for i in range(n - 1):
-        j = np.arange(i + 1, n)
-        pb, qb = P[j].copy(), Q[j].copy()
-        if periodic:  # b in the period of a (by midpoints)
-            sh = np.round(((P[i, 0] + Q[i, 0]) - (pb[:, 0] + qb[:, 0])) / (2 * W)) * W
-            pb[:, 0] += sh
-            qb[:, 0] += sh
-        da, db, w = Q[i] - P[i], qb - pb, pb - P[i]
-        den = da[0] * db[:, 1] - da[1] * db[:, 0]
-        with np.errstate(divide="ignore", invalid="ignore"):
-            u = (w[:, 0] * db[:, 1] - w[:, 1] * db[:, 0]) / den
-            v = (w[:, 0] * da[1] - w[:, 1] * da[0]) / den
-        hit = (np.abs(den) > 1e-12 * np.hypot(*da) * np.hypot(db[:, 0], db[:, 1])) & (u > 1e-9) & (u < 1 - 1e-9) \
-            & (v > 1e-9) & (v < 1 - 1e-9)
-        out |= {(i, int(k)) for k in j[hit]}
-    return out
 
 
 def _pairs(a: np.ndarray, b: np.ndarray) -> set[tuple[int, int]]:
